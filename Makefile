@@ -1,0 +1,37 @@
+# One-word entry points. `make test` and `make demo` create .venv on their own.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+# The venv is rebuilt when any pinned requirement or the package metadata changes.
+STAMP := $(VENV)/.stamp-$(shell cat requirements/*.txt setup.py setup.cfg package.xml | sha1sum | cut -c1-12)
+# DDS stays on this machine; each run gets its own domain (tests add their own offsets).
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 90 + 1 )))
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: venv test demo lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP):
+	@if [ ! -x $(VPY) ] || ! $(VPY) -c 'import sys' 2>/dev/null; then rm -rf $(VENV); $(PYTHON) -m venv $(VENV); fi
+	rm -f $(VENV)/.stamp-*
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements/dev.txt
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e .
+	touch $@
+
+test: venv
+	$(VPY) -m pytest -q test; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest collected no tests: failing'; exit 1; fi; exit $$rc
+
+demo: venv
+	$(VPY) -m twowheel_ros.report --out report
+
+lint: venv
+	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py
+
+bench: venv
+	for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) build install log report

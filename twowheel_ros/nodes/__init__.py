@@ -1,0 +1,1 @@
+"""The rclpy nodes of twowheel_ros: thin wiring of the core to the ROS graph."""
