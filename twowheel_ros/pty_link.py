@@ -1,4 +1,5 @@
-"""A raw pseudo-terminal pair with an emulator's serial front end on a background thread.
+"""
+A raw pseudo-terminal pair with an emulator's serial front end on a background thread.
 
 Device emulators that talk over a serial line (the MD25 in serial mode, the stepper
 microcontroller) are served through a real pty so that tests exercise pyserial itself
