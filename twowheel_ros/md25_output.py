@@ -1,4 +1,5 @@
-"""One MD25 output channel: the acceleration ramp and the speed-byte to volts stage.
+"""
+One MD25 output channel: the acceleration ramp and the speed-byte to volts stage.
 
 Shared by the MD25 register emulator and the simulator so that there is one model of
 what the H-bridge does with a speed byte. Speeds are held in the signed mode-1 scale
@@ -16,7 +17,8 @@ FULL_SCALE = 127.0
 
 
 class Md25OutputStage:
-    """The output of one MD25 motor channel in signed speed units.
+    """
+    The output of one MD25 motor channel in signed speed units.
 
     With `ramp` on, the output moves toward the target by `accel` units every 25 ms
     tick (the register semantics of acceleration rate 1..10). With `quantise` off the
@@ -76,7 +78,8 @@ class Md25OutputStage:
 
 
 def volts_to_speed(volts, battery_v, quantise=True):
-    """Convert a voltage command to the signed speed byte (clamped, rounded to nearest).
+    """
+    Convert a voltage command to the signed speed byte (clamped, rounded to nearest).
 
     Rounding to nearest keeps the voltage error within half a byte step
     (battery_v / 254, about 47 mV at 12 V). A non-positive battery reading cannot

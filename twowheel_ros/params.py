@@ -1,4 +1,5 @@
-"""Vehicle parameters: the schema of config/vehicle.yaml, its loader and validator.
+"""
+Vehicle parameters: the schema of config/vehicle.yaml, its loader and validator.
 
 The vehicle file is the one source of truth for the physical parameters: the
 simulator, the tilt estimator and the gain design all take a `VehicleParams`
@@ -74,7 +75,8 @@ _OPTIONAL = (
 
 @dataclasses.dataclass(frozen=True)
 class VehicleParams:
-    """Physical parameters of the vehicle, SI units, flat attribute names.
+    """
+    Physical parameters of the vehicle, SI units, flat attribute names.
 
     Attribute names are `<section>_<key>` of the YAML file (for example
     `wheel_radius` is `wheel.radius`, in m), except `gravity`, `yaw_viscous`,
@@ -138,7 +140,8 @@ class VehicleParams:
         return int(math.floor(self.actuator_stroke / self.step_length_m + 1e-9))
 
     def body_parts(self, payload_q_m):
-        """Return the body parts as (mass_kg, r_m, pitch_inertia, axial_inertia, moves).
+        """
+        Return the body parts as (mass_kg, r_m, pitch_inertia, axial_inertia, moves).
 
         r is the distance of each part's centre of mass from the axle along the body
         axis at payload stroke `payload_q_m`; `moves` is True for the two parts that
