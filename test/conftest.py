@@ -110,6 +110,12 @@ _SESSION_START_INDEX, _SESSION_LOCK = _configure_session_environment()
 _test_counter = itertools.count(1)
 
 
+def pytest_configure(config):
+    """Register the markers that the ament linter tests carry (as in ros2 pkg create)."""
+    for name in ('flake8', 'pep257', 'linter'):
+        config.addinivalue_line('markers', f'{name}: ament {name} style check')
+
+
 @pytest.fixture
 def ros_domain_id():
     """
