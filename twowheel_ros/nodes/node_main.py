@@ -1,0 +1,98 @@
+"""
+The one main() pattern of every twowheel_ros node (rclpy, Jazzy).
+
+`run_node(node_factory)` initialises rclpy, builds the node, spins it and shuts
+down cleanly on every path: a normal return, Ctrl-C (SIGINT), SIGTERM (from a
+launcher or `kill`), an external `rclpy.shutdown()`, or an exception in a
+callback. On each path the node's `on_shutdown()` runs first (the hardware nodes
+put the motors to 0 V there), then the node is destroyed and the context is shut
+down. rclpy's own signal handlers are installed for both SIGINT and SIGTERM: they
+shut the context down and wake the executor, which then raises
+`ExternalShutdownException` out of spin, so a node with no timer still stops.
+
+The executor is chosen by the `executor` argument or, if that is None, by the
+environment variable `TWOWHEEL_EXECUTOR`: `single` (default,
+`SingleThreadedExecutor`), `multi` (`MultiThreadedExecutor`) or `events`
+(`rclpy.experimental.EventsExecutor`, lower CPU per callback).
+"""
+
+import os
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
+EXECUTOR_NAMES = ('single', 'multi', 'events')
+
+
+def make_executor(name=None, context=None):
+    """
+    Return a new executor by name (`single`, `multi`, `events`).
+
+    None reads the `TWOWHEEL_EXECUTOR` environment variable (default `single`).
+    Raises ValueError naming the bad value.
+    """
+    if name is None:
+        name = os.environ.get(EXECUTOR_ENV, 'single') or 'single'
+    name = name.strip().lower()
+    if name == 'single':
+        return SingleThreadedExecutor(context=context)
+    if name == 'multi':
+        return MultiThreadedExecutor(context=context)
+    if name == 'events':
+        # Imported here: it is experimental and only needed when asked for.
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    raise ValueError(
+        f'executor {name!r} (from the argument or {EXECUTOR_ENV}) is not one of '
+        f'{", ".join(EXECUTOR_NAMES)}')
+
+
+def _call_on_shutdown(node):
+    """Run the node's on_shutdown() once; log, never raise, if it fails."""
+    hook = getattr(node, 'on_shutdown', None)
+    if hook is None:
+        return
+    try:
+        hook()
+    except Exception as exc:  # noqa: B902 - shutdown must go on whatever the hook did
+        node.get_logger().error(f'on_shutdown failed: {exc!r}')
+
+
+def run_node(node_factory, args=None, executor=None):
+    """
+    Create the node with `node_factory()`, spin it, and shut down cleanly.
+
+    Return the process exit code: 0 after a normal stop (including SIGINT and
+    SIGTERM), 1 if the node could not be built or a callback raised.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        spinner = make_executor(executor)
+        spinner.add_node(node)
+        spinner.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: B902 - report any failure, then still stop safely
+        code = 1
+        if node is not None:
+            node.get_logger().fatal(f'stopping after an error: {exc!r}')
+        else:
+            # No node, so no node logger: this is the CLI's own error output.
+            sys.stderr.write(f'{type(exc).__name__}: {exc}\n')
+    finally:
+        if node is not None:
+            _call_on_shutdown(node)
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: B902 - the context may already be gone
+                pass
+        rclpy.try_shutdown()
+    return code
