@@ -1,0 +1,134 @@
+"""Tests of the keyboard teleop: key logic, dead-man stop, and the node's cmd_vel."""
+
+import time
+
+from geometry_msgs.msg import Twist
+from geometry_msgs.msg import TwistStamped
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from twowheel_ros.nodes.qos import qos_for
+from twowheel_ros.nodes.teleop_keyboard_node import help_line
+from twowheel_ros.nodes.teleop_keyboard_node import KeyTeleop
+from twowheel_ros.nodes.teleop_keyboard_node import QUIT_KEY
+from twowheel_ros.nodes.teleop_keyboard_node import RawTerminal
+from twowheel_ros.nodes.teleop_keyboard_node import TeleopKeyboardNode
+from twowheel_ros.nodes.teleop_keyboard_node import twist_message
+
+
+def test_drive_keys_set_the_command():
+    teleop = KeyTeleop(linear_m_s=0.2, angular_rad_s=1.0, deadman_timeout_s=0.5)
+    assert teleop.twist(0.0) == (0.0, 0.0)
+    teleop.on_key('w', 1.0)
+    assert teleop.twist(1.1) == (0.2, 0.0)
+    teleop.on_key('s', 1.2)
+    assert teleop.twist(1.3) == (-0.2, 0.0)
+    teleop.on_key('a', 1.4)
+    assert teleop.twist(1.5) == (0.0, 1.0)
+    teleop.on_key('d', 1.6)
+    assert teleop.twist(1.7) == (0.0, -1.0)
+    teleop.on_key('e', 1.8)
+    assert teleop.twist(1.9) == (0.2, -1.0)
+    teleop.on_key(' ', 2.0)
+    assert teleop.twist(2.1) == (0.0, 0.0)
+
+
+def test_deadman_stops_when_keys_stop():
+    teleop = KeyTeleop(deadman_timeout_s=0.5)
+    teleop.on_key('w', 10.0)
+    assert teleop.twist(10.4)[0] > 0.0
+    # key repeat keeps it alive
+    teleop.on_key('w', 10.45)
+    assert teleop.twist(10.9)[0] > 0.0
+    assert teleop.twist(10.96) == (0.0, 0.0)
+    # and it stays stopped: the timeout zeroed the command, not just the output
+    assert teleop.twist(10.5) == (0.0, 0.0)
+
+
+def test_unknown_keys_do_not_feed_the_deadman():
+    teleop = KeyTeleop(deadman_timeout_s=0.5)
+    teleop.on_key('w', 0.0)
+    for i in range(1, 20):
+        assert teleop.on_key('z', 0.1 * i) is None
+    assert teleop.twist(1.0) == (0.0, 0.0)
+
+
+def test_speed_scaling_is_bounded_and_quit_stops():
+    teleop = KeyTeleop(linear_m_s=0.2, angular_rad_s=1.0, max_linear_m_s=0.3,
+                       max_angular_rad_s=2.0)
+    for i in range(10):
+        teleop.on_key('+', 0.01 * i)
+    assert teleop.linear_m_s == pytest.approx(0.3)
+    assert teleop.angular_rad_s == pytest.approx(2.0)
+    teleop.on_key('-', 0.2)
+    assert teleop.linear_m_s == pytest.approx(0.3 / 1.25)
+    teleop.on_key('w', 0.3)
+    assert teleop.on_key(QUIT_KEY, 0.31) == 'quit'
+    assert teleop.twist(0.32) == (0.0, 0.0)
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match='deadman_timeout_s'):
+        KeyTeleop(deadman_timeout_s=0.0)
+    with pytest.raises(ValueError, match='exceed'):
+        KeyTeleop(linear_m_s=2.0, max_linear_m_s=1.0)
+
+
+def test_help_line_names_the_keys_and_timeout():
+    line = help_line(0.2, 1.0, 0.7)
+    assert '\n' not in line
+    for part in ('w/s', 'a/d', 'space', 'Ctrl-C', '0.70 s'):
+        assert part in line
+
+
+def test_twist_message_types():
+    plain = twist_message(0.1, -0.5, stamped=False)
+    assert isinstance(plain, Twist) and plain.linear.x == 0.1 and plain.angular.z == -0.5
+    stamped = twist_message(0.1, -0.5, stamped=True)
+    assert isinstance(stamped, TwistStamped) and stamped.twist.angular.z == -0.5
+
+
+def test_raw_terminal_refuses_a_pipe(tmp_path):
+    with open(tmp_path / 'not_a_tty', 'w+') as stream:
+        with pytest.raises(ValueError, match='terminal'):
+            RawTerminal(stream)
+
+
+@pytest.mark.parametrize('stamped', [False, True])
+def test_node_publishes_keys_then_deadman_zero(ros_context, stamped):
+    node = TeleopKeyboardNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('enable_stamped_cmd_vel', value=stamped),
+                             Parameter('deadman_timeout', value=0.3),
+                             Parameter('rate', value=50.0)])
+    listener = rclpy.create_node('listener', context=ros_context)
+    got = []
+    msg_type = TwistStamped if stamped else Twist
+    listener.create_subscription(msg_type, 'cmd_vel', got.append, qos_for('cmd_vel'))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(listener)
+
+    def spin_until(pred, limit_s=5.0):
+        end = time.monotonic() + limit_s
+        while time.monotonic() < end and not pred():
+            executor.spin_once(timeout_sec=0.02)
+        return pred()
+
+    def linear(msg):
+        return msg.twist.linear.x if stamped else msg.linear.x
+
+    try:
+        assert spin_until(lambda: len(got) > 0)
+        node.on_key('w')
+        assert spin_until(lambda: got and linear(got[-1]) > 0.0)
+        # no more keys: the dead-man brings the command back to zero
+        assert spin_until(lambda: linear(got[-1]) == 0.0)
+        node.on_shutdown()
+        assert spin_until(lambda: linear(got[-1]) == 0.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        listener.destroy_node()
