@@ -133,6 +133,16 @@ def ros_domain_id():
 
 
 @pytest.fixture
+def other_ros_domain_id(ros_domain_id):
+    """Return a second locked domain id, different from ``ros_domain_id`` (for isolation)."""
+    lock = acquire_domain(VALID_DOMAIN_IDS.index(ros_domain_id) + 1)
+    try:
+        yield lock.domain_id
+    finally:
+        lock.release()
+
+
+@pytest.fixture
 def ros_env(ros_domain_id):
     """Return an environment dict for subprocesses that use ROS on the test's own domain."""
     env = dict(os.environ)
