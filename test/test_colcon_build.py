@@ -1,0 +1,130 @@
+"""colcon-build the package into a temporary workspace and run it the way `ros2 run` does."""
+
+import ast
+import glob
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PACKAGE = 'twowheel_ros'
+
+# What an ament_python build reads; copied so the build leaves no trace in the checkout.
+SOURCE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', PACKAGE, 'config',
+                'launch')
+
+# Runs in bash after sourcing the workspace, like a user would. It finds the prefix from
+# the ament index (what `ros2 run` does), then runs <prefix>/lib/<pkg>/<exe> directly.
+RUN_LIKE_ROS2_RUN = r'''
+set -eo pipefail
+# colcon's setup scripts read unset variables, so -u only after sourcing.
+source "$1/setup.bash"
+set -u
+shift
+prefix=$(python3 -c 'import sys
+from ament_index_python.packages import get_package_prefix
+print(get_package_prefix(sys.argv[1]))' twowheel_ros)
+echo "PREFIX $prefix"
+python3 -c 'import twowheel_ros, twowheel_ros.params as p
+print("MODULE", twowheel_ros.__file__)
+print("VEHICLE", p.default_vehicle_params_path())'
+exe=$1
+shift
+exec "$prefix/lib/twowheel_ros/$exe" "$@"
+'''
+
+
+def setup_py_executables():
+    """Return the EXECUTABLES table of setup.py (name -> 'module:function')."""
+    with open(os.path.join(REPO_ROOT, 'setup.py'), encoding='utf-8') as f:
+        tree = ast.parse(f.read())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], 'id', '') == 'EXECUTABLES':
+            return ast.literal_eval(node.value)
+    raise AssertionError('setup.py has no EXECUTABLES table')
+
+
+def tool_env():
+    """Return an environment whose PATH starts with this interpreter's bin/ (the venv)."""
+    env = dict(os.environ)
+    env['PATH'] = os.pathsep.join([os.path.dirname(sys.executable), env.get('PATH', '')])
+    # The editable install of the checkout must not shadow the built package.
+    env.pop('PYTHONPATH', None)
+    env.pop('AMENT_PREFIX_PATH', None)
+    return env
+
+
+@pytest.fixture(scope='module')
+def workspace(tmp_path_factory):
+    """Build the package with colcon into a fresh workspace; return its root."""
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    src = ws / 'src' / PACKAGE
+    src.mkdir(parents=True)
+    ignore = shutil.ignore_patterns('__pycache__', '*.pyc', '*.egg-info')
+    for item in SOURCE_ITEMS:
+        path = os.path.join(REPO_ROOT, item)
+        if os.path.isdir(path):
+            shutil.copytree(path, src / item, ignore=ignore)
+        elif os.path.exists(path):
+            shutil.copy2(path, src / item)
+    colcon = shutil.which('colcon', path=tool_env()['PATH'])
+    assert colcon, 'colcon not found next to the interpreter or on PATH'
+    env = tool_env()
+    env['COLCON_HOME'] = str(ws / 'colcon_home')  # no user colcon defaults
+    result = subprocess.run(
+        [colcon, '--log-base', str(ws / 'log'), 'build',
+         '--base-paths', str(ws / 'src'), '--build-base', str(ws / 'build'),
+         '--install-base', str(ws / 'install'), '--packages-select', PACKAGE],
+        cwd=ws, env=env, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, f'colcon build failed:\n{result.stdout}\n{result.stderr}'
+    return ws
+
+
+def test_ament_index_registers_the_package(workspace):
+    marker = (workspace / 'install' / PACKAGE / 'share' / 'ament_index' / 'resource_index'
+              / 'packages' / PACKAGE)
+    assert marker.is_file()
+
+
+def test_data_files_are_installed(workspace):
+    share = workspace / 'install' / PACKAGE / 'share' / PACKAGE
+    assert (share / 'package.xml').is_file()
+    for pattern, folder in (('config/*.yaml', 'config'), ('launch/*.launch.py', 'launch')):
+        sources = sorted(glob.glob(os.path.join(REPO_ROOT, pattern)))
+        installed = sorted(p.name for p in (share / folder).glob('*')) if sources else []
+        assert installed == [os.path.basename(s) for s in sources], folder
+    assert (share / 'config' / 'vehicle.yaml').is_file()
+
+
+def test_every_executable_is_installed_in_lib(workspace):
+    lib = workspace / 'install' / PACKAGE / 'lib' / PACKAGE
+    names = setup_py_executables()
+    assert 'sim' in names and 'balance_controller' in names
+    for name in names:
+        exe = lib / name
+        assert exe.is_file(), f'{name} missing from {lib}'
+        assert os.access(exe, os.X_OK), f'{exe} is not executable'
+
+
+def test_an_executable_runs_like_ros2_run(workspace):
+    # twowheel_bringup resolves the graph's executables next to itself: from the install
+    # tree they must all come from <prefix>/lib/twowheel_ros/. --print-commands exits
+    # without starting anything; --no-default-params keeps it independent of the
+    # parameter files under development.
+    install = workspace / 'install'
+    result = subprocess.run(
+        ['bash', '-c', RUN_LIKE_ROS2_RUN, 'run', str(install), 'twowheel_bringup', '--sim',
+         '--no-default-params', '--print-commands'],
+        cwd=workspace, env=tool_env(), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, f'{result.stdout}\n{result.stderr}'
+    lines = dict(line.split(' ', 1) for line in result.stdout.splitlines() if ' ' in line)
+    prefix = str(install / PACKAGE)
+    assert lines['PREFIX'] == prefix
+    assert lines['MODULE'].startswith(prefix + os.sep), 'the checkout shadowed the install'
+    assert lines['VEHICLE'] == os.path.join(prefix, 'share', PACKAGE, 'config', 'vehicle.yaml')
+    lib = os.path.join(prefix, 'lib', PACKAGE)
+    assert f'sim: {lib}/sim ' in result.stdout, result.stdout
+    assert f'balance_controller: {lib}/balance_controller ' in result.stdout, result.stdout
