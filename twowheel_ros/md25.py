@@ -402,6 +402,23 @@ class Md25Driver:
                            f'{attempts} attempt(s): {last}',
                            operation=operation, attempts=attempts) from last
 
+    def _write(self, operation, state, func, *args):
+        # A failed write may or may not have reached the board: forget that state.
+        try:
+            self._call(operation, func, *args)
+        except Md25BusError:
+            setattr(self, state, None)
+            raise
+
+    def forget_state(self):
+        """Mark everything the driver knows about the board as unknown (after a reset)."""
+        self.mode = None
+        self.accel = None
+        self.regulation_enabled = None
+        self.timeout_enabled = None
+        self.speed_registers = None
+        self._encoder_ref = None
+
     def _data_error(self, message):
         self.stats.data_errors += 1
         return Md25DataError(message)
@@ -467,6 +484,9 @@ class Md25Driver:
 
     def _check_battery(self, raw):
         volts = raw / 10.0
+        if volts < self.min_battery_v:
+            # So low a supply may have reset the board: its settings are unknown now.
+            self.forget_state()
         if not self.min_battery_v <= volts <= self.max_battery_v:
             raise self._data_error(
                 f'MD25 battery reading {volts:.1f} V is outside {self.min_battery_v:.1f}..'
@@ -512,7 +532,8 @@ class Md25Driver:
         if self.mode is None:
             self.read_mode()
         bytes_out = (self._encode_speed(speed1), self._encode_speed(speed2))
-        self._call('write speeds', self.transport.write_speeds, *bytes_out)
+        self._write('write speeds', 'speed_registers', self.transport.write_speeds,
+                    *bytes_out)
         self.speed_registers = bytes_out
         return bytes_out
 
@@ -553,7 +574,7 @@ class Md25Driver:
         if isinstance(mode, bool) or mode not in (0, 1, 2, 3):
             raise ValueError(f'MD25 mode must be 0..3, got {mode!r}')
         mode = int(mode)
-        self._call('write mode', self.transport.write_mode, mode)
+        self._write('write mode', 'mode', self.transport.write_mode, mode)
         self.mode = mode
 
     def set_accel(self, accel):
@@ -561,18 +582,22 @@ class Md25Driver:
         if isinstance(accel, bool) or accel not in range(1, 11):
             raise ValueError(f'MD25 acceleration must be an integer 1..10, got {accel!r}')
         accel = int(accel)
-        self._call('write acceleration', self.transport.write_accel, accel)
+        self._write('write acceleration', 'accel', self.transport.write_accel, accel)
         self.accel = accel
 
     def reset_encoders(self):
         """Zero both encoder counters."""
-        self._call('reset encoders', self.transport.command, CMD_RESET_ENCODERS)
+        try:
+            self._call('reset encoders', self.transport.command, CMD_RESET_ENCODERS)
+        except Md25BusError:
+            self._encoder_ref = None
+            raise
         self._encoder_ref = ((0, 0), self._clock())
 
     def set_regulation(self, enabled):
         """Turn the board's automatic speed regulation on or off."""
         code = CMD_REGULATION_ON if enabled else CMD_REGULATION_OFF
-        self._call('set regulation', self.transport.command, code)
+        self._write('set regulation', 'regulation_enabled', self.transport.command, code)
         self.regulation_enabled = bool(enabled)
 
     def set_timeout(self, enabled):
@@ -584,7 +609,7 @@ class Md25Driver:
                 f'MD25 firmware revision {self.revision} cannot switch the 2 s timeout '
                 f'(needs revision >= {TIMEOUT_MIN_REVISION}); it is always on')
         code = CMD_TIMEOUT_ON if enabled else CMD_TIMEOUT_OFF
-        self._call('set timeout', self.transport.command, code)
+        self._write('set timeout', 'timeout_enabled', self.transport.command, code)
         self.timeout_enabled = bool(enabled)
 
     def change_address(self, new_address):
@@ -593,8 +618,9 @@ class Md25Driver:
 
         Sends 0xA0, 0xAA, 0xA5 and the new 8-bit address to the command register, each
         its own transaction, ADDRESS_CHANGE_GAP_S apart (the board needs >= 5 ms) and
-        never retried (a repeated byte would break the sequence). Only this board may be
-        on the bus. On an error the board's address is unknown: power-cycle it.
+        never retried (a repeated byte would break the sequence), then reads the revision
+        at the new address to confirm. Only this board may be on the bus. On an error
+        the board's address is unknown: power-cycle it.
         """
         new_address = _check_address(new_address)
         codes = ADDRESS_SEQUENCE + (new_address << 1,)
@@ -604,7 +630,14 @@ class Md25Driver:
             self._call(f'address change byte {index + 1} of 4',
                        self.transport.address_command, code, retry=False)
         self._sleep(ADDRESS_CHANGE_GAP_S)
+        old_address = self.transport.address
         self.transport.address = new_address
+        try:
+            self.read_revision()
+        except Md25BusError as exc:
+            self.transport.address = old_address
+            raise Md25Error(f'MD25 address change {old_address:#04x} -> {new_address:#04x} '
+                            f'not confirmed: no reply at the new address ({exc})') from exc
 
     # -- start-up ------------------------------------------------------------------------
 
