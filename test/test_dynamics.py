@@ -7,13 +7,13 @@ without friction or input to check the conservation laws.
 """
 
 import importlib.util
+import json
 import math
 import os
 
 import numpy as np
 import pytest
 import sympy as sp
-import yaml
 
 from twowheel_ros import dynamics
 from twowheel_ros.dynamics_generated import mass_and_bias
@@ -81,7 +81,8 @@ def test_matches_per_part_lagrangian_numerically(derivation, tmp_path):
         if trial == 0:
             # One case goes through a parameter file, the route external checks use.
             path = tmp_path / 'vehicle.yaml'
-            path.write_text(yaml.safe_dump(p.to_yaml_dict()))
+            # JSON is YAML: the stdlib writes the file, the YAML loader reads it.
+            path.write_text(json.dumps(p.to_yaml_dict()))
             p = load_vehicle_params(str(path))
         values = (p.wheel_radius, p.wheel_track, p.wheel_mass, p.wheel_spin_inertia,
                   p.wheel_diametral_inertia, p.motor_rotor_inertia, p.gravity,
