@@ -3,12 +3,15 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
-# The venv is rebuilt when any pinned requirement or the package metadata changes.
+# The venv is (re)installed when any pinned requirement or the package metadata changes.
 STAMP := $(VENV)/.stamp-$(shell cat requirements/*.txt setup.py setup.cfg package.xml | sha1sum | cut -c1-12)
-# DDS stays on this machine; each run gets its own domain (tests add their own offsets).
+# DDS stays on this machine; each run starts from its own domain, and test/conftest.py
+# locks a free domain per test from there (so concurrent runs never share one).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 90 + 1 )))
 export PYTHONDONTWRITEBYTECODE := 1
+# What `make test` runs (pytest options, including the per-test timeout, are in setup.cfg).
+TESTS ?= test
 
 .PHONY: venv test demo lint bench clean
 
@@ -21,17 +24,19 @@ $(STAMP):
 	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e .
 	touch $@
 
+# pytest exits 5 when it collected nothing: that is a failure, not a pass.
 test: venv
-	$(VPY) -m pytest -q test; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest collected no tests: failing'; exit 1; fi; exit $$rc
+	$(VPY) -m pytest -q $(TESTS); rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest collected no tests: failing'; exit 1; fi; exit $$rc
 
 demo: venv
 	$(VPY) -m twowheel_ros.report --out report
 
 lint: venv
-	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py
+	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_package_xml.py
 
 bench: venv
-	for b in bench/bench_*.py; do $(VPY) $$b || exit 1; done
+	@benches="$(wildcard bench/bench_*.py)"; if [ -z "$$benches" ]; then echo 'no bench/bench_*.py scripts'; exit 1; fi; \
+	for b in $$benches; do echo "== $$b"; $(VPY) $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) build install log report
