@@ -98,7 +98,7 @@ def test_launch_entries_match_the_command_lines():
     assert list(by_name) == [spec.name for spec in graph.nodes('sim')]
     assert by_name['sim']['parameters'] == ['/p.yaml', {'lockstep': True}]
     assert by_name['wheel_trajectory']['parameters'] == ['/p.yaml', {'scenario': 'step'}]
-    assert by_name['balance_controller']['parameters'] == ['/p.yaml']
+    assert by_name['balance_controller']['parameters'] == ['/p.yaml', {'lockstep': True}]
     assert all(entry['namespace'] == '/r2' and entry['package'] == 'twowheel_ros'
                for entry in entries)
     default = graph.launch_entries('robot')
@@ -133,7 +133,8 @@ def test_print_commands_for_the_sim_graph(capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert [line.split(':', 1)[0] for line in lines] == ['sim', 'balance_controller',
                                                          'wheel_trajectory']
-    assert 'lockstep:=true' in lines[0] and '__ns:=/r1' in lines[1]
+    assert 'lockstep:=true' in lines[0] and 'lockstep:=true' in lines[1]
+    assert '__ns:=/r1' in lines[1]
     assert 'scenario:=sine' in lines[2]
 
 

@@ -77,8 +77,9 @@ _PARAMS_FILES = {
     'sim': 'sim.yaml',
 }
 
-# Which node takes which bringup/launch option, and under which parameter name.
-LOCKSTEP_NODE = 'sim'
+# Which nodes take which bringup/launch option, and under which parameter name. In
+# lockstep the sim waits for each command and the controller computes on each sample.
+LOCKSTEP_NODES = ('sim', 'balance_controller')
 LOCKSTEP_PARAM = 'lockstep'
 SCENARIO_NODE = 'wheel_trajectory'
 SCENARIO_PARAM = 'scenario'
@@ -150,7 +151,7 @@ def _format_value(value):
 def overrides(spec, lockstep=None, scenario=None):
     """Return the parameter overrides of one node implied by lockstep and scenario."""
     result = {}
-    if lockstep is not None and spec.name == LOCKSTEP_NODE:
+    if lockstep is not None and spec.name in LOCKSTEP_NODES:
         result[LOCKSTEP_PARAM] = bool(lockstep)
     if scenario is not None and spec.name == SCENARIO_NODE:
         result[SCENARIO_PARAM] = str(scenario)
