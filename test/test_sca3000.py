@@ -321,6 +321,8 @@ def test_short_reply_and_oserror_become_bus_errors():
 def test_open_missing_device_names_it():
     with pytest.raises(sca3000.Sca3000BusError, match='/dev/spidev9.7'):
         Sca3000Driver.open_spidev(9, 7)
+    with pytest.raises(sca3000.Sca3000BusError, match='/dev/spidev9.8'):
+        Sca3000Driver.open(9, 8)
 
 
 def test_bad_options_are_rejected():

@@ -272,6 +272,11 @@ class Sca3000Driver:
                                   f'{err.strerror or err}') from err
         return cls(spi, **kwargs)
 
+    @classmethod
+    def open(cls, bus, device, **kwargs):  # noqa: A003 - spidev's own verb, kept for callers
+        """Open /dev/spidev<bus>.<device> and wrap it (the same as `open_spidev`)."""
+        return cls.open_spidev(bus, device, **kwargs)
+
     # Frames -------------------------------------------------------------------
 
     def _xfer(self, frame):
