@@ -18,7 +18,7 @@ SOURCE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', PACKAGE, 'co
 
 # Runs in bash after sourcing the workspace, like a user would. It finds the prefix from
 # the ament index (what `ros2 run` does), then runs <prefix>/lib/<pkg>/<exe> directly.
-RUN_LIKE_ROS2_RUN = r'''
+RUN_LIKE_ROS2_RUN = r"""
 set -eo pipefail
 # colcon's setup scripts read unset variables, so -u only after sourcing.
 source "$1/setup.bash"
@@ -34,7 +34,7 @@ print("VEHICLE", p.default_vehicle_params_path())'
 exe=$1
 shift
 exec "$prefix/lib/twowheel_ros/$exe" "$@"
-'''
+"""
 
 
 def setup_py_executables():

@@ -10,7 +10,7 @@ REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # Run in a fresh interpreter: this pytest process may already hold rclpy from other tests.
 # For each module, report the ROS modules that importing it added to sys.modules.
-PROBE = r'''
+PROBE = r"""
 import importlib
 import json
 import sys
@@ -32,7 +32,7 @@ for module in sys.argv[1:]:
     if added:
         found[module] = added
 print(json.dumps(found))
-'''
+"""
 
 
 def core_modules():

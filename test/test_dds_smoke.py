@@ -9,7 +9,7 @@ import uuid
 TOPIC = 'twowheel_smoke'
 
 # Publishes its argument at 20 Hz until SIGINT, then exits 0.
-PUBLISHER = r'''
+PUBLISHER = r"""
 import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -26,12 +26,12 @@ try:
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
 print('publisher done', flush=True)
-'''
+"""
 
 # Prints every message it receives as 'GOT <data>'. With a count argument it exits 0
 # after that many messages (exit 3 if none came within 30 s); without, it runs until
 # SIGINT and then prints how many it got.
-SUBSCRIBER = r'''
+SUBSCRIBER = r"""
 import sys
 import time
 import rclpy
@@ -59,7 +59,7 @@ except (KeyboardInterrupt, ExternalShutdownException):
     pass
 print('COUNT', len(got), flush=True)
 sys.exit(0 if want is None or len(got) >= want else 3)
-'''
+"""
 
 
 def start(code, args, env):
