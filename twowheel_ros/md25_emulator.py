@@ -28,7 +28,7 @@ choice and says so here, so that a test against it is a test against these choic
 
 Physical side: `advance(dt_s)`, `motor_volts()`, `set_encoders(c1, c2)` (the shaft
 positions in counts; the board's counters hold shaft - shaft at the last reset, modulo
-2**32), `battery_v`, `set_currents(i1_a, i2_a)`. Faults: `inject_nack(n)`,
+2**32), `battery_v`, `set_currents(i1_a, i2_a)`. Faults: `inject_nack(n, after)`,
 `set_stuck(on)`, `inject_brownout(volts)`, `inject_serial_garble(n, kind)`.
 All state is guarded by one lock: front ends may run on other threads (pty_link).
 """
@@ -110,6 +110,7 @@ class Md25Emulator:
         self._shaft = [0, 0]
         self._currents_a = [0.0, 0.0]
         self.nack_remaining = 0
+        self.nack_after = 0
         self.stuck = False
         self._garble_remaining = 0
         self._garble_kind = 'drop'
@@ -219,10 +220,11 @@ class Md25Emulator:
 
     # -- faults --------------------------------------------------------------------------
 
-    def inject_nack(self, count):
-        """Make the next `count` I2C transactions fail with a NACK (EREMOTEIO)."""
+    def inject_nack(self, count, after=0):
+        """Let `after` I2C transactions pass, then NACK (EREMOTEIO) the next `count`."""
         with self._lock:
             self.nack_remaining = int(count)
+            self.nack_after = int(after)
 
     def set_stuck(self, stuck=True):
         """Hold the bus stuck (every I2C transaction times out) until cleared."""
@@ -380,6 +382,9 @@ class Md25Emulator:
         if address != self.address:
             raise OSError(errno.ENXIO, f'no device at I2C address {address:#04x} (emulated)')
         if self.nack_remaining > 0:
+            if self.nack_after > 0:
+                self.nack_after -= 1
+                return
             self.nack_remaining -= 1
             raise OSError(errno.EREMOTEIO, 'I2C NACK (emulated fault)')
 
