@@ -1,0 +1,401 @@
+"""
+The three hardware nodes against their device emulators, in-process, on a private domain.
+
+Each node is built with `transport: emulator` and the test's own emulator injected, so
+the test drives the physical side (encoder counts, faults) and reads what the node
+did to the device (motor speed registers), while a tester node talks to it over DDS.
+One subprocess test checks the SIGTERM path of node_main.run_node.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Int32MultiArray
+from std_srvs.srv import Trigger
+
+from twowheel_ros.md25_emulator import Md25Emulator
+from twowheel_ros.md25_output import volts_to_speed
+from twowheel_ros.motion_profile import MotionLimits
+from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.linear_actuator_node import LinearActuatorNode
+from twowheel_ros.nodes.md25_driver_node import Md25DriverNode
+from twowheel_ros.nodes.qos import qos_for
+from twowheel_ros.nodes.sca3000_imu_node import Sca3000ImuNode
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.sca3000_emulator import Sca3000Emulator
+from twowheel_ros.stepper_emulator import StepperEmulator
+
+
+class Harness:
+    """A node under test, a tester node and an executor spinning both."""
+
+    def __init__(self, context, node):
+        """Attach a tester node on the same context."""
+        self.node = node
+        self.tester = Node('tester', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(node)
+        self.executor.add_node(self.tester)
+        self.received = {}
+
+    def listen(self, msg_type, topic):
+        """Record every message on `topic` in self.received[topic]."""
+        self.received[topic] = []
+        self.tester.create_subscription(
+            msg_type, topic, self.received[topic].append, qos_for(topic))
+
+    def spin_until(self, condition, timeout_s=5.0):
+        """Spin until condition() is true; return whether it became true in time."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+            if condition():
+                return True
+        return False
+
+    def spin_for(self, duration_s):
+        """Spin for a fixed time."""
+        self.spin_until(lambda: False, duration_s)
+
+    def call(self, srv_type, name):
+        """Call a Trigger-like service and return the response."""
+        client = self.tester.create_client(srv_type, name)
+        assert self.spin_until(lambda: client.service_is_ready(), 5.0), f'{name} not up'
+        future = client.call_async(srv_type.Request())
+        assert self.spin_until(future.done, 5.0), f'{name} did not answer'
+        return future.result()
+
+    def close(self):
+        """Shut the node down the way run_node does."""
+        self.node.on_shutdown()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.tester.destroy_node()
+
+
+def _overrides(**values):
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def _diag_messages(harness):
+    return [status.message for array in harness.received['diagnostics']
+            for status in array.status]
+
+
+def _md25_harness(context, emulator, **params):
+    values = {'transport': 'emulator', 'reconnect_period': 0.1, 'diagnostics_period': 0.1}
+    values.update(params)
+    node = Md25DriverNode(emulator=emulator, context=context,
+                          parameter_overrides=_overrides(**values))
+    harness = Harness(context, node)
+    harness.listen(JointState, 'joint_states')
+    harness.listen(Int32MultiArray, 'md25/encoder_ticks')
+    harness.listen(DiagnosticArray, 'diagnostics')
+    return harness
+
+
+def test_md25_publishes_wheel_angles_and_ticks(ros_context):
+    emulator = Md25Emulator()
+    emulator.set_encoders(90, -180)
+    h = _md25_harness(ros_context, emulator)
+    try:
+        assert h.spin_until(lambda: h.received['joint_states'] and h.received[
+            'md25/encoder_ticks'])
+        msg = h.received['joint_states'][-1]
+        assert list(msg.name) == ['left_wheel_joint', 'right_wheel_joint']
+        assert msg.position[0] == 90 * 2 * math.pi / 360
+        assert msg.position[1] == -math.pi
+        assert conversions.stamp_to_ns(msg.header.stamp) > 0
+        assert list(h.received['md25/encoder_ticks'][-1].data) == [90, -180]
+    finally:
+        h.close()
+
+
+def test_md25_applies_wheel_cmd_and_keeps_the_hardware_timeout(ros_context):
+    emulator = Md25Emulator()
+    h = _md25_harness(ros_context, emulator)
+    pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+    try:
+        want = (volts_to_speed(3.0, emulator.battery_v), volts_to_speed(-6.0, emulator.battery_v))
+        ok = h.spin_until(lambda: (pub.publish(conversions.wheel_cmd_msg(3.0, -6.0)) or
+                                   emulator.motor_targets() == want))
+        assert ok, f'targets {emulator.motor_targets()} never became {want}'
+        assert emulator.timeout_enabled
+        assert emulator.mode == 1
+        assert not emulator.regulation_enabled
+    finally:
+        h.close()
+    assert emulator.motor_targets() == (0, 0), 'shutdown must set 0 V'
+
+
+def test_md25_rejects_malformed_commands_and_keeps_running(ros_context):
+    emulator = Md25Emulator()
+    h = _md25_harness(ros_context, emulator, command_timeout=5.0)
+    pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+    try:
+        good = (volts_to_speed(2.0, emulator.battery_v),) * 2
+        assert h.spin_until(lambda: (pub.publish(conversions.wheel_cmd_msg(2.0, 2.0)) or
+                                     emulator.motor_targets() == good))
+        for data in ([1.0], [math.nan, 0.0], [20.0, 0.0], [1.0, 2.0, 3.0]):
+            pub.publish(Float64MultiArray(data=data))
+        assert h.spin_until(lambda: h.node.io.rejected_commands == 4)
+        h.spin_for(0.1)
+        assert emulator.motor_targets() == good, 'the last valid command stays in force'
+        count = len(h.received['joint_states'])
+        assert h.spin_until(lambda: len(h.received['joint_states']) > count + 5)
+    finally:
+        h.close()
+
+
+def test_md25_command_timeout_zeroes_and_reports(ros_context):
+    emulator = Md25Emulator()
+    h = _md25_harness(ros_context, emulator, command_timeout=0.1)
+    pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+    try:
+        want = (volts_to_speed(4.0, emulator.battery_v),) * 2
+        assert h.spin_until(lambda: (pub.publish(conversions.wheel_cmd_msg(4.0, 4.0)) or
+                                     emulator.motor_targets() == want))
+        t0 = time.monotonic()
+        assert h.spin_until(lambda: emulator.motor_targets() == (0, 0), 2.0)
+        assert time.monotonic() - t0 < 1.0
+        assert h.spin_until(
+            lambda: any('command timeout' in m for m in _diag_messages(h)), 2.0)
+        assert h.node.io.command_timeouts == 1
+    finally:
+        h.close()
+
+
+def test_md25_bus_fault_escalates_to_safe_stop_then_reconnects(ros_context):
+    emulator = Md25Emulator()
+    h = _md25_harness(ros_context, emulator, error_limit=3, bus_retries=1)
+    try:
+        assert h.spin_until(lambda: h.received['joint_states'])
+        emulator.set_stuck(True)
+        assert h.spin_until(lambda: h.node.io.faulted, 3.0)
+        assert h.spin_until(lambda: any(m.startswith('safe stop') for m in _diag_messages(h)))
+        levels = [s.level for a in h.received['diagnostics'] for s in a.status]
+        assert conversions.DIAG_ERROR in levels
+        count = len(h.received['joint_states'])
+        h.spin_for(0.3)
+        assert len(h.received['joint_states']) == count, 'no samples while the bus is down'
+        emulator.set_stuck(False)
+        assert h.spin_until(lambda: not h.node.io.faulted, 3.0)
+        assert h.node.io.reconnects >= 1
+        assert h.spin_until(lambda: len(h.received['joint_states']) > count)
+        assert h.node.io.driver.stats.bus_errors >= 0
+    finally:
+        h.close()
+
+
+def test_md25_reset_encoders_service(ros_context):
+    emulator = Md25Emulator()
+    emulator.set_encoders(500, 700)
+    h = _md25_harness(ros_context, emulator)
+    try:
+        assert h.spin_until(lambda: h.received['md25/encoder_ticks'])
+        response = h.call(Trigger, 'md25_driver/reset_encoders')
+        assert response.success, response.message
+        assert h.spin_until(lambda: list(h.received['md25/encoder_ticks'][-1].data) == [0, 0])
+    finally:
+        h.close()
+
+
+def test_md25_refuses_invalid_parameter_changes(ros_context):
+    h = _md25_harness(ros_context, Md25Emulator())
+    try:
+        result = h.node.set_parameters([Parameter('command_timeout', value=-1.0)])[0]
+        assert not result.successful
+        result = h.node.set_parameters([Parameter('transport', value='serial')])[0]
+        assert not result.successful and 'read-only' in result.reason
+        result = h.node.set_parameters([Parameter('command_timeout', value=0.5)])[0]
+        assert result.successful
+        assert h.node.io.settings['command_timeout'] == 0.5
+    finally:
+        h.close()
+
+
+def test_md25_without_a_bus_starts_in_safe_stop_without_crashing(ros_context):
+    node = Md25DriverNode(context=ros_context, parameter_overrides=_overrides(
+        transport='i2c', i2c_bus='/dev/i2c-does-not-exist', reconnect_period=0.1,
+        diagnostics_period=0.1))
+    h = Harness(ros_context, node)
+    h.listen(DiagnosticArray, 'diagnostics')
+    try:
+        assert node.io.faulted
+        assert h.spin_until(lambda: any('i2c-does-not-exist' in m for m in _diag_messages(h)))
+        h.spin_for(0.3)
+    finally:
+        h.close()
+
+
+def _imu_harness(context, emulator, **params):
+    values = {'transport': 'emulator', 'diagnostics_period': 0.1, 'reconnect_period': 0.1}
+    values.update(params)
+    node = Sca3000ImuNode(emulator=emulator, context=context,
+                          parameter_overrides=_overrides(**values))
+    harness = Harness(context, node)
+    harness.listen(Imu, 'imu/data_raw')
+    harness.listen(Imu, 'imu/data')
+    harness.listen(DiagnosticArray, 'diagnostics')
+    return harness
+
+
+@pytest.mark.parametrize('tilt', [0.0, 0.1])
+def test_imu_raw_and_estimate_from_a_tilted_sensor(ros_context, tilt):
+    emulator = Sca3000Emulator('d01')
+    # Specific force of a body pitched by +tilt at rest: (-g sin, 0, g cos) in counts.
+    emulator.set_sample(round(-math.sin(tilt) * 1333), 0, round(math.cos(tilt) * 1333))
+    h = _imu_harness(ros_context, emulator)
+    pub = h.tester.create_publisher(JointState, 'joint_states', qos_for('joint_states'))
+    try:
+        def feed_and_check():
+            stamp = h.tester.get_clock().now().to_msg()
+            pub.publish(conversions.wheel_joint_state(stamp, (-tilt, -tilt), (0.0, 0.0)))
+            return len(h.received['imu/data']) > 100
+        assert h.spin_until(feed_and_check, 10.0)
+        raw = h.received['imu/data_raw'][-1]
+        assert raw.orientation_covariance[0] == -1.0
+        assert abs(raw.linear_acceleration.z - 9.80665 * math.cos(tilt)) < 0.02
+        assert abs(raw.linear_acceleration.x + 9.80665 * math.sin(tilt)) < 0.02
+        est = h.received['imu/data'][-1]
+        theta, rate, theta_var, _ = conversions.tilt_from_imu(est)
+        if tilt == 0.0:
+            assert abs(theta) < 0.01, theta
+            assert abs(rate) < 0.05, rate
+        else:
+            # A body held still at a tilt is not a motion the model allows (it would
+            # fall), so only the sign and the rough size are the node's to get right.
+            assert 0.05 < theta < 0.5, theta
+        assert 0.0 < theta_var < 1e-2
+        assert h.node.io.estimate.ok
+    finally:
+        h.close()
+
+
+def test_imu_sensor_fault_reports_and_recovers(ros_context):
+    emulator = Sca3000Emulator('d01')
+    emulator.set_sample(0, 0, 1333)
+    h = _imu_harness(ros_context, emulator, error_limit=2)
+    try:
+        assert h.spin_until(lambda: h.received['imu/data_raw'])
+        emulator.set_miso(0xFF)
+        assert h.spin_until(lambda: h.node.io.faulted, 3.0)
+        assert h.spin_until(lambda: any('sensor fault' in m for m in _diag_messages(h)))
+        count = len(h.received['imu/data'])
+        assert h.spin_until(lambda: len(h.received['imu/data']) > count + 5), \
+            'the estimate keeps running on the encoders'
+        emulator.set_miso(None)
+        assert h.spin_until(lambda: not h.node.io.faulted, 3.0)
+        assert h.node.io.reconnects >= 1
+    finally:
+        h.close()
+
+
+def _actuator_harness(context, emulator, **params):
+    values = {'transport': 'emulator', 'diagnostics_period': 0.1, 'rate': 100.0}
+    values.update(params)
+    node = LinearActuatorNode(emulator=emulator, context=context,
+                              parameter_overrides=_overrides(**values))
+    harness = Harness(context, node)
+    harness.listen(JointState, 'joint_states')
+    harness.listen(DiagnosticArray, 'diagnostics')
+    return harness
+
+
+def _payload(h):
+    for msg in reversed(h.received['joint_states']):
+        value = conversions.payload_from_joint_state(msg)
+        if value is not None:
+            return value
+    return None
+
+
+def test_actuator_homes_moves_to_target_and_clamps(ros_context):
+    params = default_vehicle_params()
+    emulator = StepperEmulator(MotionLimits.from_params(params), position_steps=300)
+    h = _actuator_harness(ros_context, emulator)
+    pub = h.tester.create_publisher(Float64, 'payload/target', qos_for('payload/target'))
+    try:
+        assert h.spin_until(lambda: h.node.io.status is not None and h.node.io.status.homed,
+                            10.0), 'homing on start'
+        target = 0.010
+        step = params.step_length_m
+        assert h.spin_until(lambda: (pub.publish(Float64(data=target)) or
+                                     _payload(h) is not None and _payload(h)[1] == 0.0 and
+                                     abs(_payload(h)[0] - target) <= step / 2),
+                            10.0), _payload(h)
+        pub.publish(Float64(data=1.0))
+        stroke = params.stroke_steps * step
+        assert h.spin_until(lambda: abs((_payload(h) or (0, 0))[0] - stroke) < step, 10.0)
+        assert h.node.io.clamped_targets >= 1
+        assert h.spin_until(lambda: any('clamped' in m for m in _diag_messages(h)))
+        pub.publish(Float64(data=math.nan))
+        assert h.spin_until(lambda: h.node.io.rejected_targets == 1)
+    finally:
+        h.close()
+
+
+def test_actuator_stall_fault_on_diagnostics_and_home_service_clears_it(ros_context):
+    params = default_vehicle_params()
+    emulator = StepperEmulator(MotionLimits.from_params(params), position_steps=0)
+    h = _actuator_harness(ros_context, emulator)
+    try:
+        assert h.spin_until(lambda: h.node.io.status is not None and h.node.io.status.homed,
+                            10.0)
+        emulator.inject_stall()
+        assert h.spin_until(lambda: any('STALL' in m for m in _diag_messages(h)), 5.0)
+        response = h.call(Trigger, 'linear_actuator/home')
+        assert response.success, response.message
+        assert h.spin_until(lambda: h.node.io.status.faults == 0 and h.node.io.status.homed,
+                            10.0)
+    finally:
+        h.close()
+
+
+_SIGTERM_SCRIPT = r"""
+import sys
+import rclpy.node
+from twowheel_ros.nodes.node_main import run_node
+
+class Probe(rclpy.node.Node):
+    def __init__(self):
+        super().__init__('probe')
+        sys.stdout.write('ready\n')
+        sys.stdout.flush()
+
+    def on_shutdown(self):
+        with open(sys.argv[1], 'w') as out:
+            out.write('on_shutdown ran')
+
+sys.exit(run_node(Probe, args=[]))
+"""
+
+
+def test_run_node_calls_on_shutdown_on_sigterm(tmp_path, ros_env):
+    marker = tmp_path / 'marker'
+    proc = subprocess.Popen([sys.executable, '-c', _SIGTERM_SCRIPT, str(marker)],
+                            env=ros_env, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'ready'
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert os.path.exists(marker)
+    assert marker.read_text() == 'on_shutdown ran'
