@@ -122,8 +122,8 @@ def test_burst_read_is_one_frame_from_z_msb():
     assert driver.read_accel_counts() == (-5, 700, 1333)
     frames = list(emulator.frames)[-(emulator.frame_count - before):]
     assert frames[0] == (sca3000.read_address(0x09), 0, 0, 0, 0, 0, 0)
-    # Then STATUS and REVID, nothing else.
-    assert [f[0] for f in frames[1:]] == [sca3000.read_address(0x02), sca3000.read_address(0)]
+    # Then one verification frame (STATUS, 0x01, REVID), nothing else.
+    assert frames[1:] == [(sca3000.read_address(0x02), 0, 0, 0)]
 
 
 def test_per_axis_read_gives_the_same_sample():
@@ -368,3 +368,19 @@ def test_one_g_at_rest_reads_plus_z():
     fx, fy, fz = driver.read_accel_mps2()
     assert math.hypot(fx, fy) == 0.0
     assert fz == pytest.approx(9.80665, rel=1e-6)
+
+
+def test_corrupt_first_revid_frame_is_not_taken_as_the_reference():
+    emulator = Sca3000Emulator()
+    emulator.inject_frame_errors(1)
+    driver = Sca3000Driver(emulator.spi_device())
+    assert driver.initialise() == emulator.revid
+    assert driver.stats['frame_errors'] == 1
+
+
+def test_link_that_corrupts_every_frame_fails_start_up():
+    emulator = Sca3000Emulator()
+    emulator.inject_frame_errors(1000)
+    driver = Sca3000Driver(emulator.spi_device(), retries=2)
+    with pytest.raises(sca3000.Sca3000FrameError, match='REVID reads kept changing'):
+        driver.initialise()

@@ -18,11 +18,14 @@ continuation is derived from the decrement rule, not verified against the
 datasheet, so `burst_read=False` falls back to one 2-byte frame per axis MSB (the
 kernel's proven access).
 
-Every data read is followed by a STATUS frame: bit 0 says the previous frame was
-corrupt (the read is retried, then `Sca3000FrameError`), bit 1 is the EEPROM
-checksum error (`Sca3000ChecksumError`). A REVID frame after it (on by default)
-catches a device that went away: a disconnected MISO reads all 0x00 or all 0xFF,
-which a STATUS byte alone cannot tell from a quiet device.
+Every transaction is followed by a verification frame, a 3-byte read from
+STATUS (STATUS, register 0x01, REVID by the same auto-decrement): STATUS bit 0
+says the previous frame was corrupt (the transaction is retried, then
+`Sca3000FrameError`), bit 1 is the EEPROM checksum error
+(`Sca3000ChecksumError`), and the REVID byte, which must equal the start-up
+value, shows that the verification frame itself is intact and catches a device
+that went away: a disconnected MISO reads all 0x00 or all 0xFF, which a STATUS
+byte alone cannot tell from a quiet device (`Sca3000BusError`).
 """
 
 import time
@@ -309,23 +312,30 @@ class Sca3000Driver:
             return Sca3000FrameError, f'STATUS 0x{status:02X}: previous SPI frame corrupt'
         return None
 
-    def _checked(self, action, check_revid=False):
+    def _checked(self, action):
         """
-        Run `action()` (one frame), then read STATUS (and REVID); retry on trouble.
+        Run `action()` (one frame), then a verification frame; retry on trouble.
 
-        A corrupt STATUS or REVID frame is itself unreliable, so a REVID that
-        differs from the start-up value counts as a frame error and is retried;
-        only all 0x00 / 0xFF (MISO stuck) is reported as a bus error.
+        The verification frame reads 3 bytes from STATUS: by the auto-decrement
+        that is STATUS, register 0x01, REVID. STATUS bit 0 says whether the
+        action's frame was corrupt; the REVID byte, known since start-up, says
+        whether the verification frame itself came through intact (a corrupt
+        STATUS byte cannot vouch for anything). A REVID of all 0x00 / 0xFF is a
+        stuck MISO (bus error); any other mismatch is retried as a frame error.
+        With `check_revid` off, or before REVID is known, a 1-byte STATUS read.
         """
         problem = None
         for attempt in range(self.retries + 1):
             if attempt:
                 self.stats['retries'] += 1
             result = action()
-            status = self._raw_read(REG_STATUS, 1)[0]
-            problem = self._status_problem(status)
-            if problem is None and check_revid:
-                problem = self._revid_problem(self._raw_read(REG_REVID, 1)[0])
+            if self.check_revid and self.revid is not None:
+                status, _, revid = self._raw_read(REG_STATUS, 3)
+                # A wrong REVID byte means the STATUS byte beside it is not to be trusted.
+                problem = self._revid_problem(revid) or self._status_problem(status)
+            else:
+                status = self._raw_read(REG_STATUS, 1)[0]
+                problem = self._status_problem(status)
             if problem is None:
                 return result, status
             if problem[0] is Sca3000FrameError:
@@ -400,7 +410,18 @@ class Sca3000Driver:
         if startup_delay_s:
             time.sleep(startup_delay_s)
         self.initialised = False
+        self.revid = None
+        # Two equal reads in a row: a corrupt first frame must not become the reference.
         revid = self._raw_read(REG_REVID, 1)[0]
+        for _ in range(self.retries + 1):
+            again = self._raw_read(REG_REVID, 1)[0]
+            if again == revid:
+                break
+            self.stats['frame_errors'] += 1
+            revid = again
+        else:
+            raise Sca3000FrameError(f'REVID reads kept changing (last 0x{revid:02X}) over '
+                                    f'{self.retries + 2} frames: SPI link unreliable')
         if revid in (0x00, 0xFF):
             raise Sca3000NotFoundError(f'SCA3000 not found: REVID reads 0x{revid:02X} '
                                        f'(MISO floating or stuck, or no device on this '
@@ -410,6 +431,8 @@ class Sca3000Driver:
             raise Sca3000WrongPartError(
                 f'REVID 0x{revid:02X} has major revision {major}, expected one of '
                 f'{sorted(self.expected_revid_major)}: not the expected SCA3000')
+        # From here on every transaction is verified against this REVID.
+        self.revid = revid
         # Reading INT_STATUS acknowledges whatever was pending at power-up.
         self.read_register(REG_INT_STATUS)
         md_ctrl = self.read_ctrl(CTRL_MD_CTRL)
@@ -454,15 +477,14 @@ class Sca3000Driver:
         self._require_initialised()
         self.stats['reads'] += 1
         if self.burst_read:
-            data, _ = self._checked(lambda: self._raw_read(REG_Z_MSB, 6), self.check_revid)
+            data, _ = self._checked(lambda: self._raw_read(REG_Z_MSB, 6))
             z = decode_count(data[0], data[1])
             y = decode_count(data[2], data[3])
             x = decode_count(data[4], data[5])
         else:
             values = []
             for reg in (REG_X_MSB, REG_Y_MSB, REG_Z_MSB):
-                pair, _ = self._checked(lambda reg=reg: self._raw_read(reg, 2),
-                                        self.check_revid and reg == REG_Z_MSB)
+                pair, _ = self._checked(lambda reg=reg: self._raw_read(reg, 2))
                 values.append(decode_count(*pair))
             x, y, z = values
         sample = (x, y, z)
@@ -497,6 +519,5 @@ class Sca3000Driver:
         if self.variant not in VARIANTS_WITH_TEMPERATURE:
             raise Sca3000UnsupportedError(f'SCA3000-{self.variant.upper()} has no '
                                           f'temperature sensor (D01 only)')
-        (msb, lsb), _ = self._checked(lambda: self._raw_read(REG_TEMP_MSB, 2),
-                                      self.check_revid)
+        (msb, lsb), _ = self._checked(lambda: self._raw_read(REG_TEMP_MSB, 2))
         return temperature_raw_to_c(decode_temperature_raw(msb, lsb))

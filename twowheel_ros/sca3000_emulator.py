@@ -13,7 +13,7 @@ its settings in non-volatile memory; a driver must initialise it explicitly.
 Modelling choices where no source says what the part does (each is a documented
 assumption, not a datasheet fact): a frame is corrupt when its address byte has
 bit 0 set or a write frame is not exactly two bytes; a corrupt frame's write is
-dropped and its read bytes are garbled; the byte clocked out during the address
+dropped and its read bytes are garbled (XOR with an LFSR sequence); the byte clocked out during the address
 byte is 0x00; writing 0xCC to UNLOCK locks again (openmag); the indirect
 registers read 0x00 and ignore writes while locked; the data registers read zero
 in motion-detection mode and while OUT_CTRL bits 7:5 are not all set; reads below
@@ -91,6 +91,7 @@ class Sca3000Emulator:
         self._stuck = False
         self._checksum_error = False
         self._pending_frame_errors = 0
+        self._garble_state = _GARBLE
         self.reset()
 
     # Power and state ------------------------------------------------------------
@@ -214,11 +215,19 @@ class Sca3000Emulator:
             else:
                 reply = [0x00] + self._read_sequence(reg, len(frame) - 1, status)
             if corrupt:
-                reply = [b ^ _GARBLE for b in reply]
+                reply = [b ^ self._next_garble() for b in reply]
             self._previous_frame_corrupt = corrupt
             if self._miso is not None:
                 reply = [self._miso] * len(frame)
             return reply
+
+    def _next_garble(self):
+        # An 8-bit Galois LFSR: garbled bytes differ from frame to frame, as line
+        # noise would, instead of a constant pattern a driver could mistake for data.
+        state = self._garble_state
+        state = ((state >> 1) ^ 0xB8) if state & 1 else state >> 1
+        self._garble_state = state
+        return state
 
     def _status_byte(self):
         status = 0x00
