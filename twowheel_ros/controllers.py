@@ -1,0 +1,326 @@
+"""
+Balance controllers with the paper's loop structure: `PaperPd` and `Lqr`.
+
+Both controllers share one law, written in the modes of `linear_model`: the common
+(pitch) mode c = (dL + dR) / 2 and the differential (yaw) mode w = (dR - dL) / 2, with
+wheel errors e_k = ref_k - d_k on the absolute wheel angles (encoder angle + tilt):
+
+    V_pd,c = kp_c e_c + kd_c e_c' + kp_t (theta - theta_ff) + kd_t theta' + V_ff,c
+    V_pd,w = kp_w e_w + kd_w e_w' + V_ff,w
+    V_L = V_c - V_w,  V_R = V_c + V_w
+
+With kp_c = kp_w and kd_c = kd_w this is exactly the paper: a PD loop per wheel minus
+a tilt PD (whose error is 0 - theta) subtracted from both. Each mode's output then
+passes a first-order output stage V_k = V_{k-1} + alpha (V_pd - V_{k-1}) (alpha = 1:
+none, the paper), then saturation to +-max volts and a rate limit that matches the
+MD25 ramp. The output stage's state is the voltage actually sent, so saturation and
+the rate limit cannot wind it up. `Lqr` uses the same law with gains designed from the
+model (`gain_design`) and scheduled over the payload stroke Q.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+# MD25 acceleration setting 10: 400 speed units per second, full scale 127 units.
+MD25_RAMP_UNITS_PER_S = 400.0
+MD25_FULL_SCALE_UNITS = 127.0
+
+_GAIN_FIELDS = ('wheel_common_kp', 'wheel_common_kd', 'wheel_diff_kp', 'wheel_diff_kd',
+                'tilt_kp', 'tilt_kd', 'common_alpha', 'diff_alpha',
+                'common_ff_v_per_rad_s', 'tilt_ff_rad_per_rad_s', 'diff_ff_v_per_rad_s')
+
+
+def md25_ramp_v_per_s(battery_v, accel=10):
+    """Return the MD25 output slew rate in V/s for acceleration register `accel`."""
+    return accel * MD25_RAMP_UNITS_PER_S / 10.0 / MD25_FULL_SCALE_UNITS * battery_v
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerGains:
+    """
+    Gains of the modal balance law (module docstring).
+
+    Units: wheel kp in V/rad, kd in V s/rad (on absolute wheel-angle errors); tilt kp in
+    V/rad, kd in V s/rad (on theta, positive = leaning forward); alphas dimensionless
+    per control period in (0, 2) (1 = no output stage); feedforward per unit of the
+    reference rate: V per rad/s and rad of steady tilt per rad/s.
+    """
+
+    wheel_common_kp: float
+    wheel_common_kd: float
+    wheel_diff_kp: float
+    wheel_diff_kd: float
+    tilt_kp: float
+    tilt_kd: float
+    common_alpha: float = 1.0
+    diff_alpha: float = 1.0
+    common_ff_v_per_rad_s: float = 0.0
+    tilt_ff_rad_per_rad_s: float = 0.0
+    diff_ff_v_per_rad_s: float = 0.0
+
+    def __post_init__(self):
+        """Validate: every gain finite, alphas in (0, 2)."""
+        for name in _GAIN_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+                raise ValueError(f'gain {name} must be a number, got {value!r}')
+            if not math.isfinite(value):
+                raise ValueError(f'gain {name} must be finite, got {value}')
+        for name in ('common_alpha', 'diff_alpha'):
+            value = getattr(self, name)
+            if not 0.0 < value < 2.0:
+                raise ValueError(f'gain {name} must be in (0, 2) (1 = no output stage), '
+                                 f'got {value}')
+
+    def as_dict(self):
+        """Return the gains as a plain dict of floats."""
+        return {name: float(getattr(self, name)) for name in _GAIN_FIELDS}
+
+    @classmethod
+    def from_dict(cls, data):
+        """Build gains from a dict (unknown keys are an error)."""
+        unknown = set(data) - set(_GAIN_FIELDS)
+        if unknown:
+            raise ValueError(f'unknown gain names: {", ".join(sorted(unknown))}')
+        return cls(**{k: float(v) for k, v in data.items()})
+
+    def replace(self, **changes):
+        """Return a validated copy with some gains changed."""
+        return dataclasses.replace(self, **changes)
+
+    @staticmethod
+    def field_names():
+        """Return the gain names in their fixed order."""
+        return _GAIN_FIELDS
+
+    def blend(self, other, fraction):
+        """Return the linear interpolation (1 - f) self + f other."""
+        f = float(fraction)
+        return ControllerGains(**{n: (1.0 - f) * getattr(self, n) + f * getattr(other, n)
+                                  for n in _GAIN_FIELDS})
+
+
+class GainSchedule:
+    """Gains tabulated over the payload stroke Q and interpolated linearly."""
+
+    def __init__(self, q_points_m, gains):
+        """Create from increasing stroke points (m) and one ControllerGains per point."""
+        q = [float(v) for v in q_points_m]
+        if len(q) < 1 or len(q) != len(gains):
+            raise ValueError(f'a gain schedule needs one ControllerGains per stroke point, '
+                             f'got {len(q)} points and {len(gains)} gains')
+        if any(not math.isfinite(v) for v in q):
+            raise ValueError(f'gain schedule stroke points must be finite, got {q}')
+        if any(b <= a for a, b in zip(q, q[1:])):
+            raise ValueError(f'gain schedule stroke points must increase strictly, got {q}')
+        for g in gains:
+            if not isinstance(g, ControllerGains):
+                raise ValueError(f'gain schedule entries must be ControllerGains, got {g!r}')
+        self.q_points_m = tuple(q)
+        self.gains = tuple(gains)
+
+    def at(self, payload_q_m):
+        """Return the gains at stroke `payload_q_m` (clamped to the table's ends)."""
+        q = float(payload_q_m)
+        if not math.isfinite(q):
+            raise ValueError(f'payload_q_m must be finite, got {payload_q_m}')
+        pts = self.q_points_m
+        if q <= pts[0]:
+            return self.gains[0]
+        if q >= pts[-1]:
+            return self.gains[-1]
+        i = int(np.searchsorted(pts, q)) - 1
+        f = (q - pts[i]) / (pts[i + 1] - pts[i])
+        return self.gains[i].blend(self.gains[i + 1], f)
+
+    def to_param_dict(self):
+        """Return the schedule as flat lists: {'gain_schedule_q_m': [...], name: [...]}."""
+        out = {'gain_schedule_q_m': list(self.q_points_m)}
+        for name in _GAIN_FIELDS:
+            out['lqr_' + name] = [float(getattr(g, name)) for g in self.gains]
+        return out
+
+    @classmethod
+    def from_param_dict(cls, data):
+        """Build from the flat form of `to_param_dict`."""
+        if 'gain_schedule_q_m' not in data:
+            raise ValueError('gain schedule: missing gain_schedule_q_m')
+        q = list(data['gain_schedule_q_m'])
+        gains = []
+        for i in range(len(q)):
+            values = {}
+            for name in _GAIN_FIELDS:
+                key = 'lqr_' + name
+                if key not in data:
+                    raise ValueError(f'gain schedule: missing {key}')
+                if len(data[key]) != len(q):
+                    raise ValueError(f'gain schedule: {key} has {len(data[key])} entries, '
+                                     f'gain_schedule_q_m has {len(q)}')
+                values[name] = float(data[key][i])
+            gains.append(ControllerGains(**values))
+        return cls(q, gains)
+
+
+@dataclasses.dataclass
+class ControllerLimits:
+    """Output limits: max |volts| (V), slew rate (V/s), friction feedforward."""
+
+    max_volts: float = 12.0
+    ramp_v_per_s: float = md25_ramp_v_per_s(12.0)
+    # Fraction of the known Coulomb friction voltage fed forward, and the relative
+    # wheel rate (rad/s) over which its sign is smoothed (a hard sign chatters).
+    friction_ff_fraction: float = 0.0
+    friction_volts: float = 0.0
+    friction_smoothing_rad_s: float = 0.2
+
+    def validate(self):
+        """Raise ValueError naming the limit that is out of range."""
+        for name in ('max_volts', 'ramp_v_per_s', 'friction_smoothing_rad_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be a positive finite number, got {value}')
+        if not (math.isfinite(self.friction_ff_fraction)
+                and 0.0 <= self.friction_ff_fraction <= 1.5):
+            raise ValueError(f'friction_ff_fraction must be in [0, 1.5], got '
+                             f'{self.friction_ff_fraction}')
+        if not (math.isfinite(self.friction_volts) and self.friction_volts >= 0.0):
+            raise ValueError(f'friction_volts must be >= 0, got {self.friction_volts}')
+
+
+@dataclasses.dataclass
+class ControlInput:
+    """One sample's references and state estimate (absolute wheel angles, rad, rad/s)."""
+
+    ref_l_rad: float
+    ref_r_rad: float
+    ref_l_rate: float
+    ref_r_rate: float
+    wheel_l_rad: float
+    wheel_r_rad: float
+    wheel_l_rate: float
+    wheel_r_rate: float
+    tilt_rad: float
+    tilt_rate: float
+
+
+class ModalBalanceController:
+    """The shared law; subclasses choose where the gains come from."""
+
+    name = 'modal'
+
+    def __init__(self, period_s, limits=None):
+        """Create with the control period (s) and output limits."""
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f'period_s must be positive, got {period_s}')
+        self.period_s = float(period_s)
+        self.limits = limits if limits is not None else ControllerLimits()
+        self.limits.validate()
+        self._v_common = 0.0
+        self._v_diff = 0.0
+        self.last_terms = {}
+
+    def gains_at(self, payload_q_m):
+        """Return the ControllerGains in force at stroke Q."""
+        raise NotImplementedError
+
+    def reset(self, volts_l=0.0, volts_r=0.0):
+        """Reset the output stage to the given voltages (V)."""
+        self._v_common = 0.5 * (volts_l + volts_r)
+        self._v_diff = 0.5 * (volts_r - volts_l)
+
+    def compute(self, inp, payload_q_m):
+        """Return (volts_l, volts_r) for one control period."""
+        g = self.gains_at(payload_q_m)
+        lim = self.limits
+        e_l = inp.ref_l_rad - inp.wheel_l_rad
+        e_r = inp.ref_r_rad - inp.wheel_r_rad
+        ed_l = inp.ref_l_rate - inp.wheel_l_rate
+        ed_r = inp.ref_r_rate - inp.wheel_r_rate
+        e_c = 0.5 * (e_l + e_r)
+        e_w = 0.5 * (e_r - e_l)
+        ed_c = 0.5 * (ed_l + ed_r)
+        ed_w = 0.5 * (ed_r - ed_l)
+        ref_c_rate = 0.5 * (inp.ref_l_rate + inp.ref_r_rate)
+        ref_w_rate = 0.5 * (inp.ref_r_rate - inp.ref_l_rate)
+        tilt_err = inp.tilt_rad - g.tilt_ff_rad_per_rad_s * ref_c_rate
+        v_wheel_c = g.wheel_common_kp * e_c + g.wheel_common_kd * ed_c
+        v_tilt = g.tilt_kp * tilt_err + g.tilt_kd * inp.tilt_rate
+        v_pd_c = v_wheel_c + v_tilt + g.common_ff_v_per_rad_s * ref_c_rate
+        v_pd_w = (g.wheel_diff_kp * e_w + g.wheel_diff_kd * ed_w
+                  + g.diff_ff_v_per_rad_s * ref_w_rate)
+        if lim.friction_ff_fraction > 0.0 and lim.friction_volts > 0.0:
+            fv = lim.friction_ff_fraction * lim.friction_volts
+            s_l = math.tanh((inp.wheel_l_rate - inp.tilt_rate) / lim.friction_smoothing_rad_s)
+            s_r = math.tanh((inp.wheel_r_rate - inp.tilt_rate) / lim.friction_smoothing_rad_s)
+            v_pd_c += 0.5 * fv * (s_l + s_r)
+            v_pd_w += 0.5 * fv * (s_r - s_l)
+        vc = self._v_common + g.common_alpha * (v_pd_c - self._v_common)
+        vw = self._v_diff + g.diff_alpha * (v_pd_w - self._v_diff)
+        want_l = vc - vw
+        want_r = vc + vw
+        prev_l = self._v_common - self._v_diff
+        prev_r = self._v_common + self._v_diff
+        step = lim.ramp_v_per_s * self.period_s
+        out_l = _clamp(_clamp(want_l, prev_l - step, prev_l + step), -lim.max_volts,
+                       lim.max_volts)
+        out_r = _clamp(_clamp(want_r, prev_r - step, prev_r + step), -lim.max_volts,
+                       lim.max_volts)
+        self._v_common = 0.5 * (out_l + out_r)
+        self._v_diff = 0.5 * (out_r - out_l)
+        self.last_terms = {
+            'error_l_rad': e_l, 'error_r_rad': e_r, 'error_common_rad': e_c,
+            'error_diff_rad': e_w, 'v_wheel_common': v_wheel_c, 'v_tilt': v_tilt,
+            'v_pd_common': v_pd_c, 'v_pd_diff': v_pd_w,
+            'saturated': bool(out_l != want_l or out_r != want_r),
+        }
+        return out_l, out_r
+
+
+def _clamp(value, low, high):
+    return min(max(value, low), high)
+
+
+class PaperPd(ModalBalanceController):
+    """The paper's three PD loops with fixed gains (wheel gains equal in both modes)."""
+
+    name = 'paper_pd'
+
+    def __init__(self, gains, period_s, limits=None):
+        """Create with ControllerGains (the per-wheel PD is wheel_common_kp/kd)."""
+        super().__init__(period_s, limits)
+        self.set_gains(gains)
+
+    def set_gains(self, gains):
+        """Replace the gains (the diff gains are forced equal to the common ones)."""
+        if not isinstance(gains, ControllerGains):
+            raise ValueError(f'PaperPd gains must be ControllerGains, got {gains!r}')
+        self.gains = gains.replace(wheel_diff_kp=gains.wheel_common_kp,
+                                   wheel_diff_kd=gains.wheel_common_kd,
+                                   diff_alpha=gains.common_alpha)
+
+    def gains_at(self, payload_q_m):
+        """Return the fixed gains (the paper does not schedule)."""
+        return self.gains
+
+
+class Lqr(ModalBalanceController):
+    """The same law with model-designed gains scheduled over Q."""
+
+    name = 'lqr'
+
+    def __init__(self, schedule, period_s, limits=None):
+        """Create with a GainSchedule."""
+        super().__init__(period_s, limits)
+        self.set_schedule(schedule)
+
+    def set_schedule(self, schedule):
+        """Replace the gain schedule."""
+        if not isinstance(schedule, GainSchedule):
+            raise ValueError(f'Lqr needs a GainSchedule, got {schedule!r}')
+        self.schedule = schedule
+
+    def gains_at(self, payload_q_m):
+        """Return the scheduled gains at stroke Q."""
+        return self.schedule.at(payload_q_m)

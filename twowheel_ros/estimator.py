@@ -1,0 +1,346 @@
+"""
+Tilt estimation from the accelerometer, the encoders and the known motor volts.
+
+No gyro: the SCA3000's f_x = s'' + r_s theta'' - g theta (upright, linearised) is
+corrupted by the cart's own acceleration, so the tilt comes out of a Kalman filter
+over the pitch-plane model of `linear_model`, driven by the voltages actually applied:
+
+    x = [c, theta, c', theta', u_off, f_x]
+
+c is the mean absolute wheel angle (rad), u_off an input offset (V) that absorbs
+torques the model does not know, and f_x the accelerometer's x reading after its
+first-order low-pass (the part's bandwidth). The known Coulomb friction enters as a
+feed-forward voltage on the model input (model.md's estimation note: without it the
+filter reads ~0.8 m/s^2 of false f_x and the robot falls). Measurements: the mean
+encoder angle c - theta and f_x. A small second filter over [w, w', u_off,d] gives the
+differential (yaw) mode from the encoder difference, where the tilt cancels.
+
+A dropped sample (None), a saturated accelerometer axis or an innovation beyond the
+gate skips that measurement's update; the variances then grow and report it.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from twowheel_ros import linear_model
+
+# SCA3000 scale and -3 dB bandwidth per variant (hardware.md), and its 13-bit code limit.
+VARIANT_COUNTS_PER_G = {'d01': 1333.0, 'e02': 1000.0, 'e04': 500.0, 'e05': 160.0}
+VARIANT_BANDWIDTH_HZ = {'d01': 45.0, 'e02': 40.0, 'e04': 38.0, 'e05': 60.0}
+ACCEL_CODE_LIMIT = 4095
+ENCODER_COUNTS_PER_REV = 360
+
+
+def naive_tilt(fx, fz):
+    """Return the tilt (rad) the specific force alone implies: atan2(-f_x, f_z)."""
+    return math.atan2(-fx, fz)
+
+
+@dataclasses.dataclass
+class EstimatorConfig:
+    """Tuning of the tilt filter; None means derived from the vehicle parameters."""
+
+    # Accelerometer noise (m/s^2 rms per sample); default from imu.noise_counts.
+    accel_noise_mps2: float = None
+    # Low-pass bandwidth of the accelerometer (Hz); 0 disables the filter state.
+    accel_bandwidth_hz: float = None
+    # |f| at or above this (m/s^2) counts as saturated; default from the code limit.
+    accel_saturation_mps2: float = None
+    encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV
+    # Encoder measurement noise (rad rms); default one count / sqrt(12) (quantisation).
+    encoder_noise_rad: float = None
+    # Continuous process noise: wheel and tilt acceleration model error (rad/s^2 per
+    # sqrt(Hz)) and the input offset's random walk (V per sqrt(s)).
+    wheel_accel_noise: float = 2.0
+    tilt_accel_noise: float = 2.0
+    offset_walk_v: float = 2.0
+    friction_feedforward: bool = True
+    # Relative wheel rate (rad/s) below which a wheel counts as at rest.
+    friction_smoothing_rad_s: float = 0.02
+    innovation_gate_sigma: float = 6.0
+    # Stroke grid of precomputed models (points over [0, stroke]).
+    q_grid_points: int = 9
+    initial_tilt_std_rad: float = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class TiltEstimate:
+    """
+    One estimate: tilt (rad), tilt rate (rad/s), their variances, and health.
+
+    The wheel fields are the absolute wheel angles (encoder + tilt) and rates the
+    filters give; `innovation_sigma` is the last accelerometer innovation in standard
+    deviations (nan when none was used); `accel_used` says whether it was.
+    """
+
+    theta_rad: float
+    rate_rad_s: float
+    theta_var: float
+    rate_var: float
+    ok: bool
+    wheel_l_rad: float = 0.0
+    wheel_r_rad: float = 0.0
+    wheel_l_rate: float = 0.0
+    wheel_r_rate: float = 0.0
+    input_offset_v: float = 0.0
+    innovation_sigma: float = float('nan')
+    accel_used: bool = False
+
+
+class _Kalman:
+    """Discrete linear Kalman filter with scalar updates."""
+
+    def __init__(self, x0, p0):
+        self.x = np.array(x0, dtype=float)
+        self.p = np.array(p0, dtype=float)
+
+    def predict(self, phi, gam, u, qd):
+        self.x = phi @ self.x + gam[:, 0] * u
+        self.p = phi @ self.p @ phi.T + qd
+
+    def update(self, h, y_pred_extra, y, r, gate_sigma):
+        """Update with y = h x + extra; return the innovation in sigmas or None if gated."""
+        s = float(h @ self.p @ h + r)
+        innov = y - (float(h @ self.x) + y_pred_extra)
+        sigma = innov / math.sqrt(s)
+        if gate_sigma is not None and abs(sigma) > gate_sigma:
+            return sigma, False
+        k = (self.p @ h) / s
+        self.x = self.x + k * innov
+        ikh = np.eye(len(self.x)) - np.outer(k, h)
+        # Joseph form keeps P symmetric positive definite in float arithmetic.
+        self.p = ikh @ self.p @ ikh.T + r * np.outer(k, k)
+        return sigma, True
+
+
+class TiltEstimator:
+    """Kalman tilt estimator (module docstring) at a fixed update period."""
+
+    def __init__(self, params, period_s, config=None):
+        """Create for `params` (VehicleParams) updating every `period_s` seconds."""
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f'period_s must be positive, got {period_s}')
+        self.params = params
+        self.period_s = float(period_s)
+        cfg = config if config is not None else EstimatorConfig()
+        variant = params.imu_variant
+        g = params.gravity
+        counts_per_g = VARIANT_COUNTS_PER_G[variant]
+        if cfg.accel_noise_mps2 is None:
+            # Noise plus the 13-bit quantisation (one count / sqrt(12)).
+            counts = math.sqrt(params.imu_noise_counts ** 2 + 1.0 / 12.0)
+            cfg.accel_noise_mps2 = counts / counts_per_g * g
+        if cfg.accel_bandwidth_hz is None:
+            cfg.accel_bandwidth_hz = VARIANT_BANDWIDTH_HZ[variant]
+        if cfg.accel_saturation_mps2 is None:
+            cfg.accel_saturation_mps2 = (ACCEL_CODE_LIMIT - 0.5) / counts_per_g * g
+        if cfg.encoder_noise_rad is None:
+            cfg.encoder_noise_rad = 2.0 * math.pi / cfg.encoder_counts_per_rev / math.sqrt(12.0)
+        for name in ('accel_noise_mps2', 'accel_saturation_mps2', 'encoder_noise_rad',
+                     'wheel_accel_noise', 'tilt_accel_noise', 'offset_walk_v',
+                     'friction_smoothing_rad_s', 'innovation_gate_sigma',
+                     'initial_tilt_std_rad'):
+            value = getattr(cfg, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'estimator {name} must be positive, got {value}')
+        if not (math.isfinite(cfg.accel_bandwidth_hz) and cfg.accel_bandwidth_hz >= 0.0):
+            raise ValueError(f'estimator accel_bandwidth_hz must be >= 0, got '
+                             f'{cfg.accel_bandwidth_hz}')
+        if int(cfg.q_grid_points) < 2:
+            raise ValueError(f'estimator q_grid_points must be >= 2, got {cfg.q_grid_points}')
+        self.config = cfg
+        self._friction_v = linear_model.friction_volts(params)
+        self._q_grid = np.linspace(0.0, params.actuator_stroke, int(cfg.q_grid_points))
+        self._common = [self._common_matrices(q) for q in self._q_grid]
+        self._diff = [self._diff_matrices(q) for q in self._q_grid]
+        self._full = []
+        for q in self._q_grid:
+            model = linear_model.upright_model(params, q)
+            self._full.append((np.linalg.inv(model.mass), model.stiffness, model.damping,
+                               model.input_matrix))
+        self.reset()
+
+    # -- model matrices ---------------------------------------------------------------
+
+    def _common_matrices(self, q):
+        p = self.params
+        cfg = self.config
+        mode = linear_model.upright_model(p, q).common
+        a4, b4 = mode.a, mode.b
+        c_acc = p.wheel_radius * a4[2] + p.imu_height * a4[3]
+        c_acc = c_acc + np.array([0.0, -p.gravity, 0.0, 0.0])
+        d_acc = float(p.wheel_radius * b4[2, 0] + p.imu_height * b4[3, 0])
+        a = np.zeros((6, 6))
+        b = np.zeros((6, 1))
+        a[:4, :4] = a4
+        a[:4, 4] = b4[:, 0]
+        b[:4, 0] = b4[:, 0]
+        filtered = cfg.accel_bandwidth_hz > 0.0
+        if filtered:
+            w_f = 2.0 * math.pi * cfg.accel_bandwidth_hz
+            a[5, :4] = w_f * c_acc
+            a[5, 4] = w_f * d_acc
+            a[5, 5] = -w_f
+            b[5, 0] = w_f * d_acc
+        phi, gam = linear_model.discretise(a, b, self.period_s)
+        g_noise = np.zeros((6, 3))
+        g_noise[2, 0] = cfg.wheel_accel_noise
+        g_noise[3, 1] = cfg.tilt_accel_noise
+        g_noise[4, 2] = cfg.offset_walk_v
+        qd = g_noise @ g_noise.T * self.period_s
+        if filtered:
+            h_acc = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+            d_meas = 0.0
+        else:
+            h_acc = np.concatenate([c_acc, [d_acc, 0.0]])
+            d_meas = d_acc
+        return phi, gam, qd, h_acc, d_meas
+
+    def _diff_matrices(self, q):
+        cfg = self.config
+        mode = linear_model.upright_model(self.params, q).differential
+        a = np.zeros((3, 3))
+        b = np.zeros((3, 1))
+        a[:2, :2] = mode.a
+        a[:2, 2] = mode.b[:, 0]
+        b[:2, 0] = mode.b[:, 0]
+        phi, gam = linear_model.discretise(a, b, self.period_s)
+        g_noise = np.zeros((3, 2))
+        g_noise[1, 0] = cfg.wheel_accel_noise
+        g_noise[2, 1] = cfg.offset_walk_v
+        return phi, gam, g_noise @ g_noise.T * self.period_s
+
+    def _at_q(self, table, q):
+        q = min(max(float(q), 0.0), self.params.actuator_stroke)
+        i = int(np.clip(np.searchsorted(self._q_grid, q) - 1, 0, len(self._q_grid) - 2))
+        f = (q - self._q_grid[i]) / (self._q_grid[i + 1] - self._q_grid[i])
+        return tuple(x if isinstance(x, float) else (1.0 - f) * x + f * y
+                     for x, y in zip(table[i], table[i + 1]))
+
+    # -- public API ----------------------------------------------------------------------
+
+    def reset(self, theta_rad=0.0, wheel_rel_rad=None):
+        """Restart the filter at tilt `theta_rad` and the given relative wheel angles."""
+        cfg = self.config
+        rel_l, rel_r = wheel_rel_rad if wheel_rel_rad is not None else (0.0, 0.0)
+        c = 0.5 * (rel_l + rel_r) + theta_rad
+        x0 = [c, theta_rad, 0.0, 0.0, 0.0, -self.params.gravity * theta_rad]
+        p0 = np.diag([cfg.encoder_noise_rad ** 2 + cfg.initial_tilt_std_rad ** 2,
+                      cfg.initial_tilt_std_rad ** 2, 0.05, 0.05, 1.0, 1.0])
+        self._kc = _Kalman(x0, p0)
+        self._kd = _Kalman([0.5 * (rel_r - rel_l), 0.0, 0.0], np.diag([1e-4, 0.05, 1.0]))
+        self._have_encoders = wheel_rel_rad is not None
+        self.last = None
+
+    def _friction_inputs(self, volts, q):
+        """
+        Return the Coulomb friction as (common, differential) voltage equivalents.
+
+        A Karnopp-style stick-slip model on the filter's own state: a slipping wheel
+        gets -tc sign(w); a wheel that is (or would within this period come) at rest
+        gets the torque that keeps it there, while that stays within tc.
+        """
+        if not self.config.friction_feedforward or self._friction_v <= 0.0:
+            return 0.0, 0.0
+        minv, stiff, damp, inp = self._full[int(np.argmin(np.abs(self._q_grid - q)))]
+        xc = self._kc.x
+        xd = self._kd.x
+        pos = np.array([xc[0] - xd[0], xc[0] + xd[0], xc[1]])
+        vel = np.array([xc[2] - xd[1], xc[2] + xd[1], xc[3]])
+        off = np.array([xc[4] - xd[2], xc[4] + xd[2]])
+        e = np.array([[1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])
+        w_rel = e @ vel
+        a0 = e @ (minv @ (-stiff @ pos - damp @ vel + inp @ (np.asarray(volts) + off)))
+        gmat = e @ minv @ inp
+        fv = self._friction_v
+        period = self.period_s
+        f = np.zeros(2)
+        stuck = []
+        for k in (0, 1):
+            if abs(w_rel[k]) > self.config.friction_smoothing_rad_s:
+                f[k] = -fv * math.copysign(1.0, w_rel[k])
+                # Slipping, but would reach rest within the period: treat as sticking.
+                w_end = w_rel[k] + period * (a0[k] + gmat[k, k] * f[k])
+                if w_end * w_rel[k] < 0.0:
+                    stuck.append(k)
+            else:
+                stuck.append(k)
+        if stuck:
+            idx = np.array(stuck)
+            free = np.array([k for k in (0, 1) if k not in stuck], dtype=int)
+            rhs = -a0[idx] - (w_rel[idx] / period)
+            if free.size:
+                rhs = rhs - gmat[np.ix_(idx, free)] @ f[free]
+            f_stick = np.linalg.solve(gmat[np.ix_(idx, idx)], rhs)
+            for j, k in enumerate(stuck):
+                if abs(f_stick[j]) <= fv:
+                    f[k] = f_stick[j]
+                else:
+                    # Breaks away: friction opposes the drive at its full value.
+                    f[k] = -fv * math.copysign(1.0, -f_stick[j])
+        return 0.5 * (f[0] + f[1]), 0.5 * (f[1] - f[0])
+
+    def update(self, accel_xz, wheel_rel_rad, applied_volts, payload_q_m):
+        """
+        Advance one period and fuse one sample; return a TiltEstimate.
+
+        accel_xz: (f_x, f_z) specific force in the body frame (m/s^2) or None;
+        wheel_rel_rad: (left, right) encoder angles relative to the body (rad) or None;
+        applied_volts: (left, right) volts applied during the period that just ended;
+        payload_q_m: the payload stroke (m), which selects the model.
+        """
+        cfg = self.config
+        v_l, v_r = (float(v) for v in applied_volts)
+        if not (math.isfinite(v_l) and math.isfinite(v_r)):
+            raise ValueError(f'applied_volts must be finite, got {applied_volts}')
+        q = float(payload_q_m) if payload_q_m is not None else 0.0
+        if not math.isfinite(q):
+            q = 0.0
+        phi_c, gam_c, qd_c, h_acc, d_meas = self._at_q(self._common, q)
+        phi_d, gam_d, qd_d = self._at_q(self._diff, q)
+        f_c, f_d = self._friction_inputs((v_l, v_r), q)
+        u_c = 0.5 * (v_l + v_r) + f_c
+        u_d = 0.5 * (v_r - v_l) + f_d
+        if wheel_rel_rad is not None and not self._have_encoders:
+            # First encoder sample: anchor the wheel angles on it rather than on zero.
+            rel_l, rel_r = (float(v) for v in wheel_rel_rad)
+            self._kc.x[0] = 0.5 * (rel_l + rel_r) + self._kc.x[1]
+            self._kd.x[0] = 0.5 * (rel_r - rel_l)
+            self._have_encoders = True
+        self._kc.predict(phi_c, gam_c, u_c, qd_c)
+        self._kd.predict(phi_d, gam_d, u_d, qd_d)
+        enc_ok = False
+        if wheel_rel_rad is not None:
+            rel_l, rel_r = (float(v) for v in wheel_rel_rad)
+            if math.isfinite(rel_l) and math.isfinite(rel_r):
+                r_enc = 0.5 * cfg.encoder_noise_rad ** 2
+                self._kc.update(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]), 0.0,
+                                0.5 * (rel_l + rel_r), r_enc, None)
+                self._kd.update(np.array([1.0, 0.0, 0.0]), 0.0, 0.5 * (rel_r - rel_l),
+                                r_enc, None)
+                enc_ok = True
+        accel_used = False
+        sigma = float('nan')
+        if accel_xz is not None:
+            fx, fz = (float(v) for v in accel_xz)
+            sat = cfg.accel_saturation_mps2
+            if math.isfinite(fx) and math.isfinite(fz) and abs(fx) < sat and abs(fz) < sat:
+                sigma, accel_used = self._kc.update(h_acc, d_meas * u_c, fx,
+                                                    cfg.accel_noise_mps2 ** 2,
+                                                    cfg.innovation_gate_sigma)
+        xc = self._kc.x
+        xd = self._kd.x
+        ok = bool(np.all(np.isfinite(xc)) and np.all(np.isfinite(self._kc.p))
+                  and np.all(np.isfinite(xd)))
+        est = TiltEstimate(
+            theta_rad=float(xc[1]), rate_rad_s=float(xc[3]),
+            theta_var=float(self._kc.p[1, 1]), rate_var=float(self._kc.p[3, 3]),
+            ok=ok and (enc_ok or self._have_encoders),
+            wheel_l_rad=float(xc[0] - xd[0]), wheel_r_rad=float(xc[0] + xd[0]),
+            wheel_l_rate=float(xc[2] - xd[1]), wheel_r_rate=float(xc[2] + xd[1]),
+            input_offset_v=float(xc[4]), innovation_sigma=float(sigma),
+            accel_used=accel_used)
+        self.last = est
+        return est

@@ -1,0 +1,249 @@
+"""
+LQR design of the balance gains, their schedule over Q, and the `twowheel_gains` CLI.
+
+Each mode of `linear_model` is discretised at the control period with the voltage as a
+zero-order-hold input, then augmented with the previous voltage as a state and the
+voltage rate (V/s) as the design input:
+
+    V_k = V_{k-1} + T r_k,    x_{k+1} = Phi x_k + Gamma V_k
+
+so the weight on r keeps the commanded slew inside the MD25 ramp, and the motor enters
+as a voltage source with back-EMF (never as a torque source). Coulomb friction is not
+in the design model. The optimal r_k = -K [x_k - x_ss; V_{k-1} - u_ss] is rewritten
+exactly as the paper's PD structure followed by a first-order output stage
+(`controllers` module docstring): alpha = T K_v, PD gains = K_x / K_v.
+"""
+
+import argparse
+import dataclasses
+import math
+import sys
+
+import numpy as np
+import scipy.linalg
+import yaml
+
+from twowheel_ros import controllers  # noqa: I100
+from twowheel_ros import linear_model
+from twowheel_ros.params import default_vehicle_params_path
+from twowheel_ros.params import load_vehicle_params
+
+CONTROL_PERIOD_S = 5e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignWeights:
+    """
+    Bryson-style LQR weights: the excursion of each quantity that costs 1.
+
+    Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s.
+    """
+
+    wheel_rad: float = 0.02
+    tilt_rad: float = 0.01
+    wheel_rate: float = 1.5
+    tilt_rate: float = 0.5
+    common_volts: float = 6.0
+    common_rate_v_per_s: float = 40.0
+    yaw_wheel_rad: float = 0.01
+    yaw_wheel_rate: float = 0.4
+    diff_volts: float = 6.0
+    diff_rate_v_per_s: float = 60.0
+
+    def validate(self):
+        """Raise ValueError naming a weight that is not positive and finite."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f'design weight {f.name} must be positive, got {value!r}')
+
+
+def _dlqr(phi, gam, qmat, rmat):
+    p = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
+    k = np.linalg.solve(rmat + gam.T @ p @ gam, gam.T @ p @ phi)
+    return k
+
+
+def _augment(phi, gam, period_s):
+    n = phi.shape[0]
+    phi_z = np.zeros((n + 1, n + 1))
+    phi_z[:n, :n] = phi
+    phi_z[:n, n:] = gam
+    phi_z[n, n] = 1.0
+    gam_z = np.zeros((n + 1, 1))
+    gam_z[:n, :] = gam * period_s
+    gam_z[n, 0] = period_s
+    return phi_z, gam_z
+
+
+def steady_state_common(mode):
+    """Return (tilt rad, volts) per rad/s of steady common wheel rate (upright model)."""
+    a = mode.a
+    b = mode.b
+    lhs = np.array([[a[2, 1], b[2, 0]], [a[3, 1], b[3, 0]]])
+    rhs = -a[2:, 2]
+    tilt, volts = np.linalg.solve(lhs, rhs)
+    return float(tilt), float(volts)
+
+
+def steady_state_diff(mode):
+    """Return the volts per rad/s of steady differential wheel rate."""
+    return float(-mode.a[1, 1] / mode.b[1, 0])
+
+
+def design_gains(params, payload_q_m, weights=None, period_s=CONTROL_PERIOD_S):
+    """
+    Return the LQR ControllerGains at stroke Q (m) and the closed-loop poles.
+
+    The poles are those of the augmented design models (common, differential), as
+    z-plane eigenvalues.
+    """
+    weights = weights if weights is not None else DesignWeights()
+    weights.validate()
+    model = linear_model.upright_model(params, payload_q_m)
+    phi, gam = linear_model.discretise(model.common.a, model.common.b, period_s)
+    phi_z, gam_z = _augment(phi, gam, period_s)
+    w = weights
+    qc = np.diag([1 / w.wheel_rad ** 2, 1 / w.tilt_rad ** 2, 1 / w.wheel_rate ** 2,
+                  1 / w.tilt_rate ** 2, 1 / w.common_volts ** 2])
+    rc = np.array([[1 / w.common_rate_v_per_s ** 2]])
+    kc = _dlqr(phi_z, gam_z, qc, rc)[0]
+    poles_c = np.linalg.eigvals(phi_z - gam_z @ kc[None, :])
+    phi_d, gam_d = linear_model.discretise(model.differential.a, model.differential.b,
+                                           period_s)
+    phi_dz, gam_dz = _augment(phi_d, gam_d, period_s)
+    qd = np.diag([1 / w.yaw_wheel_rad ** 2, 1 / w.yaw_wheel_rate ** 2, 1 / w.diff_volts ** 2])
+    rd = np.array([[1 / w.diff_rate_v_per_s ** 2]])
+    kd = _dlqr(phi_dz, gam_dz, qd, rd)[0]
+    poles_d = np.linalg.eigvals(phi_dz - gam_dz @ kd[None, :])
+    kv_c = kc[4]
+    kv_d = kd[2]
+    if kv_c <= 0.0 or kv_d <= 0.0:
+        raise ValueError(f'LQR design at Q={payload_q_m} m gave a non-positive voltage '
+                         f'feedback ({kv_c}, {kv_d}); the weights do not fit this vehicle')
+    tilt_ff, volts_ff = steady_state_common(model.common)
+    gains = controllers.ControllerGains(
+        wheel_common_kp=kc[0] / kv_c,
+        wheel_common_kd=kc[2] / kv_c,
+        wheel_diff_kp=kd[0] / kv_d,
+        wheel_diff_kd=kd[1] / kv_d,
+        tilt_kp=-kc[1] / kv_c,
+        tilt_kd=-kc[3] / kv_c,
+        common_alpha=kv_c * period_s,
+        diff_alpha=kv_d * period_s,
+        common_ff_v_per_rad_s=volts_ff,
+        tilt_ff_rad_per_rad_s=tilt_ff,
+        diff_ff_v_per_rad_s=steady_state_diff(model.differential),
+    )
+    return gains, poles_c, poles_d
+
+
+def design_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S):
+    """Return a GainSchedule of LQR gains at n_points strokes evenly over [0, stroke]."""
+    if int(n_points) < 2:
+        raise ValueError(f'a schedule needs at least 2 stroke points, got {n_points}')
+    q_points = np.linspace(0.0, params.actuator_stroke, int(n_points))
+    gains = [design_gains(params, q, weights, period_s)[0] for q in q_points]
+    return controllers.GainSchedule(q_points, gains)
+
+
+def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
+                         delay_steps=0):
+    """
+    Return the z-plane closed-loop matrices (common, differential) of the law.
+
+    The plant is the upright model of `params` at Q (which may differ from the design
+    vehicle, to test robustness); the controller is the modal law with `gains`, no
+    saturation. `delay_steps` adds whole control periods of pure output delay (the
+    MD25 applies a new byte only at its 25 ms ticks).
+    """
+    model = linear_model.upright_model(params, payload_q_m)
+    g = gains
+    out = []
+    for mode, pd_row, alpha in (
+            (model.common, np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd,
+                                     g.tilt_kd]), g.common_alpha),
+            (model.differential, np.array([-g.wheel_diff_kp, -g.wheel_diff_kd]),
+             g.diff_alpha)):
+        phi, gam = linear_model.discretise(mode.a, mode.b, period_s)
+        n = phi.shape[0]
+        d = int(delay_steps)
+        # State z_k = [x_k, V_{k-1}, ..., V_{k-m}], m = max(1, d); the plant gets
+        # V_{k-d} (V_k itself when d = 0).
+        m = max(1, d)
+        size = n + m
+        v_row = np.zeros(size)
+        v_row[:n] = alpha * pd_row
+        v_row[n] = 1.0 - alpha
+        applied = v_row if d == 0 else np.eye(size)[n + d - 1]
+        a = np.zeros((size, size))
+        a[:n, :n] = phi
+        a[:n, :] += np.outer(gam[:, 0], applied)
+        a[n, :] = v_row
+        for i in range(1, m):
+            a[n + i, n + i - 1] = 1.0
+        out.append(a)
+    return out[0], out[1]
+
+
+def spectral_radius(matrix):
+    """Return max |eigenvalue|."""
+    return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+def schedule_params(schedule):
+    """Return the balance_controller parameters that load this schedule."""
+    out = {'controller': 'lqr'}
+    out.update(schedule.to_param_dict())
+    return out
+
+
+def _format_poles(poles, period_s):
+    s = np.log(poles.astype(complex)) / period_s
+    return ', '.join(f'{v.real:.1f}{v.imag:+.1f}j' for v in sorted(s, key=lambda v: v.real))
+
+
+def main(argv=None):
+    """Print the LQR gains and closed-loop poles over the stroke and write the YAML."""
+    parser = argparse.ArgumentParser(
+        prog='twowheel_gains',
+        description='Design the LQR balance gains for a vehicle file, print them with '
+                    'the closed-loop poles, and write a balance_controller parameter file.')
+    parser.add_argument('--vehicle', default=None,
+                        help='vehicle YAML (default: the package config/vehicle.yaml)')
+    parser.add_argument('--points', type=int, default=7,
+                        help='stroke points in the gain schedule (default 7)')
+    parser.add_argument('--period', type=float, default=CONTROL_PERIOD_S,
+                        help='control period in s (default 0.005)')
+    parser.add_argument('--out', default=None,
+                        help='write the ROS parameter YAML fragment here (default: stdout)')
+    args = parser.parse_args(argv)
+    try:
+        params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
+        schedule = design_schedule(params, args.points, period_s=args.period)
+    except ValueError as err:
+        print(f'twowheel_gains: {err}', file=sys.stderr)
+        return 2
+    print(f'# vehicle: {params.source}; control period {args.period} s')
+    for q, g in zip(schedule.q_points_m, schedule.gains):
+        _, pc, pd = design_gains(params, q, period_s=args.period)
+        cc, cd = closed_loop_matrices(params, q, g, args.period)
+        listed = ', '.join(f'{k}={v:.4g}' for k, v in g.as_dict().items())
+        print(f'# Q = {q * 1000:.1f} mm: {listed}')
+        print(f'#   common poles (1/s): {_format_poles(pc, args.period)}')
+        print(f'#   differential poles (1/s): {_format_poles(pd, args.period)}')
+        print(f'#   spectral radius common {spectral_radius(cc):.4f}, '
+              f'differential {spectral_radius(cd):.4f}')
+    doc = {'balance_controller': {'ros__parameters': schedule_params(schedule)}}
+    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    if args.out:
+        with open(args.out, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+        print(f'# wrote {args.out}')
+    else:
+        print(text, end='')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

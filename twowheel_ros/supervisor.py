@@ -1,0 +1,118 @@
+"""
+Safety supervisor: trips on a fault, forces 0 V and stays tripped until reset.
+
+Triggers: |tilt| beyond a limit; a sensor whose newest sample is older than the
+timeout (stale data, judged by the samples' own timestamps); a NaN or infinity in
+any value it is shown; an estimator that diverged (tilt variance above a limit, or
+the accelerometer innovation beyond a number of sigmas for many samples in a row,
+or the estimator reporting not ok).
+"""
+
+import dataclasses
+import math
+
+
+@dataclasses.dataclass
+class SupervisorConfig:
+    """Trip limits: tilt (rad), sample age (s), tilt variance (rad^2), innovation."""
+
+    max_tilt_rad: float = math.radians(15.0)
+    sensor_timeout_s: float = 0.1
+    max_tilt_var_rad2: float = math.radians(3.0) ** 2
+    max_innovation_sigma: float = 6.0
+    innovation_trip_samples: int = 40
+
+    def validate(self):
+        """Raise ValueError naming a limit out of range."""
+        for name in ('max_tilt_rad', 'sensor_timeout_s', 'max_tilt_var_rad2',
+                     'max_innovation_sigma'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f'supervisor {name} must be positive, got {value!r}')
+        if self.max_tilt_rad >= math.pi / 2:
+            raise ValueError(f'supervisor max_tilt_rad must be below pi/2, got '
+                             f'{self.max_tilt_rad}')
+        if int(self.innovation_trip_samples) < 1:
+            raise ValueError(f'supervisor innovation_trip_samples must be >= 1, got '
+                             f'{self.innovation_trip_samples}')
+
+
+class Supervisor:
+    """Latching fault monitor; `check` returns True while it is safe to drive."""
+
+    def __init__(self, config=None):
+        """Create untripped with the given SupervisorConfig."""
+        self.config = config if config is not None else SupervisorConfig()
+        self.config.validate()
+        self.reset()
+
+    def reset(self):
+        """Clear the latch and the counters."""
+        self.tripped = False
+        self.reason = ''
+        self.trip_time_s = None
+        self._bad_innovations = 0
+
+    def trip(self, t_s, reason):
+        """Trip now for `reason` (the first reason is kept)."""
+        if not self.tripped:
+            self.tripped = True
+            self.reason = reason
+            self.trip_time_s = t_s
+
+    def check(self, t_s, estimate=None, stamps=None, values=None):
+        """
+        Check one sample; return True if not tripped.
+
+        estimate: a TiltEstimate (or None); stamps: {sensor name: time of its newest
+        sample in s, None if none yet}; values: {name: number or sequence of numbers}
+        that must all be finite.
+        """
+        if self.tripped:
+            return False
+        cfg = self.config
+        for name, value in (values or {}).items():
+            seq = value if isinstance(value, (tuple, list)) else (value,)
+            for v in seq:
+                if v is None:
+                    continue
+                if not math.isfinite(float(v)):
+                    self.trip(t_s, f'non-finite value in {name}: {v}')
+                    return False
+        for name, stamp in (stamps or {}).items():
+            if stamp is None or not math.isfinite(float(stamp)):
+                self.trip(t_s, f'stale sensor data: no valid {name} sample')
+                return False
+            age = t_s - stamp
+            if age > cfg.sensor_timeout_s:
+                self.trip(t_s, f'stale sensor data: {name} is {age:.3f} s old '
+                               f'(timeout {cfg.sensor_timeout_s} s)')
+                return False
+        if estimate is not None:
+            for field in ('theta_rad', 'rate_rad_s', 'theta_var', 'rate_var'):
+                v = getattr(estimate, field)
+                if not math.isfinite(v):
+                    self.trip(t_s, f'non-finite estimate {field}: {v}')
+                    return False
+            if not estimate.ok:
+                self.trip(t_s, 'estimator reports not ok')
+                return False
+            if abs(estimate.theta_rad) > cfg.max_tilt_rad:
+                self.trip(t_s, f'tilt {math.degrees(estimate.theta_rad):.1f} deg beyond the '
+                               f'limit {math.degrees(cfg.max_tilt_rad):.1f} deg')
+                return False
+            if estimate.theta_var > cfg.max_tilt_var_rad2:
+                self.trip(t_s, f'estimator diverged: tilt variance {estimate.theta_var:.3g} '
+                               f'rad^2 above {cfg.max_tilt_var_rad2:.3g}')
+                return False
+            sigma = estimate.innovation_sigma
+            if math.isfinite(sigma) and abs(sigma) > cfg.max_innovation_sigma:
+                self._bad_innovations += 1
+            elif math.isfinite(sigma):
+                self._bad_innovations = 0
+            if self._bad_innovations >= cfg.innovation_trip_samples:
+                self.trip(t_s, f'estimator diverged: accelerometer innovation beyond '
+                               f'{cfg.max_innovation_sigma} sigma for '
+                               f'{self._bad_innovations} samples')
+                return False
+        return True
