@@ -89,6 +89,9 @@ def test_ros_args_carry_name_namespace_files_and_overrides():
     traj = graph.ros_args(specs['wheel_trajectory'], [], lockstep=True, scenario='sine')
     assert 'scenario:=sine' in traj and 'lockstep:=true' not in traj
     assert '__ns:=' not in ' '.join(graph.ros_args(specs['sim'], []))
+    # sim time follows the namespace: rclpy subscribes to the absolute /clock
+    assert '/clock:=/r1/clock' in args
+    assert '/clock:=' not in ' '.join(graph.ros_args(specs['sim'], []))
 
 
 def test_launch_entries_match_the_command_lines():
@@ -101,6 +104,7 @@ def test_launch_entries_match_the_command_lines():
     assert by_name['balance_controller']['parameters'] == ['/p.yaml', {'lockstep': True}]
     assert all(entry['namespace'] == '/r2' and entry['package'] == 'twowheel_ros'
                for entry in entries)
+    assert all(('/clock', '/r2/clock') in entry['remappings'] for entry in entries)
     default = graph.launch_entries('robot')
     assert default[0]['parameters'] == [graph.default_params_file('robot')]
 
@@ -211,7 +215,7 @@ def _start_runner(*specs):
         stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
-def _read_until(proc, needle_count, needle='hello from', limit_s=20.0):
+def _read_until(proc, needle_count, needle='to stderr', limit_s=20.0):
     lines = []
     end = time.monotonic() + limit_s
     while time.monotonic() < end and sum(needle in line for line in lines) < needle_count:

@@ -158,6 +158,21 @@ def overrides(spec, lockstep=None, scenario=None):
     return result
 
 
+def remaps(spec, namespace=''):
+    """
+    Return the (from, to) remaps of `spec` in `namespace`.
+
+    rclpy's time source subscribes to the absolute `/clock`, while the sim publishes
+    a relative `clock`: in a namespace every node gets `/clock:=<ns>/clock` so that
+    two simulated robots keep their own time (doc/architecture.md, ROS graph rules).
+    """
+    ns = normalise_namespace(namespace)
+    result = list(spec.remaps)
+    if ns:
+        result.append(('/clock', f'{ns}/clock'))
+    return result
+
+
 def ros_args(spec, params_files, namespace='', lockstep=None, scenario=None):
     """Return the `--ros-args ...` list that starts `spec` as part of the graph."""
     args = ['--ros-args', '-r', f'__node:={spec.name}']
@@ -168,7 +183,7 @@ def ros_args(spec, params_files, namespace='', lockstep=None, scenario=None):
         args += ['--params-file', path]
     for name, value in overrides(spec, lockstep, scenario).items():
         args += ['-p', f'{name}:={_format_value(value)}']
-    for src, dst in spec.remaps:
+    for src, dst in remaps(spec, namespace):
         args += ['-r', f'{src}:={dst}']
     return args
 
@@ -194,7 +209,7 @@ def launch_entries(variant, params_files=None, namespace='', lockstep=None, scen
             'name': spec.name,
             'namespace': normalise_namespace(namespace),
             'parameters': parameters,
-            'remappings': list(spec.remaps),
+            'remappings': remaps(spec, namespace),
             'output': 'screen',
         })
     return entries

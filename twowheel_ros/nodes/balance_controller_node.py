@@ -203,7 +203,11 @@ class BalanceControllerNode(Node):
         self._last_step_wall = None
         self._last_payload_target = None
         self._last_payload_pub_ns = None
+        self._fresh_wheels = False
+        self._fresh_tilt = False
+        self._last_cmd = None
         self.steps = 0
+        self.resends = 0
         self.sample_mismatches = 0
         self._enable_pending = s['enable_on_start']
 
@@ -288,6 +292,7 @@ class BalanceControllerNode(Node):
             self._payload_q = (payload[0], msg.header.stamp)
         if wheels is not None:
             self._wheels = (wheels[0], msg.header.stamp)
+            self._fresh_wheels = True
             if self.settings['lockstep']:
                 self._step_if_sample_complete()
 
@@ -304,6 +309,7 @@ class BalanceControllerNode(Node):
         ok = math.isfinite(theta_var) and math.isfinite(rate_var)
         self._tilt = (TiltEstimate(theta, rate, theta_var, rate_var, ok), accel,
                       msg.header.stamp)
+        self._fresh_tilt = True
         if self.settings['lockstep']:
             self._step_if_sample_complete()
 
@@ -368,16 +374,28 @@ class BalanceControllerNode(Node):
         self._step(self._now_s(), self._wheels[1])
 
     def _step_if_sample_complete(self):
-        if self._wheels is None or self._tilt is None:
+        # Lockstep rule (doc/architecture.md): one step per sample, once both its
+        # wheels joint_states and its imu/data (same stamp) are here; a sample the
+        # sim re-sends (same stamps) is answered with the same command, no new step.
+        if not (self._fresh_wheels and self._fresh_tilt):
             return
         wheel_stamp = self._wheels[1]
         wheel_ns = conversions.stamp_to_ns(wheel_stamp)
         tilt_ns = conversions.stamp_to_ns(self._tilt[2])
         if wheel_ns != tilt_ns:
-            if tilt_ns > wheel_ns:
-                self.sample_mismatches += 1
+            self.sample_mismatches += 1
+            # Keep the newer one and wait for its partner.
+            if wheel_ns > tilt_ns:
+                self._fresh_tilt = False
+            else:
+                self._fresh_wheels = False
             return
+        self._fresh_wheels = self._fresh_tilt = False
         if self._last_computed_ns is not None and wheel_ns <= self._last_computed_ns:
+            if wheel_ns == self._last_computed_ns and self._last_cmd is not None:
+                self.resends += 1
+                self._payload_pub.publish(Float64(data=float(self._last_payload_target)))
+                self._cmd_pub.publish(self._last_cmd)
             return
         self._step(wheel_ns / NS_PER_S, wheel_stamp)
 
@@ -401,15 +419,17 @@ class BalanceControllerNode(Node):
             self._enable_pending = False
         measurement = self._measurement()
         output = self.loop.step(t_s, measurement)
-        self._cmd_pub.publish(conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
-                                                        sample_stamp))
+        # payload/target first: the sim applies the latest one when the command arrives.
+        self._publish_payload_target(output.payload_target_m, t_s)
+        self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
+                                                   sample_stamp)
+        self._cmd_pub.publish(self._last_cmd)
         self._last_computed_ns = conversions.stamp_to_ns(sample_stamp)
         compute_s = time.perf_counter() - wall0
         period_s = math.nan if self._last_step_wall is None else wall0 - self._last_step_wall
         self._last_step_wall = wall0
         self.steps += 1
         stamp = conversions.stamp_from_ns(round(t_s * NS_PER_S))
-        self._publish_payload_target(output.payload_target_m, t_s)
         tilt = measurement.tilt.theta_rad
         left = measurement.wheel_rel_rad[0] + tilt
         right = measurement.wheel_rel_rad[1] + tilt
@@ -457,7 +477,7 @@ class BalanceControllerNode(Node):
             level, message = conversions.DIAG_OK, 'balancing'
         values = {'controller': loop.params['controller'], 'steps': self.steps,
                   'source': status.get('source', ''),
-                  'lockstep': self.settings['lockstep'],
+                  'lockstep': self.settings['lockstep'], 'resends': self.resends,
                   'sample_mismatches': self.sample_mismatches}
         diag = conversions.diagnostic_status(
             f'{self.get_name()}: control loop', self.get_fully_qualified_name(), level,
