@@ -1,0 +1,65 @@
+# ROS parameters of the twowheel_ros graph on the real robot (twowheel_bringup, launch/robot.launch.py).
+#
+# One section per node. Keys are `/**/<node_name>` so that the file applies in any
+# namespace (a plain `<node_name>:` key only matches the node in the root namespace).
+# Doubles keep their decimal point: rclpy refuses an integer for a double parameter.
+# The physics (wheel radius, masses, motor constants) is not here: it is in the file
+# named by `vehicle_params_file` (empty = the installed config/vehicle.yaml).
+
+/**/md25_driver:
+  ros__parameters:
+    vehicle_params_file: ''
+    rate: 200.0                 # Hz, encoder sample and command rate
+    transport: i2c              # i2c, serial or emulator
+    i2c_bus: /dev/i2c-1         # a number or a /dev/i2c-N path
+    i2c_address: 88             # 0x58, 7-bit
+    serial_port: /dev/ttyUSB0   # serial transport only
+    serial_baud: 38400
+    emulator_revision: 4        # emulator transport only
+    command_timeout: 0.25       # s without a fresh wheel_cmd: 0 V and a WARN
+    max_voltage: 12.0           # V, a larger |wheel_cmd| is rejected
+    counts_per_rev: 360
+    velocity_filter_tau: 0.01   # s, low-pass on the wheel rate
+    error_limit: 5              # failed bus operations in a row before the safe stop
+    reconnect_period: 1.0       # s between reconnect attempts in the safe stop
+    diagnostics_period: 0.5     # s (battery and currents are read at this period)
+    battery_warn_v: 10.5
+    accel: 10                   # MD25 acceleration register
+    bus_retries: 3
+    invert_left: false
+    invert_right: false
+
+/**/sca3000_imu:
+  ros__parameters:
+    vehicle_params_file: ''
+    rate: 200.0                 # Hz, sample and estimate rate
+    transport: spidev           # spidev or emulator
+    spi_bus: 0
+    spi_device: 0
+    spi_mode: 0
+    spi_speed_hz: 1000000
+    variant: ''                 # empty = imu.variant of the vehicle file
+    axis_map: ['x', 'y', 'z']   # quoted: YAML 1.1 reads a bare y as true
+    frame_id: imu_link
+    sensor_timeout: 0.05        # s, older wheel angles are dropped
+    command_timeout: 0.25       # s, an older wheel_cmd counts as 0 V
+    error_limit: 5
+    reconnect_period: 1.0
+    diagnostics_period: 0.5
+
+/**/linear_actuator:
+  ros__parameters:
+    vehicle_params_file: ''
+    rate: 50.0                  # Hz, status poll and payload_joint publish rate
+    transport: serial           # serial or emulator
+    serial_port: /dev/ttyACM0
+    serial_baud: 38400
+    link_timeout: 0.05          # s per reply before a retry
+    link_retries: 3
+    move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
+    move_accel: 2000.0          # steps/s^2
+    homing_rate: 200.0          # steps/s
+    home_on_start: true
+    error_limit: 5
+    reconnect_period: 1.0
+    diagnostics_period: 0.5
