@@ -1,0 +1,154 @@
+"""
+Sensor models of the simulator: wheel encoders and the SCA3000 accelerometer.
+
+Each realism (quantisation, low-pass, noise, saturation) can be switched off for an
+ideal sensor. Noise comes from a numpy Generator handed in by the caller, so a
+seeded simulator repeats bit for bit.
+"""
+
+import math
+
+# counts per g and normal-mode -3 dB bandwidth (Hz) of each SCA3000 variant
+# (hardware.md's table).
+SCA3000_VARIANTS = {
+    'd01': (1333.0, 45.0),
+    'e02': (1000.0, 40.0),
+    'e04': (500.0, 38.0),
+    'e05': (160.0, 60.0),
+}
+# 13-bit two's complement output codes.
+ACCEL_CODE_MIN = -4096
+ACCEL_CODE_MAX = 4095
+ENCODER_COUNTS_PER_REV = 360
+
+
+def specific_force_xz(sdd_m_s2, theta_rad, theta_rate, theta_acc, height_m, gravity):
+    """
+    Return the body-frame specific force (f_x, f_z) at height_m on the body, m/s^2.
+
+    model.md: a_x = s'' + r (th'' cos th - th'^2 sin th),
+    a_z = -r (th'' sin th + th'^2 cos th), f_x = a_x cos th - (a_z + g) sin th,
+    f_z = a_x sin th + (a_z + g) cos th.
+    """
+    s = math.sin(theta_rad)
+    c = math.cos(theta_rad)
+    ax = sdd_m_s2 + height_m * (theta_acc * c - theta_rate * theta_rate * s)
+    az = -height_m * (theta_acc * s + theta_rate * theta_rate * c) + gravity
+    return ax * c - az * s, ax * s + az * c
+
+
+class EncoderModel:
+    """
+    An incremental encoder on the relative wheel angle alpha = d - theta.
+
+    With `quantise` the count is the whole number of edges passed since zero
+    (floor of alpha * counts_per_rev / 2 pi); off, the exact fractional count.
+    """
+
+    def __init__(self, counts_per_rev=ENCODER_COUNTS_PER_REV, quantise=True):
+        """Create an encoder with the given resolution."""
+        if isinstance(counts_per_rev, bool) or int(counts_per_rev) != counts_per_rev \
+                or counts_per_rev <= 0:
+            raise ValueError(f'encoder counts_per_rev must be a positive integer, '
+                             f'got {counts_per_rev!r}')
+        self.counts_per_rev = int(counts_per_rev)
+        self.quantise = bool(quantise)
+        self._scale = self.counts_per_rev / (2.0 * math.pi)
+
+    def counts(self, alpha_rad):
+        """Return the count for relative angle alpha_rad (int, or float when ideal)."""
+        value = alpha_rad * self._scale
+        if self.quantise:
+            return math.floor(value)
+        return value
+
+    def angle_rad(self, counts):
+        """Return the angle a count stands for, rad."""
+        return counts / self._scale
+
+
+class AccelerometerModel:
+    """
+    The SCA3000 on the body: low-pass, noise, 13-bit quantisation and saturation.
+
+    `lowpass_step(f, dt_s)` runs the first-order low-pass at the variant's bandwidth every
+    physics step; `sample()` reads the output: the filtered specific force in counts
+    (counts/g of the variant), plus Gaussian noise of `noise_counts` rms per axis,
+    rounded to integer codes and clamped to the 13-bit range. `update` does both (the
+    contract of doc/architecture.md). With `ideal` every realism is off: the output is
+    the exact specific force in (fractional) counts.
+    """
+
+    def __init__(self, variant, noise_counts, rng, ideal=False, lowpass=True, noise=True,
+                 quantise=True, saturate=True, gravity=9.81):
+        """Create a sensor of `variant` drawing noise from numpy Generator `rng`."""
+        key = str(variant).lower()
+        if key not in SCA3000_VARIANTS:
+            raise ValueError(f'SCA3000 variant must be one of {", ".join(SCA3000_VARIANTS)}, '
+                             f'got {variant!r}')
+        noise_counts = float(noise_counts)
+        if not (math.isfinite(noise_counts) and noise_counts >= 0.0):
+            raise ValueError(f'accelerometer noise_counts must be >= 0, got {noise_counts}')
+        if rng is None and noise and not ideal and noise_counts > 0.0:
+            raise ValueError('accelerometer noise needs a numpy Generator (rng)')
+        self.variant = key
+        self.counts_per_g, self.bandwidth_hz = SCA3000_VARIANTS[key]
+        self.noise_counts = noise_counts
+        self.rng = rng
+        self.lowpass = bool(lowpass) and not ideal
+        self.noise = bool(noise) and not ideal and noise_counts > 0.0
+        self.quantise = bool(quantise) and not ideal
+        self.saturate = bool(saturate) and not ideal
+        self._scale = self.counts_per_g / gravity
+        self._state = None
+        self._alpha_dt = None
+        self._alpha = 1.0
+
+    def reset(self, f_xyz=None):
+        """Forget the filter state (the next input is taken as settled)."""
+        self._state = None if f_xyz is None else tuple(float(v) for v in f_xyz)
+
+    def lowpass_step(self, f_xyz, dt_s):
+        """Advance the low-pass by dt_s with specific force f_xyz (m/s^2) held over it."""
+        fx, fy, fz = f_xyz
+        state = self._state
+        if state is None or not self.lowpass:
+            self._state = (fx, fy, fz)
+            return
+        if dt_s != self._alpha_dt:
+            # Exact discretisation of the first-order lag for a held input.
+            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.bandwidth_hz * dt_s)
+            self._alpha_dt = dt_s
+        a = self._alpha
+        self._state = (state[0] + a * (fx - state[0]), state[1] + a * (fy - state[1]),
+                       state[2] + a * (fz - state[2]))
+
+    @property
+    def filtered_mps2(self):
+        """Return the low-passed specific force (m/s^2), before noise and quantisation."""
+        return self._state if self._state is not None else (0.0, 0.0, 0.0)
+
+    def sample(self):
+        """Return the output codes (cx, cy, cz) for the present filtered input."""
+        scale = self._scale
+        fx, fy, fz = self.filtered_mps2
+        out = [fx * scale, fy * scale, fz * scale]
+        if self.noise:
+            n = self.rng.standard_normal(3)
+            sigma = self.noise_counts
+            out = [out[0] + sigma * float(n[0]), out[1] + sigma * float(n[1]),
+                   out[2] + sigma * float(n[2])]
+        if self.quantise:
+            out = [int(round(v)) for v in out]
+        if self.saturate:
+            out = [min(max(v, ACCEL_CODE_MIN), ACCEL_CODE_MAX) for v in out]
+        return tuple(out)
+
+    def update(self, f_xyz, dt_s):
+        """Filter f_xyz over dt_s and return the output codes."""
+        self.lowpass_step(f_xyz, dt_s)
+        return self.sample()
+
+    def counts_to_mps2(self, counts):
+        """Convert output codes back to m/s^2."""
+        return tuple(c / self._scale for c in counts)
