@@ -63,3 +63,35 @@
     error_limit: 5
     reconnect_period: 1.0
     diagnostics_period: 0.5
+
+/**/balance_controller:
+  ros__parameters:
+    vehicle_params_file: ''
+    rate: 200.0                 # Hz, control rate (timer on the node clock)
+    lockstep: false             # true only against the sim in lockstep
+    enable_on_start: true       # balance as soon as joint_states and imu/data arrive
+    enable_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped
+    odom_every: 4               # odom at rate / 4
+    state_every: 1              # balance_controller/state every step
+    diagnostics_period: 1.0     # s
+    # BalanceLoop tunables (all of them are parameters; `ros2 param list` shows the
+    # rest: pd_* gains, lqr_* schedule, estimator_*, cmd_vel_*, payload_*). Unlisted
+    # ones keep the loop's defaults, designed from the vehicle file.
+    controller: lqr             # paper_pd or lqr
+    max_tilt_rad: 0.2617993877991494    # 15 deg: beyond it the supervisor trips (0 V)
+    sensor_timeout_s: 0.1       # s, older encoder or tilt data trips
+    reference_timeout_s: 0.5    # s, a cmd_vel older than this brakes to zero
+
+/**/wheel_trajectory:
+  ros__parameters:
+    vehicle_params_file: ''
+    scenario: ''                # nothing by default on the robot; step, staged, sine, ...
+    reference_file: ''          # CSV or YAML reference; overrides scenario
+    duration: 0.0               # s, 0 = the scenario's own
+    start_time: -1.0            # s (node clock) of t = 0; < 0 = start_delay after start
+    start_delay: 2.0            # s
+    rate: 50.0                  # Hz, payload setpoint and cmd_vel stream
+    sample_period: 0.02         # s, sampling of smooth references
+    enable_stamped_cmd_vel: false
+    cmd_vel_tail: 0.5           # s of zero cmd_vel after a script
+    publish_disturbances: false # sim/disturbance exists only in the sim
