@@ -73,18 +73,22 @@ class CountingBus:
         self.transactions += 1
 
     def read_i2c_block_data(self, addr, reg, length):
+        """Count and forward a block read."""
         self._count(length, 1)
         return self.bus.read_i2c_block_data(addr, reg, length)
 
     def read_byte_data(self, addr, reg):
+        """Count and forward a one-byte read."""
         self._count(1, 1)
         return self.bus.read_byte_data(addr, reg)
 
     def write_byte_data(self, addr, reg, value):
+        """Count and forward a one-byte write."""
         self._count(1, 0)
         return self.bus.write_byte_data(addr, reg, value)
 
     def write_i2c_block_data(self, addr, reg, data):
+        """Count and forward a block write."""
         self._count(len(data), 0)
         return self.bus.write_i2c_block_data(addr, reg, data)
 
@@ -93,15 +97,19 @@ class NullBus:
     """A bus that answers instantly with fixed bytes: isolates the driver's own cost."""
 
     def read_i2c_block_data(self, addr, reg, length):
+        """Return zeros."""
         return [0] * length
 
     def read_byte_data(self, addr, reg):
+        """Return plausible register values (12 V, revision 4, accel 10, mode 1)."""
         return {10: 120, 13: 4, 14: 10, 15: 1}.get(reg, 0)
 
     def write_byte_data(self, addr, reg, value):
+        """Drop the write."""
         return None
 
     def write_i2c_block_data(self, addr, reg, data):
+        """Drop the write."""
         return None
 
 
@@ -124,12 +132,14 @@ def percentiles(values):
 
 
 def report(label, times):
+    """Print one line of cycle-time percentiles."""
     p50, p90, p99, worst = percentiles(times)
     print(f'  {label:<48} p50 {p50:8.1f}  p90 {p90:8.1f}  p99 {p99:8.1f}  '
           f'max {worst:9.1f} us  (n={len(times)})')
 
 
 def main():
+    """Run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--cycles', type=int, default=20000)
     args = parser.parse_args()

@@ -61,7 +61,7 @@ def build(transport, revision, start):
 
 def fault_pending(emu):
     """Return True while an injected fault can still hit a transaction."""
-    return emu.nack_remaining > 0 or emu._garble_remaining > 0
+    return emu.nack_remaining > 0 or emu.serial_garble_remaining > 0
 
 
 def apply(op, emu, drv, transport, shaft):

@@ -238,6 +238,11 @@ class Md25Emulator:
             if self.battery_v < LOGIC_RESET_V:
                 self.power_cycle()
 
+    @property
+    def serial_garble_remaining(self):
+        """Return how many serial replies are still to be corrupted."""
+        return self._garble_remaining
+
     def inject_serial_garble(self, count, kind='drop'):
         """
         Corrupt the next `count` serial replies.
