@@ -258,12 +258,12 @@ def test_lost_steps_fault_latches_until_cleared_and_rehomed():
     link.clear_faults()
     with pytest.raises(StepperNakError, match='NOT_HOMED'):
         link.move_to(10, 100, 100)
-    # Slow enough that the switch is checked at every step (0.5 step per 5 ms).
-    link.home(100)
+    link.home(500)
     _run(emulator, 3.0)
     status = link.status()
     assert status.homed and status.position_steps == 0
-    # The load was 7 steps behind, so the switch closed 7 pulses early.
+    # The load was 7 steps behind, so the switch closed 7 pulses early (the switch
+    # is checked before every pulse, also at 2.5 pulses per 5 ms advance).
     assert emulator.step_position == 7
 
 

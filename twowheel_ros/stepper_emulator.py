@@ -119,12 +119,20 @@ class StepperEmulator:
                 return
             self._profile_t += dt_s
             logical = self._profile.step_position(self._profile_t)
+            if self._homing:
+                # The firmware looks at the switch before every pulse while homing.
+                while self.position_steps != logical:
+                    if self.home_switch_closed():
+                        self._finish_homing()
+                        return
+                    self.pulse_count += 1 if logical > self.position_steps else -1
+                if self.home_switch_closed():
+                    self._finish_homing()
+                    return
             self._x = self._profile.position(self._profile_t)
             self._v = self._profile.velocity(self._profile_t)
             self.pulse_count = logical + self.offset_steps
-            if self._homing and self.home_switch_closed():
-                self._finish_homing()
-            elif self._profile.done(self._profile_t):
+            if self._profile.done(self._profile_t):
                 self._profile = None
                 self._v = 0.0
                 if self._homing:
