@@ -375,7 +375,8 @@ class Md25Driver:
             handle = serial.Serial(port, baudrate=int(baudrate), bytesize=serial.EIGHTBITS,
                                    parity=serial.PARITY_NONE, stopbits=stopbits,
                                    timeout=timeout_s)
-        except (OSError, ValueError) as exc:
+        except OSError as exc:
+            # serial.SerialException is an OSError; bad line settings stay ValueError.
             raise Md25OpenError(f'cannot open serial port {port}: {exc}') from exc
         return cls(Md25Serial(handle, name=port), **kwargs)
 
