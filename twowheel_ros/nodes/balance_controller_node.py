@@ -74,6 +74,10 @@ NODE_PARAMS = (
               read_only=True),
     ParamSpec('enable_on_start', True, 'enable the loop as soon as sensor data arrive',
               read_only=True),
+    ParamSpec('wait_for_trajectory', False,
+              'lockstep: answer no sample before a wheel_trajectory arrived (the sim '
+              'time stands still until then, so the run starts at t = 0 with it)',
+              read_only=True),
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
     ParamSpec('odom_every', 4, 'publish odom every N control steps', '', low=1, high=1000),
@@ -205,6 +209,7 @@ class BalanceControllerNode(Node):
         self._last_payload_pub_ns = None
         self._fresh_wheels = False
         self._fresh_tilt = False
+        self._have_trajectory = False
         self._last_cmd = None
         self.steps = 0
         self.resends = 0
@@ -323,9 +328,15 @@ class BalanceControllerNode(Node):
         # A zero stamp means "start now" (JointTrajectory convention).
         start_s = None if start_ns == 0 else start_ns / NS_PER_S
         self.loop.set_trajectory(path.times_s, path.values, path.rates, start_time_s=start_s)
+        first = not self._have_trajectory
+        self._have_trajectory = True
         self.get_logger().info(
             f'wheel trajectory: {len(path.times_s)} points over {path.times_s[-1]:.2f} s, '
             f'start {"now" if start_s is None else f"{start_s:.3f} s"}')
+        if first and self.settings['lockstep'] and self._wheels and self._tilt:
+            # The sample the sim is waiting on may already be here.
+            self._fresh_wheels = self._fresh_tilt = True
+            self._step_if_sample_complete()
 
     def _on_cmd_vel(self, msg):
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
@@ -378,6 +389,8 @@ class BalanceControllerNode(Node):
         # wheels joint_states and its imu/data (same stamp) are here; a sample the
         # sim re-sends (same stamps) is answered with the same command, no new step.
         if not (self._fresh_wheels and self._fresh_tilt):
+            return
+        if self.settings['wait_for_trajectory'] and not self._have_trajectory:
             return
         wheel_stamp = self._wheels[1]
         wheel_ns = conversions.stamp_to_ns(wheel_stamp)

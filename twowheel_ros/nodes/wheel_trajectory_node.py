@@ -23,7 +23,8 @@ What it publishes, for the scenario (`scenario`) or file (`reference_file`):
 Timing: `start_time` >= 0 puts t = 0 at that node-clock time (seconds; with
 `use_sim_time` the sim's time, so a lockstep run lines up with the headless
 runner); a negative `start_time` puts it `start_delay` s after the node's first
-tick.
+tick. A zero stamp means "start now" to the controller (JointTrajectory rule), so
+`start_time: 0.0` starts the reference at the controller's next step.
 """
 
 import math
@@ -34,6 +35,8 @@ from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
@@ -56,6 +59,8 @@ from twowheel_ros.scenarios import scenario_from_reference
 from twowheel_ros.scenarios import SCENARIO_NAMES
 
 NS_PER_S = 1_000_000_000
+# Wall seconds between checks for a newly matched wheel_trajectory subscriber.
+MATCH_CHECK_PERIOD_S = 0.05
 # Seconds between repeats of an unchanging payload setpoint.
 PAYLOAD_REPEAT_S = 1.0
 
@@ -213,6 +218,10 @@ class WheelTrajectoryNode(Node):
         if self.scenario is not None:
             self._trajectory = self._trajectory_points()
             self.create_timer(1.0 / v['rate'], self._tick)
+            # Matching runs on wall time: in a lockstep sim whose controller waits
+            # for the trajectory, simulated time (and a sim-clock timer) stands still.
+            self.create_timer(MATCH_CHECK_PERIOD_S, self._send_trajectory_if_new_subscriber,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
             name = self.scenario.name
             self.get_logger().info(
                 f'scenario {name!r}, {self.scenario.duration_s:.1f} s, '
@@ -226,15 +235,17 @@ class WheelTrajectoryNode(Node):
             return None
         return reference_points(self.scenario.wheel_reference, self.values['sample_period'])
 
-    def _tick(self):
-        now_ns = self.get_clock().now().nanoseconds
+    def _start(self, now_ns):
         if self.start_ns is None:
             if self.values['start_time'] >= 0.0:
                 self.start_ns = int(round(self.values['start_time'] * NS_PER_S))
             else:
                 self.start_ns = now_ns + int(round(self.values['start_delay'] * NS_PER_S))
-        self._send_trajectory_if_new_subscriber()
-        t_s = (now_ns - self.start_ns) / NS_PER_S
+        return self.start_ns
+
+    def _tick(self):
+        now_ns = self.get_clock().now().nanoseconds
+        t_s = (now_ns - self._start(now_ns)) / NS_PER_S
         self._send_payload(now_ns, max(t_s, 0.0))
         if self.scenario.cmd_vel_script and t_s >= 0.0:
             self._send_cmd_vel(t_s)
@@ -246,8 +257,9 @@ class WheelTrajectoryNode(Node):
             return
         count = self._traj_pub.get_subscription_count()
         if count > self._matched:
+            start_ns = self._start(self.get_clock().now().nanoseconds)
             times, pos, rate = self._trajectory
-            self._traj_pub.publish(trajectory_msg(stamp_from_ns(max(self.start_ns, 0)),
+            self._traj_pub.publish(trajectory_msg(stamp_from_ns(max(start_ns, 0)),
                                                   times, pos, rate))
             self.trajectory_sends += 1
         self._matched = count
