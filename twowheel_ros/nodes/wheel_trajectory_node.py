@@ -299,8 +299,13 @@ class WheelTrajectoryNode(Node):
         self._pushing = dist is not None
         msg = WrenchStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = 'base_link'
-        msg.wrench.force.x = float(dist.force_n) if dist is not None else 0.0
+        force = float(dist.force_n) if dist is not None else 0.0
+        msg.wrench.force.x = force
+        if dist is not None and dist.height_m is not None and force != 0.0:
+            # sim/disturbance: in base_link the push acts torque.y / force.x above the
+            # axle; with no frame it acts at the payload (the scenario's default).
+            msg.header.frame_id = 'base_link'
+            msg.wrench.torque.y = force * float(dist.height_m)
         self._dist_pub.publish(msg)
 
 
