@@ -50,6 +50,7 @@ from std_srvs.srv import SetBool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from twowheel_ros import odometry
 from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.control_loop import Measurement
 from twowheel_ros.estimator import TiltEstimate
@@ -138,40 +139,40 @@ def state_fields(msg):
     return dict(zip(names, msg.data))
 
 
-class PlanarOdometry:
+class OdometryTracker:
     """
-    Dead reckoning of the ground pose from absolute wheel angles (rad).
+    The `odom` pose and twist: `odometry.Odometry` plus rates from successive samples.
 
-    s' = Rw (dL' + dR') / 2 and phi' = Rw (dR' - dL') / H (model.md), integrated
-    with the midpoint heading; the first sample sets the origin.
+    The first sample sets the origin (pose 0 at the wheels' angles then).
     """
 
-    def __init__(self, wheel_radius_m, wheel_track_m):
-        """Create at the origin for the wheel radius and track (m)."""
-        self.radius = float(wheel_radius_m)
-        self.track = float(wheel_track_m)
-        self.x_m = 0.0
-        self.y_m = 0.0
-        self.yaw_rad = 0.0
+    def __init__(self, params):
+        """Create for VehicleParams `params` (wheel radius and track)."""
+        self._odometry = odometry.Odometry(params)
+        self._last = None
         self.v_m_s = 0.0
         self.yaw_rate_rad_s = 0.0
-        self._last = None
 
-    def update(self, t_s, left_rad, right_rad):
-        """Advance with the absolute wheel angles at time t_s."""
-        if self._last is not None:
-            t0, l0, r0 = self._last
-            ds = self.radius * ((left_rad - l0) + (right_rad - r0)) / 2.0
-            dphi = self.radius * ((right_rad - r0) - (left_rad - l0)) / self.track
-            mid = self.yaw_rad + dphi / 2.0
-            self.x_m += ds * math.cos(mid)
-            self.y_m += ds * math.sin(mid)
-            self.yaw_rad += dphi
-            dt = t_s - t0
-            if dt > 0.0:
-                self.v_m_s = ds / dt
-                self.yaw_rate_rad_s = dphi / dt
-        self._last = (t_s, left_rad, right_rad)
+    @property
+    def pose(self):
+        """Return (x_m, y_m, yaw_rad)."""
+        return self._odometry.x_m, self._odometry.y_m, self._odometry.phi_rad
+
+    def update(self, t_s, encoder_l_rad, encoder_r_rad, tilt_rad):
+        """Advance with encoder angles relative to the body and the tilt at time t_s."""
+        d_l, d_r = odometry.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad, tilt_rad)
+        if self._last is None:
+            self._odometry.reset(d_l, d_r)
+            self._last = (t_s, 0.0, 0.0, 0.0)
+            return
+        x, y, yaw = self._odometry.update(d_l, d_r)
+        t0, x0, y0, yaw0 = self._last
+        dt = t_s - t0
+        if dt > 0.0:
+            self.v_m_s = math.hypot(x - x0, y - y0) / dt * (
+                1.0 if (x - x0) * math.cos(yaw) + (y - y0) * math.sin(yaw) >= 0.0 else -1.0)
+            self.yaw_rate_rad_s = (yaw - yaw0) / dt
+        self._last = (t_s, x, y, yaw)
 
 
 def _stamp_s(stamp):
@@ -197,7 +198,7 @@ class BalanceControllerNode(Node):
         self.loop = BalanceLoop(self.vehicle, period_s=1.0 / s['rate'])
         self._declare_loop_params()
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._odometry = PlanarOdometry(self.vehicle.wheel_radius, self.vehicle.wheel_track)
+        self._odometry = OdometryTracker(self.vehicle)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self._wheels = None          # ((l, r) rad, stamp msg)
@@ -444,13 +445,13 @@ class BalanceControllerNode(Node):
         self.steps += 1
         stamp = conversions.stamp_from_ns(round(t_s * NS_PER_S))
         tilt = measurement.tilt.theta_rad
-        left = measurement.wheel_rel_rad[0] + tilt
-        right = measurement.wheel_rel_rad[1] + tilt
-        self._odometry.update(t_s, left, right)
+        self._odometry.update(t_s, measurement.wheel_rel_rad[0], measurement.wheel_rel_rad[1],
+                              tilt)
         if self.steps % self.settings['odom_every'] == 0:
             odo = self._odometry
+            x_m, y_m, yaw_rad = odo.pose
             self._odom_pub.publish(conversions.odometry_msg(
-                stamp, odo.x_m, odo.y_m, odo.yaw_rad, pitch_rad=tilt, v_m_s=odo.v_m_s,
+                stamp, x_m, y_m, yaw_rad, pitch_rad=tilt, v_m_s=odo.v_m_s,
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
                 pitch_rate_rad_s=measurement.tilt.rate_rad_s))
         if self.steps % self.settings['state_every'] == 0:
