@@ -15,10 +15,13 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -399,3 +402,121 @@ def test_run_node_calls_on_shutdown_on_sigterm(tmp_path, ros_env):
             proc.wait()
     assert os.path.exists(marker)
     assert marker.read_text() == 'on_shutdown ran'
+
+
+def _sim_harness(context, **params):
+    from twowheel_ros.nodes.sim_node import SimNode
+    values = {'diagnostics_period': 0.1}
+    values.update(params)
+    node = SimNode(context=context, parameter_overrides=_overrides(**values))
+    harness = Harness(context, node)
+    for msg_type, topic in ((JointState, 'joint_states'), (Imu, 'imu/data'),
+                            (Imu, 'imu/data_raw'), (JointState, 'sim/state'),
+                            (Int32MultiArray, 'md25/encoder_ticks'),
+                            (DiagnosticArray, 'diagnostics')):
+        harness.listen(msg_type, topic)
+    return harness
+
+
+class _Responder:
+    """A stand-in controller: answers every wheels sample with volts = gain * stamp count."""
+
+    def __init__(self, harness, volts_of=lambda n: 0.0):
+        self.pub = harness.tester.create_publisher(Float64MultiArray, 'wheel_cmd',
+                                                   qos_for('wheel_cmd'))
+        self.answered = []
+        self._volts_of = volts_of
+        harness.tester.create_subscription(JointState, 'joint_states', self.on_joint_states,
+                                           qos_for('joint_states'))
+
+    def on_joint_states(self, msg):
+        if conversions.wheel_angles_from_joint_state(msg) is None:
+            return
+        volts = self._volts_of(len(self.answered))
+        self.answered.append(conversions.stamp_to_ns(msg.header.stamp))
+        self.pub.publish(conversions.wheel_cmd_msg(volts, volts, msg.header.stamp))
+
+
+def test_sim_lockstep_advances_exactly_one_period_per_matching_command(ros_context):
+    h = _sim_harness(ros_context, lockstep=True, lockstep_timeout=0.2)
+    try:
+        responder = _Responder(h)
+        assert h.spin_until(lambda: h.node.steps >= 40, 20.0), h.node.steps
+        node = h.node
+        assert node.sim_time_s() == pytest.approx(node.steps * 0.005, abs=1e-9)
+        # A command with a stale stamp does not step the sim.
+        responder.pub.publish(conversions.wheel_cmd_msg(0.0, 0.0, conversions.stamp_from_ns(1)))
+        assert h.spin_until(lambda: node.unmatched_commands >= 1, 5.0)
+        # Every sample's messages share one stamp, and the stamps are the sim's times.
+        stamps = {conversions.stamp_to_ns(m.header.stamp) for m in h.received['imu/data']}
+        wheel_stamps = {conversions.stamp_to_ns(m.header.stamp)
+                        for m in h.received['joint_states']
+                        if conversions.wheel_angles_from_joint_state(m) is not None}
+        assert len(stamps & wheel_stamps) >= 30
+        assert all(s % 5_000_000 == 0 for s in wheel_stamps)
+    finally:
+        h.close()
+
+
+def test_sim_lockstep_waits_without_a_controller_and_reoffers_the_sample(ros_context):
+    h = _sim_harness(ros_context, lockstep=True, lockstep_timeout=0.1)
+    try:
+        h.spin_for(0.6)
+        assert h.node.steps == 0
+        assert h.node.sim_time_s() == 0.0
+        assert h.node.republished_samples >= 2
+        assert all(conversions.stamp_to_ns(m.header.stamp) == 0
+                   for m in h.received['joint_states'])
+    finally:
+        h.close()
+
+
+def _lockstep_run(context, steps, push_n=0.0):
+    h = _sim_harness(context, lockstep=True, lockstep_timeout=0.2, seed=7,
+                     initial_pitch=0.02)
+    states = []
+    try:
+        disturbance = h.tester.create_publisher(WrenchStamped, 'sim/disturbance',
+                                                qos_for('sim/disturbance'))
+        if push_n:
+            msg = WrenchStamped()
+            msg.wrench.force.x = push_n
+            h.node.values['disturbance_hold'] = 10.0
+            disturbance.publish(msg)
+            assert h.spin_until(lambda: h.node._disturbance is not None, 5.0)
+        _Responder(h, volts_of=lambda n: 2.0 * math.sin(0.05 * n))
+        assert h.spin_until(lambda: h.node.steps >= steps, 30.0)
+        states = [(conversions.stamp_to_ns(m.header.stamp), tuple(m.position))
+                  for m in h.received['sim/state']]
+    finally:
+        h.close()
+    return [s for s in states if s[0] <= steps * 5_000_000]
+
+
+def test_sim_lockstep_is_reproducible_and_disturbance_acts(ros_context):
+    first = _lockstep_run(ros_context, 60)
+    second = _lockstep_run(ros_context, 60)
+    assert len(first) >= 55
+    assert first == second, 'same seed, same commands: the same run bit for bit'
+    pushed = _lockstep_run(ros_context, 60, push_n=3.0)
+    assert pushed[-1][0] == first[-1][0]
+    assert pushed[-1][1][2] != first[-1][1][2], 'the push changes the pitch'
+
+
+def test_sim_real_time_publishes_clock_truth_and_serves_the_hardware_services(ros_context):
+    h = _sim_harness(ros_context, real_time_factor=2.0)
+    h.listen(Clock, 'clock')
+    h.listen(Odometry, 'sim/ground_truth')
+    try:
+        assert h.spin_until(lambda: len(h.received['sim/state']) > 50, 10.0)
+        state = h.received['sim/state'][-1]
+        assert list(state.name) == ['left_wheel_joint', 'right_wheel_joint',
+                                    'body_pitch_joint', 'payload_joint']
+        clocks = [conversions.stamp_to_ns(m.clock) for m in h.received['clock']]
+        assert clocks == sorted(clocks) and clocks[-1] > clocks[0]
+        assert h.received['sim/ground_truth']
+        assert h.received['imu/data_raw'][-1].orientation_covariance[0] == -1.0
+        assert h.call(Trigger, 'md25_driver/reset_encoders').success
+        assert h.call(Trigger, 'linear_actuator/home').success
+    finally:
+        h.close()

@@ -265,6 +265,14 @@ class Md25Io:
         self._ticks_pub.publish(conversions.encoder_ticks_msg(left, right))
         return True
 
+    def publish_last(self, stamp):
+        """Publish the last sample again with `stamp` (the sim's lockstep re-offer)."""
+        if self.angles_rad is None:
+            return
+        self._joint_pub.publish(
+            conversions.wheel_joint_state(stamp, self.angles_rad, self.rates_rad_s))
+        self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
+
     def _update_rates(self, angles, now_s):
         last = self._last_sample
         self._last_sample = (angles, now_s)

@@ -195,6 +195,19 @@ class ImuIo:
                 accel, self.accel_variance if accel is not None else None))
         return est
 
+    def publish_last(self, stamp):
+        """Publish the last raw sample and estimate again with `stamp` (lockstep re-offer)."""
+        frame = self.settings['frame_id']
+        accel = self.accel_mps2
+        if accel is not None:
+            self._raw_pub.publish(
+                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+        est = self.estimate
+        if est is not None:
+            self._est_pub.publish(conversions.imu_estimate_msg(
+                stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
+                accel, self.accel_variance if accel is not None else None))
+
     def maybe_publish_diagnostics(self, stamp, now_s):
         """Publish the diagnostics when due or after a change of state."""
         due = self._next_diag_s is None or now_s >= self._next_diag_s
