@@ -11,6 +11,7 @@ actuator's travel raises `ValueError` naming the key and the file.
 import dataclasses
 import math
 import os
+import re
 
 import yaml
 
@@ -18,6 +19,21 @@ import yaml
 ACTUATOR_TRAVEL_M = 0.048
 
 IMU_VARIANTS = ('d01', 'e02', 'e04', 'e05')
+
+
+class _VehicleYamlLoader(yaml.SafeLoader):
+    """
+    SafeLoader that reads exponent floats without a dot (1e-4) as numbers.
+
+    PyYAML follows YAML 1.1, where `1e-4` is a string; YAML 1.2 and every other
+    tool read it as a float, so a hand-written inertia would otherwise be refused.
+    """
+
+
+_VehicleYamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$'),
+    list('-+0123456789'))
 
 # (yaml section, yaml key, attribute, kind). Kinds: 'pos' > 0, 'nonneg' >= 0,
 # 'real' any finite, 'int' positive integer, 'stroke', 'variant'.
@@ -269,7 +285,7 @@ def load_vehicle_params(path):
     path = os.fspath(path)
     try:
         with open(path, 'r', encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
+            data = yaml.load(stream, Loader=_VehicleYamlLoader)
     except OSError as err:
         raise ValueError(f'{path}: cannot read vehicle file: {err.strerror}') from err
     except yaml.YAMLError as err:
