@@ -66,7 +66,7 @@ from twowheel_ros.stepper_link import StepperLink
 # The parameter tables of the three I/O classes, minus what the sim fixes itself.
 _IO_PARAMS = tuple(spec for spec in MD25_IO_PARAMS + IMU_IO_PARAMS + ACTUATOR_IO_PARAMS
                    if spec.name not in ('error_limit', 'reconnect_period',
-                                        'diagnostics_period'))
+                                        'diagnostics_period', 'invert_left', 'invert_right'))
 _IO_NAMES = {spec.name for spec in _IO_PARAMS}
 # error_limit, reconnect_period and diagnostics_period are shared by the three parts.
 _SHARED_IO_PARAMS = (

@@ -1,0 +1,53 @@
+# ROS parameters of the twowheel_ros graph in simulation (twowheel_bringup --sim,
+# launch/sim.launch.py): `sim` stands in for md25_driver, sca3000_imu and
+# linear_actuator on exactly their topics and services.
+#
+# One section per node, keys `/**/<node_name>` so that the file applies in any
+# namespace. The sim owns time (publish_clock) and paces itself on a steady wall
+# timer, so it runs with use_sim_time false; every other node of the sim graph runs
+# with use_sim_time true (in a namespace /ns also remap /clock:=/ns/clock).
+# Doubles keep their decimal point: rclpy refuses an integer for a double parameter.
+
+/**/sim:
+  ros__parameters:
+    use_sim_time: false
+    vehicle_params_file: ''     # empty = the installed config/vehicle.yaml
+    control_period: 0.005       # s of simulated time per sample (200 Hz control)
+    rate: 200.0                 # Hz (sim time), sim/state and sim/ground_truth
+    actuator_rate: 50.0         # Hz (sim time), stepper status poll and payload_joint
+    lockstep: false             # true: advance only on the wheel_cmd for the last sample
+    lockstep_timeout: 0.5       # s (wall) before an unanswered sample is offered again
+    real_time_factor: 1.0       # simulated s per wall s when not in lockstep
+    publish_clock: true
+    seed: 0
+    # initial state
+    initial_pitch: 0.0          # rad
+    initial_payload: 0.0        # m of stroke
+    # realism switches
+    ideal_sensors: false        # true: no sensor or MD25 output-stage realism at all
+    accel_noise: true
+    encoder_quantise: true
+    md25_ramp: true
+    motor_coulomb: true
+    roller_contact: true
+    # disturbance and fault switches (the fault_* can be set at run time)
+    disturbance_hold: 0.1       # s (sim) one sim/disturbance message acts
+    fault_md25_stuck: false
+    fault_imu_miso_stuck: false
+    fault_stepper_stall: false
+    # the device parts, as in md25_driver / sca3000_imu / linear_actuator
+    error_limit: 5
+    reconnect_period: 1.0       # s (sim)
+    diagnostics_period: 0.5     # s (sim)
+    command_timeout: 0.25       # s (sim) without a fresh wheel_cmd: 0 V and a WARN
+    max_voltage: 12.0
+    counts_per_rev: 360
+    velocity_filter_tau: 0.01
+    battery_warn_v: 10.5
+    accel: 10
+    bus_retries: 3
+    frame_id: imu_link
+    move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
+    move_accel: 2000.0
+    homing_rate: 200.0
+    actuator_home_on_start: false   # the simulated board starts homed
