@@ -486,7 +486,11 @@ class Md25Emulator:
 
 
 class Md25I2cFrontend:
-    """An smbus2.SMBus-like bus with one emulated MD25 on it (i2c-dev error semantics)."""
+    """
+    An smbus2.SMBus-like bus with one emulated MD25 on it (i2c-dev error semantics).
+
+    Method signatures match smbus2 (`force` is accepted and has no effect).
+    """
 
     def __init__(self, emulator):
         """Attach to an Md25Emulator."""
@@ -499,32 +503,32 @@ class Md25I2cFrontend:
         if length is not None and not 0 <= length <= I2C_BLOCK_MAX:
             raise ValueError(f'I2C block length must be 0..{I2C_BLOCK_MAX}, got {length}')
 
-    def read_byte_data(self, i2c_addr, register):
+    def read_byte_data(self, i2c_addr, register, force=None):
         """Read one byte from `register`."""
         self._check()
         return self._emulator.i2c_read(i2c_addr, register, 1)[0]
 
-    def read_i2c_block_data(self, i2c_addr, register, length):
+    def read_i2c_block_data(self, i2c_addr, register, length, force=None):
         """Read `length` bytes from `register` upward (auto-increment); return a list."""
         self._check(length)
         return list(self._emulator.i2c_read(i2c_addr, register, length))
 
-    def write_byte_data(self, i2c_addr, register, value):
+    def write_byte_data(self, i2c_addr, register, value, force=None):
         """Write one byte to `register`."""
         self._check()
         self._emulator.i2c_write(i2c_addr, register, [value])
 
-    def write_i2c_block_data(self, i2c_addr, register, data):
+    def write_i2c_block_data(self, i2c_addr, register, data, force=None):
         """Write bytes to `register` upward (auto-increment)."""
         self._check(len(data))
         self._emulator.i2c_write(i2c_addr, register, list(data))
 
-    def write_byte(self, i2c_addr, value):
+    def write_byte(self, i2c_addr, value, force=None):
         """Write a bare byte: the MD25 takes it as the register pointer."""
         self._check()
         self._emulator.i2c_write(i2c_addr, value, [])
 
-    def read_byte(self, i2c_addr):
+    def read_byte(self, i2c_addr, force=None):
         """Read one byte at the register pointer."""
         self._check()
         return self._emulator.i2c_read_current(i2c_addr)
