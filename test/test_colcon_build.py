@@ -1,11 +1,13 @@
 """colcon-build the package into a temporary workspace and run it the way `ros2 run` does."""
 
 import ast
+import configparser
 import glob
 import os
 import shutil
 import subprocess
 import sys
+import zipfile
 
 import pytest
 
@@ -57,19 +59,23 @@ def tool_env():
     return env
 
 
-@pytest.fixture(scope='module')
-def workspace(tmp_path_factory):
-    """Build the package with colcon into a fresh workspace; return its root."""
-    ws = tmp_path_factory.mktemp('colcon_ws')
-    src = ws / 'src' / PACKAGE
-    src.mkdir(parents=True)
+def copy_sources(dest):
+    """Copy what a build of the package reads into ``dest`` (a new folder)."""
+    dest.mkdir(parents=True)
     ignore = shutil.ignore_patterns('__pycache__', '*.pyc', '*.egg-info')
     for item in SOURCE_ITEMS:
         path = os.path.join(REPO_ROOT, item)
         if os.path.isdir(path):
-            shutil.copytree(path, src / item, ignore=ignore)
+            shutil.copytree(path, dest / item, ignore=ignore)
         elif os.path.exists(path):
-            shutil.copy2(path, src / item)
+            shutil.copy2(path, dest / item)
+
+
+@pytest.fixture(scope='module')
+def workspace(tmp_path_factory):
+    """Build the package with colcon into a fresh workspace; return its root."""
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    copy_sources(ws / 'src' / PACKAGE)
     colcon = shutil.which('colcon', path=tool_env()['PATH'])
     assert colcon, 'colcon not found next to the interpreter or on PATH'
     env = tool_env()
@@ -128,3 +134,24 @@ def test_an_executable_runs_like_ros2_run(workspace):
     lib = os.path.join(prefix, 'lib', PACKAGE)
     assert f'sim: {lib}/sim ' in result.stdout, result.stdout
     assert f'balance_controller: {lib}/balance_controller ' in result.stdout, result.stdout
+
+
+def test_pip_route_gives_the_same_console_scripts(tmp_path):
+    # `pip install` must install console scripts named exactly like lib/twowheel_ros/:
+    # build the wheel (what pip installs) and read its entry points.
+    src = tmp_path / 'src'
+    copy_sources(src)
+    result = subprocess.run(
+        [sys.executable, '-m', 'pip', 'wheel', '--no-deps', '--no-build-isolation',
+         '--disable-pip-version-check', '--quiet', '-w', str(tmp_path / 'dist'), str(src)],
+        cwd=tmp_path, env=tool_env(), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, f'{result.stdout}\n{result.stderr}'
+    wheels = list((tmp_path / 'dist').glob('twowheel_ros-*.whl'))
+    assert len(wheels) == 1, wheels
+    with zipfile.ZipFile(wheels[0]) as wheel:
+        name = next(n for n in wheel.namelist() if n.endswith('.dist-info/entry_points.txt'))
+        entry_points = configparser.ConfigParser(delimiters=('=',))
+        entry_points.optionxform = str  # keep the executable names' case
+        entry_points.read_string(wheel.read(name).decode())
+    scripts = dict(entry_points['console_scripts'])
+    assert scripts == setup_py_executables()
