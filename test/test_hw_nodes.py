@@ -198,7 +198,7 @@ def test_md25_bus_fault_escalates_to_safe_stop_then_reconnects(ros_context):
         assert h.spin_until(lambda: not h.node.io.faulted, 3.0)
         assert h.node.io.reconnects >= 1
         assert h.spin_until(lambda: len(h.received['joint_states']) > count)
-        assert h.node.io.driver.stats.bus_errors >= 0
+        assert h.node.io.total_errors >= 3
     finally:
         h.close()
 
@@ -520,3 +520,38 @@ def test_sim_real_time_publishes_clock_truth_and_serves_the_hardware_services(ro
         assert h.call(Trigger, 'linear_actuator/home').success
     finally:
         h.close()
+
+
+_CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           'config')
+
+
+@pytest.mark.parametrize('filename, node_name, module, cls', [
+    ('robot.yaml', 'md25_driver', 'md25_driver_node', 'Md25DriverNode'),
+    ('robot.yaml', 'sca3000_imu', 'sca3000_imu_node', 'Sca3000ImuNode'),
+    ('robot.yaml', 'linear_actuator', 'linear_actuator_node', 'LinearActuatorNode'),
+    ('sim.yaml', 'sim', 'sim_node', 'SimNode'),
+])
+def test_config_files_cover_every_parameter_and_apply_in_a_namespace(
+        ros_context, filename, node_name, module, cls):
+    import importlib
+
+    import yaml
+    path = os.path.join(_CONFIG_DIR, filename)
+    with open(path) as stream:
+        section = yaml.safe_load(stream)[f'/**/{node_name}']['ros__parameters']
+    node_class = getattr(importlib.import_module(f'twowheel_ros.nodes.{module}'), cls)
+    # The robot file names real devices that do not exist here: the node must come up
+    # in its safe fault state rather than crash.
+    node = node_class(context=ros_context, use_global_arguments=False,
+                      cli_args=['--ros-args', '--params-file', path, '-r', '__ns:=/robot7'])
+    try:
+        assert node.get_fully_qualified_name() == f'/robot7/{node_name}'
+        declared = set(node._parameters) - {'use_sim_time', 'start_type_description_service'}
+        assert set(section) - {'use_sim_time'} == declared, 'file and node must agree'
+        for name, value in section.items():
+            got = node.get_parameter(name).value
+            assert (list(got) if isinstance(got, (list, tuple)) else got) == value, name
+    finally:
+        node.on_shutdown()
+        node.destroy_node()
