@@ -51,3 +51,36 @@
     move_accel: 2000.0
     homing_rate: 200.0
     actuator_home_on_start: false   # the simulated board starts homed
+
+/**/balance_controller:
+  ros__parameters:
+    use_sim_time: true          # the sim owns time
+    vehicle_params_file: ''
+    rate: 200.0                 # Hz (sim time), timer mode
+    lockstep: false             # twowheel_bringup --sim --lockstep sets it with the sim's
+    wait_for_trajectory: false  # lockstep: hold sim time at 0 until a wheel_trajectory arrives
+    enable_on_start: true
+    enable_stamped_cmd_vel: false
+    odom_every: 4
+    state_every: 1
+    diagnostics_period: 1.0     # s (wall)
+    # BalanceLoop tunables: see config/robot.yaml; unlisted ones keep the loop defaults.
+    controller: lqr             # paper_pd or lqr
+    max_tilt_rad: 0.2617993877991494    # 15 deg
+    sensor_timeout_s: 0.1
+    reference_timeout_s: 0.5
+
+/**/wheel_trajectory:
+  ros__parameters:
+    use_sim_time: true
+    vehicle_params_file: ''
+    scenario: step              # step, staged, sine, payload, push, drive, combined, '' = none
+    reference_file: ''
+    duration: 0.0               # s, 0 = the scenario's own
+    start_time: -1.0            # s (sim) of t = 0; < 0 = start_delay after start
+    start_delay: 1.0            # s (sim)
+    rate: 50.0                  # Hz (sim time)
+    sample_period: 0.02
+    enable_stamped_cmd_vel: false
+    cmd_vel_tail: 0.5
+    publish_disturbances: true  # the push scenario pushes the simulated robot
