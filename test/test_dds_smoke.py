@@ -7,6 +7,7 @@ import time
 import uuid
 
 TOPIC = 'twowheel_smoke'
+LOCK_DIR = '/tmp/twowheel_ros_domains'  # where test/conftest.py keeps the domain locks
 
 # Publishes its argument at 20 Hz until SIGINT, then exits 0.
 PUBLISHER = r"""
@@ -105,3 +106,30 @@ def test_two_processes_exchange_a_message(ros_env, other_ros_domain_id):
     assert 'COUNT 0' in outsider_out, outsider_out
     assert publisher_rc == 0, publisher_err
     assert 'publisher done' in publisher_out
+
+
+# Tries to take the lock of a domain the way test/conftest.py does; prints the outcome.
+LOCK_PROBE = r"""
+import fcntl
+import os
+import sys
+
+fd = os.open(os.path.join(sys.argv[1], sys.argv[2] + '.lock'), os.O_RDWR | os.O_CREAT)
+try:
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    print('acquired')
+except BlockingIOError:
+    print('busy')
+"""
+
+
+def test_a_locked_domain_is_refused_to_other_processes(ros_domain_id, ros_env):
+    # What keeps concurrent runs apart: while this test holds its domain, another
+    # process cannot take the same lock, and the subprocess environment names the domain
+    # with local-only discovery.
+    assert ros_env['ROS_DOMAIN_ID'] == str(ros_domain_id)
+    assert ros_env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    probe = subprocess.run(
+        [sys.executable, '-c', LOCK_PROBE, LOCK_DIR, str(ros_domain_id)],
+        capture_output=True, text=True, timeout=30)
+    assert probe.stdout.strip() == 'busy', probe.stdout + probe.stderr
