@@ -15,9 +15,10 @@ assumption, not a datasheet fact): a frame is corrupt when its address byte has
 bit 0 set or a write frame is not exactly two bytes; a corrupt frame's write is
 dropped and its read bytes are garbled (XOR with an LFSR sequence); the byte
 clocked out during the address byte is 0x00; writing 0xCC to UNLOCK locks again
-(openmag); the indirect registers read 0x00 and ignore writes while locked; the data registers read zero
-in motion-detection mode and while OUT_CTRL bits 7:5 are not all set; reads below
-address 0x00 return 0x00. The ring buffer is not modelled (BUF_COUNT reads 0).
+(openmag); the indirect registers read 0x00 and ignore writes while locked; the
+data registers read zero in motion-detection mode and while OUT_CTRL bits 7:5
+are not all set; reads below address 0x00 return 0x00. The ring buffer is not
+modelled (BUF_COUNT reads 0).
 
 The physical side is `set_sample(cx, cy, cz)` (13-bit counts, saturated) and
 `set_temperature_c`. Faults: `inject_frame_errors(n)`, `set_stuck(on)`,
