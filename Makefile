@@ -17,11 +17,20 @@ TESTS ?= test
 
 venv: $(STAMP)
 
+# Two `make` runs in one tree must not install into the venv at the same time: the
+# install holds a lock (per checkout, in /tmp) and is skipped if the other run did it.
+VENV_LOCK := /tmp/twowheel_ros_venv_$(shell echo '$(CURDIR)' | sha1sum | cut -c1-12).lock
+PIP := $(VPY) -m pip install --quiet --disable-pip-version-check
+
 $(STAMP):
-	@if [ ! -x $(VPY) ] || ! $(VPY) -c 'import sys' 2>/dev/null; then rm -rf $(VENV); $(PYTHON) -m venv $(VENV); fi
-	rm -f $(VENV)/.stamp-*
-	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements/dev.txt
-	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e .
+	@set -e; exec 9>$(VENV_LOCK); flock 9; \
+	if [ -f $@ ]; then exit 0; fi; \
+	if [ ! -x $(VPY) ] || ! $(VPY) -c 'import sys' 2>/dev/null; then \
+	  echo "creating $(VENV) with $(PYTHON)"; rm -rf $(VENV); $(PYTHON) -m venv $(VENV); fi; \
+	rm -f $(VENV)/.stamp-*; \
+	echo 'installing requirements/dev.txt and the package (pip install -e .) into $(VENV)'; \
+	$(PIP) -r requirements/dev.txt; \
+	$(PIP) --no-deps --no-build-isolation --use-pep517 -e .; \
 	touch $@
 
 # pytest exits 5 when it collected nothing: that is a failure, not a pass.
