@@ -134,8 +134,8 @@ def test_odometry_yaw_pitch_and_covariance():
 def test_diagnostics_and_encoder_ticks():
     status = conversions.diagnostic_status('n', 'hw', conversions.DIAG_WARN, 'msg',
                                            {'battery_v': 11.5, 'errors': 3})
-    assert [(kv.key, kv.value) for kv in status.values] == [('battery_v', '11.5'),
-                                                           ('errors', '3')]
+    pairs = [(kv.key, kv.value) for kv in status.values]
+    assert pairs == [('battery_v', '11.5'), ('errors', '3')]
     with pytest.raises(ValueError, match='diagnostic level'):
         conversions.diagnostic_status('n', 'hw', 7, 'msg')
     ticks = conversions.encoder_ticks_msg(-5, 2 ** 31 - 1)
