@@ -64,13 +64,19 @@ def test_resting_on_the_roller_the_accelerometer_sees_the_tilt():
 
 
 def test_accelerometer_samples_follow_the_sensor_rate():
-    rig = _rig(theta_rad=stand_up_angle_rad(PARAMS), ideal=True)
-    rig.advance(0.1)
-    loaded = rig.sca3000.sample
-    # D01 normal mode: 250 Hz, so a 1 ms step in the middle of a period changes nothing.
+    # A falling body: the specific force changes every physics step.
+    rig = _rig(theta_rad=0.1, ideal=True)
     assert rig.sca3000.sample_rate_hz == 250.0
-    rig.advance(0.001)
-    assert rig.sca3000.sample == loaded
+    changes = []
+    previous = rig.sca3000.sample
+    for step in range(1, 201):
+        rig.advance(0.001)
+        if rig.sca3000.sample != previous:
+            changes.append(step)
+            previous = rig.sca3000.sample
+    # D01 normal mode: a new sample every 4 ms, never in between.
+    assert all(step % 4 == 0 for step in changes)
+    assert len(changes) > 25
 
 
 def test_voltage_command_turns_the_wheels_the_right_way():
