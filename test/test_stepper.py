@@ -426,3 +426,32 @@ def test_doc_example_session_matches_the_emulator_byte_for_byte():
             assert reply == value
             frame, = proto.FrameParser().feed(value)
             assert frame.crc_ok
+
+
+def test_commands_from_several_threads_do_not_interleave():
+    # Over a real pty replies arrive asynchronously: without the link's lock one
+    # thread's reset_input_buffer or read steals another's reply.
+    import threading
+    emulator = StepperEmulator(LIMITS, homed=True)
+    with emulator.open_pty() as pty:
+        port = serial.Serial(pty.device, timeout=0)
+        link = StepperLink(port, timeout_s=0.5)
+        errors = []
+
+        def poll():
+            try:
+                for _ in range(30):
+                    link.status()
+            except Exception as err:  # noqa: B902 - reported below
+                errors.append(err)
+
+        threads = [threading.Thread(target=poll) for _ in range(3)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        link.close()
+        assert not port.is_open
+    assert errors == []
+    assert link.stats['commands'] == 90
+    assert link.stats['retries'] == 0

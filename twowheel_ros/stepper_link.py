@@ -14,6 +14,7 @@ is safe.
 """
 
 import struct
+import threading
 import time
 
 from twowheel_ros import stepper_protocol as proto
@@ -70,6 +71,8 @@ class StepperLink:
         self.retries = retries
         self._seq = int(first_seq) & 0xFF
         self.protocol_version = None
+        # One command at a time: a timer and a service callback may share the link.
+        self._lock = threading.Lock()
         self.stats = {'commands': 0, 'frames_sent': 0, 'retries': 0, 'timeouts': 0,
                       'crc_errors': 0, 'stale_replies': 0, 'naks': 0}
 
@@ -113,6 +116,16 @@ class StepperLink:
 
     def transact(self, command, data=b''):
         """Send one command and return the ACK's reply fields (after the command byte)."""
+        with self._lock:
+            return self._transact(command, data)
+
+    def close(self):
+        """Close the serial port (if it has a close method)."""
+        close = getattr(self.port, 'close', None)
+        if close is not None:
+            close()
+
+    def _transact(self, command, data):
         seq = self._next_seq()
         frame_bytes = proto.encode_frame(seq, command, data)
         self.stats['commands'] += 1
