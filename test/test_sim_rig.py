@@ -47,6 +47,7 @@ def test_at_rest_upright_the_accelerometer_reads_plus_one_g_on_z():
     # Noise is there (3 counts rms by default): the samples are not all the same.
     assert len({s[0] for s in samples}) > 1
     assert abs(rig.true_state().q[2]) < 1e-3
+    assert driver.read_temperature_c() == pytest.approx(25.0, abs=0.3)
 
 
 def test_resting_on_the_roller_the_accelerometer_sees_the_tilt():

@@ -39,6 +39,8 @@ POWER_UP_INT_STATUS = 0x03
 POWER_UP_MD_CTRL = 0xC0 | 0x07
 POWER_UP_OUT_CTRL = 0xE0 | 0x1C | 0x01
 RELOCK_VALUE = 0xCC
+# What the D01's temperature registers report until set_temperature_c is called.
+ROOM_TEMPERATURE_C = 25.0
 _GARBLE = 0xA5
 _WRITABLE = (regs.REG_MODE, regs.REG_CTRL_SEL, regs.REG_UNLOCK, regs.REG_INT_MASK,
              regs.REG_CTRL_DATA)
@@ -112,7 +114,7 @@ class Sca3000Emulator:
             self._previous_frame_corrupt = False
             if not hasattr(self, '_sample'):
                 self._sample = (0, 0, 0)
-                self._temperature_raw = 0
+                self.set_temperature_c(ROOM_TEMPERATURE_C)
             self._frozen = self._sample
 
     def spi_device(self):
