@@ -384,3 +384,10 @@ def test_link_that_corrupts_every_frame_fails_start_up():
     driver = Sca3000Driver(emulator.spi_device(), retries=2)
     with pytest.raises(sca3000.Sca3000FrameError, match='REVID reads kept changing'):
         driver.initialise()
+
+
+def test_wrong_spi_mode_garbles_every_frame_and_start_up_says_so():
+    emulator = Sca3000Emulator(spi_mode=0)
+    driver = Sca3000Driver(emulator.spi_device(), spi_mode=3)
+    with pytest.raises(sca3000.Sca3000FrameError, match='unreliable'):
+        driver.initialise()
