@@ -3,6 +3,7 @@
 import math
 
 import pytest
+import serial
 
 from twowheel_ros.forces import stand_up_angle_rad
 from twowheel_ros.md25 import Md25Driver
@@ -125,6 +126,24 @@ def test_payload_move_raises_q():
     assert status.state_name == 'IDLE' and status.position_steps == 1000
     assert truth.payload_steps == 1000 and truth.lost_steps == 0
     assert truth.q[3] == pytest.approx(scale.to_m(1000))
+
+
+def test_stepper_over_a_real_pty():
+    plant = PlantConfig(initial_theta_rad=stand_up_angle_rad(PARAMS))
+    with SimRig(PARAMS, SimConfig(seed=2, plant=plant), stepper_pty=True) as rig:
+        port = serial.Serial(rig.stepper_device, baudrate=38400, timeout=0)
+        try:
+            link = StepperLink(port, timeout_s=0.5)
+            link.handshake()
+            link.move_to(200, 500, 2000)
+            rig.advance(1.0)
+            assert link.status().position_steps == 200
+            assert rig.true_state().payload_steps == 200
+        finally:
+            port.close()
+        assert rig.stepper_pty.error is None
+    assert not rig.stepper_pty.running
+    assert not rig.stepper_port.is_open
 
 
 def test_too_heavy_a_payload_stalls_and_the_link_sees_the_fault():

@@ -45,8 +45,13 @@ class SimRig:
     """A `Simulator` wired to an MD25, an SCA3000 and a stepper-board emulator."""
 
     def __init__(self, params, sim_config=None, md25_revision=4, md25_address=0x58,
-                 stepper_max_accel_steps_s2=DEFAULT_MAX_ACCEL_STEPS_S2):
-        """Build the simulated robot for vehicle `params` and its three device emulators."""
+                 stepper_max_accel_steps_s2=DEFAULT_MAX_ACCEL_STEPS_S2, stepper_pty=False):
+        """
+        Build the simulated robot for vehicle `params` and its three device emulators.
+
+        With `stepper_pty` the stepper firmware is also served on a real pseudo-
+        terminal, `.stepper_device` (a path for `serial.Serial`); `close()` ends it.
+        """
         config = sim_config if sim_config is not None else SimConfig()
         self.params = params
         self.config = config
@@ -70,8 +75,9 @@ class SimRig:
                                        home_switch=lambda: plant.payload_steps <= 0)
         self.stepper_port, self._stepper_device_end = serial_pipe_pair('stepper')
         self.stepper.attach(self._stepper_device_end)
+        self.stepper_pty = self.stepper.open_pty() if stepper_pty else None
+        self.stepper_device = self.stepper_pty.device if stepper_pty else None
         self._lost_seen = plant.lost_steps
-        self._pulse_base = plant.payload_steps - self.stepper.step_position
 
         self._feed_sensors()
         self._load_accel_sample()
@@ -96,7 +102,7 @@ class SimRig:
             volts_1, volts_2 = self.md25.motor_volts()
             sim.set_motor_volts(volts_1, volts_2)
             self.stepper.advance(dt)
-            sim.set_payload_step_command(self.stepper.step_position + self._pulse_base)
+            sim.set_payload_step_command(self.stepper.step_position)
             sim.step()
             self._feed_sensors()
             self._report_lost_steps()
@@ -149,6 +155,16 @@ class SimRig:
         return self.simulator.plant.q[3]
 
     def close(self):
-        """Close the stepper pipe (both ends)."""
+        """Close the stepper pipe (both ends) and the stepper pty, if any."""
         self.stepper_port.close()
         self._stepper_device_end.close()
+        if self.stepper_pty is not None:
+            self.stepper_pty.close()
+
+    def __enter__(self):
+        """Return the rig (closed on leaving the `with` block)."""
+        return self
+
+    def __exit__(self, *exc_info):
+        """Close the rig."""
+        self.close()
