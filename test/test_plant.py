@@ -319,5 +319,7 @@ def test_plant_wheel_angles_give_the_odometry(params):
         odo_enc.update_from_encoders(al, ar, q[2])
         odo_bad.update(al, ar)
     assert odo_enc.pose == pytest.approx(odo.pose, abs=1e-9)
+    # The plant's own pose integrates the same kinematics step by step.
+    assert plant.pose == pytest.approx(odo.pose, abs=1e-6)
     assert abs(odo_bad.pose[0] - odo.pose[0]) > 0.01
     assert odo.pose[2] < 0.0  # left wheel faster: turning right, negative yaw

@@ -86,6 +86,8 @@ def test_plant_specific_force_follows_its_own_motion(params):
         got = sim.plant.specific_force_body(0.1)
         assert got[0] == pytest.approx(fx, abs=1e-9)
         assert got[2] == pytest.approx(fz, abs=1e-9)
+        # What the simulator's accelerometer is fed at its height (0.1 m here).
+        assert sim.plant.sensor_force == pytest.approx(got, abs=1e-12)
         worst = max(worst, abs(sdd))
     assert worst > 1.0  # a few m/s^2 of cart acceleration, as when balancing
 

@@ -97,7 +97,7 @@ def lagrangian_parts():
               + (phid * r * sp.sin(th))**2
               + (rd * sp.cos(th) - r * thd * sp.sin(th))**2)
         t_kin += (sp.Rational(1, 2) * m * v2 + sp.Rational(1, 2) * j_i * thd**2
-              + sp.Rational(1, 2) * (j_i * sp.sin(th)**2 + jz_i * sp.cos(th)**2) * phid**2)
+                  + sp.Rational(1, 2) * (j_i * sp.sin(th)**2 + jz_i * sp.cos(th)**2) * phid**2)
         v_pot += g * sp.cos(th) * m * r
     return t_kin, v_pot
 
@@ -134,9 +134,9 @@ def lagrangian_aggregated(symbolic_a=False):
         a2q = a2 + 2 * b1 * q + mm * q**2
     sn, cs = sp.sin(th), sp.cos(th)
     t_kin = (wheel_and_motor_energy()
-         + sp.Rational(1, 2) * mb * sd**2 + mm * sd * qd * sn + a1q * sd * thd * cs
-         + sp.Rational(1, 2) * mm * qd**2 + sp.Rational(1, 2) * (a2q + jp) * thd**2
-         + sp.Rational(1, 2) * ((a2q + jp) * sn**2 + jz * cs**2) * phid**2)
+             + sp.Rational(1, 2) * mb * sd**2 + mm * sd * qd * sn + a1q * sd * thd * cs
+             + sp.Rational(1, 2) * mm * qd**2 + sp.Rational(1, 2) * (a2q + jp) * thd**2
+             + sp.Rational(1, 2) * ((a2q + jp) * sn**2 + jz * cs**2) * phid**2)
     v_pot = g * cs * a1q
     return t_kin, v_pot
 
@@ -174,8 +174,8 @@ def _compact(expr):
     expr = expr.subs({sp.Derivative(fun_a1, q): mm, sp.Derivative(fun_a2, q): 2 * sym_b})
     expr = expr.subs({fun_a1: sym_a1, fun_a2: sym_a2, sp.sin(th): sym_s, sp.cos(th): sym_c})
     # dL' = s'/Rw - H phi'/(2 Rw), dR' = s'/Rw + H phi'/(2 Rw).
-    expr = expr.subs({dld: sym_sd / rw - track * sym_phid / (2 * rw), drd: sym_sd / rw + track * sym_phid / (2 * rw)},
-                     simultaneous=True)
+    expr = expr.subs({dld: sym_sd / rw - track * sym_phid / (2 * rw),
+                      drd: sym_sd / rw + track * sym_phid / (2 * rw)}, simultaneous=True)
     expr = sp.expand(expr)
     return sp.collect(expr, [sym_sd, sym_phid, thd, qd, g], evaluate=True)
 
@@ -198,7 +198,7 @@ def generate_source():
         '',
         'Written by tools/derive_dynamics.py from the energies of model.md (aggregated',
         'form, proved equal to the per-part form there). Arguments: s_th, c_th = sin and',
-        'cos of the tilt, q the payload stroke Q, the four rates dL\', dR\', theta\', Q\'',
+        "cos of the tilt, q the payload stroke Q, the four rates dL', dR', theta', Q'",
         f'and the constants tuple k = ({args}).',
         '"""',
         '',

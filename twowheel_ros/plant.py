@@ -155,6 +155,9 @@ class Plant:
         self._stroke_steps = p.stroke_steps
         self._thrust_limit = p.actuator_thrust_limit
         self._stall = cfg.stepper_stall
+        # Height (m) of the accelerometer whose specific force each step leaves in
+        # `sensor_force` (the simulator sets it from its own configuration).
+        self.sensor_height_m = p.imu_height
         self.set_disturbance(0.0, 0.0)
         steps = int(cfg.initial_payload_steps)
         if not 0 <= steps <= self._stroke_steps:
@@ -189,6 +192,11 @@ class Plant:
         self.on_roller = False
         self.roller_contact_s = 0.0
         self.actuator_thrust_n = self._thrust_at_rest()
+        self._pose_x = 0.0
+        self._pose_y = 0.0
+        self._phi0 = self._lever * (self._dr - self._dl)
+        self._phi = 0.0
+        self.sensor_force = self.specific_force_body(self.sensor_height_m)
 
     def _thrust_at_rest(self):
         out = mass_and_bias(math.sin(self._th), math.cos(self._th), self._q, self._dld,
@@ -224,6 +232,16 @@ class Plant:
     def theta_o_rad(self):
         """Return the stand-up angle where the rollers touch, rad."""
         return self._theta_o
+
+    @property
+    def pose(self):
+        """
+        Return the odometry pose since the last `set_state`: X (m), Y (m), phi (rad).
+
+        The paper's kinematics from the absolute wheel angles: phi = Rw (dR - dL) / H,
+        X' = s' cos(phi), Y' = s' sin(phi), integrated each step at the midpoint heading.
+        """
+        return (self._pose_x, self._pose_y, self._phi)
 
     def relative_wheel_angles(self):
         """Return the encoder angles alpha = d - theta (left, right), rad."""
@@ -426,15 +444,34 @@ class Plant:
         self._dld = dld
         self._drd = drd
         self._thd = thd
-        self._dl += dt * dld
-        self._dr += dt * drd
-        self._th = th + dt * thd
+        dl = self._dl + dt * dld
+        dr = self._dr + dt * drd
+        self._dl = dl
+        self._dr = dr
+        th = th + dt * thd
+        self._th = th
+        # Odometry: travel along the midpoint heading.
+        phi = self._lever * (dr - dl) - self._phi0
+        mid = 0.5 * (phi + self._phi)
+        sd = 0.5 * self._rw * (dld + drd)
+        self._pose_x += dt * sd * math.cos(mid)
+        self._pose_y += dt * sd * math.sin(mid)
+        self._phi = phi
         qdd0 = d0 / dt
         qdd1 = d1 / dt
         qdd2 = d2 / dt
         self._qdd = (qdd0, qdd1, qdd2, 0.0)
         # Thrust the Q equation needs (M[th, Q] = 0 and Q'' = 0 by construction).
         self.actuator_thrust_n = m03 * qdd0 + m13 * qdd1 + h3
+
+        # Accelerometer input at the end of the step (model.md's pitch-plane formulas).
+        s = math.sin(th)
+        c = math.cos(th)
+        r_s = self.sensor_height_m
+        ax = 0.5 * self._rw * (qdd0 + qdd1) + r_s * (qdd2 * c - thd * thd * s)
+        az = self._g - r_s * (qdd2 * s + thd * thd * c)
+        self.sensor_force = (ax * c - az * s, sd * self._lever * (drd - dld),
+                             ax * s + az * c)
 
         ke = self._ke
         ra = self._ra

@@ -20,6 +20,9 @@ SCA3000_VARIANTS = {
 ACCEL_CODE_MIN = -4096
 ACCEL_CODE_MAX = 4095
 ENCODER_COUNTS_PER_REV = 360
+# Normal draws fetched from the Generator at a time: one call per block instead of one
+# per sample (a small-array Generator call costs microseconds).
+_NOISE_BLOCK = 3 * 512
 
 
 def specific_force_xz(sdd_m_s2, theta_rad, theta_rate, theta_acc, height_m, gravity):
@@ -73,7 +76,8 @@ class AccelerometerModel:
 
     `lowpass_step(f, dt_s)` runs the first-order low-pass at the variant's bandwidth every
     physics step; `sample()` reads the output: the filtered specific force in counts
-    (counts/g of the variant), plus Gaussian noise of `noise_counts` rms per axis,
+    (counts/g of the variant), plus Gaussian noise of `noise_counts` rms per axis
+    (drawn from `rng` in blocks, so the same seed and calls give the same codes),
     rounded to integer codes and clamped to the 13-bit range. `update` does both (the
     contract of doc/architecture.md). With `ideal` every realism is off: the output is
     the exact specific force in (fractional) counts.
@@ -103,6 +107,8 @@ class AccelerometerModel:
         self._state = None
         self._alpha_dt = None
         self._alpha = 1.0
+        self._noise_buf = ()
+        self._noise_pos = 0
 
     def reset(self, f_xyz=None):
         """Forget the filter state (the next input is taken as settled)."""
@@ -131,18 +137,33 @@ class AccelerometerModel:
     def sample(self):
         """Return the output codes (cx, cy, cz) for the present filtered input."""
         scale = self._scale
-        fx, fy, fz = self.filtered_mps2
-        out = [fx * scale, fy * scale, fz * scale]
+        state = self._state
+        if state is None:
+            x = y = z = 0.0
+        else:
+            x = state[0] * scale
+            y = state[1] * scale
+            z = state[2] * scale
         if self.noise:
-            n = self.rng.standard_normal(3)
+            pos = self._noise_pos
+            if pos + 3 > len(self._noise_buf):
+                self._noise_buf = self.rng.standard_normal(_NOISE_BLOCK).tolist()
+                pos = 0
+            n = self._noise_buf
             sigma = self.noise_counts
-            out = [out[0] + sigma * float(n[0]), out[1] + sigma * float(n[1]),
-                   out[2] + sigma * float(n[2])]
+            x += sigma * n[pos]
+            y += sigma * n[pos + 1]
+            z += sigma * n[pos + 2]
+            self._noise_pos = pos + 3
         if self.quantise:
-            out = [int(round(v)) for v in out]
+            x = int(round(x))
+            y = int(round(y))
+            z = int(round(z))
         if self.saturate:
-            out = [min(max(v, ACCEL_CODE_MIN), ACCEL_CODE_MAX) for v in out]
-        return tuple(out)
+            x = min(max(x, ACCEL_CODE_MIN), ACCEL_CODE_MAX)
+            y = min(max(y, ACCEL_CODE_MIN), ACCEL_CODE_MAX)
+            z = min(max(z, ACCEL_CODE_MIN), ACCEL_CODE_MAX)
+        return (x, y, z)
 
     def update(self, f_xyz, dt_s):
         """Filter f_xyz over dt_s and return the output codes."""

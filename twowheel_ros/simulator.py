@@ -3,9 +3,9 @@ The simulator: the plant plus its sensors and the MD25 output stage, seeded.
 
 One `Simulator.step()` is one physics step (1 ms by default): the MD25 stages ramp
 toward their speed bytes (when driven by speeds), the plant advances with the
-resulting volts, the accelerometer's low-pass sees the specific force at its height
-and the odometry integrates the true wheel angles. Sensor outputs are read on demand
-(`encoder_counts()`, `accel_counts()`); every random draw comes from one numpy
+resulting volts (and integrates the odometry pose from the true wheel angles), and
+the accelerometer's low-pass sees the specific force at its height. Sensor outputs
+are read on demand (`encoder_counts()`, `accel_counts()`); every random draw comes from one numpy
 Generator seeded from `SimConfig.seed`, so the same seed and the same sequence of
 calls give the same run bit for bit.
 """
@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from twowheel_ros.md25_output import Md25OutputStage
-from twowheel_ros.odometry import Odometry
+from twowheel_ros.md25_output import RAMP_TICK_S
 from twowheel_ros.plant import Plant
 from twowheel_ros.plant import PlantConfig
 from twowheel_ros.sensor_models import AccelerometerModel
@@ -115,11 +115,13 @@ class Simulator:
             variant, noise, self.rng, ideal=ideal, lowpass=cfg.accel_lowpass,
             noise=cfg.accel_noise, quantise=cfg.accel_quantise, saturate=cfg.accel_saturate,
             gravity=params.gravity)
-        q = self.plant.q
-        self._odometry = Odometry(params, q[0], q[1])
+        self.plant.sensor_height_m = self.imu_height_m
         self.accelerometer.reset(self.plant.specific_force_body(self.imu_height_m))
         self._speed_mode = False
         self._volts = (0.0, 0.0)
+        # Time since the MD25 stages last advanced: they only change on their 25 ms
+        # ticks, so they are advanced (by the whole interval) when a tick is due.
+        self._md25_phase_s = 0.0
 
     # ------------------------------------------------------------------ inputs
     def set_motor_volts(self, volts_l, volts_r):
@@ -134,9 +136,15 @@ class Simulator:
 
     def set_motor_speeds(self, speed_l, speed_r):
         """Command the MD25 speed bytes (mode 1, -128..127); the output ramps toward them."""
-        self._stages[0].set_target(speed_l)
-        self._stages[1].set_target(speed_r)
+        left, right = self._stages
+        left.set_target(speed_l)
+        right.set_target(speed_r)
+        if not self._speed_mode:
+            self._md25_phase_s = 0.0
         self._speed_mode = True
+        # Without the ramp the output follows at once; with it, nothing changes before
+        # the next tick.
+        self._volts = (left.volts(self.battery_v), right.volts(self.battery_v))
 
     def set_battery_v(self, volts):
         """Set the battery voltage (V) the output stage scales its bytes by."""
@@ -144,6 +152,9 @@ class Simulator:
         if not (math.isfinite(volts) and volts > 0.0):
             raise ValueError(f'battery voltage must be positive, got {volts}')
         self.battery_v = volts
+        if self._speed_mode:
+            left, right = self._stages
+            self._volts = (left.volts(volts), right.volts(volts))
 
     def set_md25_accel(self, accel):
         """Set the MD25 acceleration register (1..10) of both channels."""
@@ -163,16 +174,19 @@ class Simulator:
         """Advance one physics step."""
         dt = self.dt_s
         if self._speed_mode:
-            left, right = self._stages
-            left.advance(dt)
-            right.advance(dt)
-            vb = self.battery_v
-            self._volts = (left.volts(vb), right.volts(vb))
+            phase = self._md25_phase_s + dt
+            if phase >= RAMP_TICK_S - 1e-9:
+                left, right = self._stages
+                left.advance(phase)
+                right.advance(phase)
+                phase = 0.0
+                vb = self.battery_v
+                self._volts = (left.volts(vb), right.volts(vb))
+            self._md25_phase_s = phase
         plant = self.plant
-        plant.step(self._volts[0], self._volts[1])
-        self.accelerometer.lowpass_step(plant.specific_force_body(self.imu_height_m), dt)
-        q = plant.q
-        self._odometry.update(q[0], q[1])
+        volts = self._volts
+        plant.step(volts[0], volts[1])
+        self.accelerometer.lowpass_step(plant.sensor_force, dt)
 
     def advance(self, duration_s):
         """Advance by duration_s, a whole number of physics steps."""
@@ -211,7 +225,7 @@ class Simulator:
 
     def odometry(self):
         """Return the pose (X_m, Y_m, phi_rad) from the true absolute wheel angles."""
-        return self._odometry.pose
+        return self.plant.pose
 
     def true_state(self):
         """Return the ground truth as a `TrueState`."""
@@ -223,4 +237,4 @@ class Simulator:
             payload_steps=p.payload_steps, payload_step_command=p.payload_step_command,
             lost_steps=p.lost_steps, actuator_thrust_n=p.actuator_thrust_n,
             on_roller=p.on_roller, roller_contact_s=p.roller_contact_s,
-            pose=self._odometry.pose)
+            pose=self.plant.pose)
