@@ -455,3 +455,14 @@ def test_commands_from_several_threads_do_not_interleave():
     assert errors == []
     assert link.stats['commands'] == 90
     assert link.stats['retries'] == 0
+
+
+def test_doc_tables_match_the_protocol_constants():
+    text = open(DOC, encoding='utf-8').read()
+    # Every `| `0xNN` | NAME |` row of the command, reply and error-code tables.
+    rows = set(re.findall(r'^\| `0x([0-9A-F]{2})` \| ([A-Z_]+) \|', text, re.M))
+    commands = {(f'{code:02X}', name) for code, name in proto.COMMAND_NAMES.items()}
+    replies = {('80', 'ACK'), ('81', 'NAK')}
+    errors = {(f'{code:02X}', name) for code, name in proto.ERROR_NAMES.items()}
+    assert rows == commands | replies | errors
+    assert f'version {proto.PROTOCOL_MAJOR}.{proto.PROTOCOL_MINOR}' in text
