@@ -23,6 +23,7 @@ A frame that repeats the previous one (same SEQ, TYPE and DATA) is not executed
 again: its cached reply is re-sent (the host retransmits when an ACK was lost).
 """
 
+import collections
 import math
 import threading
 
@@ -79,7 +80,8 @@ class StepperEmulator:
         self._reply_faults = []
         self.frames_received = 0
         self.crc_errors = 0
-        self.log = []
+        # The most recent executed commands (type, DATA), for tests and diagnostics.
+        self.log = collections.deque(maxlen=1000)
 
     # Physical side ----------------------------------------------------------------
 
