@@ -186,6 +186,23 @@ def test_same_seed_same_readings():
     assert readings[0] == readings[1]
 
 
+def test_battery_changes_reach_the_md25_and_a_brownout_stays():
+    rig = _rig(theta_rad=stand_up_angle_rad(PARAMS))
+    driver = Md25Driver(Md25I2c(rig.md25_bus), clock=rig.clock)
+    driver.initialise()
+    rig.simulator.set_battery_v(11.0)
+    rig.advance(0.01)
+    assert driver.read_battery_v() == pytest.approx(11.0, abs=0.1)
+    driver.set_voltages(5.5, 5.5)
+    rig.advance(0.3)
+    assert rig.true_state().volts[0] == pytest.approx(5.5, abs=0.1)
+    rig.md25.inject_brownout(8.0)
+    rig.advance(0.01)
+    assert rig.md25.battery_v == 8.0
+    # Same speed byte, lower battery: less voltage reaches the motor.
+    assert rig.true_state().volts[0] < 4.5
+
+
 def test_advance_needs_whole_physics_steps():
     rig = _rig()
     with pytest.raises(ValueError, match='whole number'):

@@ -25,7 +25,9 @@ Drivers that time their checks (the MD25 encoder plausibility check) must be
 given the rig's `clock` (simulated seconds), not the wall clock.
 
 Ground truth: `true_state()`, `t_s`, and the parts themselves (`simulator`,
-`md25`, `sca3000`, `stepper`). The MD25 battery follows the simulator's.
+`md25`, `sca3000`, `stepper`). The MD25 battery follows changes of the
+simulator's (`simulator.set_battery_v`); a brown-out injected on the MD25
+emulator stays until then.
 """
 
 import math
@@ -62,6 +64,7 @@ class SimRig:
         self.md25 = Md25Emulator(revision=md25_revision, address=md25_address,
                                  battery_v=self.simulator.battery_v)
         self.md25_bus = self.md25.i2c_bus()
+        self._battery_synced_v = self.simulator.battery_v
 
         variant = self.simulator.accelerometer.variant
         self.sca3000 = Sca3000Emulator(variant)
@@ -97,7 +100,11 @@ class SimRig:
         with self._lock:
             sim = self.simulator
             dt = self.dt_s
-            self.md25.battery_v = sim.battery_v
+            if sim.battery_v != self._battery_synced_v:
+                # Only a change of the simulated battery is copied, so that a brown-out
+                # injected on the MD25 emulator itself is not undone at the next step.
+                self._battery_synced_v = sim.battery_v
+                self.md25.battery_v = sim.battery_v
             self.md25.advance(dt)
             volts_1, volts_2 = self.md25.motor_volts()
             sim.set_motor_volts(volts_1, volts_2)
