@@ -155,6 +155,9 @@ class Plant:
         self._stroke_steps = p.stroke_steps
         self._thrust_limit = p.actuator_thrust_limit
         self._stall = cfg.stepper_stall
+        self._consts = (self._dt, self._kt_ra, self._c1, self._tc, self._rw, self._lever,
+                        self._cv, self._cc, self._creep, self._theta_o, self._roller,
+                        self._kr, self._cr, self._g)
         # Height (m) of the accelerometer whose specific force each step leaves in
         # `sensor_force` (the simulator sets it from its own configuration).
         self.sensor_height_m = p.imu_height
@@ -319,11 +322,17 @@ class Plant:
 
     def step(self, volts_l, volts_r):
         """Advance one physics step with the motor voltages (V) held over it."""
-        dt = self._dt
-        dq_payload = self._advance_stepper(dt)
-        payload = self._q + dq_payload
-        qdot = dq_payload / dt
-        self._q = payload
+        (dt, kt_ra, c1, tc, rw, lever, cv, cc, creep, theta_o, roller, kr, cr,
+         gravity) = self._consts
+        if self._pending:
+            dq_payload = self._advance_stepper(dt)
+            payload = self._q + dq_payload
+            qdot = dq_payload / dt
+            self._q = payload
+        else:
+            self._budget = 0.0
+            payload = self._q
+            qdot = 0.0
         self._qdot = qdot
 
         th = self._th
@@ -336,10 +345,9 @@ class Plant:
          h0, h1, h2, h3) = mass_and_bias(s, c, payload, dld, drd, thd, qdot, self._k)
 
         # Motors: torque kt/ra V - c1 w, the c1 part implicit. G_L = (1, 0, -1).
-        c1 = self._c1
         dc1 = dt * c1
-        tl = self._kt_ra * volts_l - c1 * (dld - thd)
-        tr = self._kt_ra * volts_r - c1 * (drd - thd)
+        tl = kt_ra * volts_l - c1 * (dld - thd)
+        tr = kt_ra * volts_r - c1 * (drd - thd)
         f0 = tl
         f1 = tr
         f2 = -tl - tr
@@ -351,18 +359,16 @@ class Plant:
         a12 = m12 - dc1
 
         # Yaw scrub M_fg on g_y = lever (-1, 1, 0): force -g_y M_fg, slope implicit.
-        if self._cv > 0.0 or self._cc > 0.0:
-            lever = self._lever
+        if cc > 0.0 or cv > 0.0:
             phid = lever * (drd - dld)
-            creep = self._creep
             if phid > creep:
-                moment = self._cv * phid + self._cc
-                slope = self._cv
+                moment = cv * phid + cc
+                slope = cv
             elif phid < -creep:
-                moment = self._cv * phid - self._cc
-                slope = self._cv
+                moment = cv * phid - cc
+                slope = cv
             else:
-                slope = self._cv + self._cc / creep
+                slope = cv + cc / creep
                 moment = slope * phid
             f0 += lever * moment
             f1 -= lever * moment
@@ -372,25 +378,26 @@ class Plant:
             a01 -= dy
 
         # Push at a height.
-        if self._fd != 0.0:
-            half = 0.5 * self._fd * self._rw
+        fd = self._fd
+        if fd != 0.0:
+            half = 0.5 * fd * rw
             f0 += half
             f1 += half
-            f2 += self._fd * self._hd * c
+            f2 += fd * self._hd * c
 
         # Roller: one-sided spring-damper on theta past theta_o, both parts implicit.
         extra2 = 0.0
         in_contact = False
-        if self._roller:
-            pen = abs(th) - self._theta_o
+        if roller:
+            pen = abs(th) - theta_o
             if pen > 0.0:
                 side = 1.0 if th > 0.0 else -1.0
-                push = self._kr * pen + self._cr * side * thd
+                push = kr * pen + cr * side * thd
                 if push > 0.0:
                     in_contact = True
                     f2 -= side * push
-                    a22 += dt * self._cr + dt * dt * self._kr
-                    extra2 = -dt * dt * self._kr * thd
+                    a22 += dt * cr + dt * dt * kr
+                    extra2 = -dt * dt * kr * thd
 
         b0 = dt * (f0 - h0)
         b1 = dt * (f1 - h1)
@@ -414,9 +421,9 @@ class Plant:
         d1 = i01 * b0 + i11 * b1 + i12 * b2
         d2 = i02 * b0 + i12 * b1 + i22 * b2
 
-        # Coulomb friction on the two motor shafts, exact stick/slip.
-        tc = self._tc
+        stick_l = stick_r = False
         if tc > 0.0:
+            # Coulomb friction on the two motor shafts, exact stick/slip.
             ul0 = i00 - i02
             ul1 = i01 - i12
             ul2 = i02 - i22
@@ -428,19 +435,28 @@ class Plant:
             wrr = dt * (ur1 - ur2)
             vl = dld + d0 - thd - d2
             vr = drd + d1 - thd - d2
-            lam_l, lam_r = _solve_coulomb_pair(vl, vr, wll, wlr, wrr, tc)
+            # Both slipping the way they move is the usual case: check it inline.
+            lam_l = -tc if vl > 0.0 else tc
+            lam_r = -tc if vr > 0.0 else tc
+            if not ((vl + wll * lam_l + wlr * lam_r) * vl > 0.0
+                    and (vr + wlr * lam_l + wrr * lam_r) * vr > 0.0):
+                lam_l, lam_r = _solve_coulomb_pair(vl, vr, wll, wlr, wrr, tc)
+                stick_l = abs(lam_l) < tc
+                stick_r = abs(lam_r) < tc
             d0 += dt * (lam_l * ul0 + lam_r * ur0)
             d1 += dt * (lam_l * ul1 + lam_r * ur1)
             d2 += dt * (lam_l * ul2 + lam_r * ur2)
-            if lam_l != 0.0 and abs(lam_l) < tc:
-                # Sticking: make the relative rate exactly zero, not round-off small.
-                d0 = thd + d2 - dld
-            if lam_r != 0.0 and abs(lam_r) < tc:
-                d1 = thd + d2 - drd
 
-        dld += d0
-        drd += d1
-        thd += d2
+        thd_new = thd + d2
+        # A sticking shaft turns exactly with the body, not round-off close to it.
+        dld_new = thd_new if stick_l else dld + d0
+        drd_new = thd_new if stick_r else drd + d1
+        qdd0 = (dld_new - dld) / dt
+        qdd1 = (drd_new - drd) / dt
+        qdd2 = d2 / dt
+        dld = dld_new
+        drd = drd_new
+        thd = thd_new
         self._dld = dld
         self._drd = drd
         self._thd = thd
@@ -451,15 +467,12 @@ class Plant:
         th = th + dt * thd
         self._th = th
         # Odometry: travel along the midpoint heading.
-        phi = self._lever * (dr - dl) - self._phi0
+        phi = lever * (dr - dl) - self._phi0
         mid = 0.5 * (phi + self._phi)
-        sd = 0.5 * self._rw * (dld + drd)
+        sd = 0.5 * rw * (dld + drd)
         self._pose_x += dt * sd * math.cos(mid)
         self._pose_y += dt * sd * math.sin(mid)
         self._phi = phi
-        qdd0 = d0 / dt
-        qdd1 = d1 / dt
-        qdd2 = d2 / dt
         self._qdd = (qdd0, qdd1, qdd2, 0.0)
         # Thrust the Q equation needs (M[th, Q] = 0 and Q'' = 0 by construction).
         self.actuator_thrust_n = m03 * qdd0 + m13 * qdd1 + h3
@@ -468,10 +481,9 @@ class Plant:
         s = math.sin(th)
         c = math.cos(th)
         r_s = self.sensor_height_m
-        ax = 0.5 * self._rw * (qdd0 + qdd1) + r_s * (qdd2 * c - thd * thd * s)
-        az = self._g - r_s * (qdd2 * s + thd * thd * c)
-        self.sensor_force = (ax * c - az * s, sd * self._lever * (drd - dld),
-                             ax * s + az * c)
+        ax = 0.5 * rw * (qdd0 + qdd1) + r_s * (qdd2 * c - thd * thd * s)
+        az = gravity - r_s * (qdd2 * s + thd * thd * c)
+        self.sensor_force = (ax * c - az * s, sd * lever * (drd - dld), ax * s + az * c)
 
         ke = self._ke
         ra = self._ra
