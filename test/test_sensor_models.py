@@ -222,3 +222,16 @@ def test_simulator_encoders_and_odometry(params):
     assert phi == pytest.approx(params.wheel_radius * (truth.q[1] - truth.q[0])
                                 / params.wheel_track)
     assert x > 0.05 and phi < 0.0
+
+
+def test_simulator_set_state_keeps_the_clock(params):
+    sim = Simulator(params, SimConfig(ideal=True))
+    sim.advance(0.1)
+    sim.set_state([1.0, 1.0, 0.2, 0.01], [0.0, 0.0, 0.0, 0.0])
+    assert sim.t_s == pytest.approx(0.1)
+    assert sim.true_state().q[2] == 0.2
+    assert sim.true_state().payload_steps == round(0.01 / params.step_length_m)
+    assert sim.odometry() == (0.0, 0.0, 0.0)
+    cpg = SCA3000_VARIANTS['d01'][0]
+    assert sim.accel_counts() == pytest.approx((-cpg * math.sin(0.2), 0.0,
+                                                cpg * math.cos(0.2)))

@@ -162,6 +162,12 @@ class Plant:
         # `sensor_force` (the simulator sets it from its own configuration).
         self.sensor_height_m = p.imu_height
         self.set_disturbance(0.0, 0.0)
+        self.t_s = 0.0
+        self.lost_steps = 0
+        self.electrical_energy_j = 0.0
+        self.motor_currents_a = (0.0, 0.0)
+        self.motor_volts = (0.0, 0.0)
+        self.roller_contact_s = 0.0
         steps = int(cfg.initial_payload_steps)
         if not 0 <= steps <= self._stroke_steps:
             raise ValueError(f'initial payload step {steps} is outside 0..{self._stroke_steps}')
@@ -169,7 +175,12 @@ class Plant:
 
     # ----------------------------------------------------------------- state access
     def set_state(self, q, qd):
-        """Set q = (dL, dR, theta, Q) and qd; Q snaps to the nearest whole step."""
+        """
+        Set q = (dL, dR, theta, Q) and qd; Q snaps to the nearest whole step.
+
+        The stepper's command becomes the new position and the pose restarts at
+        (0, 0, 0); the clock, the energy drawn and the lost-step count carry on.
+        """
         if len(q) != 4 or len(qd) != 4:
             raise ValueError('set_state needs 4 coordinates and 4 rates')
         values = [float(v) for v in tuple(q) + tuple(qd)]
@@ -187,13 +198,7 @@ class Plant:
         self._q = steps * self._step_len
         self._qdot = 0.0
         self._qdd = (0.0, 0.0, 0.0, 0.0)
-        self.t_s = 0.0
-        self.lost_steps = 0
-        self.electrical_energy_j = 0.0
-        self.motor_currents_a = (0.0, 0.0)
-        self.motor_volts = (0.0, 0.0)
         self.on_roller = False
-        self.roller_contact_s = 0.0
         self.actuator_thrust_n = self._thrust_at_rest()
         self._pose_x = 0.0
         self._pose_y = 0.0

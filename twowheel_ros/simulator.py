@@ -161,6 +161,11 @@ class Simulator:
         for stage in self._stages:
             stage.set_accel(accel)
 
+    def set_state(self, q, qd):
+        """Put the plant in state q, qd (see Plant.set_state); the accelerometer settles."""
+        self.plant.set_state(q, qd)
+        self.accelerometer.reset(self.plant.specific_force_body(self.imu_height_m))
+
     def set_payload_step_command(self, steps):
         """Command the stepper's step position (see Plant.set_payload_step_command)."""
         self.plant.set_payload_step_command(steps)
