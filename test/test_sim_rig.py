@@ -14,6 +14,7 @@ from twowheel_ros.plant import PlantConfig
 from twowheel_ros.sca3000 import Sca3000Driver
 from twowheel_ros.sim_rig import SimRig
 from twowheel_ros.simulator import SimConfig
+from twowheel_ros.simulator import Simulator
 from twowheel_ros.stepper_link import StepperLink
 
 PARAMS = default_vehicle_params()
@@ -201,6 +202,33 @@ def test_battery_changes_reach_the_md25_and_a_brownout_stays():
     assert rig.md25.battery_v == 8.0
     # Same speed byte, lower battery: less voltage reaches the motor.
     assert rig.true_state().volts[0] < 4.5
+
+
+def test_rig_reproduces_the_bare_simulator_bit_for_bit():
+    # The MD25 emulator's ramp and bytes are the simulator's own output stage model, and
+    # the accelerometer is sampled at 250 Hz: driving the rig through the real drivers
+    # must give exactly the run of a bare Simulator driven with the same speed bytes.
+    config = SimConfig(seed=5, plant=PlantConfig(initial_theta_rad=0.02))
+    rig = SimRig(PARAMS, config)
+    bare = Simulator(PARAMS, config)
+    md25 = Md25Driver(Md25I2c(rig.md25_bus), clock=rig.clock)
+    md25.initialise(accel=10)
+    imu = _accel(rig)
+    bare_sample = bare.accel_counts()
+    speeds = [(30, 30), (-20, 40), (60, -60), (0, 0), (-50, -45), (127, -128)]
+    for step in range(1, 601):
+        if step % 5 == 1:
+            left, right = speeds[(step // 50) % len(speeds)]
+            md25.write_speeds(left, right)
+            bare.set_motor_speeds(left, right)
+        rig.advance(0.001)
+        bare.advance(0.001)
+        if step % 4 == 0:
+            bare_sample = bare.accel_counts()
+        if step % 5 == 0:
+            assert rig.true_state().q == bare.true_state().q
+            assert md25.read_encoders() == bare.encoder_counts()
+            assert imu.read_accel_counts() == bare_sample
 
 
 def test_advance_needs_whole_physics_steps():
