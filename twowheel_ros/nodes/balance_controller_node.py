@@ -104,10 +104,13 @@ STATE_FIELDS = (
 )
 
 
-def state_msg(t_s, output, step_period_wall_s, compute_wall_s):
-    """Return the balance_controller/state message of one step (layout STATE_FIELDS)."""
+def state_msg(t_s, output, gains, step_period_wall_s, compute_wall_s):
+    """
+    Return the balance_controller/state message of one step (layout STATE_FIELDS).
+
+    `gains` is the dict of the gains in force (controllers.ControllerGains.as_dict).
+    """
     status = output.status
-    gains = status.get('gains') or {}
     values = {
         't_s': t_s,
         'enabled': 1.0 if status.get('enabled') else 0.0,
@@ -180,10 +183,10 @@ def _stamp_s(stamp):
 
 
 def _ros_value(value):
-    """Return a value in the type ROS parameters take (lists of floats stay lists)."""
-    if isinstance(value, (list, tuple)):
-        return [float(v) for v in value]
-    return value
+    """Return a value as a plain Python one (rclpy gives double arrays as array.array)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
+        return value
+    return [float(v) for v in value]
 
 
 class BalanceControllerNode(Node):
@@ -455,7 +458,9 @@ class BalanceControllerNode(Node):
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
                 pitch_rate_rad_s=measurement.tilt.rate_rad_s))
         if self.steps % self.settings['state_every'] == 0:
-            self._state_pub.publish(state_msg(t_s, output, period_s, compute_s))
+            q_m = measurement.payload_q_m if measurement.payload_q_m is not None else 0.0
+            gains = self.loop.controller.gains_at(q_m).as_dict()
+            self._state_pub.publish(state_msg(t_s, output, gains, period_s, compute_s))
         self.last_output = output
 
     def _publish_payload_target(self, target_m, t_s):

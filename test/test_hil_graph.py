@@ -1,0 +1,617 @@
+"""
+Hardware-in-the-loop tests of the node graph: the real executables against `sim`.
+
+Every test starts the installed executables as separate processes (through
+`twowheel_bringup` or `bringup.ProcessSet`) on the test's own DDS domain and
+checks them from a test node in that domain. The checks of one graph are
+collected and reported together, so one failing check does not hide the others.
+
+- lockstep `step` graph: topics, types, publishers and QoS match interfaces.md;
+  the robot stays upright and tracks the step sent on `wheel_trajectory` (ground
+  truth from `sim/state`) with metrics within `MARGINS` of the headless runner's
+  for the same seed and duration; a gain change takes effect (seen in
+  balance_controller/state) and invalid values are refused with a reason
+  (rcl_interfaces SetParameters); estop gives 0 V from the next control step on.
+- real-time graph: cmd_vel drives the robot, a stale cmd_vel stops it, and after
+  SIGKILL of balance_controller the sim's motor side reports 0 V within its
+  command timeout.
+- two namespaced robots: each runs on its own topics and clock; an estop of one
+  leaves the other balancing.
+"""
+
+import io
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.msg import ParameterValue
+from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from twowheel_ros import bringup
+from twowheel_ros import graph
+from twowheel_ros.metrics import compute_metrics
+from twowheel_ros.nodes.balance_controller_node import state_fields
+from twowheel_ros.nodes.conversions import stamp_from_ns
+from twowheel_ros.nodes.conversions import stamp_to_ns
+from twowheel_ros.nodes.conversions import wheel_cmd_sample_ns
+from twowheel_ros.nodes.qos import qos_for
+from twowheel_ros.nodes.wheel_trajectory_node import reference_points
+from twowheel_ros.nodes.wheel_trajectory_node import trajectory_msg
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.scenario_runner import run_scenario
+from twowheel_ros.scenarios import build_scenario
+
+PERIOD_S = 0.005
+STEP_RUN_S = 6.0
+UPRIGHT_DEG = 10.0
+# Graph vs headless runner, same seed, same duration: |graph - headless| <= abs + rel
+# * |headless|. The graph's tilt comes from the sim's ImuIo estimator (the same code)
+# through imu/data, so small differences remain.
+MARGINS = {
+    'max_tilt_deg': (0.5, 0.25),
+    'rms_tilt_deg': (0.3, 0.25),
+    'tracking_rms_deg': (0.3, 0.25),
+    'overshoot_pct': (10.0, 0.25),
+    'settling_time_s': (1.0, 0.25),
+}
+
+DEEP_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+
+# interfaces.md: topic -> (type, publishing node or None, best effort?)
+SIM_GRAPH_TOPICS = {
+    'joint_states': ('sensor_msgs/msg/JointState', 'sim', False),
+    'md25/encoder_ticks': ('std_msgs/msg/Int32MultiArray', 'sim', True),
+    'wheel_cmd': ('std_msgs/msg/Float64MultiArray', 'balance_controller', False),
+    'imu/data_raw': ('sensor_msgs/msg/Imu', 'sim', True),
+    'imu/data': ('sensor_msgs/msg/Imu', 'sim', True),
+    'payload/target': ('std_msgs/msg/Float64', 'balance_controller', False),
+    'payload/setpoint': ('std_msgs/msg/Float64', 'wheel_trajectory', False),
+    'wheel_trajectory': ('trajectory_msgs/msg/JointTrajectory', 'wheel_trajectory', False),
+    'cmd_vel': ('geometry_msgs/msg/Twist', None, False),
+    'odom': ('nav_msgs/msg/Odometry', 'balance_controller', False),
+    'diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', 'balance_controller', False),
+    'clock': ('rosgraph_msgs/msg/Clock', 'sim', False),
+    'sim/ground_truth': ('nav_msgs/msg/Odometry', 'sim', False),
+    'sim/state': ('sensor_msgs/msg/JointState', 'sim', False),
+    'sim/disturbance': ('geometry_msgs/msg/WrenchStamped', None, False),
+}
+SIM_GRAPH_SERVICES = {
+    'balance_controller/enable': 'std_srvs/srv/SetBool',
+    'balance_controller/estop': 'std_srvs/srv/Trigger',
+    'md25_driver/reset_encoders': 'std_srvs/srv/Trigger',
+    'linear_actuator/home': 'std_srvs/srv/Trigger',
+}
+
+
+# --- helpers ----------------------------------------------------------------------
+
+class Bringup:
+    """`twowheel_bringup` as a child process with its output collected."""
+
+    def __init__(self, args, env):
+        """Start bringup with `args` in `env`."""
+        self.proc = subprocess.Popen(
+            [sys.executable, '-m', 'twowheel_ros.bringup', *args], env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True)
+        self.lines = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    @property
+    def output(self):
+        """Return everything bringup and its children wrote so far."""
+        return ''.join(self.lines)
+
+    def stop(self, timeout_s=30.0):
+        """SIGINT bringup (as Ctrl-C does) and return its exit status."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+        self._reader.join(timeout=5.0)
+        return self.proc.returncode
+
+
+class Probe:
+    """The test node, its executor and what it has heard."""
+
+    def __init__(self, context, namespace=''):
+        """Create the test node in `context`; topics are read under `namespace`."""
+        self.ns = graph.normalise_namespace(namespace)
+        self.node = rclpy.create_node(f'hil_probe{self.ns.replace("/", "_")}',
+                                      context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.sim_state = []     # (t_s, {joint: (pos, vel)})
+        self.ctl_state = []     # {field: value}
+        self.wheel_cmds = []    # (sample_t_s or None, left_v, right_v)
+        self.truth = []         # (t_s, x_m, y_m, v_m_s)
+        self.diagnostics = []   # (t_s, name, message)
+        self._clients = {}
+        # Deep queues: the probe must not lose samples while it is busy elsewhere.
+        self.node.create_subscription(JointState, self.topic('sim/state'), self._on_sim_state,
+                                      DEEP_QOS)
+        self.node.create_subscription(Float64MultiArray, self.topic('balance_controller/state'),
+                                      lambda m: self.ctl_state.append(state_fields(m)),
+                                      DEEP_QOS)
+        self.node.create_subscription(Float64MultiArray, self.topic('wheel_cmd'),
+                                      self._on_wheel_cmd, DEEP_QOS)
+        self.node.create_subscription(Odometry, self.topic('sim/ground_truth'),
+                                      self._on_truth, qos_for('sim/ground_truth'))
+        self.node.create_subscription(DiagnosticArray, self.topic('diagnostics'),
+                                      self._on_diagnostics, qos_for('diagnostics'))
+
+    def topic(self, name):
+        """Return the absolute name of a graph topic in this probe's namespace."""
+        return f'{self.ns}/{name}'
+
+    def _on_sim_state(self, msg):
+        self.sim_state.append((stamp_to_ns(msg.header.stamp) * 1e-9,
+                               dict(zip(msg.name, zip(msg.position, msg.velocity)))))
+
+    def _on_wheel_cmd(self, msg):
+        sample = wheel_cmd_sample_ns(msg)
+        self.wheel_cmds.append((None if sample is None else sample * 1e-9,
+                                msg.data[0], msg.data[1]))
+
+    def _on_truth(self, msg):
+        self.truth.append((stamp_to_ns(msg.header.stamp) * 1e-9, msg.pose.pose.position.x,
+                           msg.pose.pose.position.y, msg.twist.twist.linear.x))
+
+    def _on_diagnostics(self, msg):
+        t_s = stamp_to_ns(msg.header.stamp) * 1e-9
+        for status in msg.status:
+            self.diagnostics.append((t_s, status.name, status.message))
+
+    def sim_time(self):
+        """Return the newest sim/state stamp (s), or -1 before any."""
+        return self.sim_state[-1][0] if self.sim_state else -1.0
+
+    def spin_until(self, predicate, timeout_s):
+        """Spin until predicate() is true or timeout_s wall seconds pass; return it."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(predicate())
+
+    def spin_for_sim(self, duration_s, timeout_s):
+        """Spin until the sim time advanced by duration_s; return True if it did."""
+        target = max(self.sim_time(), 0.0) + duration_s
+        return self.spin_until(lambda: self.sim_time() >= target, timeout_s)
+
+    def call(self, srv_type, name, request, timeout_s=10.0):
+        """Call a service in this namespace and return the response (None on timeout)."""
+        client = self._clients.get(name)
+        if client is None:
+            client = self._clients[name] = self.node.create_client(srv_type, self.topic(name))
+        if not self.spin_until(client.service_is_ready, timeout_s):
+            return None
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout_s)
+        return future.result() if future.done() else None
+
+    def get_param(self, node_name, name):
+        """Return the value of a parameter of a graph node (via GetParameters)."""
+        request = GetParameters.Request(names=[name])
+        response = self.call(GetParameters, f'{node_name}/get_parameters', request)
+        assert response is not None, f'no answer from {node_name}/get_parameters'
+        return parameter_value(response.values[0])
+
+    def set_param(self, node_name, name, value):
+        """Set one parameter of a graph node; return its SetParametersResult."""
+        request = SetParameters.Request(parameters=[Parameter(name=name,
+                                                              value=to_parameter(value))])
+        response = self.call(SetParameters, f'{node_name}/set_parameters', request)
+        assert response is not None, f'no answer from {node_name}/set_parameters'
+        return response.results[0]
+
+    def close(self):
+        """Destroy the node and the executor."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def to_parameter(value):
+    """Return a ParameterValue for a Python value (bool, float, str, list of floats)."""
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    if isinstance(value, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                          double_array_value=[float(v) for v in value])
+
+
+def parameter_value(value):
+    """Return the Python value of a ParameterValue."""
+    kinds = {ParameterType.PARAMETER_BOOL: 'bool_value',
+             ParameterType.PARAMETER_DOUBLE: 'double_value',
+             ParameterType.PARAMETER_INTEGER: 'integer_value',
+             ParameterType.PARAMETER_STRING: 'string_value',
+             ParameterType.PARAMETER_DOUBLE_ARRAY: 'double_array_value'}
+    return getattr(value, kinds[value.type])
+
+
+def graph_log(probe, scenario):
+    """Return the run-log columns metrics.compute_metrics needs, from the graph's topics."""
+    rows = [(t, joints) for t, joints in probe.sim_state if t <= scenario.duration_s + 1e-9]
+    t = np.array([r[0] for r in rows])
+    ref_pos, _ = scenario.wheel_reference.sample_many(t)
+    est = {round(s['t_s'] / PERIOD_S): s['tilt_rad'] for s in probe.ctl_state}
+    nan = np.full(t.size, np.nan)
+    return {
+        't_s': t,
+        'true_left_rad': np.array([r[1]['left_wheel_joint'][0] for r in rows]),
+        'true_right_rad': np.array([r[1]['right_wheel_joint'][0] for r in rows]),
+        'ref_left_rad': ref_pos[:, 0], 'ref_right_rad': ref_pos[:, 1],
+        'true_theta_rad': np.array([r[1]['body_pitch_joint'][0] for r in rows]),
+        'true_payload_m': np.array([r[1]['payload_joint'][0] for r in rows]),
+        'est_theta_rad': np.array([est.get(round(x / PERIOD_S), np.nan) for x in t]),
+        'naive_theta_rad': nan, 'payload_target_m': np.zeros(t.size),
+        # sim/state has no roller flag: a fall shows as the tilt (checked separately)
+        'on_roller': np.zeros(t.size), 'roller_contact_s': nan, 'energy_j': nan,
+        'lost_steps': nan,
+    }
+
+
+def overlay(tmp_path, sections):
+    """Write a parameter file with `/**/<node>` sections and return its path."""
+    lines = []
+    for node_name, values in sections.items():
+        lines.append(f'/**/{node_name}:')
+        lines.append('  ros__parameters:')
+        for key, value in values.items():
+            text = ('true' if value else 'false') if isinstance(value, bool) else repr(value)
+            lines.append(f'    {key}: {text}')
+    path = tmp_path / f'overlay_{len(list(tmp_path.iterdir()))}.yaml'
+    path.write_text('\n'.join(lines) + '\n')
+    return str(path)
+
+
+def check(problems, ok, message):
+    """Record `message` when `ok` is false (the graph's checks are reported together)."""
+    if not ok:
+        problems.append(message)
+    return ok
+
+
+# --- the lockstep step graph ---------------------------------------------------------
+
+def _check_topics(probe, problems):
+    want = {f'/{name}' for name in SIM_GRAPH_TOPICS}
+
+    def discovered():
+        return want <= {name for name, _ in probe.node.get_topic_names_and_types()}
+
+    seen = probe.spin_until(discovered, 20.0)
+    missing = want - {n for n, _ in probe.node.get_topic_names_and_types()}
+    check(problems, seen, f'topics never appeared: {sorted(missing)}')
+
+    def named():
+        return all(info.node_name != '_NODE_NAME_UNKNOWN_'
+                   for name, spec in SIM_GRAPH_TOPICS.items() if spec[1] is not None
+                   for info in probe.node.get_publishers_info_by_topic(f'/{name}'))
+
+    probe.spin_until(named, 10.0)
+    types = dict(probe.node.get_topic_names_and_types())
+    for name, (msg_type, publisher, best_effort) in SIM_GRAPH_TOPICS.items():
+        got = types.get(f'/{name}', [])
+        check(problems, got == [msg_type], f'/{name}: types {got}, want [{msg_type}]')
+        infos = probe.node.get_publishers_info_by_topic(f'/{name}')
+        if publisher is not None:
+            names = sorted({info.node_name for info in infos})
+            check(problems, publisher in names, f'/{name}: publishers {names}, want {publisher}')
+            want_rel = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+            for info in infos:
+                if info.node_name == publisher:
+                    check(problems, info.qos_profile.reliability == want_rel,
+                          f'/{name}: {publisher} publishes {info.qos_profile.reliability}')
+
+    def served():
+        names = {name for name, _ in probe.node.get_service_names_and_types()}
+        return all(f'/{name}' in names for name in SIM_GRAPH_SERVICES)
+
+    probe.spin_until(served, 20.0)
+    services = dict(probe.node.get_service_names_and_types())
+    for name, srv_type in SIM_GRAPH_SERVICES.items():
+        check(problems, services.get(f'/{name}') == [srv_type],
+              f'/{name}: service types {services.get(f"/{name}")}, want [{srv_type}]')
+
+
+def _check_against_headless(probe, controller, problems):
+    params = default_vehicle_params()
+    scenario = build_scenario('step', params, duration_s=STEP_RUN_S)
+    cols = graph_log(probe, scenario)
+    t = cols['t_s']
+    check(problems, t.size > 0 and abs(t[0]) < 1e-9 and t[-1] >= STEP_RUN_S - PERIOD_S,
+          f'sim/state covers {t[:1]}..{t[-1:]} s, want 0..{STEP_RUN_S} s')
+    gaps = np.diff(t)
+    check(problems, gaps.size > 0 and np.allclose(gaps, PERIOD_S, atol=1e-6),
+          f'sim/state not one sample per control period: steps {np.unique(np.round(gaps, 6))}')
+    graph_m = compute_metrics(cols, scenario, controller, 'realistic', 0)
+    head = run_scenario(scenario, params, controller=controller, io='rig', seed=0)
+    head_m = head.metrics
+    max_tilt = graph_m['max_tilt_deg']
+    check(problems, max_tilt < UPRIGHT_DEG,
+          f'graph: robot not upright, max tilt {max_tilt:.1f} deg (limit {UPRIGHT_DEG})')
+    check(problems, not head.tripped,
+          f'headless runner fell too ({head.trip_reason}): the core does not balance')
+    check(problems, graph_m['settling_time_s'] is not None,
+          'graph: the step never settled in the run')
+    for key, (absolute, relative) in MARGINS.items():
+        g, h = graph_m[key], head_m[key]
+        if g is None or h is None:
+            check(problems, g is None and h is None, f'{key}: graph {g}, headless {h}')
+            continue
+        check(problems, abs(g - h) <= absolute + relative * abs(h),
+              f'{key}: graph {g:.3f} vs headless {h:.3f} (margin {absolute} + '
+              f'{relative:.0%})')
+    return graph_m, head_m
+
+
+def _check_parameters(probe, controller, problems):
+    before = probe.ctl_state[-1]
+    if controller == 'paper_pd':
+        name = 'pd_tilt_kd'
+        old = probe.get_param('balance_controller', name)
+        new = old * 1.1
+        want = new
+    else:
+        name = 'lqr_tilt_kd'
+        old = probe.get_param('balance_controller', name)
+        new = [v * 1.1 for v in old]
+        want = None   # the scheduled gain at the present stroke
+    result = probe.set_param('balance_controller', name, new)
+    check(problems, result.successful, f'valid {name} change refused: {result.reason}')
+    if want is None:
+        want = before['gain_tilt_kd'] * 1.1
+    changed = probe.spin_until(
+        lambda: math.isclose(probe.ctl_state[-1]['gain_tilt_kd'], want, rel_tol=1e-6), 10.0)
+    check(problems, changed,
+          f'{name} change not in effect: state gain_tilt_kd {probe.ctl_state[-1]["gain_tilt_kd"]}'
+          f', want {want} (was {before["gain_tilt_kd"]})')
+    for bad_name, bad_value, reason in (
+            ('max_volts', 100.0, 'battery'),
+            ('controller', 'pid', 'paper_pd'),
+            ('pd_tilt_kp', float('nan'), 'finite')):
+        previous = probe.get_param('balance_controller', bad_name)
+        result = probe.set_param('balance_controller', bad_name, bad_value)
+        check(problems, not result.successful, f'invalid {bad_name}={bad_value} accepted')
+        check(problems, reason in result.reason,
+              f'{bad_name}={bad_value} refused without the reason: {result.reason!r}')
+        now = probe.get_param('balance_controller', bad_name)
+        check(problems, now == previous or (isinstance(now, float) and math.isnan(previous)
+                                            and math.isnan(now)),
+              f'{bad_name} changed to {now} although refused')
+
+
+def _check_estop(probe, problems):
+    response = probe.call(Trigger, 'balance_controller/estop', Trigger.Request())
+    check(problems, response is not None and response.success, f'estop failed: {response}')
+    # The probe's view may lag the graph: wait for the estop to show, then a bit more.
+    probe.spin_until(lambda: any(s['estopped'] == 1.0 for s in probe.ctl_state[-50:]), 20.0)
+    probe.spin_for_sim(0.1, 20.0)
+    states = probe.ctl_state
+    first = next((i for i, s in enumerate(states) if s['estopped'] == 1.0), None)
+    if not check(problems, first is not None,
+                 f'no estopped state after the estop call ({len(states)} states, last '
+                 f'{[(s["t_s"], s["estopped"]) for s in states[-3:]]}, sim {probe.sim_time()})'):
+        return
+    t_stop = states[first]['t_s']
+    check(problems, first > 0 and states[first - 1]['estopped'] == 0.0
+          and math.isclose(t_stop - states[first - 1]['t_s'], PERIOD_S, abs_tol=1e-6),
+          'estop did not take effect at the next control step')
+    after = [s for s in states if s['t_s'] >= t_stop]
+    check(problems, all(s['estopped'] == 1.0 and s['volts_l'] == 0.0 and s['volts_r'] == 0.0
+                        for s in after), 'nonzero volts after the estop')
+    cmds = [c for c in probe.wheel_cmds if c[0] is not None and c[0] >= t_stop - 1e-9]
+    check(problems, cmds and all(c[1] == 0.0 and c[2] == 0.0 for c in cmds),
+          f'wheel_cmd after the estop not 0 V: {cmds[:3]}')
+
+
+def _send_step(probe, problems):
+    """Publish the step scenario on wheel_trajectory once the controller listens."""
+    scenario = build_scenario('step', default_vehicle_params(), duration_s=STEP_RUN_S)
+    pub = probe.node.create_publisher(JointTrajectory, probe.topic('wheel_trajectory'),
+                                      qos_for('wheel_trajectory'))
+    check(problems, probe.spin_until(lambda: pub.get_subscription_count() > 0, 20.0),
+          'balance_controller never subscribed to wheel_trajectory')
+    # sample 0 is re-offered every lockstep_timeout until answered: have it first
+    check(problems, probe.spin_until(lambda: probe.sim_state, 20.0), 'no sim/state sample')
+    check(problems, probe.sim_time() <= 0.0,
+          f'sim time {probe.sim_time()} s before the trajectory (wait_for_trajectory)')
+    times, pos, rates = reference_points(scenario.wheel_reference, 0.02)
+    # stamp 0: "start now", i.e. at the controller's first step (t = 0 of the sim)
+    pub.publish(trajectory_msg(stamp_from_ns(0), times, pos, rates))
+
+
+def test_lockstep_step_graph(ros_env, ros_context, tmp_path):
+    files = overlay(tmp_path, {
+        'balance_controller': {'wait_for_trajectory': True},
+        'wheel_trajectory': {'scenario': ''},
+    })
+    graph_proc = Bringup(['--sim', '--lockstep', '--params', files], ros_env)
+    probe = Probe(ros_context)
+    problems = []
+    try:
+        _check_topics(probe, problems)
+        _send_step(probe, problems)
+        ran = probe.spin_until(lambda: probe.sim_time() >= STEP_RUN_S, 60.0)
+        assert ran, f'sim time reached only {probe.sim_time()} s\n{graph_proc.output}'
+        controller = probe.get_param('balance_controller', 'controller')
+        _check_against_headless(probe, controller, problems)
+        _check_parameters(probe, controller, problems)
+        _check_estop(probe, problems)
+    finally:
+        probe.close()
+        code = graph_proc.stop()
+    check(problems, code == 0, f'bringup exit status {code} after SIGINT')
+    assert not problems, ('\n'.join(problems) + '\n--- graph output ---\n'
+                          + graph_proc.output[-4000:])
+
+
+# --- real time: cmd_vel, stale cmd_vel, a killed controller ------------------------
+
+def _mean_speed(probe, t_from, t_to):
+    v = [row[3] for row in probe.truth if t_from <= row[0] <= t_to]
+    return float(np.mean(v)) if v else math.nan
+
+
+def _x_at(probe, t_s):
+    rows = [row for row in probe.truth if row[0] <= t_s]
+    return rows[-1][1] if rows else math.nan
+
+
+def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
+    command_timeout = 0.25
+    files = [graph.default_params_file('sim'), overlay(tmp_path, {
+        'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1}})]
+    commands = bringup.build_commands('sim', files, trajectory=False)
+    log = io.StringIO()
+    children = bringup.ProcessSet(commands, env=ros_env, out=log, grace_s=5.0)
+    probe = Probe(ros_context)
+    cmd_pub = probe.node.create_publisher(Twist, '/cmd_vel', qos_for('cmd_vel'))
+    problems = []
+    try:
+        children.start()
+        assert probe.spin_until(lambda: probe.sim_time() >= 1.0, 30.0), 'sim did not run'
+        # drive forward for 1.5 s of sim time
+        t0 = probe.sim_time()
+        x0 = _x_at(probe, t0)
+        drive = Twist()
+        drive.linear.x = 0.2
+        while probe.sim_time() < t0 + 1.5:
+            cmd_pub.publish(drive)
+            probe.spin_for_sim(0.05, 5.0)
+        t1 = probe.sim_time()
+        moved = _x_at(probe, t1) - x0
+        check(problems, moved > 0.1, f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m')
+        check(problems, _mean_speed(probe, t1 - 0.5, t1) > 0.1,
+              f'speed at the end of the drive {_mean_speed(probe, t1 - 0.5, t1):.3f} m/s')
+        # no more cmd_vel: stale after reference_timeout_s, then braked to a stop
+        probe.spin_for_sim(2.5, 30.0)
+        t2 = probe.sim_time()
+        rest = _mean_speed(probe, t2 - 0.5, t2)
+        check(problems, abs(rest) < 0.05, f'stale cmd_vel: still moving at {rest:.3f} m/s')
+        tilt = max(abs(j['body_pitch_joint'][0]) for _, j in probe.sim_state)
+        check(problems, math.degrees(tilt) < UPRIGHT_DEG,
+              f'fell while driving: max tilt {math.degrees(tilt):.1f} deg')
+        # kill the controller: the motor side must go to 0 V within its timeout
+        timeouts_before = [d for d in probe.diagnostics
+                           if 'command timeout' in d[2] and d[0] > t0]
+        check(problems, not timeouts_before, f'command timeouts while balancing: '
+                                             f'{timeouts_before[:2]}')
+        t_kill = probe.sim_time()
+        os.kill(children.pids['balance_controller'], signal.SIGKILL)
+        seen = probe.spin_until(
+            lambda: any('command timeout' in d[2] and d[0] > t_kill for d in probe.diagnostics),
+            20.0)
+        if check(problems, seen, 'no command timeout reported after the controller died'):
+            t_zero = next(d[0] for d in probe.diagnostics
+                          if 'command timeout' in d[2] and d[0] > t_kill)
+            # the last command was sent before t_kill; diagnostics come every 0.1 s
+            check(problems, t_zero - t_kill <= command_timeout + 0.1 + 2 * PERIOD_S,
+                  f'0 V reported {t_zero - t_kill:.3f} s after the kill (timeout '
+                  f'{command_timeout} s)')
+    finally:
+        probe.close()
+        codes = children.stop()
+    check(problems, codes.get('sim') == 0, f'sim exit status {codes.get("sim")}')
+    assert not problems, '\n'.join(problems) + '\n--- graph output ---\n' + log.getvalue()[-4000:]
+
+
+# --- two robots side by side -------------------------------------------------------------
+
+def test_two_namespaced_robots(ros_env, ros_context):
+    robots = {ns: Bringup(['--sim', '--lockstep', '--no-trajectory', '--namespace', ns],
+                          ros_env) for ns in ('r1', 'r2')}
+    probes = {ns: Probe(ros_context, ns) for ns in robots}
+    problems = []
+
+    def spin_all(predicate, timeout_s):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not predicate():
+            for p in probes.values():
+                p.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    try:
+        ran = spin_all(lambda: all(p.sim_time() >= 1.0 for p in probes.values()), 60.0)
+        assert ran, {ns: p.sim_time() for ns, p in probes.items()}
+        names = {name for name, _ in probes['r1'].node.get_topic_names_and_types()}
+        for topic in ('wheel_cmd', 'joint_states', 'imu/data', 'sim/state', 'clock', 'odom'):
+            check(problems, f'/r1/{topic}' in names and f'/r2/{topic}' in names,
+                  f'{topic} missing in a namespace')
+            check(problems, f'/{topic}' not in names, f'/{topic} outside the namespaces')
+        for ns, p in probes.items():
+            pubs = p.node.get_publishers_info_by_topic(f'/{ns}/wheel_cmd')
+            check(problems, len(pubs) == 1, f'/{ns}/wheel_cmd has {len(pubs)} publishers')
+        # estop robot 1 only: robot 2 keeps balancing with live commands
+        response = probes['r1'].call(Trigger, 'balance_controller/estop', Trigger.Request())
+        check(problems, response is not None and response.success, 'r1 estop failed')
+        n1 = len(probes['r1'].wheel_cmds)
+        n2 = len(probes['r2'].wheel_cmds)
+        spin_all(lambda: all(p.sim_time() >= 2.0 for p in probes.values()), 60.0)
+        later1 = probes['r1'].wheel_cmds[n1 + 2:]
+        later2 = probes['r2'].wheel_cmds[n2:]
+        check(problems, later1 and all(c[1] == 0.0 and c[2] == 0.0 for c in later1),
+              'r1 commands not 0 V after its estop')
+        check(problems, later2 and any(c[1] != 0.0 for c in later2),
+              'r2 stopped commanding after r1 was estopped')
+        tilt2 = max(abs(j['body_pitch_joint'][0]) for _, j in probes['r2'].sim_state)
+        check(problems, math.degrees(tilt2) < UPRIGHT_DEG,
+              f'r2 not upright: max tilt {math.degrees(tilt2):.1f} deg')
+    finally:
+        for p in probes.values():
+            p.close()
+        codes = {ns: b.stop() for ns, b in robots.items()}
+    check(problems, codes == {'r1': 0, 'r2': 0}, f'bringup exit statuses {codes}')
+    assert not problems, '\n'.join(problems) + '\n' + robots['r1'].output[-2000:]
+
+
+@pytest.fixture(autouse=True)
+def _no_stray_children():
+    """Fail a test that leaves a child of this process running."""
+    yield
+    mine = [pid for pid in os.listdir('/proc') if pid.isdigit()]
+    strays = []
+    for pid in mine:
+        try:
+            with open(f'/proc/{pid}/stat') as stream:
+                fields = stream.read().rsplit(')', 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if int(fields[1]) == os.getpid() and fields[0] not in ('Z', 'X'):
+            strays.append(pid)
+    assert not strays, f'child processes left running: {strays}'
