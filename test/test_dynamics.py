@@ -165,7 +165,7 @@ def _rk4(f, x, dt):
 
 def _free_rhs(p, spring_n_m, q_rest_m):
     """Right-hand side of the unforced 4-DOF system, with a spring holding Q near rest."""
-    k = dynamics.aggregate_constants(p)
+    k = dynamics.folded_constants(p)
 
     def rhs(x):
         th, payload = x[2], x[3]
@@ -212,7 +212,7 @@ def test_energy_and_wheel_momenta_conserved_over_10_s_of_large_motion():
 def _theta_row(p, payload, th, thd):
     """Tilt acceleration with both wheels held still (dL' = dR' = 0, Q fixed)."""
     out = mass_and_bias(math.sin(th), math.cos(th), payload, 0.0, 0.0, thd, 0.0,
-                        dynamics.aggregate_constants(p))
+                        dynamics.folded_constants(p))
     return -out[12] / out[7]
 
 

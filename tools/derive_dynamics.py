@@ -191,28 +191,78 @@ def generate_source():
     m_exprs = [_compact(mass[j, k]) for j, k in M_ENTRIES]
     h_exprs = [_compact(h[j]) for j in range(4)]
     e_expr = _compact(t_kin + v_pot)
+    folded, constants = _fold_constants(m_exprs + h_exprs)
     args = ', '.join(str(a) for a in AGG_ARGS)
+    names = ', '.join(str(c) for c in FOLD_HEAD + tuple(sym for sym, _ in constants))
     out = [
         '"""',
         'Generated closed-form vehicle dynamics: do not edit by hand.',
         '',
         'Written by tools/derive_dynamics.py from the energies of model.md (aggregated',
         'form, proved equal to the per-part form there). Arguments: s_th, c_th = sin and',
-        "cos of the tilt, q the payload stroke Q, the four rates dL', dR', theta', Q'",
-        f'and the constants tuple k = ({args}).',
+        "cos of the tilt, q the payload stroke Q, the four rates dL', dR', theta', Q',",
+        f'and either the constants tuple k = ({args})',
+        'or, for mass_and_bias, the tuple mass_bias_constants(k) folded from it once per',
+        'vehicle so that each evaluation does only the state-dependent work.',
         '"""',
         '',
         '',
-        'def mass_and_bias(s_th, c_th, q, dld, drd, thd, qd, k):',
-        '    """Return M\'s ten upper-triangle entries (row-major) then h\'s four terms."""',
+        'def mass_bias_constants(k):',
+        '    """Return the folded constants tuple that mass_and_bias takes."""',
         f'    {args}, = k',
     ]
-    out += _body(m_exprs + h_exprs)
+    out += _cse_body([sp.Tuple(*(FOLD_HEAD_VALUES + tuple(v for _, v in constants)))],
+                     tuple_return=True)
+    out += ['', '',
+            'def mass_and_bias(s_th, c_th, q, dld, drd, thd, qd, c):',
+            '    """Return M\'s ten upper-triangle entries (row-major) then h\'s four terms."""']
+    out += _unpack_lines(names, 'c')
+    out += _body(folded, _FOLDED_PREAMBLE)
     out += ['', '', 'def energy_terms(s_th, c_th, q, dld, drd, thd, qd, k):',
             '    """Return the total energy T + V, J."""',
             f'    {args}, = k']
-    out += _body([e_expr])
+    out += _body([e_expr], _PREAMBLE)
     return '\n'.join(out) + '\n'
+
+
+# Constants the folded mass_and_bias needs by name (for its preamble), and their values.
+fold_rw_per_track = sp.Symbol('rw_per_track')
+FOLD_HEAD = (a1, mm, b1, a2, fold_rw_per_track)
+FOLD_HEAD_VALUES = (a1, mm, b1, a2, rw / track)
+STATE_GENS = (sym_s, sym_c, sym_a1, sym_a2, sym_b, q, sym_sd, sym_phid, thd, qd)
+
+
+def _fold_constants(exprs):
+    """
+    Rewrite each expression as a polynomial in the state with one symbol per coefficient.
+
+    Returns (new expressions, [(symbol, coefficient expression)]); a coefficient equal
+    to an earlier one (or to its negative) reuses that symbol.
+    """
+    table = {}
+    constants = []
+    out = []
+    for expr in exprs:
+        poly = sp.Poly(expr, *STATE_GENS)
+        new = sp.Integer(0)
+        for monom, coeff in poly.terms():
+            coeff = sp.sympify(coeff)
+            if coeff.is_number:
+                factor = coeff
+            elif -coeff in table:
+                factor = -table[-coeff]
+            else:
+                if coeff not in table:
+                    sym = sp.Symbol(f'k{len(constants)}')
+                    table[coeff] = sym
+                    constants.append((sym, coeff))
+                factor = table[coeff]
+            term = factor
+            for gen, power in zip(STATE_GENS, monom):
+                term *= gen**power
+            new += term
+        out.append(new)
+    return out, constants
 
 
 _PREAMBLE = (
@@ -222,19 +272,25 @@ _PREAMBLE = (
     ('sd', '    sd = rw*(dld + drd)/2'),
     ('phid', '    phid = rw*(drd - dld)/track'),
 )
+_FOLDED_PREAMBLE = (
+    ('a1q', '    a1q = a1 + mm*q'),
+    ('bq', '    bq = b1 + mm*q'),
+    ('a2q', '    a2q = a2 + (b1 + bq)*q'),
+    ('phid', '    phid = rw_per_track*(drd - dld)'),
+)
 
 
-def _body(exprs):
+def _body(exprs, preamble):
     """Return the function body: the needed preamble lines, then the cse'd expressions."""
     lines = _cse_body(exprs)
     text = '\n'.join(lines)
     used = set()
-    for name, line in reversed(_PREAMBLE):
+    for name, line in reversed(preamble):
         # A preamble name is needed if the body or a later needed preamble line uses it.
-        later = '\n'.join(pre for n, pre in _PREAMBLE if n in used)
+        later = '\n'.join(pre for n, pre in preamble if n in used)
         if _uses(text + '\n' + later, name):
             used.add(name)
-    return [line for name, line in _PREAMBLE if name in used] + lines
+    return [line for name, line in preamble if name in used] + lines
 
 
 def _uses(text, name):
@@ -244,18 +300,41 @@ def _uses(text, name):
     return re.search(r'(?<![A-Za-z0-9_])' + name + r'(?![A-Za-z0-9_])', rhs) is not None
 
 
-def _cse_body(exprs):
+def _cse_body(exprs, tuple_return=False):
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols('x'), optimizations='basic')
     lines = []
     for sym, val in replacements:
         lines += _wrap(f'    {sym} = ', _py(val), '')
-    if len(reduced) == 1:
+    if tuple_return:
+        lines.append('    return (')
+        for expr in reduced[0]:
+            lines += _wrap('        ', _py(expr), ',')
+        lines.append('    )')
+    elif len(reduced) == 1:
         lines += _wrap('    return ', _py(reduced[0]), '')
     else:
         lines.append('    return (')
         for expr in reduced:
             lines += _wrap('        ', _py(expr), ',')
         lines.append('    )')
+    return lines
+
+
+def _unpack_lines(names, source, width=95):
+    """Return `name, ..., = source` lines, wrapped in parentheses when long."""
+    line = f'    {names}, = {source}'
+    if len(line) <= width:
+        return [line]
+    lines = ['    (']
+    current = '        '
+    for name in names.split(', '):
+        piece = name + ','
+        if len(current) + len(piece) + 1 > width:
+            lines.append(current.rstrip())
+            current = '        '
+        current += piece + ' '
+    lines.append(current.rstrip())
+    lines.append(f'    ) = {source}')
     return lines
 
 

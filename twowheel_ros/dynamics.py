@@ -15,6 +15,7 @@ import numpy as np
 
 from twowheel_ros.dynamics_generated import energy_terms
 from twowheel_ros.dynamics_generated import mass_and_bias
+from twowheel_ros.dynamics_generated import mass_bias_constants
 
 # Index of each generalised coordinate in q.
 DL = 0
@@ -49,6 +50,12 @@ def aggregate_constants(params):
             params.motor_rotor_inertia, params.gravity, mb, mm, a1, a2, b1, jp, jz)
 
 
+@functools.lru_cache(maxsize=64)
+def folded_constants(params):
+    """Return the constants tuple `mass_and_bias` takes for `params` (folded once)."""
+    return mass_bias_constants(aggregate_constants(params))
+
+
 def _state(q, qd=None):
     qv = [float(v) for v in q]
     if len(qv) != 4:
@@ -65,7 +72,7 @@ def mass_matrix(q, params):
     """Return the 4x4 mass matrix M(q) (kg m^2, kg m, kg by entry) as a numpy array."""
     qv, _ = _state(q)
     out = mass_and_bias(math.sin(qv[2]), math.cos(qv[2]), qv[3], 0.0, 0.0, 0.0, 0.0,
-                        aggregate_constants(params))
+                        folded_constants(params))
     mass = np.empty((4, 4))
     for value, (j, k) in zip(out[:10], _M_ENTRIES):
         mass[j, k] = value
@@ -77,7 +84,7 @@ def bias(q, qd, params):
     """Return h(q, qd): Coriolis, centrifugal and gravity terms (N m, N m, N m, N)."""
     qv, qdv = _state(q, qd)
     out = mass_and_bias(math.sin(qv[2]), math.cos(qv[2]), qv[3], qdv[0], qdv[1], qdv[2],
-                        qdv[3], aggregate_constants(params))
+                        qdv[3], folded_constants(params))
     return np.array(out[10:])
 
 

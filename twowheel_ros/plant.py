@@ -132,7 +132,7 @@ class Plant:
         self.config = config if config is not None else PlantConfig()
         cfg = self.config
         p = params
-        self._k = dynamics.aggregate_constants(p)
+        self._k = dynamics.folded_constants(p)
         self._dt = cfg.dt_s
         self._kt_ra = p.motor_torque_constant / p.motor_resistance
         self._c1 = (p.motor_torque_constant * p.motor_back_emf_constant / p.motor_resistance
