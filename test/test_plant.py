@@ -120,7 +120,7 @@ def test_plant_matches_an_independent_integration(params, dt_s, tol_rad):
 def test_coulomb_friction_holds_a_wheel_below_breakaway(params):
     # Body resting on its roller. Breakaway needs Kt V / Ra > tc, V > tc Ra / Kt =
     # 0.0746 * 7.1 / 0.486 = 1.090 V: at 0.9 V the shaft must not move at all.
-    plant = Plant(params, PlantConfig(initial_theta_rad=0.4))
+    plant = Plant(params, PlantConfig(initial_theta_rad=0.3))
     for _ in range(1500):
         plant.step(0.0, 0.0)
     assert plant.on_roller
@@ -242,7 +242,7 @@ def test_stepper_stalls_above_the_thrust_limit_and_counts_lost_steps(params):
 
 
 def test_accelerometer_specific_force_at_rest_and_driven(params):
-    plant = Plant(params, PlantConfig(initial_theta_rad=0.4))
+    plant = Plant(params, PlantConfig(initial_theta_rad=0.3))
     for _ in range(1500):
         plant.step(0.0, 0.0)
     th = plant.q[2]
@@ -323,3 +323,17 @@ def test_plant_wheel_angles_give_the_odometry(params):
     assert plant.pose == pytest.approx(odo.pose, abs=1e-6)
     assert abs(odo_bad.pose[0] - odo.pose[0]) > 0.01
     assert odo.pose[2] < 0.0  # left wheel faster: turning right, negative yaw
+
+
+@pytest.mark.parametrize('volts', [2.0, -5.0, 12.0])
+def test_slipping_shafts_reach_the_no_load_speed(params, volts):
+    # Resting on a roller and driving along at constant speed nothing loads the motors
+    # but their own friction: w_rel settles at (Kt V / Ra - tc) / (Kt Ke / Ra + b),
+    # which checks the Coulomb torque's size and sign while slipping.
+    plant = Plant(params, PlantConfig(initial_theta_rad=-0.3 if volts > 0 else 0.3))
+    for _ in range(4000):
+        plant.step(volts, volts)
+    assert plant.on_roller
+    w = forces.motor_no_load_speed_rad_s(volts, params)
+    assert plant.qd[0] - plant.qd[2] == pytest.approx(w, rel=1e-6)
+    assert plant.qd[1] - plant.qd[2] == pytest.approx(w, rel=1e-6)

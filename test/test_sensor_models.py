@@ -93,7 +93,7 @@ def test_plant_specific_force_follows_its_own_motion(params):
 
 
 def test_accelerometer_at_rest_on_the_roller_in_counts(params):
-    sim = Simulator(params, SimConfig(ideal=True, plant=PlantConfig(initial_theta_rad=0.4)))
+    sim = Simulator(params, SimConfig(ideal=True, plant=PlantConfig(initial_theta_rad=0.3)))
     sim.advance(1.5)
     th = sim.true_state().q[2]
     cpg = SCA3000_VARIANTS['d01'][0]
@@ -164,7 +164,7 @@ def test_md25_ramp_takes_the_documented_time(params):
     # Acceleration 10: 10 units per 25 ms tick = 400 units/s. 0 -> 127 takes
     # ceil(127 / 10) = 13 ticks = 0.325 s; -127 -> 127 takes 26 ticks = 0.650 s
     # (hardware.md: "full range in about 0.64 s").
-    sim = Simulator(params, SimConfig(plant=PlantConfig(initial_theta_rad=0.4)))
+    sim = Simulator(params, SimConfig(plant=PlantConfig(initial_theta_rad=0.3)))
     sim.set_motor_speeds(127, 127)
     t_full = None
     for _ in range(1000):
