@@ -30,7 +30,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter
@@ -153,8 +152,7 @@ class Probe:
         self.sim_state = []     # (t_s, {joint: (pos, vel)})
         self.ctl_state = []     # {field: value}
         self.wheel_cmds = []    # (sample_t_s or None, left_v, right_v)
-        self.truth = []         # (t_s, x_m, y_m, v_m_s)
-        self.diagnostics = []   # (t_s, name, message)
+        self.diagnostics = []   # (t_s, name, message, {key: value})
         self._clients = {}
         # Deep queues: the probe must not lose samples while it is busy elsewhere.
         self.node.create_subscription(JointState, self.topic('sim/state'), self._on_sim_state,
@@ -164,8 +162,6 @@ class Probe:
                                       DEEP_QOS)
         self.node.create_subscription(Float64MultiArray, self.topic('wheel_cmd'),
                                       self._on_wheel_cmd, DEEP_QOS)
-        self.node.create_subscription(Odometry, self.topic('sim/ground_truth'),
-                                      self._on_truth, qos_for('sim/ground_truth'))
         self.node.create_subscription(DiagnosticArray, self.topic('diagnostics'),
                                       self._on_diagnostics, qos_for('diagnostics'))
 
@@ -182,14 +178,11 @@ class Probe:
         self.wheel_cmds.append((None if sample is None else sample * 1e-9,
                                 msg.data[0], msg.data[1]))
 
-    def _on_truth(self, msg):
-        self.truth.append((stamp_to_ns(msg.header.stamp) * 1e-9, msg.pose.pose.position.x,
-                           msg.pose.pose.position.y, msg.twist.twist.linear.x))
-
     def _on_diagnostics(self, msg):
         t_s = stamp_to_ns(msg.header.stamp) * 1e-9
         for status in msg.status:
-            self.diagnostics.append((t_s, status.name, status.message))
+            self.diagnostics.append((t_s, status.name, status.message,
+                                     {kv.key: kv.value for kv in status.values}))
 
     def sim_time(self):
         """Return the newest sim/state stamp (s), or -1 before any."""
@@ -476,25 +469,37 @@ def test_lockstep_step_graph(ros_env, ros_context, tmp_path):
     finally:
         probe.close()
         code = graph_proc.stop()
+        print(graph_proc.output[-6000:])
     check(problems, code == 0, f'bringup exit status {code} after SIGINT')
-    assert not problems, ('\n'.join(problems) + '\n--- graph output ---\n'
-                          + graph_proc.output[-4000:])
+    assert not problems, '\n'.join(problems)
 
 
 # --- real time: cmd_vel, stale cmd_vel, a killed controller ------------------------
 
-def _mean_speed(probe, t_from, t_to):
-    v = [row[3] for row in probe.truth if t_from <= row[0] <= t_to]
+def _travel(probe, radius_m):
+    """Return [(t_s, axle travel m, axle speed m/s)] from sim/state's true wheel angles."""
+    rows = []
+    for t_s, joints in probe.sim_state:
+        (left, left_rate), (right, right_rate) = (joints['left_wheel_joint'],
+                                                  joints['right_wheel_joint'])
+        rows.append((t_s, radius_m * 0.5 * (left + right),
+                     radius_m * 0.5 * (left_rate + right_rate)))
+    return rows
+
+
+def _mean_speed(rows, t_from, t_to):
+    v = [row[2] for row in rows if t_from <= row[0] <= t_to]
     return float(np.mean(v)) if v else math.nan
 
 
-def _x_at(probe, t_s):
-    rows = [row for row in probe.truth if row[0] <= t_s]
-    return rows[-1][1] if rows else math.nan
+def _travel_at(rows, t_s):
+    before = [row for row in rows if row[0] <= t_s]
+    return before[-1][1] if before else math.nan
 
 
 def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
     command_timeout = 0.25
+    radius = default_vehicle_params().wheel_radius
     files = [graph.default_params_file('sim'), overlay(tmp_path, {
         'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1}})]
     commands = bringup.build_commands('sim', files, trajectory=False)
@@ -508,21 +513,21 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
         assert probe.spin_until(lambda: probe.sim_time() >= 1.0, 30.0), 'sim did not run'
         # drive forward for 1.5 s of sim time
         t0 = probe.sim_time()
-        x0 = _x_at(probe, t0)
         drive = Twist()
         drive.linear.x = 0.2
         while probe.sim_time() < t0 + 1.5:
             cmd_pub.publish(drive)
             probe.spin_for_sim(0.05, 5.0)
         t1 = probe.sim_time()
-        moved = _x_at(probe, t1) - x0
+        rows = _travel(probe, radius)
+        moved = _travel_at(rows, t1) - _travel_at(rows, t0)
         check(problems, moved > 0.1, f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m')
-        check(problems, _mean_speed(probe, t1 - 0.5, t1) > 0.1,
-              f'speed at the end of the drive {_mean_speed(probe, t1 - 0.5, t1):.3f} m/s')
+        speed = _mean_speed(rows, t1 - 0.5, t1)
+        check(problems, speed > 0.1, f'speed at the end of the drive {speed:.3f} m/s')
         # no more cmd_vel: stale after reference_timeout_s, then braked to a stop
         probe.spin_for_sim(2.5, 30.0)
         t2 = probe.sim_time()
-        rest = _mean_speed(probe, t2 - 0.5, t2)
+        rest = _mean_speed(_travel(probe, radius), t2 - 0.5, t2)
         check(problems, abs(rest) < 0.05, f'stale cmd_vel: still moving at {rest:.3f} m/s')
         tilt = max(abs(j['body_pitch_joint'][0]) for _, j in probe.sim_state)
         check(problems, math.degrees(tilt) < UPRIGHT_DEG,
@@ -532,23 +537,32 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
                            if 'command timeout' in d[2] and d[0] > t0]
         check(problems, not timeouts_before, f'command timeouts while balancing: '
                                              f'{timeouts_before[:2]}')
-        t_kill = probe.sim_time()
         os.kill(children.pids['balance_controller'], signal.SIGKILL)
+        t_kill = probe.sim_time()
         seen = probe.spin_until(
             lambda: any('command timeout' in d[2] and d[0] > t_kill for d in probe.diagnostics),
             20.0)
         if check(problems, seen, 'no command timeout reported after the controller died'):
-            t_zero = next(d[0] for d in probe.diagnostics
-                          if 'command timeout' in d[2] and d[0] > t_kill)
-            # the last command was sent before t_kill; diagnostics come every 0.1 s
-            check(problems, t_zero - t_kill <= command_timeout + 0.1 + 2 * PERIOD_S,
-                  f'0 V reported {t_zero - t_kill:.3f} s after the kill (timeout '
+            # The probe's view lags the graph (and loses what a killed writer had not
+            # delivered), so the timing is the motor side's own: the command age and
+            # the volts it reports at the timeout.
+            t_s, _, _, values = next(d for d in probe.diagnostics
+                                     if 'command timeout' in d[2] and d[0] > t_kill)
+            age = float(values['command_age_s'])
+            check(problems, age <= command_timeout + 2 * PERIOD_S,
+                  f'motor side went to 0 V {age:.3f} s after the last command (timeout '
                   f'{command_timeout} s)')
+            check(problems, float(values['volts_left']) == 0.0
+                  and float(values['volts_right']) == 0.0,
+                  f'motor side volts at the timeout: {values["volts_left"]}, '
+                  f'{values["volts_right"]}')
     finally:
         probe.close()
         codes = children.stop()
+        # shown by pytest when the test fails
+        print(log.getvalue()[-6000:])
     check(problems, codes.get('sim') == 0, f'sim exit status {codes.get("sim")}')
-    assert not problems, '\n'.join(problems) + '\n--- graph output ---\n' + log.getvalue()[-4000:]
+    assert not problems, '\n'.join(problems)
 
 
 # --- two robots side by side -------------------------------------------------------------
@@ -596,8 +610,10 @@ def test_two_namespaced_robots(ros_env, ros_context):
         for p in probes.values():
             p.close()
         codes = {ns: b.stop() for ns, b in robots.items()}
+        for ns, b in robots.items():
+            print(f'--- {ns} ---\n{b.output[-3000:]}')
     check(problems, codes == {'r1': 0, 'r2': 0}, f'bringup exit statuses {codes}')
-    assert not problems, '\n'.join(problems) + '\n' + robots['r1'].output[-2000:]
+    assert not problems, '\n'.join(problems)
 
 
 @pytest.fixture(autouse=True)
