@@ -5,6 +5,7 @@ import configparser
 import glob
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import zipfile
@@ -36,6 +37,27 @@ print("VEHICLE", p.default_vehicle_params_path())'
 exe=$1
 shift
 exec "$prefix/lib/twowheel_ros/$exe" "$@"
+"""
+
+
+# Waits (30 s at most) for one sensor_msgs/JointState on `joint_states`, best effort so
+# that any publisher QoS matches, and prints its joint names.
+JOINT_STATE_LISTENER = r"""
+import sys
+import time
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+
+got = []
+rclpy.init()
+node = rclpy.create_node('install_smoke_listener')
+node.create_subscription(JointState, 'joint_states', got.append, qos_profile_sensor_data)
+deadline = time.monotonic() + 30.0
+while not got and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.1)
+print('NAMES', ' '.join(got[0].name) if got else '')
+sys.exit(0 if got else 3)
 """
 
 
@@ -155,3 +177,30 @@ def test_pip_route_gives_the_same_console_scripts(tmp_path):
         entry_points.read_string(wheel.read(name).decode())
     scripts = dict(entry_points['console_scripts'])
     assert scripts == setup_py_executables()
+
+
+def test_an_installed_node_runs_on_dds_and_stops_on_sigint(workspace, ros_env):
+    # The md25_driver node from the install, on its in-process MD25 emulator: it must
+    # publish joint_states on the test's private domain and exit 0 on Ctrl-C.
+    env = dict(tool_env(), **{k: ros_env[k] for k in (
+        'ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'PYTHONUNBUFFERED')})
+    node = subprocess.Popen(
+        ['bash', '-c', RUN_LIKE_ROS2_RUN, 'run', str(workspace / 'install'), 'md25_driver',
+         '--ros-args', '-p', 'transport:=emulator'],
+        cwd=workspace, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        listener = subprocess.run(
+            [sys.executable, '-c', JOINT_STATE_LISTENER], env=env, capture_output=True,
+            text=True, timeout=60)
+        assert node.poll() is None, 'md25_driver exited early'
+    finally:
+        if node.poll() is None:
+            node.send_signal(signal.SIGINT)
+        try:
+            out, err = node.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            out, err = node.communicate()
+    assert listener.returncode == 0, f'no joint_states:\n{listener.stderr}\n{err}'
+    assert 'left_wheel_joint' in listener.stdout and 'right_wheel_joint' in listener.stdout
+    assert node.returncode == 0, f'md25_driver exit {node.returncode}:\n{out}\n{err}'
