@@ -22,6 +22,8 @@ The hot path is scalar Python on floats: small numpy calls cost microseconds eac
 
 import dataclasses
 import math
+from math import cos
+from math import sin
 
 from twowheel_ros import dynamics
 from twowheel_ros.dynamics_generated import mass_and_bias
@@ -190,6 +192,8 @@ class Plant:
         if not 0 <= steps <= self._stroke_steps:
             raise ValueError(f'set_state: Q = {values[3]} m is outside the stroke')
         self._dl, self._dr, self._th = values[0], values[1], values[2]
+        self._sin_th = sin(values[2])
+        self._cos_th = cos(values[2])
         self._dld, self._drd, self._thd = values[4], values[5], values[6]
         self._pos_steps = steps
         self._cmd_steps = steps
@@ -341,8 +345,9 @@ class Plant:
         self._qdot = qdot
 
         th = self._th
-        s = math.sin(th)
-        c = math.cos(th)
+        # sin and cos of the tilt as left by the previous step (or set_state).
+        s = self._sin_th
+        c = self._cos_th
         dld = self._dld
         drd = self._drd
         thd = self._thd
@@ -475,16 +480,18 @@ class Plant:
         phi = lever * (dr - dl) - self._phi0
         mid = 0.5 * (phi + self._phi)
         sd = 0.5 * rw * (dld + drd)
-        self._pose_x += dt * sd * math.cos(mid)
-        self._pose_y += dt * sd * math.sin(mid)
+        self._pose_x += dt * sd * cos(mid)
+        self._pose_y += dt * sd * sin(mid)
         self._phi = phi
         self._qdd = (qdd0, qdd1, qdd2, 0.0)
         # Thrust the Q equation needs (M[th, Q] = 0 and Q'' = 0 by construction).
         self.actuator_thrust_n = m03 * qdd0 + m13 * qdd1 + h3
 
         # Accelerometer input at the end of the step (model.md's pitch-plane formulas).
-        s = math.sin(th)
-        c = math.cos(th)
+        s = sin(th)
+        c = cos(th)
+        self._sin_th = s
+        self._cos_th = c
         r_s = self.sensor_height_m
         ax = 0.5 * rw * (qdd0 + qdd1) + r_s * (qdd2 * c - thd * thd * s)
         az = gravity - r_s * (qdd2 * s + thd * thd * c)
