@@ -337,3 +337,28 @@ def test_slipping_shafts_reach_the_no_load_speed(params, volts):
     w = forces.motor_no_load_speed_rad_s(volts, params)
     assert plant.qd[0] - plant.qd[2] == pytest.approx(w, rel=1e-6)
     assert plant.qd[1] - plant.qd[2] == pytest.approx(w, rel=1e-6)
+
+
+def test_plant_creates_no_energy(params):
+    # Random +-12 V steps for 20 s, falling onto and driving off the rollers: the
+    # mechanical energy gained (plus what the roller spring holds) never exceeds the
+    # electrical energy delivered less the copper losses Ra i^2. A sign error in a
+    # reaction torque or an integrator that pumps energy fails this.
+    rng = np.random.default_rng(0)
+    plant = Plant(params, PlantConfig(initial_theta_rad=0.1))
+    e0 = dynamics.energy(plant.q, plant.qd, params)
+    copper = 0.0
+    worst = math.inf
+    ra = params.motor_resistance
+    stiffness = plant.config.roller_stiffness_nm_per_rad
+    for k in range(20000):
+        if k % 50 == 0:
+            vl, vr = (float(v) for v in rng.uniform(-12.0, 12.0, 2))
+        plant.step(vl, vr)
+        il, ir = plant.motor_currents_a
+        copper += 1e-3 * ra * (il * il + ir * ir)
+        pen = max(0.0, abs(plant.q[2]) - plant.theta_o_rad)
+        stored = dynamics.energy(plant.q, plant.qd, params) + 0.5 * stiffness * pen * pen - e0
+        worst = min(worst, plant.electrical_energy_j - copper - stored)
+    assert plant.roller_contact_s > 1.0  # it really hit the rollers
+    assert worst >= -1e-4
