@@ -13,7 +13,10 @@ shut the context down and wake the executor, which then raises
 The executor is chosen by the `executor` argument or, if that is None, by the
 environment variable `TWOWHEEL_EXECUTOR`: `single` (default,
 `SingleThreadedExecutor`), `multi` (`MultiThreadedExecutor`) or `events`
-(`rclpy.experimental.EventsExecutor`, lower CPU per callback).
+(`rclpy.experimental.EventsExecutor`, lower CPU per callback on a working build).
+Caution, measured here: with the pip rclpy 7.1.5 of this venv the EventsExecutor
+fires a 10 ms timer once and then stalls, and does not stop on SIGINT/SIGTERM, so
+`events` is not usable in this environment; `single` is what the tests run.
 """
 
 import os
