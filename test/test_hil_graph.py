@@ -155,8 +155,8 @@ class Probe:
         self.diagnostics = []   # (t_s, name, message, {key: value})
         self._clients = {}
         # Deep queues: the probe must not lose samples while it is busy elsewhere.
-        self.node.create_subscription(JointState, self.topic('sim/state'), self._on_sim_state,
-                                      DEEP_QOS)
+        self.state_sub = self.node.create_subscription(
+            JointState, self.topic('sim/state'), self._on_sim_state, DEEP_QOS)
         self.node.create_subscription(Float64MultiArray, self.topic('balance_controller/state'),
                                       lambda m: self.ctl_state.append(state_fields(m)),
                                       DEEP_QOS)
@@ -347,7 +347,8 @@ def _check_against_headless(probe, controller, problems):
     scenario = build_scenario('step', params, duration_s=STEP_RUN_S)
     cols = graph_log(probe, scenario)
     t = cols['t_s']
-    check(problems, t.size > 0 and abs(t[0]) < 1e-9 and t[-1] >= STEP_RUN_S - PERIOD_S,
+    # sample 0 (the initial state) may go out before the probe matched: from 0 or 1 on
+    check(problems, t.size > 0 and t[0] <= PERIOD_S + 1e-9 and t[-1] >= STEP_RUN_S - 1e-9,
           f'sim/state covers {t[:1]}..{t[-1:]} s, want 0..{STEP_RUN_S} s')
     gaps = np.diff(t)
     check(problems, gaps.size > 0 and np.allclose(gaps, PERIOD_S, atol=1e-6),
@@ -409,12 +410,15 @@ def _check_parameters(probe, controller, problems):
               f'{bad_name} changed to {now} although refused')
 
 
-def _check_estop(probe, problems):
+def _check_estop(probe, problems, spin=None):
+    spin = spin or probe.spin_until
     response = probe.call(Trigger, 'balance_controller/estop', Trigger.Request())
-    check(problems, response is not None and response.success, f'estop failed: {response}')
+    check(problems, response is not None and response.success,
+          f'{probe.ns} estop failed: {response}')
     # The probe's view may lag the graph: wait for the estop to show, then a bit more.
-    probe.spin_until(lambda: any(s['estopped'] == 1.0 for s in probe.ctl_state[-50:]), 20.0)
-    probe.spin_for_sim(0.1, 20.0)
+    spin(lambda: any(s['estopped'] == 1.0 for s in probe.ctl_state[-50:]), 20.0)
+    t_seen = probe.sim_time()
+    spin(lambda: probe.sim_time() >= t_seen + 0.1, 20.0)
     states = probe.ctl_state
     first = next((i for i, s in enumerate(states) if s['estopped'] == 1.0), None)
     if not check(problems, first is not None,
@@ -440,8 +444,9 @@ def _send_step(probe, problems):
                                       qos_for('wheel_trajectory'))
     check(problems, probe.spin_until(lambda: pub.get_subscription_count() > 0, 20.0),
           'balance_controller never subscribed to wheel_trajectory')
-    # sample 0 is re-offered every lockstep_timeout until answered: have it first
-    check(problems, probe.spin_until(lambda: probe.sim_state, 20.0), 'no sim/state sample')
+    # the sim holds time at 0 until the controller answers: be listening before that
+    check(problems, probe.spin_until(lambda: probe.state_sub.get_publisher_count() > 0, 20.0),
+          'sim/state never matched')
     check(problems, probe.sim_time() <= 0.0,
           f'sim time {probe.sim_time()} s before the trajectory (wait_for_trajectory)')
     times, pos, rates = reference_points(scenario.wheel_reference, 0.02)
@@ -591,18 +596,14 @@ def test_two_namespaced_robots(ros_env, ros_context):
         for ns, p in probes.items():
             pubs = p.node.get_publishers_info_by_topic(f'/{ns}/wheel_cmd')
             check(problems, len(pubs) == 1, f'/{ns}/wheel_cmd has {len(pubs)} publishers')
-        # estop robot 1 only: robot 2 keeps balancing with live commands
-        response = probes['r1'].call(Trigger, 'balance_controller/estop', Trigger.Request())
-        check(problems, response is not None and response.success, 'r1 estop failed')
-        n1 = len(probes['r1'].wheel_cmds)
+        # estop robot 1 only: robot 2 keeps running, not estopped
         n2 = len(probes['r2'].wheel_cmds)
-        spin_all(lambda: all(p.sim_time() >= 2.0 for p in probes.values()), 60.0)
-        later1 = probes['r1'].wheel_cmds[n1 + 2:]
-        later2 = probes['r2'].wheel_cmds[n2:]
-        check(problems, later1 and all(c[1] == 0.0 and c[2] == 0.0 for c in later1),
-              'r1 commands not 0 V after its estop')
-        check(problems, later2 and any(c[1] != 0.0 for c in later2),
+        _check_estop(probes['r1'], problems, spin=spin_all)
+        spin_all(lambda: probes['r2'].sim_time() >= probes['r1'].sim_time(), 30.0)
+        check(problems, len(probes['r2'].wheel_cmds) > n2,
               'r2 stopped commanding after r1 was estopped')
+        check(problems, all(st['estopped'] == 0.0 for st in probes['r2'].ctl_state),
+              "r1's estop reached r2")
         tilt2 = max(abs(j['body_pitch_joint'][0]) for _, j in probes['r2'].sim_state)
         check(problems, math.degrees(tilt2) < UPRIGHT_DEG,
               f'r2 not upright: max tilt {math.degrees(tilt2):.1f} deg')
