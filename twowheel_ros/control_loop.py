@@ -109,7 +109,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'friction_ff_fraction': 0.0,
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
-        'max_tilt_var_rad2': math.radians(3.0) ** 2,
+        'max_tilt_var_rad2': math.radians(5.0) ** 2,
         'max_innovation_sigma': 6.0,
         'reference_timeout_s': 0.5,
         'max_wheel_rate_rad_s': 10.0,

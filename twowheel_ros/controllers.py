@@ -169,15 +169,18 @@ class ControllerLimits:
 
     max_volts: float = 12.0
     ramp_v_per_s: float = md25_ramp_v_per_s(12.0)
-    # Fraction of the known Coulomb friction voltage fed forward, and the relative
-    # wheel rate (rad/s) over which its sign is smoothed (a hard sign chatters).
+    # Fraction of the known Coulomb friction voltage fed forward, the relative wheel
+    # rate (rad/s) above which a wheel counts as slipping, and the band (V) of the law's
+    # output over which the at-rest feedforward ramps (a hard sign chatters).
     friction_ff_fraction: float = 0.0
     friction_volts: float = 0.0
-    friction_smoothing_rad_s: float = 0.2
+    friction_smoothing_rad_s: float = 0.05
+    friction_band_v: float = 0.3
 
     def validate(self):
         """Raise ValueError naming the limit that is out of range."""
-        for name in ('max_volts', 'ramp_v_per_s', 'friction_smoothing_rad_s'):
+        for name in ('max_volts', 'ramp_v_per_s', 'friction_smoothing_rad_s',
+                     'friction_band_v'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a positive finite number, got {value}')
@@ -217,8 +220,7 @@ class ModalBalanceController:
         self.period_s = float(period_s)
         self.limits = limits if limits is not None else ControllerLimits()
         self.limits.validate()
-        self._v_common = 0.0
-        self._v_diff = 0.0
+        self.reset()
         self.last_terms = {}
 
     def gains_at(self, payload_q_m):
@@ -229,6 +231,24 @@ class ModalBalanceController:
         """Reset the output stage to the given voltages (V)."""
         self._v_common = 0.5 * (volts_l + volts_r)
         self._v_diff = 0.5 * (volts_r - volts_l)
+        self._last_out = (float(volts_l), float(volts_r))
+
+    def _friction_ff(self, w_rel, v_wheel):
+        """
+        Return the Coulomb friction feedforward for one wheel (V).
+
+        Slipping (|w_rel| above the threshold): cancel the friction, fv sign(w_rel).
+        At rest: the friction holds the wheel against up to fv, so add fv in the
+        direction the law pushes (ramped over a small band), which makes the
+        stuck wheel respond as if there were no friction.
+        """
+        lim = self.limits
+        fv = lim.friction_ff_fraction * lim.friction_volts
+        if fv <= 0.0:
+            return 0.0
+        if abs(w_rel) > lim.friction_smoothing_rad_s:
+            return math.copysign(fv, w_rel)
+        return fv * _clamp(v_wheel / lim.friction_band_v, -1.0, 1.0)
 
     def compute(self, inp, payload_q_m):
         """Return (volts_l, volts_r) for one control period."""
@@ -250,29 +270,32 @@ class ModalBalanceController:
         v_pd_c = v_wheel_c + v_tilt + g.common_ff_v_per_rad_s * ref_c_rate
         v_pd_w = (g.wheel_diff_kp * e_w + g.wheel_diff_kd * ed_w
                   + g.diff_ff_v_per_rad_s * ref_w_rate)
-        if lim.friction_ff_fraction > 0.0 and lim.friction_volts > 0.0:
-            fv = lim.friction_ff_fraction * lim.friction_volts
-            s_l = math.tanh((inp.wheel_l_rate - inp.tilt_rate) / lim.friction_smoothing_rad_s)
-            s_r = math.tanh((inp.wheel_r_rate - inp.tilt_rate) / lim.friction_smoothing_rad_s)
-            v_pd_c += 0.5 * fv * (s_l + s_r)
-            v_pd_w += 0.5 * fv * (s_r - s_l)
+        # Friction feedforward from the law's own output, inside the output stage, so
+        # its switching is smoothed by the stage and the slew limit.
+        ff_l = self._friction_ff(inp.wheel_l_rate - inp.tilt_rate, v_pd_c - v_pd_w)
+        ff_r = self._friction_ff(inp.wheel_r_rate - inp.tilt_rate, v_pd_c + v_pd_w)
+        v_pd_c += 0.5 * (ff_l + ff_r)
+        v_pd_w += 0.5 * (ff_r - ff_l)
         vc = self._v_common + g.common_alpha * (v_pd_c - self._v_common)
         vw = self._v_diff + g.diff_alpha * (v_pd_w - self._v_diff)
         want_l = vc - vw
         want_r = vc + vw
-        prev_l = self._v_common - self._v_diff
-        prev_r = self._v_common + self._v_diff
+        prev_l, prev_r = self._last_out
         step = lim.ramp_v_per_s * self.period_s
         out_l = _clamp(_clamp(want_l, prev_l - step, prev_l + step), -lim.max_volts,
                        lim.max_volts)
         out_r = _clamp(_clamp(want_r, prev_r - step, prev_r + step), -lim.max_volts,
                        lim.max_volts)
+        self._last_out = (out_l, out_r)
+        # The output stage's state is what was really sent: saturation and the slew
+        # limit cannot wind it up.
         self._v_common = 0.5 * (out_l + out_r)
         self._v_diff = 0.5 * (out_r - out_l)
         self.last_terms = {
             'error_l_rad': e_l, 'error_r_rad': e_r, 'error_common_rad': e_c,
             'error_diff_rad': e_w, 'v_wheel_common': v_wheel_c, 'v_tilt': v_tilt,
             'v_pd_common': v_pd_c, 'v_pd_diff': v_pd_w,
+            'friction_ff_l': ff_l, 'friction_ff_r': ff_r,
             'saturated': bool(out_l != want_l or out_r != want_r),
         }
         return out_l, out_r

@@ -53,9 +53,9 @@ class EstimatorConfig:
     encoder_noise_rad: float = None
     # Continuous process noise: wheel and tilt acceleration model error (rad/s^2 per
     # sqrt(Hz)) and the input offset's random walk (V per sqrt(s)).
-    wheel_accel_noise: float = 2.0
-    tilt_accel_noise: float = 2.0
-    offset_walk_v: float = 2.0
+    wheel_accel_noise: float = 5.0
+    tilt_accel_noise: float = 0.2
+    offset_walk_v: float = 8.0
     friction_feedforward: bool = True
     # Relative wheel rate (rad/s) below which a wheel counts as at rest.
     friction_smoothing_rad_s: float = 0.02

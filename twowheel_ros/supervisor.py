@@ -18,7 +18,7 @@ class SupervisorConfig:
 
     max_tilt_rad: float = math.radians(15.0)
     sensor_timeout_s: float = 0.1
-    max_tilt_var_rad2: float = math.radians(3.0) ** 2
+    max_tilt_var_rad2: float = math.radians(5.0) ** 2
     max_innovation_sigma: float = 6.0
     innovation_trip_samples: int = 40
 
