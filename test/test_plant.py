@@ -362,3 +362,28 @@ def test_plant_creates_no_energy(params):
         worst = min(worst, plant.electrical_energy_j - copper - stored)
     assert plant.roller_contact_s > 1.0  # it really hit the rollers
     assert worst >= -1e-4
+
+
+def _stick_slip_run(params, dt_s):
+    plant = Plant(params, PlantConfig(dt_s=dt_s, initial_theta_rad=0.3))
+    samples = []
+    every = int(round(0.25 / dt_s))
+    for k in range(int(round(2.0 / dt_s))):
+        # 2 V peak on the left crosses breakaway (1.09 V) both ways; 1 V on the right
+        # never does.
+        v = 2.0 * math.sin(2 * math.pi * k * dt_s)
+        plant.step(v, 0.5 * v)
+        if (k + 1) % every == 0:
+            samples.append(plant.relative_wheel_angles() + (plant.q[2],))
+    return np.array(samples)
+
+
+def test_stick_slip_converges_with_the_step(params):
+    # Resting on the roller, shafts starting and stopping every half period: the 1 ms
+    # plant follows a 50 us reference within 2 mrad (it is first order: 0.2 ms gets
+    # 0.1 mrad), and the right shaft, below breakaway after the landing, never moves.
+    ref = _stick_slip_run(params, 5e-5)
+    run = _stick_slip_run(params, 1e-3)
+    assert np.max(np.abs(run - ref)) < 2e-3
+    assert np.ptp(ref[:, 0]) > 0.2  # the left shaft really turned back and forth
+    assert np.ptp(run[1:, 1]) < 1e-12  # the right one is stuck (to round-off)
