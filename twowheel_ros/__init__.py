@@ -1,4 +1,5 @@
-"""twowheel_ros: a ROS 2 stack for a two-wheeled self-balancing payload vehicle.
+"""
+twowheel_ros: a ROS 2 stack for a two-wheeled self-balancing payload vehicle.
 
 The modules directly in this package are the ROS-free core (parameters, dynamics,
 simulation, drivers, estimation, control, trajectories, metrics); `twowheel_ros.nodes`
