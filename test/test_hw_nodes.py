@@ -447,6 +447,14 @@ def test_sim_lockstep_advances_exactly_one_period_per_matching_command(ros_conte
         # A command with a stale stamp does not step the sim.
         responder.pub.publish(conversions.wheel_cmd_msg(0.0, 0.0, conversions.stamp_from_ns(1)))
         assert h.spin_until(lambda: node.unmatched_commands >= 1, 5.0)
+
+        def sim_status():
+            return [st for a in h.received['diagnostics'] for st in a.status
+                    if st.name == 'sim: simulator']
+        assert h.spin_until(lambda: any(
+            {kv.key: kv.value for kv in st.values}.get('unmatched_commands') == '1'
+            for st in sim_status()), 5.0)
+        assert sim_status()[-1].message.startswith('lockstep')
         # Every sample's messages share one stamp, and the stamps are the sim's times.
         stamps = {conversions.stamp_to_ns(m.header.stamp) for m in h.received['imu/data']}
         wheel_stamps = {conversions.stamp_to_ns(m.header.stamp)

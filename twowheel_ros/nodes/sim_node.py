@@ -30,6 +30,7 @@ when a wheel_cmd carrying the stamp of the last published sample arrives.
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import rclpy.clock
@@ -179,6 +180,9 @@ class SimNode(rclpy.node.Node):
         self._truth_pub = self.create_publisher(Odometry, 'sim/ground_truth',
                                                 qos_for('sim/ground_truth'))
         self._state_pub = self.create_publisher(JointState, 'sim/state', qos_for('sim/state'))
+        self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
+                                               qos_for('diagnostics'))
+        self._next_diag_s = 0.0
         self.create_subscription(WrenchStamped, 'sim/disturbance', self._on_disturbance,
                                  qos_for('sim/disturbance'))
         self._disturbance = None
@@ -195,10 +199,10 @@ class SimNode(rclpy.node.Node):
         self.imu.start(t0)
         self.actuator.start(t0)
         self._apply_faults()
-        self._publish_sample()
-        steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         self._wall_start_s = time.monotonic()
         self._sim_start_s = t0
+        self._publish_sample()
+        steady = rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME)
         self._last_progress_wall_s = time.monotonic()
         if values['lockstep']:
             self._timer = self.create_timer(values['lockstep_timeout'], self._lockstep_watchdog,
@@ -258,6 +262,9 @@ class SimNode(rclpy.node.Node):
         self.imu.sample(stamp, t_s, wheels, self.md25.applied_volts, payload_q)
         self.md25.maybe_publish_diagnostics(stamp, t_s)
         self.imu.maybe_publish_diagnostics(stamp, t_s)
+        if t_s >= self._next_diag_s:
+            self._next_diag_s = t_s + self.values['diagnostics_period']
+            self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.status(t_s)]))
         if self.steps % self._truth_every == 0:
             self._publish_truth(stamp)
         self._sample_ns = t_ns
@@ -311,6 +318,34 @@ class SimNode(rclpy.node.Node):
             if self.sim_time_s() + 0.5 * self.period_s > target_s:
                 break
             self._step_and_publish()
+
+    def status(self, t_s):
+        """Return the sim's own DiagnosticStatus (mode, progress, lockstep counters)."""
+        wall_s = time.monotonic() - self._wall_start_s
+        lockstep = self.values['lockstep']
+        mode = 'lockstep' if lockstep else f'real time x{self.values["real_time_factor"]:g}'
+        level = conversions.DIAG_OK
+        message = f'{mode}, t = {t_s:.3f} s'
+        if lockstep and self.steps == 0 and self.republished_samples:
+            level = conversions.DIAG_WARN
+            message = f'{message}, waiting for the first wheel_cmd'
+        faults = [name for name in ('fault_md25_stuck', 'fault_imu_miso_stuck',
+                                    'fault_stepper_stall') if self.values[name]]
+        if faults:
+            level = conversions.DIAG_WARN
+            message = f'{message}, injected faults: {", ".join(faults)}'
+        values = {
+            'mode': mode,
+            'sim_time_s': t_s,
+            'steps': self.steps,
+            'achieved_real_time_factor': (t_s - self._sim_start_s) / wall_s if wall_s else '',
+            'unmatched_commands': self.unmatched_commands,
+            'republished_samples': self.republished_samples,
+            'disturbance_n': '' if self._disturbance is None else self._disturbance[0],
+            'seed': self.values['seed'],
+        }
+        return conversions.diagnostic_status('sim: simulator', 'twowheel_ros sim rig', level,
+                                             message, values)
 
     # -- truth, disturbance, faults ----------------------------------------------------
 
