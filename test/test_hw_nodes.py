@@ -563,3 +563,29 @@ def test_config_files_cover_every_parameter_and_apply_in_a_namespace(
     finally:
         node.on_shutdown()
         node.destroy_node()
+
+
+def test_md25_honours_use_sim_time_and_its_namespace(ros_context):
+    emulator = Md25Emulator()
+    node = Md25DriverNode(emulator=emulator, context=ros_context, namespace='/robot3',
+                          parameter_overrides=_overrides(transport='emulator',
+                                                         use_sim_time=True))
+    h = Harness(ros_context, node)
+    got = []
+    h.tester.create_subscription(JointState, '/robot3/joint_states', got.append,
+                                 qos_for('joint_states'))
+    clock_pub = h.tester.create_publisher(Clock, '/clock', qos_for('clock'))
+    sim_ns = [100 * 10 ** 9]
+
+    def tick():
+        sim_ns[0] += 5_000_000
+        clock_pub.publish(conversions.clock_msg(sim_ns[0]))
+        return len(got) >= 5
+
+    try:
+        assert h.spin_until(tick, 10.0)
+        stamps = [conversions.stamp_to_ns(m.header.stamp) for m in got]
+        assert all(100 * 10 ** 9 < s <= sim_ns[0] for s in stamps), stamps
+        assert h.call(Trigger, '/robot3/md25_driver/reset_encoders').success
+    finally:
+        h.close()
