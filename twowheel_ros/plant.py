@@ -351,7 +351,8 @@ class Plant:
         dld = self._dld
         drd = self._drd
         thd = self._thd
-        (m00, m01, m02, m03, m11, m12, m13, m22, _, _,
+        # M is the same for both wheels: m11 = m00, m12 = m02, m13 = m03.
+        (m00, m01, m02, m03, _, _, _, m22, _, _,
          h0, h1, h2, h3) = mass_and_bias(s, c, payload, dld, drd, thd, qdot, self._k)
 
         # Motors: torque kt/ra V - c1 w, the c1 part implicit. G_L = (1, 0, -1).
@@ -362,11 +363,9 @@ class Plant:
         f1 = tr
         f2 = -tl - tr
         a00 = m00 + dc1
-        a11 = m11 + dc1
         a22 = m22 + 2.0 * dc1
         a01 = m01
         a02 = m02 - dc1
-        a12 = m12 - dc1
 
         # Yaw scrub M_fg on g_y = lever (-1, 1, 0): force -g_y M_fg, slope implicit.
         if cc > 0.0 or cv > 0.0:
@@ -384,7 +383,6 @@ class Plant:
             f1 -= lever * moment
             dy = dt * slope * lever * lever
             a00 += dy
-            a11 += dy
             a01 -= dy
 
         # Push at a height.
@@ -413,49 +411,43 @@ class Plant:
         b1 = dt * (f1 - h1)
         b2 = dt * (f2 - h2) + extra2
 
-        # Symmetric 3x3 inverse by cofactors.
-        c00 = a11 * a22 - a12 * a12
-        c01 = a02 * a12 - a01 * a22
-        c02 = a01 * a12 - a02 * a11
-        c11 = a00 * a22 - a02 * a02
-        c12 = a01 * a02 - a00 * a12
-        c22 = a00 * a11 - a01 * a01
-        inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
-        i00 = c00 * inv_det
-        i01 = c01 * inv_det
-        i02 = c02 * inv_det
-        i11 = c11 * inv_det
-        i12 = c12 * inv_det
-        i22 = c22 * inv_det
+        # A is symmetric in the two wheels (a00 = a11, a02 = a12): it splits into the
+        # common mode (wheels together, with theta) and the differential mode, so its
+        # inverse is a 2x2 and a scalar one.
+        aa = a00 + a01
+        det = aa * a22 - 2.0 * a02 * a02
+        inv_diff = 0.5 / (a00 - a01)
+        half_e = 0.5 * a22 / det
+        i00 = inv_diff + half_e
+        i01 = half_e - inv_diff
+        i02 = -a02 / det
+        i22 = aa / det
         d0 = i00 * b0 + i01 * b1 + i02 * b2
-        d1 = i01 * b0 + i11 * b1 + i12 * b2
-        d2 = i02 * b0 + i12 * b1 + i22 * b2
+        d1 = i01 * b0 + i00 * b1 + i02 * b2
+        d2 = i02 * (b0 + b1) + i22 * b2
 
         stick_l = stick_r = False
         if tc > 0.0:
-            # Coulomb friction on the two motor shafts, exact stick/slip.
+            # Coulomb friction on the two motor shafts, exact stick/slip. u_L and u_R
+            # are A^-1 applied to each shaft's direction G = (1, 0, -1), (0, 1, -1).
             ul0 = i00 - i02
-            ul1 = i01 - i12
-            ul2 = i02 - i22
-            ur0 = i01 - i02
-            ur1 = i11 - i12
-            ur2 = i12 - i22
-            wll = dt * (ul0 - ul2)
-            wlr = dt * (ur0 - ur2)
-            wrr = dt * (ur1 - ur2)
+            ul1 = i01 - i02
+            u2 = i02 - i22
+            wll = dt * (ul0 - u2)
+            wlr = dt * (ul1 - u2)
             vl = dld + d0 - thd - d2
             vr = drd + d1 - thd - d2
             # Both slipping the way they move is the usual case: check it inline.
             lam_l = -tc if vl > 0.0 else tc
             lam_r = -tc if vr > 0.0 else tc
             if not ((vl + wll * lam_l + wlr * lam_r) * vl > 0.0
-                    and (vr + wlr * lam_l + wrr * lam_r) * vr > 0.0):
-                lam_l, lam_r = _solve_coulomb_pair(vl, vr, wll, wlr, wrr, tc)
+                    and (vr + wlr * lam_l + wll * lam_r) * vr > 0.0):
+                lam_l, lam_r = _solve_coulomb_pair(vl, vr, wll, wlr, wll, tc)
                 stick_l = abs(lam_l) < tc
                 stick_r = abs(lam_r) < tc
-            d0 += dt * (lam_l * ul0 + lam_r * ur0)
-            d1 += dt * (lam_l * ul1 + lam_r * ur1)
-            d2 += dt * (lam_l * ul2 + lam_r * ur2)
+            d0 += dt * (lam_l * ul0 + lam_r * ul1)
+            d1 += dt * (lam_l * ul1 + lam_r * ul0)
+            d2 += dt * (lam_l + lam_r) * u2
 
         thd_new = thd + d2
         # A sticking shaft turns exactly with the body, not round-off close to it.
@@ -485,7 +477,7 @@ class Plant:
         self._phi = phi
         self._qdd = (qdd0, qdd1, qdd2, 0.0)
         # Thrust the Q equation needs (M[th, Q] = 0 and Q'' = 0 by construction).
-        self.actuator_thrust_n = m03 * qdd0 + m13 * qdd1 + h3
+        self.actuator_thrust_n = m03 * (qdd0 + qdd1) + h3
 
         # Accelerometer input at the end of the step (model.md's pitch-plane formulas).
         s = sin(th)
