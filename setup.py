@@ -22,7 +22,7 @@ EXECUTABLES = {
     'twowheel_design': 'twowheel_ros.design:main',
     'twowheel_gains': 'twowheel_ros.gain_design:main',
     'twowheel_scenario': 'twowheel_ros.scenario_runner:main',
-    'twowheel_report': 'twowheel_ros.report:main',
+    'twowheel_report': 'twowheel_ros.nodes.report:main',
 }
 
 setup(
