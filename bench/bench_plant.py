@@ -12,8 +12,8 @@ ramp) holds the robot upright while it turns gently.
 
 Prints the real-time factor and the cost per physics step of the whole closed loop
 (CPU time of this process, i.e. one core, and wall time, which other processes on a
-shared machine inflate), and of Plant.step alone; medians of `--repeats` runs. The
-target is >= 100x real time.
+shared machine inflate), and of Simulator.step and Plant.step alone; medians of
+`--repeats` runs. The target is >= 100x real time.
 
 Usage: python bench/bench_plant.py [--seconds 100] [--repeats 3]
 """
@@ -119,16 +119,27 @@ def run(params, seconds, seed=1):
     return wall, cpu, summary
 
 
-def plant_only(params, seconds):
-    """Time Plant.step alone (constant volts, resting on a roller): CPU seconds."""
+def simulator_only(params, seconds):
+    """
+    Time Simulator.step and Plant.step alone, driving on a roller: CPU seconds each.
+
+    The MD25 stages ramp toward fixed speed bytes, every model stays on; no sensor is
+    read and no controller runs, so this is the simulator's own cost.
+    """
+    n = int(round(seconds / 1e-3))
     sim = Simulator(params, SimConfig())
-    plant = sim.plant
-    n = int(round(seconds / sim.dt_s))
+    sim.set_motor_speeds(40, 50)
+    step = sim.step
+    start = time.process_time()
+    for _ in range(n):
+        step()
+    sim_cpu = time.process_time() - start
+    plant = Simulator(params, SimConfig()).plant
     step = plant.step
     start = time.process_time()
     for _ in range(n):
-        step(1.0, 1.2)
-    return time.process_time() - start
+        step(4.0, 5.0)
+    return sim_cpu, time.process_time() - start
 
 
 def main(argv=None):
@@ -139,16 +150,20 @@ def main(argv=None):
     args = parser.parse_args(argv)
     params = default_vehicle_params()
     steps = int(round(args.seconds / 1e-3))
-    walls, cpus, plants = [], [], []
+    walls, cpus, sims, plants = [], [], [], []
     summary = None
+    short_s = min(args.seconds, 20.0)
     for _ in range(args.repeats):
         wall, cpu, summary = run(params, args.seconds)
         walls.append(wall)
         cpus.append(cpu)
-        plants.append(plant_only(params, min(args.seconds, 20.0)))
+        sim_cpu, plant_cpu = simulator_only(params, short_s)
+        sims.append(sim_cpu)
+        plants.append(plant_cpu)
     wall = statistics.median(walls)
     cpu = statistics.median(cpus)
-    plant_s = statistics.median(plants) / (min(args.seconds, 20.0) / 1e-3)
+    sim_s = statistics.median(sims) / (short_s / 1e-3)
+    plant_s = statistics.median(plants) / (short_s / 1e-3)
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
     print(f'simulated {args.seconds:.0f} s at 1 kHz ({steps} steps), every model on, '
           f'median of {args.repeats} runs; load average {load:.2f} on {os.cpu_count()} cores')
@@ -156,6 +171,8 @@ def main(argv=None):
           f'{cpu / steps * 1e6:6.2f} us/step')
     print(f'closed loop, wall time   {wall:8.3f} s  real-time factor {args.seconds / wall:7.1f}x  '
           f'{wall / steps * 1e6:6.2f} us/step')
+    print(f'Simulator.step alone, CPU {sim_s * 1e6:7.2f} us/step  '
+          f'real-time factor {1e-3 / sim_s:7.1f}x')
     print(f'Plant.step alone, CPU    {plant_s * 1e6:8.2f} us/step  '
           f'real-time factor {1e-3 / plant_s:7.1f}x')
     print(f'wall times of the runs (s): {", ".join(f"{w:.3f}" for w in walls)}')
