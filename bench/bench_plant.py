@@ -82,29 +82,30 @@ def run(params, seconds, seed=1):
     worst_tilt = 0.0
     start = time.perf_counter()
     cpu_start = time.process_time()
-    for k in range(n):
-        if k % CONTROL_EVERY == 0:
-            sim.encoder_counts()
-            sim.accel_counts()
-            q = plant.q
-            qd = plant.qd
-            z_c = 0.5 * (q[0] + q[1])
-            z_cd = 0.5 * (qd[0] + qd[1])
-            du = -(k0 * z_c + k1 * q[2] + k2 * z_cd + k3 * qd[2] + k4 * volts)
-            du = min(max(du, -dv_max), dv_max)
-            volts = min(max(volts + du, -vb), vb)
-            turn = 0.4 * math.sin(0.3 * k * sim.dt_s)
-            sim.set_motor_speeds((volts - turn) / vb * 127.0, (volts + turn) / vb * 127.0)
-            if k % 20000 == 0:
-                # Payload to the top and back every 20 s.
-                sim.set_payload_step_command(params.stroke_steps if k % 40000 == 0 else 0)
-            if k % 10000 == 5000:
-                sim.set_disturbance(1.0, 0.3)
-            elif k % 10000 == 5100:
-                sim.set_disturbance(0.0, 0.0)
-            if abs(q[2]) > worst_tilt:
-                worst_tilt = abs(q[2])
-        step()
+    inner = range(CONTROL_EVERY)
+    for k in range(0, n, CONTROL_EVERY):
+        sim.encoder_counts()
+        sim.accel_counts()
+        q = plant.q
+        qd = plant.qd
+        z_c = 0.5 * (q[0] + q[1])
+        z_cd = 0.5 * (qd[0] + qd[1])
+        du = -(k0 * z_c + k1 * q[2] + k2 * z_cd + k3 * qd[2] + k4 * volts)
+        du = min(max(du, -dv_max), dv_max)
+        volts = min(max(volts + du, -vb), vb)
+        turn = 0.4 * math.sin(0.3e-3 * k)
+        sim.set_motor_speeds((volts - turn) / vb * 127.0, (volts + turn) / vb * 127.0)
+        if k % 20000 == 0:
+            # Payload to the top and back every 20 s.
+            sim.set_payload_step_command(params.stroke_steps if k % 40000 == 0 else 0)
+        if k % 10000 == 5000:
+            sim.set_disturbance(1.0, 0.3)
+        elif k % 10000 == 5100:
+            sim.set_disturbance(0.0, 0.0)
+        if abs(q[2]) > worst_tilt:
+            worst_tilt = abs(q[2])
+        for _ in inner:
+            step()
     wall = time.perf_counter() - start
     cpu = time.process_time() - cpu_start
     truth = sim.true_state()
