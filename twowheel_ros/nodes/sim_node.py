@@ -193,6 +193,7 @@ class SimNode(rclpy.node.Node):
         self._truth_every = max(1, round(1.0 / (values['rate'] * self.period_s)))
         self._actuator_every = max(1, round(1.0 / (values['actuator_rate'] * self.period_s)))
         self._sample_ns = None
+        self._sample_had_wheels = False
         self._stall_was = False
         t0 = self.sim_time_s()
         self.md25.start(t0)
@@ -255,7 +256,7 @@ class SimNode(rclpy.node.Node):
             self._clock_pub.publish(conversions.clock_msg(t_ns))
         if self.steps % self._actuator_every == 0:
             self.actuator.cycle(stamp, t_s)
-        self.md25.read_and_publish(stamp, t_s)
+        self._sample_had_wheels = self.md25.read_and_publish(stamp, t_s)
         status = self.actuator.status
         payload_q = None if status is None else self.actuator.scale.to_m(status.position_steps)
         wheels = self.md25.angles_rad if self.md25.connected else None
@@ -303,7 +304,9 @@ class SimNode(rclpy.node.Node):
         stamp = conversions.stamp_from_ns(t_ns)
         if self.values['publish_clock']:
             self._clock_pub.publish(conversions.clock_msg(t_ns))
-        self.md25.publish_last(stamp)
+        if self._sample_had_wheels:
+            # Only what sample k really held: a failed MD25 read stays missing.
+            self.md25.publish_last(stamp)
         self.imu.publish_last(stamp)
         self.get_logger().warning(
             f'lockstep: no wheel_cmd for sample t={t_ns * 1e-9:.3f} s within '
