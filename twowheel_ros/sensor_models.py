@@ -156,13 +156,16 @@ class AccelerometerModel:
             z += sigma * n[pos + 2]
             self._noise_pos = pos + 3
         if self.quantise:
-            x = int(round(x))
-            y = int(round(y))
-            z = int(round(z))
+            # round() of a float already returns an int (ties to even).
+            x = round(x)
+            y = round(y)
+            z = round(z)
         if self.saturate:
-            x = min(max(x, ACCEL_CODE_MIN), ACCEL_CODE_MAX)
-            y = min(max(y, ACCEL_CODE_MIN), ACCEL_CODE_MAX)
-            z = min(max(z, ACCEL_CODE_MIN), ACCEL_CODE_MAX)
+            lo = ACCEL_CODE_MIN
+            hi = ACCEL_CODE_MAX
+            x = lo if x < lo else (hi if x > hi else x)
+            y = lo if y < lo else (hi if y > hi else y)
+            z = lo if z < lo else (hi if z > hi else z)
         return (x, y, z)
 
     def update(self, f_xyz, dt_s):

@@ -141,10 +141,12 @@ class Simulator:
         right.set_target(speed_r)
         if not self._speed_mode:
             self._md25_phase_s = 0.0
-        self._speed_mode = True
-        # Without the ramp the output follows at once; with it, nothing changes before
-        # the next tick.
-        self._volts = (left.volts(self.battery_v), right.volts(self.battery_v))
+            self._speed_mode = True
+            self._volts = (left.volts(self.battery_v), right.volts(self.battery_v))
+        if not (left.ramp and right.ramp):
+            # Without the ramp the output follows at once; with it, nothing changes
+            # before the next tick.
+            self._volts = (left.volts(self.battery_v), right.volts(self.battery_v))
 
     def set_battery_v(self, volts):
         """Set the battery voltage (V) the output stage scales its bytes by."""
