@@ -111,7 +111,7 @@ class AccelerometerModel:
         self._noise_pos = 0
 
     def reset(self, f_xyz=None):
-        """Forget the filter state (the next input is taken as settled)."""
+        """Reset the low-pass: settled at f_xyz (m/s^2), or, with None, at the next input."""
         self._state = None if f_xyz is None else tuple(float(v) for v in f_xyz)
 
     def lowpass_step(self, f_xyz, dt_s):
