@@ -41,8 +41,11 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -50,9 +53,11 @@ from twowheel_ros import bringup
 from twowheel_ros import graph
 from twowheel_ros.metrics import compute_metrics
 from twowheel_ros.nodes.balance_controller_node import state_fields
+from twowheel_ros.nodes.conversions import imu_estimate_msg
 from twowheel_ros.nodes.conversions import stamp_from_ns
 from twowheel_ros.nodes.conversions import stamp_to_ns
 from twowheel_ros.nodes.conversions import wheel_cmd_sample_ns
+from twowheel_ros.nodes.conversions import wheel_joint_state
 from twowheel_ros.nodes.qos import qos_for
 from twowheel_ros.nodes.wheel_trajectory_node import reference_points
 from twowheel_ros.nodes.wheel_trajectory_node import trajectory_msg
@@ -632,3 +637,134 @@ def _no_stray_children():
         if int(fields[1]) == os.getpid() and fields[0] not in ('Z', 'X'):
             strays.append(pid)
     assert not strays, f'child processes left running: {strays}'
+
+
+# --- balance_controller against scripted samples (no physics) ---------------------
+
+class ScriptedSensors:
+    """Publish hand-made samples to a real balance_controller and collect its answers."""
+
+    def __init__(self, probe):
+        """Create the sensor publishers on the probe's node."""
+        node = probe.node
+        self.probe = probe
+        self.joints = node.create_publisher(JointState, '/joint_states', qos_for('joint_states'))
+        self.imu = node.create_publisher(Imu, '/imu/data', qos_for('imu/data'))
+        self.traj = node.create_publisher(JointTrajectory, '/wheel_trajectory',
+                                          qos_for('wheel_trajectory'))
+        self.targets = []
+        node.create_subscription(Float64, '/payload/target',
+                                 lambda m: self.targets.append(m.data), DEEP_QOS)
+
+    def ready(self):
+        """Return True once the controller listens to all three inputs."""
+        pubs = (self.joints, self.imu, self.traj)
+        return all(pub.get_subscription_count() > 0 for pub in pubs)
+
+    def wheels(self, t_s, angle_rad=0.0):
+        """Publish the wheels joint_states of sample t_s."""
+        self.joints.publish(wheel_joint_state(stamp_from_ns(round(t_s * 1e9)),
+                                              (angle_rad, angle_rad), (0.0, 0.0)))
+
+    def tilt(self, t_s, theta_rad=0.0):
+        """Publish the imu/data of sample t_s."""
+        self.imu.publish(imu_estimate_msg(stamp_from_ns(round(t_s * 1e9)), 'imu_link',
+                                          theta_rad, 0.0, 1e-6, 1e-4, (0.0, 0.0, 9.81), 1e-3))
+
+    def sample(self, t_s, theta_rad=0.0):
+        """Publish a complete sample."""
+        self.wheels(t_s)
+        self.tilt(t_s, theta_rad)
+
+    def answers(self, t_s):
+        """Return the wheel_cmds received so far for sample t_s."""
+        return [c for c in self.probe.wheel_cmds
+                if c[0] is not None and abs(c[0] - t_s) < 1e-9]
+
+
+def test_controller_lockstep_protocol_services_and_parameters(ros_env, ros_context):
+    spec = next(s for s in graph.nodes('sim') if s.name == 'balance_controller')
+    argv = bringup.resolve_command(spec) + [
+        '--ros-args', '-p', 'lockstep:=true', '-p', 'wait_for_trajectory:=true',
+        '-p', 'controller:=paper_pd']
+    log = io.StringIO()
+    children = bringup.ProcessSet([('balance_controller', argv)], env=ros_env, out=log)
+    probe = Probe(ros_context)
+    sensors = ScriptedSensors(probe)
+    problems = []
+    t0 = 100.0
+    try:
+        children.start()
+        assert probe.spin_until(sensors.ready, 30.0), 'controller never subscribed'
+        # no answer before a trajectory (the lockstep sim then holds time at 0)
+        # (sent twice, as the sim re-offers it: imu/data is best effort)
+        for _ in range(2):
+            sensors.sample(t0)
+            probe.spin_until(lambda: probe.wheel_cmds, 0.5)
+        check(problems, not probe.wheel_cmds, f'answered before the trajectory: '
+                                              f'{probe.wheel_cmds}')
+        scenario = build_scenario('step', default_vehicle_params(), duration_s=2.0)
+        sensors.traj.publish(trajectory_msg(stamp_from_ns(0),
+                                            *reference_points(scenario.wheel_reference, 0.02)))
+        check(problems, probe.spin_until(lambda: sensors.answers(t0), 5.0),
+              'the waiting sample was not answered once the trajectory came')
+        # one answer per sample, at the sample's stamp; payload/target comes with it
+        t1 = t0 + PERIOD_S
+        sensors.sample(t1, theta_rad=0.01)
+        check(problems, probe.spin_until(lambda: sensors.answers(t1), 5.0), 'no answer to t1')
+        probe.spin_until(lambda: len(probe.ctl_state) >= 2, 5.0)
+        steps = len(probe.ctl_state)
+        first = sensors.answers(t1)[0]
+        check(problems, first[1] != 0.0, f'a tilted sample got {first[1]} V (paper_pd)')
+        check(problems, sensors.targets, 'no payload/target published')
+        # a re-sent sample gets the same command again, without a second step
+        sensors.sample(t1, theta_rad=0.01)
+        probe.spin_until(lambda: len(sensors.answers(t1)) >= 2, 5.0)
+        again = sensors.answers(t1)
+        check(problems, len(again) == 2 and again[1] == again[0],
+              f're-sent sample answered with {again}')
+        probe.spin_until(lambda: False, 0.3)
+        check(problems, len(probe.ctl_state) == steps,
+              f'a re-sent sample made a second step ({len(probe.ctl_state)} states)')
+        # halves of different samples are not a sample
+        t2 = t1 + PERIOD_S
+        sensors.wheels(t2)
+        sensors.tilt(t1)
+        probe.spin_until(lambda: sensors.answers(t2), 1.0)
+        check(problems, not sensors.answers(t2), 'answered a sample without its imu/data')
+        sensors.tilt(t2)
+        check(problems, probe.spin_until(lambda: sensors.answers(t2), 5.0),
+              'no answer once the sample was complete')
+        # enable off: 0 V from the next sample on; on again: commanding
+        response = probe.call(SetBool, 'balance_controller/enable', SetBool.Request(data=False))
+        check(problems, response is not None and response.success, 'enable(false) failed')
+        t3 = t2 + PERIOD_S
+        sensors.sample(t3, theta_rad=0.01)
+        probe.spin_until(lambda: sensors.answers(t3), 5.0)
+        check(problems, [c[1:] for c in sensors.answers(t3)] == [(0.0, 0.0)],
+              f'disabled controller commanded {sensors.answers(t3)}')
+        response = probe.call(SetBool, 'balance_controller/enable', SetBool.Request(data=True))
+        t4 = t3 + PERIOD_S
+        sensors.sample(t4, theta_rad=0.01)
+        probe.spin_until(lambda: sensors.answers(t4), 5.0)
+        check(problems, sensors.answers(t4) and sensors.answers(t4)[0][1] != 0.0,
+              f're-enabled controller commanded {sensors.answers(t4)}')
+        # parameters: node settings are read-only, loop tunables validated
+        result = probe.set_param('balance_controller', 'rate', 100.0)
+        check(problems, not result.successful and 'read-only' in result.reason,
+              f'rate change: {result.successful} {result.reason!r}')
+        result = probe.set_param('balance_controller', 'pd_tilt_kp', 'stiff')
+        check(problems, not result.successful, 'a string gain was accepted')
+        result = probe.set_param('balance_controller', 'pd_tilt_kp', 200.0)
+        check(problems, result.successful, f'pd_tilt_kp 200 refused: {result.reason}')
+        t5 = t4 + PERIOD_S
+        sensors.sample(t5, theta_rad=0.01)
+        probe.spin_until(lambda: probe.ctl_state and probe.ctl_state[-1]['t_s'] >= t5, 5.0)
+        check(problems, probe.ctl_state and probe.ctl_state[-1]['gain_tilt_kp'] == 200.0,
+              f'pd_tilt_kp not in force: {probe.ctl_state[-1:]}')
+    finally:
+        probe.close()
+        codes = children.stop()
+        print(log.getvalue()[-4000:])
+    check(problems, codes == {'balance_controller': 0}, f'exit status {codes}')
+    assert not problems, '\n'.join(problems)
