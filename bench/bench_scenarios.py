@@ -42,6 +42,7 @@ COLUMNS = (
     ('rtf', 'real_time_factor', '{:.2f}'),
 )
 PAPER_SCENARIOS = ('step', 'staged', 'sine')
+PUSH_MIN_DURATION_S = 5.0
 
 
 def _run_one(job):
@@ -50,6 +51,8 @@ def _run_one(job):
     path = 'ideal' if sensors == 'ideal' else io
     wall0 = time.perf_counter()
     if name == 'push':
+        # A shortened push run must still contain the push and some recovery.
+        duration = None if duration is None else max(duration, PUSH_MIN_DURATION_S)
         result, _ = search_push(params, controller, path, seed, duration_s=duration)
         if result is None:
             scenario = build_scenario('push', params, duration_s=duration, impulse_ns=0.5)

@@ -173,5 +173,8 @@ def test_push_search_finds_the_limit_within_tolerance():
     weak, tried = search_push(PARAMS, run=_fake_runner(0.1, []))
     assert tried[0] == (0.5, True)
     assert 0.08 <= weak.metrics['max_impulse_ns'] <= 0.1
+    strong, _ = search_push(PARAMS, run=_fake_runner(100.0, []))
+    assert strong.metrics['max_impulse_ns'] == 16.0 and strong.metrics['push_search_capped']
+    assert best.metrics['push_search_capped'] is False
     hopeless, tried = search_push(PARAMS, tolerance_ns=0.1, run=_fake_runner(-1.0, []))
     assert hopeless is None and all(fell for _, fell in tried)

@@ -106,6 +106,8 @@ def test_push_impulse_is_force_times_hold():
     assert sc.disturbance_at(push.start_s + 0.1001) is None
     assert sc.disturbance_at(push.start_s - 1e-6) is None
     assert 'max_impulse_ns' in sc.metrics and 'recovery_time_s' in sc.metrics
+    with pytest.raises(ValueError, match='ends before the push'):
+        build_scenario('push', PARAMS, duration_s=2.05)
 
 
 def test_drive_script_forward_turn_back_with_payload_at_top():

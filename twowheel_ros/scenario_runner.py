@@ -343,7 +343,8 @@ def search_push(params, controller='lqr', io='rig', seed=0, loop_config=None,
             break
         best, low = result, impulse
         impulse *= 2.0
-    if high is None:
+    capped = high is None
+    if capped:
         high = low
     while high - low > tolerance_ns:
         mid = 0.5 * (low + high)
@@ -355,6 +356,8 @@ def search_push(params, controller='lqr', io='rig', seed=0, loop_config=None,
     if best is not None:
         best.metrics['max_impulse_ns'] = low
         best.metrics['push_impulses_tried_ns'] = [i for i, _ in tried]
+        # Survived every impulse up to the cap: the true limit is higher.
+        best.metrics['push_search_capped'] = capped
     return best, tried
 
 

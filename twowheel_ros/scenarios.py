@@ -456,6 +456,9 @@ def _push(params, duration_s, impulse_ns=DEFAULT_PUSH_IMPULSE_NS, **_):
     if not math.isfinite(impulse):
         raise ValueError(f'push impulse must be finite, got {impulse_ns}')
     duration = PUSH_TIME_S + PUSH_RECOVERY_WINDOW_S if duration_s is None else duration_s
+    if duration <= PUSH_TIME_S + PUSH_HOLD_S:
+        raise ValueError(f'push scenario duration {duration} s ends before the push does '
+                         f'({PUSH_TIME_S} s + {PUSH_HOLD_S} s)')
     push = Disturbance(PUSH_TIME_S, PUSH_HOLD_S, impulse / PUSH_HOLD_S)
     return Scenario('push', duration, _still_reference(duration), _no_payload(),
                     disturbances=(push,),
