@@ -589,3 +589,27 @@ def test_md25_honours_use_sim_time_and_its_namespace(ros_context):
         assert h.call(Trigger, '/robot3/md25_driver/reset_encoders').success
     finally:
         h.close()
+
+
+def test_sim_command_timeout_in_sim_time_and_a_runtime_fault_switch(ros_context):
+    h = _sim_harness(ros_context, real_time_factor=2.0, command_timeout=0.2,
+                     reconnect_period=0.1, error_limit=2)
+    pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+    rig = h.node.rig
+    try:
+        want = (volts_to_speed(3.0, rig.md25.battery_v),) * 2
+        assert h.spin_until(lambda: (pub.publish(conversions.wheel_cmd_msg(3.0, 3.0)) or
+                                     rig.md25.motor_targets() == want), 5.0)
+        assert h.spin_until(lambda: rig.md25.motor_targets() == (0, 0), 5.0)
+        # Measured from the last command the sim received (queued ones count too).
+        age_s = h.node.sim_time_s() - h.node.md25._cmd_time_s
+        # One tick of the real-time pacing may run up to 10 periods before the check.
+        assert 0.2 <= age_s <= 0.2 + 11 * 0.005, f'zeroed {age_s:.3f} s after the last command'
+        assert h.spin_until(lambda: any('command timeout' in m for m in _diag_messages(h)))
+        assert h.node.set_parameters([Parameter('fault_md25_stuck', value=True)])[0].successful
+        assert h.spin_until(lambda: h.node.md25.faulted, 5.0)
+        assert h.spin_until(lambda: any(m.startswith('safe stop') for m in _diag_messages(h)))
+        assert h.node.set_parameters([Parameter('fault_md25_stuck', value=False)])[0].successful
+        assert h.spin_until(lambda: not h.node.md25.faulted, 5.0)
+    finally:
+        h.close()
