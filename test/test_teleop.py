@@ -1,5 +1,10 @@
 """Tests of the keyboard teleop: key logic, dead-man stop, and the node's cmd_vel."""
 
+import fcntl
+import os
+import pty
+import subprocess
+import termios
 import time
 
 from geometry_msgs.msg import Twist
@@ -9,6 +14,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
+from twowheel_ros import bringup
+from twowheel_ros import graph
 from twowheel_ros.nodes.qos import qos_for
 from twowheel_ros.nodes.teleop_keyboard_node import help_line
 from twowheel_ros.nodes.teleop_keyboard_node import KeyTeleop
@@ -132,3 +139,54 @@ def test_node_publishes_keys_then_deadman_zero(ros_context, stamped):
         executor.shutdown()
         node.destroy_node()
         listener.destroy_node()
+
+
+def _controlling_terminal():
+    # As in a real terminal session: Ctrl-C on the pty becomes SIGINT to teleop.
+    os.setsid()
+    fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+
+def test_executable_on_a_terminal(ros_env, ros_context):
+    """Run teleop_keyboard on a pty: help line, keys drive, release stops, Ctrl-C quits."""
+    master, slave = pty.openpty()
+    before = termios.tcgetattr(slave)
+    spec = graph.NodeSpec('teleop_keyboard', 'twowheel_ros.nodes.teleop_keyboard_node',
+                          'teleop_keyboard', 'keyboard teleop')
+    argv = bringup.resolve_command(spec) + ['--ros-args', '-p', 'deadman_timeout:=0.3']
+    proc = subprocess.Popen(argv, env=ros_env, stdin=slave, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, preexec_fn=_controlling_terminal)
+    listener = rclpy.create_node('pty_listener', context=ros_context)
+    got = []
+    listener.create_subscription(Twist, '/cmd_vel', got.append, qos_for('cmd_vel'))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(listener)
+
+    def spin_until(pred, limit_s):
+        end = time.monotonic() + limit_s
+        while time.monotonic() < end and not pred():
+            executor.spin_once(timeout_sec=0.02)
+        return pred()
+
+    try:
+        assert spin_until(lambda: got, 30.0), 'teleop published nothing'
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            os.write(master, b'w')
+            spin_until(lambda: False, 0.05)
+        assert got[-1].linear.x > 0.0
+        assert spin_until(lambda: got[-1].linear.x == 0.0, 5.0), 'no dead-man stop'
+        os.write(master, b'\x03')
+        proc.wait(timeout=10)
+        out = proc.stdout.read().decode()
+        assert proc.returncode == 0, out
+        assert 'w/s fwd/back' in out and '0.30 s = stop' in out
+        assert termios.tcgetattr(slave) == before, 'terminal settings not restored'
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        executor.shutdown()
+        listener.destroy_node()
+        os.close(master)
+        os.close(slave)
