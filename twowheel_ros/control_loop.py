@@ -31,14 +31,18 @@ from twowheel_ros.md25_output import volts_to_speed
 CONTROL_PERIOD_S = 5e-3
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
 
-# Paper PD gains (V/rad, V s/rad), tuned on the realistic simulator (see the report
-# in bench/bench_control.py); the wheel gain is negative: a balancing robot must first
-# roll away from its target to lean toward it.
+# Paper PD gains (V/rad, V s/rad), chosen for a stable linear closed loop with up to
+# 15 ms of output delay over the stroke, then checked on the realistic simulator
+# (bench/bench_control.py). The wheel gain is negative: a balancing robot must first
+# roll away from its target to lean toward it; the yaw loop makes the differential
+# (steering) gain positive again.
 PAPER_PD_DEFAULTS = {
-    'pd_wheel_kp': -8.0,
-    'pd_wheel_kd': -6.0,
-    'pd_tilt_kp': 160.0,
-    'pd_tilt_kd': 16.0,
+    'pd_wheel_kp': -5.0,
+    'pd_wheel_kd': -3.0,
+    'pd_yaw_kp': 90.0,
+    'pd_yaw_kd': 8.6,
+    'pd_tilt_kp': 80.0,
+    'pd_tilt_kd': 14.0,
 }
 
 
@@ -106,7 +110,8 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'pd_output_alpha': 1.0,
         'max_volts': battery,
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        'friction_ff_fraction': 0.0,
+        'friction_ff_fraction': 0.8,
+        'friction_ff_mode': 'state',
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
         'max_tilt_var_rad2': math.radians(5.0) ** 2,
@@ -137,7 +142,8 @@ _POSITIVE = ('max_volts', 'ramp_v_per_s', 'max_tilt_rad', 'sensor_timeout_s',
              'cmd_vel_max_linear_acc_m_s2', 'cmd_vel_max_angular_acc_rad_s2',
              'estimator_wheel_accel_noise', 'estimator_tilt_accel_noise',
              'estimator_offset_walk_v')
-_REAL = ('pd_wheel_kp', 'pd_wheel_kd', 'pd_tilt_kp', 'pd_tilt_kd')
+_REAL = ('pd_wheel_kp', 'pd_wheel_kd', 'pd_yaw_kp', 'pd_yaw_kd', 'pd_tilt_kp',
+         'pd_tilt_kd')
 
 
 def _number(name, value):
@@ -212,6 +218,11 @@ class BalanceLoop:
                 raise ValueError(f'parameter controller must be one of '
                                  f'{", ".join(CONTROLLER_NAMES)}, got {value!r}')
             return value
+        if name == 'friction_ff_mode':
+            if value not in controllers.FRICTION_FF_MODES:
+                raise ValueError(f'parameter friction_ff_mode must be one of '
+                                 f'{", ".join(controllers.FRICTION_FF_MODES)}, got {value!r}')
+            return value
         if name == 'estimator_friction_feedforward':
             if not isinstance(value, bool):
                 raise ValueError(f'parameter {name} must be a bool, got {value!r}')
@@ -264,10 +275,13 @@ class BalanceLoop:
         limits = controllers.ControllerLimits(
             max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
             friction_ff_fraction=p['friction_ff_fraction'],
+            friction_ff_mode=p['friction_ff_mode'],
             friction_volts=self._friction_volts)
         old = getattr(self, 'controller', None)
         if p['controller'] == 'paper_pd':
-            ctl = controllers.PaperPd(pd_gains, self.period_s, limits)
+            ctl = controllers.PaperPd(
+                pd_gains, self.period_s, limits, yaw_kp=p['pd_yaw_kp'], yaw_kd=p['pd_yaw_kd'],
+                yaw_lever=2.0 * self.vehicle.wheel_radius / self.vehicle.wheel_track)
         else:
             ctl = controllers.Lqr(schedule, self.period_s, limits)
         if old is not None:

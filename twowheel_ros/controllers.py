@@ -26,6 +26,7 @@ import numpy as np
 # MD25 acceleration setting 10: 400 speed units per second, full scale 127 units.
 MD25_RAMP_UNITS_PER_S = 400.0
 MD25_FULL_SCALE_UNITS = 127.0
+FRICTION_FF_MODES = ('reference', 'state')
 
 _GAIN_FIELDS = ('wheel_common_kp', 'wheel_common_kd', 'wheel_diff_kp', 'wheel_diff_kd',
                 'tilt_kp', 'tilt_kd', 'common_alpha', 'diff_alpha',
@@ -176,6 +177,7 @@ class ControllerLimits:
     friction_volts: float = 0.0
     friction_smoothing_rad_s: float = 0.05
     friction_band_v: float = 0.3
+    friction_ff_mode: str = 'reference'
 
     def validate(self):
         """Raise ValueError naming the limit that is out of range."""
@@ -188,6 +190,9 @@ class ControllerLimits:
                 and 0.0 <= self.friction_ff_fraction <= 1.5):
             raise ValueError(f'friction_ff_fraction must be in [0, 1.5], got '
                              f'{self.friction_ff_fraction}')
+        if self.friction_ff_mode not in FRICTION_FF_MODES:
+            raise ValueError(f'friction_ff_mode must be one of {", ".join(FRICTION_FF_MODES)}, '
+                             f'got {self.friction_ff_mode!r}')
         if not (math.isfinite(self.friction_volts) and self.friction_volts >= 0.0):
             raise ValueError(f'friction_volts must be >= 0, got {self.friction_volts}')
 
@@ -233,19 +238,22 @@ class ModalBalanceController:
         self._v_diff = 0.5 * (volts_r - volts_l)
         self._last_out = (float(volts_l), float(volts_r))
 
-    def _friction_ff(self, w_rel, v_wheel):
+    def _friction_ff(self, w_rel, v_wheel, ref_rate):
         """
         Return the Coulomb friction feedforward for one wheel (V).
 
-        Slipping (|w_rel| above the threshold): cancel the friction, fv sign(w_rel).
-        At rest: the friction holds the wheel against up to fv, so add fv in the
-        direction the law pushes (ramped over a small band), which makes the
-        stuck wheel respond as if there were no friction.
+        Mode 'reference': fv sign of the reference wheel rate (smoothed), a pure
+        feedforward that cannot destabilise the loop. Mode 'state' adds, for a wheel
+        at rest (|w_rel| below the threshold), fv in the direction the law pushes
+        (ramped over a small band), so a stuck wheel answers as if friction-free, and
+        cancels fv sign(w_rel) while slipping.
         """
         lim = self.limits
         fv = lim.friction_ff_fraction * lim.friction_volts
         if fv <= 0.0:
             return 0.0
+        if lim.friction_ff_mode == 'reference':
+            return fv * math.tanh(ref_rate / lim.friction_smoothing_rad_s)
         if abs(w_rel) > lim.friction_smoothing_rad_s:
             return math.copysign(fv, w_rel)
         return fv * _clamp(v_wheel / lim.friction_band_v, -1.0, 1.0)
@@ -272,8 +280,10 @@ class ModalBalanceController:
                   + g.diff_ff_v_per_rad_s * ref_w_rate)
         # Friction feedforward from the law's own output, inside the output stage, so
         # its switching is smoothed by the stage and the slew limit.
-        ff_l = self._friction_ff(inp.wheel_l_rate - inp.tilt_rate, v_pd_c - v_pd_w)
-        ff_r = self._friction_ff(inp.wheel_r_rate - inp.tilt_rate, v_pd_c + v_pd_w)
+        ff_l = self._friction_ff(inp.wheel_l_rate - inp.tilt_rate, v_pd_c - v_pd_w,
+                                 inp.ref_l_rate)
+        ff_r = self._friction_ff(inp.wheel_r_rate - inp.tilt_rate, v_pd_c + v_pd_w,
+                                 inp.ref_r_rate)
         v_pd_c += 0.5 * (ff_l + ff_r)
         v_pd_w += 0.5 * (ff_r - ff_l)
         vc = self._v_common + g.common_alpha * (v_pd_c - self._v_common)
@@ -306,22 +316,38 @@ def _clamp(value, low, high):
 
 
 class PaperPd(ModalBalanceController):
-    """The paper's three PD loops with fixed gains (wheel gains equal in both modes)."""
+    """
+    The paper's loops with fixed gains: a PD per wheel, a yaw PD, a tilt PD.
+
+    Each wheel's PD acts on its own absolute-angle error (wheel_common_kp/kd of the
+    gains, the same for both wheels); the yaw PD acts on the yaw error
+    e_phi = Rw (e_R - e_L) / H and adds to the right wheel and subtracts from the left
+    (the paper steers through the two wheel loops from the measured yaw); the tilt PD
+    is subtracted from both. In modal form the differential gain is therefore the
+    wheel gain plus the yaw gain times 2 Rw / H.
+    """
 
     name = 'paper_pd'
 
-    def __init__(self, gains, period_s, limits=None):
-        """Create with ControllerGains (the per-wheel PD is wheel_common_kp/kd)."""
+    def __init__(self, gains, period_s, limits=None, yaw_kp=0.0, yaw_kd=0.0,
+                 yaw_lever=0.5):
+        """Create with ControllerGains, yaw gains (V/rad, V s/rad), lever 2 Rw / H."""
         super().__init__(period_s, limits)
-        self.set_gains(gains)
+        self.set_gains(gains, yaw_kp, yaw_kd, yaw_lever)
 
-    def set_gains(self, gains):
-        """Replace the gains (the diff gains are forced equal to the common ones)."""
+    def set_gains(self, gains, yaw_kp=0.0, yaw_kd=0.0, yaw_lever=0.5):
+        """Replace the gains; the differential ones follow from wheel and yaw gains."""
         if not isinstance(gains, ControllerGains):
             raise ValueError(f'PaperPd gains must be ControllerGains, got {gains!r}')
-        self.gains = gains.replace(wheel_diff_kp=gains.wheel_common_kp,
-                                   wheel_diff_kd=gains.wheel_common_kd,
-                                   diff_alpha=gains.common_alpha)
+        for name, value in (('yaw_kp', yaw_kp), ('yaw_kd', yaw_kd), ('yaw_lever', yaw_lever)):
+            if not math.isfinite(value):
+                raise ValueError(f'PaperPd {name} must be finite, got {value}')
+        self.yaw_kp = float(yaw_kp)
+        self.yaw_kd = float(yaw_kd)
+        self.gains = gains.replace(
+            wheel_diff_kp=gains.wheel_common_kp + yaw_kp * yaw_lever,
+            wheel_diff_kd=gains.wheel_common_kd + yaw_kd * yaw_lever,
+            diff_alpha=gains.common_alpha)
 
     def gains_at(self, payload_q_m):
         """Return the fixed gains (the paper does not schedule)."""

@@ -39,12 +39,12 @@ class DesignWeights:
     Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s.
     """
 
-    wheel_rad: float = 0.02
+    wheel_rad: float = 0.1
     tilt_rad: float = 0.01
-    wheel_rate: float = 1.5
-    tilt_rate: float = 0.5
+    wheel_rate: float = 0.5
+    tilt_rate: float = 1.0
     common_volts: float = 6.0
-    common_rate_v_per_s: float = 40.0
+    common_rate_v_per_s: float = 20.0
     yaw_wheel_rad: float = 0.01
     yaw_wheel_rate: float = 0.4
     diff_volts: float = 6.0
