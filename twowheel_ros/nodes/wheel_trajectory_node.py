@@ -16,7 +16,8 @@ What it publishes, for the scenario (`scenario`) or file (`reference_file`):
 - `payload/setpoint` (std_msgs/Float64, m): every `1/rate` s while the profile
   changes, and once a second otherwise.
 - `cmd_vel` (Twist or TwistStamped by `enable_stamped_cmd_vel`): the `drive`
-  scenario's script, every `1/rate` s until `cmd_vel_tail` s after its end.
+  scenario's script, every `1/rate` s until `cmd_vel_tail` s after its end (its
+  wheel_trajectory is a single hold-still point).
 - `sim/disturbance` (geometry_msgs/WrenchStamped): the `push` scenario's force
   while it is held, when `publish_disturbances` is true (simulation only).
 
@@ -230,9 +231,11 @@ class WheelTrajectoryNode(Node):
             self.get_logger().info('no scenario and no reference file: publishing nothing')
 
     def _trajectory_points(self):
-        # The drive scenario moves by cmd_vel; its wheel reference is only the intent.
+        # The drive scenario moves by cmd_vel (its wheel reference is only the intent):
+        # it sends a hold-still trajectory, which also starts a controller that waits
+        # for one (lockstep wait_for_trajectory); cmd_vel then takes over.
         if self.scenario.cmd_vel_script:
-            return None
+            return np.zeros(1), np.zeros((1, 2)), None
         return reference_points(self.scenario.wheel_reference, self.values['sample_period'])
 
     def _start(self, now_ns):
