@@ -25,31 +25,31 @@ import struct
 import time
 
 from twowheel_ros.md25_output import volts_to_speed
+from twowheel_ros.md25_registers import ADDRESS_SEQUENCE
+from twowheel_ros.md25_registers import CMD_REGULATION_OFF
+from twowheel_ros.md25_registers import CMD_REGULATION_ON
+from twowheel_ros.md25_registers import CMD_RESET_ENCODERS
+from twowheel_ros.md25_registers import CMD_TIMEOUT_OFF
+from twowheel_ros.md25_registers import CMD_TIMEOUT_ON
+from twowheel_ros.md25_registers import DEFAULT_ADDRESS
+from twowheel_ros.md25_registers import MAX_ADDRESS
+from twowheel_ros.md25_registers import MIN_ADDRESS
+from twowheel_ros.md25_registers import REG_ACCEL
+from twowheel_ros.md25_registers import REG_BATTERY
+from twowheel_ros.md25_registers import REG_COMMAND
+from twowheel_ros.md25_registers import REG_CURRENT1
+from twowheel_ros.md25_registers import REG_CURRENT2
+from twowheel_ros.md25_registers import REG_ENC1
+from twowheel_ros.md25_registers import REG_MODE
+from twowheel_ros.md25_registers import REG_REVISION
+from twowheel_ros.md25_registers import REG_SPEED1
+from twowheel_ros.md25_registers import REG_SPEED2
+from twowheel_ros.md25_registers import SERIAL_CODE
+from twowheel_ros.md25_registers import SERIAL_SYNC
+from twowheel_ros.md25_registers import TIMEOUT_MIN_REVISION
 
-REG_SPEED1 = 0
-REG_SPEED2 = 1
-REG_ENC1 = 2
-REG_BATTERY = 10
-REG_CURRENT1 = 11
-REG_CURRENT2 = 12
-REG_REVISION = 13
-REG_ACCEL = 14
-REG_MODE = 15
-REG_COMMAND = 16
-
-CMD_RESET_ENCODERS = 0x20
-CMD_REGULATION_OFF = 0x30
-CMD_REGULATION_ON = 0x31
-CMD_TIMEOUT_OFF = 0x32
-CMD_TIMEOUT_ON = 0x33
-ADDRESS_SEQUENCE = (0xA0, 0xAA, 0xA5)
 # The documented minimum is 5 ms between the four address-change writes; 1 ms margin.
 ADDRESS_CHANGE_GAP_S = 0.006
-TIMEOUT_MIN_REVISION = 2
-
-DEFAULT_ADDRESS = 0x58
-MIN_ADDRESS = 0x58
-MAX_ADDRESS = 0x5F
 
 # EMG30 no-load speed is 216 rpm = 1296 counts/s at 12 V; 2500 counts/s leaves room for
 # a charged battery and a back-driven wheel while still catching a corrupted byte.
@@ -58,17 +58,21 @@ DEFAULT_ENCODER_JUMP_MARGIN_COUNTS = 20
 DEFAULT_MIN_BATTERY_V = 5.0
 DEFAULT_MAX_BATTERY_V = 16.0
 
-SERIAL_SYNC = 0x00
-SERIAL_GET = {'speed1': 0x21, 'speed2': 0x22, 'encoders': 0x25, 'battery': 0x26,
-              'current1': 0x27, 'current2': 0x28, 'revision': 0x29, 'accel': 0x2A,
-              'mode': 0x2B, 'vi': 0x2C}
-SERIAL_SET_SPEED1 = 0x31
-SERIAL_SET_SPEED2 = 0x32
-SERIAL_SET_ACCEL = 0x33
-SERIAL_SET_MODE = 0x34
+SERIAL_GET = {'speed1': SERIAL_CODE['get_speed1'], 'speed2': SERIAL_CODE['get_speed2'],
+              'encoders': SERIAL_CODE['get_encoders'], 'battery': SERIAL_CODE['get_volts'],
+              'current1': SERIAL_CODE['get_current1'], 'current2': SERIAL_CODE['get_current2'],
+              'revision': SERIAL_CODE['get_version'], 'accel': SERIAL_CODE['get_accel'],
+              'mode': SERIAL_CODE['get_mode'], 'vi': SERIAL_CODE['get_vi']}
+SERIAL_SET_SPEED1 = SERIAL_CODE['set_speed1']
+SERIAL_SET_SPEED2 = SERIAL_CODE['set_speed2']
+SERIAL_SET_ACCEL = SERIAL_CODE['set_accel']
+SERIAL_SET_MODE = SERIAL_CODE['set_mode']
 # I2C command-register codes -> the serial command that does the same.
-SERIAL_FOR_COMMAND = {CMD_RESET_ENCODERS: 0x35, CMD_REGULATION_OFF: 0x36,
-                      CMD_REGULATION_ON: 0x37, CMD_TIMEOUT_OFF: 0x38, CMD_TIMEOUT_ON: 0x39}
+SERIAL_FOR_COMMAND = {CMD_RESET_ENCODERS: SERIAL_CODE['reset_encoders'],
+                      CMD_REGULATION_OFF: SERIAL_CODE['regulation_off'],
+                      CMD_REGULATION_ON: SERIAL_CODE['regulation_on'],
+                      CMD_TIMEOUT_OFF: SERIAL_CODE['timeout_off'],
+                      CMD_TIMEOUT_ON: SERIAL_CODE['timeout_on']}
 I2C_REGISTER = {'speed1': REG_SPEED1, 'speed2': REG_SPEED2, 'battery': REG_BATTERY,
                 'current1': REG_CURRENT1, 'current2': REG_CURRENT2,
                 'revision': REG_REVISION, 'accel': REG_ACCEL, 'mode': REG_MODE}

@@ -37,27 +37,27 @@ import errno
 import threading
 
 from twowheel_ros.md25_output import Md25OutputStage
+from twowheel_ros.md25_registers import ADDRESS_SEQUENCE
+from twowheel_ros.md25_registers import CMD_REGULATION_OFF
+from twowheel_ros.md25_registers import CMD_REGULATION_ON
+from twowheel_ros.md25_registers import CMD_RESET_ENCODERS
+from twowheel_ros.md25_registers import CMD_TIMEOUT_OFF
+from twowheel_ros.md25_registers import CMD_TIMEOUT_ON
+from twowheel_ros.md25_registers import REG_ACCEL
+from twowheel_ros.md25_registers import REG_BATTERY
+from twowheel_ros.md25_registers import REG_COMMAND
+from twowheel_ros.md25_registers import REG_CURRENT1
+from twowheel_ros.md25_registers import REG_CURRENT2
+from twowheel_ros.md25_registers import REG_ENC1
+from twowheel_ros.md25_registers import REG_ENC2
+from twowheel_ros.md25_registers import REG_MODE
+from twowheel_ros.md25_registers import REG_REVISION
+from twowheel_ros.md25_registers import REG_SPEED1
+from twowheel_ros.md25_registers import REG_SPEED2
+from twowheel_ros.md25_registers import SERIAL_COMMANDS
+from twowheel_ros.md25_registers import SERIAL_SYNC
 from twowheel_ros.pty_link import PtyLink
 
-REG_SPEED1 = 0
-REG_SPEED2 = 1
-REG_ENC1 = 2
-REG_ENC2 = 6
-REG_BATTERY = 10
-REG_CURRENT1 = 11
-REG_CURRENT2 = 12
-REG_REVISION = 13
-REG_ACCEL = 14
-REG_MODE = 15
-REG_COMMAND = 16
-NUM_REGISTERS = 17
-
-CMD_RESET_ENCODERS = 0x20
-CMD_REGULATION_OFF = 0x30
-CMD_REGULATION_ON = 0x31
-CMD_TIMEOUT_OFF = 0x32
-CMD_TIMEOUT_ON = 0x33
-ADDRESS_SEQUENCE = (0xA0, 0xAA, 0xA5)
 
 TIMEOUT_S = 2.0
 ADDRESS_GAP_S = 0.005
@@ -68,17 +68,6 @@ LOGIC_RESET_V = 6.0
 # smbus2 / the kernel limit an I2C block transfer to 32 bytes.
 I2C_BLOCK_MAX = 32
 
-SERIAL_SYNC = 0x00
-# Serial command -> (name, data bytes that follow the command byte).
-SERIAL_COMMANDS = {
-    0x21: ('get_speed1', 0), 0x22: ('get_speed2', 0), 0x23: ('get_encoder1', 0),
-    0x24: ('get_encoder2', 0), 0x25: ('get_encoders', 0), 0x26: ('get_volts', 0),
-    0x27: ('get_current1', 0), 0x28: ('get_current2', 0), 0x29: ('get_version', 0),
-    0x2A: ('get_accel', 0), 0x2B: ('get_mode', 0), 0x2C: ('get_vi', 0),
-    0x31: ('set_speed1', 1), 0x32: ('set_speed2', 1), 0x33: ('set_accel', 1),
-    0x34: ('set_mode', 1), 0x35: ('reset_encoders', 0), 0x36: ('regulation_off', 0),
-    0x37: ('regulation_on', 0), 0x38: ('timeout_off', 0), 0x39: ('timeout_on', 0),
-}
 GARBLE_KINDS = ('drop', 'extra', 'flip')
 
 
