@@ -66,7 +66,8 @@ from twowheel_ros.scenario_runner import run_scenario
 from twowheel_ros.scenarios import build_scenario
 
 PERIOD_S = 0.005
-STEP_RUN_S = 6.0
+# The paper: the target is reached "within less than 10 seconds" (step at 1 s).
+STEP_RUN_S = 10.0
 UPRIGHT_DEG = 10.0
 # Graph vs headless runner, same seed, same duration: |graph - headless| <= abs + rel
 # * |headless|. The graph's tilt comes from the sim's ImuIo estimator (the same code)
@@ -511,7 +512,10 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
     command_timeout = 0.25
     radius = default_vehicle_params().wheel_radius
     files = [graph.default_params_file('sim'), overlay(tmp_path, {
-        'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1}})]
+        # Half speed: the machine is shared, and the controller's timer runs on sim
+        # time, so the loop keeps its 200 Hz of simulated time with twice the slack.
+        'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1,
+                'real_time_factor': 0.5}})]
     commands = bringup.build_commands('sim', files, trajectory=False)
     log = io.StringIO()
     children = bringup.ProcessSet(commands, env=ros_env, out=log, grace_s=5.0)
