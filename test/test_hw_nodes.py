@@ -613,3 +613,39 @@ def test_sim_command_timeout_in_sim_time_and_a_runtime_fault_switch(ros_context)
         assert h.spin_until(lambda: not h.node.md25.faulted, 5.0)
     finally:
         h.close()
+
+
+def test_sim_lockstep_takes_the_payload_target_sent_with_the_command(ros_context):
+    h = _sim_harness(ros_context, lockstep=True, lockstep_timeout=0.2)
+    node = h.node
+    seen = []
+    original = node.actuator.on_target
+
+    def on_target(msg):
+        seen.append((node.steps, msg.data))
+        original(msg)
+
+    node.actuator.on_target = on_target
+    target_pub = h.tester.create_publisher(Float64, 'payload/target', qos_for('payload/target'))
+    cmd_pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+    answered = []
+
+    def on_joint_states(msg):
+        if conversions.wheel_angles_from_joint_state(msg) is None:
+            return
+        answered.append(msg)
+        # Like the controller: payload/target first, then the wheel_cmd of the sample.
+        target_pub.publish(Float64(data=0.001 * len(answered)))
+        cmd_pub.publish(conversions.wheel_cmd_msg(0.0, 0.0, msg.header.stamp))
+
+    h.tester.create_subscription(JointState, 'joint_states', on_joint_states,
+                                 qos_for('joint_states'))
+    try:
+        assert h.spin_until(lambda: node.steps >= 30, 20.0)
+        first_step = seen[0][0]
+        # Each target is handled before the step its wheel_cmd triggers, never after.
+        for index, (steps, value) in enumerate(seen[:25]):
+            assert steps == first_step + index, seen[:index + 1]
+            assert value == pytest.approx(0.001 * (index + 1))
+    finally:
+        h.close()

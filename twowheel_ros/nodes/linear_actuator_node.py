@@ -118,8 +118,8 @@ class ActuatorIo:
             JointState, 'joint_states', qos_for('joint_states'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
-        node.create_subscription(Float64, 'payload/target', self.on_target,
-                                 qos_for('payload/target'))
+        self._target_sub = node.create_subscription(Float64, 'payload/target', self.on_target,
+                                                    qos_for('payload/target'))
         node.create_service(Trigger, HOME_SERVICE, self.on_home)
 
     @property
@@ -206,6 +206,23 @@ class ActuatorIo:
                 f'{self.scale.stroke_m:.4f} m: clamped', throttle_duration_sec=1.0)
         self.target_m = q_m
         self._target_steps = self.limits.clamp_target(steps)
+
+    def take_pending_targets(self):
+        """
+        Handle every payload/target already received but not yet dispatched.
+
+        The sim's lockstep calls this before it steps on a wheel_cmd: the
+        controller publishes payload/target first, and the executor would
+        otherwise dispatch whichever of the two ready subscriptions it lists
+        first. Uses rclpy's subscription handle the way its executors do.
+        """
+        sub = self._target_sub
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            self.on_target(taken[0])
 
     def on_home(self, request, response):
         """Serve linear_actuator/home: clear latched faults and start homing."""

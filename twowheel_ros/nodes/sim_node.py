@@ -289,6 +289,8 @@ class SimNode(rclpy.node.Node):
         if self.md25.last_cmd_sample_ns != self._sample_ns:
             self.unmatched_commands += 1
             return
+        # The payload/target of the same sample was published first: use it in this step.
+        self.actuator.take_pending_targets()
         self._step_and_publish()
 
     def _lockstep_watchdog(self):
