@@ -649,3 +649,11 @@ def test_sim_lockstep_takes_the_payload_target_sent_with_the_command(ros_context
             assert value == pytest.approx(0.001 * (index + 1))
     finally:
         h.close()
+
+
+def test_a_bad_parameter_stops_the_node_with_the_reason(ros_env):
+    proc = subprocess.run(
+        [sys.executable, '-m', 'twowheel_ros.nodes.md25_driver_node', '--ros-args',
+         '-p', 'transport:=usb'], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 1
+    assert "parameter 'transport': 'usb' is not one of i2c, serial, emulator" in proc.stderr

@@ -71,9 +71,14 @@ def run_node(node_factory, args=None, executor=None):
     Create the node with `node_factory()`, spin it, and shut down cleanly.
 
     Return the process exit code: 0 after a normal stop (including SIGINT and
-    SIGTERM), 1 if the node could not be built or a callback raised.
+    SIGTERM), 1 if the node could not be built or a callback raised, 2 if rclpy
+    refused the command line (a bad --ros-args or parameter file).
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    except Exception as exc:  # noqa: B902 - rclpy raises RCLError for a bad command line
+        sys.stderr.write(f'cannot start: {exc}\n')
+        return 2
     node = None
     code = 0
     try:
