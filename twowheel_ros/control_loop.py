@@ -112,6 +112,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
         'friction_ff_fraction': 0.8,
         'friction_ff_mode': 'state',
+        'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
         'max_tilt_var_rad2': math.radians(5.0) ** 2,
@@ -241,6 +242,11 @@ class BalanceLoop:
             if not 0.0 < v < 2.0:
                 raise ValueError(f'parameter pd_output_alpha must be in (0, 2), got {v}')
             return v
+        if name == 'offset_compensation':
+            v = _number(name, value)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
+            return v
         if name == 'friction_ff_fraction':
             v = _number(name, value)
             if not 0.0 <= v <= 1.5:
@@ -276,6 +282,7 @@ class BalanceLoop:
             max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
             friction_ff_fraction=p['friction_ff_fraction'],
             friction_ff_mode=p['friction_ff_mode'],
+            offset_compensation=p['offset_compensation'],
             friction_volts=self._friction_volts)
         old = getattr(self, 'controller', None)
         if p['controller'] == 'paper_pd':
@@ -464,7 +471,8 @@ class BalanceLoop:
             wheel_l_rad=est.wheel_l_rad - self._origin[0],
             wheel_r_rad=est.wheel_r_rad - self._origin[1],
             wheel_l_rate=est.wheel_l_rate, wheel_r_rate=est.wheel_r_rate,
-            tilt_rad=est.theta_rad, tilt_rate=est.rate_rad_s)
+            tilt_rad=est.theta_rad, tilt_rate=est.rate_rad_s,
+            input_offset_v=est.input_offset_v)
         volts_l, volts_r = self.controller.compute(inp, finite_q)
         if not (math.isfinite(volts_l) and math.isfinite(volts_r)):
             self.supervisor.trip(t_s, f'non-finite controller output ({volts_l}, {volts_r})')

@@ -175,9 +175,11 @@ class ControllerLimits:
     # output over which the at-rest feedforward ramps (a hard sign chatters).
     friction_ff_fraction: float = 0.0
     friction_volts: float = 0.0
-    friction_smoothing_rad_s: float = 0.05
+    friction_smoothing_rad_s: float = 0.2
     friction_band_v: float = 0.3
     friction_ff_mode: str = 'reference'
+    # Fraction of the estimated input offset cancelled (a disturbance observer).
+    offset_compensation: float = 0.0
 
     def validate(self):
         """Raise ValueError naming the limit that is out of range."""
@@ -211,6 +213,8 @@ class ControlInput:
     wheel_r_rate: float
     tilt_rad: float
     tilt_rate: float
+    # The estimator's input offset (V, common mode): torques the model does not know.
+    input_offset_v: float = 0.0
 
 
 class ModalBalanceController:
@@ -275,7 +279,8 @@ class ModalBalanceController:
         tilt_err = inp.tilt_rad - g.tilt_ff_rad_per_rad_s * ref_c_rate
         v_wheel_c = g.wheel_common_kp * e_c + g.wheel_common_kd * ed_c
         v_tilt = g.tilt_kp * tilt_err + g.tilt_kd * inp.tilt_rate
-        v_pd_c = v_wheel_c + v_tilt + g.common_ff_v_per_rad_s * ref_c_rate
+        v_pd_c = (v_wheel_c + v_tilt + g.common_ff_v_per_rad_s * ref_c_rate
+                  - lim.offset_compensation * inp.input_offset_v)
         v_pd_w = (g.wheel_diff_kp * e_w + g.wheel_diff_kd * ed_w
                   + g.diff_ff_v_per_rad_s * ref_w_rate)
         # Friction feedforward from the law's own output, inside the output stage, so

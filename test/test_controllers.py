@@ -1,0 +1,158 @@
+"""Tests of the balance controllers: law structure, limits, and closed loops on the simulator."""
+
+import math
+
+import numpy as np
+import pytest
+
+from twowheel_ros import controllers
+from twowheel_ros.control_loop import BalanceLoop
+from twowheel_ros.control_loop import measurement_from_counts
+from twowheel_ros.md25_output import volts_to_speed
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.plant import PlantConfig
+from twowheel_ros.simulator import SimConfig
+from twowheel_ros.simulator import Simulator
+
+PERIOD = 5e-3
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+def _inp(**kw):
+    base = dict(ref_l_rad=0.0, ref_r_rad=0.0, ref_l_rate=0.0, ref_r_rate=0.0,
+                wheel_l_rad=0.0, wheel_r_rad=0.0, wheel_l_rate=0.0, wheel_r_rate=0.0,
+                tilt_rad=0.0, tilt_rate=0.0)
+    base.update(kw)
+    return controllers.ControlInput(**base)
+
+
+def _free_limits():
+    return controllers.ControllerLimits(max_volts=1e3, ramp_v_per_s=1e9)
+
+
+def test_gains_validation():
+    with pytest.raises(ValueError, match='tilt_kp'):
+        controllers.ControllerGains(1, 1, 1, 1, float('nan'), 1)
+    with pytest.raises(ValueError, match='common_alpha'):
+        controllers.ControllerGains(1, 1, 1, 1, 1, 1, common_alpha=2.5)
+    with pytest.raises(ValueError, match='unknown gain'):
+        controllers.ControllerGains.from_dict({'wheel_kp': 1.0})
+
+
+def test_schedule_interpolates_and_clamps():
+    a = controllers.ControllerGains(0, 0, 0, 0, 100, 10)
+    b = controllers.ControllerGains(2, 2, 2, 2, 200, 20)
+    sched = controllers.GainSchedule([0.0, 0.04], [a, b])
+    assert sched.at(0.02).tilt_kp == pytest.approx(150.0)
+    assert sched.at(-1.0).tilt_kp == 100.0
+    assert sched.at(1.0).tilt_kd == 20.0
+    with pytest.raises(ValueError, match='increase'):
+        controllers.GainSchedule([0.0, 0.0], [a, b])
+
+
+def test_paper_pd_is_wheel_pd_minus_tilt_pd_plus_yaw_pd():
+    gains = controllers.ControllerGains(-5.0, -3.0, 0.0, 0.0, 80.0, 14.0)
+    ctl = controllers.PaperPd(gains, PERIOD, _free_limits(), yaw_kp=90.0, yaw_kd=8.0,
+                              yaw_lever=0.5)
+    inp = _inp(ref_l_rad=0.1, ref_r_rad=-0.05, ref_l_rate=0.2, wheel_l_rad=0.02,
+               wheel_r_rad=0.01, wheel_r_rate=0.3, tilt_rad=0.01, tilt_rate=-0.1)
+    vl, vr = ctl.compute(inp, 0.0)
+    e_l, e_r = 0.1 - 0.02, -0.05 - 0.01
+    ed_l, ed_r = 0.2, -0.3
+    # Yaw error e_phi = Rw (e_R - e_L) / H with Rw / H = 0.25 (lever 2 Rw / H = 0.5).
+    e_yaw = 0.25 * (e_r - e_l)
+    ed_yaw = 0.25 * (ed_r - ed_l)
+    tilt = 80.0 * 0.01 + 14.0 * -0.1
+    yaw = 90.0 * e_yaw + 8.0 * ed_yaw
+    assert vl == pytest.approx(-5.0 * e_l - 3.0 * ed_l + tilt - yaw)
+    assert vr == pytest.approx(-5.0 * e_r - 3.0 * ed_r + tilt + yaw)
+
+
+def test_tilt_forward_drives_wheels_forward():
+    ctl = controllers.PaperPd(controllers.ControllerGains(-5, -3, 0, 0, 80, 14), PERIOD,
+                              _free_limits())
+    vl, vr = ctl.compute(_inp(tilt_rad=0.02), 0.0)
+    assert vl > 0.0 and vr > 0.0
+
+
+def test_output_rate_limit_and_saturation_match_the_md25():
+    limits = controllers.ControllerLimits(max_volts=12.0,
+                                          ramp_v_per_s=controllers.md25_ramp_v_per_s(12.0))
+    assert limits.ramp_v_per_s == pytest.approx(400.0 / 127.0 * 12.0)
+    ctl = controllers.PaperPd(controllers.ControllerGains(0, 0, 0, 0, 1000, 0), PERIOD, limits)
+    outs = [ctl.compute(_inp(tilt_rad=0.5), 0.0)[0] for _ in range(200)]
+    steps = np.diff([0.0] + outs)
+    assert np.max(np.abs(steps)) <= limits.ramp_v_per_s * PERIOD + 1e-12
+    assert max(outs) == pytest.approx(12.0)
+
+
+def test_output_stage_does_not_wind_up():
+    gains = controllers.ControllerGains(0, 0, 0, 0, 1000, 0, common_alpha=0.3, diff_alpha=0.3)
+    ctl = controllers.PaperPd(gains, PERIOD, controllers.ControllerLimits(max_volts=6.0))
+    for _ in range(400):
+        ctl.compute(_inp(tilt_rad=1.0), 0.0)
+    # Demand reverses: the output must start down at once, not after unwinding.
+    first = ctl.compute(_inp(tilt_rad=-1.0), 0.0)[0]
+    assert first < 6.0
+
+
+def test_friction_feedforward_modes():
+    fv = 1.09
+    limits = controllers.ControllerLimits(max_volts=1e3, ramp_v_per_s=1e9,
+                                          friction_ff_fraction=1.0, friction_volts=fv,
+                                          friction_ff_mode='state')
+    ctl = controllers.PaperPd(controllers.ControllerGains(0, 0, 0, 0, 100, 0), PERIOD, limits)
+    # Stuck wheel, law pushes forward: the whole friction voltage is added.
+    assert ctl.compute(_inp(tilt_rad=0.01), 0.0)[0] == pytest.approx(1.0 + fv)
+    ctl.reset()
+    # Slipping backward: friction cancelled against the motion.
+    assert ctl.compute(_inp(wheel_l_rate=-1.0, wheel_r_rate=-1.0), 0.0)[0] == \
+        pytest.approx(-fv)
+    with pytest.raises(ValueError, match='friction_ff_mode'):
+        controllers.ControllerLimits(friction_ff_mode='magic').validate()
+
+
+def _closed_loop(params, controller, duration_s, trajectory=None, theta0=0.0, seed=3):
+    sim = Simulator(params, SimConfig(seed=seed, plant=PlantConfig(initial_theta_rad=theta0)))
+    loop = BalanceLoop(params, {'controller': controller})
+    if trajectory is not None:
+        loop.set_trajectory(*trajectory, start_time_s=0.0)
+    loop.enable(True)
+    vb = sim.battery_v
+    rows = []
+    for k in range(int(round(duration_s / PERIOD))):
+        t = k * PERIOD
+        truth = sim.true_state()
+        out = loop.step(t, measurement_from_counts(sim.encoder_counts(), sim.accel_counts(),
+                                                   truth.q[3], params))
+        rows.append((t, truth.q[0], truth.q[1], truth.q[2], out.status['tilt_rad'],
+                     truth.on_roller, out.status['tripped']))
+        sim.set_motor_speeds(volts_to_speed(out.volts_l, vb), volts_to_speed(out.volts_r, vb))
+        sim.set_payload_step_command(int(round(out.payload_target_m / params.step_length_m)))
+        sim.advance(PERIOD)
+    return np.array(rows, dtype=float)
+
+
+STEP = ([0.0, 1.0, 1.0, 60.0], [[0.0, 0.0], [0.0, 0.0], [-0.08727, 0.08727],
+                                [-0.08727, 0.08727]])
+
+
+@pytest.mark.parametrize('controller', ['paper_pd', 'lqr'])
+def test_step_closed_loop_on_realistic_simulator(params, controller):
+    rows = _closed_loop(params, controller, 6.0, STEP)
+    assert not rows[:, 5].any() and not rows[:, 6].any(), 'fell or tripped'
+    assert np.max(np.abs(rows[:, 3])) < math.radians(5.0)
+    # The differential (yaw) part of the step is followed: within 2 deg after 5 s.
+    diff = 0.5 * (rows[:, 2] - rows[:, 1])
+    late = rows[:, 0] > 3.0
+    assert np.max(np.abs(diff[late] - 0.08727)) < math.radians(2.0)
+
+
+def test_lqr_recovers_from_initial_tilt(params):
+    rows = _closed_loop(params, 'lqr', 4.0, theta0=math.radians(2.0))
+    assert not rows[:, 5].any() and not rows[:, 6].any(), 'fell or tripped'
+    assert np.max(np.abs(rows[rows[:, 0] > 1.0, 3])) < math.radians(4.0)

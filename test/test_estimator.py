@@ -1,0 +1,159 @@
+"""Tests of the tilt estimator against the simulator's ground truth and the naive tilt."""
+
+import math
+
+import numpy as np
+import pytest
+
+from twowheel_ros.control_loop import BalanceLoop
+from twowheel_ros.control_loop import measurement_from_counts
+from twowheel_ros.estimator import EstimatorConfig
+from twowheel_ros.estimator import naive_tilt
+from twowheel_ros.estimator import TiltEstimator
+from twowheel_ros.md25_output import volts_to_speed
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.plant import PlantConfig
+from twowheel_ros.simulator import SimConfig
+from twowheel_ros.simulator import Simulator
+
+PERIOD = 5e-3
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+def test_naive_tilt_signs():
+    g = 9.81
+    assert naive_tilt(0.0, g) == 0.0
+    th = math.radians(3.0)
+    # Leaning forward at rest: f = R^T (-g_vec) has f_x = -g sin(theta).
+    assert naive_tilt(-g * math.sin(th), g * math.cos(th)) == pytest.approx(th)
+
+
+def _record(params, duration_s, drive_common=False, seed=5):
+    """Balance on the realistic simulator; return the per-sample log for replays."""
+    sim = Simulator(params, SimConfig(seed=seed, plant=PlantConfig()))
+    loop = BalanceLoop(params)
+    if drive_common:
+        # Rock forward and back: the cart acceleration that fools atan2.
+        t = np.arange(0.0, duration_s + 0.01, 0.01)
+        amp = 0.5
+        w = 2.0 * math.pi * 0.5
+        pos = amp * np.sin(w * t)
+        rate = amp * w * np.cos(w * t)
+        loop.set_trajectory(t, np.c_[pos, pos], np.c_[rate, rate], start_time_s=0.0)
+    loop.enable(True)
+    vb = sim.battery_v
+    rows = []
+    for k in range(int(round(duration_s / PERIOD))):
+        t = k * PERIOD
+        truth = sim.true_state()
+        counts = sim.accel_counts()
+        meas = measurement_from_counts(sim.encoder_counts(), counts, truth.q[3], params)
+        applied = loop._applied_volts(meas)
+        out = loop.step(t, meas)
+        rows.append(dict(t=t, theta=truth.q[2], est=out.status['tilt_rad'],
+                         var=out.status['tilt_var'], accel=meas.accel_mps2,
+                         wheel=meas.wheel_rel_rad, volts=applied, q=truth.q[3],
+                         fell=truth.on_roller or out.status['tripped']))
+        sim.set_motor_speeds(volts_to_speed(out.volts_l, vb), volts_to_speed(out.volts_r, vb))
+        sim.advance(PERIOD)
+    return rows
+
+
+@pytest.fixture(scope='module')
+def rocking(params):
+    return _record(params, 6.0, drive_common=True)
+
+
+def _rms_deg(values):
+    return math.degrees(math.sqrt(np.mean(np.square(values))))
+
+
+def test_estimator_beats_naive_tilt_under_cart_acceleration(rocking):
+    assert not any(r['fell'] for r in rocking)
+    after = [r for r in rocking if r['t'] > 1.0]
+    est_err = [r['est'] - r['theta'] for r in after]
+    naive_err = [naive_tilt(r['accel'][0], r['accel'][2]) - r['theta'] for r in after]
+    est_rms = _rms_deg(est_err)
+    naive_rms = _rms_deg(naive_err)
+    # Target 0.3 deg rms (measured ~0.1); naive atan2 is several times worse here.
+    assert est_rms < 0.5
+    assert est_rms < naive_rms / 3.0, (est_rms, naive_rms)
+
+
+def _replay(params, rows, config=None, mutate=None):
+    est = TiltEstimator(params, PERIOD, config)
+    first = rows[0]
+    est.reset(naive_tilt(first['accel'][0], first['accel'][2]), first['wheel'])
+    out = []
+    for i, r in enumerate(rows):
+        accel = (r['accel'][0], r['accel'][2])
+        wheel = r['wheel']
+        if mutate is not None:
+            accel, wheel = mutate(i, accel, wheel)
+        out.append(est.update(accel, wheel, r['volts'], r['q']))
+    return out
+
+
+def test_replay_reproduces_the_loop_estimate(params, rocking):
+    out = _replay(params, rocking)
+    assert out[-1].theta_rad == pytest.approx(rocking[-1]['est'], abs=1e-9)
+
+
+def test_dropped_accelerometer_samples(params, rocking):
+    def drop_every_third(i, accel, wheel):
+        return (None if i % 3 == 0 else accel), wheel
+    out = _replay(params, rocking, mutate=drop_every_third)
+    err = [o.theta_rad - r['theta'] for o, r in zip(out, rocking) if r['t'] > 1.0]
+    assert _rms_deg(err) < 0.5
+
+
+def test_variance_grows_while_accelerometer_is_missing(params, rocking):
+    def gap(i, accel, wheel):
+        return (None if 400 <= i < 440 else accel), wheel
+    out = _replay(params, rocking, mutate=gap)
+    assert out[439].theta_var > 1.5 * out[399].theta_var
+    assert not out[420].accel_used
+    # Recovers after the gap.
+    assert out[600].theta_var < out[439].theta_var
+
+
+def test_saturated_sample_is_ignored(params, rocking):
+    def spike(i, accel, wheel):
+        return ((40.0, accel[1]) if i == 500 else accel), wheel
+    clean = _replay(params, rocking)
+    hit = _replay(params, rocking, mutate=spike)
+    assert not hit[500].accel_used
+    assert abs(hit[500].theta_rad - clean[500].theta_rad) < math.radians(0.2)
+
+
+def test_one_count_encoder_step_moves_tilt_little(params, rocking):
+    count = 2.0 * math.pi / 360.0
+
+    def step(i, accel, wheel):
+        if i >= 500:
+            wheel = (wheel[0] + count, wheel[1] + count)
+        return accel, wheel
+    clean = _replay(params, rocking)
+    hit = _replay(params, rocking, mutate=step)
+    worst = max(abs(h.theta_rad - c.theta_rad) for h, c in zip(hit[500:560], clean[500:560]))
+    assert worst < math.radians(0.5)
+
+
+def test_dropped_encoder_sample_is_survived(params, rocking):
+    def drop(i, accel, wheel):
+        return accel, (None if i % 10 == 0 else wheel)
+    out = _replay(params, rocking, mutate=drop)
+    err = [o.theta_rad - r['theta'] for o, r in zip(out, rocking) if r['t'] > 1.0]
+    assert _rms_deg(err) < 0.5
+    assert all(o.ok for o in out)
+
+
+def test_bad_config_is_refused(params):
+    with pytest.raises(ValueError, match='offset_walk_v'):
+        TiltEstimator(params, PERIOD, EstimatorConfig(offset_walk_v=-1.0))
+    with pytest.raises(ValueError, match='period_s'):
+        TiltEstimator(params, 0.0)

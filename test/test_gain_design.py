@@ -1,0 +1,133 @@
+"""Tests of the linear model, the LQR gain design and the twowheel_gains command."""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from twowheel_ros import controllers
+from twowheel_ros import gain_design
+from twowheel_ros import linear_model
+from twowheel_ros.control_loop import BalanceLoop
+from twowheel_ros.params import default_vehicle_params
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+@pytest.mark.parametrize('q', [0.0, 0.024, 0.048])
+def test_analytic_and_finite_difference_models_agree(params, q):
+    analytic = linear_model.upright_model(params, q)
+    numeric = linear_model.upright_model_fd(params, q)
+    for a, b in ((analytic.common.a, numeric.common.a), (analytic.common.b, numeric.common.b),
+                 (analytic.differential.a, numeric.differential.a),
+                 (analytic.differential.b, numeric.differential.b)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_upright_is_unstable_and_modes_have_expected_shape(params):
+    model = linear_model.upright_model(params, 0.0)
+    poles = model.open_loop_poles()
+    assert np.max(poles.real) > 3.0
+    assert model.common.a.shape == (4, 4)
+    assert model.differential.a.shape == (2, 2)
+    # A positive common voltage accelerates the wheels forward and the body backward.
+    assert model.common.b[2, 0] > 0.0 > model.common.b[3, 0]
+
+
+def test_model_rejects_stroke_outside_travel(params):
+    with pytest.raises(ValueError, match='stroke'):
+        linear_model.upright_model(params, 0.06)
+
+
+def test_discretise_matches_double_integrator():
+    a = np.array([[0.0, 1.0], [0.0, 0.0]])
+    b = np.array([[0.0], [1.0]])
+    phi, gam = linear_model.discretise(a, b, 0.1)
+    np.testing.assert_allclose(phi, [[1.0, 0.1], [0.0, 1.0]])
+    np.testing.assert_allclose(gam[:, 0], [0.005, 0.1])
+
+
+def test_friction_volts_is_coulomb_torque_through_the_motor(params):
+    expected = params.motor_coulomb_friction * params.motor_resistance \
+        / params.motor_torque_constant
+    assert linear_model.friction_volts(params) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize('mass_scale', [0.5, 1.0, 1.5])
+def test_lqr_closed_loop_stable_over_stroke_and_payload_mass(params, mass_scale):
+    schedule = gain_design.design_schedule(params)
+    plant = params.replace(payload_mass=params.payload_mass * mass_scale)
+    for q in np.linspace(0.0, params.actuator_stroke, 9):
+        gains = schedule.at(q)
+        # Also with 10 ms of extra output delay (the MD25's 25 ms ticks).
+        for delay in (0, 2):
+            common, diff = gain_design.closed_loop_matrices(plant, q, gains, delay_steps=delay)
+            assert gain_design.spectral_radius(common) < 1.0, (q, mass_scale, delay)
+            assert gain_design.spectral_radius(diff) < 1.0, (q, mass_scale, delay)
+
+
+def test_paper_pd_defaults_stable_over_stroke_and_payload_mass(params):
+    loop = BalanceLoop(params, {'controller': 'paper_pd'})
+    gains = loop.controller.gains_at(0.0)
+    for mass_scale in (0.5, 1.0, 1.5):
+        plant = params.replace(payload_mass=params.payload_mass * mass_scale)
+        for q in (0.0, params.actuator_stroke):
+            common, diff = gain_design.closed_loop_matrices(plant, q, gains, delay_steps=2)
+            assert gain_design.spectral_radius(common) < 1.0
+            assert gain_design.spectral_radius(diff) < 1.0
+
+
+def test_torque_source_design_is_not_what_we_ship(params):
+    # The shipped design includes back-EMF: the steady-state feedforward is the
+    # back-EMF voltage per rad/s, which a torque-source design would not have.
+    gains, _, _ = gain_design.design_gains(params, 0.0)
+    kv, damping = linear_model.motor_gains(params)
+    assert gains.common_ff_v_per_rad_s == pytest.approx(damping / kv, rel=1e-6)
+
+
+def test_design_respects_voltage_rate_weight(params):
+    gentle, _, _ = gain_design.design_gains(
+        params, 0.0, gain_design.DesignWeights(common_rate_v_per_s=5.0))
+    brisk, _, _ = gain_design.design_gains(
+        params, 0.0, gain_design.DesignWeights(common_rate_v_per_s=80.0))
+    # A heavier penalty on the voltage rate gives a slower output stage.
+    assert gentle.common_alpha < brisk.common_alpha
+
+
+def test_bad_weights_are_refused(params):
+    with pytest.raises(ValueError, match='tilt_rad'):
+        gain_design.design_gains(params, 0.0, gain_design.DesignWeights(tilt_rad=0.0))
+
+
+def test_schedule_round_trips_through_parameters(params):
+    schedule = gain_design.design_schedule(params, n_points=4)
+    again = controllers.GainSchedule.from_param_dict(schedule.to_param_dict())
+    assert again.q_points_m == schedule.q_points_m
+    for a, b in zip(again.gains, schedule.gains):
+        assert a.as_dict() == pytest.approx(b.as_dict())
+
+
+def test_twowheel_gains_writes_a_parameter_file_the_loop_accepts(params, tmp_path, capsys):
+    out = tmp_path / 'gains.yaml'
+    assert gain_design.main(['--points', '3', '--out', str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert 'common poles' in printed and 'spectral radius' in printed
+    doc = yaml.safe_load(out.read_text())
+    values = doc['balance_controller']['ros__parameters']
+    assert values['controller'] == 'lqr'
+    assert len(values['gain_schedule_q_m']) == 3
+    loop = BalanceLoop(params)
+    loop.set_params(values)
+    assert loop.params['gain_schedule_q_m'] == pytest.approx(values['gain_schedule_q_m'])
+    assert math.isclose(loop.controller.gains_at(0.0).tilt_kp, values['lqr_tilt_kp'][0])
+
+
+def test_twowheel_gains_reports_a_bad_vehicle_file(tmp_path, capsys):
+    bad = tmp_path / 'vehicle.yaml'
+    bad.write_text('wheel: {radius: 0.05}\n')
+    assert gain_design.main(['--vehicle', str(bad)]) == 2
+    assert 'missing required key' in capsys.readouterr().err

@@ -1,0 +1,120 @@
+"""Tests of the safety supervisor: each trigger trips, the trip latches until reset."""
+
+import math
+
+import pytest
+
+from twowheel_ros.control_loop import BalanceLoop
+from twowheel_ros.control_loop import Measurement
+from twowheel_ros.estimator import TiltEstimate
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.supervisor import Supervisor
+from twowheel_ros.supervisor import SupervisorConfig
+
+
+def _est(theta=0.0, var=1e-6, sigma=0.0, ok=True, rate=0.0):
+    return TiltEstimate(theta_rad=theta, rate_rad_s=rate, theta_var=var, rate_var=1e-6, ok=ok,
+                        innovation_sigma=sigma)
+
+
+FRESH = {'encoders': 1.0, 'accelerometer': 1.0}
+
+
+def test_healthy_sample_passes():
+    sup = Supervisor()
+    assert sup.check(1.0, _est(), FRESH, {'volts': (1.0, 2.0)})
+    assert not sup.tripped
+
+
+@pytest.mark.parametrize('kwargs, reason', [
+    (dict(estimate=_est(theta=math.radians(20.0))), 'tilt'),
+    (dict(estimate=_est(theta=math.radians(-20.0))), 'tilt'),
+    (dict(stamps={'encoders': 1.0, 'accelerometer': 0.5}), 'stale'),
+    (dict(stamps={'encoders': None}), 'stale'),
+    (dict(values={'accel': (0.0, float('nan'))}), 'non-finite'),
+    (dict(values={'volts': float('inf')}), 'non-finite'),
+    (dict(estimate=_est(rate=float('nan'))), 'non-finite'),
+    (dict(estimate=_est(var=1.0)), 'variance'),
+    (dict(estimate=_est(ok=False)), 'not ok'),
+])
+def test_each_trigger_trips_and_latches(kwargs, reason):
+    sup = Supervisor()
+    args = dict(estimate=_est(), stamps=FRESH, values={})
+    args.update(kwargs)
+    assert not sup.check(1.0, **args)
+    assert sup.tripped and reason in sup.reason
+    # Latched: a healthy sample does not clear it.
+    assert not sup.check(1.01, _est(), {'encoders': 1.01, 'accelerometer': 1.01})
+    sup.reset()
+    assert sup.check(1.02, _est(), {'encoders': 1.02, 'accelerometer': 1.02})
+
+
+def test_innovation_trips_only_when_persistent():
+    sup = Supervisor(SupervisorConfig(innovation_trip_samples=5))
+    for i in range(4):
+        assert sup.check(i * 0.005, _est(sigma=20.0))
+    assert sup.check(0.02, _est(sigma=0.5))
+    for i in range(4):
+        assert sup.check(0.03 + i * 0.005, _est(sigma=20.0))
+    assert not sup.check(0.06, _est(sigma=-20.0))
+    assert 'innovation' in sup.reason
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ValueError, match='max_tilt_rad'):
+        Supervisor(SupervisorConfig(max_tilt_rad=2.0))
+    with pytest.raises(ValueError, match='sensor_timeout_s'):
+        Supervisor(SupervisorConfig(sensor_timeout_s=0.0))
+
+
+def _upright_measurement(t, g=9.81, **kw):
+    base = dict(wheel_rel_rad=(0.0, 0.0), accel_mps2=(0.0, 0.0, g), payload_q_m=0.0)
+    base.update(kw)
+    return Measurement(**base)
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+def test_loop_stops_motors_on_stale_encoders_and_stays_stopped(params):
+    loop = BalanceLoop(params)
+    loop.enable(True)
+    t = 0.0
+    for _ in range(10):
+        out = loop.step(t, _upright_measurement(t))
+        t += 0.005
+    assert not out.status['tripped']
+    # Encoders stop arriving: after the timeout the loop trips.
+    for _ in range(30):
+        out = loop.step(t, _upright_measurement(t, wheel_rel_rad=None))
+        t += 0.005
+    assert out.status['tripped'] and 'encoders' in out.status['trip_reason']
+    assert (out.volts_l, out.volts_r) == (0.0, 0.0)
+    out = loop.step(t, _upright_measurement(t))
+    assert out.status['tripped'] and (out.volts_l, out.volts_r) == (0.0, 0.0)
+    loop.enable(True)
+    out = loop.step(t + 0.005, _upright_measurement(t + 0.005))
+    assert not out.status['tripped']
+
+
+def test_loop_trips_on_nan_measurement(params):
+    loop = BalanceLoop(params)
+    loop.enable(True)
+    loop.step(0.0, _upright_measurement(0.0))
+    out = loop.step(0.005, _upright_measurement(0.005, payload_q_m=float('nan')))
+    assert out.status['tripped'] and 'non-finite' in out.status['trip_reason']
+    assert (out.volts_l, out.volts_r) == (0.0, 0.0)
+
+
+def test_loop_trips_on_large_tilt(params):
+    loop = BalanceLoop(params)
+    loop.enable(True)
+    th = math.radians(25.0)
+    out = None
+    for k in range(5):
+        out = loop.step(k * 0.005, _upright_measurement(
+            k * 0.005, accel_mps2=(-9.81 * math.sin(th), 0.0, 9.81 * math.cos(th))))
+    assert out.status['tripped'] and 'tilt' in out.status['trip_reason']
+    assert (out.volts_l, out.volts_r) == (0.0, 0.0)
