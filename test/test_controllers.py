@@ -23,9 +23,9 @@ def params():
 
 
 def _inp(**kw):
-    base = dict(ref_l_rad=0.0, ref_r_rad=0.0, ref_l_rate=0.0, ref_r_rate=0.0,
-                wheel_l_rad=0.0, wheel_r_rad=0.0, wheel_l_rate=0.0, wheel_r_rate=0.0,
-                tilt_rad=0.0, tilt_rate=0.0)
+    base = {'ref_l_rad': 0.0, 'ref_r_rad': 0.0, 'ref_l_rate': 0.0, 'ref_r_rate': 0.0,
+            'wheel_l_rad': 0.0, 'wheel_r_rad': 0.0, 'wheel_l_rate': 0.0, 'wheel_r_rate': 0.0,
+            'tilt_rad': 0.0, 'tilt_rate': 0.0}
     base.update(kw)
     return controllers.ControlInput(**base)
 

@@ -54,10 +54,10 @@ def _record(params, duration_s, drive_common=False, seed=5):
         meas = measurement_from_counts(sim.encoder_counts(), counts, truth.q[3], params)
         applied = loop._applied_volts(meas)
         out = loop.step(t, meas)
-        rows.append(dict(t=t, theta=truth.q[2], est=out.status['tilt_rad'],
-                         var=out.status['tilt_var'], accel=meas.accel_mps2,
-                         wheel=meas.wheel_rel_rad, volts=applied, q=truth.q[3],
-                         fell=truth.on_roller or out.status['tripped']))
+        rows.append({'t': t, 'theta': truth.q[2], 'est': out.status['tilt_rad'],
+                     'var': out.status['tilt_var'], 'accel': meas.accel_mps2,
+                     'wheel': meas.wheel_rel_rad, 'volts': applied, 'q': truth.q[3],
+                     'fell': truth.on_roller or out.status['tripped']})
         sim.set_motor_speeds(volts_to_speed(out.volts_l, vb), volts_to_speed(out.volts_r, vb))
         sim.advance(PERIOD)
     return rows

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from twowheel_ros import controllers
+from twowheel_ros import controllers  # noqa: I100
 from twowheel_ros import gain_design
 from twowheel_ros import linear_model
 from twowheel_ros.control_loop import BalanceLoop

@@ -27,19 +27,19 @@ def test_healthy_sample_passes():
 
 
 @pytest.mark.parametrize('kwargs, reason', [
-    (dict(estimate=_est(theta=math.radians(20.0))), 'tilt'),
-    (dict(estimate=_est(theta=math.radians(-20.0))), 'tilt'),
-    (dict(stamps={'encoders': 1.0, 'accelerometer': 0.5}), 'stale'),
-    (dict(stamps={'encoders': None}), 'stale'),
-    (dict(values={'accel': (0.0, float('nan'))}), 'non-finite'),
-    (dict(values={'volts': float('inf')}), 'non-finite'),
-    (dict(estimate=_est(rate=float('nan'))), 'non-finite'),
-    (dict(estimate=_est(var=1.0)), 'variance'),
-    (dict(estimate=_est(ok=False)), 'not ok'),
+    ({'estimate': _est(theta=math.radians(20.0))}, 'tilt'),
+    ({'estimate': _est(theta=math.radians(-20.0))}, 'tilt'),
+    ({'stamps': {'encoders': 1.0, 'accelerometer': 0.5}}, 'stale'),
+    ({'stamps': {'encoders': None}}, 'stale'),
+    ({'values': {'accel': (0.0, float('nan'))}}, 'non-finite'),
+    ({'values': {'volts': float('inf')}}, 'non-finite'),
+    ({'estimate': _est(rate=float('nan'))}, 'non-finite'),
+    ({'estimate': _est(var=1.0)}, 'variance'),
+    ({'estimate': _est(ok=False)}, 'not ok'),
 ])
 def test_each_trigger_trips_and_latches(kwargs, reason):
     sup = Supervisor()
-    args = dict(estimate=_est(), stamps=FRESH, values={})
+    args = {'estimate': _est(), 'stamps': FRESH, 'values': {}}
     args.update(kwargs)
     assert not sup.check(1.0, **args)
     assert sup.tripped and reason in sup.reason
@@ -68,7 +68,7 @@ def test_bad_config_is_refused():
 
 
 def _upright_measurement(t, g=9.81, **kw):
-    base = dict(wheel_rel_rad=(0.0, 0.0), accel_mps2=(0.0, 0.0, g), payload_q_m=0.0)
+    base = {'wheel_rel_rad': (0.0, 0.0), 'accel_mps2': (0.0, 0.0, g), 'payload_q_m': 0.0}
     base.update(kw)
     return Measurement(**base)
 
