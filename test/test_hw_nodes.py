@@ -659,3 +659,29 @@ def test_a_bad_parameter_stops_the_node_with_the_reason(ros_env):
          '-p', 'transport:=usb'], env=ros_env, capture_output=True, text=True, timeout=30)
     assert proc.returncode == 1
     assert "parameter 'transport': 'usb' is not one of i2c, serial, emulator" in proc.stderr
+
+
+def test_md25_over_a_real_serial_port(ros_context):
+    emulator = Md25Emulator()
+    emulator.set_encoders(36, 72)
+    link = emulator.serial_frontend().open_pty()
+    try:
+        h = _md25_harness(ros_context, emulator, transport='serial', serial_port=link.device)
+        pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+        try:
+            assert not h.node.io.faulted, h.node.io.fault_reason
+            assert h.spin_until(lambda: h.received['md25/encoder_ticks'])
+            assert list(h.received['md25/encoder_ticks'][-1].data) == [36, 72]
+            want = (volts_to_speed(-3.0, emulator.battery_v),) * 2
+            assert h.spin_until(lambda: (pub.publish(conversions.wheel_cmd_msg(-3.0, -3.0)) or
+                                         emulator.motor_targets() == want), 5.0)
+            assert h.node.io.hardware_id.startswith('MD25 serial')
+        finally:
+            h.close()
+        # The pty thread hands the board the last bytes asynchronously.
+        deadline = time.monotonic() + 5.0
+        while emulator.motor_targets() != (0, 0) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert emulator.motor_targets() == (0, 0), 'shutdown must set 0 V over serial too'
+    finally:
+        link.close()
