@@ -71,6 +71,7 @@
     lockstep: false             # true only against the sim in lockstep
     enable_on_start: true       # balance as soon as joint_states and imu/data arrive
     enable_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped
+    use_imu_tilt: false         # false: the loop's own estimator on imu/data's specific force
     odom_every: 4               # odom at rate / 4
     state_every: 1              # balance_controller/state every step
     diagnostics_period: 1.0     # s

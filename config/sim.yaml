@@ -61,6 +61,7 @@
     wait_for_trajectory: false  # lockstep: hold sim time at 0 until a wheel_trajectory arrives
     enable_on_start: true
     enable_stamped_cmd_vel: false
+    use_imu_tilt: false         # true: control on imu/data's estimate (the sim's ImuIo)
     odom_every: 4
     state_every: 1
     diagnostics_period: 1.0     # s (wall)

@@ -70,14 +70,15 @@ PERIOD_S = 0.005
 STEP_RUN_S = 10.0
 UPRIGHT_DEG = 10.0
 # Graph vs headless runner, same seed, same duration: |graph - headless| <= abs + rel
-# * |headless|. The graph's tilt comes from the sim's ImuIo estimator (the same code)
-# through imu/data, so small differences remain.
+# * |headless|. In lockstep, with the controller's own estimator (use_imu_tilt false),
+# the graph runs the runner's computation sample for sample; the margin covers the
+# graph log missing sample 0 (sent before the probe matched) and nothing else.
 MARGINS = {
-    'max_tilt_deg': (0.5, 0.25),
-    'rms_tilt_deg': (0.3, 0.25),
-    'tracking_rms_deg': (0.3, 0.25),
-    'overshoot_pct': (10.0, 0.25),
-    'settling_time_s': (1.0, 0.25),
+    'max_tilt_deg': (0.05, 0.02),
+    'rms_tilt_deg': (0.05, 0.02),
+    'tracking_rms_deg': (0.05, 0.02),
+    'overshoot_pct': (1.0, 0.02),
+    'settling_time_s': (0.05, 0.02),
 }
 
 DEEP_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
@@ -474,7 +475,9 @@ def test_lockstep_step_graph(ros_env, ros_context, tmp_path):
         ran = probe.spin_until(lambda: probe.sim_time() >= STEP_RUN_S, 60.0)
         assert ran, f'sim time reached only {probe.sim_time()} s\n{graph_proc.output}'
         controller = probe.get_param('balance_controller', 'controller')
-        _check_against_headless(probe, controller, problems)
+        graph_m, head_m = _check_against_headless(probe, controller, problems)
+        print(f'step {STEP_RUN_S} s, {controller}, seed 0: graph vs headless '
+              + ', '.join(f'{k} {graph_m[k]} / {head_m[k]}' for k in MARGINS))
         _check_parameters(probe, controller, problems)
         _check_estop(probe, problems)
     finally:
@@ -690,7 +693,7 @@ def test_controller_lockstep_protocol_services_and_parameters(ros_env, ros_conte
     spec = next(s for s in graph.nodes('sim') if s.name == 'balance_controller')
     argv = bringup.resolve_command(spec) + [
         '--ros-args', '-p', 'lockstep:=true', '-p', 'wait_for_trajectory:=true',
-        '-p', 'controller:=paper_pd']
+        '-p', 'controller:=paper_pd', '-p', 'use_imu_tilt:=true']
     log = io.StringIO()
     children = bringup.ProcessSet([('balance_controller', argv)], env=ros_env, out=log)
     probe = Probe(ros_context)

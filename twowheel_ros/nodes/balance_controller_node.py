@@ -22,6 +22,11 @@ timer at `rate` (node clock) on the newest samples; with `lockstep` true it runs
 once per sensor sample, when the wheel joint_states and the imu/data of the same
 stamp have both arrived (doc/architecture.md, ROS graph rules), with t = that stamp.
 
+Tilt: by default (`use_imu_tilt` false) the loop runs its own TiltEstimator on the
+specific force that imu/data carries, exactly as the headless runner does (a lockstep
+graph then reproduces `twowheel_scenario` bit for bit); with `use_imu_tilt` true it
+controls on imu/data's estimate (sca3000_imu's or the sim's ImuIo estimator).
+
 Parameters: every tunable of `BalanceLoop.params` (gains, limits, timeouts,
 `controller`) is a ROS parameter of the same name, changeable at run time; a change
 is applied through `BalanceLoop.set_params` and refused with its reason when that
@@ -78,6 +83,11 @@ NODE_PARAMS = (
     ParamSpec('wait_for_trajectory', False,
               'lockstep: answer no sample before a wheel_trajectory arrived (the sim '
               'time stands still until then, so the run starts at t = 0 with it)',
+              read_only=True),
+    ParamSpec('use_imu_tilt', False,
+              "true: control on imu/data's tilt estimate; false: on the loop's own "
+              'estimator fed with the specific force imu/data carries (the headless '
+              "runner's path; imu/data's estimate is used when it carries no force)",
               read_only=True),
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
@@ -427,7 +437,9 @@ class BalanceControllerNode(Node):
         return Measurement(
             wheel_rel_rad=tuple(wheels), accel_mps2=accel, payload_q_m=q,
             wheel_stamp_s=_stamp_s(wheel_stamp), accel_stamp_s=_stamp_s(tilt_stamp),
-            payload_stamp_s=q_stamp_s, tilt=tilt, tilt_stamp_s=_stamp_s(tilt_stamp))
+            payload_stamp_s=q_stamp_s,
+            tilt=tilt if self.settings['use_imu_tilt'] or accel is None else None,
+            tilt_stamp_s=_stamp_s(tilt_stamp))
 
     def _step(self, t_s, sample_stamp):
         wall0 = time.perf_counter()
@@ -447,7 +459,8 @@ class BalanceControllerNode(Node):
         self._last_step_wall = wall0
         self.steps += 1
         stamp = conversions.stamp_from_ns(round(t_s * NS_PER_S))
-        tilt = measurement.tilt.theta_rad
+        # The tilt the loop used (imu/data's, or its own estimator's).
+        tilt = output.status.get('tilt_rad', self._tilt[0].theta_rad)
         self._odometry.update(t_s, measurement.wheel_rel_rad[0], measurement.wheel_rel_rad[1],
                               tilt)
         if self.steps % self.settings['odom_every'] == 0:
@@ -456,7 +469,7 @@ class BalanceControllerNode(Node):
             self._odom_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw_rad, pitch_rad=tilt, v_m_s=odo.v_m_s,
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
-                pitch_rate_rad_s=measurement.tilt.rate_rad_s))
+                pitch_rate_rad_s=output.status.get('tilt_rate_rad_s', 0.0)))
         if self.steps % self.settings['state_every'] == 0:
             q_m = measurement.payload_q_m if measurement.payload_q_m is not None else 0.0
             gains = self.loop.controller.gains_at(q_m).as_dict()
