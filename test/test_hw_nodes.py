@@ -685,3 +685,21 @@ def test_md25_over_a_real_serial_port(ros_context):
         assert emulator.motor_targets() == (0, 0), 'shutdown must set 0 V over serial too'
     finally:
         link.close()
+
+
+def test_actuator_over_a_real_serial_port(ros_context):
+    params = default_vehicle_params()
+    emulator = StepperEmulator(MotionLimits.from_params(params), position_steps=0, homed=True)
+    link = emulator.open_pty()
+    try:
+        h = _actuator_harness(ros_context, None, transport='serial', serial_port=link.device,
+                              home_on_start=False)
+        try:
+            assert not h.node.io.faulted, h.node.io.fault_reason
+            assert h.spin_until(lambda: _payload(h) is not None, 5.0)
+            assert _payload(h) == (0.0, 0.0)
+            assert h.node.io.link.protocol_version is not None
+        finally:
+            h.close()
+    finally:
+        link.close()
