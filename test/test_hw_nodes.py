@@ -528,6 +528,12 @@ def test_sim_real_time_publishes_clock_truth_and_serves_the_hardware_services(ro
         assert h.received['imu/data_raw'][-1].orientation_covariance[0] == -1.0
         assert h.call(Trigger, 'md25_driver/reset_encoders').success
         assert h.call(Trigger, 'linear_actuator/home').success
+        assert h.node.set_parameters([Parameter('real_time_factor', value=4.0)])[0].successful
+        assert h.node._timer.timer_period_ns == 1_250_000
+        steps = h.node.steps
+        assert h.spin_until(lambda: h.node.steps > steps + 20, 5.0)
+        assert not h.node.set_parameters(
+            [Parameter('real_time_factor', value=0.0)])[0].successful
     finally:
         h.close()
 

@@ -415,6 +415,11 @@ class SimNode(rclpy.node.Node):
                 io.set_setting(name, value)
         if name.startswith('fault_'):
             self._apply_faults()
+        if name == 'real_time_factor' and not self.values['lockstep']:
+            # Re-anchor the pacing so that the new factor counts from now, no jump.
+            self._wall_start_s = time.monotonic()
+            self._sim_start_s = self.sim_time_s()
+            self._timer.timer_period_ns = round(self.period_s / value * 1e9)
 
     def on_shutdown(self):
         """Set the simulated motors to 0 V, like the real driver (run_node calls this)."""
