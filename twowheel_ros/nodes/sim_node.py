@@ -415,6 +415,8 @@ class SimNode(rclpy.node.Node):
                 io.set_setting(name, value)
         if name.startswith('fault_'):
             self._apply_faults()
+        if name == 'lockstep_timeout' and self.values['lockstep']:
+            self._timer.timer_period_ns = round(value * 1e9)
         if name == 'real_time_factor' and not self.values['lockstep']:
             # Re-anchor the pacing so that the new factor counts from now, no jump.
             self._wall_start_s = time.monotonic()
