@@ -168,7 +168,9 @@ class BalanceLoop:
         self._friction_volts = linear_model.friction_volts(params)
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
-        self.payload = references.PayloadLimiter(params.actuator_stroke, 0.01, 0.05)
+        # The stepper reaches whole steps only: the last one inside the stroke.
+        self._reachable_stroke_m = params.stroke_steps * params.step_length_m
+        self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
         self.supervisor = supervisor.Supervisor()
         self._last_volts = (0.0, 0.0)
         self._build_all()
@@ -184,6 +186,7 @@ class BalanceLoop:
         self._stamps = {}
         self._initialised = False
         self._traj_start_pending = False
+        self._setpoint_given = False
         self.estimate = None
 
     # -- parameters ----------------------------------------------------------------------
@@ -364,7 +367,12 @@ class BalanceLoop:
 
     def set_payload_setpoint(self, q_m):
         """Request payload height q_m (m, within the stroke); the loop rate-limits it."""
-        self.payload.set_setpoint(q_m)
+        q = float(q_m)
+        stroke = self.vehicle.actuator_stroke
+        if not math.isfinite(q) or q < -1e-9 or q > stroke + 1e-9:
+            raise ValueError(f'payload setpoint {q_m} m is outside the stroke [0, {stroke}] m')
+        self.payload.set_setpoint(min(max(q, 0.0), self._reachable_stroke_m))
+        self._setpoint_given = True
 
     # -- the control step ----------------------------------------------------------------
 
@@ -415,7 +423,9 @@ class BalanceLoop:
                 theta0 = naive_tilt(*accel_xz)
             self.estimator.reset(theta0, m.wheel_rel_rad)
             self._initialised = True
-            self.payload.reset(q_meas if math.isfinite(q_meas) else 0.0)
+            # Start the payload loop where the payload is; keep a setpoint already asked.
+            self.payload.reset(q_meas if math.isfinite(q_meas) else 0.0,
+                               keep_setpoint=self._setpoint_given)
         applied = self._applied_volts(m)
         finite_q = q_meas if math.isfinite(q_meas) else 0.0
         wheel_ok = m.wheel_rel_rad is not None and all(math.isfinite(v)

@@ -203,11 +203,12 @@ class PayloadLimiter:
         self.max_accel = _positive('payload max acceleration', max_accel_m_s2)
         self.kp = _positive('payload loop gain', kp_per_s)
 
-    def reset(self, q_m):
-        """Hold at q_m (m) with zero speed."""
+    def reset(self, q_m, keep_setpoint=False):
+        """Hold at q_m (m) with zero speed (and make it the setpoint unless kept)."""
         q = min(max(_finite('payload position', q_m), 0.0), self.stroke_m)
         self.target_m = q
-        self.setpoint_m = q
+        if not keep_setpoint:
+            self.setpoint_m = q
         self.speed_m_s = 0.0
 
     def set_setpoint(self, q_m):
@@ -221,9 +222,12 @@ class PayloadLimiter:
     def step(self, dt_s):
         """Advance by dt_s; return the new target (m)."""
         err = self.setpoint_m - self.target_m
-        # Largest speed from which the acceleration limit still stops on the setpoint.
-        v_stop = math.sqrt(2.0 * self.max_accel * abs(err))
-        v_want = min(self.kp * abs(err), v_stop, self.max_speed)
+        # Largest speed from which the acceleration limit still stops on the setpoint
+        # (the discrete-time form: speeds fall by a dt each step).
+        half = 0.5 * self.max_accel * dt_s
+        v_stop = -half + math.sqrt(half * half + 2.0 * self.max_accel * abs(err))
+        # ... and never more than reaches the setpoint within this step.
+        v_want = min(self.kp * abs(err), v_stop, self.max_speed, abs(err) / dt_s)
         v_want = math.copysign(v_want, err)
         self.speed_m_s = _slew(self.speed_m_s, v_want, self.max_accel * dt_s)
         new = self.target_m + self.speed_m_s * dt_s

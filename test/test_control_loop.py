@@ -1,0 +1,160 @@
+"""Tests of BalanceLoop: parameters, enable/estop, and closed loops on the simulator."""
+
+import math
+
+import numpy as np
+import pytest
+
+from twowheel_ros.control_loop import BalanceLoop
+from twowheel_ros.control_loop import default_params
+from twowheel_ros.control_loop import LoopOutput
+from twowheel_ros.control_loop import Measurement
+from twowheel_ros.control_loop import measurement_from_counts
+from twowheel_ros.md25_output import volts_to_speed
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.simulator import SimConfig
+from twowheel_ros.simulator import Simulator
+
+PERIOD = 5e-3
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+def _still(t, **kw):
+    base = {'wheel_rel_rad': (0.0, 0.0), 'accel_mps2': (0.0, 0.0, 9.81), 'payload_q_m': 0.0}
+    base.update(kw)
+    return Measurement(**base)
+
+
+def test_params_hold_every_tunable_with_defaults(params):
+    loop = BalanceLoop(params)
+    p = loop.params
+    for name in ('controller', 'pd_wheel_kp', 'pd_tilt_kd', 'pd_yaw_kp', 'max_volts',
+                 'ramp_v_per_s', 'max_tilt_rad', 'sensor_timeout_s', 'payload_max_speed_m_s',
+                 'gain_schedule_q_m', 'lqr_tilt_kp', 'friction_ff_fraction'):
+        assert name in p
+    assert p == default_params(params)
+    assert p['ramp_v_per_s'] == pytest.approx(400.0 / 127.0 * 12.0)
+
+
+@pytest.mark.parametrize('name, value, match', [
+    ('controller', 'pid', 'controller must be one of'),
+    ('max_volts', -1.0, 'positive'),
+    ('max_volts', 20.0, 'battery'),
+    ('pd_tilt_kp', float('nan'), 'finite'),
+    ('pd_tilt_kp', 'high', 'number'),
+    ('no_such_gain', 1.0, 'unknown parameter'),
+    ('lqr_tilt_kp', [1.0], 'entries'),
+    ('max_tilt_rad', 2.0, 'pi/2'),
+])
+def test_invalid_parameters_are_refused_with_a_reason(params, name, value, match):
+    loop = BalanceLoop(params)
+    before = loop.params
+    with pytest.raises(ValueError, match=match):
+        loop.set_param(name, value)
+    assert loop.params == before
+
+
+def test_set_params_is_atomic(params):
+    loop = BalanceLoop(params)
+    before = loop.params
+    with pytest.raises(ValueError):
+        loop.set_params({'pd_tilt_kp': 50.0, 'max_volts': -3.0})
+    assert loop.params == before
+    loop.set_params({'pd_tilt_kp': 50.0, 'controller': 'paper_pd'})
+    assert loop.controller.gains_at(0.0).tilt_kp == 50.0
+
+
+def test_disabled_and_estopped_loops_output_zero(params):
+    loop = BalanceLoop(params)
+    out = loop.step(0.0, _still(0.0, accel_mps2=(-0.5, 0.0, 9.8)))
+    assert isinstance(out, LoopOutput)
+    assert (out.volts_l, out.volts_r) == (0.0, 0.0) and not out.status['enabled']
+    loop.enable(True)
+    out = loop.step(0.005, _still(0.005, accel_mps2=(-0.5, 0.0, 9.8)))
+    assert out.volts_l != 0.0
+    loop.estop()
+    for k in range(3):
+        out = loop.step(0.01 + k * PERIOD, _still(0.0))
+        assert (out.volts_l, out.volts_r) == (0.0, 0.0) and out.status['estopped']
+    loop.enable(True)
+    assert loop.enabled
+
+
+def test_payload_setpoint_outside_stroke_is_refused(params):
+    loop = BalanceLoop(params)
+    with pytest.raises(ValueError, match='outside the stroke'):
+        loop.set_payload_setpoint(0.06)
+
+
+def test_measurement_from_counts_scales(params):
+    m = measurement_from_counts((90, -180), (0, 0, 1333), 0.01, params)
+    assert m.wheel_rel_rad == pytest.approx((math.pi / 2, -math.pi))
+    assert m.accel_mps2 == pytest.approx((0.0, 0.0, params.gravity))
+    assert m.payload_q_m == 0.01
+
+
+def test_status_reports_references_errors_and_gains(params):
+    loop = BalanceLoop(params)
+    loop.set_trajectory([0.0, 1.0], [[0.0, 0.0], [0.1, -0.1]], start_time_s=0.0)
+    loop.enable(True)
+    out = loop.step(0.5, _still(0.5))
+    for key in ('ref_l_rad', 'ref_r_rad', 'ref_l_rate', 'error_l_rad', 'error_r_rad',
+                'tilt_rad', 'tilt_var', 'gains', 'payload_setpoint_m'):
+        assert key in out.status
+    assert out.status['ref_l_rad'] == pytest.approx(0.05)
+    assert out.status['ref_r_rate'] == pytest.approx(-0.1)
+    assert out.status['gains']['tilt_kp'] == loop.controller.gains_at(0.0).tilt_kp
+
+
+def _closed_loop(params, duration_s, setup=None, each=None, seed=7, controller='lqr'):
+    sim = Simulator(params, SimConfig(seed=seed))
+    loop = BalanceLoop(params, {'controller': controller})
+    if setup is not None:
+        setup(loop)
+    loop.enable(True)
+    vb = sim.battery_v
+    rows = []
+    for k in range(int(round(duration_s / PERIOD))):
+        t = k * PERIOD
+        if each is not None:
+            each(loop, t)
+        truth = sim.true_state()
+        out = loop.step(t, measurement_from_counts(sim.encoder_counts(), sim.accel_counts(),
+                                                   truth.q[3], params))
+        rows.append((t, truth.q[0], truth.q[1], truth.q[2], truth.q[3], out.payload_target_m,
+                     truth.on_roller, out.status['tripped'], truth.lost_steps))
+        sim.set_motor_speeds(volts_to_speed(out.volts_l, vb), volts_to_speed(out.volts_r, vb))
+        sim.set_payload_step_command(int(round(out.payload_target_m / params.step_length_m)))
+        sim.advance(PERIOD)
+    return np.array(rows, dtype=float)
+
+
+@pytest.mark.parametrize('controller', ['lqr', 'paper_pd'])
+def test_full_stroke_payload_move_keeps_balance(params, controller):
+    rows = _closed_loop(params, 6.0, setup=lambda loop: loop.set_payload_setpoint(0.048),
+                        controller=controller)
+    assert not rows[:, 6].any() and not rows[:, 7].any(), 'fell or tripped'
+    top = params.stroke_steps * params.step_length_m
+    assert rows[-1, 5] == pytest.approx(top)
+    assert rows[-1, 4] == pytest.approx(top, abs=params.step_length_m)
+    assert rows[-1, 8] == 0
+    # Target 2 deg; generous bound for a test.
+    assert np.max(np.abs(rows[:, 3])) < math.radians(4.0)
+
+
+def test_cmd_vel_drives_forward_and_turns(params):
+    def each(loop, t):
+        if t < 2.0:
+            loop.set_cmd_vel(0.1, 0.5, t)
+    rows = _closed_loop(params, 4.0, each=each)
+    assert not rows[:, 6].any() and not rows[:, 7].any(), 'fell or tripped'
+    rw = params.wheel_radius
+    travel = rw * 0.5 * (rows[-1, 1] + rows[-1, 2])
+    yaw = rw * (rows[-1, 2] - rows[-1, 1]) / params.wheel_track
+    # About 0.1 m/s for 2 s (plus the braking ramps) and 0.5 rad/s for 2 s.
+    assert 0.1 < travel < 0.4
+    assert 0.5 < yaw < 1.5

@@ -1,0 +1,120 @@
+"""Tests of trajectory following, cmd_vel shaping and the payload position loop."""
+
+import math
+
+import numpy as np
+import pytest
+
+from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.references import CmdVelShaper
+from twowheel_ros.references import PayloadLimiter
+from twowheel_ros.references import TrajectoryFollower
+
+
+def test_trajectory_interpolates_positions_and_slope_rates():
+    traj = TrajectoryFollower()
+    assert traj.sample(0.0) is None
+    traj.load([0.0, 2.0], [[0.0, 0.0], [1.0, -2.0]], start_time_s=10.0)
+    left, right, lr, rr = traj.sample(11.0)
+    assert (left, right) == pytest.approx((0.5, -1.0))
+    assert (lr, rr) == pytest.approx((0.5, -1.0))
+    assert traj.sample(9.0) == (0.0, 0.0, 0.0, 0.0)
+    assert traj.sample(20.0)[:2] == pytest.approx((1.0, -2.0))
+    assert traj.sample(20.0)[2:] == (0.0, 0.0)
+    assert traj.end_time_s == 12.0
+
+
+def test_trajectory_uses_given_rates_as_feedforward():
+    traj = TrajectoryFollower()
+    traj.load([0.0, 1.0], [[0.0, 0.0], [0.0, 0.0]], [[3.0, 4.0], [5.0, 6.0]])
+    assert traj.sample(0.5)[2:] == pytest.approx((4.0, 5.0))
+
+
+def test_repeated_knot_is_a_right_continuous_step():
+    traj = TrajectoryFollower()
+    traj.load([0.0, 1.0, 1.0, 5.0], [[0, 0], [0, 0], [0.1, -0.1], [0.1, -0.1]])
+    assert traj.sample(0.999)[0] == pytest.approx(0.0)
+    assert traj.sample(1.0)[0] == pytest.approx(0.1)
+    assert traj.sample(1.0)[2] == 0.0
+
+
+@pytest.mark.parametrize('times, pos, match', [
+    ([0.0, 1.0, 0.5], [[0, 0]] * 3, 'knot 2'),
+    ([0.0, float('nan')], [[0, 0]] * 2, 'knot 1'),
+    ([0.0, 1.0], [[0, 0], [0, float('inf')]], 'knot 1'),
+    ([0.0, 1.0], [[0, 0, 0]] * 2, 'shape'),
+    ([], np.zeros((0, 2)), 'at least one'),
+])
+def test_bad_trajectory_is_refused_with_the_knot(times, pos, match):
+    with pytest.raises(ValueError, match=match):
+        TrajectoryFollower().load(times, pos)
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+def test_cmd_vel_respects_acceleration_limit_and_kinematics(params):
+    shaper = CmdVelShaper(params, max_linear_m_s=0.5, max_angular_rad_s=2.0,
+                          max_linear_acc=0.5, max_angular_acc=1.0, timeout_s=1.0)
+    shaper.set_command(0.2, 0.5, 0.0)
+    speeds = []
+    for k in range(200):
+        shaper.step(k * 0.005, 0.005)
+        speeds.append(shaper.linear)
+    assert np.max(np.diff(speeds)) <= 0.5 * 0.005 + 1e-12
+    assert shaper.linear == pytest.approx(0.2)
+    _, _, rate_l, rate_r = shaper.step(1.0, 0.005)
+    rw = params.wheel_radius
+    half = 0.5 * params.wheel_track * shaper.angular
+    assert rate_l == pytest.approx((0.2 - half) / rw)
+    assert rate_r == pytest.approx((0.2 + half) / rw)
+    assert rate_r > rate_l
+
+
+def test_cmd_vel_times_out_to_a_stop(params):
+    shaper = CmdVelShaper(params, max_linear_acc=1.0, timeout_s=0.2)
+    for k in range(100):
+        # Commands keep arriving (every 5 ms) for the first 0.5 s.
+        shaper.set_command(0.3, 0.0, k * 0.005)
+        shaper.step(k * 0.005, 0.005)
+    assert shaper.linear > 0.2
+    for k in range(100, 400):
+        shaper.step(k * 0.005, 0.005)
+    assert shaper.linear == 0.0 and not shaper.moving
+
+
+def test_cmd_vel_clamps_speed_and_refuses_nan(params):
+    shaper = CmdVelShaper(params, max_linear_m_s=0.3)
+    for k in range(1000):
+        shaper.set_command(5.0, 0.0, k * 0.005)
+        shaper.step(k * 0.005, 0.005)
+    assert shaper.linear == pytest.approx(0.3)
+    with pytest.raises(ValueError, match='linear'):
+        shaper.set_command(float('nan'), 0.0, 0.0)
+
+
+def test_payload_limiter_speed_accel_and_exact_arrival():
+    lim = PayloadLimiter(0.048, max_speed_m_s=0.0127, max_accel_m_s2=0.05)
+    lim.set_setpoint(0.048)
+    targets = [lim.step(0.005) for _ in range(1200)]
+    speeds = np.diff([0.0] + targets) / 0.005
+    assert np.max(speeds) <= 0.0127 + 1e-12
+    accels = np.abs(np.diff(speeds)) / 0.005
+    arrive = next(i for i, t in enumerate(targets) if t >= 0.048)
+    assert np.max(accels[:arrive - 1]) <= 0.05 + 1e-6
+    # The arrival step snaps the last fraction of a step to rest (discretisation).
+    assert np.max(accels) <= 0.06
+    assert targets[-1] == 0.048
+    # 48 mm at 12.7 mm/s takes at least 3.78 s.
+    first = arrive * 0.005
+    assert first >= 0.048 / 0.0127
+
+
+def test_payload_setpoint_outside_stroke_is_refused():
+    lim = PayloadLimiter(0.048, 0.01, 0.05)
+    with pytest.raises(ValueError, match='outside the stroke'):
+        lim.set_setpoint(0.05)
+    with pytest.raises(ValueError, match='finite'):
+        lim.set_setpoint(math.nan)
