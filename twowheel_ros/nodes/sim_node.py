@@ -427,6 +427,7 @@ class SimNode(rclpy.node.Node):
         """Set the simulated motors to 0 V, like the real driver (run_node calls this)."""
         self.md25.shutdown()
         self.actuator.shutdown()
+        self.rig.close()
 
 
 def main(args=None):
