@@ -33,7 +33,7 @@ CONTROLLER_NAMES = ('paper_pd', 'lqr')
 
 # Paper PD gains (V/rad, V s/rad), chosen for a stable linear closed loop with up to
 # 15 ms of output delay over the stroke, then checked on the realistic simulator
-# (bench/bench_control.py). The wheel gain is negative: a balancing robot must first
+# (bench/bench_scenarios.py). The wheel gain is negative: a balancing robot must first
 # roll away from its target to lean toward it; the yaw loop makes the differential
 # (steering) gain positive again.
 PAPER_PD_DEFAULTS = {
