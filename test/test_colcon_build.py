@@ -3,6 +3,7 @@
 import ast
 import configparser
 import glob
+import importlib
 import os
 import shutil
 import signal
@@ -135,6 +136,15 @@ def test_every_executable_is_installed_in_lib(workspace):
         exe = lib / name
         assert exe.is_file(), f'{name} missing from {lib}'
         assert os.access(exe, os.X_OK), f'{exe} is not executable'
+
+
+def test_every_executable_names_an_existing_function():
+    # A console script whose module or function is missing installs fine and only fails
+    # when run: import every target of the table.
+    for name, target in setup_py_executables().items():
+        module_name, _, function = target.partition(':')
+        module = importlib.import_module(module_name)
+        assert callable(getattr(module, function, None)), f'{name}: {target} is not callable'
 
 
 def test_an_executable_runs_like_ros2_run(workspace):
