@@ -93,6 +93,9 @@ def test_cli_rig_path_writes_metrics_and_a_csv_that_rescores_the_same(tmp_path, 
     assert data['sensors'] == 'realistic' and data['seed'] == 2 and data['duration_s'] == 2.0
     assert data['max_impulse_ns'] is None and data['payload_max_error_mm'] is None
     assert data['real_time_factor'] > 0.0
+    # The better controller holds the realistic robot through the start of the step.
+    assert data['fell'] is False
+    assert data['max_tilt_deg'] < 5.0
     log = read_run_log_csv(out / 'run.csv')
     assert len(log) == 401
     # Through the real MD25 driver the counts are whole.
