@@ -402,3 +402,30 @@ def diagnostic_array(stamp, statuses):
     msg.header.stamp = stamp
     msg.status = list(statuses)
     return msg
+
+
+# --- labelled arrays (balance_controller/state, sim/totals) ---------------------
+
+def labelled_array_msg(fields):
+    """
+    Return a Float64MultiArray of (name, value) pairs, names in layout.dim[0].label.
+
+    The label is the comma-separated list of names in the order of `data`, so that a
+    plotting tool can read the message without knowing the layout in advance.
+    """
+    names = [name for name, _ in fields]
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(names), size=len(names),
+                                          stride=len(names))]
+    msg.data = [float(value) for _, value in fields]
+    return msg
+
+
+def labelled_fields(msg):
+    """Return {name: value} of a labelled Float64MultiArray (`labelled_array_msg`)."""
+    if not msg.layout.dim:
+        raise ValueError('labelled array without a layout')
+    names = msg.layout.dim[0].label.split(',')
+    if len(names) != len(msg.data):
+        raise ValueError(f'labelled array: {len(names)} names for {len(msg.data)} values')
+    return dict(zip(names, msg.data))

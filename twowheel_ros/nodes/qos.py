@@ -39,6 +39,7 @@ TOPIC_QOS = {
     'diagnostics': RELIABLE_QOS,
     'sim/ground_truth': RELIABLE_QOS,
     'sim/state': RELIABLE_QOS,
+    'sim/totals': RELIABLE_QOS,
     # commands and references
     'wheel_cmd': RELIABLE_QOS,
     'payload/target': RELIABLE_QOS,

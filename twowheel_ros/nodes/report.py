@@ -26,6 +26,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
+from twowheel_ros import bringup
+from twowheel_ros import graph
 from twowheel_ros import metrics
 from twowheel_ros import scenarios
 from twowheel_ros.nodes.mcap_bag import McapBag
@@ -58,6 +60,25 @@ TABLE_KEYS = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'm
 def _bringup_command():
     """Return the argv prefix that runs twowheel_bringup from this environment."""
     return [sys.executable, '-m', 'twowheel_ros.bringup']
+
+
+def _trajectory_command(scenario_name, overrides_path):
+    """Return the argv of the graph's wheel_trajectory node for one scenario."""
+    spec = next(s for s in graph.nodes('sim') if s.name == graph.SCENARIO_NODE)
+    files = [graph.default_params_file('sim'), overrides_path]
+    return bringup.resolve_command(spec) + graph.ros_args(spec, files, scenario=scenario_name)
+
+
+def _stop(proc):
+    """Stop a child (and its process group) with SIGINT, then SIGKILL after 20 s."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=20.0)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 def _overrides_file(directory, controller, seed):
@@ -94,15 +115,24 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s):
         overrides = _overrides_file(tmp, controller, seed)
         log_path = os.path.join(out_dir, 'bringup.log')
         with open(log_path, 'w', encoding='utf-8') as log_stream:
-            cmd = _bringup_command() + ['--sim', '--lockstep', '--scenario', scenario.name,
+            # The trajectory publisher starts only once the recorder hears the sim: the
+            # controller holds sim time at 0 until a trajectory arrives, so the record
+            # starts at t = 0 however long discovery takes.
+            cmd = _bringup_command() + ['--sim', '--lockstep', '--no-trajectory',
                                         '--params', overrides]
             start = time.monotonic()
-            proc = subprocess.Popen(cmd, env=env, stdout=log_stream, stderr=subprocess.STDOUT,
-                                    start_new_session=True)
+            procs = [subprocess.Popen(cmd, env=env, stdout=log_stream,
+                                      stderr=subprocess.STDOUT, start_new_session=True)]
             try:
+                while (recorder.received['sim/state'] == 0 and procs[0].poll() is None
+                       and time.monotonic() - start < wall_timeout_s):
+                    executor.spin_once(timeout_sec=0.05)
+                procs.append(subprocess.Popen(
+                    _trajectory_command(scenario.name, overrides), env=env, stdout=log_stream,
+                    stderr=subprocess.STDOUT, start_new_session=True))
                 while (recorder.last_truth_s < scenario.duration_s
                        and time.monotonic() - start < wall_timeout_s
-                       and proc.poll() is None):
+                       and all(proc.poll() is None for proc in procs)):
                     executor.spin_once(timeout_sec=0.05)
                 wall_s = time.monotonic() - start
                 # Let messages of the last samples arrive before stopping the graph.
@@ -110,19 +140,14 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s):
                 while time.monotonic() < settle_end:
                     executor.spin_once(timeout_sec=0.05)
             finally:
-                if proc.poll() is None:
-                    proc.send_signal(signal.SIGINT)
-                    try:
-                        proc.wait(timeout=20.0)
-                    except subprocess.TimeoutExpired:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                        proc.wait()
+                for proc in reversed(procs):
+                    _stop(proc)
     log, gaps = recorder.run_log(t_end_s=scenario.duration_s)
     record = {
         'log': log, 'gaps': gaps, 'received': dict(recorder.received),
         'bad_messages': recorder.bad_messages, 'tripped': recorder.supervisor_tripped(),
-        'bringup_rc': proc.returncode, 'wall_s': wall_s, 'bag': bag_path,
-        'sim_s': recorder.last_truth_s,
+        'bringup_rc': procs[0].returncode, 'wall_s': wall_s, 'bag': bag_path,
+        'sim_s': recorder.last_truth_s, 'rtf': recorder.real_time_factor(),
     }
     executor.remove_node(recorder)
     recorder.destroy_node()
@@ -132,10 +157,11 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s):
     return record
 
 
-def run_headless(scenario_name, controller, seed, out_dir):
+def run_headless(scenario, controller, seed, out_dir):
     """Run the headless runner for the same scenario and seed; return its metrics dict."""
-    cmd = [sys.executable, '-m', 'twowheel_ros.scenario_runner', '--scenario', scenario_name,
-           '--controller', controller, '--seed', str(seed), '--out', out_dir]
+    cmd = [sys.executable, '-m', 'twowheel_ros.scenario_runner', '--scenario', scenario.name,
+           '--controller', controller, '--seed', str(seed), '--out', out_dir,
+           '--duration', repr(scenario.duration_s)]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     with open(os.path.join(out_dir, 'metrics.json'), 'r', encoding='utf-8') as stream:
         return json.load(stream)
@@ -194,8 +220,9 @@ def write_documents(out, runs, started, command):
     md += ['', '## Runs', '']
     for run in runs:
         md += [f'### {run["scenario"]} / {run["controller"]}', '',
-               f'Simulated {run["sim_s"]:.1f} s in {run["wall_s"]:.1f} s wall '
-               f'(lockstep real-time factor {run["rtf"]:.1f}); {run["samples"]} samples; '
+               f'Simulated {run["sim_s"]:.1f} s; {run["wall_s"]:.1f} s wall from bringup '
+               f'to the last sample; lockstep real-time factor {run["rtf"]:.2f} (from the '
+               f'first sample to the last); {run["samples"]} samples; '
                f'{run["gaps"]} values held over from dropped messages; bringup exit '
                f'{run["bringup_rc"]}. Files: `{run["dir"]}/`.', '',
                f'![{run["scenario"]} {run["controller"]}]({run["dir"]}/plot.png)', '']
@@ -313,7 +340,7 @@ def main(argv=None):
             if not args.no_headless:
                 print(f'[report] {name} / {controller}: headless run ...', flush=True)
                 headless_dir = os.path.join(run_dir, 'headless')
-                headless = run_headless(name, controller, args.seed, headless_dir)
+                headless = run_headless(scenario, controller, args.seed, headless_dir)
             covered = record['sim_s'] + 1e-6 >= scenario.duration_s
             if not covered:
                 failures.append(f'{rel}: graph stopped at {record["sim_s"]:.2f} s of '
@@ -322,7 +349,7 @@ def main(argv=None):
                 'scenario': name, 'controller': controller, 'dir': rel, 'metrics': result,
                 'headless': headless, 'gaps': record['gaps'], 'samples': len(log),
                 'sim_s': max(record['sim_s'], 0.0), 'wall_s': record['wall_s'],
-                'rtf': max(record['sim_s'], 0.0) / max(record['wall_s'], 1e-9),
+                'rtf': record['rtf'],
                 'bringup_rc': record['bringup_rc'],
             })
             print(f'[report] {name} / {controller}: fell={result["fell"]} '

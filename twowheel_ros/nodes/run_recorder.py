@@ -11,6 +11,7 @@ the encoder angles of `joint_states`. The report scores that log with the same
 """
 
 import math
+import time
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -64,16 +65,6 @@ _HELD_COLUMNS = ('est_theta_rad', 'est_theta_rate_rad_s', 'naive_theta_rad',
     + tuple(_TOTALS_COLUMNS.values())
 
 
-def labelled_fields(msg):
-    """Return {name: value} of a Float64MultiArray whose dim[0].label lists the names."""
-    if not msg.layout.dim:
-        raise ValueError('labelled array without a layout')
-    names = msg.layout.dim[0].label.split(',')
-    if len(names) != len(msg.data):
-        raise ValueError(f'{len(names)} names for {len(msg.data)} values')
-    return dict(zip(names, msg.data))
-
-
 class RunRecorder(Node):
     """Record a scored run: an MCAP bag of the graph's topics and the RunLog rows."""
 
@@ -87,6 +78,8 @@ class RunRecorder(Node):
             self.received[key] = 0
         self.bad_messages = 0
         self.last_truth_s = -math.inf
+        self._first_truth = None
+        self._last_truth_wall_s = None
         for topic, type_name, py_type, qos_topic in RECORDED_TOPICS:
             profile = qos_for(qos_topic)
             # A deep queue: the recorder must not drop samples while the graph races in
@@ -132,6 +125,9 @@ class RunRecorder(Node):
                 row[prefix + unit] = position
                 row[prefix + rate_unit] = velocity
             self.last_truth_s = conversions.stamp_to_ns(msg.header.stamp) * 1e-9
+            self._last_truth_wall_s = time.monotonic()
+            if self._first_truth is None:
+                self._first_truth = (self.last_truth_s, self._last_truth_wall_s)
         elif topic == 'imu/data':
             theta, rate = conversions.tilt_from_imu(msg)[:2]
             row = self._row(conversions.stamp_to_ns(msg.header.stamp))
@@ -148,17 +144,24 @@ class RunRecorder(Node):
                 row['enc_left_counts'] = round(wheels[0][0] * _COUNTS_PER_RAD)
                 row['enc_right_counts'] = round(wheels[0][1] * _COUNTS_PER_RAD)
         elif topic == 'balance_controller/state':
-            fields = labelled_fields(msg)
+            fields = conversions.labelled_fields(msg)
             row = self._row(round(fields['t_s'] * 1e9))
             for field, column in _STATE_COLUMNS.items():
                 row[column] = fields[field]
             row['status'] = 'tripped' if fields.get('tripped', 0.0) > 0.5 else (
                 'enabled' if fields.get('enabled', 0.0) > 0.5 else 'disabled')
         elif topic == 'sim/totals':
-            fields = labelled_fields(msg)
+            fields = conversions.labelled_fields(msg)
             row = self._row(round(fields['t_s'] * 1e9))
             for field, column in _TOTALS_COLUMNS.items():
                 row[column] = fields[field]
+
+    def real_time_factor(self):
+        """Return simulated s per wall s between the first and last ground-truth sample."""
+        if self._first_truth is None or self._last_truth_wall_s <= self._first_truth[1]:
+            return math.nan
+        return ((self.last_truth_s - self._first_truth[0])
+                / (self._last_truth_wall_s - self._first_truth[1]))
 
     def supervisor_tripped(self):
         """Return True if any recorded controller state reported a supervisor trip."""

@@ -16,6 +16,10 @@ sca3000_imu and linear_actuator use. So it publishes `joint_states`,
   pitch in the orientation, forward speed, yaw rate and pitch rate;
 - `sim/state` (JointState): true absolute wheel angles, `body_pitch_joint`,
   `payload_joint`, with rates;
+- `sim/totals` (Float64MultiArray, names in layout.dim[0].label, same stamp time
+  `t_s` as sim/state): the plant's running totals `energy_j` (electrical energy of
+  both motors), `lost_steps`, `roller_contact_s`, `on_roller` (0/1) and the applied
+  `disturbance_force_n`, for scoring a run from the graph;
 - `sim/disturbance` (WrenchStamped) in: force.x (N) pushes the body; with
   frame_id `base_link` at height torque.y / force.x above the axle, otherwise at
   the payload. Each message holds for `disturbance_hold` s of simulated time; a
@@ -37,6 +41,7 @@ import rclpy.clock
 import rclpy.node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.estimator import TiltEstimator
 from twowheel_ros.md25 import Md25Driver
@@ -180,6 +185,8 @@ class SimNode(rclpy.node.Node):
         self._truth_pub = self.create_publisher(Odometry, 'sim/ground_truth',
                                                 qos_for('sim/ground_truth'))
         self._state_pub = self.create_publisher(JointState, 'sim/state', qos_for('sim/state'))
+        self._totals_pub = self.create_publisher(Float64MultiArray, 'sim/totals',
+                                                 qos_for('sim/totals'))
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                qos_for('diagnostics'))
         self._next_diag_s = 0.0
@@ -310,6 +317,8 @@ class SimNode(rclpy.node.Node):
             # Only what sample k really held: a failed MD25 read stays missing.
             self.md25.publish_last(stamp)
         self.imu.publish_last(stamp)
+        # The truth of sample k too: a recorder that joined late still gets all of it.
+        self._publish_truth(stamp)
         self.get_logger().warning(
             f'lockstep: no wheel_cmd for sample t={t_ns * 1e-9:.3f} s within '
             f'{self.values["lockstep_timeout"]:.2f} s; re-published it',
@@ -368,6 +377,11 @@ class SimNode(rclpy.node.Node):
             stamp, (conversions.LEFT_WHEEL_JOINT, conversions.RIGHT_WHEEL_JOINT,
                     conversions.BODY_PITCH_JOINT, conversions.PAYLOAD_JOINT),
             q[:4], qd[:4]))
+        force = 0.0 if self._disturbance is None else self._disturbance[0]
+        self._totals_pub.publish(conversions.labelled_array_msg((
+            ('t_s', truth.t_s), ('energy_j', truth.electrical_energy_j),
+            ('lost_steps', truth.lost_steps), ('roller_contact_s', truth.roller_contact_s),
+            ('on_roller', 1.0 if truth.on_roller else 0.0), ('disturbance_force_n', force))))
 
     def _on_disturbance(self, msg):
         force = float(msg.wrench.force.x)
