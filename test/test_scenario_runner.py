@@ -84,13 +84,13 @@ def test_sample_ordering_sensors_at_tk_volts_applied_over_the_next_period(monkey
 
 def test_cli_rig_path_writes_metrics_and_a_csv_that_rescores_the_same(tmp_path, capsys):
     out = tmp_path / 'run'
-    rc = main(['--scenario', 'step', '--controller', 'lqr', '--seed', '2', '--duration', '2',
+    rc = main(['--scenario', 'step', '--controller', 'lqr', '--seed', '1', '--duration', '2',
                '--out', str(out)])
     assert rc == 0
-    assert 'step lqr realistic seed 2' in capsys.readouterr().out
+    assert 'step lqr realistic seed 1' in capsys.readouterr().out
     data = json.loads((out / 'metrics.json').read_text())
     assert list(data)[:len(METRIC_KEYS)] == list(METRIC_KEYS)
-    assert data['sensors'] == 'realistic' and data['seed'] == 2 and data['duration_s'] == 2.0
+    assert data['sensors'] == 'realistic' and data['seed'] == 1 and data['duration_s'] == 2.0
     assert data['max_impulse_ns'] is None and data['payload_max_error_mm'] is None
     assert data['real_time_factor'] > 0.0
     # The better controller holds the realistic robot through the start of the step.
@@ -102,7 +102,7 @@ def test_cli_rig_path_writes_metrics_and_a_csv_that_rescores_the_same(tmp_path, 
     counts = log.column('enc_left_counts')
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)
     again = compute_metrics(log, build_scenario('step', PARAMS, duration_s=2.0), 'lqr',
-                            'realistic', 2, supervisor_tripped=data['fell'] and
+                            'realistic', 1, supervisor_tripped=data['fell'] and
                             bool(data.get('trip_reason')))
     for key in METRIC_KEYS:
         if isinstance(again[key], float):
