@@ -69,9 +69,10 @@
     vehicle_params_file: ''
     rate: 200.0                 # Hz, control rate (timer on the node clock)
     lockstep: false             # true only against the sim in lockstep
+    compute_on_sample: false    # the drivers sample on their own clocks: run on the timer
     enable_on_start: true       # balance as soon as joint_states and imu/data arrive
     enable_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped
-    use_imu_tilt: false         # false: the loop's own estimator on imu/data's specific force
+    tilt_source: auto           # imu, loop, or auto (loop in lockstep, else imu/data's)
     odom_every: 4               # odom at rate / 4
     state_every: 1              # balance_controller/state every step
     diagnostics_period: 1.0     # s

@@ -58,10 +58,11 @@
     vehicle_params_file: ''
     rate: 200.0                 # Hz (sim time), timer mode
     lockstep: false             # twowheel_bringup --sim --lockstep sets it with the sim's
+    compute_on_sample: true     # one step per sim sample (no timer phase between them)
     wait_for_trajectory: false  # lockstep: hold sim time at 0 until a wheel_trajectory arrives
     enable_on_start: true
     enable_stamped_cmd_vel: false
-    use_imu_tilt: false         # true: control on imu/data's estimate (the sim's ImuIo)
+    tilt_source: auto           # imu, loop, or auto (loop in lockstep, else imu/data's)
     odom_every: 4
     state_every: 1
     diagnostics_period: 1.0     # s (wall)

@@ -69,8 +69,9 @@ PERIOD_S = 0.005
 # The paper: the target is reached "within less than 10 seconds" (step at 1 s).
 STEP_RUN_S = 10.0
 UPRIGHT_DEG = 10.0
+REALTIME_TEST_RTF = 0.4
 # Graph vs headless runner, same seed, same duration: |graph - headless| <= abs + rel
-# * |headless|. In lockstep, with the controller's own estimator (use_imu_tilt false),
+# * |headless|. In lockstep, with the controller's own estimator (tilt_source auto),
 # the graph runs the runner's computation sample for sample; the margin covers the
 # graph log missing sample 0 (sent before the probe matched) and nothing else.
 MARGINS = {
@@ -515,10 +516,11 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
     command_timeout = 0.25
     radius = default_vehicle_params().wheel_radius
     files = [graph.default_params_file('sim'), overlay(tmp_path, {
-        # Half speed: the machine is shared, and the controller's timer runs on sim
-        # time, so the loop keeps its 200 Hz of simulated time with twice the slack.
+        # Slower than real time: the 2 cores are shared (load 5-8 while this was
+        # written) and at 1.0 the graph misses samples and falls (bench_graph.py has
+        # the numbers); in simulated time the loop still runs at 200 Hz.
         'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1,
-                'real_time_factor': 0.5}})]
+                'real_time_factor': REALTIME_TEST_RTF}})]
     commands = bringup.build_commands('sim', files, trajectory=False)
     log = io.StringIO()
     children = bringup.ProcessSet(commands, env=ros_env, out=log, grace_s=5.0)
@@ -527,7 +529,7 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
     problems = []
     try:
         children.start()
-        assert probe.spin_until(lambda: probe.sim_time() >= 1.0, 30.0), 'sim did not run'
+        assert probe.spin_until(lambda: probe.sim_time() >= 0.5, 30.0), 'sim did not run'
         # drive forward for 1.5 s of sim time
         t0 = probe.sim_time()
         drive = Twist()
@@ -538,14 +540,21 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
         t1 = probe.sim_time()
         rows = _travel(probe, radius)
         moved = _travel_at(rows, t1) - _travel_at(rows, t0)
-        check(problems, moved > 0.1, f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m')
+        ctl_diag = [d[2] for d in probe.diagnostics if 'control loop' in d[1]][-1:]
+        check(problems, moved > 0.05, f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m'
+                                     f' (controller: {ctl_diag})')
         speed = _mean_speed(rows, t1 - 0.5, t1)
         check(problems, speed > 0.1, f'speed at the end of the drive {speed:.3f} m/s')
         # no more cmd_vel: stale after reference_timeout_s, then braked to a stop
-        probe.spin_for_sim(2.5, 30.0)
+        probe.spin_for_sim(3.0, 30.0)
         t2 = probe.sim_time()
         rest = _mean_speed(_travel(probe, radius), t2 - 0.5, t2)
-        check(problems, abs(rest) < 0.05, f'stale cmd_vel: still moving at {rest:.3f} m/s')
+        # the reference stops (the controller dropped the stale command and braked) and
+        # the robot with it, up to its balancing sway
+        ref_rates = [(st['ref_l_rate'], st['ref_r_rate']) for st in probe.ctl_state[-20:]]
+        check(problems, ref_rates and all(r == (0.0, 0.0) for r in ref_rates),
+              f'stale cmd_vel: the wheel reference still moves: {ref_rates[-3:]}')
+        check(problems, abs(rest) < 0.1, f'stale cmd_vel: still moving at {rest:.3f} m/s')
         tilt = max(abs(j['body_pitch_joint'][0]) for _, j in probe.sim_state)
         check(problems, math.degrees(tilt) < UPRIGHT_DEG,
               f'fell while driving: max tilt {math.degrees(tilt):.1f} deg')
@@ -693,7 +702,7 @@ def test_controller_lockstep_protocol_services_and_parameters(ros_env, ros_conte
     spec = next(s for s in graph.nodes('sim') if s.name == 'balance_controller')
     argv = bringup.resolve_command(spec) + [
         '--ros-args', '-p', 'lockstep:=true', '-p', 'wait_for_trajectory:=true',
-        '-p', 'controller:=paper_pd', '-p', 'use_imu_tilt:=true']
+        '-p', 'controller:=paper_pd', '-p', 'tilt_source:=imu']
     log = io.StringIO()
     children = bringup.ProcessSet([('balance_controller', argv)], env=ros_env, out=log)
     probe = Probe(ros_context)

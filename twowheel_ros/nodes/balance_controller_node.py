@@ -17,15 +17,21 @@ Services: `balance_controller/enable` (std_srvs/SetBool: off = 0 V and reference
 reset; on = references re-anchored at the present pose, latches cleared) and
 `balance_controller/estop` (std_srvs/Trigger: 0 V, latched until re-enabled).
 
-Timing (no timer chains across nodes): with `lockstep` false the loop runs on a
-timer at `rate` (node clock) on the newest samples; with `lockstep` true it runs
+Timing (no timer chains across nodes): by default the loop runs on a timer at
+`rate` (node clock) on the newest samples (the real robot, whose drivers sample on
+their own clocks); with `compute_on_sample` (the sim graph) or `lockstep` it runs
 once per sensor sample, when the wheel joint_states and the imu/data of the same
-stamp have both arrived (doc/architecture.md, ROS graph rules), with t = that stamp.
+stamp have both arrived (doc/architecture.md, ROS graph rules), with t = that stamp,
+so the command for a sample leaves as soon as the sample is in.
 
-Tilt: by default (`use_imu_tilt` false) the loop runs its own TiltEstimator on the
-specific force that imu/data carries, exactly as the headless runner does (a lockstep
-graph then reproduces `twowheel_scenario` bit for bit); with `use_imu_tilt` true it
-controls on imu/data's estimate (sca3000_imu's or the sim's ImuIo estimator).
+Tilt (`tilt_source`): `imu` controls on imu/data's estimate, made on the motor side
+(sca3000_imu, or the sim's ImuIo) from the wheel_cmd volts it actually applied;
+`loop` runs the loop's own TiltEstimator on the specific force imu/data carries, with
+the volts the loop commanded, exactly as the headless runner does. `auto` (default)
+is `loop` when the loop steps once per sample (lockstep, compute_on_sample: the
+command for a sample is the one applied after it, and a lockstep graph reproduces
+`twowheel_scenario` sample for sample) and `imu` on the timer, where only the motor
+side knows when which volts were applied. (imu/data without a specific force: `imu`.)
 
 Parameters: every tunable of `BalanceLoop.params` (gains, limits, timeouts,
 `controller`) is a ROS parameter of the same name, changeable at run time; a change
@@ -71,6 +77,7 @@ from twowheel_ros.nodes.wheel_trajectory_node import trajectory_from_msg
 from twowheel_ros.params import load_vehicle_params
 
 NS_PER_S = 1_000_000_000
+TILT_SOURCES = ('auto', 'imu', 'loop')
 
 NODE_PARAMS = (
     vehicle_params_file_spec(),
@@ -80,15 +87,18 @@ NODE_PARAMS = (
               read_only=True),
     ParamSpec('enable_on_start', True, 'enable the loop as soon as sensor data arrive',
               read_only=True),
+    ParamSpec('compute_on_sample', False,
+              'step once per complete sample (wheels joint_states and imu/data of one '
+              'stamp, as the sim publishes them) instead of on the timer; lockstep implies it',
+              read_only=True),
     ParamSpec('wait_for_trajectory', False,
               'lockstep: answer no sample before a wheel_trajectory arrived (the sim '
               'time stands still until then, so the run starts at t = 0 with it)',
               read_only=True),
-    ParamSpec('use_imu_tilt', False,
-              "true: control on imu/data's tilt estimate; false: on the loop's own "
-              'estimator fed with the specific force imu/data carries (the headless '
-              "runner's path; imu/data's estimate is used when it carries no force)",
-              read_only=True),
+    ParamSpec('tilt_source', 'auto',
+              "tilt to control on: imu (imu/data's estimate), loop (the loop's own "
+              "estimator on imu/data's specific force) or auto (loop in lockstep, else imu)",
+              choices=TILT_SOURCES, read_only=True),
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
     ParamSpec('odom_every', 4, 'publish odom every N control steps', '', low=1, high=1000),
@@ -207,6 +217,10 @@ class BalanceControllerNode(Node):
         super().__init__('balance_controller', **node_kwargs)
         self.settings = declare_params(self, NODE_PARAMS)
         s = self.settings
+        self._on_sample = s['lockstep'] or s['compute_on_sample']
+        self._tilt_source = s['tilt_source']
+        if self._tilt_source == 'auto':
+            self._tilt_source = 'loop' if self._on_sample else 'imu'
         self.vehicle = load_vehicle_params(resolve_vehicle_params_file(s['vehicle_params_file']))
         self.loop = BalanceLoop(self.vehicle, period_s=1.0 / s['rate'])
         self._declare_loop_params()
@@ -223,6 +237,7 @@ class BalanceControllerNode(Node):
         self._last_payload_pub_ns = None
         self._fresh_wheels = False
         self._fresh_tilt = False
+        self._used_ns = (None, None)  # stamps of the last sample handed to the loop
         self._have_trajectory = False
         self._last_cmd = None
         self.steps = 0
@@ -249,14 +264,16 @@ class BalanceControllerNode(Node):
                                  qos_for('payload/setpoint'))
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/estop', self._on_estop)
-        if not s['lockstep']:
+        if not self._on_sample:
             self.create_timer(1.0 / s['rate'], self._on_timer)
         self.create_timer(s['diagnostics_period'], self._publish_diagnostics,
                           clock=self._steady)
-        timing = 'lockstep (one step per sample)' if s['lockstep'] else f'{s["rate"]:.0f} Hz'
+        timing = f'timer {s["rate"]:.0f} Hz'
+        if self._on_sample:
+            timing = 'lockstep, one step per sample' if s['lockstep'] else 'one step per sample'
         self.get_logger().info(
-            f'controller {self.loop.params["controller"]}, {timing}, '
-            f'enable_on_start {s["enable_on_start"]}')
+            f'controller {self.loop.params["controller"]}, {timing}, tilt from '
+            f'{self._tilt_source}, enable_on_start {s["enable_on_start"]}')
 
     # -- parameters ------------------------------------------------------------------
 
@@ -312,7 +329,7 @@ class BalanceControllerNode(Node):
         if wheels is not None:
             self._wheels = (wheels[0], msg.header.stamp)
             self._fresh_wheels = True
-            if self.settings['lockstep']:
+            if self._on_sample:
                 self._step_if_sample_complete()
 
     def _on_imu(self, msg):
@@ -329,7 +346,7 @@ class BalanceControllerNode(Node):
         self._tilt = (TiltEstimate(theta, rate, theta_var, rate_var, ok), accel,
                       msg.header.stamp)
         self._fresh_tilt = True
-        if self.settings['lockstep']:
+        if self._on_sample:
             self._step_if_sample_complete()
 
     def _on_trajectory(self, msg):
@@ -347,7 +364,7 @@ class BalanceControllerNode(Node):
         self.get_logger().info(
             f'wheel trajectory: {len(path.times_s)} points over {path.times_s[-1]:.2f} s, '
             f'start {"now" if start_s is None else f"{start_s:.3f} s"}')
-        if first and self.settings['lockstep'] and self._wheels and self._tilt:
+        if first and self._on_sample and self._wheels and self._tilt:
             # The sample the sim is waiting on may already be here.
             self._fresh_wheels = self._fresh_tilt = True
             self._step_if_sample_complete()
@@ -404,7 +421,8 @@ class BalanceControllerNode(Node):
         # sim re-sends (same stamps) is answered with the same command, no new step.
         if not (self._fresh_wheels and self._fresh_tilt):
             return
-        if self.settings['wait_for_trajectory'] and not self._have_trajectory:
+        if (self.settings['wait_for_trajectory'] and self.settings['lockstep']
+                and not self._have_trajectory):
             return
         wheel_stamp = self._wheels[1]
         wheel_ns = conversions.stamp_to_ns(wheel_stamp)
@@ -427,18 +445,28 @@ class BalanceControllerNode(Node):
         self._step(wheel_ns / NS_PER_S, wheel_stamp)
 
     def _measurement(self):
+        # A sample is used once: a timer step with no new sample since the last step
+        # hands the loop "dropped" (None) fields, so its estimator predicts instead of
+        # fusing the same sample twice.
         wheels, wheel_stamp = self._wheels
         tilt, accel, tilt_stamp = self._tilt
+        wheel_ns = conversions.stamp_to_ns(wheel_stamp)
+        tilt_ns = conversions.stamp_to_ns(tilt_stamp)
+        new_wheels = wheel_ns != self._used_ns[0]
+        new_tilt = tilt_ns != self._used_ns[1]
+        self._used_ns = (wheel_ns, tilt_ns)
         q = None
         q_stamp_s = None
         if self._payload_q is not None:
             q, q_stamp = self._payload_q
             q_stamp_s = _stamp_s(q_stamp)
+        use_imu_tilt = self._tilt_source == 'imu' or accel is None
         return Measurement(
-            wheel_rel_rad=tuple(wheels), accel_mps2=accel, payload_q_m=q,
+            wheel_rel_rad=tuple(wheels) if new_wheels else None,
+            accel_mps2=accel if new_tilt else None, payload_q_m=q,
             wheel_stamp_s=_stamp_s(wheel_stamp), accel_stamp_s=_stamp_s(tilt_stamp),
             payload_stamp_s=q_stamp_s,
-            tilt=tilt if self.settings['use_imu_tilt'] or accel is None else None,
+            tilt=tilt if use_imu_tilt else None,
             tilt_stamp_s=_stamp_s(tilt_stamp))
 
     def _step(self, t_s, sample_stamp):
@@ -461,8 +489,8 @@ class BalanceControllerNode(Node):
         stamp = conversions.stamp_from_ns(round(t_s * NS_PER_S))
         # The tilt the loop used (imu/data's, or its own estimator's).
         tilt = output.status.get('tilt_rad', self._tilt[0].theta_rad)
-        self._odometry.update(t_s, measurement.wheel_rel_rad[0], measurement.wheel_rel_rad[1],
-                              tilt)
+        wheels = self._wheels[0]
+        self._odometry.update(t_s, wheels[0], wheels[1], tilt)
         if self.steps % self.settings['odom_every'] == 0:
             odo = self._odometry
             x_m, y_m, yaw_rad = odo.pose
