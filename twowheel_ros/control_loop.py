@@ -110,7 +110,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'pd_output_alpha': 1.0,
         'max_volts': battery,
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        'friction_ff_fraction': 0.8,
+        'friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),

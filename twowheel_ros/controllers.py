@@ -247,16 +247,20 @@ class ModalBalanceController:
         Return the Coulomb friction feedforward for one wheel (V).
 
         Mode 'reference': fv sign of the reference wheel rate (smoothed), a pure
-        feedforward that cannot destabilise the loop. Mode 'state' adds, for a wheel
-        at rest (|w_rel| below the threshold), fv in the direction the law pushes
-        (ramped over a small band), so a stuck wheel answers as if friction-free, and
-        cancels fv sign(w_rel) while slipping.
+        feedforward that cannot destabilise the loop. Mode 'state' uses that too while
+        the reference moves faster than the slip threshold; otherwise, for a wheel
+        at rest (|w_rel| below the threshold) it adds fv in the direction the law
+        pushes (ramped over a small band), so a stuck wheel answers as if
+        friction-free, and it cancels fv sign(w_rel) while slipping.
         """
         lim = self.limits
         fv = lim.friction_ff_fraction * lim.friction_volts
         if fv <= 0.0:
             return 0.0
-        if lim.friction_ff_mode == 'reference':
+        # A wheel commanded to move faster than the slip threshold: friction opposes
+        # the commanded motion, so the reference sign is used (pure feedforward,
+        # robust while driving and turning); near rest, mode 'state' decides.
+        if lim.friction_ff_mode == 'reference' or abs(ref_rate) > lim.friction_smoothing_rad_s:
             return fv * math.tanh(ref_rate / lim.friction_smoothing_rad_s)
         if abs(w_rel) > lim.friction_smoothing_rad_s:
             return math.copysign(fv, w_rel)
