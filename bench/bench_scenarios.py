@@ -3,6 +3,7 @@ Benchmark: every scenario x controller x sensor model, scored, against the issue
 
     .venv/bin/python bench/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
         [--sensors realistic] [--duration S] [--seed N] [--io rig|direct] [--jobs N]
+        [--true-tilt]
 
 Runs `scenario_runner.run_scenario` (the push scenario: `search_push`) for each
 combination, prints one row of headline numbers per run and the runner's real-time
@@ -46,21 +47,23 @@ PUSH_MIN_DURATION_S = 5.0
 
 
 def _run_one(job):
-    name, controller, sensors, duration, seed, io = job
+    name, controller, sensors, duration, seed, io, true_tilt = job
     params = default_vehicle_params()
     path = 'ideal' if sensors == 'ideal' else io
     wall0 = time.perf_counter()
     if name == 'push':
         # A shortened push run must still contain the push and some recovery.
         duration = None if duration is None else max(duration, PUSH_MIN_DURATION_S)
-        result, _ = search_push(params, controller, path, seed, duration_s=duration)
+        result, _ = search_push(params, controller, path, seed, duration_s=duration,
+                                true_tilt=true_tilt)
         if result is None:
             scenario = build_scenario('push', params, duration_s=duration, impulse_ns=0.5)
-            result = run_scenario(scenario, params, controller, path, seed)
+            result = run_scenario(scenario, params, controller, path, seed,
+                                  true_tilt=true_tilt)
             result.metrics['max_impulse_ns'] = 0.0
     else:
         scenario = build_scenario(name, params, duration_s=duration)
-        result = run_scenario(scenario, params, controller, path, seed)
+        result = run_scenario(scenario, params, controller, path, seed, true_tilt=true_tilt)
     metrics = dict(result.metrics)
     # For push: the factor of the best run; the search's total is bench_wall_s.
     metrics['real_time_factor'] = result.real_time_factor
@@ -132,8 +135,10 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--io', choices=('rig', 'direct'), default='rig')
     parser.add_argument('--jobs', type=int, default=1)
+    parser.add_argument('--true-tilt', action='store_true',
+                        help='diagnosis: the controller gets the true tilt (not a score)')
     args = parser.parse_args(argv)
-    jobs = [(name, ctl, sensors, args.duration, args.seed, args.io)
+    jobs = [(name, ctl, sensors, args.duration, args.seed, args.io, args.true_tilt)
             for name in args.scenarios.split(',')
             for ctl in args.controllers.split(',')
             for sensors in args.sensors.split(',')]
@@ -158,7 +163,8 @@ def main(argv=None):
             _print_row(job, metrics)
     print(f'\ntotal wall time {time.perf_counter() - wall0:.0f} s, seed {args.seed}, '
           f'realistic path {args.io}, duration '
-          f'{"scenario default" if args.duration is None else args.duration}')
+          f'{"scenario default" if args.duration is None else args.duration}'
+          f'{", TRUE TILT given to the controller (diagnosis)" if args.true_tilt else ""}')
     if args.duration is not None:
         print('(shortened runs: the targets below are indicative only)')
     print('\nissue 5 targets (realistic sensors):')

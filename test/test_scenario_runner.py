@@ -151,7 +151,8 @@ def test_cli_refuses_bad_arguments(tmp_path, capsys):
 
 
 def _fake_runner(limit_ns, calls):
-    def run(scenario, params, controller, io, seed, loop_config, stop_on_fall=False):
+    def run(scenario, params, controller, io, seed, loop_config, stop_on_fall=False,
+            true_tilt=False):
         impulse = scenario.disturbances[0].impulse_ns
         calls.append(impulse)
         fell = impulse > limit_ns
@@ -181,3 +182,11 @@ def test_push_search_finds_the_limit_within_tolerance():
     assert best.metrics['push_search_capped'] is False
     hopeless, tried = search_push(PARAMS, tolerance_ns=0.1, run=_fake_runner(-1.0, []))
     assert hopeless is None and all(fell for _, fell in tried)
+
+
+def test_true_tilt_diagnosis_hands_the_controller_the_true_tilt():
+    sc = build_scenario('sine', PARAMS, duration_s=1.0)
+    log = run_scenario(sc, PARAMS, 'lqr', 'direct', seed=0, true_tilt=True).log
+    np.testing.assert_array_equal(log.column('est_theta_rad'), log.column('true_theta_rad'))
+    plain = run_scenario(sc, PARAMS, 'lqr', 'direct', seed=0).log
+    assert not np.array_equal(plain.column('est_theta_rad'), plain.column('true_theta_rad'))

@@ -21,8 +21,14 @@ Sensor paths (`--io`):
 - `ideal` (`--ideal-sensors`): the simulator with every sensor realism off, volts
   applied directly (no MD25 ramp or byte quantisation), exact encoder angles.
 
-Outputs in DIR: `metrics.json` (the keys of scenarios.md) and `run.csv` (the
-`run_log` time series). The `push` scenario searches the largest impulse survived
+Outputs in DIR: `metrics.json` (the keys of scenarios.md, then extras:
+`settled`, per-wheel tracking, `naive_tilt_rms_deg`, `real_time_factor`,
+`trip_reason`, the push search's tries) and `run.csv` (the `run_log` time series;
+its reference columns are the reference the loop followed, for `drive` the
+cmd_vel script after the loop's acceleration shaping). `--true-tilt` gives the
+controller the simulator's true tilt instead of its estimate, to tell estimator
+errors from controller errors; such a run is marked `true_tilt_diagnosis` and is
+not a score. The `push` scenario searches the largest impulse survived
 by separate runs (doubling, then bisection); the files hold its best run.
 Everything is seeded: the same arguments give the same numbers bit for bit.
 """
@@ -41,6 +47,7 @@ from twowheel_ros.control_loop import Measurement
 from twowheel_ros.control_loop import measurement_from_counts
 from twowheel_ros.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.estimator import naive_tilt
+from twowheel_ros.estimator import TiltEstimate
 from twowheel_ros.md25 import Md25Driver
 from twowheel_ros.md25 import Md25I2c
 from twowheel_ros.md25_output import volts_to_speed
@@ -219,6 +226,12 @@ def _load_trajectory(loop, scenario, period_s):
         loop.set_trajectory(times, pos, rate, start_time_s=0.0)
 
 
+def _with_true_tilt(meas, truth):
+    oracle = TiltEstimate(theta_rad=truth.q[2], rate_rad_s=truth.qd[2], theta_var=1e-10,
+                          rate_var=1e-10, ok=True)
+    return dataclasses.replace(meas, tilt=oracle)
+
+
 def _status_text(status):
     if status.get('tripped'):
         return 'tripped: ' + str(status.get('trip_reason', ''))
@@ -228,13 +241,15 @@ def _status_text(status):
 
 
 def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_config=None,
-                 stop_on_fall=False):
+                 stop_on_fall=False, true_tilt=False):
     """
     Run one scenario closed loop and score it; return a `RunResult`.
 
     `io` is one of IO_KINDS; `loop_config` overrides BalanceLoop tunables. With
     `stop_on_fall` the run ends at the first roller contact after start-up or trip
-    (the push search only needs to know that it fell).
+    (the push search only needs to know that it fell). `true_tilt` hands the loop
+    the simulator's true tilt and tilt rate instead of its estimate: a diagnosis
+    that separates estimator errors from controller errors, never a score.
     """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {controller!r} (known: '
@@ -254,6 +269,8 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     for k in range(count + 1):
         t = k * period
         meas = plant_io.read(t)
+        if true_tilt:
+            meas = _with_true_tilt(meas, plant_io.true_state())
         loop.set_payload_setpoint(scenario.payload_setpoint_m(t))
         cmd = None
         if cmd_start is not None and t >= cmd_start - 1e-9:
@@ -314,7 +331,7 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
 
 
 def search_push(params, controller='lqr', io='rig', seed=0, loop_config=None,
-                duration_s=None, tolerance_ns=PUSH_TOLERANCE_NS, run=None):
+                duration_s=None, tolerance_ns=PUSH_TOLERANCE_NS, run=None, true_tilt=False):
     """
     Find the largest push impulse survived; return (best RunResult or None, tried).
 
@@ -322,14 +339,16 @@ def search_push(params, controller='lqr', io='rig', seed=0, loop_config=None,
     between the last survived and the first fallen impulse down to `tolerance_ns`.
     Each try is a separate seeded run; `tried` lists (impulse_ns, fell). The best
     run's metrics carry `max_impulse_ns` and its `recovery_time_s`. `run` replaces
-    `run_scenario` (same signature), for tests of the search itself.
+    `run_scenario` (same signature), for tests of the search itself; `true_tilt` as
+    in `run_scenario`.
     """
     run = run_scenario if run is None else run
     tried = []
 
     def attempt(impulse):
         scenario = build_scenario('push', params, duration_s=duration_s, impulse_ns=impulse)
-        result = run(scenario, params, controller, io, seed, loop_config, stop_on_fall=True)
+        result = run(scenario, params, controller, io, seed, loop_config, stop_on_fall=True,
+                     true_tilt=true_tilt)
         tried.append((impulse, result.metrics['fell']))
         return result
 
@@ -383,6 +402,9 @@ def _parse_args(argv):
                         'drivers (rig, default) or the simulator models read directly')
     parser.add_argument('--impulse', type=float, default=None,
                         help='push: run this one impulse (N s) instead of the search')
+    parser.add_argument('--true-tilt', action='store_true',
+                        help='diagnosis: give the controller the true tilt instead of the '
+                        'estimate (marked in metrics.json)')
     parser.add_argument('--reference-file', default=None,
                         help='CSV or YAML wheel reference (with --scenario file)')
     args = parser.parse_args(argv)
@@ -410,11 +432,12 @@ def main(argv=None):
         os.makedirs(out_dir, exist_ok=True)
         if args.scenario == 'push' and args.impulse is None:
             result, tried = search_push(params, args.controller, io, args.seed,
-                                        duration_s=args.duration)
+                                        duration_s=args.duration, true_tilt=args.true_tilt)
             if result is None:
                 first = build_scenario('push', params, duration_s=args.duration,
                                        impulse_ns=PUSH_START_NS)
-                result = run_scenario(first, params, args.controller, io, args.seed)
+                result = run_scenario(first, params, args.controller, io, args.seed,
+                                      true_tilt=args.true_tilt)
                 result.metrics['max_impulse_ns'] = 0.0
         else:
             if args.scenario == 'file':
@@ -425,11 +448,13 @@ def main(argv=None):
             else:
                 kwargs = {} if args.impulse is None else {'impulse_ns': args.impulse}
                 scenario = build_scenario(args.scenario, params, args.duration, **kwargs)
-            result = run_scenario(scenario, params, args.controller, io, args.seed)
+            result = run_scenario(scenario, params, args.controller, io, args.seed,
+                                  true_tilt=args.true_tilt)
     except ValueError as err:
         print(f'twowheel_scenario: {err}', file=sys.stderr)
         return 2
     result.metrics['real_time_factor'] = result.real_time_factor
+    result.metrics['true_tilt_diagnosis'] = bool(args.true_tilt)
     if result.trip_reason:
         result.metrics['trip_reason'] = result.trip_reason
     write_metrics_json(os.path.join(out_dir, 'metrics.json'), result.metrics)
