@@ -108,7 +108,9 @@ def _targets(results):
             check(f'{ctl} {name} estimator RMS < 0.3 deg', name, ctl, 'estimator_rms_deg', 0.3)
         for name in SCENARIO_NAMES:
             key = (name, ctl, 'realistic')
-            if key not in results:
+            # The largest push survived tilts the body close to the trip limit by
+            # construction: push is scored by its impulse, not by this tilt bound.
+            if key not in results or name == 'push':
                 continue
             m = results[key]
             ok = (not m['fell'] and m['max_tilt_deg'] is not None and m['max_tilt_deg'] < 3.0
@@ -116,6 +118,13 @@ def _targets(results):
             rows.append((f'{ctl} {name}: max tilt < 3 deg, no roller contact',
                          f'{m["max_tilt_deg"]:.2f} deg, {m["roller_contact_s"]:.2f} s, '
                          f'fell={m["fell"]}', 'PASS' if ok else 'MISS'))
+    for ctl in ('lqr', 'paper_pd'):
+        key = ('push', ctl, 'realistic')
+        if key in results:
+            m = results[key]
+            rows.append((f'{ctl} push: largest impulse survived (no target)',
+                         f'{m["max_impulse_ns"]:.3f} N s, recovery {m["recovery_time_s"]} s',
+                         'INFO'))
     for name in PAPER_SCENARIOS:
         key = (name, 'paper_pd', 'realistic')
         if key in results:
