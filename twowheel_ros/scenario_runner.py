@@ -297,7 +297,7 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
         accel = meas.accel_mps2
         naive = naive_tilt(accel[0], accel[-1]) if accel is not None else None
         wheel = meas.wheel_rel_rad
-        counts_scale = 180.0 / math.pi
+        counts_scale = ENCODER_COUNTS_PER_REV / (2.0 * math.pi)
         log.append(
             t_s=t, ref_left_rad=ref[0], ref_right_rad=ref[1], ref_left_rate_rad_s=ref[2],
             ref_right_rate_rad_s=ref[3], true_left_rad=truth.q[0], true_right_rad=truth.q[1],
