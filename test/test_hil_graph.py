@@ -541,8 +541,8 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
         rows = _travel(probe, radius)
         moved = _travel_at(rows, t1) - _travel_at(rows, t0)
         ctl_diag = [d[2] for d in probe.diagnostics if 'control loop' in d[1]][-1:]
-        check(problems, moved > 0.05, f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m'
-                                     f' (controller: {ctl_diag})')
+        check(problems, moved > 0.05,
+              f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m (controller: {ctl_diag})')
         speed = _mean_speed(rows, t1 - 0.5, t1)
         check(problems, speed > 0.1, f'speed at the end of the drive {speed:.3f} m/s')
         # no more cmd_vel: stale after reference_timeout_s, then braked to a stop
@@ -625,9 +625,13 @@ def test_two_namespaced_robots(ros_env, ros_context):
               'r2 stopped commanding after r1 was estopped')
         check(problems, all(st['estopped'] == 0.0 for st in probes['r2'].ctl_state),
               "r1's estop reached r2")
-        tilt2 = max(abs(j['body_pitch_joint'][0]) for _, j in probes['r2'].sim_state)
-        check(problems, math.degrees(tilt2) < UPRIGHT_DEG,
-              f'r2 not upright: max tilt {math.degrees(tilt2):.1f} deg')
+        for ns, p in probes.items():
+            tilts = [(t, abs(j['body_pitch_joint'][0])) for t, j in p.sim_state]
+            worst = max(tilts, key=lambda row: row[1])
+            diag = [d[2] for d in p.diagnostics if 'control loop' in d[1]][-1:]
+            check(problems, ns == 'r1' or math.degrees(worst[1]) < UPRIGHT_DEG,
+                  f'{ns} not upright: max tilt {math.degrees(worst[1]):.1f} deg at '
+                  f'{worst[0]:.3f} s (controller: {diag})')
     finally:
         for p in probes.values():
             p.close()
