@@ -94,6 +94,16 @@ def test_ros_args_carry_name_namespace_files_and_overrides():
     assert '/clock:=' not in ' '.join(graph.ros_args(specs['sim'], []))
 
 
+def test_scenario_option_takes_a_reference_file(tmp_path):
+    spec = next(s for s in graph.nodes('sim') if s.name == 'wheel_trajectory')
+    ref = tmp_path / 'ref.csv'
+    ref.write_text('time_s,left_wheel_joint,right_wheel_joint\n0.0,0.0,0.0\n')
+    assert graph.overrides(spec, scenario=str(ref)) == {'reference_file': str(ref)}
+    assert graph.overrides(spec, scenario='sine') == {'scenario': 'sine'}
+    with pytest.raises(SystemExit):
+        bringup.parse_args(['--scenario', str(tmp_path / 'missing.yaml')])
+
+
 def test_launch_entries_match_the_command_lines():
     entries = graph.launch_entries('sim', params_files=['/p.yaml'], namespace='r2',
                                    lockstep=True, scenario='step')

@@ -224,7 +224,8 @@ def parse_args(argv=None):
     parser.add_argument('--lockstep', action='store_true',
                         help='sim only: advance one control period per controller command')
     parser.add_argument('--scenario', default=None, metavar='NAME',
-                        help='scenario (or reference file) for wheel_trajectory')
+                        help='scenario for wheel_trajectory (step, staged, sine, ...), or a '
+                             'reference file (.csv, .yaml)')
     parser.add_argument('--no-trajectory', action='store_true',
                         help='do not start wheel_trajectory')
     parser.add_argument('--grace', type=float, default=DEFAULT_GRACE_S, metavar='S',
@@ -241,6 +242,10 @@ def parse_args(argv=None):
         args.namespace = graph.normalise_namespace(args.namespace)
     except ValueError as err:
         parser.error(str(err))
+    if args.scenario is not None:
+        ext = os.path.splitext(args.scenario)[1].lower()
+        if ext in graph.REFERENCE_FILE_EXTENSIONS and not os.path.isfile(args.scenario):
+            parser.error(f'--scenario {args.scenario}: no such reference file')
     if args.grace <= 0:
         parser.error(f'--grace must be > 0, got {args.grace}')
     return args

@@ -83,6 +83,8 @@ LOCKSTEP_NODES = ('sim', 'balance_controller')
 LOCKSTEP_PARAM = 'lockstep'
 SCENARIO_NODE = 'wheel_trajectory'
 SCENARIO_PARAM = 'scenario'
+REFERENCE_FILE_PARAM = 'reference_file'
+REFERENCE_FILE_EXTENSIONS = ('.csv', '.yaml', '.yml')
 
 
 def _check_variant(variant):
@@ -154,7 +156,13 @@ def overrides(spec, lockstep=None, scenario=None):
     if lockstep is not None and spec.name in LOCKSTEP_NODES:
         result[LOCKSTEP_PARAM] = bool(lockstep)
     if scenario is not None and spec.name == SCENARIO_NODE:
-        result[SCENARIO_PARAM] = str(scenario)
+        name = str(scenario)
+        if os.path.splitext(name)[1].lower() in REFERENCE_FILE_EXTENSIONS:
+            # A reference file instead of a scenario name (absolute: the node's cwd
+            # may differ).
+            result[REFERENCE_FILE_PARAM] = os.path.abspath(name)
+        else:
+            result[SCENARIO_PARAM] = name
     return result
 
 
