@@ -788,3 +788,47 @@ def test_controller_lockstep_protocol_services_and_parameters(ros_env, ros_conte
         print(log.getvalue()[-4000:])
     check(problems, codes == {'balance_controller': 0}, f'exit status {codes}')
     assert not problems, '\n'.join(problems)
+
+
+# --- the robot variant on emulated devices -------------------------------------------
+
+ROBOT_PUBLISHERS = {
+    'joint_states': {'md25_driver', 'linear_actuator'},
+    'md25/encoder_ticks': {'md25_driver'},
+    'imu/data_raw': {'sca3000_imu'},
+    'imu/data': {'sca3000_imu'},
+    'wheel_cmd': {'balance_controller'},
+    'payload/target': {'balance_controller'},
+    'odom': {'balance_controller'},
+}
+
+
+def test_robot_variant_wiring_on_emulators(ros_env, ros_context, tmp_path):
+    files = overlay(tmp_path, {name: {'transport': 'emulator'}
+                               for name in ('md25_driver', 'sca3000_imu', 'linear_actuator')})
+    graph_proc = Bringup(['--params', files, '--no-trajectory'], ros_env)
+    probe = Probe(ros_context)
+    problems = []
+
+    def wired():
+        return all(want <= {i.node_name for i in
+                            probe.node.get_publishers_info_by_topic(f'/{topic}')}
+                   for topic, want in ROBOT_PUBLISHERS.items())
+
+    try:
+        check(problems, probe.spin_until(wired, 30.0), 'robot graph not wired: ' + str({
+            topic: sorted(i.node_name for i in
+                          probe.node.get_publishers_info_by_topic(f'/{topic}'))
+            for topic in ROBOT_PUBLISHERS}))
+        check(problems, probe.spin_until(lambda: len(probe.wheel_cmds) > 20, 20.0),
+              f'{len(probe.wheel_cmds)} wheel_cmds from the controller on the timer')
+        for topic in ('/sim/state', '/clock', '/sim/ground_truth'):
+            pubs = probe.node.get_publishers_info_by_topic(topic)
+            check(problems, not pubs, f'{topic} published in the robot graph by '
+                                      f'{[i.node_name for i in pubs]}')
+    finally:
+        probe.close()
+        code = graph_proc.stop()
+        print(graph_proc.output[-6000:])
+    check(problems, code == 0, f'bringup exit status {code} after SIGINT')
+    assert not problems, '\n'.join(problems)
