@@ -832,3 +832,50 @@ def test_robot_variant_wiring_on_emulators(ros_env, ros_context, tmp_path):
         print(graph_proc.output[-6000:])
     check(problems, code == 0, f'bringup exit status {code} after SIGINT')
     assert not problems, '\n'.join(problems)
+
+
+# --- wheel_trajectory as a process ------------------------------------------------------
+
+def test_wheel_trajectory_streams_its_scenarios(ros_env, ros_context):
+    spec = next(s for s in graph.nodes('sim') if s.name == 'wheel_trajectory')
+    base = bringup.resolve_command(spec) + ['--ros-args', '-p', 'start_delay:=0.0']
+    commands = [('payload', base + ['-p', 'scenario:=payload', '-r', '__ns:=/a']),
+                ('drive', base + ['-p', 'scenario:=drive', '-r', '__ns:=/b'])]
+    log = io.StringIO()
+    children = bringup.ProcessSet(commands, env=ros_env, out=log)
+    node = rclpy.create_node('traj_probe', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    got = {'traj_a': [], 'traj_b': [], 'setpoint_a': [], 'cmd_b': []}
+    node.create_subscription(JointTrajectory, '/a/wheel_trajectory', got['traj_a'].append,
+                             qos_for('wheel_trajectory'))
+    node.create_subscription(JointTrajectory, '/b/wheel_trajectory', got['traj_b'].append,
+                             qos_for('wheel_trajectory'))
+    node.create_subscription(Float64, '/a/payload/setpoint',
+                             lambda m: got['setpoint_a'].append(m.data), DEEP_QOS)
+    node.create_subscription(Twist, '/b/cmd_vel', lambda m: got['cmd_b'].append(m.linear.x),
+                             DEEP_QOS)
+    problems = []
+    try:
+        children.start()
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and not (
+                got['traj_a'] and got['traj_b'] and got['setpoint_a']
+                and max(got['setpoint_a']) > 0.005 and max(got['cmd_b'], default=0) > 0.0):
+            executor.spin_once(timeout_sec=0.05)
+        check(problems, len(got['traj_a']) == 1 and len(got['traj_a'][0].points) == 2,
+              f'payload scenario trajectory: {[len(t.points) for t in got["traj_a"]]} points '
+              '(want one still-standing reference of 2 knots)')
+        check(problems, len(got['traj_b']) == 1 and len(got['traj_b'][0].points) == 1,
+              'drive scenario: want a single hold-still point')
+        check(problems, got['setpoint_a'] and max(got['setpoint_a']) > 0.005,
+              f'payload setpoints never rose: {got["setpoint_a"][-3:]}')
+        check(problems, max(got['cmd_b'], default=0.0) == pytest.approx(0.2),
+              f'drive cmd_vel never reached 0.2 m/s: max {max(got["cmd_b"], default=None)}')
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        codes = children.stop()
+        print(log.getvalue()[-3000:])
+    check(problems, codes == {'payload': 0, 'drive': 0}, f'exit statuses {codes}')
+    assert not problems, '\n'.join(problems)
