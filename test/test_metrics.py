@@ -211,9 +211,29 @@ def test_push_recovery_and_impulse():
         'max_impulse_ns'] == 1.25
     fell = compute_metrics(cols, sc, 'lqr', 'ideal', 0, supervisor_tripped=True)
     assert fell['max_impulse_ns'] is None and fell['recovery_time_s'] is None
+    assert m['recovery_tilt_band_deg'] == pytest.approx(1.0)
     t = cols['t_s']
-    rate = np.where((t > 2.0) & (t < 4.0), 1.0, 0.0)
+    rate = np.where((t > push_t) & (t < push_t + 2.0), 1.0, 0.0)
     assert recovery_time_s(t, theta(t), rate, push_t) == pytest.approx(2.0, abs=DT)
+
+
+def test_push_recovery_band_is_the_envelope_kept_before_the_push():
+    sc = build_scenario('push', PARAMS, impulse_ns=0.6)
+    push_t = sc.disturbances[0].start_s
+    wobble = math.radians(2.0)
+
+    def theta(t):
+        after = 0.5 * wobble * np.sin(7.0 * t) + math.radians(6.0) * np.exp(-(t - push_t) / 0.5)
+        return np.where(t >= push_t, after, wobble * np.sin(7.0 * t))
+
+    cols = _with_reference(_log(sc.duration_s, lambda t: 0.0 * t, theta=theta), sc)
+    m = compute_metrics(cols, sc, 'lqr', 'realistic', 0)
+    # The band is the 2 deg wobble kept before the push, not the 1 deg floor.
+    assert m['recovery_tilt_band_deg'] == pytest.approx(2.0, rel=1e-3)
+    assert m['recovery_rate_band_rad_s'] == pytest.approx(0.5)
+    # 1 + 6 exp(-tau / 0.5) < 2 deg for tau > 0.5 ln 6; 6 exp(-tau / 0.5) - 1 > 2 deg
+    # for tau < 0.5 ln 2: the last exit lies between.
+    assert 0.5 * math.log(2.0) < m['recovery_time_s'] <= 0.5 * math.log(6.0) + DT
 
 
 def test_metrics_json_has_exactly_the_keys_first_and_nulls(tmp_path):

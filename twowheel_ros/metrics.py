@@ -24,8 +24,12 @@ Definitions (angles reported in deg, lengths in mm, as metrics.json names them):
 - energy: electrical energy drawn by both motors over the run.
 - push: the largest impulse survived (from the runner's search; for a single run,
   its own impulse if it did not fall) and the recovery time: from the start of the
-  push until |theta| stays within 1 deg and the mean wheel rate within 0.5 rad/s
-  (standing still again) to the end of the run.
+  push until |theta| and the mean wheel rate stay, to the end of the run, within the
+  envelope the robot kept standing still before the push (after start-up), but no
+  tighter than 1 deg and 0.5 rad/s: back to how it stood before. With realistic
+  sensors a balancing robot never rests exactly, so a fixed band would score its
+  own limit cycle; the bands used are reported (`recovery_tilt_band_deg`,
+  `recovery_rate_band_rad_s`).
 
 Metrics that do not apply to a scenario (`Scenario.metrics`) are null.
 """
@@ -242,8 +246,17 @@ def _score_push(out, t, theta, cols, scenario, max_impulse_ns):
     push = scenario.disturbances[0]
     wheel_rate = 0.5 * (np.asarray(cols['true_left_rate_rad_s']) +
                         np.asarray(cols['true_right_rate_rad_s']))
+    before = (t >= scenario.startup_s) & (t < push.start_s)
+    tilt_band = RECOVERY_TILT_BAND_RAD
+    rate_band = RECOVERY_RATE_BAND_RAD_S
+    if np.any(before):
+        tilt_band = max(tilt_band, float(np.max(np.abs(theta[before]))))
+        rate_band = max(rate_band, float(np.max(np.abs(wheel_rate[before]))))
+    out['recovery_tilt_band_deg'] = math.degrees(tilt_band)
+    out['recovery_rate_band_rad_s'] = rate_band
     out['recovery_time_s'] = (None if out['fell'] else
-                              recovery_time_s(t, theta, wheel_rate, push.start_s))
+                              recovery_time_s(t, theta, wheel_rate, push.start_s,
+                                              tilt_band, rate_band))
     if max_impulse_ns is not None:
         out['max_impulse_ns'] = float(max_impulse_ns)
     elif not out['fell']:

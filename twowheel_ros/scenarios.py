@@ -41,7 +41,8 @@ SINE_FREQUENCY_HZ = 0.1
 PAYLOAD_CYCLES = 3
 # Held at each end of a payload stroke so that each move is scored on its own.
 PAYLOAD_DWELL_S = 1.0
-PUSH_TIME_S = 2.0
+# Two seconds of standing still before the push give the envelope recovery is judged by.
+PUSH_TIME_S = 3.0
 PUSH_HOLD_S = 0.1
 PUSH_RECOVERY_WINDOW_S = 6.0
 DEFAULT_PUSH_IMPULSE_NS = 0.5
