@@ -22,7 +22,9 @@ Timing (no timer chains across nodes): by default the loop runs on a timer at
 their own clocks); with `compute_on_sample` (the sim graph) or `lockstep` it runs
 once per sensor sample, when the wheel joint_states and the imu/data of the same
 stamp have both arrived (doc/architecture.md, ROS graph rules), with t = that stamp,
-so the command for a sample leaves as soon as the sample is in.
+so the command for a sample leaves as soon as the sample is in. Every time the node
+then uses (cmd_vel receipt, stamps of odom, state and diagnostics) is the newest
+sample's stamp, so it drops `use_sim_time` (no /clock subscription needed).
 
 Tilt (`tilt_source`): `imu` controls on imu/data's estimate, made on the motor side
 (sca3000_imu, or the sim's ImuIo) from the wheel_cmd volts it actually applied;
@@ -52,6 +54,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -218,6 +221,10 @@ class BalanceControllerNode(Node):
         self.settings = declare_params(self, NODE_PARAMS)
         s = self.settings
         self._on_sample = s['lockstep'] or s['compute_on_sample']
+        if self._on_sample and self.get_parameter('use_sim_time').value:
+            # Every time this node uses is a sample stamp (the sim's time) then: it
+            # needs no /clock, whose callbacks cost about 15 % of a shared core.
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
         self._tilt_source = s['tilt_source']
         if self._tilt_source == 'auto':
             self._tilt_source = 'loop' if self._on_sample else 'imu'
@@ -408,6 +415,9 @@ class BalanceControllerNode(Node):
     # -- the control step -------------------------------------------------------------
 
     def _now_s(self):
+        if self._on_sample:
+            # Stepping on sample stamps: "now" is the newest sample's time.
+            return 0.0 if self._wheels is None else _stamp_s(self._wheels[1])
         return self.get_clock().now().nanoseconds / NS_PER_S
 
     def _on_timer(self):
@@ -543,7 +553,7 @@ class BalanceControllerNode(Node):
             f'{self.get_name()}: control loop', self.get_fully_qualified_name(), level,
             message, values)
         self._diag_pub.publish(conversions.diagnostic_array(
-            self.get_clock().now().to_msg(), [diag]))
+            conversions.stamp_from_ns(round(self._now_s() * NS_PER_S)), [diag]))
 
     def on_shutdown(self):
         """Send 0 V once more so that the motor side does not wait for its timeout."""

@@ -14,7 +14,8 @@ What it publishes, for the scenario (`scenario`) or file (`reference_file`):
   message is sent again whenever a new subscriber matches (the topic is volatile,
   so a controller that starts late still gets it).
 - `payload/setpoint` (std_msgs/Float64, m): every `1/rate` s while the profile
-  changes, and once a second otherwise.
+  changes, and once a second otherwise; not at all for a scenario whose payload stays
+  at 0 and that has nothing else to stream (step, staged, sine: no timer runs).
 - `cmd_vel` (Twist or TwistStamped by `enable_stamped_cmd_vel`): the `drive`
   scenario's script, every `1/rate` s until `cmd_vel_tail` s after its end (its
   wheel_trajectory is a single hold-still point).
@@ -39,6 +40,7 @@ import numpy as np
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
@@ -218,7 +220,8 @@ class WheelTrajectoryNode(Node):
         self._pushing = False
         if self.scenario is not None:
             self._trajectory = self._trajectory_points()
-            self.create_timer(1.0 / v['rate'], self._tick)
+            if self._streams():
+                self.create_timer(1.0 / v['rate'], self._tick)
             # Matching runs on wall time: in a lockstep sim whose controller waits
             # for the trajectory, simulated time (and a sim-clock timer) stands still.
             self.create_timer(MATCH_CHECK_PERIOD_S, self._send_trajectory_if_new_subscriber,
@@ -229,6 +232,13 @@ class WheelTrajectoryNode(Node):
                 f'{len(self._trajectory[0]) if self._trajectory else 0} trajectory points')
         else:
             self.get_logger().info('no scenario and no reference file: publishing nothing')
+
+    def _streams(self):
+        """Return True if the scenario has anything to stream beyond its trajectory."""
+        profile = self.scenario.payload_setpoint
+        moving_payload = profile.times_s.size > 1 or float(profile.values[0, 0]) != 0.0
+        pushes = self._dist_pub is not None and bool(self.scenario.disturbances)
+        return moving_payload or bool(self.scenario.cmd_vel_script) or pushes
 
     def _trajectory_points(self):
         # The drive scenario moves by cmd_vel (its wheel reference is only the intent):
@@ -265,6 +275,10 @@ class WheelTrajectoryNode(Node):
             self._traj_pub.publish(trajectory_msg(stamp_from_ns(max(start_ns, 0)),
                                                   times, pos, rate))
             self.trajectory_sends += 1
+            if not self._streams() and self.get_parameter('use_sim_time').value:
+                # Nothing left that needs the clock (re-sends reuse start_ns): stop
+                # following /clock, whose 200 Hz callbacks cost a shared core ~15 %.
+                self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
         self._matched = count
 
     def _send_payload(self, now_ns, t_s):
