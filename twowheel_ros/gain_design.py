@@ -44,7 +44,7 @@ class DesignWeights:
     wheel_rate: float = 0.5
     tilt_rate: float = 1.0
     common_volts: float = 6.0
-    common_rate_v_per_s: float = 20.0
+    common_rate_v_per_s: float = 30.0
     yaw_wheel_rad: float = 0.01
     yaw_wheel_rate: float = 0.4
     diff_volts: float = 6.0
