@@ -21,6 +21,7 @@ import time
 
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.scenario_runner import run_scenario
+from twowheel_ros.scenario_runner import run_smallest_push
 from twowheel_ros.scenario_runner import search_push
 from twowheel_ros.scenarios import build_scenario
 from twowheel_ros.scenarios import SCENARIO_NAMES
@@ -54,13 +55,11 @@ def _run_one(job):
     if name == 'push':
         # A shortened push run must still contain the push and some recovery.
         duration = None if duration is None else max(duration, PUSH_MIN_DURATION_S)
-        result, _ = search_push(params, controller, path, seed, duration_s=duration,
-                                true_tilt=true_tilt)
+        result, tried = search_push(params, controller, path, seed, duration_s=duration,
+                                    true_tilt=true_tilt)
         if result is None:
-            scenario = build_scenario('push', params, duration_s=duration, impulse_ns=0.5)
-            result = run_scenario(scenario, params, controller, path, seed,
-                                  true_tilt=true_tilt)
-            result.metrics['max_impulse_ns'] = 0.0
+            result = run_smallest_push(params, controller, path, seed, tried,
+                                       duration_s=duration, true_tilt=true_tilt)
     else:
         scenario = build_scenario(name, params, duration_s=duration)
         result = run_scenario(scenario, params, controller, path, seed, true_tilt=true_tilt)

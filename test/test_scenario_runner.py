@@ -14,6 +14,7 @@ from twowheel_ros.run_log import read_run_log_csv
 from twowheel_ros.run_log import RUN_LOG_COLUMNS
 from twowheel_ros.scenario_runner import main
 from twowheel_ros.scenario_runner import run_scenario
+from twowheel_ros.scenario_runner import run_smallest_push
 from twowheel_ros.scenario_runner import RunResult
 from twowheel_ros.scenario_runner import search_push
 from twowheel_ros.scenario_runner import SimulatorIo
@@ -190,3 +191,12 @@ def test_true_tilt_diagnosis_hands_the_controller_the_true_tilt():
     np.testing.assert_array_equal(log.column('est_theta_rad'), log.column('true_theta_rad'))
     plain = run_scenario(sc, PARAMS, 'lqr', 'direct', seed=0).log
     assert not np.array_equal(plain.column('est_theta_rad'), plain.column('true_theta_rad'))
+
+
+def test_a_search_that_survived_nothing_keeps_the_smallest_impulse_run():
+    result = run_smallest_push(PARAMS, 'lqr', 'ideal', 0, [(0.5, True), (0.25, True)],
+                               duration_s=3.5)
+    assert result.scenario.disturbances[0].impulse_ns == pytest.approx(0.25)
+    assert result.metrics['max_impulse_ns'] == 0.0
+    assert result.metrics['push_impulses_tried_ns'] == [0.5, 0.25]
+    assert result.log.column('disturbance_force_n').max() == pytest.approx(2.5)

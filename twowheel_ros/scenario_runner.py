@@ -380,6 +380,20 @@ def search_push(params, controller='lqr', io='rig', seed=0, loop_config=None,
     return best, tried
 
 
+def run_smallest_push(params, controller, io, seed, tried, duration_s=None, true_tilt=False):
+    """
+    Rerun, in full, the smallest impulse a search tried, for when none was survived.
+
+    Its files show how the robot fell; `max_impulse_ns` is 0 (nothing survived).
+    """
+    smallest = min(impulse for impulse, _ in tried)
+    scenario = build_scenario('push', params, duration_s=duration_s, impulse_ns=smallest)
+    result = run_scenario(scenario, params, controller, io, seed, true_tilt=true_tilt)
+    result.metrics['max_impulse_ns'] = 0.0
+    result.metrics['push_impulses_tried_ns'] = [i for i, _ in tried]
+    return result
+
+
 def _parse_args(argv):
     parser = argparse.ArgumentParser(
         prog='twowheel_scenario',
@@ -434,11 +448,8 @@ def main(argv=None):
             result, tried = search_push(params, args.controller, io, args.seed,
                                         duration_s=args.duration, true_tilt=args.true_tilt)
             if result is None:
-                first = build_scenario('push', params, duration_s=args.duration,
-                                       impulse_ns=PUSH_START_NS)
-                result = run_scenario(first, params, args.controller, io, args.seed,
-                                      true_tilt=args.true_tilt)
-                result.metrics['max_impulse_ns'] = 0.0
+                result = run_smallest_push(params, args.controller, io, args.seed, tried,
+                                           duration_s=args.duration, true_tilt=args.true_tilt)
         else:
             if args.scenario == 'file':
                 data = load_reference_file(args.reference_file)
