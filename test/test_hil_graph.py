@@ -30,6 +30,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter
@@ -162,6 +163,12 @@ class Probe:
         self.wheel_cmds = []    # (sample_t_s or None, left_v, right_v)
         self.diagnostics = []   # (t_s, name, message, {key: value})
         self._clients = {}
+        self.odom = {}          # stamp ns -> (x_m, y_m, yaw_rad), both of them
+        self.truth = {}
+        self.node.create_subscription(Odometry, self.topic('odom'),
+                                      lambda m: self._on_odometry(self.odom, m), DEEP_QOS)
+        self.node.create_subscription(Odometry, self.topic('sim/ground_truth'),
+                                      lambda m: self._on_odometry(self.truth, m), DEEP_QOS)
         # Deep queues: the probe must not lose samples while it is busy elsewhere.
         self.state_sub = self.node.create_subscription(
             JointState, self.topic('sim/state'), self._on_sim_state, DEEP_QOS)
@@ -180,6 +187,14 @@ class Probe:
     def _on_sim_state(self, msg):
         self.sim_state.append((stamp_to_ns(msg.header.stamp) * 1e-9,
                                dict(zip(msg.name, zip(msg.position, msg.velocity)))))
+
+    @staticmethod
+    def _on_odometry(table, msg):
+        q = msg.pose.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (q.w * q.y - q.z * q.x))))
+        table[stamp_to_ns(msg.header.stamp)] = (msg.pose.pose.position.x,
+                                                msg.pose.pose.position.y, yaw, pitch)
 
     def _on_wheel_cmd(self, msg):
         sample = wheel_cmd_sample_ns(msg)
@@ -382,6 +397,28 @@ def _check_against_headless(probe, controller, problems):
     return graph_m, head_m
 
 
+def _check_odometry(probe, problems):
+    # odom (encoder + estimated tilt) against the truth at the same stamps: the step
+    # turns the robot on the spot by 2 Rw 5 deg / H of yaw
+    common = sorted(set(probe.odom) & set(probe.truth))
+    # Only while upright: once on a roller the wheels slide and no odometry can follow.
+    fallen = [k for k in common if abs(probe.truth[k][3]) > math.radians(UPRIGHT_DEG)]
+    if fallen:
+        common = [k for k in common if k < fallen[0]]
+    if not check(problems, len(common) > 100, f'{len(common)} odom samples with a truth'):
+        return
+    worst = max(abs(math.remainder(probe.odom[k][2] - probe.truth[k][2], math.tau))
+                for k in common)
+    final_yaw = probe.truth[common[-1]][2]
+    check(problems, abs(final_yaw) > math.radians(2.0),
+          f'the step did not turn the robot: yaw {math.degrees(final_yaw):.2f} deg')
+    check(problems, worst <= math.radians(0.5) + 0.05 * abs(final_yaw),
+          f'odom yaw off the truth by up to {math.degrees(worst):.2f} deg')
+    drift = max(math.hypot(probe.odom[k][0] - probe.truth[k][0],
+                           probe.odom[k][1] - probe.truth[k][1]) for k in common)
+    check(problems, drift < 0.01, f'odom position off the truth by up to {drift:.4f} m')
+
+
 def _check_parameters(probe, controller, problems):
     before = probe.ctl_state[-1]
     if controller == 'paper_pd':
@@ -479,6 +516,7 @@ def test_lockstep_step_graph(ros_env, ros_context, tmp_path):
         graph_m, head_m = _check_against_headless(probe, controller, problems)
         print(f'step {STEP_RUN_S} s, {controller}, seed 0: graph vs headless '
               + ', '.join(f'{k} {graph_m[k]} / {head_m[k]}' for k in MARGINS))
+        _check_odometry(probe, problems)
         _check_parameters(probe, controller, problems)
         _check_estop(probe, problems)
     finally:
