@@ -30,8 +30,8 @@ class ModeModel:
     Continuous linear model x' = A x + B u of one mode.
 
     Common mode: x = [c_rad, theta_rad, c_rate, theta_rate], u = u_c (V).
-    Differential mode: x = [w_rad, w_rate], u = u_d (V).
-    `accel_row_*` give the mode's accelerations (the lower half of A and B).
+    Differential mode: x = [w_rad, w_rate], u = u_d (V). The lower half of A and B
+    gives the mode's accelerations.
     """
 
     a: np.ndarray
