@@ -124,7 +124,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'payload_kp_per_s': 20.0,
         'cmd_vel_max_linear_m_s': 0.3,
         'cmd_vel_max_angular_rad_s': 1.5,
-        'cmd_vel_max_linear_acc_m_s2': 0.1,
+        'cmd_vel_max_linear_acc_m_s2': 0.05,
         'cmd_vel_max_angular_acc_rad_s2': 1.0,
         'estimator_wheel_accel_noise': EstimatorConfig.wheel_accel_noise,
         'estimator_tilt_accel_noise': EstimatorConfig.tilt_accel_noise,
