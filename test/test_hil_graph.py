@@ -71,10 +71,12 @@ PERIOD_S = 0.005
 STEP_RUN_S = 10.0
 UPRIGHT_DEG = 10.0
 REALTIME_TEST_RTF = 0.4
+CMD_VEL_TEST_ACC_M_S2 = 0.1
 # Graph vs headless runner, same seed, same duration: |graph - headless| <= abs + rel
-# * |headless|. In lockstep, with the controller's own estimator (tilt_source auto),
-# the graph runs the runner's computation sample for sample; the margin covers the
-# graph log missing sample 0 (sent before the probe matched) and nothing else.
+# * |headless|. In lockstep the controller balances on imu/data (tilt_source auto =
+# imu), which is the runner's own estimate (test_hw_nodes checks the equality), so the
+# graph runs the runner's computation sample for sample; the margin covers the graph
+# log missing sample 0 (sent before the probe matched) and nothing else.
 MARGINS = {
     'max_tilt_deg': (0.05, 0.02),
     'rms_tilt_deg': (0.05, 0.02),
@@ -281,7 +283,12 @@ def parameter_value(value):
 
 def graph_log(probe, scenario):
     """Return the run-log columns metrics.compute_metrics needs, from the graph's topics."""
-    rows = [(t, joints) for t, joints in probe.sim_state if t <= scenario.duration_s + 1e-9]
+    # The sim re-publishes a sample it got no answer for (sample 0 until the trajectory
+    # is in, for one): one row per stamp.
+    rows = []
+    for t, joints in probe.sim_state:
+        if t <= scenario.duration_s + 1e-9 and (not rows or t > rows[-1][0]):
+            rows.append((t, joints))
     t = np.array([r[0] for r in rows])
     ref_pos, _ = scenario.wheel_reference.sample_many(t)
     est = {round(s['t_s'] / PERIOD_S): s['tilt_rad'] for s in probe.ctl_state}
@@ -558,7 +565,10 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
         # written) and at 1.0 the graph misses samples and falls (bench_graph.py has
         # the numbers); in simulated time the loop still runs at 200 Hz.
         'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1,
-                'real_time_factor': REALTIME_TEST_RTF}})]
+                'real_time_factor': REALTIME_TEST_RTF},
+        # The wiring is under test, not the shaping: at the loop's default 0.05 m/s^2
+        # the 0.2 m/s command is not reached within the 1.5 s drive.
+        'balance_controller': {'cmd_vel_max_linear_acc_m_s2': CMD_VEL_TEST_ACC_M_S2}})]
     commands = bringup.build_commands('sim', files, trajectory=False)
     log = io.StringIO()
     children = bringup.ProcessSet(commands, env=ros_env, out=log, grace_s=5.0)

@@ -709,3 +709,73 @@ def test_actuator_over_a_real_serial_port(ros_context):
             h.close()
     finally:
         link.close()
+
+
+def _graph_path_run(context, duration_s, tilt_from_imu, **sim_params):
+    """
+    Close the loop over the sim node's own I/O path, in-process, for `duration_s`.
+
+    Per sample k: the sim node's published sample (encoder angles, specific force,
+    payload, and its ImuIo estimate = imu/data) goes into a BalanceLoop as the
+    balance_controller builds it; its command goes back as a stamped wheel_cmd
+    (payload/target first), which steps the lockstep sim. Return the list of
+    (imu estimate, loop estimate, true theta) per sample.
+    """
+    from twowheel_ros.control_loop import BalanceLoop
+    from twowheel_ros.control_loop import Measurement
+    from twowheel_ros.nodes.sim_node import SimNode
+    from twowheel_ros.scenario_runner import _load_trajectory as load_trajectory
+    from twowheel_ros.scenarios import build_scenario
+    params = default_vehicle_params()
+    node = SimNode(context=context,
+                   parameter_overrides=_overrides(lockstep=True, **sim_params))
+    rows = []
+    try:
+        loop = BalanceLoop(params, period_s=0.005)
+        scenario = build_scenario('step', params, duration_s=duration_s)
+        # The headless runner's own reference loading, so both follow the same path.
+        load_trajectory(loop, scenario, 0.005)
+        loop.enable(True)
+        for k in range(round(duration_s / 0.005) + 1):
+            assert node.steps == k
+            t_s = node.sim_time_s()
+            status = node.actuator.status
+            imu = node.imu.estimate
+            meas = Measurement(
+                wheel_rel_rad=node.md25.angles_rad if node._sample_had_wheels else None,
+                accel_mps2=node.imu.accel_mps2,
+                payload_q_m=node.actuator.scale.to_m(status.position_steps),
+                tilt=imu if tilt_from_imu else None)
+            loop.set_payload_setpoint(scenario.payload_setpoint_m(t_s))
+            out = loop.step(t_s, meas)
+            rows.append((imu, loop.estimate, node.rig.true_state().q[2]))
+            node.actuator.on_target(Float64(data=float(out.payload_target_m)))
+            node.md25.on_wheel_cmd(conversions.wheel_cmd_msg(
+                out.volts_l, out.volts_r, conversions.stamp_from_ns(node._sample_ns)))
+    finally:
+        node.on_shutdown()
+        node.destroy_node()
+    return rows
+
+
+def test_sim_imu_estimate_equals_the_loop_estimator_and_the_headless_run(ros_context):
+    from twowheel_ros.scenario_runner import run_scenario
+    from twowheel_ros.scenarios import build_scenario
+    duration_s = 2.0
+    rows = _graph_path_run(ros_context, duration_s, tilt_from_imu=False)
+    assert len(rows) == 401
+    # A start away from upright too: both filters must start from the same tilt.
+    tilted = _graph_path_run(ros_context, 0.5, tilt_from_imu=False, initial_pitch=0.03, seed=3)
+    for k, (imu, own, _) in enumerate(rows + tilted):
+        # imu/data (ImuIo's TiltEstimator) and the loop's own filter: the same numbers.
+        assert (imu.theta_rad, imu.rate_rad_s, imu.theta_var, imu.rate_var, imu.ok) == (
+            own.theta_rad, own.rate_rad_s, own.theta_var, own.rate_var, own.ok), k
+    params = default_vehicle_params()
+    head = run_scenario(build_scenario('step', params, duration_s=duration_s), params,
+                        controller='lqr', io='rig', seed=0)
+    head_theta = list(head.log.column('true_theta_rad'))
+    assert [row[2] for row in rows] == head_theta, 'graph path = headless runner, bit for bit'
+    # Controlling on imu/data gives the same run (it is the same estimate).
+    on_imu = _graph_path_run(ros_context, duration_s, tilt_from_imu=True)
+    assert [row[2] for row in on_imu] == head_theta
+    assert max(abs(t) for t in head_theta) > 0.005, 'the step must move the robot'

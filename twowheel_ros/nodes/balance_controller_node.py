@@ -26,14 +26,20 @@ so the command for a sample leaves as soon as the sample is in. Every time the n
 then uses (cmd_vel receipt, stamps of odom, state and diagnostics) is the newest
 sample's stamp, so it drops `use_sim_time` (no /clock subscription needed).
 
-Tilt (`tilt_source`): `imu` controls on imu/data's estimate, made on the motor side
-(sca3000_imu, or the sim's ImuIo) from the wheel_cmd volts it actually applied;
-`loop` runs the loop's own TiltEstimator on the specific force imu/data carries, with
-the volts the loop commanded, exactly as the headless runner does. `auto` (default)
-is `loop` when the loop steps once per sample (lockstep, compute_on_sample: the
-command for a sample is the one applied after it, and a lockstep graph reproduces
-`twowheel_scenario` sample for sample) and `imu` on the timer, where only the motor
-side knows when which volts were applied. (imu/data without a specific force: `imu`.)
+Tilt (`tilt_source`): `imu` controls on imu/data's estimate, made on the motor
+side (sca3000_imu, or the sim's ImuIo) from the volts the MD25 applied (whole speed
+bytes); `loop` runs the loop's own TiltEstimator on the specific force imu/data
+carries, with the volts the loop commanded, as the headless runner does. The two
+are the same filter fed the same way (ImuIo starts it like BalanceLoop does and
+gets the byte-quantised volts), so in lockstep both reproduce `twowheel_scenario`
+sample for sample (test_hw_nodes checks the estimates for equality; imu/data's
+quaternion costs at most an ulp of the tilt). `auto` (default) is `imu` in
+lockstep and on the timer (the contract), and `loop` for `compute_on_sample`
+without lockstep (the real-time sim graph): there a late command makes the applied
+volts differ from the commanded ones, the loop's own wheel and offset states then
+disagree with imu/data's tilt, and the mix fell in test_hil_graph's cmd_vel drive
+where the loop's own estimate kept the robot up. (imu/data without a specific
+force: `imu` whatever the setting.)
 
 Parameters: every tunable of `BalanceLoop.params` (gains, limits, timeouts,
 `controller`) is a ROS parameter of the same name, changeable at run time; a change
@@ -100,7 +106,8 @@ NODE_PARAMS = (
               read_only=True),
     ParamSpec('tilt_source', 'auto',
               "tilt to control on: imu (imu/data's estimate), loop (the loop's own "
-              "estimator on imu/data's specific force) or auto (loop in lockstep, else imu)",
+              "estimator on imu/data's specific force) or auto (loop for compute_on_sample "
+              'without lockstep, else imu)',
               choices=TILT_SOURCES, read_only=True),
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
@@ -227,7 +234,8 @@ class BalanceControllerNode(Node):
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
         self._tilt_source = s['tilt_source']
         if self._tilt_source == 'auto':
-            self._tilt_source = 'loop' if self._on_sample else 'imu'
+            compute_only = s['compute_on_sample'] and not s['lockstep']
+            self._tilt_source = 'loop' if compute_only else 'imu'
         self.vehicle = load_vehicle_params(resolve_vehicle_params_file(s['vehicle_params_file']))
         self.loop = BalanceLoop(self.vehicle, period_s=1.0 / s['rate'])
         self._declare_loop_params()

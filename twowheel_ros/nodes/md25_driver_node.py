@@ -34,6 +34,7 @@ from twowheel_ros.md25 import Md25Driver
 from twowheel_ros.md25 import Md25Error
 from twowheel_ros.md25 import Md25I2c
 from twowheel_ros.md25_emulator import Md25Emulator
+from twowheel_ros.md25_output import FULL_SCALE
 from twowheel_ros.nodes import conversions
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
@@ -93,6 +94,22 @@ MD25_NODE_PARAMS = (
 ) + MD25_IO_PARAMS
 
 
+def applied_volts(speeds, battery_v, invert_left=False, invert_right=False):
+    """
+    Return the (left_v, right_v) the MD25 applies for the speed bytes it was sent.
+
+    The board applies whole speed bytes (battery_v / 127 V each), not the volts
+    asked for; the tilt estimator needs what it really got, computed exactly as
+    `control_loop.BalanceLoop` computes it from its own command (same expression,
+    so both give the same float). `speeds` are the signed register values written
+    (after any inversion), so a mirrored motor is mirrored back.
+    """
+    scale = battery_v / FULL_SCALE
+    left_v = speeds[0] * scale
+    right_v = speeds[1] * scale
+    return (-left_v if invert_left else left_v, -right_v if invert_right else right_v)
+
+
 class Md25Io:
     """
     The MD25 side of the graph: driver reads to messages, commands to volts.
@@ -129,6 +146,7 @@ class Md25Io:
         self._cmd_time_s = None
         self.last_cmd_sample_ns = None
         self._timed_out = False
+        # Volts the board applies for the bytes last written (applied_volts()).
         self.applied_volts = (0.0, 0.0)
         self.counts = None
         self.angles_rad = None
@@ -310,13 +328,15 @@ class Md25Io:
         if not self.connected:
             self.applied_volts = (0.0, 0.0)
             return
+        driver = self.driver
         try:
-            self.driver.set_voltages(volts[0], volts[1])
+            speeds = driver.set_voltages(volts[0], volts[1])
         except Md25Error as exc:
             self.applied_volts = (0.0, 0.0)
             self._error(exc)
             return
-        self.applied_volts = volts
+        self.applied_volts = applied_volts(speeds, driver.battery_v, driver.invert_left,
+                                           driver.invert_right)
         self._success(read=False)
 
     def on_wheel_cmd(self, msg):

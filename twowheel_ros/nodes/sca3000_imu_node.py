@@ -5,7 +5,8 @@ At `rate` it reads the SCA3000 (spidev bus/device, mode, clock by parameter) and
 publishes `imu/data_raw` (specific force in the body frame, m/s^2, REP 145:
 orientation and angular velocity not reported) and `imu/data`: the core
 `TiltEstimator` fed with the sample, the latest wheel angles from `joint_states`,
-the latest `wheel_cmd` volts and the payload position; orientation = the pitch
+the volts the MD25 applies for the latest `wheel_cmd` (whole speed bytes at the
+vehicle's battery voltage) and the payload position; orientation = the pitch
 as a quaternion about +y, angular_velocity.y = the tilt rate, covariances from
 the filter. A wheel sample older than `sensor_timeout` is passed to the filter
 as dropped; a command older than `command_timeout` counts as 0 V (what the MD25
@@ -14,7 +15,10 @@ driver applies then).
 SPI errors are retried by the driver and counted; `error_limit` failed reads in
 a row put the sensor in a fault (diagnostics ERROR, re-initialisation every
 `reconnect_period` s) while the estimate keeps running on the encoders alone,
-its variances growing. `ImuIo` is shared with the `sim` node.
+its variances growing. `ImuIo` is shared with the `sim` node. It starts and feeds
+the filter exactly as `control_loop.BalanceLoop` feeds its own (reset on the first
+encoder sample at the accelerometer's tilt, non-finite inputs dropped), so that the
+graph's imu/data equals the loop's estimate for the same samples and volts.
 """
 
 import math
@@ -25,7 +29,10 @@ from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from twowheel_ros.estimator import naive_tilt
 from twowheel_ros.estimator import TiltEstimator
+from twowheel_ros.md25_output import FULL_SCALE
+from twowheel_ros.md25_output import volts_to_speed
 from twowheel_ros.nodes import conversions
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
@@ -105,6 +112,7 @@ class ImuIo:
         self.last_error = ''
         self.accel_mps2 = None
         self.estimate = None
+        self._initialised = False
         self._next_reconnect_s = None
         self._next_diag_s = None
         self._diag_now = False
@@ -187,6 +195,19 @@ class ImuIo:
         if wheel_rel_rad is None:
             self.dropped_wheel_samples += 1
         accel_xz = None if accel is None else (accel[0], accel[2])
+        if not self._initialised and wheel_rel_rad is not None:
+            # Start where BalanceLoop.step starts its own filter (the same code path,
+            # so that both estimates agree sample for sample): at the tilt the
+            # specific force implies and on the first encoder angles.
+            theta0 = 0.0
+            if accel_xz is not None and all(math.isfinite(v) for v in accel_xz):
+                theta0 = naive_tilt(*accel_xz)
+            self.estimator.reset(theta0, wheel_rel_rad)
+            self._initialised = True
+        if accel_xz is not None and not all(math.isfinite(v) for v in accel_xz):
+            accel_xz = None
+        if wheel_rel_rad is not None and not all(math.isfinite(v) for v in wheel_rel_rad):
+            wheel_rel_rad = None
         est = self.estimator.update(accel_xz, wheel_rel_rad, applied_volts, payload_q_m)
         self.estimate = est
         if math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s):
@@ -288,6 +309,7 @@ class Sca3000ImuNode(rclpy.node.Node):
             emulator = Sca3000Emulator(variant)
             emulator.set_sample(0, 0, round(emulator.counts_per_g))
         self.emulator = emulator
+        self._battery_v = params.motor_battery_voltage
         period_s = 1.0 / values['rate']
         if values['transport'] == 'spidev':
             hw_id = f'SCA3000-{variant} /dev/spidev{values["spi_bus"]}.{values["spi_device"]}'
@@ -348,6 +370,11 @@ class Sca3000ImuNode(rclpy.node.Node):
         volts = (0.0, 0.0)
         if self._cmd is not None and now_s - self._cmd_s <= self.values['command_timeout']:
             volts = self._cmd
+        # What the MD25 applies for it: whole speed bytes at the nominal battery
+        # voltage, as BalanceLoop assumes when it knows no battery reading.
+        battery_v = self._battery_v
+        scale = battery_v / FULL_SCALE
+        volts = tuple(volts_to_speed(v, battery_v) * scale for v in volts)
         stamp = now.to_msg()
         self.io.sample(stamp, now_s, wheels, volts, self._payload_q)
         self.io.maybe_publish_diagnostics(stamp, now_s)

@@ -266,7 +266,9 @@ class SimNode(rclpy.node.Node):
         self._sample_had_wheels = self.md25.read_and_publish(stamp, t_s)
         status = self.actuator.status
         payload_q = None if status is None else self.actuator.scale.to_m(status.position_steps)
-        wheels = self.md25.angles_rad if self.md25.connected else None
+        # A failed read this sample is a dropped sample, as it is for the controller
+        # (which gets no wheels joint_states then), not the previous angles again.
+        wheels = self.md25.angles_rad if self._sample_had_wheels else None
         self.imu.sample(stamp, t_s, wheels, self.md25.applied_volts, payload_q)
         self.md25.maybe_publish_diagnostics(stamp, t_s)
         self.imu.maybe_publish_diagnostics(stamp, t_s)
