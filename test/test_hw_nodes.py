@@ -406,6 +406,66 @@ def test_run_node_calls_on_shutdown_on_sigterm(tmp_path, ros_env):
     assert marker.read_text() == 'on_shutdown ran'
 
 
+_SIGTERM_MD25_SCRIPT = r"""
+import sys
+from std_msgs.msg import Float64MultiArray
+from twowheel_ros.md25_emulator import Md25Emulator
+from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.md25_driver_node import Md25DriverNode
+from twowheel_ros.nodes.node_main import run_node
+from twowheel_ros.nodes.qos import qos_for
+from rclpy.parameter import Parameter
+
+
+class Probe(Md25DriverNode):
+    def __init__(self):
+        self.board = Md25Emulator()
+        super().__init__(emulator=self.board, parameter_overrides=[
+            Parameter('transport', value='emulator'), Parameter('rate', value=500.0)])
+        # Its own controller at 1 kHz: the executor is always busy when the signal lands.
+        self.cmd = self.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
+        self.create_timer(0.001, self.command)
+        self.announced = False
+
+    def command(self):
+        self.cmd.publish(conversions.wheel_cmd_msg(3.0, -3.0))
+        if self.board.motor_targets() != (0, 0) and not self.announced:
+            self.announced = True
+            sys.stdout.write('driving\n')
+            sys.stdout.flush()
+
+    def on_shutdown(self):
+        super().on_shutdown()
+        with open(sys.argv[1], 'a') as out:
+            out.write(f'on_shutdown {self.board.motor_targets()}\n')
+
+
+sys.exit(run_node(Probe, args=[]))
+"""
+
+
+def test_run_node_exits_cleanly_on_sigterm_every_time(tmp_path, ros_env):
+    # The race of rclpy's signal handler with the executor's wait set once gave
+    # exit 1 (RCLError 'context is not valid'): ten starts, SIGTERM at a different
+    # moment after the motors run each time, always exit 0, one on_shutdown, 0 V.
+    for attempt in range(10):
+        marker = tmp_path / f'marker_{attempt}'
+        proc = subprocess.Popen([sys.executable, '-c', _SIGTERM_MD25_SCRIPT, str(marker)],
+                                env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout.readline().strip() == 'driving', proc.stderr.read()
+            time.sleep(0.003 * attempt)
+            proc.send_signal(signal.SIGTERM)
+            code = proc.wait(timeout=15)
+            assert code == 0, f'start {attempt}: exit {code}\n{proc.stderr.read()}'
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert marker.read_text() == 'on_shutdown (0.0, 0.0)\n', f'start {attempt}'
+
+
 def _sim_harness(context, **params):
     from twowheel_ros.nodes.sim_node import SimNode
     values = {'diagnostics_period': 0.1}

@@ -8,7 +8,10 @@ callback. On each path the node's `on_shutdown()` runs first (the hardware nodes
 put the motors to 0 V there), then the node is destroyed and the context is shut
 down. rclpy's own signal handlers are installed for both SIGINT and SIGTERM: they
 shut the context down and wake the executor, which then raises
-`ExternalShutdownException` out of spin, so a node with no timer still stops.
+`ExternalShutdownException` out of spin, so a node with no timer still stops. A
+signal that lands while the executor (or a callback, or the constructor) is
+already inside rcl makes rclpy raise RCLError('context is not valid') instead:
+that is treated as the same clean stop (exit 0), never as a failure.
 
 The executor is chosen by the `executor` argument or, if that is None, by the
 environment variable `TWOWHEEL_EXECUTOR`: `single` (default,
@@ -89,12 +92,11 @@ def run_node(node_factory, args=None, executor=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: B902 - report any failure, then still stop safely
-        code = 1
-        if node is not None:
-            node.get_logger().fatal(f'stopping after an error: {exc!r}')
+        if _stopped_by_signal(exc):
+            pass
         else:
-            # No node, so no node logger: this is the CLI's own error output.
-            sys.stderr.write(f'{type(exc).__name__}: {exc}\n')
+            code = 1
+            _report(node, exc)
     finally:
         if node is not None:
             _call_on_shutdown(node)
@@ -104,3 +106,25 @@ def run_node(node_factory, args=None, executor=None):
                 pass
         rclpy.try_shutdown()
     return code
+
+
+def _stopped_by_signal(exc):
+    """
+    Return True if `exc` is the shutdown itself, not a failure.
+
+    rclpy's SIGINT/SIGTERM handler shuts the context down from its own thread; an
+    executor (or a node constructor, or a callback publishing) that is past its
+    `context.ok()` check then meets the invalid context in rcl and raises an
+    RCLError or InvalidHandle (both RuntimeError: 'context is not valid', ...)
+    instead of ExternalShutdownException. Once the context is shut down, such an
+    error is that race, not a fault of the node.
+    """
+    return isinstance(exc, RuntimeError) and not rclpy.ok()
+
+
+def _report(node, exc):
+    if node is not None:
+        node.get_logger().fatal(f'stopping after an error: {exc!r}')
+    else:
+        # No node, so no node logger: this is the CLI's own error output.
+        sys.stderr.write(f'{type(exc).__name__}: {exc}\n')
