@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from twowheel_ros import scenario_runner
 from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.control_loop import default_params
 from twowheel_ros.control_loop import LoopOutput
@@ -12,6 +13,8 @@ from twowheel_ros.control_loop import Measurement
 from twowheel_ros.control_loop import measurement_from_counts
 from twowheel_ros.md25_output import volts_to_speed
 from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.scenario_runner import run_scenario
+from twowheel_ros.scenarios import build_scenario
 from twowheel_ros.simulator import SimConfig
 from twowheel_ros.simulator import Simulator
 
@@ -158,3 +161,33 @@ def test_cmd_vel_drives_forward_and_turns(params):
     # About 0.1 m/s for 2 s (plus the braking ramps) and 0.5 rad/s for 2 s.
     assert 0.1 < travel < 0.4
     assert 0.5 < yaw < 1.5
+
+
+def _start_tilted(monkeypatch, tilt_rad):
+    original = scenario_runner.Simulator
+
+    def tilted(vehicle, config):
+        sim = original(vehicle, config)
+        state = sim.true_state()
+        q = np.array(state.q, dtype=float)
+        q[2] = tilt_rad
+        sim.set_state(q, np.array(state.qd, dtype=float))
+        return sim
+    monkeypatch.setattr(scenario_runner, 'Simulator', tilted)
+
+
+@pytest.mark.parametrize('fraction, falls', [(0.6, False), (0.8, True)])
+def test_step_from_2_deg_tilt_survives_only_the_default_friction_feedforward(
+        params, monkeypatch, fraction, falls):
+    # Pins why friction_ff_fraction stays at 0.6: more feedforward shrinks the
+    # common-mode limit cycle but the step scenario from a 2 deg initial tilt then falls
+    # (realistic plant, direct path, seed 0). If a change makes 0.8 survive, revisit
+    # the default instead of deleting this case.
+    _start_tilted(monkeypatch, math.radians(2.0))
+    assert default_params(params)['friction_ff_fraction'] == pytest.approx(0.6)
+    scenario = build_scenario('step', params, duration_s=6.0)
+    result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0,
+                          loop_config={'friction_ff_fraction': fraction})
+    assert result.metrics['fell'] is falls
+    if not falls:
+        assert result.metrics['max_tilt_deg'] < 3.0
