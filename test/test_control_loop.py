@@ -181,8 +181,9 @@ def test_step_from_2_deg_tilt_survives_only_the_default_friction_feedforward(
         params, monkeypatch, fraction, falls):
     # Pins why friction_ff_fraction stays at 0.6: more feedforward shrinks the
     # common-mode limit cycle but the step scenario from a 2 deg initial tilt then falls
-    # (realistic plant, direct path, seed 0). If a change makes 0.8 survive, revisit
-    # the default instead of deleting this case.
+    # (realistic plant, direct path, seed 0; at seed 2 even 0.6 falls, a known margin
+    # problem). If a change makes 0.8 survive, revisit the default instead of
+    # deleting this case.
     _start_tilted(monkeypatch, math.radians(2.0))
     assert default_params(params)['friction_ff_fraction'] == pytest.approx(0.6)
     scenario = build_scenario('step', params, duration_s=6.0)

@@ -112,7 +112,8 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
         # 0.7-0.9 shrink the common-mode friction limit cycle (20 s of sine: 5.2 ->
         # 3.3-3.8 deg rms) but lose robustness: the step scenario falls from a 2 deg
-        # initial tilt at 0.8 (seeds 0-2) and from upright at 0.7 (seed 2) and 0.9.
+        # initial tilt at 0.8 (seeds 0-2; at 0.6 only seed 2 falls) and from upright
+        # at 0.7 (seed 2) and 0.9 (seeds 0-2).
         'friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'offset_compensation': 0.0,
