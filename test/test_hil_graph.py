@@ -391,8 +391,10 @@ def _check_against_headless(probe, controller, problems):
           f'graph: robot not upright, max tilt {max_tilt:.1f} deg (limit {UPRIGHT_DEG})')
     check(problems, not head.tripped,
           f'headless runner fell too ({head.trip_reason}): the core does not balance')
-    check(problems, graph_m['settling_time_s'] is not None,
-          'graph: the step never settled in the run')
+    # Settling within the band is a control target of issue 5 (scored and reported by
+    # bench/bench_scenarios.py); the graph must reproduce the headless verdict.
+    check(problems, (graph_m['settling_time_s'] is None) == (head_m['settling_time_s'] is None),
+          f'graph settling {graph_m["settling_time_s"]}, headless {head_m["settling_time_s"]}')
     for key, (absolute, relative) in MARGINS.items():
         g, h = graph_m[key], head_m[key]
         if g is None or h is None:

@@ -14,17 +14,17 @@ def test_report_runs_the_graph_and_writes_scored_recorded_runs(tmp_path, ros_env
     out = tmp_path / 'report'
     proc = subprocess.run(
         [sys.executable, '-m', 'twowheel_ros.nodes.report', '--out', str(out),
-         '--scenarios', 'step', '--controllers', 'lqr', '--duration', '2.0',
+         '--scenarios', 'step', '--controllers', 'paper_pd', '--duration', '2.0',
          '--wall-timeout', '60'],
         env=ros_env, capture_output=True, text=True, timeout=150)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    run_dir = out / 'step_lqr'
+    run_dir = out / 'step_paper_pd'
 
     graph = json.loads((run_dir / 'metrics.json').read_text())
     headless = json.loads((run_dir / 'headless' / 'metrics.json').read_text())
     for result in (graph, headless):
         assert result['scenario'] == 'step'
-        assert result['controller'] == 'lqr'
+        assert result['controller'] == 'paper_pd'
         assert result['duration_s'] == 2.0
     # The graph's totals came through sim/totals, not a default.
     assert graph['energy_j'] is not None and graph['energy_j'] > 0.0
@@ -48,6 +48,6 @@ def test_report_runs_the_graph_and_writes_scored_recorded_runs(tmp_path, ros_env
     assert topics.get('/imu/data', 0) > 0
 
     index = (out / 'index.md').read_text()
-    assert '| step | lqr | graph |' in index and '| step | lqr | headless |' in index
+    assert '| step | paper_pd | graph |' in index and '| step | paper_pd | headless |' in index
     assert os.path.getsize(run_dir / 'plot.png') > 10_000
     assert (out / 'index.html').read_text().startswith('<!DOCTYPE html>')
