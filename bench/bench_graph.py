@@ -2,6 +2,7 @@
 Benchmark of the node graph: loop jitter, sensor-to-command latency, lockstep speed.
 
     .venv/bin/python bench/bench_graph.py [--seconds S] [--executors single,events]
+                                          [--parts jitter,latency,lockstep,headless]
 
 Three measurements, each with the balance_controller executable as its own process
 (its executor chosen by TWOWHEEL_EXECUTOR, node_main.make_executor) and a bench
@@ -219,7 +220,10 @@ def main(argv=None):
                         help='measurement window of each run (wall s, default 8)')
     parser.add_argument('--executors', default='single,events',
                         help='controller executors to try (node_main names)')
+    parser.add_argument('--parts', default='jitter,latency,lockstep,headless',
+                        help='which measurements to run (comma-separated, default all)')
     args = parser.parse_args(argv)
+    parts = {name.strip() for name in args.parts.split(',') if name.strip()}
     executors = [name.strip() for name in args.executors.split(',') if name.strip()]
     print(f'bench_graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
           f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; bench node executor: single')
@@ -227,38 +231,50 @@ def main(argv=None):
     rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
     try:
         for executor in executors:
-            feed, ended = measure_controller(context, executor, args.seconds, lockstep=False)
-            periods = np.array([s['step_period_wall_s'] for s in feed.states
-                                if math.isfinite(s['step_period_wall_s'])])
-            jitter = np.abs(periods - PERIOD_S)
-            compute = np.array([s['compute_wall_s'] for s in feed.states])
-            feed.close()
-            print(f'[{executor}] loop period at 200 Hz (timer, system clock), {periods.size} '
-                  f'steps: mean {1e3 * np.mean(periods) if periods.size else math.nan:.3f} ms; '
-                  f'jitter p50 {1e3 * _pct(jitter, 50):.3f} ms, p99 {1e3 * _pct(jitter, 99):.3f}'
-                  f' ms, max {1e3 * (jitter.max() if jitter.size else math.nan):.3f} ms; step '
-                  f'compute p50 {1e3 * _pct(compute, 50):.3f} ms, p99 '
-                  f'{1e3 * _pct(compute, 99):.3f} ms; controller {ended}')
-            feed, ended = measure_controller(context, executor, args.seconds, lockstep=True)
-            lat = np.array(feed.latencies)
-            sent = int(round(args.seconds / PERIOD_S))
-            feed.close()
-            print(f'[{executor}] sensor-to-command latency (bench -> controller, one step per '
-                  f'sample -> bench), {lat.size} of ~{sent} samples answered: p50 '
-                  f'{1e3 * _pct(lat, 50):.3f} ms, p99 {1e3 * _pct(lat, 99):.3f} ms, max '
-                  f'{1e3 * (lat.max() if lat.size else math.nan):.3f} ms; controller {ended}')
-            rtf, samples, ended = measure_lockstep_rtf(context, executor, args.seconds)
-            print(f'[{executor}] lockstep sim graph (sim + balance_controller + '
-                  f'wheel_trajectory, all on {executor}): {rtf:.2f}x real time over '
-                  f'{samples} samples; bringup {ended}')
-        params = default_vehicle_params()
-        result = run_scenario(build_scenario('step', params, duration_s=5.0), params,
-                              io='rig', seed=0)
-        print(f'headless runner (no ROS, io=rig, same scenario): '
-              f'{result.real_time_factor:.2f}x real time')
+            if 'jitter' in parts:
+                _print_jitter(context, executor, args.seconds)
+            if 'latency' in parts:
+                _print_latency(context, executor, args.seconds)
+            if 'lockstep' in parts:
+                rtf, samples, ended = measure_lockstep_rtf(context, executor, args.seconds)
+                print(f'[{executor}] lockstep sim graph (sim + balance_controller + '
+                      f'wheel_trajectory, all on {executor}): {rtf:.2f}x real time over '
+                      f'{samples} samples; bringup {ended}')
+        if 'headless' in parts:
+            params = default_vehicle_params()
+            result = run_scenario(build_scenario('step', params, duration_s=5.0), params,
+                                  io='rig', seed=0)
+            print(f'headless runner (no ROS, io=rig, same scenario): '
+                  f'{result.real_time_factor:.2f}x real time')
     finally:
         context.try_shutdown()
     return 0
+
+
+def _print_jitter(context, executor, seconds):
+    feed, ended = measure_controller(context, executor, seconds, lockstep=False)
+    periods = np.array([s['step_period_wall_s'] for s in feed.states
+                        if math.isfinite(s['step_period_wall_s'])])
+    jitter = np.abs(periods - PERIOD_S)
+    compute = np.array([s['compute_wall_s'] for s in feed.states])
+    feed.close()
+    print(f'[{executor}] loop period at 200 Hz (timer, system clock), {periods.size} '
+          f'steps: mean {1e3 * np.mean(periods) if periods.size else math.nan:.3f} ms; '
+          f'jitter p50 {1e3 * _pct(jitter, 50):.3f} ms, p99 {1e3 * _pct(jitter, 99):.3f}'
+          f' ms, max {1e3 * (jitter.max() if jitter.size else math.nan):.3f} ms; step '
+          f'compute p50 {1e3 * _pct(compute, 50):.3f} ms, p99 '
+          f'{1e3 * _pct(compute, 99):.3f} ms; controller {ended}')
+
+
+def _print_latency(context, executor, seconds):
+    feed, ended = measure_controller(context, executor, seconds, lockstep=True)
+    lat = np.array(feed.latencies)
+    sent = int(round(seconds / PERIOD_S))
+    feed.close()
+    print(f'[{executor}] sensor-to-command latency (bench -> controller, one step per '
+          f'sample -> bench), {lat.size} of ~{sent} samples answered: p50 '
+          f'{1e3 * _pct(lat, 50):.3f} ms, p99 {1e3 * _pct(lat, 99):.3f} ms, max '
+          f'{1e3 * (lat.max() if lat.size else math.nan):.3f} ms; controller {ended}')
 
 
 if __name__ == '__main__':

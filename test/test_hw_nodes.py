@@ -771,7 +771,7 @@ def test_actuator_over_a_real_serial_port(ros_context):
         link.close()
 
 
-def _graph_path_run(context, duration_s, tilt_from_imu, **sim_params):
+def _graph_path_run(context, duration_s, tilt_from_imu, controller='paper_pd', **sim_params):
     """
     Close the loop over the sim node's own I/O path, in-process, for `duration_s`.
 
@@ -791,7 +791,7 @@ def _graph_path_run(context, duration_s, tilt_from_imu, **sim_params):
                    parameter_overrides=_overrides(lockstep=True, **sim_params))
     rows = []
     try:
-        loop = BalanceLoop(params, period_s=0.005)
+        loop = BalanceLoop(params, {'controller': controller}, period_s=0.005)
         scenario = build_scenario('step', params, duration_s=duration_s)
         # The headless runner's own reference loading, so both follow the same path.
         load_trajectory(loop, scenario, 0.005)
@@ -832,7 +832,7 @@ def test_sim_imu_estimate_equals_the_loop_estimator_and_the_headless_run(ros_con
             own.theta_rad, own.rate_rad_s, own.theta_var, own.rate_var, own.ok), k
     params = default_vehicle_params()
     head = run_scenario(build_scenario('step', params, duration_s=duration_s), params,
-                        controller='lqr', io='rig', seed=0)
+                        controller='paper_pd', io='rig', seed=0)
     head_theta = list(head.log.column('true_theta_rad'))
     assert [row[2] for row in rows] == head_theta, 'graph path = headless runner, bit for bit'
     # Controlling on imu/data gives the same run (it is the same estimate).

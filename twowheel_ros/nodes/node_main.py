@@ -20,6 +20,9 @@ environment variable `TWOWHEEL_EXECUTOR`: `single` (default,
 Caution, measured here: with the pip rclpy 7.1.5 of this venv the EventsExecutor
 fires a 10 ms timer once and then stalls, and does not stop on SIGINT/SIGTERM, so
 `events` is not usable in this environment; `single` is what the tests run.
+
+`TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
+writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
 """
 
 import os
@@ -32,6 +35,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
+# A folder: each node writes a cProfile of its spin there, <node name>.prof.
+PROFILE_ENV = 'TWOWHEEL_PROFILE_DIR'
 EXECUTOR_NAMES = ('single', 'multi', 'events')
 
 
@@ -88,7 +93,7 @@ def run_node(node_factory, args=None, executor=None):
         node = node_factory()
         spinner = make_executor(executor)
         spinner.add_node(node)
-        spinner.spin()
+        _spin(spinner, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: B902 - report any failure, then still stop safely
@@ -106,6 +111,20 @@ def run_node(node_factory, args=None, executor=None):
                 pass
         rclpy.try_shutdown()
     return code
+
+
+def _spin(spinner, node):
+    """Spin; under cProfile when TWOWHEEL_PROFILE_DIR names a folder."""
+    folder = os.environ.get(PROFILE_ENV)
+    if not folder:
+        spinner.spin()
+        return
+    import cProfile
+    profile = cProfile.Profile()
+    try:
+        profile.runcall(spinner.spin)
+    finally:
+        profile.dump_stats(os.path.join(folder, f'{node.get_name()}.prof'))
 
 
 def _stopped_by_signal(exc):
