@@ -71,7 +71,10 @@ PERIOD_S = 0.005
 STEP_RUN_S = 10.0
 UPRIGHT_DEG = 10.0
 REALTIME_TEST_RTF = 0.4
-CMD_VEL_TEST_ACC_M_S2 = 0.1
+# cmd_vel drive: at the loop's 0.05 m/s^2 acceleration limit the 0.1 m/s command is
+# reached after 2 s; the reference covers 0.2 m in the 3 s drive.
+DRIVE_M_S = 0.1
+DRIVE_S = 3.0
 # Graph vs headless runner, same seed, same duration: |graph - headless| <= abs + rel
 # * |headless|. In lockstep the controller balances on imu/data (tilt_source auto =
 # imu), which is the runner's own estimate (test_hw_nodes checks the equality), so the
@@ -567,10 +570,7 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
         # written) and at 1.0 the graph misses samples and falls (bench_graph.py has
         # the numbers); in simulated time the loop still runs at 200 Hz.
         'sim': {'command_timeout': command_timeout, 'diagnostics_period': 0.1,
-                'real_time_factor': REALTIME_TEST_RTF},
-        # The wiring is under test, not the shaping: at the loop's default 0.05 m/s^2
-        # the 0.2 m/s command is not reached within the 1.5 s drive.
-        'balance_controller': {'cmd_vel_max_linear_acc_m_s2': CMD_VEL_TEST_ACC_M_S2}})]
+                'real_time_factor': REALTIME_TEST_RTF}})]
     commands = bringup.build_commands('sim', files, trajectory=False)
     log = io.StringIO()
     children = bringup.ProcessSet(commands, env=ros_env, out=log, grace_s=5.0)
@@ -580,11 +580,11 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
     try:
         children.start()
         assert probe.spin_until(lambda: probe.sim_time() >= 0.5, 30.0), 'sim did not run'
-        # drive forward for 1.5 s of sim time
+        # drive forward for DRIVE_S of sim time
         t0 = probe.sim_time()
         drive = Twist()
-        drive.linear.x = 0.2
-        while probe.sim_time() < t0 + 1.5:
+        drive.linear.x = DRIVE_M_S
+        while probe.sim_time() < t0 + DRIVE_S:
             cmd_pub.publish(drive)
             probe.spin_for_sim(0.05, 5.0)
         t1 = probe.sim_time()
@@ -592,9 +592,10 @@ def test_realtime_cmd_vel_and_controller_kill(ros_env, ros_context, tmp_path):
         moved = _travel_at(rows, t1) - _travel_at(rows, t0)
         ctl_diag = [d[2] for d in probe.diagnostics if 'control loop' in d[1]][-1:]
         check(problems, moved > 0.05,
-              f'cmd_vel 0.2 m/s for 1.5 s moved the robot {moved:.3f} m (controller: {ctl_diag})')
+              f'cmd_vel {DRIVE_M_S} m/s for {DRIVE_S} s moved the robot {moved:.3f} m '
+              f'(controller: {ctl_diag})')
         speed = _mean_speed(rows, t1 - 0.5, t1)
-        check(problems, speed > 0.1, f'speed at the end of the drive {speed:.3f} m/s')
+        check(problems, speed > 0.5 * DRIVE_M_S, f'speed at the end of the drive {speed:.3f} m/s')
         # no more cmd_vel: stale after reference_timeout_s, then braked to a stop
         probe.spin_for_sim(3.0, 30.0)
         t2 = probe.sim_time()
