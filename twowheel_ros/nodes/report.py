@@ -37,7 +37,8 @@ from twowheel_ros.report_plots import plot_run
 import yaml
 
 PAPER_SCENARIOS = ('step', 'staged', 'sine')
-CONTROLLERS = ('lqr', 'paper_pd')
+# paper_pd first: the default controller of the graph (README, Control).
+CONTROLLERS = ('paper_pd', 'lqr')
 # The targets for the better controller, realistic sensors: (key, limit, text).
 TARGETS = {
     'step': (('settling_time_s', 2.0, 'settles < 2 s'), ('overshoot_pct', 5.0, 'overshoot < 5 %'),
@@ -183,9 +184,12 @@ def _target_lines(name, result):
     lines = []
     for key, limit, text in TARGETS.get(name, ()):
         value = result.get(key)
-        if value is None:
+        if value is None and key == 'settling_time_s' and result.get('settled') is False:
+            verdict = 'MISSED (never settled)'
+        elif value is None:
             verdict = 'not scored'
         else:
+            # A NaN (e.g. tracking after a fall reset the references) is not a pass.
             verdict = 'met' if value < limit else 'MISSED'
         lines.append((text, _fmt(value), verdict))
     return lines
@@ -273,7 +277,7 @@ def parse_args(argv=None):
                         help="comma-separated scenarios (default: the paper's: "
                              f'{",".join(PAPER_SCENARIOS)})')
     parser.add_argument('--controllers', default=','.join(CONTROLLERS),
-                        help='comma-separated controllers (default lqr,paper_pd)')
+                        help='comma-separated controllers (default paper_pd,lqr)')
     parser.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
     parser.add_argument('--duration', type=float, default=None,
                         help='shorten every scenario to this many seconds (for smoke runs)')
