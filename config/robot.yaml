@@ -72,7 +72,7 @@
     compute_on_sample: false    # the drivers sample on their own clocks: run on the timer
     enable_on_start: true       # balance as soon as joint_states and imu/data arrive
     enable_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped
-    tilt_source: auto           # imu, loop, or auto (loop in lockstep, else imu/data's)
+    tilt_source: auto           # imu, loop, or auto (imu/data; loop only when stepping per sample without lockstep)
     odom_every: 4               # odom at rate / 4
     state_every: 1              # balance_controller/state every step
     diagnostics_period: 1.0     # s

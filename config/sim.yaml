@@ -62,7 +62,7 @@
     wait_for_trajectory: false  # lockstep: hold sim time at 0 until a wheel_trajectory arrives
     enable_on_start: true
     enable_stamped_cmd_vel: false
-    tilt_source: auto           # imu, loop, or auto (loop in lockstep, else imu/data's)
+    tilt_source: auto           # imu, loop, or auto (imu/data; loop only when stepping per sample without lockstep)
     odom_every: 4
     state_every: 1
     diagnostics_period: 1.0     # s (wall)
