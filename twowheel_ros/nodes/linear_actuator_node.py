@@ -29,6 +29,7 @@ from twowheel_ros.motion_profile import DEFAULT_MAX_ACCEL_STEPS_S2
 from twowheel_ros.motion_profile import MotionLimits
 from twowheel_ros.motion_profile import StepScale
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.device_link import DeviceLink
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -79,7 +80,7 @@ ACTUATOR_NODE_PARAMS = (
 ) + ACTUATOR_IO_PARAMS
 
 
-class ActuatorIo:
+class ActuatorIo(DeviceLink):
     """
     The stepper side of the graph: targets in, payload_joint state out.
 
@@ -87,32 +88,23 @@ class ActuatorIo:
     `MotionLimits`, `scale` a `StepScale`, `settings` the ACTUATOR_IO_PARAMS.
     """
 
+    DEVICE = 'stepper link'
+    CONNECT_ERRORS = (StepperError, OSError, ValueError)
+
     def __init__(self, node, connect, limits, scale, settings, hardware_id):
         """Create the publishers, subscription and service on `node`."""
-        self._node = node
-        self._log = node.get_logger()
-        self._connect = connect
+        self._init_link(node, connect, settings, hardware_id)
         self.limits = limits
         self.scale = scale
-        self.settings = dict(settings)
-        self.hardware_id = hardware_id
         self.link = None
-        self.faulted = False
-        self.fault_reason = ''
-        self.consecutive_errors = 0
-        self.total_errors = 0
-        self.reconnects = 0
         self.clamped_targets = 0
         self.rejected_targets = 0
         self.refused_moves = 0
-        self.last_error = ''
         self.status = None
         self.target_m = None
         self._target_steps = None
         self._sent_steps = None
-        self._next_reconnect_s = None
         self._next_diag_s = None
-        self._diag_now = False
         self._last_faults = 0
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
@@ -137,44 +129,12 @@ class ActuatorIo:
         if self._try_connect(now_s, first=True) and self.settings['home_on_start']:
             self._start_homing()
 
-    def _try_connect(self, now_s, first=False):
-        self._next_reconnect_s = now_s + self.settings['reconnect_period']
-        try:
-            link = self._connect()
-        except (StepperError, OSError, ValueError) as exc:
-            self.last_error = str(exc)
-            if first or not self.faulted:
-                self._enter_fault(f'cannot connect: {exc}')
-            else:
-                self._log.warning(f'stepper reconnect failed: {exc}', throttle_duration_sec=10.0)
-            return False
+    def _attach(self, link):
         self.link = link
-        if not first:
-            self.reconnects += 1
-            self._log.info(f'stepper link back ({self.hardware_id})')
-        self.faulted = False
-        self.fault_reason = ''
-        self.consecutive_errors = 0
         self._sent_steps = None
-        self._diag_now = True
-        return True
-
-    def _enter_fault(self, reason):
-        self.faulted = True
-        self.fault_reason = reason
-        self._diag_now = True
-        self._log.error(f'stepper link fault: {reason}; retrying every '
-                        f'{self.settings["reconnect_period"]:.2f} s')
 
     def _error(self, exc):
-        self.total_errors += 1
-        self.consecutive_errors += 1
-        self.last_error = str(exc)
-        self._log.warning(f'stepper link error ({self.consecutive_errors} in a row): {exc}',
-                          throttle_duration_sec=1.0)
-        if self.consecutive_errors >= self.settings['error_limit'] and not self.faulted:
-            self._enter_fault(f'{self.consecutive_errors} failed operations in a row, '
-                              f'last: {exc}')
+        self._count_error(exc)
 
     def _start_homing(self):
         try:

@@ -36,6 +36,7 @@ from twowheel_ros.md25 import Md25I2c
 from twowheel_ros.md25_emulator import Md25Emulator
 from twowheel_ros.md25_output import FULL_SCALE
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.device_link import DeviceLink
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -110,7 +111,7 @@ def applied_volts(speeds, battery_v, invert_left=False, invert_right=False):
     return (-left_v if invert_left else left_v, -right_v if invert_right else right_v)
 
 
-class Md25Io:
+class Md25Io(DeviceLink):
     """
     The MD25 side of the graph: driver reads to messages, commands to volts.
 
@@ -121,27 +122,19 @@ class Md25Io:
     called after a valid wheel_cmd was stored (the sim's lockstep hook).
     """
 
+    DEVICE = 'MD25'
+    CONNECT_ERRORS = (Md25Error, OSError, ValueError)
+    FAULT_ACTION = 'safe stop at 0 V, '
+
     def __init__(self, node, connect, settings, hardware_id, now_s, on_command=None):
         """Create the topics and service on `node`; do not touch the device yet."""
-        self._node = node
-        self._log = node.get_logger()
-        self._connect = connect
+        self._init_link(node, connect, settings, hardware_id)
         self._now_s = now_s
         self._on_command = on_command
-        self.hardware_id = hardware_id
-        self.settings = dict(settings)
         self.driver = None
-        self.faulted = False
-        self.fault_reason = ''
-        self.consecutive_errors = 0
-        self.total_errors = 0
-        self.reconnects = 0
         self.rejected_commands = 0
         self.command_timeouts = 0
-        self.last_error = ''
-        self._next_reconnect_s = None
         self._next_diag_s = None
-        self._diag_now = False
         self._cmd = None
         self._cmd_time_s = None
         self.last_cmd_sample_ns = None
@@ -178,39 +171,17 @@ class Md25Io:
         self._next_diag_s = now_s
         self._try_connect(now_s, first=True)
 
-    def _try_connect(self, now_s, first=False):
-        self._next_reconnect_s = now_s + self.settings['reconnect_period']
+    def _before_connect(self):
         if self.driver is not None:
             self._close_driver()
-        try:
-            driver = self._connect()
-        except (Md25Error, OSError, ValueError) as exc:
-            self.last_error = str(exc)
-            if first or not self.faulted:
-                self._enter_fault(f'cannot connect: {exc}')
-            else:
-                self._log.warning(f'MD25 reconnect failed: {exc}', throttle_duration_sec=10.0)
-            return False
+
+    def _attach(self, driver):
         self.driver = driver
-        if not first:
-            self.reconnects += 1
-            self._log.info(f'MD25 reconnected ({self.hardware_id}); leaving the safe stop')
-        self.faulted = False
-        self.fault_reason = ''
-        self.consecutive_errors = 0
         self._read_ok = self._write_ok = False
         self._last_sample = None
-        self._diag_now = True
         self.battery_v = driver.battery_v
-        return True
 
-    def _enter_fault(self, reason):
-        self.faulted = True
-        self.fault_reason = reason
-        self._diag_now = True
-        self._log.error(
-            f'MD25 safe stop: {reason}; 0 V, retrying every '
-            f'{self.settings["reconnect_period"]:.2f} s')
+    def _on_fault(self):
         self._safe_zero()
 
     def _safe_zero(self):
@@ -241,13 +212,7 @@ class Md25Io:
 
     def _error(self, exc):
         self._read_ok = self._write_ok = False
-        self.total_errors += 1
-        self.consecutive_errors += 1
-        self.last_error = str(exc)
-        self._log.warning(f'MD25 error ({self.consecutive_errors} in a row): {exc}',
-                          throttle_duration_sec=1.0)
-        if self.consecutive_errors >= self.settings['error_limit'] and not self.faulted:
-            self._enter_fault(f'{self.consecutive_errors} failed cycles in a row, last: {exc}')
+        self._count_error(exc, 'cycles')
 
     # -- the cycle -------------------------------------------------------------------
 

@@ -34,6 +34,7 @@ from twowheel_ros.estimator import TiltEstimator
 from twowheel_ros.md25_output import FULL_SCALE
 from twowheel_ros.md25_output import volts_to_speed
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.device_link import DeviceLink
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -85,7 +86,7 @@ IMU_NODE_PARAMS = (
 ) + IMU_IO_PARAMS
 
 
-class ImuIo:
+class ImuIo(DeviceLink):
     """
     The SCA3000 side of the graph: sample, estimate, publish, diagnose.
 
@@ -94,28 +95,21 @@ class ImuIo:
     `sample()` call; `settings` holds the IMU_IO_PARAMS values.
     """
 
+    DEVICE = 'SCA3000'
+    CONNECT_ERRORS = (Sca3000Error, OSError, ValueError)
+    CONNECT_VERB = 'initialise'
+    FAULT_ACTION = 'estimating on the encoders alone, '
+
     def __init__(self, node, connect, estimator, settings, hardware_id):
         """Create the publishers on `node`; do not touch the device yet."""
-        self._node = node
-        self._log = node.get_logger()
-        self._connect = connect
+        self._init_link(node, connect, settings, hardware_id)
         self.estimator = estimator
-        self.settings = dict(settings)
-        self.hardware_id = hardware_id
         self.driver = None
-        self.faulted = False
-        self.fault_reason = ''
-        self.consecutive_errors = 0
-        self.total_errors = 0
-        self.reconnects = 0
         self.dropped_wheel_samples = 0
-        self.last_error = ''
         self.accel_mps2 = None
         self.estimate = None
         self._initialised = False
-        self._next_reconnect_s = None
         self._next_diag_s = None
-        self._diag_now = False
         accel_var = estimator.config.accel_noise_mps2 ** 2
         self.accel_variance = accel_var
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
@@ -128,34 +122,8 @@ class ImuIo:
         self._next_diag_s = now_s
         self._try_connect(now_s, first=True)
 
-    def _try_connect(self, now_s, first=False):
-        self._next_reconnect_s = now_s + self.settings['reconnect_period']
-        try:
-            driver = self._connect()
-        except (Sca3000Error, OSError, ValueError) as exc:
-            self.last_error = str(exc)
-            if first or not self.faulted:
-                self._enter_fault(f'cannot initialise: {exc}')
-            else:
-                self._log.warning(f'SCA3000 re-initialisation failed: {exc}',
-                                  throttle_duration_sec=10.0)
-            return False
+    def _attach(self, driver):
         self.driver = driver
-        if not first:
-            self.reconnects += 1
-            self._log.info(f'SCA3000 back ({self.hardware_id})')
-        self.faulted = False
-        self.fault_reason = ''
-        self.consecutive_errors = 0
-        self._diag_now = True
-        return True
-
-    def _enter_fault(self, reason):
-        self.faulted = True
-        self.fault_reason = reason
-        self._diag_now = True
-        self._log.error(f'SCA3000 fault: {reason}; estimating on the encoders alone, '
-                        f'retrying every {self.settings["reconnect_period"]:.2f} s')
 
     def read_accel(self, now_s):
         """Read the specific force (body frame, m/s^2); None on an error or in a fault."""
@@ -167,14 +135,7 @@ class ImuIo:
         try:
             accel = self.driver.read_accel_body_mps2()
         except Sca3000Error as exc:
-            self.total_errors += 1
-            self.consecutive_errors += 1
-            self.last_error = str(exc)
-            self._log.warning(f'SCA3000 read failed ({self.consecutive_errors} in a row): '
-                              f'{exc}', throttle_duration_sec=1.0)
-            if self.consecutive_errors >= self.settings['error_limit']:
-                self._enter_fault(f'{self.consecutive_errors} failed reads in a row, '
-                                  f'last: {exc}')
+            self._count_error(exc, 'reads')
             return None
         self.consecutive_errors = 0
         return accel
