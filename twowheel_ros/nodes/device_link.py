@@ -82,6 +82,20 @@ class DeviceLink:
                         f'{self.settings["reconnect_period"]:.2f} s')
         self._on_fault()
 
+    def set_setting(self, name, value):
+        """Apply a run-time parameter change (already validated)."""
+        if name in self.settings:
+            self.settings[name] = value
+
+    def link_diagnostics(self):
+        """Return the error and reconnect counters as diagnostic key-values."""
+        return {
+            'errors_total': self.total_errors,
+            'errors_in_a_row': self.consecutive_errors,
+            'reconnects': self.reconnects,
+            'last_error': self.last_error,
+        }
+
     def _count_error(self, exc, what='operations'):
         """Count one failed operation; `error_limit` in a row enter the fault."""
         self.total_errors += 1

@@ -278,21 +278,13 @@ class ActuatorIo(DeviceLink):
             'clamped_targets': self.clamped_targets,
             'rejected_targets': self.rejected_targets,
             'refused_moves': self.refused_moves,
-            'errors_total': self.total_errors,
-            'errors_in_a_row': self.consecutive_errors,
-            'reconnects': self.reconnects,
-            'last_error': self.last_error,
+            **self.link_diagnostics(),
         }
         if self.link is not None:
             for key, value in self.link.stats.items():
                 values[f'link_{key}'] = value
         return conversions.diagnostic_status(
             'linear_actuator: stepper', self.hardware_id, level, message, values)
-
-    def set_setting(self, name, value):
-        """Apply a run-time parameter change (already validated)."""
-        if name in self.settings:
-            self.settings[name] = value
 
     def shutdown(self):
         """Brake the actuator to a stop (best effort)."""

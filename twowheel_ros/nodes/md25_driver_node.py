@@ -389,10 +389,7 @@ class Md25Io(DeviceLink):
             'command_age_s': age,
             'command_timeouts': self.command_timeouts,
             'rejected_commands': self.rejected_commands,
-            'errors_total': self.total_errors,
-            'errors_in_a_row': self.consecutive_errors,
-            'reconnects': self.reconnects,
-            'last_error': self.last_error,
+            **self.link_diagnostics(),
             'hardware_timeout_enabled': (
                 '' if self.driver is None else self.driver.timeout_enabled),
             'firmware_revision': '' if self.driver is None else self.driver.revision,
@@ -401,11 +398,6 @@ class Md25Io(DeviceLink):
             values[f'bus_{key}'] = value
         return conversions.diagnostic_status(
             'md25_driver: MD25', self.hardware_id, level, message, values)
-
-    def set_setting(self, name, value):
-        """Apply a run-time parameter change (already validated)."""
-        if name in self.settings:
-            self.settings[name] = value
 
     def shutdown(self):
         """Set the motors to 0 V (best effort) and close the bus."""

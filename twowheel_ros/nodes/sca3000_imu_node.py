@@ -215,22 +215,14 @@ class ImuIo(DeviceLink):
             'theta_std_rad': '' if est is None else math.sqrt(max(est.theta_var, 0.0)),
             'accel_used': '' if est is None else est.accel_used,
             'innovation_sigma': '' if est is None else est.innovation_sigma,
-            'errors_total': self.total_errors,
-            'errors_in_a_row': self.consecutive_errors,
-            'reconnects': self.reconnects,
             'dropped_wheel_samples': self.dropped_wheel_samples,
-            'last_error': self.last_error,
+            **self.link_diagnostics(),
         }
         if self.driver is not None:
             for key, value in self.driver.stats.items():
                 values[f'spi_{key}'] = value
         return conversions.diagnostic_status(
             'sca3000_imu: SCA3000', self.hardware_id, level, message, values)
-
-    def set_setting(self, name, value):
-        """Apply a run-time parameter change (already validated)."""
-        if name in self.settings:
-            self.settings[name] = value
 
 
 def make_connect(values, variant, emulator=None):
