@@ -9,6 +9,8 @@ once; each I/O class names its device, the errors its `connect()` may raise, and
 it does on connecting and on entering a fault.
 """
 
+from twowheel_ros.nodes import conversions
+
 
 class DeviceLink:
     """
@@ -17,7 +19,8 @@ class DeviceLink:
     Subclasses set DEVICE (the name in log lines), CONNECT_ERRORS (the exceptions a
     failed `connect()` raises), CONNECT_VERB and FAULT_ACTION (log wording), and
     override `_attach(device)` (store the new handle) and, if needed,
-    `_before_connect()` and `_on_fault()`.
+    `_before_connect()` and `_on_fault()`; `diagnostic(now_s)` builds the status that
+    `maybe_publish_diagnostics` sends on the `_diag_pub` publisher.
     """
 
     DEVICE = 'device'
@@ -39,6 +42,7 @@ class DeviceLink:
         self.reconnects = 0
         self.last_error = ''
         self._next_reconnect_s = None
+        self._next_diag_s = None
         self._diag_now = False
 
     def _before_connect(self):
@@ -81,6 +85,24 @@ class DeviceLink:
         self._log.error(f'{self.DEVICE} fault: {reason}; {self.FAULT_ACTION}retrying every '
                         f'{self.settings["reconnect_period"]:.2f} s')
         self._on_fault()
+
+    def _on_diagnostics_due(self, now_s):
+        """Refresh slow readings before a periodic diagnostic (default: nothing)."""
+
+    def diagnostic(self, now_s):
+        """Return the DiagnosticStatus of the device now."""
+        raise NotImplementedError
+
+    def maybe_publish_diagnostics(self, stamp, now_s):
+        """Publish the diagnostics when due (`diagnostics_period`) or after a change."""
+        due = self._next_diag_s is None or now_s >= self._next_diag_s
+        if not (due or self._diag_now):
+            return
+        if due:
+            self._next_diag_s = now_s + self.settings['diagnostics_period']
+            self._on_diagnostics_due(now_s)
+        self._diag_now = False
+        self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.diagnostic(now_s)]))
 
     def set_setting(self, name, value):
         """Apply a run-time parameter change (already validated)."""

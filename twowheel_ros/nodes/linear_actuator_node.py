@@ -104,7 +104,6 @@ class ActuatorIo(DeviceLink):
         self.target_m = None
         self._target_steps = None
         self._sent_steps = None
-        self._next_diag_s = None
         self._last_faults = 0
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
@@ -240,17 +239,7 @@ class ActuatorIo(DeviceLink):
             return
         self._sent_steps = self._target_steps
 
-    def maybe_publish_diagnostics(self, stamp, now_s):
-        """Publish the diagnostics when due or after a change of state."""
-        due = self._next_diag_s is None or now_s >= self._next_diag_s
-        if not (due or self._diag_now):
-            return
-        if due:
-            self._next_diag_s = now_s + self.settings['diagnostics_period']
-        self._diag_now = False
-        self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.diagnostic()]))
-
-    def diagnostic(self):
+    def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the actuator now."""
         st = self.status
         if not self.connected:

@@ -134,7 +134,6 @@ class Md25Io(DeviceLink):
         self.driver = None
         self.rejected_commands = 0
         self.command_timeouts = 0
-        self._next_diag_s = None
         self._cmd = None
         self._cmd_time_s = None
         self.last_cmd_sample_ns = None
@@ -345,16 +344,8 @@ class Md25Io(DeviceLink):
 
     # -- diagnostics -----------------------------------------------------------------
 
-    def maybe_publish_diagnostics(self, stamp, now_s):
-        """Read battery and currents and publish diagnostics when due (or on a change)."""
-        due = self._next_diag_s is None or now_s >= self._next_diag_s
-        if not (due or self._diag_now):
-            return
-        if due:
-            self._next_diag_s = now_s + self.settings['diagnostics_period']
-            self._read_power()
-        self._diag_now = False
-        self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.status(now_s)]))
+    def _on_diagnostics_due(self, now_s):
+        self._read_power()
 
     def _read_power(self):
         if not self.connected:
@@ -366,7 +357,7 @@ class Md25Io(DeviceLink):
             return
         self.currents_a = (left_a, right_a)
 
-    def status(self, now_s):
+    def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the MD25 now."""
         if self.faulted or self.driver is None:
             level, message = conversions.DIAG_ERROR, f'safe stop: {self.fault_reason}'

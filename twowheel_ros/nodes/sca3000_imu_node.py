@@ -109,7 +109,6 @@ class ImuIo(DeviceLink):
         self.accel_mps2 = None
         self.estimate = None
         self._initialised = False
-        self._next_diag_s = None
         accel_var = estimator.config.accel_noise_mps2 ** 2
         self.accel_variance = accel_var
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
@@ -190,17 +189,7 @@ class ImuIo(DeviceLink):
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
                 accel, self.accel_variance if accel is not None else None))
 
-    def maybe_publish_diagnostics(self, stamp, now_s):
-        """Publish the diagnostics when due or after a change of state."""
-        due = self._next_diag_s is None or now_s >= self._next_diag_s
-        if not (due or self._diag_now):
-            return
-        if due:
-            self._next_diag_s = now_s + self.settings['diagnostics_period']
-        self._diag_now = False
-        self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.status()]))
-
-    def status(self):
+    def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the sensor and the estimate."""
         est = self.estimate
         if self.faulted or self.driver is None:
