@@ -63,8 +63,9 @@ def test_lqr_closed_loop_stable_over_stroke_and_payload_mass(params, mass_scale)
     plant = params.replace(payload_mass=params.payload_mass * mass_scale)
     for q in np.linspace(0.0, params.actuator_stroke, 9):
         gains = schedule.at(q)
-        # Also with 10 ms of extra output delay (the MD25's 25 ms ticks).
-        for delay in (0, 2):
+        # Also with the MD25's output delay: a byte waits up to 25 ms for the board's
+        # next tick and is then held 25 ms, up to 7 control periods in all.
+        for delay in range(gain_design.MD25_MAX_DELAY_STEPS + 1):
             common, diff = gain_design.closed_loop_matrices(plant, q, gains, delay_steps=delay)
             assert gain_design.spectral_radius(common) < 1.0, (q, mass_scale, delay)
             assert gain_design.spectral_radius(diff) < 1.0, (q, mass_scale, delay)
@@ -87,6 +88,20 @@ def test_torque_source_design_is_not_what_we_ship(params):
     gains, _, _ = gain_design.design_gains(params, 0.0)
     kv, damping = linear_model.motor_gains(params)
     assert gains.common_ff_v_per_rad_s == pytest.approx(damping / kv, rel=1e-6)
+
+
+def test_the_old_tight_weights_lose_stability_to_the_md25_delay(params):
+    # The check above can fail: the first release's weights (tight yaw, brisk output
+    # stage) were stable without delay and unstable with the MD25's, and fell on the
+    # rig in the step scenario at half of the seeds.
+    old = gain_design.DesignWeights(tilt_rad=0.01, tilt_rate=1.0, common_rate_v_per_s=30.0,
+                                    yaw_wheel_rad=0.01, diff_rate_v_per_s=60.0)
+    gains, _, _ = gain_design.design_gains(params, 0.0, old)
+    _, diff = gain_design.closed_loop_matrices(params, 0.0, gains, delay_steps=0)
+    assert gain_design.spectral_radius(diff) < 1.0
+    _, diff = gain_design.closed_loop_matrices(
+        params, 0.0, gains, delay_steps=gain_design.MD25_MAX_DELAY_STEPS)
+    assert gain_design.spectral_radius(diff) > 1.0
 
 
 def test_design_respects_voltage_rate_weight(params):

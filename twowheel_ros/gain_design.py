@@ -29,6 +29,9 @@ from twowheel_ros.params import default_vehicle_params_path
 from twowheel_ros.params import load_vehicle_params
 
 CONTROL_PERIOD_S = 5e-3
+# The MD25 takes a new speed byte at its next 25 ms tick and holds it to the tick
+# after: 0-25 ms of wait plus a 25 ms hold, up to 7 control periods of delay.
+MD25_MAX_DELAY_STEPS = 7
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,19 +39,26 @@ class DesignWeights:
     """
     Bryson-style LQR weights: the excursion of each quantity that costs 1.
 
-    Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s.
+    Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s. The design
+    model has no delay, so the defaults are chosen to keep both modes stable with
+    the MD25's delay (0 to MD25_MAX_DELAY_STEPS periods, `closed_loop_matrices`),
+    over the stroke and for payload mass +-50 % (tested). Tighter weights (tilt 0.01
+    rad, tilt rate 1 rad/s, common rate 30 V/s, yaw 0.01 rad, differential rate 60
+    V/s, the first release) give a faster loop on paper that is unstable with 25 ms
+    of delay in the yaw mode and fell on the rig in the step scenario at 6 of 12
+    seeds; these fell at none (`bench/bench_scenarios.py`).
     """
 
     wheel_rad: float = 0.1
-    tilt_rad: float = 0.01
+    tilt_rad: float = 0.05
     wheel_rate: float = 0.5
-    tilt_rate: float = 1.0
+    tilt_rate: float = 0.5
     common_volts: float = 6.0
-    common_rate_v_per_s: float = 30.0
-    yaw_wheel_rad: float = 0.01
+    common_rate_v_per_s: float = 15.0
+    yaw_wheel_rad: float = 0.03
     yaw_wheel_rate: float = 0.4
     diff_volts: float = 6.0
-    diff_rate_v_per_s: float = 60.0
+    diff_rate_v_per_s: float = 30.0
 
     def validate(self):
         """Raise ValueError naming a weight that is not positive and finite."""
@@ -232,8 +242,12 @@ def main(argv=None):
         print(f'# Q = {q * 1000:.1f} mm: {listed}')
         print(f'#   common poles (1/s): {_format_poles(pc, args.period)}')
         print(f'#   differential poles (1/s): {_format_poles(pd, args.period)}')
+        dc, dd = closed_loop_matrices(params, q, g, args.period,
+                                      delay_steps=MD25_MAX_DELAY_STEPS)
         print(f'#   spectral radius common {spectral_radius(cc):.4f}, '
-              f'differential {spectral_radius(cd):.4f}')
+              f'differential {spectral_radius(cd):.4f}; with the MD25 delay '
+              f'({MD25_MAX_DELAY_STEPS} periods) {spectral_radius(dc):.4f}, '
+              f'{spectral_radius(dd):.4f}')
     doc = {'balance_controller': {'ros__parameters': schedule_params(schedule)}}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
