@@ -62,7 +62,8 @@ class _RecordingIo(SimulatorIo):
 def test_sample_ordering_sensors_at_tk_volts_applied_over_the_next_period(monkeypatch):
     _RecordingIo.instances.clear()
     monkeypatch.setattr(scenario_runner, 'make_io',
-                        lambda kind, params, seed: _RecordingIo(params, seed, ideal=True))
+                        lambda kind, params, seed, sim_config=None: _RecordingIo(
+                            params, seed, ideal=True))
     sc = build_scenario('step', PARAMS, duration_s=1.5)
     log = run_scenario(sc, PARAMS, 'lqr', 'ideal', seed=0).log
     (io,) = _RecordingIo.instances

@@ -83,11 +83,20 @@ def _payload_height_m(params, q_m):
 class SimulatorIo:
     """Sensor and actuator path straight on the `Simulator` (ideal or direct)."""
 
-    def __init__(self, params, seed, ideal):
-        """Build the simulator; `ideal` switches every sensor realism off."""
+    def __init__(self, params, seed, ideal, sim_config=None):
+        """
+        Build the simulator; `ideal` switches every sensor realism off.
+
+        `sim_config` (a SimConfig, realistic path only) replaces the default one, e.g.
+        to switch single realisms off in a diagnosis; its seed is replaced by `seed`.
+        """
         self.params = params
         self.ideal = bool(ideal)
-        self.sim = Simulator(params, SimConfig(seed=seed, ideal=self.ideal))
+        if sim_config is not None and self.ideal:
+            raise ValueError('sim_config applies to the direct path only, not to ideal')
+        config = (dataclasses.replace(sim_config, seed=seed) if sim_config is not None
+                  else SimConfig(seed=seed, ideal=self.ideal))
+        self.sim = Simulator(params, config)
         self._steps = None
 
     def read(self, t_s):
@@ -187,12 +196,14 @@ class RigIo:
         return self.rig.true_state()
 
 
-def make_io(kind, params, seed):
+def make_io(kind, params, seed, sim_config=None):
     """Build the sensor path `kind` (one of IO_KINDS) for a vehicle and seed."""
+    if sim_config is not None and kind != 'direct':
+        raise ValueError(f'sim_config needs the direct sensor path, not {kind!r}')
     if kind == 'ideal':
         return SimulatorIo(params, seed, ideal=True)
     if kind == 'direct':
-        return SimulatorIo(params, seed, ideal=False)
+        return SimulatorIo(params, seed, ideal=False, sim_config=sim_config)
     if kind == 'rig':
         return RigIo(params, seed)
     raise ValueError(f'unknown sensor path {kind!r} (known: {", ".join(IO_KINDS)})')
@@ -241,7 +252,7 @@ def _status_text(status):
 
 
 def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_config=None,
-                 stop_on_fall=False, true_tilt=False):
+                 stop_on_fall=False, true_tilt=False, sim_config=None):
     """
     Run one scenario closed loop and score it; return a `RunResult`.
 
@@ -250,6 +261,8 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     (the push search only needs to know that it fell). `true_tilt` hands the loop
     the simulator's true tilt and tilt rate instead of its estimate: a diagnosis
     that separates estimator errors from controller errors, never a score.
+    `sim_config` (direct path only) replaces the simulator settings, for diagnoses
+    that switch single realisms off (bench/bench_realism.py).
     """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {controller!r} (known: '
@@ -258,7 +271,7 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     config = {'controller': controller}
     config.update(loop_config or {})
     loop = BalanceLoop(params, config, period_s=period)
-    plant_io = make_io(io, params, seed)
+    plant_io = make_io(io, params, seed, sim_config)
     if not scenario.cmd_vel_script:
         _load_trajectory(loop, scenario, period)
     cmd_start = scenario.cmd_vel_script[0].start_s if scenario.cmd_vel_script else None
