@@ -67,10 +67,9 @@
     state_every: 1
     diagnostics_period: 1.0     # s (wall)
     # BalanceLoop tunables: see config/robot.yaml; unlisted ones keep the loop defaults.
-    # paper_pd or lqr. paper_pd is the default: on the realistic rig it balances
-    # through every scenario, while the lqr gains fall in the step scenario at some
-    # seeds (README, Control).
-    controller: paper_pd
+    # lqr (the default: the model-designed gains, which kept every scenario within the
+    # tilt bounds on the realistic rig) or paper_pd (the paper's strategy; README, Control).
+    controller: lqr
     max_tilt_rad: 0.2617993877991494    # 15 deg
     sensor_timeout_s: 0.1
     reference_timeout_s: 0.5

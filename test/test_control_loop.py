@@ -187,3 +187,15 @@ def test_step_from_2_deg_tilt_survives_with_the_default_friction_feedforward(
     result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0)
     assert result.metrics['fell'] is False
     assert result.metrics['max_tilt_deg'] < 3.0
+
+
+@pytest.mark.parametrize('seed', [0, 3, 4])
+def test_lqr_keeps_balance_through_the_step_on_the_rig(params, seed):
+    # The first release's lqr weights fell here at these seeds: the 5 deg turning step
+    # with the MD25's 25 ms output delay (gain_design.DesignWeights).
+    scenario = build_scenario('step', params, duration_s=6.0)
+    result = run_scenario(scenario, params, controller='lqr', io='rig', seed=seed,
+                          stop_on_fall=True)
+    assert result.metrics['fell'] is False
+    # Target 3 deg; the rig measured 1.4-1.9 deg at these seeds.
+    assert result.metrics['max_tilt_deg'] < 3.0

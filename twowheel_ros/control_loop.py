@@ -105,7 +105,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
     """Return every tunable of BalanceLoop with its default for vehicle `params`."""
     battery = params.motor_battery_voltage
     out = {
-        'controller': 'paper_pd',
+        'controller': 'lqr',
         **PAPER_PD_DEFAULTS,
         'pd_output_alpha': 1.0,
         'max_volts': battery,

@@ -37,8 +37,8 @@ from twowheel_ros.report_plots import plot_run
 import yaml
 
 PAPER_SCENARIOS = ('step', 'staged', 'sine')
-# paper_pd first: the default controller of the graph (README, Control).
-CONTROLLERS = ('paper_pd', 'lqr')
+# lqr first: the default controller of the graph (README, Control).
+CONTROLLERS = ('lqr', 'paper_pd')
 # The targets for the better controller, realistic sensors: (key, limit, text).
 TARGETS = {
     'step': (('settling_time_s', 2.0, 'settles < 2 s'), ('overshoot_pct', 5.0, 'overshoot < 5 %'),
@@ -277,7 +277,7 @@ def parse_args(argv=None):
                         help="comma-separated scenarios (default: the paper's: "
                              f'{",".join(PAPER_SCENARIOS)})')
     parser.add_argument('--controllers', default=','.join(CONTROLLERS),
-                        help='comma-separated controllers (default paper_pd,lqr)')
+                        help='comma-separated controllers (default lqr,paper_pd)')
     parser.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
     parser.add_argument('--duration', type=float, default=None,
                         help='shorten every scenario to this many seconds (for smoke runs)')
