@@ -345,11 +345,13 @@ def _check_topics(probe, problems):
     check(problems, seen, f'topics never appeared: {sorted(missing)}')
 
     def named():
-        return all(info.node_name != '_NODE_NAME_UNKNOWN_'
-                   for name, spec in SIM_GRAPH_TOPICS.items() if spec[1] is not None
-                   for info in probe.node.get_publishers_info_by_topic(f'/{name}'))
+        # A topic name shows up with its first endpoint (often a subscriber): wait until
+        # each expected publisher itself is discovered, under its node name.
+        return all(spec[1] in {info.node_name
+                               for info in probe.node.get_publishers_info_by_topic(f'/{name}')}
+                   for name, spec in SIM_GRAPH_TOPICS.items() if spec[1] is not None)
 
-    probe.spin_until(named, 10.0)
+    probe.spin_until(named, 20.0)
     types = dict(probe.node.get_topic_names_and_types())
     for name, (msg_type, publisher, best_effort) in SIM_GRAPH_TOPICS.items():
         got = types.get(f'/{name}', [])
