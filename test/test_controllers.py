@@ -116,6 +116,26 @@ def test_friction_feedforward_modes():
         controllers.ControllerLimits(friction_ff_mode='magic').validate()
 
 
+def test_friction_feedforward_fractions_split_pitch_and_yaw():
+    fv = 1.09
+    gains = controllers.ControllerGains(0, 0, 0, 0, 0, 0)
+    turning = _inp(wheel_l_rate=-1.0, wheel_r_rate=1.0)
+    for common, diff in ((1.0, 0.0), (0.0, 0.8), (0.6, 0.8)):
+        limits = controllers.ControllerLimits(
+            max_volts=1e3, ramp_v_per_s=1e9, friction_ff_fraction=common,
+            diff_friction_ff_fraction=diff, friction_volts=fv, friction_ff_mode='state')
+        ctl = controllers.PaperPd(gains, PERIOD, limits)
+        # Wheels slipping in opposite directions: friction is all differential.
+        left, right = ctl.compute(turning, 0.0)
+        assert (left, right) == (pytest.approx(-diff * fv), pytest.approx(diff * fv))
+        ctl.reset()
+        # Both slipping forward: all common.
+        left, right = ctl.compute(_inp(wheel_l_rate=1.0, wheel_r_rate=1.0), 0.0)
+        assert (left, right) == (pytest.approx(common * fv), pytest.approx(common * fv))
+    with pytest.raises(ValueError, match='diff_friction_ff_fraction'):
+        controllers.ControllerLimits(diff_friction_ff_fraction=2.0).validate()
+
+
 def _closed_loop(params, controller, duration_s, trajectory=None, theta0=0.0, seed=3):
     sim = Simulator(params, SimConfig(seed=seed, plant=PlantConfig(initial_theta_rad=theta0)))
     loop = BalanceLoop(params, {'controller': controller})

@@ -115,6 +115,9 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # initial tilt at 0.8 (seeds 0-2; at 0.6 only seed 2 falls) and from upright
         # at 0.7 (seed 2) and 0.9 (seeds 0-2).
         'friction_ff_fraction': 0.6,
+        # The yaw mode's share: 0.8 brings lqr's ideal-sensor sine tracking from 2.04 to
+        # 1.20 deg (seed 0); 1.0 overshoots 14 % in the staged scenario.
+        'diff_friction_ff_fraction': 0.8,
         'friction_ff_mode': 'state',
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),
@@ -254,11 +257,10 @@ class BalanceLoop:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
             return v
-        if name == 'friction_ff_fraction':
+        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction'):
             v = _number(name, value)
             if not 0.0 <= v <= 1.5:
-                raise ValueError(f'parameter friction_ff_fraction must be in [0, 1.5], '
-                                 f'got {v}')
+                raise ValueError(f'parameter {name} must be in [0, 1.5], got {v}')
             return v
         if name == 'gain_schedule_q_m' or name.startswith('lqr_'):
             if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
@@ -288,6 +290,7 @@ class BalanceLoop:
         limits = controllers.ControllerLimits(
             max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
             friction_ff_fraction=p['friction_ff_fraction'],
+            diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
             friction_ff_mode=p['friction_ff_mode'],
             offset_compensation=p['offset_compensation'],
             friction_volts=self._friction_volts)

@@ -170,10 +170,14 @@ class ControllerLimits:
 
     max_volts: float = 12.0
     ramp_v_per_s: float = md25_ramp_v_per_s(12.0)
-    # Fraction of the known Coulomb friction voltage fed forward, the relative wheel
-    # rate (rad/s) above which a wheel counts as slipping, and the band (V) of the law's
-    # output over which the at-rest feedforward ramps (a hard sign chatters).
+    # Fraction of the known Coulomb friction voltage fed forward in the common (pitch)
+    # and the differential (yaw) mode, the relative wheel rate (rad/s) above which a
+    # wheel counts as slipping, and the band (V) of the law's output over which the
+    # at-rest feedforward ramps (a hard sign chatters). The modes differ because a
+    # wrong friction sign in pitch feeds the rocking, while in yaw the uncompensated
+    # friction is what the (delay-limited) yaw gains must hold: a tracking error.
     friction_ff_fraction: float = 0.0
+    diff_friction_ff_fraction: float = 0.0
     friction_volts: float = 0.0
     friction_smoothing_rad_s: float = 0.2
     friction_band_v: float = 0.3
@@ -188,10 +192,10 @@ class ControllerLimits:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a positive finite number, got {value}')
-        if not (math.isfinite(self.friction_ff_fraction)
-                and 0.0 <= self.friction_ff_fraction <= 1.5):
-            raise ValueError(f'friction_ff_fraction must be in [0, 1.5], got '
-                             f'{self.friction_ff_fraction}')
+        for name in ('friction_ff_fraction', 'diff_friction_ff_fraction'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.5):
+                raise ValueError(f'{name} must be in [0, 1.5], got {value}')
         if self.friction_ff_mode not in FRICTION_FF_MODES:
             raise ValueError(f'friction_ff_mode must be one of {", ".join(FRICTION_FF_MODES)}, '
                              f'got {self.friction_ff_mode!r}')
@@ -244,7 +248,9 @@ class ModalBalanceController:
 
     def _friction_ff(self, w_rel, v_wheel, ref_rate):
         """
-        Return the Coulomb friction feedforward for one wheel (V).
+        Return the Coulomb friction feedforward for one wheel (V, at full friction).
+
+        `compute` scales its common and differential parts by their fractions.
 
         Mode 'reference': fv sign of the reference wheel rate (smoothed), a pure
         feedforward that cannot destabilise the loop. Mode 'state' uses that too while
@@ -254,7 +260,7 @@ class ModalBalanceController:
         friction-free, and it cancels fv sign(w_rel) while slipping.
         """
         lim = self.limits
-        fv = lim.friction_ff_fraction * lim.friction_volts
+        fv = lim.friction_volts
         if fv <= 0.0:
             return 0.0
         # A wheel commanded to move faster than the slip threshold: friction opposes
@@ -293,8 +299,10 @@ class ModalBalanceController:
                                  inp.ref_l_rate)
         ff_r = self._friction_ff(inp.wheel_r_rate - inp.tilt_rate, v_pd_c + v_pd_w,
                                  inp.ref_r_rate)
-        v_pd_c += 0.5 * (ff_l + ff_r)
-        v_pd_w += 0.5 * (ff_r - ff_l)
+        ff_c = lim.friction_ff_fraction * 0.5 * (ff_l + ff_r)
+        ff_w = lim.diff_friction_ff_fraction * 0.5 * (ff_r - ff_l)
+        v_pd_c += ff_c
+        v_pd_w += ff_w
         vc = self._v_common + g.common_alpha * (v_pd_c - self._v_common)
         vw = self._v_diff + g.diff_alpha * (v_pd_w - self._v_diff)
         want_l = vc - vw
@@ -314,7 +322,7 @@ class ModalBalanceController:
             'error_l_rad': e_l, 'error_r_rad': e_r, 'error_common_rad': e_c,
             'error_diff_rad': e_w, 'v_wheel_common': v_wheel_c, 'v_tilt': v_tilt,
             'v_pd_common': v_pd_c, 'v_pd_diff': v_pd_w,
-            'friction_ff_l': ff_l, 'friction_ff_r': ff_r,
+            'friction_ff_l': ff_c - ff_w, 'friction_ff_r': ff_c + ff_w,
             'saturated': bool(out_l != want_l or out_r != want_r),
         }
         return out_l, out_r
