@@ -115,9 +115,11 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # initial tilt at 0.8 (seeds 0-2; at 0.6 only seed 2 falls) and from upright
         # at 0.7 (seed 2) and 0.9 (seeds 0-2).
         'friction_ff_fraction': 0.6,
-        # The yaw mode's share: 0.8 brings lqr's ideal-sensor sine tracking from 2.04 to
-        # 1.20 deg (seed 0); 1.0 overshoots 14 % in the staged scenario.
-        'diff_friction_ff_fraction': 0.8,
+        # The yaw mode's share. 0.8 brings lqr's ideal-sensor sine tracking from 2.05 to
+        # 1.21 deg, but makes the yaw hunt: ideal staged overshoots 14 % (lqr) and the
+        # ideal step 115 % (paper_pd), and paper_pd's realistic staged tilt reaches
+        # 3.5 deg (bench_scenarios.py, seed 0). So it stays at the pitch share.
+        'diff_friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),
