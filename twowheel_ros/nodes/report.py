@@ -116,16 +116,18 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s):
         overrides = _overrides_file(tmp, controller, seed)
         log_path = os.path.join(out_dir, 'bringup.log')
         with open(log_path, 'w', encoding='utf-8') as log_stream:
-            # The trajectory publisher starts only once the recorder hears the sim: the
-            # controller holds sim time at 0 until a trajectory arrives, so the record
-            # starts at t = 0 however long discovery takes.
+            # The trajectory publisher starts only once the recorder hears the sim and is
+            # matched to every publisher it scores: the controller holds sim time at 0
+            # until a trajectory arrives, so the record starts at t = 0 however long
+            # discovery takes (a state message sent before the match would be lost).
             cmd = _bringup_command() + ['--sim', '--lockstep', '--no-trajectory',
                                         '--params', overrides]
             start = time.monotonic()
             procs = [subprocess.Popen(cmd, env=env, stdout=log_stream,
                                       stderr=subprocess.STDOUT, start_new_session=True)]
             try:
-                while (recorder.received['sim/state'] == 0 and procs[0].poll() is None
+                while ((recorder.received['sim/state'] == 0 or not recorder.matched())
+                       and procs[0].poll() is None
                        and time.monotonic() - start < wall_timeout_s):
                     executor.spin_once(timeout_sec=0.05)
                 procs.append(subprocess.Popen(

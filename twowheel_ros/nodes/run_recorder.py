@@ -45,6 +45,11 @@ RECORDED_TOPICS = (
     ('diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', None, 'diagnostics'),
 )
 
+# What a scored run needs from its first sample on: a message that goes out before the
+# recorder is matched to its publisher is lost (volatile durability).
+SCORED_TOPICS = ('sim/state', 'sim/totals', 'imu/data', 'balance_controller/state',
+                 'wheel_cmd')
+
 # balance_controller/state field -> RunLog column.
 _STATE_COLUMNS = {
     'ref_l_rad': 'ref_left_rad', 'ref_r_rad': 'ref_right_rad',
@@ -80,6 +85,7 @@ class RunRecorder(Node):
         self.last_truth_s = -math.inf
         self._first_truth = None
         self._last_truth_wall_s = None
+        self._recorded_subs = {}
         for topic, type_name, py_type, qos_topic in RECORDED_TOPICS:
             profile = qos_for(qos_topic)
             # A deep queue: the recorder must not drop samples while the graph races in
@@ -90,10 +96,14 @@ class RunRecorder(Node):
             full = self.resolve_topic_name(topic)
             if bag is not None:
                 bag.add_topic(full, type_name)
-            self.create_subscription(
+            self._recorded_subs[topic] = self.create_subscription(
                 msg_type, topic,
                 lambda raw, t=topic, f=full, p=py_type: self._on_raw(t, f, p, raw),
                 qos, raw=True)
+
+    def matched(self, topics=SCORED_TOPICS):
+        """Return True once each of `topics` has a publisher matched to the recorder."""
+        return all(self._recorded_subs[topic].get_publisher_count() > 0 for topic in topics)
 
     def _on_raw(self, topic, full_name, py_type, raw):
         now_ns = self.get_clock().now().nanoseconds
