@@ -59,7 +59,6 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
@@ -75,6 +74,8 @@ from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.control_loop import Measurement
 from twowheel_ros.estimator import TiltEstimate
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.graph_node import GraphNode
+from twowheel_ros.nodes.graph_node import heard
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -219,7 +220,7 @@ def _ros_value(value):
     return [float(v) for v in value]
 
 
-class BalanceControllerNode(Node):
+class BalanceControllerNode(GraphNode):
     """Run BalanceLoop on the newest sensor data; publish commands, odom and state."""
 
     def __init__(self, **node_kwargs):
@@ -509,14 +510,14 @@ class BalanceControllerNode(Node):
         tilt = output.status.get('tilt_rad', self._tilt[0].theta_rad)
         wheels = self._wheels[0]
         self._odometry.update(t_s, wheels[0], wheels[1], tilt)
-        if self.steps % self.settings['odom_every'] == 0:
+        if self.steps % self.settings['odom_every'] == 0 and heard(self._odom_pub):
             odo = self._odometry
             x_m, y_m, yaw_rad = odo.pose
             self._odom_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw_rad, pitch_rad=tilt, v_m_s=odo.v_m_s,
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
                 pitch_rate_rad_s=output.status.get('tilt_rate_rad_s', 0.0)))
-        if self.steps % self.settings['state_every'] == 0:
+        if self.steps % self.settings['state_every'] == 0 and heard(self._state_pub):
             q_m = measurement.payload_q_m if measurement.payload_q_m is not None else 0.0
             gains = self.loop.controller.gains_at(q_m).as_dict()
             self._state_pub.publish(state_msg(t_s, output, gains, period_s, compute_s))

@@ -10,6 +10,7 @@ it does on connecting and on entering a fault.
 """
 
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.graph_node import heard
 
 
 class DeviceLink:
@@ -102,7 +103,8 @@ class DeviceLink:
             self._next_diag_s = now_s + self.settings['diagnostics_period']
             self._on_diagnostics_due(now_s)
         self._diag_now = False
-        self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.diagnostic(now_s)]))
+        if heard(self._diag_pub):
+            self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.diagnostic(now_s)]))
 
     def set_setting(self, name, value):
         """Apply a run-time parameter change (already validated)."""

@@ -20,7 +20,6 @@ every `reconnect_period` s. On shutdown the actuator is braked to a stop.
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-import rclpy.node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -30,6 +29,8 @@ from twowheel_ros.motion_profile import MotionLimits
 from twowheel_ros.motion_profile import StepScale
 from twowheel_ros.nodes import conversions
 from twowheel_ros.nodes.device_link import DeviceLink
+from twowheel_ros.nodes.graph_node import GraphNode
+from twowheel_ros.nodes.graph_node import heard
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -216,6 +217,8 @@ class ActuatorIo(DeviceLink):
             if status.faults:
                 self._log.error(f'stepper fault: {", ".join(status.fault_names)} '
                                 f'(lost steps {status.lost_steps})')
+        if not heard(self._joint_pub):
+            return
         q_m = self.scale.to_m(status.position_steps)
         rate_m_s = self.scale.to_m(status.velocity_steps_s)
         self._joint_pub.publish(conversions.payload_joint_state(stamp, q_m, rate_m_s))
@@ -304,7 +307,7 @@ def make_connect(values, limits, port=None):
     return connect
 
 
-class LinearActuatorNode(rclpy.node.Node):
+class LinearActuatorNode(GraphNode):
     """The linear_actuator node: parameters, one timer at `rate`, an ActuatorIo."""
 
     def __init__(self, emulator=None, **node_kwargs):

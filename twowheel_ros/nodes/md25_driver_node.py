@@ -24,7 +24,6 @@ the same code against the emulated MD25 in simulated time.
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-import rclpy.node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Int32MultiArray
@@ -37,6 +36,8 @@ from twowheel_ros.md25_emulator import Md25Emulator
 from twowheel_ros.md25_output import FULL_SCALE
 from twowheel_ros.nodes import conversions
 from twowheel_ros.nodes.device_link import DeviceLink
+from twowheel_ros.nodes.graph_node import GraphNode
+from twowheel_ros.nodes.graph_node import heard
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -243,17 +244,21 @@ class Md25Io(DeviceLink):
         self._update_rates(angles, now_s)
         self.counts = (left, right)
         self.angles_rad = angles
-        self._joint_pub.publish(conversions.wheel_joint_state(stamp, angles, self.rates_rad_s))
-        self._ticks_pub.publish(conversions.encoder_ticks_msg(left, right))
+        self._publish(stamp)
         return True
 
     def publish_last(self, stamp):
         """Publish the last sample again with `stamp` (the sim's lockstep re-offer)."""
         if self.angles_rad is None:
             return
-        self._joint_pub.publish(
-            conversions.wheel_joint_state(stamp, self.angles_rad, self.rates_rad_s))
-        self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
+        self._publish(stamp)
+
+    def _publish(self, stamp):
+        if heard(self._joint_pub):
+            self._joint_pub.publish(
+                conversions.wheel_joint_state(stamp, self.angles_rad, self.rates_rad_s))
+        if heard(self._ticks_pub):
+            self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
 
     def _update_rates(self, angles, now_s):
         last = self._last_sample
@@ -446,7 +451,7 @@ def hardware_id(values):
     return 'MD25 in-process emulator'
 
 
-class Md25DriverNode(rclpy.node.Node):
+class Md25DriverNode(GraphNode):
     """The md25_driver node: parameters, one timer at `rate`, and an Md25Io."""
 
     def __init__(self, emulator=None, **node_kwargs):

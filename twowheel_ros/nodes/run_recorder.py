@@ -13,7 +13,6 @@ the encoder angles of `joint_states`. The report scores that log with the same
 import math
 import time
 
-from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
@@ -21,6 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.graph_node import GraphNode
 from twowheel_ros.nodes.qos import qos_for
 from twowheel_ros.run_log import RUN_LOG_COLUMNS
 from twowheel_ros.run_log import RunLog
@@ -65,7 +65,7 @@ _HELD_COLUMNS = ('est_theta_rad', 'est_theta_rate_rad_s', 'naive_theta_rad',
     + tuple(_TOTALS_COLUMNS.values())
 
 
-class RunRecorder(Node):
+class RunRecorder(GraphNode):
     """Record a scored run: an MCAP bag of the graph's topics and the RunLog rows."""
 
     def __init__(self, bag=None, node_name='run_recorder', **kwargs):

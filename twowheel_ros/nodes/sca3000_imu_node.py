@@ -24,7 +24,6 @@ graph's imu/data equals the loop's estimate for the same samples and volts.
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-import rclpy.node
 from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -35,6 +34,8 @@ from twowheel_ros.md25_output import FULL_SCALE
 from twowheel_ros.md25_output import volts_to_speed
 from twowheel_ros.nodes import conversions
 from twowheel_ros.nodes.device_link import DeviceLink
+from twowheel_ros.nodes.graph_node import GraphNode
+from twowheel_ros.nodes.graph_node import heard
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -150,6 +151,7 @@ class ImuIo(DeviceLink):
         frame = self.settings['frame_id']
         if accel is not None:
             self.accel_mps2 = accel
+        if accel is not None and heard(self._raw_pub):
             self._raw_pub.publish(
                 conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
         if wheel_rel_rad is None:
@@ -170,7 +172,8 @@ class ImuIo(DeviceLink):
             wheel_rel_rad = None
         est = self.estimator.update(accel_xz, wheel_rel_rad, applied_volts, payload_q_m)
         self.estimate = est
-        if math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s):
+        if (math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s)
+                and heard(self._est_pub)):
             self._est_pub.publish(conversions.imu_estimate_msg(
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
                 accel, self.accel_variance if accel is not None else None))
@@ -180,11 +183,11 @@ class ImuIo(DeviceLink):
         """Publish the last raw sample and estimate again with `stamp` (lockstep re-offer)."""
         frame = self.settings['frame_id']
         accel = self.accel_mps2
-        if accel is not None:
+        if accel is not None and heard(self._raw_pub):
             self._raw_pub.publish(
                 conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
         est = self.estimate
-        if est is not None:
+        if est is not None and heard(self._est_pub):
             self._est_pub.publish(conversions.imu_estimate_msg(
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
                 accel, self.accel_variance if accel is not None else None))
@@ -232,7 +235,7 @@ def make_connect(values, variant, emulator=None):
     return connect
 
 
-class Sca3000ImuNode(rclpy.node.Node):
+class Sca3000ImuNode(GraphNode):
     """The sca3000_imu node: parameters, joint_states/wheel_cmd inputs, an ImuIo."""
 
     def __init__(self, emulator=None, **node_kwargs):

@@ -38,7 +38,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import rclpy.clock
-import rclpy.node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -49,6 +48,8 @@ from twowheel_ros.md25 import Md25I2c
 from twowheel_ros.motion_profile import MotionLimits
 from twowheel_ros.motion_profile import StepScale
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.graph_node import GraphNode
+from twowheel_ros.nodes.graph_node import heard
 from twowheel_ros.nodes.linear_actuator_node import ACTUATOR_IO_PARAMS
 from twowheel_ros.nodes.linear_actuator_node import ActuatorIo
 from twowheel_ros.nodes.md25_driver_node import MD25_IO_PARAMS
@@ -122,6 +123,11 @@ SIM_PARAMS = (
 ) + _SHARED_IO_PARAMS + tuple(spec for spec in _IO_PARAMS if spec.name != 'home_on_start')
 
 
+# The joints of sim/state, in the order of the simulator's q[:4].
+_SIM_STATE_JOINTS = (conversions.LEFT_WHEEL_JOINT, conversions.RIGHT_WHEEL_JOINT,
+                     conversions.BODY_PITCH_JOINT, conversions.PAYLOAD_JOINT)
+
+
 class _Unclosable:
     """A bus or port that a driver may close without closing the rig's end."""
 
@@ -141,7 +147,7 @@ class _Unclosable:
             setattr(self._inner, name, value)
 
 
-class SimNode(rclpy.node.Node):
+class SimNode(GraphNode):
     """The sim node (module docstring)."""
 
     def __init__(self, **node_kwargs):
@@ -259,7 +265,7 @@ class SimNode(rclpy.node.Node):
         t_ns = self._sim_time_ns()
         t_s = t_ns * 1e-9
         stamp = conversions.stamp_from_ns(t_ns)
-        if self.values['publish_clock']:
+        if self.values['publish_clock'] and heard(self._clock_pub):
             self._clock_pub.publish(conversions.clock_msg(t_ns))
         if self.steps % self._actuator_every == 0:
             self.actuator.cycle(stamp, t_s)
@@ -274,7 +280,8 @@ class SimNode(rclpy.node.Node):
         self.imu.maybe_publish_diagnostics(stamp, t_s)
         if t_s >= self._next_diag_s:
             self._next_diag_s = t_s + self.values['diagnostics_period']
-            self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.status(t_s)]))
+            if heard(self._diag_pub):
+                self._diag_pub.publish(conversions.diagnostic_array(stamp, [self.status(t_s)]))
         if self.steps % self._truth_every == 0:
             self._publish_truth(stamp)
         self._sample_ns = t_ns
@@ -313,7 +320,7 @@ class SimNode(rclpy.node.Node):
     def _republish(self):
         t_ns = self._sample_ns
         stamp = conversions.stamp_from_ns(t_ns)
-        if self.values['publish_clock']:
+        if self.values['publish_clock'] and heard(self._clock_pub):
             self._clock_pub.publish(conversions.clock_msg(t_ns))
         if self._sample_had_wheels:
             # Only what sample k really held: a failed MD25 read stays missing.
@@ -366,19 +373,26 @@ class SimNode(rclpy.node.Node):
     # -- truth, disturbance, faults ----------------------------------------------------
 
     def _publish_truth(self, stamp):
+        truth_heard = heard(self._truth_pub)
+        state_heard = heard(self._state_pub)
+        totals_heard = heard(self._totals_pub)
+        if not (truth_heard or state_heard or totals_heard):
+            return
         truth = self.rig.simulator.true_state()
         q, qd = truth.q, truth.qd
-        p = self.params
-        x_m, y_m, yaw = truth.pose
-        v = 0.5 * p.wheel_radius * (qd[0] + qd[1])
-        yaw_rate = p.wheel_radius * (qd[1] - qd[0]) / p.wheel_track
-        self._truth_pub.publish(conversions.odometry_msg(
-            stamp, x_m, y_m, yaw, pitch_rad=q[2], v_m_s=v, yaw_rate_rad_s=yaw_rate,
-            pitch_rate_rad_s=qd[2]))
-        self._state_pub.publish(conversions.joint_state_msg(
-            stamp, (conversions.LEFT_WHEEL_JOINT, conversions.RIGHT_WHEEL_JOINT,
-                    conversions.BODY_PITCH_JOINT, conversions.PAYLOAD_JOINT),
-            q[:4], qd[:4]))
+        if truth_heard:
+            p = self.params
+            x_m, y_m, yaw = truth.pose
+            v = 0.5 * p.wheel_radius * (qd[0] + qd[1])
+            yaw_rate = p.wheel_radius * (qd[1] - qd[0]) / p.wheel_track
+            self._truth_pub.publish(conversions.odometry_msg(
+                stamp, x_m, y_m, yaw, pitch_rad=q[2], v_m_s=v, yaw_rate_rad_s=yaw_rate,
+                pitch_rate_rad_s=qd[2]))
+        if state_heard:
+            self._state_pub.publish(conversions.joint_state_msg(
+                stamp, _SIM_STATE_JOINTS, q[:4], qd[:4]))
+        if not totals_heard:
+            return
         force = 0.0 if self._disturbance is None else self._disturbance[0]
         self._totals_pub.publish(conversions.labelled_array_msg((
             ('t_s', truth.t_s), ('energy_j', truth.electrical_energy_j),

@@ -30,8 +30,8 @@ from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 
+from twowheel_ros.nodes.graph_node import GraphNode
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.qos import qos_for
 
@@ -171,7 +171,7 @@ class RawTerminal:
         return os.read(self._fd, 1).decode('utf-8', errors='replace')
 
 
-class TeleopKeyboardNode(Node):
+class TeleopKeyboardNode(GraphNode):
     """Publish the keyboard command on cmd_vel at a fixed rate."""
 
     def __init__(self, **node_kwargs):

@@ -39,7 +39,6 @@ from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
@@ -48,6 +47,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from twowheel_ros.nodes.conversions import stamp_from_ns
 from twowheel_ros.nodes.conversions import stamp_to_ns
 from twowheel_ros.nodes.conversions import WHEEL_JOINTS
+from twowheel_ros.nodes.graph_node import GraphNode
 from twowheel_ros.nodes.node_main import run_node
 from twowheel_ros.nodes.params_decl import declare_params
 from twowheel_ros.nodes.params_decl import ParamSpec
@@ -182,7 +182,7 @@ PARAM_SPECS = (
 )
 
 
-class WheelTrajectoryNode(Node):
+class WheelTrajectoryNode(GraphNode):
     """Publish one scenario (or reference file) on the reference topics."""
 
     def __init__(self, **node_kwargs):
