@@ -229,6 +229,18 @@ class Md25Io(DeviceLink):
         Return True if a sample was published. In the fault state this instead
         tries to reconnect when a retry is due.
         """
+        if not self.read(now_s):
+            return False
+        self._publish(stamp)
+        return True
+
+    def read(self, now_s):
+        """
+        Read the encoders into `counts`, `angles_rad` and `rates_rad_s`; publish nothing.
+
+        Return True if the read succeeded (then `publish_last(stamp)` publishes it). In
+        the fault state this instead tries to reconnect when a retry is due.
+        """
         if self.faulted or self.driver is None:
             if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
@@ -244,11 +256,10 @@ class Md25Io(DeviceLink):
         self._update_rates(angles, now_s)
         self.counts = (left, right)
         self.angles_rad = angles
-        self._publish(stamp)
         return True
 
     def publish_last(self, stamp):
-        """Publish the last sample again with `stamp` (the sim's lockstep re-offer)."""
+        """Publish the last sample read with `stamp` (after `read`, or the lockstep re-offer)."""
         if self.angles_rad is None:
             return
         self._publish(stamp)

@@ -15,7 +15,8 @@ that is treated as the same clean stop (exit 0), never as a failure.
 
 The executor is chosen by the `executor` argument or, if that is None, by the
 environment variable `TWOWHEEL_EXECUTOR`: `single` (default,
-`SingleThreadedExecutor`), `multi` (`MultiThreadedExecutor`) or `events`
+`SingleThreadedExecutor`), `lean` (`lean_executor.LeanExecutor`, the same on our
+nodes with less Python per wait), `multi` (`MultiThreadedExecutor`) or `events`
 (`rclpy.experimental.EventsExecutor`, lower CPU per callback on a working build).
 Caution, measured here: with the pip rclpy 7.1.5 of this venv the EventsExecutor
 fires a 10 ms timer once and then stalls, and does not stop on SIGINT/SIGTERM, so
@@ -34,15 +35,17 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from twowheel_ros.nodes.lean_executor import LeanExecutor
+
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
 # A folder: each node writes a cProfile of its spin there, <node name>.prof.
 PROFILE_ENV = 'TWOWHEEL_PROFILE_DIR'
-EXECUTOR_NAMES = ('single', 'multi', 'events')
+EXECUTOR_NAMES = ('single', 'lean', 'multi', 'events')
 
 
 def make_executor(name=None, context=None):
     """
-    Return a new executor by name (`single`, `multi`, `events`).
+    Return a new executor by name (`single`, `lean`, `multi`, `events`).
 
     None reads the `TWOWHEEL_EXECUTOR` environment variable (default `single`).
     Raises ValueError naming the bad value.
@@ -52,6 +55,8 @@ def make_executor(name=None, context=None):
     name = name.strip().lower()
     if name == 'single':
         return SingleThreadedExecutor(context=context)
+    if name == 'lean':
+        return LeanExecutor(context=context)
     if name == 'multi':
         return MultiThreadedExecutor(context=context)
     if name == 'events':

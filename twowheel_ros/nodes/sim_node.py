@@ -269,13 +269,17 @@ class SimNode(GraphNode):
             self._clock_pub.publish(conversions.clock_msg(t_ns))
         if self.steps % self._actuator_every == 0:
             self.actuator.cycle(stamp, t_s)
-        self._sample_had_wheels = self.md25.read_and_publish(stamp, t_s)
+        self._sample_had_wheels = self.md25.read(t_s)
         status = self.actuator.status
         payload_q = None if status is None else self.actuator.scale.to_m(status.position_steps)
         # A failed read this sample is a dropped sample, as it is for the controller
         # (which gets no wheels joint_states then), not the previous angles again.
         wheels = self.md25.angles_rad if self._sample_had_wheels else None
         self.imu.sample(stamp, t_s, wheels, self.md25.applied_volts, payload_q)
+        # joint_states right after imu/data, not before the estimate: the controller
+        # needs both, and two messages that arrive together cost it one wake-up.
+        if self._sample_had_wheels:
+            self.md25.publish_last(stamp)
         self.md25.maybe_publish_diagnostics(stamp, t_s)
         self.imu.maybe_publish_diagnostics(stamp, t_s)
         if t_s >= self._next_diag_s:

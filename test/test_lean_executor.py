@@ -1,0 +1,196 @@
+"""
+LeanExecutor and GraphNode: same behaviour as rclpy's SingleThreadedExecutor, less work.
+
+LeanExecutor must run subscriptions, timers and services (parameter services too),
+propagate a callback's exception, stop with ExternalShutdownException when the
+context shuts down, and hand nodes it does not handle (QoS event handlers) to
+rclpy's own path. GraphNode must add no QoS event waitables unless asked to, and
+`heard` must follow the matched subscriptions.
+"""
+
+import threading
+import time
+
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from twowheel_ros.nodes.graph_node import GraphNode
+from twowheel_ros.nodes.graph_node import heard
+from twowheel_ros.nodes.graph_node import QOS_EVENTS_ENV
+from twowheel_ros.nodes.lean_executor import LeanExecutor
+from twowheel_ros.nodes.node_main import make_executor
+from twowheel_ros.nodes.qos import RELIABLE_QOS
+
+
+def _spin_until(executor, predicate, timeout_s=10.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not predicate():
+        executor.spin_once(timeout_sec=0.05)
+    return predicate()
+
+
+class _Echo(GraphNode):
+    """Subscription, timer, service and a parameter: what the twowheel_ros nodes use."""
+
+    def __init__(self, context):
+        super().__init__('lean_echo', context=context)
+        self.received = []
+        self.ticks = 0
+        self.triggered = 0
+        self.declare_parameter('gain', 1.0)
+        self.pub = self.create_publisher(Float64, 'lean_in', RELIABLE_QOS)
+        self.create_subscription(Float64, 'lean_in', self._on_msg, RELIABLE_QOS)
+        self.create_timer(0.01, self._on_timer)
+        self.create_service(Trigger, '~/poke', self._on_poke)
+
+    def _on_msg(self, msg):
+        self.received.append(msg.data)
+        if msg.data < 0.0:
+            raise RuntimeError('negative value')
+
+    def _on_timer(self):
+        self.ticks += 1
+
+    def _on_poke(self, request, response):
+        self.triggered += 1
+        response.success = True
+        response.message = 'poked'
+        return response
+
+
+def test_graph_node_has_no_qos_event_waitables(ros_context, monkeypatch):
+    monkeypatch.delenv(QOS_EVENTS_ENV, raising=False)
+    node = _Echo(ros_context)
+    try:
+        assert list(node.waitables) == []
+    finally:
+        node.destroy_node()
+    monkeypatch.setenv(QOS_EVENTS_ENV, '1')
+    node = _Echo(ros_context)
+    try:
+        # rclpy's defaults: incompatible QoS and type for each publisher and subscription.
+        assert len(list(node.waitables)) >= 4
+    finally:
+        node.destroy_node()
+
+
+def test_make_executor_knows_lean(ros_context):
+    executor = make_executor('lean', context=ros_context)
+    try:
+        assert isinstance(executor, LeanExecutor)
+    finally:
+        executor.shutdown()
+
+
+def test_lean_runs_subscriptions_timers_and_services(ros_context):
+    node = _Echo(ros_context)
+    client_node = rclpy.create_node('lean_client', context=ros_context)
+    executor = LeanExecutor(context=ros_context)
+    executor.add_node(node)
+    helper = SingleThreadedExecutor(context=ros_context)
+    helper.add_node(client_node)
+    try:
+        assert _spin_until(executor, lambda: heard(node.pub))
+        for value in (1.0, 2.0, 3.0):
+            node.pub.publish(Float64(data=value))
+        assert _spin_until(executor, lambda: len(node.received) == 3)
+        assert node.received == [1.0, 2.0, 3.0]
+        assert _spin_until(executor, lambda: node.ticks >= 3)
+
+        # A service and the parameter service, called from another executor's thread.
+        poke = client_node.create_client(Trigger, '/lean_echo/poke')
+        set_params = client_node.create_client(SetParameters, '/lean_echo/set_parameters')
+        results = {}
+
+        def call():
+            assert poke.wait_for_service(timeout_sec=10.0)
+            future = poke.call_async(Trigger.Request())
+            helper.spin_until_future_complete(future, timeout_sec=10.0)
+            results['poke'] = future.result()
+            assert set_params.wait_for_service(timeout_sec=10.0)
+            request = SetParameters.Request()
+            request.parameters = [Parameter('gain', value=2.5).to_parameter_msg()]
+            future = set_params.call_async(request)
+            helper.spin_until_future_complete(future, timeout_sec=10.0)
+            results['set'] = future.result()
+
+        thread = threading.Thread(target=call)
+        thread.start()
+        assert _spin_until(executor, lambda: not thread.is_alive(), 20.0)
+        thread.join()
+        assert results['poke'].success and results['poke'].message == 'poked'
+        assert node.triggered == 1
+        assert results['set'].results[0].successful
+        assert node.get_parameter('gain').value == 2.5
+    finally:
+        executor.shutdown()
+        helper.shutdown()
+        client_node.destroy_node()
+        node.destroy_node()
+
+
+def test_lean_propagates_callback_exceptions(ros_context):
+    node = _Echo(ros_context)
+    executor = LeanExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        assert _spin_until(executor, lambda: heard(node.pub))
+        node.pub.publish(Float64(data=-1.0))
+        raised = None
+        end = time.monotonic() + 10.0
+        while raised is None and time.monotonic() < end:
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except RuntimeError as exc:
+                raised = exc
+        assert raised is not None and 'negative value' in str(raised)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_lean_falls_back_for_qos_event_handlers(ros_context, monkeypatch):
+    monkeypatch.setenv(QOS_EVENTS_ENV, '1')
+    node = _Echo(ros_context)
+    executor = LeanExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        assert list(node.waitables)
+        assert _spin_until(executor, lambda: heard(node.pub))
+        node.pub.publish(Float64(data=4.0))
+        assert _spin_until(executor, lambda: node.received == [4.0])
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_lean_spin_stops_on_context_shutdown(ros_context):
+    node = _Echo(ros_context)
+    executor = LeanExecutor(context=ros_context)
+    executor.add_node(node)
+    outcome = {}
+
+    def spin():
+        try:
+            executor.spin()
+            outcome['end'] = 'returned'
+        except ExternalShutdownException:
+            outcome['end'] = 'external shutdown'
+
+    thread = threading.Thread(target=spin)
+    thread.start()
+    time.sleep(0.3)
+    ros_context.shutdown()
+    thread.join(timeout=5.0)
+    try:
+        assert not thread.is_alive()
+        assert outcome.get('end') in ('returned', 'external shutdown')
+        assert node.ticks > 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()

@@ -1,0 +1,150 @@
+"""
+A leaner single-threaded executor for the twowheel_ros nodes (rclpy 7, Jazzy).
+
+Why: rclpy's SingleThreadedExecutor rebuilds its wait set in Python before every
+wait (an ExitStack entry, a callback-group check and a handle per entity), wraps
+every callback in a Task, and triggers its own guard condition twice per callback,
+so that each callback is followed by one more full rebuild and a wait that returns
+at once for that guard alone. Counted on the lockstep sim graph (a wait-set wrapper
+around rclpy's waits): the controller did 1.8 waits per received message, half of
+them woken by that guard only; an idle `spin_once(0)` on a node with its parameter
+services cost about 180 us here.
+
+`LeanExecutor` keeps SingleThreadedExecutor's behaviour for what our nodes use
+(subscriptions, timers and services; shutdown by `rclpy.shutdown()` or a signal
+raising ExternalShutdownException out of `spin`; callback exceptions propagate) and
+runs every ready callback of one wait directly, in rclpy's order (timers, then
+subscriptions, then services), with one wait set that is reused while the number of
+entities stays the same. Anything else (a node with clients, guard conditions or
+waitables, such as QoS event handlers, or pending tasks and coroutine callbacks)
+is handed to SingleThreadedExecutor's own `spin_once`, so nothing is silently
+dropped.
+
+Caution: Jazzy's rclpy has no public wait-set API, so this uses rclpy internals:
+`rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`, the executor's
+`_guard`, `_sigint_gc`, `_tasks` and `_is_shutdown`, and `Subscription._callback_type`
+(the same calls rclpy's executors make, checked against the pinned rclpy 7.1.6).
+Select it with TWOWHEEL_EXECUTOR=lean (node_main.make_executor).
+"""
+
+import inspect
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+from rclpy.utilities import timeout_sec_to_nsec
+
+_MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
+
+
+class LeanExecutor(SingleThreadedExecutor):
+    """SingleThreadedExecutor without the per-wait Python rebuild and guard round trip."""
+
+    def __init__(self, *, context=None):
+        """Create the executor in `context` (default: the global context)."""
+        super().__init__(context=context)
+        self._wait_set = None
+        self._wait_set_size = None
+
+    def spin_once(self, timeout_sec=None):
+        """Wait (at most `timeout_sec`, None = forever) and run every ready callback."""
+        nodes = self.get_nodes()
+        timers = []
+        subscriptions = []
+        services = []
+        for node in nodes:
+            if (any(True for _ in node.clients) or any(True for _ in node.guards)
+                    or any(True for _ in node.waitables)):
+                return super().spin_once(timeout_sec)
+            timers.extend(node.timers)
+            subscriptions.extend(node.subscriptions)
+            services.extend(node.services)
+        if self._tasks:
+            return super().spin_once(timeout_sec)
+        guards = [gc for gc in (self._guard, self._sigint_gc) if gc is not None]
+        size = (len(subscriptions), len(guards), len(timers), len(services))
+        if self._wait_set is None or size != self._wait_set_size:
+            with self._context.handle:
+                self._wait_set = _rclpy.WaitSet(size[0], size[1], size[2], 0, size[3], 0,
+                                                self._context.handle)
+            self._wait_set_size = size
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        try:
+            for sub in subscriptions:
+                wait_set.add_subscription(sub.handle)
+            for gc in guards:
+                wait_set.add_guard_condition(gc.handle)
+            for tmr in timers:
+                wait_set.add_timer(tmr.handle)
+            for srv in services:
+                wait_set.add_service(srv.handle)
+        except InvalidHandle:
+            # An entity was destroyed since the lists were read: rclpy's own path copes.
+            return super().spin_once(timeout_sec)
+        wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+        if self._is_shutdown:
+            return None
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        ready = wait_set.get_ready_entities('timer')
+        if ready:
+            for tmr in timers:
+                if tmr.handle.pointer in ready and tmr.handle.is_timer_ready():
+                    self._run_timer(tmr)
+        ready = wait_set.get_ready_entities('subscription')
+        if ready:
+            for sub in subscriptions:
+                if sub.handle.pointer in ready:
+                    self._run_subscription(sub)
+        ready = wait_set.get_ready_entities('service')
+        if ready:
+            for srv in services:
+                if srv.handle.pointer in ready:
+                    self._run_service(srv)
+        return None
+
+    def _run(self, callback, *args):
+        result = callback(*args)
+        if inspect.isawaitable(result):
+            # A coroutine callback: the next spin_once hands it to rclpy's own path.
+            self.create_task(result)
+            return None
+        return result
+
+    def _run_timer(self, tmr):
+        try:
+            with tmr.handle:
+                tmr.handle.call_timer()
+        except InvalidHandle:
+            return
+        self._run(tmr.callback)
+
+    def _run_subscription(self, sub):
+        try:
+            with sub.handle:
+                msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:
+            return
+        if msg_info is None:
+            return
+        if sub._callback_type is _MESSAGE_ONLY:
+            self._run(sub.callback, msg_info[0])
+        else:
+            self._run(sub.callback, *msg_info)
+
+    def _run_service(self, srv):
+        try:
+            with srv.handle:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+        except InvalidHandle:
+            return
+        if header is None:
+            return
+        response = srv.callback(request, srv.srv_type.Response())
+        if inspect.isawaitable(response):
+            raise TypeError(f'service {srv.srv_name}: coroutine callbacks need '
+                            'the SingleThreadedExecutor (TWOWHEEL_EXECUTOR=single)')
+        srv.send_response(response, header)
