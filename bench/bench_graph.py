@@ -1,7 +1,7 @@
 """
 Benchmark of the node graph: loop jitter, sensor-to-command latency, lockstep speed.
 
-    .venv/bin/python bench/bench_graph.py [--seconds S] [--executors single,events]
+    .venv/bin/python bench/bench_graph.py [--seconds S] [--executors lean,single]
                                           [--parts jitter,latency,lockstep,headless]
 
 Three measurements, each with the balance_controller executable as its own process
@@ -218,7 +218,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=8.0,
                         help='measurement window of each run (wall s, default 8)')
-    parser.add_argument('--executors', default='single,events',
+    # `events` (rclpy's EventsExecutor) stalls on this pip build: ask for it explicitly.
+    parser.add_argument('--executors', default='lean,single',
                         help='controller executors to try (node_main names)')
     parser.add_argument('--parts', default='jitter,latency,lockstep,headless',
                         help='which measurements to run (comma-separated, default all)')

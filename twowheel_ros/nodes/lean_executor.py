@@ -24,7 +24,7 @@ Caution: Jazzy's rclpy has no public wait-set API, so this uses rclpy internals:
 `rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`, the executor's
 `_guard`, `_sigint_gc`, `_tasks` and `_is_shutdown`, and `Subscription._callback_type`
 (the same calls rclpy's executors make, checked against the pinned rclpy 7.1.6).
-Select it with TWOWHEEL_EXECUTOR=lean (node_main.make_executor).
+It is node_main.make_executor's default; TWOWHEEL_EXECUTOR=single selects rclpy's own.
 """
 
 import inspect

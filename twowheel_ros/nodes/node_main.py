@@ -14,13 +14,14 @@ already inside rcl makes rclpy raise RCLError('context is not valid') instead:
 that is treated as the same clean stop (exit 0), never as a failure.
 
 The executor is chosen by the `executor` argument or, if that is None, by the
-environment variable `TWOWHEEL_EXECUTOR`: `single` (default,
-`SingleThreadedExecutor`), `lean` (`lean_executor.LeanExecutor`, the same on our
-nodes with less Python per wait), `multi` (`MultiThreadedExecutor`) or `events`
-(`rclpy.experimental.EventsExecutor`, lower CPU per callback on a working build).
-Caution, measured here: with the pip rclpy 7.1.5 of this venv the EventsExecutor
-fires a 10 ms timer once and then stalls, and does not stop on SIGINT/SIGTERM, so
-`events` is not usable in this environment; `single` is what the tests run.
+environment variable `TWOWHEEL_EXECUTOR`: `lean` (default,
+`lean_executor.LeanExecutor`: SingleThreadedExecutor's behaviour on our nodes with
+far less Python per wait; it relies on rclpy internals, see its module), `single`
+(`SingleThreadedExecutor`, the fallback if `lean` ever misbehaves), `multi`
+(`MultiThreadedExecutor`) or `events` (`rclpy.experimental.EventsExecutor`, lower
+CPU per callback on a working build). Caution, measured here: with the pip rclpy
+7.1.6 of this venv the EventsExecutor fires a 10 ms timer once and then stalls, and
+does not stop on SIGINT/SIGTERM, so `events` is not usable in this environment.
 
 `TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
 writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
@@ -41,17 +42,18 @@ EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
 # A folder: each node writes a cProfile of its spin there, <node name>.prof.
 PROFILE_ENV = 'TWOWHEEL_PROFILE_DIR'
 EXECUTOR_NAMES = ('single', 'lean', 'multi', 'events')
+DEFAULT_EXECUTOR = 'lean'
 
 
 def make_executor(name=None, context=None):
     """
     Return a new executor by name (`single`, `lean`, `multi`, `events`).
 
-    None reads the `TWOWHEEL_EXECUTOR` environment variable (default `single`).
+    None reads the `TWOWHEEL_EXECUTOR` environment variable (default `lean`).
     Raises ValueError naming the bad value.
     """
     if name is None:
-        name = os.environ.get(EXECUTOR_ENV, 'single') or 'single'
+        name = os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR) or DEFAULT_EXECUTOR
     name = name.strip().lower()
     if name == 'single':
         return SingleThreadedExecutor(context=context)
