@@ -20,6 +20,9 @@ node in this process (SingleThreadedExecutor):
    --lockstep --scenario step`): simulated seconds per wall second over a window
    after start-up, from the stamps of sim/state; and the headless runner's factor
    for the same scenario (`scenario_runner.run_scenario`, io='rig') for reference.
+   It also reports the CPU time (all threads) that the sim and balance_controller
+   processes spend per control period, which the machine's load disturbs less than
+   the wall-clock factor.
 
 Targets of issue 6: p99 jitter < 1 ms, p99 latency < 2 ms, lockstep >= 10x. The
 machine is shared (2 cores): run it when it is quiet, and read the load printed.
@@ -56,6 +59,8 @@ from twowheel_ros.scenario_runner import run_scenario  # noqa: E402
 from twowheel_ros.scenarios import build_scenario  # noqa: E402
 
 PERIOD_S = 0.005
+# The processes of the lockstep graph whose CPU time per sample is reported.
+CPU_NODES = ('sim', 'balance_controller')
 DEEP = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -176,8 +181,35 @@ def measure_controller(context, executor, seconds, lockstep):
     return feed, ended
 
 
+def _children_cpu_s(parent_pid, names):
+    """Return {name: user + system CPU s} of the children of `parent_pid` running `names`."""
+    ticks = os.sysconf('SC_CLK_TCK')
+    found = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                argv = [a.decode(errors='replace') for a in f.read().split(b'\0')[:2]]
+        except OSError:
+            continue
+        if int(fields[1]) != parent_pid:
+            continue
+        for name in names:
+            if any(os.path.basename(arg) == name for arg in argv):
+                found[name] = (int(fields[11]) + int(fields[12])) / ticks
+    return found
+
+
 def measure_lockstep_rtf(context, executor, seconds):
-    """Return (sim s per wall s, samples, how bringup stopped) of the lockstep sim graph."""
+    """
+    Return the lockstep sim graph's (sim s per wall s, samples, CPU, how bringup stopped).
+
+    CPU is {node: CPU ms per control period} of the sim and balance_controller processes
+    over the window (all their threads, DDS ones included).
+    """
     env = dict(os.environ)
     env['TWOWHEEL_EXECUTOR'] = executor
     proc = subprocess.Popen(
@@ -198,19 +230,24 @@ def measure_lockstep_rtf(context, executor, seconds):
         while time.monotonic() < end and not (stamps and stamps[-1][1] > 5e8):
             spinner.spin_once(timeout_sec=0.05)
         first = len(stamps)
+        cpu0 = _children_cpu_s(proc.pid, CPU_NODES)
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             spinner.spin_once(timeout_sec=0.05)
+        cpu1 = _children_cpu_s(proc.pid, CPU_NODES)
         window = stamps[first:]
     finally:
         ended = _stop(proc, grace_s=10.0)
         spinner.shutdown()
         node.destroy_node()
     if len(window) < 2:
-        return math.nan, len(window), ended
+        return math.nan, len(window), {}, ended
     wall = window[-1][0] - window[0][0]
     sim = (window[-1][1] - window[0][1]) * 1e-9
-    return sim / wall if wall > 0 else math.nan, len(window), ended
+    periods = sim / PERIOD_S
+    cpu = {name: 1e3 * (cpu1[name] - cpu0[name]) / periods
+           for name in CPU_NODES if name in cpu0 and name in cpu1 and periods > 0}
+    return sim / wall if wall > 0 else math.nan, len(window), cpu, ended
 
 
 def main(argv=None):
@@ -237,10 +274,13 @@ def main(argv=None):
             if 'latency' in parts:
                 _print_latency(context, executor, args.seconds)
             if 'lockstep' in parts:
-                rtf, samples, ended = measure_lockstep_rtf(context, executor, args.seconds)
+                rtf, samples, cpu, ended = measure_lockstep_rtf(context, executor,
+                                                                args.seconds)
+                cpu_text = ', '.join(f'{name} {ms:.3f} ms' for name, ms in cpu.items())
                 print(f'[{executor}] lockstep sim graph (sim + balance_controller + '
                       f'wheel_trajectory, all on {executor}): {rtf:.2f}x real time over '
-                      f'{samples} samples; bringup {ended}')
+                      f'{samples} samples; CPU per sample: {cpu_text or "n/a"}; '
+                      f'bringup {ended}')
         if 'headless' in parts:
             params = default_vehicle_params()
             result = run_scenario(build_scenario('step', params, duration_s=5.0), params,
