@@ -63,12 +63,27 @@ def test_lqr_closed_loop_stable_over_stroke_and_payload_mass(params, mass_scale)
     plant = params.replace(payload_mass=params.payload_mass * mass_scale)
     for q in np.linspace(0.0, params.actuator_stroke, 9):
         gains = schedule.at(q)
-        # Also with the MD25's output delay: a byte waits up to 25 ms for the board's
-        # next tick and is then held 25 ms, up to 7 control periods in all.
-        for delay in range(gain_design.MD25_MAX_DELAY_STEPS + 1):
+        # With the MD25's 25 ms ticks (the board applies the byte it took at its last
+        # tick), and with up to 35 ms of pure output delay as a margin beyond them.
+        common, diff = gain_design.md25_tick_radius(plant, q, gains)
+        assert common < 1.0 and diff < 1.0, (q, mass_scale, common, diff)
+        for delay in range(gain_design.DELAY_MARGIN_STEPS + 1):
             common, diff = gain_design.closed_loop_matrices(plant, q, gains, delay_steps=delay)
             assert gain_design.spectral_radius(common) < 1.0, (q, mass_scale, delay)
             assert gain_design.spectral_radius(diff) < 1.0, (q, mass_scale, delay)
+
+
+def test_md25_tick_model_reduces_to_the_plain_loop_when_the_board_keeps_pace(params):
+    gains, _, _ = gain_design.design_gains(params, 0.0)
+    plain = [gain_design.spectral_radius(m)
+             for m in gain_design.closed_loop_matrices(params, 0.0, gains)]
+    # A tick every control period, latched at the update itself: no extra delay
+    # (the worst phase latches up to 4 ms late, hence the tolerance).
+    ticked = gain_design.md25_tick_radius(params, 0.0, gains, tick_s=0.005)
+    assert ticked == pytest.approx(plain, abs=2e-3)
+    assert ticked[0] >= plain[0] - 1e-9
+    with pytest.raises(ValueError, match='whole number'):
+        gain_design.md25_tick_radius(params, 0.0, gains, tick_s=0.012)
 
 
 def test_paper_pd_defaults_stable_over_stroke_and_payload_mass(params):
@@ -90,17 +105,18 @@ def test_torque_source_design_is_not_what_we_ship(params):
     assert gains.common_ff_v_per_rad_s == pytest.approx(damping / kv, rel=1e-6)
 
 
-def test_the_old_tight_weights_lose_stability_to_the_md25_delay(params):
-    # The check above can fail: the first release's weights (tight yaw, brisk output
-    # stage) were stable without delay and unstable with the MD25's, and fell on the
-    # rig in the step scenario at half of the seeds.
+def test_the_old_tight_weights_have_no_delay_margin(params):
+    # The margin check above can fail: the first release's weights (tight yaw, brisk
+    # output stage), which fell on the rig in the step scenario at half of the seeds,
+    # are stable without delay and with the MD25's ticks but not with 35 ms of delay.
     old = gain_design.DesignWeights(tilt_rad=0.01, tilt_rate=1.0, common_rate_v_per_s=30.0,
                                     yaw_wheel_rad=0.01, diff_rate_v_per_s=60.0)
     gains, _, _ = gain_design.design_gains(params, 0.0, old)
     _, diff = gain_design.closed_loop_matrices(params, 0.0, gains, delay_steps=0)
     assert gain_design.spectral_radius(diff) < 1.0
+    assert max(gain_design.md25_tick_radius(params, 0.0, gains)) < 1.0
     _, diff = gain_design.closed_loop_matrices(
-        params, 0.0, gains, delay_steps=gain_design.MD25_MAX_DELAY_STEPS)
+        params, 0.0, gains, delay_steps=gain_design.DELAY_MARGIN_STEPS)
     assert gain_design.spectral_radius(diff) > 1.0
 
 

@@ -29,9 +29,12 @@ from twowheel_ros.params import default_vehicle_params_path
 from twowheel_ros.params import load_vehicle_params
 
 CONTROL_PERIOD_S = 5e-3
-# The MD25 takes a new speed byte at its next 25 ms tick and holds it to the tick
-# after: 0-25 ms of wait plus a 25 ms hold, up to 7 control periods of delay.
-MD25_MAX_DELAY_STEPS = 7
+# The MD25 applies, between two of its 25 ms ticks, the speed byte it took at the first:
+# the applied volts are 0-25 ms (0-5 control periods) older than the newest command.
+# `md25_tick_radius` models that exactly; DELAY_MARGIN_STEPS is a pure output delay
+# (35 ms) beyond the board's worst case, as a robustness margin.
+MD25_TICK_S = 0.025
+DELAY_MARGIN_STEPS = 7
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,13 +43,15 @@ class DesignWeights:
     Bryson-style LQR weights: the excursion of each quantity that costs 1.
 
     Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s. The design
-    model has no delay, so the defaults are chosen to keep both modes stable with
-    the MD25's delay (0 to MD25_MAX_DELAY_STEPS periods, `closed_loop_matrices`),
-    over the stroke and for payload mass +-50 % (tested). Tighter weights (tilt 0.01
-    rad, tilt rate 1 rad/s, common rate 30 V/s, yaw 0.01 rad, differential rate 60
-    V/s, the first release) give a faster loop on paper that is unstable with 25 ms
-    of delay in the yaw mode and fell on the rig in the step scenario at 6 of 12
-    seeds; these fell at none (`bench/bench_scenarios.py`).
+    model has neither the MD25's ticks nor the controller's slew limit. The first
+    release's tighter weights (tilt 0.01 rad, tilt rate 1 rad/s, common rate 30 V/s,
+    yaw 0.01 rad, differential rate 60 V/s) are stable with the ticks
+    (`md25_tick_radius`) but fell on the rig in the step scenario at 6 of 12 seeds: a
+    pitch oscillation after the turning step that kept the slew limit saturated. These
+    ask for gentler voltage moves (common rate 15 V/s) and a looser tilt, fell at
+    none of the 12, and keep both modes stable with the ticks and with
+    DELAY_MARGIN_STEPS of pure delay, over the stroke and payload mass +-50 % (tested;
+    the old weights have no such margin).
     """
 
     wheel_rad: float = 0.1
@@ -164,8 +169,8 @@ def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
 
     The plant is the upright model of `params` at Q (which may differ from the design
     vehicle, to test robustness); the controller is the modal law with `gains`, no
-    saturation. `delay_steps` adds whole control periods of pure output delay (the
-    MD25 applies a new byte only at its 25 ms ticks).
+    saturation. `delay_steps` adds whole control periods of pure output delay (a
+    robustness margin; `md25_tick_radius` models the MD25's ticks themselves).
     """
     model = linear_model.upright_model(params, payload_q_m)
     g = gains
@@ -194,6 +199,58 @@ def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
             a[n + i, n + i - 1] = 1.0
         out.append(a)
     return out[0], out[1]
+
+
+def md25_tick_radius(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
+                     tick_s=MD25_TICK_S, substep_s=1e-3):
+    """
+    Return the closed loop's spectral radius per control period with the MD25's ticks.
+
+    The law updates its command every period; the MD25 latches the newest command
+    at each tick and applies it until the next (a periodic sample-and-hold that no
+    whole-period delay describes). The loop over one tick is lifted at `substep_s`
+    resolution for every phase of the tick against the control period; the result
+    is the worst phase's radius, as (common, differential), per control period.
+    """
+    steps = int(round(period_s / substep_s))
+    per_tick = int(round(tick_s / substep_s))
+    if (abs(steps * substep_s - period_s) > 1e-12 or abs(per_tick * substep_s - tick_s) > 1e-12
+            or per_tick % steps):
+        raise ValueError(f'tick {tick_s} s must be a whole number of control periods '
+                         f'{period_s} s, each a whole number of substeps {substep_s} s')
+    model = linear_model.upright_model(params, payload_q_m)
+    g = gains
+    worst = []
+    for mode, pd_row, alpha in (
+            (model.common, np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd,
+                                     g.tilt_kd]), g.common_alpha),
+            (model.differential, np.array([-g.wheel_diff_kp, -g.wheel_diff_kd]),
+             g.diff_alpha)):
+        phi, gam = linear_model.discretise(mode.a, mode.b, substep_s)
+        n = phi.shape[0]
+        # State [x, V (the law's output stage), H (the volts the MD25 applies)].
+        law = np.eye(n + 2)
+        law[n, :] = 0.0
+        law[n, :n] = alpha * pd_row
+        law[n, n] = 1.0 - alpha
+        latch = np.eye(n + 2)
+        latch[n + 1, :] = 0.0
+        latch[n + 1, n] = 1.0
+        plant = np.eye(n + 2)
+        plant[:n, :n] = phi
+        plant[:n, n + 1] = gam[:, 0]
+        radius = 0.0
+        for phase in range(per_tick):
+            m = np.eye(n + 2)
+            for k in range(per_tick):
+                if k % steps == 0:
+                    m = law @ m
+                if k == phase:
+                    m = latch @ m
+                m = plant @ m
+            radius = max(radius, spectral_radius(m) ** (steps / per_tick))
+        worst.append(radius)
+    return worst[0], worst[1]
 
 
 def spectral_radius(matrix):
@@ -242,12 +299,13 @@ def main(argv=None):
         print(f'# Q = {q * 1000:.1f} mm: {listed}')
         print(f'#   common poles (1/s): {_format_poles(pc, args.period)}')
         print(f'#   differential poles (1/s): {_format_poles(pd, args.period)}')
+        tc, td = md25_tick_radius(params, q, g, args.period)
         dc, dd = closed_loop_matrices(params, q, g, args.period,
-                                      delay_steps=MD25_MAX_DELAY_STEPS)
+                                      delay_steps=DELAY_MARGIN_STEPS)
         print(f'#   spectral radius common {spectral_radius(cc):.4f}, '
-              f'differential {spectral_radius(cd):.4f}; with the MD25 delay '
-              f'({MD25_MAX_DELAY_STEPS} periods) {spectral_radius(dc):.4f}, '
-              f'{spectral_radius(dd):.4f}')
+              f'differential {spectral_radius(cd):.4f}; with the MD25 25 ms ticks '
+              f'{tc:.4f}, {td:.4f}; with {DELAY_MARGIN_STEPS} periods of pure delay '
+              f'{spectral_radius(dc):.4f}, {spectral_radius(dd):.4f}')
     doc = {'balance_controller': {'ros__parameters': schedule_params(schedule)}}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
