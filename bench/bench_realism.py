@@ -37,7 +37,7 @@ REALISMS = (
     ('none (low-pass only)', {}),
     ('accelerometer noise', {'accel_noise': True}),
     ('accelerometer quantisation', {'accel_quantise': True, 'accel_saturate': True}),
-    ('MD25 ramp + bytes', {'md25_ramp': True, 'md25_quantise': True}),
+    ('MD25 ticks, ramp and bytes', {'md25_ramp': True, 'md25_quantise': True}),
     ('encoder quantisation', {'encoder_quantise': True}),
     ('all (realistic)', dict.fromkeys(ALL_OFF, True)),
 )

@@ -3,7 +3,7 @@ Benchmark: every scenario x controller x sensor model, scored, against the issue
 
     .venv/bin/python bench/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
         [--sensors realistic] [--duration S] [--seed N] [--io rig|direct] [--jobs N]
-        [--true-tilt]
+        [--true-tilt] [--set NAME=VALUE ...]
 
 Runs `scenario_runner.run_scenario` (the push scenario: `search_push`) for each
 combination, prints one row of headline numbers per run and the runner's real-time
@@ -19,7 +19,9 @@ import multiprocessing
 import sys
 import time
 
+from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.scenario_runner import parse_loop_settings
 from twowheel_ros.scenario_runner import run_scenario
 from twowheel_ros.scenario_runner import run_smallest_push
 from twowheel_ros.scenario_runner import search_push
@@ -48,21 +50,23 @@ PUSH_MIN_DURATION_S = 5.0
 
 
 def _run_one(job):
-    name, controller, sensors, duration, seed, io, true_tilt = job
+    name, controller, sensors, duration, seed, io, true_tilt, loop_config = job
     params = default_vehicle_params()
     path = 'ideal' if sensors == 'ideal' else io
     wall0 = time.perf_counter()
     if name == 'push':
         # A shortened push run must still contain the push and some recovery.
         duration = None if duration is None else max(duration, PUSH_MIN_DURATION_S)
-        result, tried = search_push(params, controller, path, seed, duration_s=duration,
-                                    true_tilt=true_tilt)
+        result, tried = search_push(params, controller, path, seed, loop_config=loop_config,
+                                    duration_s=duration, true_tilt=true_tilt)
         if result is None:
             result = run_smallest_push(params, controller, path, seed, tried,
-                                       duration_s=duration, true_tilt=true_tilt)
+                                       duration_s=duration, true_tilt=true_tilt,
+                                       loop_config=loop_config)
     else:
         scenario = build_scenario(name, params, duration_s=duration)
-        result = run_scenario(scenario, params, controller, path, seed, true_tilt=true_tilt)
+        result = run_scenario(scenario, params, controller, path, seed,
+                              loop_config=loop_config, true_tilt=true_tilt)
     metrics = dict(result.metrics)
     # For push: the factor of the best run; the search's total is bench_wall_s.
     metrics['real_time_factor'] = result.real_time_factor
@@ -145,8 +149,16 @@ def main(argv=None):
     parser.add_argument('--jobs', type=int, default=1)
     parser.add_argument('--true-tilt', action='store_true',
                         help='diagnosis: the controller gets the true tilt (not a score)')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='override a balance loop parameter in every run; repeatable')
     args = parser.parse_args(argv)
-    jobs = [(name, ctl, sensors, args.duration, args.seed, args.io, args.true_tilt)
+    try:
+        loop_config = parse_loop_settings(args.set)
+        BalanceLoop(default_vehicle_params(), loop_config)
+    except ValueError as err:
+        parser.error(str(err))
+    jobs = [(name, ctl, sensors, args.duration, args.seed, args.io, args.true_tilt,
+             loop_config)
             for name in args.scenarios.split(',')
             for ctl in args.controllers.split(',')
             for sensors in args.sensors.split(',')]
@@ -172,7 +184,8 @@ def main(argv=None):
     print(f'\ntotal wall time {time.perf_counter() - wall0:.0f} s, seed {args.seed}, '
           f'realistic path {args.io}, duration '
           f'{"scenario default" if args.duration is None else args.duration}'
-          f'{", TRUE TILT given to the controller (diagnosis)" if args.true_tilt else ""}')
+          f'{", TRUE TILT given to the controller (diagnosis)" if args.true_tilt else ""}'
+          f'{f", overrides {loop_config}" if loop_config else ""}')
     if args.duration is not None:
         print('(shortened runs: the targets below are indicative only)')
     print('\nissue 5 targets (realistic sensors):')

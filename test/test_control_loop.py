@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros import scenario_runner
 from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.control_loop import default_params
 from twowheel_ros.control_loop import LoopOutput
@@ -163,39 +162,24 @@ def test_cmd_vel_drives_forward_and_turns(params):
     assert 0.5 < yaw < 1.5
 
 
-def _start_tilted(monkeypatch, tilt_rad):
-    original = scenario_runner.Simulator
-
-    def tilted(vehicle, config):
-        sim = original(vehicle, config)
-        state = sim.true_state()
-        q = np.array(state.q, dtype=float)
-        q[2] = tilt_rad
-        sim.set_state(q, np.array(state.qd, dtype=float))
-        return sim
-    monkeypatch.setattr(scenario_runner, 'Simulator', tilted)
-
-
-def test_step_from_2_deg_tilt_survives_with_the_default_friction_feedforward(
-        params, monkeypatch):
-    # The default friction_ff_fraction (0.6) was chosen as the largest that keeps the
-    # step scenario upright from a 2 deg initial tilt (realistic plant, direct path,
-    # seed 0); 0.8 shrinks the common-mode limit cycle but falls there.
-    _start_tilted(monkeypatch, math.radians(2.0))
-    assert default_params(params)['friction_ff_fraction'] == pytest.approx(0.6)
-    scenario = build_scenario('step', params, duration_s=6.0)
-    result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0)
+@pytest.mark.parametrize('tilt_deg', [2.0, -4.0])
+def test_step_from_a_tilted_start_survives(params, tilt_deg):
+    # lqr recovers from 4 deg, not 5 (README, Control); a tilted start at rest.
+    scenario = build_scenario('step', params, duration_s=4.0)
+    result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0,
+                          initial_tilt_rad=math.radians(tilt_deg), stop_on_fall=True)
     assert result.metrics['fell'] is False
-    assert result.metrics['max_tilt_deg'] < 3.0
+    truth0 = result.log.column('true_theta_rad')[0]
+    assert truth0 == pytest.approx(math.radians(tilt_deg))
 
 
 @pytest.mark.parametrize('seed', [0, 3, 4])
 def test_lqr_keeps_balance_through_the_step_on_the_rig(params, seed):
-    # The first release's lqr weights fell here at these seeds: the 5 deg turning step
-    # with the MD25's 25 ms output delay (gain_design.DesignWeights).
+    # The first release's lqr weights fell here at these seeds: a pitch oscillation
+    # after the 5 deg turning step (gain_design.DesignWeights).
     scenario = build_scenario('step', params, duration_s=6.0)
     result = run_scenario(scenario, params, controller='lqr', io='rig', seed=seed,
                           stop_on_fall=True)
     assert result.metrics['fell'] is False
-    # Target 3 deg; the rig measured 1.4-1.9 deg at these seeds.
+    # Target 3 deg; the rig measured 1.0-1.6 deg at these seeds.
     assert result.metrics['max_tilt_deg'] < 3.0

@@ -20,6 +20,7 @@ from twowheel_ros.scenario_runner import search_push
 from twowheel_ros.scenario_runner import SimulatorIo
 from twowheel_ros.scenarios import build_scenario
 from twowheel_ros.scenarios import METRIC_KEYS
+from twowheel_ros.simulator import SimConfig
 
 PARAMS = default_vehicle_params()
 
@@ -62,7 +63,7 @@ class _RecordingIo(SimulatorIo):
 def test_sample_ordering_sensors_at_tk_volts_applied_over_the_next_period(monkeypatch):
     _RecordingIo.instances.clear()
     monkeypatch.setattr(scenario_runner, 'make_io',
-                        lambda kind, params, seed, sim_config=None: _RecordingIo(
+                        lambda kind, params, seed, *options: _RecordingIo(
                             params, seed, ideal=True))
     sc = build_scenario('step', PARAMS, duration_s=1.5)
     log = run_scenario(sc, PARAMS, 'lqr', 'ideal', seed=0).log
@@ -201,3 +202,36 @@ def test_a_search_that_survived_nothing_keeps_the_smallest_impulse_run():
     assert result.metrics['max_impulse_ns'] == 0.0
     assert result.metrics['push_impulses_tried_ns'] == [0.5, 0.25]
     assert result.log.column('disturbance_force_n').max() == pytest.approx(2.5)
+
+
+def test_sim_config_and_initial_tilt_reach_the_simulator():
+    # sim_config (direct path only, seed replaced) switches realisms off: without the
+    # MD25 ramp and ticks the output follows a command at once.
+    config = SimConfig(seed=99, md25_ramp=False)
+    io = scenario_runner.make_io('direct', PARAMS, 3, sim_config=config)
+    assert io.sim.config.seed == 3 and io.sim.config.md25_ramp is False
+    io.command(6.0, 6.0, 0.0)
+    assert io.sim.applied_volts[0] > 5.0
+    ticked = scenario_runner.make_io('direct', PARAMS, 3)
+    ticked.command(6.0, 6.0, 0.0)
+    assert ticked.sim.applied_volts[0] < 1.0
+    for kind in ('rig', 'ideal'):
+        with pytest.raises(ValueError, match='sim_config'):
+            scenario_runner.make_io(kind, PARAMS, 0, sim_config=config)
+    # initial_tilt_rad starts the body tilted on every path
+    for kind in ('direct', 'ideal', 'rig'):
+        tilted = scenario_runner.make_io(kind, PARAMS, 0, initial_tilt_rad=0.05)
+        assert tilted.true_state().q[2] == pytest.approx(0.05)
+
+
+def test_cli_set_overrides_a_loop_parameter_and_refuses_a_bad_one(tmp_path, capsys):
+    out = tmp_path / 'run'
+    argv = ['--scenario', 'step', '--controller', 'lqr', '--io', 'direct', '--duration',
+            '1.5', '--out', str(out), '--set', 'friction_ff_fraction=0.8']
+    assert main(argv) == 0
+    data = json.loads((out / 'metrics.json').read_text())
+    assert data['loop_overrides'] == {'friction_ff_fraction': 0.8}
+    assert main(argv[:-1] + ['friction_ff_fraction=3']) == 2
+    assert 'friction_ff_fraction' in capsys.readouterr().err
+    assert main(argv[:-1] + ['no_equals_sign']) == 2
+    assert 'NAME=VALUE' in capsys.readouterr().err

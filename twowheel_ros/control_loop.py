@@ -110,15 +110,16 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'pd_output_alpha': 1.0,
         'max_volts': battery,
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        # 0.7-0.9 shrink the common-mode friction limit cycle (20 s of sine: 5.2 ->
-        # 3.3-3.8 deg rms) but lose robustness: the step scenario falls from a 2 deg
-        # initial tilt at 0.8 (seeds 0-2; at 0.6 only seed 2 falls) and from upright
-        # at 0.7 (seed 2) and 0.9 (seeds 0-2).
+        # 0.8 shrinks the pitch rocking (lqr on the rig, seeds 0-3: tracking 4.7-6.2
+        # deg instead of 6.3-7.7) but raises the max tilt (drive: 3.23 deg at seed 1)
+        # and paper_pd's (payload 3.5 deg); with the first release's lqr gains it made
+        # the step fall from a 2 deg tilted start.
         'friction_ff_fraction': 0.6,
         # The yaw mode's share. 0.8 brings lqr's ideal-sensor sine tracking from 2.05 to
         # 1.21 deg, but makes the yaw hunt: ideal staged overshoots 14 % (lqr) and the
         # ideal step 115 % (paper_pd), and paper_pd's realistic staged tilt reaches
-        # 3.5 deg (bench_scenarios.py, seed 0). So it stays at the pitch share.
+        # 3.5 deg (bench_scenarios.py, seed 0, run while 0.8 was the default at
+        # 7e7a356). So it stays at the pitch share.
         'diff_friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'offset_compensation': 0.0,

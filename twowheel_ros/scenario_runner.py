@@ -57,6 +57,7 @@ from twowheel_ros.motion_profile import DEFAULT_MAX_ACCEL_STEPS_S2
 from twowheel_ros.motion_profile import MotionLimits
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.params import load_vehicle_params
+from twowheel_ros.plant import PlantConfig
 from twowheel_ros.reference_file import load_reference_file
 from twowheel_ros.run_log import RunLog
 from twowheel_ros.sca3000 import Sca3000Driver
@@ -68,6 +69,7 @@ from twowheel_ros.sim_rig import SimRig
 from twowheel_ros.simulator import SimConfig
 from twowheel_ros.simulator import Simulator
 from twowheel_ros.stepper_link import StepperLink
+import yaml
 
 IO_KINDS = ('rig', 'direct', 'ideal')
 PUSH_START_NS = 0.5
@@ -83,12 +85,13 @@ def _payload_height_m(params, q_m):
 class SimulatorIo:
     """Sensor and actuator path straight on the `Simulator` (ideal or direct)."""
 
-    def __init__(self, params, seed, ideal, sim_config=None):
+    def __init__(self, params, seed, ideal, sim_config=None, plant=None):
         """
         Build the simulator; `ideal` switches every sensor realism off.
 
         `sim_config` (a SimConfig, realistic path only) replaces the default one, e.g.
         to switch single realisms off in a diagnosis; its seed is replaced by `seed`.
+        `plant` (a PlantConfig) replaces the plant settings of either.
         """
         self.params = params
         self.ideal = bool(ideal)
@@ -96,6 +99,8 @@ class SimulatorIo:
             raise ValueError('sim_config applies to the direct path only, not to ideal')
         config = (dataclasses.replace(sim_config, seed=seed) if sim_config is not None
                   else SimConfig(seed=seed, ideal=self.ideal))
+        if plant is not None:
+            config = dataclasses.replace(config, plant=plant)
         self.sim = Simulator(params, config)
         self._steps = None
 
@@ -146,10 +151,13 @@ class RigIo:
     changes.
     """
 
-    def __init__(self, params, seed):
+    def __init__(self, params, seed, plant=None):
         """Build the rig and bring up the three drivers on its buses."""
         self.params = params
-        self.rig = SimRig(params, SimConfig(seed=seed))
+        config = SimConfig(seed=seed)
+        if plant is not None:
+            config = dataclasses.replace(config, plant=plant)
+        self.rig = SimRig(params, config)
         self.md25 = Md25Driver(Md25I2c(self.rig.md25_bus, name='sim rig'),
                                clock=self.rig.clock)
         self.md25.initialise(accel=10)
@@ -196,16 +204,24 @@ class RigIo:
         return self.rig.true_state()
 
 
-def make_io(kind, params, seed, sim_config=None):
-    """Build the sensor path `kind` (one of IO_KINDS) for a vehicle and seed."""
+def make_io(kind, params, seed, sim_config=None, initial_tilt_rad=0.0):
+    """
+    Build the sensor path `kind` (one of IO_KINDS) for a vehicle and seed.
+
+    `initial_tilt_rad` starts the body at that tilt, at rest (any path).
+    """
     if sim_config is not None and kind != 'direct':
         raise ValueError(f'sim_config needs the direct sensor path, not {kind!r}')
+    plant = None
+    if initial_tilt_rad:
+        base = sim_config.plant if sim_config is not None else PlantConfig()
+        plant = dataclasses.replace(base, initial_theta_rad=float(initial_tilt_rad))
     if kind == 'ideal':
-        return SimulatorIo(params, seed, ideal=True)
+        return SimulatorIo(params, seed, ideal=True, plant=plant)
     if kind == 'direct':
-        return SimulatorIo(params, seed, ideal=False, sim_config=sim_config)
+        return SimulatorIo(params, seed, ideal=False, sim_config=sim_config, plant=plant)
     if kind == 'rig':
-        return RigIo(params, seed)
+        return RigIo(params, seed, plant=plant)
     raise ValueError(f'unknown sensor path {kind!r} (known: {", ".join(IO_KINDS)})')
 
 
@@ -252,7 +268,7 @@ def _status_text(status):
 
 
 def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_config=None,
-                 stop_on_fall=False, true_tilt=False, sim_config=None):
+                 stop_on_fall=False, true_tilt=False, sim_config=None, initial_tilt_rad=0.0):
     """
     Run one scenario closed loop and score it; return a `RunResult`.
 
@@ -262,7 +278,8 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     the simulator's true tilt and tilt rate instead of its estimate: a diagnosis
     that separates estimator errors from controller errors, never a score.
     `sim_config` (direct path only) replaces the simulator settings, for diagnoses
-    that switch single realisms off (bench/bench_realism.py).
+    that switch single realisms off (bench/bench_realism.py); `initial_tilt_rad`
+    starts the body tilted, at rest.
     """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {controller!r} (known: '
@@ -271,7 +288,7 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     config = {'controller': controller}
     config.update(loop_config or {})
     loop = BalanceLoop(params, config, period_s=period)
-    plant_io = make_io(io, params, seed, sim_config)
+    plant_io = make_io(io, params, seed, sim_config, initial_tilt_rad)
     if not scenario.cmd_vel_script:
         _load_trajectory(loop, scenario, period)
     cmd_start = scenario.cmd_vel_script[0].start_s if scenario.cmd_vel_script else None
@@ -393,7 +410,8 @@ def search_push(params, controller='lqr', io='rig', seed=0, loop_config=None,
     return best, tried
 
 
-def run_smallest_push(params, controller, io, seed, tried, duration_s=None, true_tilt=False):
+def run_smallest_push(params, controller, io, seed, tried, duration_s=None, true_tilt=False,
+                      loop_config=None):
     """
     Rerun, in full, the smallest impulse a search tried, for when none was survived.
 
@@ -401,10 +419,30 @@ def run_smallest_push(params, controller, io, seed, tried, duration_s=None, true
     """
     smallest = min(impulse for impulse, _ in tried)
     scenario = build_scenario('push', params, duration_s=duration_s, impulse_ns=smallest)
-    result = run_scenario(scenario, params, controller, io, seed, true_tilt=true_tilt)
+    result = run_scenario(scenario, params, controller, io, seed, loop_config=loop_config,
+                          true_tilt=true_tilt)
     result.metrics['max_impulse_ns'] = 0.0
     result.metrics['push_impulses_tried_ns'] = [i for i, _ in tried]
     return result
+
+
+def parse_loop_settings(items):
+    """
+    Return the BalanceLoop overrides of `--set NAME=VALUE` items as a dict.
+
+    VALUE is read as YAML (a number, true/false, a word, or a [list]); the names and
+    values are checked by BalanceLoop itself, which refuses a bad one with the reason.
+    """
+    out = {}
+    for item in items or ():
+        name, sep, text = item.partition('=')
+        if not sep or not name.strip():
+            raise ValueError(f'--set wants NAME=VALUE, got {item!r}')
+        try:
+            out[name.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            raise ValueError(f'--set {name.strip()}: {text!r} is not a value ({err})') from None
+    return out
 
 
 def _parse_args(argv):
@@ -432,6 +470,12 @@ def _parse_args(argv):
     parser.add_argument('--true-tilt', action='store_true',
                         help='diagnosis: give the controller the true tilt instead of the '
                         'estimate (marked in metrics.json)')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='override a balance loop parameter (any balance_controller '
+                        'tunable, e.g. friction_ff_fraction=0.8); repeatable')
+    parser.add_argument('--initial-tilt', type=float, default=0.0, metavar='DEG',
+                        help='start the body tilted by this many degrees, at rest '
+                        '(default 0; not with the push search)')
     parser.add_argument('--reference-file', default=None,
                         help='CSV or YAML wheel reference (with --scenario file)')
     args = parser.parse_args(argv)
@@ -444,6 +488,10 @@ def _parse_args(argv):
         parser.error(f'--seed must be non-negative, got {args.seed}')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         parser.error(f'--duration must be positive, got {args.duration}')
+    if not (math.isfinite(args.initial_tilt) and abs(args.initial_tilt) < 15.0):
+        parser.error(f'--initial-tilt must be within +-15 deg, got {args.initial_tilt}')
+    if args.initial_tilt and args.scenario == 'push' and args.impulse is None:
+        parser.error('--initial-tilt needs one run: give the push an --impulse')
     return args
 
 
@@ -453,16 +501,21 @@ def main(argv=None):
     try:
         params = (load_vehicle_params(args.vehicle) if args.vehicle
                   else default_vehicle_params())
+        loop_config = parse_loop_settings(args.set)
+        # Refuse a bad override before any run, with BalanceLoop's reason.
+        BalanceLoop(params, dict(loop_config, controller=args.controller))
         io = 'ideal' if args.ideal_sensors else args.io
         sensors = 'ideal' if args.ideal_sensors else 'realistic'
         out_dir = args.out or f'scenario_{args.scenario}_{args.controller}_{sensors}'
         os.makedirs(out_dir, exist_ok=True)
         if args.scenario == 'push' and args.impulse is None:
             result, tried = search_push(params, args.controller, io, args.seed,
-                                        duration_s=args.duration, true_tilt=args.true_tilt)
+                                        loop_config=loop_config, duration_s=args.duration,
+                                        true_tilt=args.true_tilt)
             if result is None:
                 result = run_smallest_push(params, args.controller, io, args.seed, tried,
-                                           duration_s=args.duration, true_tilt=args.true_tilt)
+                                           duration_s=args.duration, true_tilt=args.true_tilt,
+                                           loop_config=loop_config)
         else:
             if args.scenario == 'file':
                 data = load_reference_file(args.reference_file)
@@ -473,12 +526,15 @@ def main(argv=None):
                 kwargs = {} if args.impulse is None else {'impulse_ns': args.impulse}
                 scenario = build_scenario(args.scenario, params, args.duration, **kwargs)
             result = run_scenario(scenario, params, args.controller, io, args.seed,
-                                  true_tilt=args.true_tilt)
+                                  loop_config=loop_config, true_tilt=args.true_tilt,
+                                  initial_tilt_rad=math.radians(args.initial_tilt))
     except ValueError as err:
         print(f'twowheel_scenario: {err}', file=sys.stderr)
         return 2
     result.metrics['real_time_factor'] = result.real_time_factor
     result.metrics['true_tilt_diagnosis'] = bool(args.true_tilt)
+    result.metrics['initial_tilt_deg'] = float(args.initial_tilt)
+    result.metrics['loop_overrides'] = loop_config
     if result.trip_reason:
         result.metrics['trip_reason'] = result.trip_reason
     write_metrics_json(os.path.join(out_dir, 'metrics.json'), result.metrics)
