@@ -126,10 +126,16 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s):
             procs = [subprocess.Popen(cmd, env=env, stdout=log_stream,
                                       stderr=subprocess.STDOUT, start_new_session=True)]
             try:
-                while ((recorder.received['sim/state'] == 0 or not recorder.matched())
+                while ((recorder.received['sim/state'] == 0 or recorder.unmatched())
                        and procs[0].poll() is None
                        and time.monotonic() - start < wall_timeout_s):
                     executor.spin_once(timeout_sec=0.05)
+                missing = recorder.unmatched()
+                if missing or recorder.received['sim/state'] == 0:
+                    print(f'[report] {scenario.name} / {controller}: the recorder is not '
+                          f'matched to {missing or ["sim/state"]} after '
+                          f'{time.monotonic() - start:.1f} s; starting anyway, the run '
+                          'may miss its first samples', file=sys.stderr, flush=True)
                 procs.append(subprocess.Popen(
                     _trajectory_command(scenario.name, overrides), env=env, stdout=log_stream,
                     stderr=subprocess.STDOUT, start_new_session=True))

@@ -101,9 +101,10 @@ class RunRecorder(GraphNode):
                 lambda raw, t=topic, f=full, p=py_type: self._on_raw(t, f, p, raw),
                 qos, raw=True)
 
-    def matched(self, topics=SCORED_TOPICS):
-        """Return True once each of `topics` has a publisher matched to the recorder."""
-        return all(self._recorded_subs[topic].get_publisher_count() > 0 for topic in topics)
+    def unmatched(self, topics=SCORED_TOPICS):
+        """Return those of `topics` that no publisher is matched to yet."""
+        return [topic for topic in topics
+                if self._recorded_subs[topic].get_publisher_count() == 0]
 
     def _on_raw(self, topic, full_name, py_type, raw):
         now_ns = self.get_clock().now().nanoseconds
