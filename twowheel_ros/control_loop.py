@@ -110,10 +110,10 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'pd_output_alpha': 1.0,
         'max_volts': battery,
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        # 0.8 shrinks the pitch rocking (lqr on the rig, seeds 0-3: tracking 4.7-6.2
-        # deg instead of 6.3-7.7) but raises the max tilt (drive: 3.23 deg at seed 1)
-        # and paper_pd's (payload 3.5 deg); with the first release's lqr gains it made
-        # the step fall from a 2 deg tilted start.
+        # 0.8 shrinks the pitch rocking (lqr on the rig, seeds 0-3: tracking 4.5-6.4
+        # deg instead of 6.2-7.7 outside drive) but raises the max tilt (drive: 3.23
+        # deg at seed 1), and paper_pd falls in combined at seeds 1 and 3
+        # (bench_scenarios.py --set friction_ff_fraction=0.8 --seed N).
         'friction_ff_fraction': 0.6,
         # The yaw mode's share. 0.8 brings lqr's ideal-sensor sine tracking from 2.05 to
         # 1.21 deg, but makes the yaw hunt: ideal staged overshoots 14 % (lqr) and the
