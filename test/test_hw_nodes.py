@@ -33,10 +33,12 @@ from twowheel_ros.md25_emulator import Md25Emulator
 from twowheel_ros.md25_output import volts_to_speed
 from twowheel_ros.motion_profile import MotionLimits
 from twowheel_ros.nodes import conversions
+from twowheel_ros.nodes.balance_controller_node import BalanceControllerNode
 from twowheel_ros.nodes.linear_actuator_node import LinearActuatorNode
 from twowheel_ros.nodes.md25_driver_node import Md25DriverNode
 from twowheel_ros.nodes.qos import qos_for
 from twowheel_ros.nodes.sca3000_imu_node import Sca3000ImuNode
+from twowheel_ros.nodes.wheel_trajectory_node import trajectory_msg
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.sca3000_emulator import Sca3000Emulator
 from twowheel_ros.stepper_emulator import StepperEmulator
@@ -839,3 +841,21 @@ def test_sim_imu_estimate_equals_the_loop_estimator_and_the_headless_run(ros_con
     on_imu = _graph_path_run(ros_context, duration_s, tilt_from_imu=True)
     assert [row[2] for row in on_imu] == head_theta
     assert max(abs(t) for t in head_theta) > 0.005, 'the step must move the robot'
+
+
+def test_controller_keeps_a_running_trajectory_when_it_is_sent_again(ros_context):
+    # wheel_trajectory re-sends its trajectory whenever a subscriber joins late; a
+    # "start now" (stamp 0) re-send must not restart the one in force.
+    node = BalanceControllerNode(context=ros_context, use_global_arguments=False)
+    try:
+        times, pos = [0.0, 2.0], [[0.0, 0.0], [0.1, -0.1]]
+        msg = trajectory_msg(conversions.stamp_from_ns(0), times, pos, None)
+        node._on_trajectory(msg)
+        node._on_trajectory(msg)
+        assert node.duplicate_trajectories == 1
+        # Another stamp (or other points) is a new trajectory and replaces it.
+        node._on_trajectory(trajectory_msg(conversions.stamp_from_ns(5 * 10 ** 9), times, pos,
+                                           None))
+        assert node.duplicate_trajectories == 1
+    finally:
+        node.destroy_node()

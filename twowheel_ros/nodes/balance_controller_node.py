@@ -220,6 +220,13 @@ def _ros_value(value):
     return [float(v) for v in value]
 
 
+def _trajectory_fingerprint(msg):
+    """Return what identifies a JointTrajectory: stamp, joint names and every point."""
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.joint_names),
+            tuple((pt.time_from_start.sec, pt.time_from_start.nanosec, tuple(pt.positions),
+                   tuple(pt.velocities)) for pt in msg.points))
+
+
 class BalanceControllerNode(GraphNode):
     """Run BalanceLoop on the newest sensor data; publish commands, odom and state."""
 
@@ -255,6 +262,9 @@ class BalanceControllerNode(GraphNode):
         self._fresh_tilt = False
         self._used_ns = (None, None)  # stamps of the last sample handed to the loop
         self._have_trajectory = False
+        # (fingerprint, end time s) of the trajectory in force, to spot re-sends.
+        self._active_trajectory = None
+        self.duplicate_trajectories = 0
         self._last_cmd = None
         self.steps = 0
         self.resends = 0
@@ -374,6 +384,18 @@ class BalanceControllerNode(GraphNode):
         path = ref.path
         # A zero stamp means "start now" (JointTrajectory convention).
         start_s = None if start_ns == 0 else start_ns / NS_PER_S
+        now_s = self._now_s()
+        fingerprint = _trajectory_fingerprint(msg)
+        active = self._active_trajectory
+        if active is not None and active[0] == fingerprint and now_s <= active[1]:
+            # The same message again while it runs: a publisher re-sending for a late
+            # subscriber (wheel_trajectory does), not a request to restart it.
+            self.duplicate_trajectories += 1
+            self.get_logger().info('wheel trajectory identical to the one in force: kept '
+                                   'running (send a new stamp to restart it)')
+            return
+        end_s = (now_s if start_s is None else start_s) + float(path.times_s[-1])
+        self._active_trajectory = (fingerprint, end_s)
         self.loop.set_trajectory(path.times_s, path.values, path.rates, start_time_s=start_s)
         first = not self._have_trajectory
         self._have_trajectory = True
