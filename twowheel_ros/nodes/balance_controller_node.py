@@ -82,7 +82,6 @@ from twowheel_ros.nodes.params_decl import ParamSpec
 from twowheel_ros.nodes.params_decl import resolve_vehicle_params_file
 from twowheel_ros.nodes.params_decl import vehicle_params_file_spec
 from twowheel_ros.nodes.qos import qos_for
-from twowheel_ros.nodes.qos import RELIABLE_QOS
 from twowheel_ros.nodes.wheel_trajectory_node import trajectory_from_msg
 from twowheel_ros.params import load_vehicle_params
 
@@ -276,7 +275,8 @@ class BalanceControllerNode(GraphNode):
         self._payload_pub = self.create_publisher(Float64, 'payload/target',
                                                   qos_for('payload/target'))
         self._odom_pub = self.create_publisher(Odometry, 'odom', qos_for('odom'))
-        self._state_pub = self.create_publisher(Float64MultiArray, '~/state', RELIABLE_QOS)
+        self._state_pub = self.create_publisher(Float64MultiArray, '~/state',
+                                                qos_for('balance_controller/state'))
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                qos_for('diagnostics'))
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,

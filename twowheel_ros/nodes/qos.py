@@ -21,6 +21,14 @@ RELIABLE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+# Streams scored from a recorder (sim/state, sim/totals, balance_controller/state): a
+# reliable writer keeps only its history for a reader that lags, and a recorder in
+# another process lags the lockstep graph at times (make demo lost 123 of 4001 samples
+# of sim/state at depth 10), so these keep 1000 samples (5 s of simulated time).
+RECORDED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
 # rclpy's TimeSource subscribes to /clock best effort, depth 1: publishing reliable is
 # compatible with it and with best-effort tools.
 CLOCK_QOS = QoSProfile(
@@ -38,8 +46,9 @@ TOPIC_QOS = {
     'odom': RELIABLE_QOS,
     'diagnostics': RELIABLE_QOS,
     'sim/ground_truth': RELIABLE_QOS,
-    'sim/state': RELIABLE_QOS,
-    'sim/totals': RELIABLE_QOS,
+    'sim/state': RECORDED_QOS,
+    'sim/totals': RECORDED_QOS,
+    'balance_controller/state': RECORDED_QOS,
     # commands and references
     'wheel_cmd': RELIABLE_QOS,
     'payload/target': RELIABLE_QOS,

@@ -23,7 +23,6 @@ import tempfile
 import time
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from twowheel_ros import bringup
@@ -31,6 +30,7 @@ from twowheel_ros import graph
 from twowheel_ros import metrics
 from twowheel_ros import scenarios
 from twowheel_ros.nodes.mcap_bag import McapBag
+from twowheel_ros.nodes.node_main import make_executor
 from twowheel_ros.nodes.run_recorder import RunRecorder
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.report_plots import plot_run
@@ -108,7 +108,8 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s):
     bag = McapBag(bag_path)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=context)
+    # The nodes' executor (node_main): the recorder must keep up with the lockstep graph.
+    executor = make_executor(context=context)
     sim_time = Parameter('use_sim_time', Parameter.Type.BOOL, True)
     recorder = RunRecorder(bag=bag, context=context, parameter_overrides=[sim_time])
     executor.add_node(recorder)
