@@ -29,6 +29,7 @@ from twowheel_ros import bringup
 from twowheel_ros import graph
 from twowheel_ros import metrics
 from twowheel_ros import scenarios
+from twowheel_ros.control_loop import CONTROL_PERIOD_S
 from twowheel_ros.nodes.mcap_bag import McapBag
 from twowheel_ros.nodes.node_main import make_executor
 from twowheel_ros.nodes.run_recorder import RunRecorder
@@ -88,8 +89,12 @@ def _overrides_file(directory, controller, seed):
         '/**/sim': {'ros__parameters': {'seed': int(seed)}},
         '/**/balance_controller': {'ros__parameters': {
             'controller': controller, 'wait_for_trajectory': True}},
-        # Scenario time 0 is sim time 0 so that the run lines up with the headless one.
-        '/**/wheel_trajectory': {'ros__parameters': {'start_time': 0.0}},
+        # Scenario time 0 is sim time 0, and smooth references (sine) are sampled at the
+        # control period as the headless runner samples them (the node's default, 20
+        # ms, changes the linearly interpolated reference and so the run), so that the
+        # graph run lines up with the headless one.
+        '/**/wheel_trajectory': {'ros__parameters': {
+            'start_time': 0.0, 'sample_period': CONTROL_PERIOD_S}},
     }
     path = os.path.join(directory, f'overrides_{controller}_{seed}.yaml')
     with open(path, 'w', encoding='utf-8') as stream:
