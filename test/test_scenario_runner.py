@@ -235,3 +235,5 @@ def test_cli_set_overrides_a_loop_parameter_and_refuses_a_bad_one(tmp_path, caps
     assert 'friction_ff_fraction' in capsys.readouterr().err
     assert main(argv[:-1] + ['no_equals_sign']) == 2
     assert 'NAME=VALUE' in capsys.readouterr().err
+    assert main(argv[:-1] + ['controller=paper_pd']) == 2
+    assert '--controller' in capsys.readouterr().err

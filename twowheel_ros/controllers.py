@@ -175,7 +175,7 @@ class ControllerLimits:
     # wheel counts as slipping, and the band (V) of the law's output over which the
     # at-rest feedforward ramps (a hard sign chatters). The modes differ because a
     # wrong friction sign in pitch feeds the rocking, while in yaw the uncompensated
-    # friction is what the (delay-limited) yaw gains must hold: a tracking error.
+    # friction is what the (soft) yaw gains must hold: a tracking error.
     friction_ff_fraction: float = 0.0
     diff_friction_ff_fraction: float = 0.0
     friction_volts: float = 0.0

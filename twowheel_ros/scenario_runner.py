@@ -438,6 +438,8 @@ def parse_loop_settings(items):
         name, sep, text = item.partition('=')
         if not sep or not name.strip():
             raise ValueError(f'--set wants NAME=VALUE, got {item!r}')
+        if name.strip() == 'controller':
+            raise ValueError('--set controller: choose the controller with --controller')
         try:
             out[name.strip()] = yaml.safe_load(text)
         except yaml.YAMLError as err:
