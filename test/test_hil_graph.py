@@ -487,10 +487,15 @@ def _check_estop(probe, problems, spin=None):
     t_stop = states[first]['t_s']
     check(problems, first > 0 and states[first - 1]['estopped'] == 0.0
           and math.isclose(t_stop - states[first - 1]['t_s'], PERIOD_S, abs_tol=1e-6),
-          'estop did not take effect at the next control step')
+          'estop did not take effect at the next control step: states around it '
+          f'{[(s["t_s"], s["estopped"]) for s in states[max(first - 3, 0):first + 2]]}')
     after = [s for s in states if s['t_s'] >= t_stop]
     check(problems, all(s['estopped'] == 1.0 and s['volts_l'] == 0.0 and s['volts_r'] == 0.0
                         for s in after), 'nonzero volts after the estop')
+    # wheel_cmd comes from another publisher than the state: on a loaded machine it can
+    # arrive later, so wait for the commands of the estopped samples themselves.
+    spin(lambda: any(c[0] is not None and c[0] >= t_stop + 0.05 for c in probe.wheel_cmds),
+         20.0)
     cmds = [c for c in probe.wheel_cmds if c[0] is not None and c[0] >= t_stop - 1e-9]
     check(problems, cmds and all(c[1] == 0.0 and c[2] == 0.0 for c in cmds),
           f'wheel_cmd after the estop not 0 V: {cmds[:3]}')
