@@ -478,7 +478,8 @@ def _check_estop(probe, problems, spin=None):
     spin(lambda: any(s['estopped'] == 1.0 for s in probe.ctl_state[-50:]), 20.0)
     t_seen = probe.sim_time()
     spin(lambda: probe.sim_time() >= t_seen + 0.1, 20.0)
-    states = probe.ctl_state
+    # In sample order: on a loaded machine DDS may hand a repaired message over late.
+    states = sorted(probe.ctl_state, key=lambda st: st['t_s'])
     first = next((i for i, s in enumerate(states) if s['estopped'] == 1.0), None)
     if not check(problems, first is not None,
                  f'no estopped state after the estop call ({len(states)} states, last '
