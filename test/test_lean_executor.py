@@ -11,6 +11,7 @@ rclpy's own path. GraphNode must add no QoS event waitables unless asked to, and
 import threading
 import time
 
+import pytest
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -61,6 +62,24 @@ class _Echo(GraphNode):
         response.success = True
         response.message = 'poked'
         return response
+
+
+@pytest.fixture
+def lean_echo(ros_context):
+    """Return a factory of (an _Echo node, a LeanExecutor with it); both shut down after."""
+    made = []
+
+    def make():
+        node = _Echo(ros_context)
+        executor = LeanExecutor(context=ros_context)
+        executor.add_node(node)
+        made.append((node, executor))
+        return node, executor
+
+    yield make
+    for node, executor in made:
+        executor.shutdown()
+        node.destroy_node()
 
 
 def test_graph_node_has_no_qos_event_waitables(ros_context, monkeypatch):
@@ -134,45 +153,31 @@ def test_lean_runs_subscriptions_timers_and_services(ros_context):
         node.destroy_node()
 
 
-def test_lean_propagates_callback_exceptions(ros_context):
-    node = _Echo(ros_context)
-    executor = LeanExecutor(context=ros_context)
-    executor.add_node(node)
-    try:
-        assert _spin_until(executor, lambda: heard(node.pub))
-        node.pub.publish(Float64(data=-1.0))
-        raised = None
-        end = time.monotonic() + 10.0
-        while raised is None and time.monotonic() < end:
-            try:
-                executor.spin_once(timeout_sec=0.05)
-            except RuntimeError as exc:
-                raised = exc
-        assert raised is not None and 'negative value' in str(raised)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
+def test_lean_propagates_callback_exceptions(lean_echo):
+    node, executor = lean_echo()
+    assert _spin_until(executor, lambda: heard(node.pub))
+    node.pub.publish(Float64(data=-1.0))
+    raised = None
+    end = time.monotonic() + 10.0
+    while raised is None and time.monotonic() < end:
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except RuntimeError as exc:
+            raised = exc
+    assert raised is not None and 'negative value' in str(raised)
 
 
-def test_lean_falls_back_for_qos_event_handlers(ros_context, monkeypatch):
+def test_lean_falls_back_for_qos_event_handlers(lean_echo, monkeypatch):
     monkeypatch.setenv(QOS_EVENTS_ENV, '1')
-    node = _Echo(ros_context)
-    executor = LeanExecutor(context=ros_context)
-    executor.add_node(node)
-    try:
-        assert list(node.waitables)
-        assert _spin_until(executor, lambda: heard(node.pub))
-        node.pub.publish(Float64(data=4.0))
-        assert _spin_until(executor, lambda: node.received == [4.0])
-    finally:
-        executor.shutdown()
-        node.destroy_node()
+    node, executor = lean_echo()
+    assert list(node.waitables)
+    assert _spin_until(executor, lambda: heard(node.pub))
+    node.pub.publish(Float64(data=4.0))
+    assert _spin_until(executor, lambda: node.received == [4.0])
 
 
-def test_lean_spin_stops_on_context_shutdown(ros_context):
-    node = _Echo(ros_context)
-    executor = LeanExecutor(context=ros_context)
-    executor.add_node(node)
+def test_lean_spin_stops_on_context_shutdown(ros_context, lean_echo):
+    node, executor = lean_echo()
     outcome = {}
 
     def spin():
@@ -187,10 +192,6 @@ def test_lean_spin_stops_on_context_shutdown(ros_context):
     time.sleep(0.3)
     ros_context.shutdown()
     thread.join(timeout=5.0)
-    try:
-        assert not thread.is_alive()
-        assert outcome.get('end') in ('returned', 'external shutdown')
-        assert node.ticks > 0
-    finally:
-        executor.shutdown()
-        node.destroy_node()
+    assert not thread.is_alive()
+    assert outcome.get('end') in ('returned', 'external shutdown')
+    assert node.ticks > 0
