@@ -162,6 +162,22 @@ def design_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S)
     return controllers.GainSchedule(q_points, gains)
 
 
+def _modal_law(params, payload_q_m, gains):
+    """
+    Return [(mode model, PD row, output-stage alpha)] for the common and differential mode.
+
+    The PD row maps a mode's state to the law's volts before the output stage: the
+    common state is [c, theta, c', theta'], the differential one [w, w'].
+    """
+    model = linear_model.upright_model(params, payload_q_m)
+    g = gains
+    return [
+        (model.common, np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd,
+                                 g.tilt_kd]), g.common_alpha),
+        (model.differential, np.array([-g.wheel_diff_kp, -g.wheel_diff_kd]), g.diff_alpha),
+    ]
+
+
 def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
                          delay_steps=0):
     """
@@ -172,14 +188,8 @@ def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
     saturation. `delay_steps` adds whole control periods of pure output delay (a
     robustness margin; `md25_tick_radius` models the MD25's ticks themselves).
     """
-    model = linear_model.upright_model(params, payload_q_m)
-    g = gains
     out = []
-    for mode, pd_row, alpha in (
-            (model.common, np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd,
-                                     g.tilt_kd]), g.common_alpha),
-            (model.differential, np.array([-g.wheel_diff_kp, -g.wheel_diff_kd]),
-             g.diff_alpha)):
+    for mode, pd_row, alpha in _modal_law(params, payload_q_m, gains):
         phi, gam = linear_model.discretise(mode.a, mode.b, period_s)
         n = phi.shape[0]
         d = int(delay_steps)
@@ -218,14 +228,8 @@ def md25_tick_radius(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
             or per_tick % steps):
         raise ValueError(f'tick {tick_s} s must be a whole number of control periods '
                          f'{period_s} s, each a whole number of substeps {substep_s} s')
-    model = linear_model.upright_model(params, payload_q_m)
-    g = gains
     worst = []
-    for mode, pd_row, alpha in (
-            (model.common, np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd,
-                                     g.tilt_kd]), g.common_alpha),
-            (model.differential, np.array([-g.wheel_diff_kp, -g.wheel_diff_kd]),
-             g.diff_alpha)):
+    for mode, pd_row, alpha in _modal_law(params, payload_q_m, gains):
         phi, gam = linear_model.discretise(mode.a, mode.b, substep_s)
         n = phi.shape[0]
         # State [x, V (the law's output stage), H (the volts the MD25 applies)].
