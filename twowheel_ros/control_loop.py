@@ -118,8 +118,8 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # The yaw mode's share. 0.8 brings lqr's ideal-sensor sine tracking from 2.05 to
         # 1.21 deg, but makes the yaw hunt: ideal staged overshoots 14 % (lqr) and the
         # ideal step 115 % (paper_pd), and paper_pd's realistic staged tilt reaches
-        # 3.5 deg (bench_scenarios.py, seed 0, run while 0.8 was the default at
-        # 7e7a356). So it stays at the pitch share.
+        # 3.5 deg (bench_scenarios.py --scenarios step,staged,sine --set
+        # diff_friction_ff_fraction=0.8, seed 0). So it stays at the pitch share.
         'diff_friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'offset_compensation': 0.0,

@@ -23,8 +23,8 @@ RELIABLE_QOS = QoSProfile(
 
 # Streams scored from a recorder (sim/state, sim/totals, balance_controller/state): a
 # reliable writer keeps only its history for a reader that lags, and a recorder in
-# another process lags the lockstep graph at times (make demo lost 123 of 4001 samples
-# of sim/state at depth 10), so these keep 1000 samples (5 s of simulated time).
+# another process lags the lockstep graph at times (make demo lost samples of sim/state
+# at depth 10), so these keep 1000 samples (5 s of simulated time).
 RECORDED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
