@@ -478,7 +478,15 @@ def _check_estop(probe, problems, spin=None):
     spin(lambda: any(s['estopped'] == 1.0 for s in probe.ctl_state[-50:]), 20.0)
     t_seen = probe.sim_time()
     spin(lambda: probe.sim_time() >= t_seen + 0.1, 20.0)
-    # In sample order: on a loaded machine DDS may hand a repaired message over late.
+
+    def sample_before_first_estopped_is_here():
+        # On a loaded machine DDS loses a message now and then and repairs it after its
+        # next heartbeat (seconds later, out of order): wait for the repair.
+        samples = {round(st['t_s'] / PERIOD_S): st['estopped'] for st in probe.ctl_state}
+        stopped = [k for k, e in samples.items() if e == 1.0]
+        return bool(stopped) and min(stopped) - 1 in samples
+
+    spin(sample_before_first_estopped_is_here, 15.0)
     states = sorted(probe.ctl_state, key=lambda st: st['t_s'])
     first = next((i for i, s in enumerate(states) if s['estopped'] == 1.0), None)
     if not check(problems, first is not None,
