@@ -19,6 +19,7 @@ A dropped sample (None), a saturated accelerometer axis or an innovation beyond 
 gate skips that measurement's update; the variances then grow and report it.
 """
 
+import bisect
 import dataclasses
 import math
 
@@ -90,28 +91,40 @@ class TiltEstimate:
 
 
 class _Kalman:
-    """Discrete linear Kalman filter with scalar updates."""
+    """
+    Discrete linear Kalman filter with scalar updates.
+
+    It runs once or twice per control sample in both the sim and the controller, on
+    3x3 and 6x6 matrices where numpy's per-call overhead is most of the cost, so it
+    keeps the number of numpy calls low; every product is the one the textbook form
+    gives, in the same order, so the numbers are the same bit for bit.
+    """
 
     def __init__(self, x0, p0):
         self.x = np.array(x0, dtype=float)
         self.p = np.array(p0, dtype=float)
+        self._eye = np.eye(len(self.x))
 
-    def predict(self, phi, gam, u, qd):
-        self.x = phi @ self.x + gam[:, 0] * u
+    def predict(self, phi, gam_col, u, qd):
+        """Propagate one period: `gam_col` is the input column gam[:, 0]."""
+        self.x = phi @ self.x + gam_col * u
         self.p = phi @ self.p @ phi.T + qd
 
     def update(self, h, y_pred_extra, y, r, gate_sigma):
         """Update with y = h x + extra; return the innovation in sigmas or None if gated."""
-        s = float(h @ self.p @ h + r)
+        p = self.p
+        s = float(h @ p @ h + r)
         innov = y - (float(h @ self.x) + y_pred_extra)
         sigma = innov / math.sqrt(s)
         if gate_sigma is not None and abs(sigma) > gate_sigma:
             return sigma, False
-        k = (self.p @ h) / s
+        k = (p @ h) / s
         self.x = self.x + k * innov
-        ikh = np.eye(len(self.x)) - np.outer(k, h)
+        # k[:, None] * v is np.outer(k, v), without its ravel and reshape calls.
+        kcol = k[:, None]
+        ikh = self._eye - kcol * h
         # Joseph form keeps P symmetric positive definite in float arithmetic.
-        self.p = ikh @ self.p @ ikh.T + r * np.outer(k, k)
+        self.p = ikh @ p @ ikh.T + r * (kcol * k)
         return sigma, True
 
 
@@ -156,10 +169,23 @@ class TiltEstimator:
         self._common = [self._common_matrices(q) for q in self._q_grid]
         self._diff = [self._diff_matrices(q) for q in self._q_grid]
         self._full = []
+        # e maps (left, right, tilt) rates to the wheels' rates relative to the body.
+        e = np.array([[1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])
         for q in self._q_grid:
             model = linear_model.upright_model(params, q)
-            self._full.append((np.linalg.inv(model.mass), model.stiffness, model.damping,
-                               model.input_matrix))
+            minv = np.linalg.inv(model.mass)
+            gmat = e @ minv @ model.input_matrix
+            self._full.append((minv, model.stiffness, model.damping, model.input_matrix,
+                               gmat, gmat.tolist()))
+        # The stroke changes only while the payload moves: the models interpolated at
+        # the last stroke (and the nearest grid model for the friction) are kept.
+        self._grid_list = self._q_grid.tolist()
+        self._models_q = None
+        self._models = None
+        self._full_q = None
+        self._full_at_q = None
+        self._h_enc_c = np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0])
+        self._h_enc_d = np.array([1.0, 0.0, 0.0])
         self.reset()
 
     # -- model matrices ---------------------------------------------------------------
@@ -214,10 +240,29 @@ class TiltEstimator:
 
     def _at_q(self, table, q):
         q = min(max(float(q), 0.0), self.params.actuator_stroke)
-        i = int(np.clip(np.searchsorted(self._q_grid, q) - 1, 0, len(self._q_grid) - 2))
-        f = (q - self._q_grid[i]) / (self._q_grid[i + 1] - self._q_grid[i])
+        grid = self._grid_list
+        # bisect_left is np.searchsorted's default side, on the same floats.
+        i = min(max(bisect.bisect_left(grid, q) - 1, 0), len(grid) - 2)
+        f = (q - grid[i]) / (grid[i + 1] - grid[i])
         return tuple(x if isinstance(x, float) else (1.0 - f) * x + f * y
                      for x, y in zip(table[i], table[i + 1]))
+
+    def _models_at(self, q):
+        """Return the common and differential filter matrices at stroke q (m), cached."""
+        if q != self._models_q:
+            phi_c, gam_c, qd_c, h_acc, d_meas = self._at_q(self._common, q)
+            phi_d, gam_d, qd_d = self._at_q(self._diff, q)
+            self._models = ((phi_c, gam_c[:, 0], qd_c, h_acc, d_meas),
+                            (phi_d, gam_d[:, 0], qd_d))
+            self._models_q = q
+        return self._models
+
+    def _full_model_at(self, q):
+        """Return the grid model nearest to stroke q (m), cached."""
+        if q != self._full_q:
+            self._full_at_q = self._full[int(np.argmin(np.abs(self._q_grid - q)))]
+            self._full_q = q
+        return self._full_at_q
 
     # -- public API ----------------------------------------------------------------------
 
@@ -244,36 +289,44 @@ class TiltEstimator:
         """
         if not self.config.friction_feedforward or self._friction_v <= 0.0:
             return 0.0, 0.0
-        minv, stiff, damp, inp = self._full[int(np.argmin(np.abs(self._q_grid - q)))]
-        xc = self._kc.x
-        xd = self._kd.x
-        pos = np.array([xc[0] - xd[0], xc[0] + xd[0], xc[1]])
-        vel = np.array([xc[2] - xd[1], xc[2] + xd[1], xc[3]])
-        off = np.array([xc[4] - xd[2], xc[4] + xd[2]])
-        e = np.array([[1.0, 0.0, -1.0], [0.0, 1.0, -1.0]])
-        w_rel = e @ vel
-        a0 = e @ (minv @ (-stiff @ pos - damp @ vel + inp @ (np.asarray(volts) + off)))
-        gmat = e @ minv @ inp
+        minv, stiff, damp, inp, gmat, g = self._full_model_at(q)
+        xc0, xc1, xc2, xc3, xc4 = self._kc.x.tolist()[:5]
+        xd0, xd1, xd2 = self._kd.x.tolist()
+        vel_l = xc2 - xd1
+        vel_r = xc2 + xd1
+        pos = np.array([xc0 - xd0, xc0 + xd0, xc1])
+        vel = np.array([vel_l, vel_r, xc3])
+        off = np.array([xc4 - xd2, xc4 + xd2])
+        # e @ v with e = [[1, 0, -1], [0, 1, -1]] is (v0 - v2, v1 - v2) exactly: its
+        # other products are exact (by one or zero), so one rounding either way.
+        w_rel = (vel_l - xc3, vel_r - xc3)
+        acc = (minv @ (-stiff @ pos - damp @ vel + inp @ (np.asarray(volts) + off))).tolist()
+        a0 = (acc[0] - acc[2], acc[1] - acc[2])
         fv = self._friction_v
         period = self.period_s
-        f = np.zeros(2)
+        f = [0.0, 0.0]
         stuck = []
         for k in (0, 1):
             if abs(w_rel[k]) > self.config.friction_smoothing_rad_s:
                 f[k] = -fv * math.copysign(1.0, w_rel[k])
                 # Slipping, but would reach rest within the period: treat as sticking.
-                w_end = w_rel[k] + period * (a0[k] + gmat[k, k] * f[k])
+                w_end = w_rel[k] + period * (a0[k] + g[k][k] * f[k])
                 if w_end * w_rel[k] < 0.0:
                     stuck.append(k)
             else:
                 stuck.append(k)
         if stuck:
-            idx = np.array(stuck)
-            free = np.array([k for k in (0, 1) if k not in stuck], dtype=int)
-            rhs = -a0[idx] - (w_rel[idx] / period)
-            if free.size:
-                rhs = rhs - gmat[np.ix_(idx, free)] @ f[free]
-            f_stick = np.linalg.solve(gmat[np.ix_(idx, idx)], rhs)
+            rhs = [-a0[k] - (w_rel[k] / period) for k in stuck]
+            if len(stuck) == 1:
+                # One wheel sticks, the other (if slipping) drives it through gmat.
+                k = stuck[0]
+                j = 1 - k
+                if j not in stuck:
+                    rhs[0] = rhs[0] - g[k][j] * f[j]
+                idx = [k]
+            else:
+                idx = stuck
+            f_stick = np.linalg.solve(gmat[np.ix_(idx, idx)], np.array(rhs)).tolist()
             for j, k in enumerate(stuck):
                 if abs(f_stick[j]) <= fv:
                     f[k] = f_stick[j]
@@ -298,8 +351,7 @@ class TiltEstimator:
         q = float(payload_q_m) if payload_q_m is not None else 0.0
         if not math.isfinite(q):
             q = 0.0
-        phi_c, gam_c, qd_c, h_acc, d_meas = self._at_q(self._common, q)
-        phi_d, gam_d, qd_d = self._at_q(self._diff, q)
+        (phi_c, gam_c, qd_c, h_acc, d_meas), (phi_d, gam_d, qd_d) = self._models_at(q)
         f_c, f_d = self._friction_inputs((v_l, v_r), q)
         u_c = 0.5 * (v_l + v_r) + f_c
         u_d = 0.5 * (v_r - v_l) + f_d
@@ -316,10 +368,8 @@ class TiltEstimator:
             rel_l, rel_r = (float(v) for v in wheel_rel_rad)
             if math.isfinite(rel_l) and math.isfinite(rel_r):
                 r_enc = 0.5 * cfg.encoder_noise_rad ** 2
-                self._kc.update(np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0]), 0.0,
-                                0.5 * (rel_l + rel_r), r_enc, None)
-                self._kd.update(np.array([1.0, 0.0, 0.0]), 0.0, 0.5 * (rel_r - rel_l),
-                                r_enc, None)
+                self._kc.update(self._h_enc_c, 0.0, 0.5 * (rel_l + rel_r), r_enc, None)
+                self._kd.update(self._h_enc_d, 0.0, 0.5 * (rel_r - rel_l), r_enc, None)
                 enc_ok = True
         accel_used = False
         sigma = float('nan')
@@ -332,8 +382,8 @@ class TiltEstimator:
                                                     cfg.innovation_gate_sigma)
         xc = self._kc.x
         xd = self._kd.x
-        ok = bool(np.all(np.isfinite(xc)) and np.all(np.isfinite(self._kc.p))
-                  and np.all(np.isfinite(xd)))
+        ok = bool(np.isfinite(xc).all() and np.isfinite(self._kc.p).all()
+                  and np.isfinite(xd).all())
         est = TiltEstimate(
             theta_rad=float(xc[1]), rate_rad_s=float(xc[3]),
             theta_var=float(self._kc.p[1, 1]), rate_var=float(self._kc.p[3, 3]),
