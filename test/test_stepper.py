@@ -1,6 +1,7 @@
 """Tests of the stepper protocol, motion profile, firmware emulator and host link."""
 
 import os
+import random
 import re
 import struct
 
@@ -120,6 +121,15 @@ def test_crc8_check_value_and_frame_layout():
         proto.encode_frame(0, 1, bytes(33))
     with pytest.raises(ValueError, match='step rate'):
         proto.pack_move_to(0, 70000, 1)
+
+
+def test_crc8_table_matches_the_bit_loop():
+    rng = random.Random(3)
+    for _ in range(2000):
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 40)))
+        start = rng.randrange(256)
+        assert proto.crc8(data, start) == proto._crc8_bitwise(data, start)
+    assert proto._crc8_bitwise(b'123456789') == 0xF4
 
 
 def test_parser_resyncs_after_noise_and_flags_bad_crc():

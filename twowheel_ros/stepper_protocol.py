@@ -102,12 +102,25 @@ COMMAND_DATA_LEN = {
 }
 
 
-def crc8(data, crc=0x00):
-    """Return the CRC-8/SMBUS (poly 0x07, init 0, no reflection) of `data`."""
+def _crc8_bitwise(data, crc=0x00):
+    """Return the CRC-8/SMBUS of `data` bit by bit (the definition; builds the table)."""
     for byte in bytes(data):
         crc ^= byte
         for _ in range(8):
             crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc
+
+
+# One entry per byte value: the bit loop costs ~9 us per frame, and the sim and the
+# stepper link check two frames every control sample.
+_CRC8_TABLE = tuple(_crc8_bitwise(bytes([value])) for value in range(256))
+
+
+def crc8(data, crc=0x00):
+    """Return the CRC-8/SMBUS (poly 0x07, init 0, no reflection) of `data`."""
+    table = _CRC8_TABLE
+    for byte in bytes(data):
+        crc = table[crc ^ byte]
     return crc
 
 
