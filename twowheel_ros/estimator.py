@@ -175,8 +175,11 @@ class TiltEstimator:
             model = linear_model.upright_model(params, q)
             minv = np.linalg.inv(model.mass)
             gmat = e @ minv @ model.input_matrix
+            # The blocks of gmat for the wheels that stick: (0,), (1,) or both, as
+            # np.ix_ would cut them.
+            blocks = {(0,): gmat[0:1, 0:1], (1,): gmat[1:2, 1:2], (0, 1): gmat}
             self._full.append((minv, model.stiffness, model.damping, model.input_matrix,
-                               gmat, gmat.tolist()))
+                               blocks, gmat.tolist()))
         # The stroke changes only while the payload moves: the models interpolated at
         # the last stroke (and the nearest grid model for the friction) are kept.
         self._grid_list = self._q_grid.tolist()
@@ -289,7 +292,7 @@ class TiltEstimator:
         """
         if not self.config.friction_feedforward or self._friction_v <= 0.0:
             return 0.0, 0.0
-        minv, stiff, damp, inp, gmat, g = self._full_model_at(q)
+        minv, stiff, damp, inp, blocks, g = self._full_model_at(q)
         xc0, xc1, xc2, xc3, xc4 = self._kc.x.tolist()[:5]
         xd0, xd1, xd2 = self._kd.x.tolist()
         vel_l = xc2 - xd1
@@ -318,15 +321,10 @@ class TiltEstimator:
         if stuck:
             rhs = [-a0[k] - (w_rel[k] / period) for k in stuck]
             if len(stuck) == 1:
-                # One wheel sticks, the other (if slipping) drives it through gmat.
+                # One wheel sticks; the other slips and drives it through gmat.
                 k = stuck[0]
-                j = 1 - k
-                if j not in stuck:
-                    rhs[0] = rhs[0] - g[k][j] * f[j]
-                idx = [k]
-            else:
-                idx = stuck
-            f_stick = np.linalg.solve(gmat[np.ix_(idx, idx)], np.array(rhs)).tolist()
+                rhs[0] = rhs[0] - g[k][1 - k] * f[1 - k]
+            f_stick = np.linalg.solve(blocks[tuple(stuck)], np.array(rhs)).tolist()
             for j, k in enumerate(stuck):
                 if abs(f_stick[j]) <= fv:
                     f[k] = f_stick[j]
