@@ -108,7 +108,8 @@ class LeanExecutor(SingleThreadedExecutor):
 
     def _run(self, callback, *args):
         result = callback(*args)
-        if inspect.isawaitable(result):
+        # Almost every callback returns None: skip inspect's checks for it.
+        if result is not None and inspect.isawaitable(result):
             # A coroutine callback: the next spin_once hands it to rclpy's own path.
             self.create_task(result)
             return None
