@@ -121,20 +121,29 @@ class GainSchedule:
                 raise ValueError(f'gain schedule entries must be ControllerGains, got {g!r}')
         self.q_points_m = tuple(q)
         self.gains = tuple(gains)
+        self._last = (None, None)
 
     def at(self, payload_q_m):
         """Return the gains at stroke `payload_q_m` (clamped to the table's ends)."""
         q = float(payload_q_m)
         if not math.isfinite(q):
             raise ValueError(f'payload_q_m must be finite, got {payload_q_m}')
+        # The stroke only changes while the payload moves, and a control step asks for
+        # the gains at its stroke twice (the law, the status): a blend costs ~12 us.
+        last_q, last_gains = self._last
+        if q == last_q:
+            return last_gains
         pts = self.q_points_m
         if q <= pts[0]:
-            return self.gains[0]
-        if q >= pts[-1]:
-            return self.gains[-1]
-        i = int(np.searchsorted(pts, q)) - 1
-        f = (q - pts[i]) / (pts[i + 1] - pts[i])
-        return self.gains[i].blend(self.gains[i + 1], f)
+            gains = self.gains[0]
+        elif q >= pts[-1]:
+            gains = self.gains[-1]
+        else:
+            i = int(np.searchsorted(pts, q)) - 1
+            f = (q - pts[i]) / (pts[i + 1] - pts[i])
+            gains = self.gains[i].blend(self.gains[i + 1], f)
+        self._last = (q, gains)
+        return gains
 
     def to_param_dict(self):
         """Return the schedule as flat lists: {'gain_schedule_q_m': [...], name: [...]}."""
