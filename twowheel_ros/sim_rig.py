@@ -15,7 +15,8 @@ physics step, in this order: the MD25 emulator's output stage advances and its
 motor volts drive the plant; the stepper firmware advances and its step position
 (pulse count) becomes the plant's payload step command; the plant steps; the
 relative wheel angles go back to the MD25 as encoder counts and the motor
-currents as its current registers; steps the plant lost are reported to the
+currents as its current registers (in `advance`, after its last step only: no bus
+read can come in between); steps the plant lost are reported to the
 firmware's stall hook; and, at the accelerometer's own sample rate (250 Hz for a
 D01 in normal mode), the simulator's accelerometer codes are loaded into the
 SCA3000 emulator's data registers. The home switch the firmware sees is the
@@ -97,6 +98,12 @@ class SimRig:
 
     def step(self):
         """Advance one physics step with every device in the loop."""
+        self._step(True)
+
+    def _step(self, feed_md25):
+        # Only the bus reads the MD25's encoder and current registers, and never in the
+        # middle of `advance`: loading them after its last step alone changes nothing
+        # a driver sees and saves four loads per 5 ms control period.
         with self._lock:
             sim = self.simulator
             dt = self.dt_s
@@ -111,7 +118,8 @@ class SimRig:
             self.stepper.advance(dt)
             sim.set_payload_step_command(self.stepper.step_position)
             sim.step()
-            self._feed_sensors()
+            if feed_md25:
+                self._feed_sensors()
             self._report_lost_steps()
             self._accel_phase_s += dt
             period = 1.0 / self.sca3000.sample_rate_hz
@@ -126,8 +134,8 @@ class SimRig:
         if n < 0 or abs(n * self.dt_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
             raise ValueError(f'advance({duration_s}) is not a whole number of '
                              f'{self.dt_s} s physics steps')
-        for _ in range(n):
-            self.step()
+        for i in range(n):
+            self._step(i == n - 1)
 
     def _feed_sensors(self):
         sim = self.simulator
