@@ -1,0 +1,119 @@
+"""
+Benchmark: the lockstep sim graph with its three nodes composed in one process.
+
+    .venv/bin/python bench/bench_composed.py [--seconds S] [--parts]
+
+A diagnosis of issue 6, not a way the package runs: `twowheel_bringup --sim
+--lockstep` starts sim, balance_controller and wheel_trajectory as three
+processes. Here the same node classes, with the same parameters (config/sim.yaml,
+lockstep:=true, scenario:=step), are created in this one process and spun by one
+LeanExecutor, so that every message of the lockstep round trip is delivered inside
+the process (Fast DDS intra-process delivery) instead of through shared memory to
+another process. It prints the lockstep real-time factor (simulated s per wall s,
+from the sim's own clock, after 4 s of start-up) and the process CPU time per
+control sample, to compare with `bench/bench_graph.py --parts lockstep`.
+
+With `--parts` it also times (time.thread_time per call, about 2 us of overhead
+each) the main parts of one sample: the two TiltEstimator updates, the rig's
+physics, BalanceLoop.step, every publish, and every message take with its callback.
+
+DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 30).
+"""
+
+import argparse
+import os
+import time
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '30')
+
+import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
+import rclpy.publisher  # noqa: E402
+
+from twowheel_ros import control_loop  # noqa: E402
+from twowheel_ros import estimator  # noqa: E402
+from twowheel_ros import graph  # noqa: E402
+from twowheel_ros import sim_rig  # noqa: E402
+from twowheel_ros.nodes import lean_executor  # noqa: E402
+from twowheel_ros.nodes.balance_controller_node import BalanceControllerNode  # noqa: E402
+from twowheel_ros.nodes.sim_node import SimNode  # noqa: E402
+from twowheel_ros.nodes.wheel_trajectory_node import WheelTrajectoryNode  # noqa: E402
+
+PARTS = (
+    (estimator.TiltEstimator, 'update', 'TiltEstimator.update (sim + controller)'),
+    (sim_rig.SimRig, 'advance', 'SimRig.advance (5 physics steps)'),
+    (control_loop.BalanceLoop, 'step', 'BalanceLoop.step (its estimator included)'),
+    (rclpy.publisher.Publisher, 'publish', 'Publisher.publish (all)'),
+    (lean_executor.LeanExecutor, '_run_subscription', 'take + callback (all, nested)'),
+)
+
+
+def _timed(cls, name, sums):
+    """Wrap cls.name to add its calls and thread CPU time to sums; return the original."""
+    original = getattr(cls, name)
+
+    def wrapper(*args, **kwargs):
+        cpu0 = time.thread_time()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            sums[0] += 1
+            sums[1] += time.thread_time() - cpu0
+
+    setattr(cls, name, wrapper)
+    return original
+
+
+def main(argv=None):
+    """Run the composed graph and print its factor and CPU per sample."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seconds', type=float, default=12.0,
+                        help='measurement window (wall s, default 12) after 4 s of start-up')
+    parser.add_argument('--parts', action='store_true', help='also time the main parts')
+    args = parser.parse_args(argv)
+    print(f'bench_composed: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
+          f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
+    sums = {}
+    originals = []
+    if args.parts:
+        for cls, name, label in PARTS:
+            sums[label] = [0, 0.0]
+            originals.append((cls, name, _timed(cls, name, sums[label])))
+    rclpy.init(args=['--ros-args', '--params-file', graph.default_params_file('sim'),
+                     '-p', 'lockstep:=true', '-p', 'scenario:=step'])
+    nodes = []
+    try:
+        nodes = [SimNode(), BalanceControllerNode(), WheelTrajectoryNode()]
+        sim = nodes[0]
+        spinner = lean_executor.LeanExecutor()
+        for node in nodes:
+            spinner.add_node(node)
+        start = time.monotonic()
+        while time.monotonic() - start < 4.0:
+            spinner.spin_once(0.05)
+        for value in sums.values():
+            value[:] = [0, 0.0]
+        wall0, sim0, steps0, cpu0 = time.perf_counter(), sim.rig.t_s, sim.steps, \
+            time.process_time()
+        while time.perf_counter() - wall0 < args.seconds:
+            spinner.spin_once(0.05)
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        steps = sim.steps - steps0
+        print(f'composed lockstep graph (sim + balance_controller + wheel_trajectory in '
+              f'one process, lean): {(sim.rig.t_s - sim0) / wall:.2f}x real time over '
+              f'{steps} samples; process CPU per sample {1e3 * cpu / max(steps, 1):.3f} ms')
+        for label, (count, cpu_s) in sums.items():
+            print(f'  {label}: {count / max(steps, 1):.2f} calls and '
+                  f'{1e3 * cpu_s / max(steps, 1):.3f} ms CPU per sample')
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for cls, name, original in originals:
+            setattr(cls, name, original)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
