@@ -178,7 +178,8 @@ class TiltEstimator:
             # The blocks of gmat for the wheels that stick: (0,), (1,) or both, as
             # np.ix_ would cut them.
             blocks = {(0,): gmat[0:1, 0:1], (1,): gmat[1:2, 1:2], (0, 1): gmat}
-            self._full.append((minv, model.stiffness, model.damping, model.input_matrix,
+            # -stiff @ pos is (-stiff) @ pos in Python, so the negation is kept ready.
+            self._full.append((minv, -model.stiffness, model.damping, model.input_matrix,
                                blocks, gmat.tolist()))
         # The stroke changes only while the payload moves: the models interpolated at
         # the last stroke (and the nearest grid model for the friction) are kept.
@@ -292,18 +293,19 @@ class TiltEstimator:
         """
         if not self.config.friction_feedforward or self._friction_v <= 0.0:
             return 0.0, 0.0
-        minv, stiff, damp, inp, blocks, g = self._full_model_at(q)
+        minv, neg_stiff, damp, inp, blocks, g = self._full_model_at(q)
         xc0, xc1, xc2, xc3, xc4 = self._kc.x.tolist()[:5]
         xd0, xd1, xd2 = self._kd.x.tolist()
         vel_l = xc2 - xd1
         vel_r = xc2 + xd1
         pos = np.array([xc0 - xd0, xc0 + xd0, xc1])
         vel = np.array([vel_l, vel_r, xc3])
-        off = np.array([xc4 - xd2, xc4 + xd2])
+        # The volts plus the offsets, element by element as numpy adds them.
+        drive = np.array([volts[0] + (xc4 - xd2), volts[1] + (xc4 + xd2)])
         # e @ v with e = [[1, 0, -1], [0, 1, -1]] is (v0 - v2, v1 - v2) exactly: its
         # other products are exact (by one or zero), so one rounding either way.
         w_rel = (vel_l - xc3, vel_r - xc3)
-        acc = (minv @ (-stiff @ pos - damp @ vel + inp @ (np.asarray(volts) + off))).tolist()
+        acc = (minv @ (neg_stiff @ pos - damp @ vel + inp @ drive)).tolist()
         a0 = (acc[0] - acc[2], acc[1] - acc[2])
         fv = self._friction_v
         period = self.period_s
@@ -378,17 +380,18 @@ class TiltEstimator:
                 sigma, accel_used = self._kc.update(h_acc, d_meas * u_c, fx,
                                                     cfg.accel_noise_mps2 ** 2,
                                                     cfg.innovation_gate_sigma)
-        xc = self._kc.x
-        xd = self._kd.x
-        ok = bool(np.isfinite(xc).all() and np.isfinite(self._kc.p).all()
-                  and np.isfinite(xd).all())
+        pc = self._kc.p
+        ok = bool(np.isfinite(self._kc.x).all() and np.isfinite(pc).all()
+                  and np.isfinite(self._kd.x).all())
+        xc = self._kc.x.tolist()
+        xd = self._kd.x.tolist()
         est = TiltEstimate(
-            theta_rad=float(xc[1]), rate_rad_s=float(xc[3]),
-            theta_var=float(self._kc.p[1, 1]), rate_var=float(self._kc.p[3, 3]),
+            theta_rad=xc[1], rate_rad_s=xc[3],
+            theta_var=pc.item(1, 1), rate_var=pc.item(3, 3),
             ok=ok and (enc_ok or self._have_encoders),
-            wheel_l_rad=float(xc[0] - xd[0]), wheel_r_rad=float(xc[0] + xd[0]),
-            wheel_l_rate=float(xc[2] - xd[1]), wheel_r_rate=float(xc[2] + xd[1]),
-            input_offset_v=float(xc[4]), innovation_sigma=float(sigma),
+            wheel_l_rad=xc[0] - xd[0], wheel_r_rad=xc[0] + xd[0],
+            wheel_l_rate=xc[2] - xd[1], wheel_r_rate=xc[2] + xd[1],
+            input_offset_v=xc[4], innovation_sigma=float(sigma),
             accel_used=accel_used)
         self.last = est
         return est
