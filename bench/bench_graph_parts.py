@@ -8,11 +8,12 @@ for S wall seconds with a `sitecustomize` (written to a temporary folder put fir
 on PYTHONPATH) that wraps, in the sim and balance_controller processes,
 `rclpy.publisher.Publisher.publish`, `TiltEstimator.update`, `SimRig.advance` and
 `BalanceLoop.step`, and adds up per call the calling thread's CPU time
-(time.thread_time) and wall time (time.perf_counter); each wrapper costs about 2 us a
-call. Each process writes its sums on exit; this prints them per call and per
-sample (in lockstep the controller steps once per sample). A cProfile of the graph (`TWOWHEEL_PROFILE_DIR`) shows wall time only,
-which for a publish on a loaded 2-core machine includes time the publisher spends
-descheduled while the woken peer runs, and inflates small Python calls.
+(time.thread_time) and wall time (time.perf_counter); each wrapper costs about 2 us
+a call. Each process writes its sums on exit; this prints them per call and per
+sample (in lockstep the controller steps once per sample). A cProfile of the graph
+(`TWOWHEEL_PROFILE_DIR`) shows wall time only, which for a publish on a loaded
+2-core machine includes time the publisher spends descheduled while the woken peer
+runs, and inflates small Python calls.
 
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 29).
 """
@@ -116,7 +117,7 @@ def main(argv=None):
                                  (line.split() for line in src if line.strip())}
         # Lockstep: one BalanceLoop.step per sample.
         samples = results.get('balance_controller', {}).get('BalanceLoop.step', (0,))[0]
-        print(f'  {samples} samples (the controller\'s steps)')
+        print(f"  {samples} samples (the controller's steps)")
         for name, parts in results.items():
             for key, (count, cpu_s, wall_s) in parts.items():
                 if not count:
