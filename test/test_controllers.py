@@ -136,6 +136,81 @@ def test_friction_feedforward_fractions_split_pitch_and_yaw():
         controllers.ControllerLimits(diff_friction_ff_fraction=2.0).validate()
 
 
+def _yaw_integrator(ki=10.0, kp=0.0, **limits):
+    gains = controllers.ControllerGains(0, 0, kp, 0, 0, 0, wheel_diff_ki=ki)
+    base = {'max_volts': 1e3, 'ramp_v_per_s': 1e9}
+    base.update(limits)
+    return controllers.Lqr(controllers.GainSchedule([0.0], [gains]), PERIOD,
+                           controllers.ControllerLimits(**base))
+
+
+def _turned(err_w, rate_w=0.0):
+    # Yaw error e_w = (e_R - e_L) / 2 = err_w, reference turning at rate_w.
+    return _inp(ref_l_rad=-err_w, ref_r_rad=err_w, ref_l_rate=-rate_w, ref_r_rate=rate_w)
+
+
+def test_yaw_integrator_sums_the_error_after_the_law_used_it():
+    ctl = _yaw_integrator(ki=10.0)
+    # The design's I_k: the first period sends nothing, each later one adds ki T e.
+    outs = [ctl.compute(_turned(0.1), 0.0)[1] for _ in range(4)]
+    assert outs == pytest.approx([0.0, 0.005, 0.010, 0.015])
+    assert ctl.diff_integral_v == pytest.approx(0.02)
+    left, right = ctl.compute(_turned(0.0), 0.0)
+    assert (left, right) == (pytest.approx(-0.02), pytest.approx(0.02))
+    ctl.reset()
+    assert ctl.diff_integral_v == 0.0
+
+
+def test_yaw_integrator_is_bounded():
+    ctl = _yaw_integrator(ki=1000.0, diff_integral_limit_v=0.7)
+    for _ in range(200):
+        ctl.compute(_turned(0.2), 0.0)
+    assert ctl.diff_integral_v == pytest.approx(0.7)
+    for _ in range(200):
+        ctl.compute(_turned(-0.2), 0.0)
+    assert ctl.diff_integral_v == pytest.approx(-0.7)
+    with pytest.raises(ValueError, match='diff_integral_limit_v'):
+        controllers.ControllerLimits(diff_integral_limit_v=0.0).validate()
+
+
+@pytest.mark.parametrize('limits', [{'ramp_v_per_s': 1.0}, {'max_volts': 1.0}])
+def test_yaw_integrator_does_not_wind_up_while_the_output_is_limited(limits):
+    # kp 100 V/rad on 0.1 rad wants 10 V: the slew limit (5 mV per period) or the
+    # voltage limit (1 V) cuts it every period, so nothing is integrated that way.
+    ctl = _yaw_integrator(ki=10.0, kp=100.0, **limits)
+    for _ in range(100):
+        ctl.compute(_turned(0.1), 0.0)
+        assert ctl.last_terms['saturated']
+    assert ctl.diff_integral_v == 0.0
+    # Once the output has followed a reversed error, the integration resumes.
+    for _ in range(300):
+        ctl.compute(_turned(-1e-4), 0.0)
+    assert not ctl.last_terms['saturated'] and ctl.diff_integral_v < 0.0
+
+
+def test_yaw_integrator_dead_band_only_while_the_heading_is_held():
+    ctl = _yaw_integrator(ki=10.0, diff_integral_deadband_rad=0.01)
+    ctl.compute(_turned(0.008), 0.0)
+    assert ctl.diff_integral_v == 0.0
+    # Beyond the band only the excess is integrated.
+    ctl.compute(_turned(0.018), 0.0)
+    assert ctl.diff_integral_v == pytest.approx(10.0 * PERIOD * 0.008)
+    ctl.reset()
+    # While the reference turns every error counts.
+    ctl.compute(_turned(0.008, rate_w=0.1), 0.0)
+    assert ctl.diff_integral_v == pytest.approx(10.0 * PERIOD * 0.008)
+    with pytest.raises(ValueError, match='diff_integral_deadband_rad'):
+        controllers.ControllerLimits(diff_integral_deadband_rad=-1.0).validate()
+
+
+def test_paper_pd_has_no_yaw_integral():
+    gains = controllers.ControllerGains(-5.0, -3.0, 0.0, 0.0, 80.0, 14.0)
+    ctl = controllers.PaperPd(gains, PERIOD, _free_limits(), yaw_kp=90.0, yaw_kd=8.0)
+    for _ in range(50):
+        ctl.compute(_turned(0.1), 0.0)
+    assert ctl.gains_at(0.0).wheel_diff_ki == 0.0 and ctl.diff_integral_v == 0.0
+
+
 def _closed_loop(params, controller, duration_s, trajectory=None, theta0=0.0, seed=3):
     sim = Simulator(params, SimConfig(seed=seed, plant=PlantConfig(initial_theta_rad=theta0)))
     loop = BalanceLoop(params, {'controller': controller})

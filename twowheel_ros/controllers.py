@@ -6,7 +6,7 @@ Both controllers share one law, written in the modes of `linear_model`: the comm
 wheel errors e_k = ref_k - d_k on the absolute wheel angles (encoder angle + tilt):
 
     V_pd,c = kp_c e_c + kd_c e_c' + kp_t (theta - theta_ff) + kd_t theta' + V_ff,c
-    V_pd,w = kp_w e_w + kd_w e_w' + V_ff,w
+    V_pd,w = kp_w e_w + kd_w e_w' + ki_w sum(T e_w) + V_ff,w
     V_L = V_c - V_w,  V_R = V_c + V_w
 
 With kp_c = kp_w and kd_c = kd_w this is exactly the paper: a PD loop per wheel minus
@@ -15,7 +15,11 @@ passes a first-order output stage V_k = V_{k-1} + alpha (V_pd - V_{k-1}) (alpha 
 none, the paper), then saturation to +-max volts and a rate limit that matches the
 MD25 ramp. The output stage's state is the voltage actually sent, so saturation and
 the rate limit cannot wind it up. `Lqr` uses the same law with gains designed from the
-model (`gain_design`) and scheduled over the payload stroke Q.
+model (`gain_design`) and scheduled over the payload stroke Q, including the yaw
+integral ki_w (V per rad s; `PaperPd` has none): it removes the yaw error that the
+Coulomb friction left to the PD (ideal-sensor sine 2.05 -> 0.44 deg rms). The integral
+is kept in volts, frozen in the direction the output limits cut, bounded, cleared by
+`reset`, and has a dead band while a held heading's wheels stick (`_integrate_diff`).
 """
 
 import dataclasses
@@ -27,10 +31,14 @@ import numpy as np
 MD25_RAMP_UNITS_PER_S = 400.0
 MD25_FULL_SCALE_UNITS = 127.0
 FRICTION_FF_MODES = ('reference', 'state')
+# Below this yaw reference rate (rad/s) the reference holds a heading, and the yaw
+# integrator ignores the error inside its dead band.
+DIFF_HOLD_RATE_RAD_S = 0.01
 
 _GAIN_FIELDS = ('wheel_common_kp', 'wheel_common_kd', 'wheel_diff_kp', 'wheel_diff_kd',
                 'tilt_kp', 'tilt_kd', 'common_alpha', 'diff_alpha',
-                'common_ff_v_per_rad_s', 'tilt_ff_rad_per_rad_s', 'diff_ff_v_per_rad_s')
+                'common_ff_v_per_rad_s', 'tilt_ff_rad_per_rad_s', 'diff_ff_v_per_rad_s',
+                'wheel_diff_ki')
 
 
 def md25_ramp_v_per_s(battery_v, accel=10):
@@ -43,7 +51,8 @@ class ControllerGains:
     """
     Gains of the modal balance law (module docstring).
 
-    Units: wheel kp in V/rad, kd in V s/rad (on absolute wheel-angle errors); tilt kp in
+    Units: wheel kp in V/rad, kd in V s/rad (on absolute wheel-angle errors), the
+    differential ki in V/(rad s) (on the yaw error's integral; 0 = none); tilt kp in
     V/rad, kd in V s/rad (on theta, positive = leaning forward); alphas dimensionless
     per control period in (0, 2) (1 = no output stage); feedforward per unit of the
     reference rate: V per rad/s and rad of steady tilt per rad/s.
@@ -60,6 +69,7 @@ class ControllerGains:
     common_ff_v_per_rad_s: float = 0.0
     tilt_ff_rad_per_rad_s: float = 0.0
     diff_ff_v_per_rad_s: float = 0.0
+    wheel_diff_ki: float = 0.0
 
     def __post_init__(self):
         """Validate: every gain finite, alphas in (0, 2)."""
@@ -184,11 +194,17 @@ class ControllerLimits:
     friction_ff_mode: str = 'reference'
     # Fraction of the estimated input offset cancelled (a disturbance observer).
     offset_compensation: float = 0.0
+    # Bound (V) on the yaw integrator's share of the law: it holds the uncompensated
+    # friction (0.44 V at the default share) and little more, so a long blocked wheel
+    # cannot store a large kick.
+    diff_integral_limit_v: float = 1.5
+    # Yaw error (rad) the integrator ignores: the part of |e_w| beyond it is integrated.
+    diff_integral_deadband_rad: float = 0.0
 
     def validate(self):
         """Raise ValueError naming the limit that is out of range."""
         for name in ('max_volts', 'ramp_v_per_s', 'friction_smoothing_rad_s',
-                     'friction_band_v'):
+                     'friction_band_v', 'diff_integral_limit_v'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a positive finite number, got {value}')
@@ -199,6 +215,10 @@ class ControllerLimits:
         if self.friction_ff_mode not in FRICTION_FF_MODES:
             raise ValueError(f'friction_ff_mode must be one of {", ".join(FRICTION_FF_MODES)}, '
                              f'got {self.friction_ff_mode!r}')
+        if not (math.isfinite(self.diff_integral_deadband_rad)
+                and self.diff_integral_deadband_rad >= 0.0):
+            raise ValueError(f'diff_integral_deadband_rad must be >= 0, '
+                             f'got {self.diff_integral_deadband_rad}')
         if not (math.isfinite(self.friction_volts) and self.friction_volts >= 0.0):
             raise ValueError(f'friction_volts must be >= 0, got {self.friction_volts}')
 
@@ -240,11 +260,12 @@ class ModalBalanceController:
         """Return the ControllerGains in force at stroke Q."""
         raise NotImplementedError
 
-    def reset(self, volts_l=0.0, volts_r=0.0):
-        """Reset the output stage to the given voltages (V)."""
+    def reset(self, volts_l=0.0, volts_r=0.0, diff_integral_v=0.0):
+        """Reset the output stage to the given voltages (V) and the yaw integrator (V)."""
         self._v_common = 0.5 * (volts_l + volts_r)
         self._v_diff = 0.5 * (volts_r - volts_l)
         self._last_out = (float(volts_l), float(volts_r))
+        self.diff_integral_v = float(diff_integral_v)
 
     def _friction_ff(self, w_rel, v_wheel, ref_rate):
         """
@@ -292,7 +313,7 @@ class ModalBalanceController:
         v_pd_c = (v_wheel_c + v_tilt + g.common_ff_v_per_rad_s * ref_c_rate
                   - lim.offset_compensation * inp.input_offset_v)
         v_pd_w = (g.wheel_diff_kp * e_w + g.wheel_diff_kd * ed_w
-                  + g.diff_ff_v_per_rad_s * ref_w_rate)
+                  + g.diff_ff_v_per_rad_s * ref_w_rate + self.diff_integral_v)
         # Friction feedforward from the law's own output, inside the output stage, so
         # its switching is smoothed by the stage and the slew limit.
         ff_l = self._friction_ff(inp.wheel_l_rate - inp.tilt_rate, v_pd_c - v_pd_w,
@@ -318,14 +339,41 @@ class ModalBalanceController:
         # limit cannot wind it up.
         self._v_common = 0.5 * (out_l + out_r)
         self._v_diff = 0.5 * (out_r - out_l)
+        # The dead band only while the heading is held and both wheels stick: there
+        # integrating a sub-band error would walk the held torque through zero
+        # (stick-slip hunting); a wheel that moves has no friction to hold, and an
+        # integral frozen there would leave a steady error of up to the band.
+        stuck = max(abs(inp.wheel_l_rate - inp.tilt_rate),
+                    abs(inp.wheel_r_rate - inp.tilt_rate)) < lim.friction_smoothing_rad_s
+        band = (lim.diff_integral_deadband_rad
+                if stuck and abs(ref_w_rate) < DIFF_HOLD_RATE_RAD_S else 0.0)
+        self._integrate_diff(g.wheel_diff_ki * self.period_s * (e_w - _clamp(e_w, -band, band)),
+                             0.5 * (want_r - want_l) - self._v_diff)
         self.last_terms = {
             'error_l_rad': e_l, 'error_r_rad': e_r, 'error_common_rad': e_c,
             'error_diff_rad': e_w, 'v_wheel_common': v_wheel_c, 'v_tilt': v_tilt,
             'v_pd_common': v_pd_c, 'v_pd_diff': v_pd_w,
             'friction_ff_l': ff_c - ff_w, 'friction_ff_r': ff_c + ff_w,
             'saturated': bool(out_l != want_l or out_r != want_r),
+            'diff_integral_v': self.diff_integral_v,
         }
         return out_l, out_r
+
+    def _integrate_diff(self, increment_v, clipped_v):
+        """
+        Add one period's yaw integral (V) unless the output stage clipped that way.
+
+        The law used the integral up to the previous period (the design's I_k). It is
+        kept in volts, so a scheduled ki changes only its growth, never its output.
+        Anti-windup: a period whose differential output was cut by the slew or voltage
+        limit (`clipped_v`, wanted minus sent, V) does not integrate in the direction
+        of the cut, and the integral is bounded by `diff_integral_limit_v`; `reset`
+        (enable, disable, supervisor trip) clears it.
+        """
+        if increment_v == 0.0 or clipped_v * increment_v > 0.0 and abs(clipped_v) > 1e-12:
+            return
+        bound = self.limits.diff_integral_limit_v
+        self.diff_integral_v = _clamp(self.diff_integral_v + increment_v, -bound, bound)
 
 
 def _clamp(value, low, high):
