@@ -122,6 +122,8 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # diff_friction_ff_fraction=0.8, seed 0). So it stays at the pitch share.
         'diff_friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
+        'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,
+        'diff_integral_deadband_rad': math.radians(0.5),
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
@@ -152,7 +154,7 @@ _POSITIVE = ('max_volts', 'ramp_v_per_s', 'max_tilt_rad', 'sensor_timeout_s',
              'payload_kp_per_s', 'cmd_vel_max_linear_m_s', 'cmd_vel_max_angular_rad_s',
              'cmd_vel_max_linear_acc_m_s2', 'cmd_vel_max_angular_acc_rad_s2',
              'estimator_wheel_accel_noise', 'estimator_tilt_accel_noise',
-             'estimator_offset_walk_v')
+             'estimator_offset_walk_v', 'diff_integral_limit_v')
 _REAL = ('pd_wheel_kp', 'pd_wheel_kd', 'pd_yaw_kp', 'pd_yaw_kd', 'pd_tilt_kp',
          'pd_tilt_kd')
 
@@ -255,6 +257,11 @@ class BalanceLoop:
             if not 0.0 < v < 2.0:
                 raise ValueError(f'parameter pd_output_alpha must be in (0, 2), got {v}')
             return v
+        if name == 'diff_integral_deadband_rad':
+            v = _number(name, value)
+            if not 0.0 <= v <= 0.1:
+                raise ValueError(f'parameter {name} must be in [0, 0.1] rad, got {v}')
+            return v
         if name == 'offset_compensation':
             v = _number(name, value)
             if not 0.0 <= v <= 1.0:
@@ -296,6 +303,8 @@ class BalanceLoop:
             diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
             friction_ff_mode=p['friction_ff_mode'],
             offset_compensation=p['offset_compensation'],
+            diff_integral_limit_v=p['diff_integral_limit_v'],
+            diff_integral_deadband_rad=p['diff_integral_deadband_rad'],
             friction_volts=self._friction_volts)
         old = getattr(self, 'controller', None)
         if p['controller'] == 'paper_pd':
@@ -305,8 +314,11 @@ class BalanceLoop:
         else:
             ctl = controllers.Lqr(schedule, self.period_s, limits)
         if old is not None:
-            # Keep the output stage continuous across a gain change.
-            ctl.reset(*self._last_volts)
+            # Keep the output stage and the yaw integral (V, within the new bound)
+            # continuous across a gain change.
+            bound = limits.diff_integral_limit_v
+            ctl.reset(*self._last_volts,
+                      diff_integral_v=min(max(old.diff_integral_v, -bound), bound))
         self.controller = ctl
         self.supervisor.config = supervisor.SupervisorConfig(
             max_tilt_rad=p['max_tilt_rad'], sensor_timeout_s=p['sensor_timeout_s'],
