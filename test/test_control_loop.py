@@ -51,6 +51,9 @@ def test_params_hold_every_tunable_with_defaults(params):
     ('no_such_gain', 1.0, 'unknown parameter'),
     ('lqr_tilt_kp', [1.0], 'entries'),
     ('max_tilt_rad', 2.0, 'pi/2'),
+    ('diff_integral_limit_v', 0.0, 'positive'),
+    ('diff_integral_deadband_rad', 0.2, r'\[0, 0.1\]'),
+    ('lqr_wheel_diff_ki', [1.0], 'entries'),
 ])
 def test_invalid_parameters_are_refused_with_a_reason(params, name, value, match):
     loop = BalanceLoop(params)
@@ -183,3 +186,46 @@ def test_lqr_keeps_balance_through_the_step_on_the_rig(params, seed):
     assert result.metrics['fell'] is False
     # Target 3 deg; the rig measured 1.0-1.6 deg at these seeds.
     assert result.metrics['max_tilt_deg'] < 3.0
+
+
+def test_lqr_tracks_the_ideal_sine_and_settles_the_ideal_step(params):
+    # The yaw integral removes the friction error of the turning mode: ideal-sensor
+    # sine 0.44 deg over 30 s (2.05 without it), step settled in 2.2 s with 0.07 %
+    # overshoot (without it the step stays 2 deg short and never settles).
+    sine = run_scenario(build_scenario('sine', params, duration_s=30.0), params,
+                        controller='lqr', io='ideal', seed=0)
+    assert sine.metrics['tracking_rms_deg'] < 0.8
+    step = run_scenario(build_scenario('step', params, duration_s=6.0), params,
+                        controller='lqr', io='ideal', seed=0)
+    assert step.metrics['overshoot_pct'] < 5.0
+    assert step.metrics['settling_time_s'] is not None and step.metrics['settling_time_s'] < 3.0
+
+
+def test_yaw_integral_is_cleared_when_the_motors_stop(params):
+    loop = BalanceLoop(params)
+    # A held heading 0.1 rad away: the yaw integral builds up once the slew limit
+    # lets the output follow.
+    loop.set_trajectory([0.0, 10.0], [[-0.1, 0.1], [-0.1, 0.1]], [[0.0, 0.0], [0.0, 0.0]],
+                        start_time_s=0.0)
+    loop.enable(True)
+    t = 0.0
+
+    def run(n):
+        nonlocal t
+        for _ in range(n):
+            loop.step(t, _still(t))
+            t += PERIOD
+
+    run(100)
+    assert loop.controller.diff_integral_v > 0.0
+    # A parameter change keeps it (bumpless), within the new bound.
+    loop.set_param('diff_integral_limit_v', 0.05)
+    assert loop.controller.diff_integral_v == pytest.approx(0.05)
+    loop.estop()
+    run(1)
+    assert loop.controller.diff_integral_v == 0.0
+    loop.enable(True)
+    run(100)
+    assert loop.controller.diff_integral_v > 0.0
+    loop.enable(False)
+    assert loop.controller.diff_integral_v == 0.0

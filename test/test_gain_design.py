@@ -120,6 +120,33 @@ def test_the_old_tight_weights_have_no_delay_margin(params):
     assert gain_design.spectral_radius(diff) > 1.0
 
 
+@pytest.mark.parametrize('q', [0.0, 0.048])
+def test_yaw_integral_in_the_paper_form_has_the_lqr_poles(params, q):
+    # The differential design carries the integral of the yaw wheel error; its gain,
+    # rewritten as ki = K_I / K_v like the PD gains, must give exactly the LQR poles.
+    gains, poles_c, poles_d = gain_design.design_gains(params, q)
+    assert gains.wheel_diff_ki > 0.0
+    common, diff = gain_design.closed_loop_matrices(params, q, gains)
+    assert diff.shape == (4, 4)
+    assert np.sort_complex(np.linalg.eigvals(diff)) == pytest.approx(np.sort_complex(poles_d))
+    assert np.sort_complex(np.linalg.eigvals(common)) == pytest.approx(np.sort_complex(poles_c))
+    # Without the integral gain the yaw loop has a pole at 1: no integral action.
+    _, plain = gain_design.closed_loop_matrices(params, q, gains.replace(wheel_diff_ki=0.0))
+    assert plain.shape == (3, 3)
+
+
+def test_a_faster_yaw_integral_has_no_delay_margin(params):
+    # The margin check bounds the integral weight: 0.003 rad s (a 2.5x faster
+    # integrator than the default) loses stability with 35 ms of delay.
+    fast = gain_design.DesignWeights(yaw_integral_rad_s=0.003)
+    gains, _, _ = gain_design.design_gains(params, 0.0, fast)
+    _, diff = gain_design.closed_loop_matrices(params, 0.0, gains)
+    assert gain_design.spectral_radius(diff) < 1.0
+    _, diff = gain_design.closed_loop_matrices(
+        params, 0.0, gains, delay_steps=gain_design.DELAY_MARGIN_STEPS)
+    assert gain_design.spectral_radius(diff) > 1.0
+
+
 def test_design_respects_voltage_rate_weight(params):
     gentle, _, _ = gain_design.design_gains(
         params, 0.0, gain_design.DesignWeights(common_rate_v_per_s=5.0))

@@ -123,6 +123,13 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'diff_friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,
+        # Yaw error (half an encoder count; 1 count = 1 deg) that the yaw integral
+        # ignores while a held heading's wheels stick. Without it the integral walks
+        # the held yaw torque through zero and the stuck wheels let the pitch mode
+        # rock: ideal step 160 % overshoot, staged 14 %; at 0.2 deg staged 4.6 %; at
+        # 0.5 deg 0.07 % and 0.41 %. 1 deg does the same on the rig (step, seeds 0-11)
+        # but settles the ideal step in 3.1 s instead of 2.2 (bench_scenarios.py
+        # --sensors ideal --set diff_integral_deadband_rad=R).
         'diff_integral_deadband_rad': math.radians(0.5),
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),

@@ -9,7 +9,9 @@ voltage rate (V/s) as the design input:
 
 so the weight on r keeps the commanded slew inside the MD25 ramp, and the motor enters
 as a voltage source with back-EMF (never as a torque source). Coulomb friction is not
-in the design model. The optimal r_k = -K [x_k - x_ss; V_{k-1} - u_ss] is rewritten
+in the design model; the differential (yaw) mode therefore also carries the integral of
+its wheel angle, I_{k+1} = I_k + T w_k (rad s), whose gain ki = K_I / K_v removes the
+steady yaw error the friction leaves (`controllers.ModalBalanceController`). The optimal r_k = -K [x_k - x_ss; V_{k-1} - u_ss] is rewritten
 exactly as the paper's PD structure followed by a first-order output stage
 (`controllers` module docstring): alpha = T K_v, PD gains = K_x / K_v.
 """
@@ -52,6 +54,13 @@ class DesignWeights:
     none of the 12, and keep both modes stable with the ticks and with
     DELAY_MARGIN_STEPS of pure delay, over the stroke and payload mass +-50 % (tested;
     the old weights have no such margin).
+
+    yaw_integral_rad_s weighs the yaw integral state (rad s). 0.006 gives, at Q = 0,
+    ki 61 V/(rad s), kp 17.8 V/rad (12.9 without the integral) and real yaw poles at
+    -5.5 and -12.2 /s; ideal-sensor sine tracking 0.44 deg rms (0.39 at 0.005, 0.49 at
+    0.007; `bench/bench_scenarios.py --scenarios sine --sensors ideal`). The worst
+    spectral radius with 0-DELAY_MARGIN_STEPS periods of delay over the stroke and mass
+    +-50 % is 0.9974 (0.9995 at 0.005, and 0.003 is unstable there: tested).
     """
 
     wheel_rad: float = 0.1
@@ -64,6 +73,7 @@ class DesignWeights:
     yaw_wheel_rate: float = 0.4
     diff_volts: float = 6.0
     diff_rate_v_per_s: float = 30.0
+    yaw_integral_rad_s: float = 0.006
 
     def validate(self):
         """Raise ValueError naming a weight that is not positive and finite."""
@@ -89,6 +99,20 @@ def _augment(phi, gam, period_s):
     gam_z[:n, :] = gam * period_s
     gam_z[n, 0] = period_s
     return phi_z, gam_z
+
+
+def _integrate_first(phi, period_s):
+    """
+    Return phi with an integrator of its first state appended: I_{k+1} = I_k + T x0_k.
+
+    This is the controller's own sum (rad s), updated after the law used I_k.
+    """
+    n = phi.shape[0]
+    out = np.zeros((n + 1, n + 1))
+    out[:n, :n] = phi
+    out[n, 0] = period_s
+    out[n, n] = 1.0
+    return out
 
 
 def steady_state_common(mode):
@@ -126,13 +150,15 @@ def design_gains(params, payload_q_m, weights=None, period_s=CONTROL_PERIOD_S):
     poles_c = np.linalg.eigvals(phi_z - gam_z @ kc[None, :])
     phi_d, gam_d = linear_model.discretise(model.differential.a, model.differential.b,
                                            period_s)
-    phi_dz, gam_dz = _augment(phi_d, gam_d, period_s)
-    qd = np.diag([1 / w.yaw_wheel_rad ** 2, 1 / w.yaw_wheel_rate ** 2, 1 / w.diff_volts ** 2])
+    phi_dz, gam_dz = _augment(_integrate_first(phi_d, period_s),
+                              np.vstack([gam_d, [[0.0]]]), period_s)
+    qd = np.diag([1 / w.yaw_wheel_rad ** 2, 1 / w.yaw_wheel_rate ** 2,
+                  1 / w.yaw_integral_rad_s ** 2, 1 / w.diff_volts ** 2])
     rd = np.array([[1 / w.diff_rate_v_per_s ** 2]])
     kd = _dlqr(phi_dz, gam_dz, qd, rd)[0]
     poles_d = np.linalg.eigvals(phi_dz - gam_dz @ kd[None, :])
     kv_c = kc[4]
-    kv_d = kd[2]
+    kv_d = kd[3]
     if kv_c <= 0.0 or kv_d <= 0.0:
         raise ValueError(f'LQR design at Q={payload_q_m} m gave a non-positive voltage '
                          f'feedback ({kv_c}, {kv_d}); the weights do not fit this vehicle')
@@ -142,6 +168,7 @@ def design_gains(params, payload_q_m, weights=None, period_s=CONTROL_PERIOD_S):
         wheel_common_kd=kc[2] / kv_c,
         wheel_diff_kp=kd[0] / kv_d,
         wheel_diff_kd=kd[1] / kv_d,
+        wheel_diff_ki=kd[2] / kv_d,
         tilt_kp=-kc[1] / kv_c,
         tilt_kd=-kc[3] / kv_c,
         common_alpha=kv_c * period_s,
@@ -162,20 +189,37 @@ def design_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S)
     return controllers.GainSchedule(q_points, gains)
 
 
-def _modal_law(params, payload_q_m, gains):
+def _modal_law(params, payload_q_m, gains, period_s, substep_s):
     """
-    Return [(mode model, PD row, output-stage alpha)] for the common and differential mode.
+    Return [(phi, gamma, PD row, alpha, integrator row)] for the common and differential mode.
 
-    The PD row maps a mode's state to the law's volts before the output stage: the
-    common state is [c, theta, c', theta'], the differential one [w, w'].
+    phi, gamma: the mode discretised at `substep_s`; when the law has a yaw integral
+    (ki != 0) the differential state gets I = sum T w (rad s), which the plant
+    holds. The PD row maps the state to the law's volts before the output stage (the
+    common state is [c, theta, c', theta'], the differential one [w, w'] or
+    [w, w', I]); the integrator row (None without one) is I's update per control
+    period, I_{k+1} = row . x_k, made at the law's update after the law read I_k.
     """
     model = linear_model.upright_model(params, payload_q_m)
     g = gains
-    return [
-        (model.common, np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd,
-                                 g.tilt_kd]), g.common_alpha),
-        (model.differential, np.array([-g.wheel_diff_kp, -g.wheel_diff_kd]), g.diff_alpha),
-    ]
+    out = []
+    for mode, pd_row, alpha, ki in (
+            (model.common, [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd],
+             g.common_alpha, 0.0),
+            (model.differential, [-g.wheel_diff_kp, -g.wheel_diff_kd], g.diff_alpha,
+             g.wheel_diff_ki)):
+        phi, gam = linear_model.discretise(mode.a, mode.b, substep_s)
+        row = None
+        if ki != 0.0:
+            n = phi.shape[0]
+            phi = _integrate_first(phi, 0.0)
+            gam = np.vstack([gam, [[0.0]]])
+            pd_row = pd_row + [-ki]
+            row = np.zeros(n + 1)
+            row[0] = period_s
+            row[n] = 1.0
+        out.append((phi, gam, np.array(pd_row), alpha, row))
+    return out
 
 
 def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
@@ -189,8 +233,12 @@ def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
     robustness margin; `md25_tick_radius` models the MD25's ticks themselves).
     """
     out = []
-    for mode, pd_row, alpha in _modal_law(params, payload_q_m, gains):
-        phi, gam = linear_model.discretise(mode.a, mode.b, period_s)
+    modes = _modal_law(params, payload_q_m, gains, period_s, period_s)
+    for phi, gam, pd_row, alpha, int_row in modes:
+        if int_row is not None:
+            # At the control period the integrator's update is part of the plant step.
+            phi = phi.copy()
+            phi[-1, :] = int_row
         n = phi.shape[0]
         d = int(delay_steps)
         # State z_k = [x_k, V_{k-1}, ..., V_{k-m}], m = max(1, d); the plant gets
@@ -229,14 +277,17 @@ def md25_tick_radius(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
         raise ValueError(f'tick {tick_s} s must be a whole number of control periods '
                          f'{period_s} s, each a whole number of substeps {substep_s} s')
     worst = []
-    for mode, pd_row, alpha in _modal_law(params, payload_q_m, gains):
-        phi, gam = linear_model.discretise(mode.a, mode.b, substep_s)
+    modes = _modal_law(params, payload_q_m, gains, period_s, substep_s)
+    for phi, gam, pd_row, alpha, int_row in modes:
         n = phi.shape[0]
         # State [x, V (the law's output stage), H (the volts the MD25 applies)].
         law = np.eye(n + 2)
         law[n, :] = 0.0
         law[n, :n] = alpha * pd_row
         law[n, n] = 1.0 - alpha
+        if int_row is not None:
+            law[n - 1, :] = 0.0
+            law[n - 1, :n] = int_row
         latch = np.eye(n + 2)
         latch[n + 1, :] = 0.0
         latch[n + 1, n] = 1.0
