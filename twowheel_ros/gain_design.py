@@ -11,9 +11,10 @@ so the weight on r keeps the commanded slew inside the MD25 ramp, and the motor 
 as a voltage source with back-EMF (never as a torque source). Coulomb friction is not
 in the design model; the differential (yaw) mode therefore also carries the integral of
 its wheel angle, I_{k+1} = I_k + T w_k (rad s), whose gain ki = K_I / K_v removes the
-steady yaw error the friction leaves (`controllers.ModalBalanceController`). The optimal r_k = -K [x_k - x_ss; V_{k-1} - u_ss] is rewritten
-exactly as the paper's PD structure followed by a first-order output stage
-(`controllers` module docstring): alpha = T K_v, PD gains = K_x / K_v.
+steady yaw error the friction leaves (`controllers.ModalBalanceController`). The
+optimal r_k = -K [x_k - x_ss; V_{k-1} - u_ss] is rewritten exactly as the paper's PD
+structure followed by a first-order output stage (`controllers` module docstring):
+alpha = T K_v, PD gains = K_x / K_v, ki = K_I / K_v.
 """
 
 import argparse
