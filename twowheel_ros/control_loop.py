@@ -115,11 +115,12 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # deg at seed 1), and paper_pd falls in combined at seeds 1 and 3
         # (bench_scenarios.py --set friction_ff_fraction=0.8 --seed N).
         'friction_ff_fraction': 0.6,
-        # The yaw mode's share. 0.8 brings lqr's ideal-sensor sine tracking from 2.05 to
-        # 1.21 deg, but makes the yaw hunt: ideal staged overshoots 14 % (lqr) and the
-        # ideal step 115 % (paper_pd), and paper_pd's realistic staged tilt reaches
-        # 3.5 deg (bench_scenarios.py --scenarios step,staged,sine --set
-        # diff_friction_ff_fraction=0.8, seed 0). So it stays at the pitch share.
+        # The yaw mode's share. Before lqr's yaw integral (commit 444aa21) 0.8 brought
+        # its ideal-sensor sine tracking from 2.05 to 1.21 deg, but made the yaw hunt:
+        # ideal staged overshot 14 % (lqr) and the ideal step 115 % (paper_pd), and
+        # paper_pd's realistic staged tilt reached 3.5 deg (bench_scenarios.py
+        # --scenarios step,staged,sine --set diff_friction_ff_fraction=0.8, seed 0).
+        # So it stays at the pitch share; the integral holds the rest for lqr.
         'diff_friction_ff_fraction': 0.6,
         'friction_ff_mode': 'state',
         'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,

@@ -185,7 +185,7 @@ class ControllerLimits:
     # wheel counts as slipping, and the band (V) of the law's output over which the
     # at-rest feedforward ramps (a hard sign chatters). The modes differ because a
     # wrong friction sign in pitch feeds the rocking, while in yaw the uncompensated
-    # friction is what the (soft) yaw gains must hold: a tracking error.
+    # friction is what the yaw loop must hold (lqr: its yaw integral).
     friction_ff_fraction: float = 0.0
     diff_friction_ff_fraction: float = 0.0
     friction_volts: float = 0.0
@@ -368,7 +368,9 @@ class ModalBalanceController:
         Anti-windup: a period whose differential output was cut by the slew or voltage
         limit (`clipped_v`, wanted minus sent, V) does not integrate in the direction
         of the cut, and the integral is bounded by `diff_integral_limit_v`; `reset`
-        (enable, disable, supervisor trip) clears it.
+        (enable, disable, estop, supervisor trip) clears it. A new trajectory keeps it:
+        it holds the friction the wheels need, which a new reference does not change,
+        and a jump of the reference saturates the output, which stops the integration.
         """
         if increment_v == 0.0 or clipped_v * increment_v > 0.0 and abs(clipped_v) > 1e-12:
             return
