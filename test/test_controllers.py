@@ -116,6 +116,32 @@ def test_friction_feedforward_modes():
         controllers.ControllerLimits(friction_ff_mode='magic').validate()
 
 
+def test_drive_friction_feedforward_never_opposes_the_law():
+    fv = 1.09
+
+    def controller(mode):
+        limits = controllers.ControllerLimits(
+            max_volts=1e3, ramp_v_per_s=1e9, friction_ff_fraction=1.0,
+            diff_friction_ff_fraction=0.6, friction_volts=fv, friction_ff_mode=mode)
+        return controllers.PaperPd(controllers.ControllerGains(0, 0, 0, 0, 100, 0), PERIOD,
+                                   limits)
+
+    forward = {'wheel_l_rate': 1.0, 'wheel_r_rate': 1.0}
+    # Stuck, or slipping the way the law pushes: the whole friction voltage is added.
+    assert controller('drive').compute(_inp(tilt_rad=0.01), 0.0)[0] == pytest.approx(1.0 + fv)
+    assert controller('drive').compute(_inp(tilt_rad=0.01, **forward), 0.0)[0] == \
+        pytest.approx(1.0 + fv)
+    # Slipping forward while the law brakes: 'state' pushes with the motion, against
+    # the law; 'drive' adds nothing and leaves the braking to the friction.
+    braking = _inp(tilt_rad=-0.01, **forward)
+    assert controller('state').compute(braking, 0.0)[0] == pytest.approx(-1.0 + fv)
+    assert controller('drive').compute(braking, 0.0)[0] == pytest.approx(-1.0)
+    # The yaw share keeps the 'state' rule: wheels slipping apart, no law output.
+    turning = _inp(wheel_l_rate=-1.0, wheel_r_rate=1.0)
+    assert controller('drive').compute(turning, 0.0) == \
+        pytest.approx(controller('state').compute(turning, 0.0))
+
+
 def test_friction_feedforward_fractions_split_pitch_and_yaw():
     fv = 1.09
     gains = controllers.ControllerGains(0, 0, 0, 0, 0, 0)

@@ -26,7 +26,7 @@ import numpy as np
 # MD25 acceleration setting 10: 400 speed units per second, full scale 127 units.
 MD25_RAMP_UNITS_PER_S = 400.0
 MD25_FULL_SCALE_UNITS = 127.0
-FRICTION_FF_MODES = ('reference', 'state')
+FRICTION_FF_MODES = ('reference', 'state', 'drive')
 
 _GAIN_FIELDS = ('wheel_common_kp', 'wheel_common_kd', 'wheel_diff_kp', 'wheel_diff_kd',
                 'tilt_kp', 'tilt_kd', 'common_alpha', 'diff_alpha',
@@ -175,7 +175,8 @@ class ControllerLimits:
     # wheel counts as slipping, and the band (V) of the law's output over which the
     # at-rest feedforward ramps (a hard sign chatters). The modes differ because a
     # wrong friction sign in pitch feeds the rocking, while in yaw the uncompensated
-    # friction is what the (soft) yaw gains must hold: a tracking error.
+    # friction is what the (soft) yaw gains must hold: a tracking error. Mode 'drive'
+    # (`_friction_ff`) applies to the pitch share only; the yaw share follows 'state'.
     friction_ff_fraction: float = 0.0
     diff_friction_ff_fraction: float = 0.0
     friction_volts: float = 0.0
@@ -246,18 +247,21 @@ class ModalBalanceController:
         self._v_diff = 0.5 * (volts_r - volts_l)
         self._last_out = (float(volts_l), float(volts_r))
 
-    def _friction_ff(self, w_rel, v_wheel, ref_rate):
+    def _friction_ff(self, w_rel, v_wheel, ref_rate, mode):
         """
         Return the Coulomb friction feedforward for one wheel (V, at full friction).
 
         `compute` scales its common and differential parts by their fractions.
 
         Mode 'reference': fv sign of the reference wheel rate (smoothed), a pure
-        feedforward that cannot destabilise the loop. Mode 'state' uses that too while
-        the reference moves faster than the slip threshold; otherwise, for a wheel
-        at rest (|w_rel| below the threshold) it adds fv in the direction the law
-        pushes (ramped over a small band), so a stuck wheel answers as if
-        friction-free, and it cancels fv sign(w_rel) while slipping.
+        feedforward that cannot destabilise the loop. Modes 'state' and 'drive' use
+        that too while the reference moves faster than the slip threshold; otherwise,
+        for a wheel at rest (|w_rel| below the threshold) they add fv in the direction
+        the law pushes (ramped over a small band), so a stuck wheel answers as if
+        friction-free. While the wheel slips, 'state' cancels fv sign(w_rel); 'drive'
+        adds fv in the law's direction while the law drives the motion and nothing
+        while it brakes it (the friction then brakes too), so the feedforward never
+        opposes the law and flips by fv, not 2 fv, when the wheel reverses.
         """
         lim = self.limits
         fv = lim.friction_volts
@@ -265,11 +269,14 @@ class ModalBalanceController:
             return 0.0
         # A wheel commanded to move faster than the slip threshold: friction opposes
         # the commanded motion, so the reference sign is used (pure feedforward,
-        # robust while driving and turning); near rest, mode 'state' decides.
-        if lim.friction_ff_mode == 'reference' or abs(ref_rate) > lim.friction_smoothing_rad_s:
+        # robust while driving and turning); near rest, the mode decides.
+        if mode == 'reference' or abs(ref_rate) > lim.friction_smoothing_rad_s:
             return fv * math.tanh(ref_rate / lim.friction_smoothing_rad_s)
-        if abs(w_rel) > lim.friction_smoothing_rad_s:
+        slipping = abs(w_rel) > lim.friction_smoothing_rad_s
+        if slipping and mode == 'state':
             return math.copysign(fv, w_rel)
+        if slipping and w_rel * v_wheel < 0.0:
+            return 0.0
         return fv * _clamp(v_wheel / lim.friction_band_v, -1.0, 1.0)
 
     def compute(self, inp, payload_q_m):
@@ -295,11 +302,16 @@ class ModalBalanceController:
                   + g.diff_ff_v_per_rad_s * ref_w_rate)
         # Friction feedforward from the law's own output, inside the output stage, so
         # its switching is smoothed by the stage and the slew limit.
-        ff_l = self._friction_ff(inp.wheel_l_rate - inp.tilt_rate, v_pd_c - v_pd_w,
-                                 inp.ref_l_rate)
-        ff_r = self._friction_ff(inp.wheel_r_rate - inp.tilt_rate, v_pd_c + v_pd_w,
-                                 inp.ref_r_rate)
+        w_l = inp.wheel_l_rate - inp.tilt_rate
+        w_r = inp.wheel_r_rate - inp.tilt_rate
+        mode = lim.friction_ff_mode
+        ff_l = self._friction_ff(w_l, v_pd_c - v_pd_w, inp.ref_l_rate, mode)
+        ff_r = self._friction_ff(w_r, v_pd_c + v_pd_w, inp.ref_r_rate, mode)
         ff_c = lim.friction_ff_fraction * 0.5 * (ff_l + ff_r)
+        if mode == 'drive':
+            # 'drive' is a pitch-mode rule: the yaw share keeps the 'state' one.
+            ff_l = self._friction_ff(w_l, v_pd_c - v_pd_w, inp.ref_l_rate, 'state')
+            ff_r = self._friction_ff(w_r, v_pd_c + v_pd_w, inp.ref_r_rate, 'state')
         ff_w = lim.diff_friction_ff_fraction * 0.5 * (ff_r - ff_l)
         v_pd_c += ff_c
         v_pd_w += ff_w
