@@ -31,6 +31,12 @@ VARIANT_COUNTS_PER_G = {'d01': 1333.0, 'e02': 1000.0, 'e04': 500.0, 'e05': 160.0
 VARIANT_BANDWIDTH_HZ = {'d01': 45.0, 'e02': 40.0, 'e04': 38.0, 'e05': 60.0}
 ACCEL_CODE_LIMIT = 4095
 ENCODER_COUNTS_PER_REV = 360
+# The filter's encoder noise, counts rms: twice a count / sqrt(12). The quantisation
+# error is no white noise: at the wheel rates of balancing a count lasts many samples,
+# so its error repeats, and read as independent samples at one count / sqrt(12) it made
+# the wheel-rate estimate chatter (0.3 rad/s rms) and, through the law's rate gains, the
+# output ride the slew limit half the time on the rig (README, Results).
+ENCODER_NOISE_COUNTS = 2.0 / math.sqrt(12.0)
 
 
 def naive_tilt(fx, fz):
@@ -49,7 +55,7 @@ class EstimatorConfig:
     # |f| at or above this (m/s^2) counts as saturated; default from the code limit.
     accel_saturation_mps2: float = None
     encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV
-    # Encoder measurement noise (rad rms); default one count / sqrt(12) (quantisation).
+    # Encoder measurement noise (rad rms); default ENCODER_NOISE_COUNTS counts.
     encoder_noise_rad: float = None
     # Continuous process noise: wheel and tilt acceleration model error (rad/s^2 per
     # sqrt(Hz)) and the input offset's random walk (V per sqrt(s)).
@@ -137,7 +143,8 @@ class TiltEstimator:
         if cfg.accel_saturation_mps2 is None:
             cfg.accel_saturation_mps2 = (ACCEL_CODE_LIMIT - 0.5) / counts_per_g * g
         if cfg.encoder_noise_rad is None:
-            cfg.encoder_noise_rad = 2.0 * math.pi / cfg.encoder_counts_per_rev / math.sqrt(12.0)
+            cfg.encoder_noise_rad = (2.0 * math.pi / cfg.encoder_counts_per_rev
+                                     * ENCODER_NOISE_COUNTS)
         for name in ('accel_noise_mps2', 'accel_saturation_mps2', 'encoder_noise_rad',
                      'wheel_accel_noise', 'tilt_accel_noise', 'offset_walk_v',
                      'friction_smoothing_rad_s', 'innovation_gate_sigma',
