@@ -41,8 +41,8 @@ REALISMS = (
     ('encoder quantisation', {'encoder_quantise': True}),
     ('all (realistic)', dict.fromkeys(ALL_OFF, True)),
 )
-NO_FRICTION_LOOP = {'friction_ff_fraction': 0.0, 'diff_friction_ff_fraction': 0.0,
-                    'estimator_friction_feedforward': False}
+NO_FRICTION_LOOP = {'friction_ff_fraction': 0.0, 'pd_friction_ff_fraction': 0.0,
+                    'diff_friction_ff_fraction': 0.0, 'estimator_friction_feedforward': False}
 
 
 def _run(job):

@@ -110,18 +110,25 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'pd_output_alpha': 1.0,
         'max_volts': battery,
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        # 0.8 shrinks the pitch rocking (lqr on the rig, seeds 0-3: tracking 4.5-6.4
-        # deg instead of 6.2-7.7 outside drive) but raises the max tilt (drive: 3.23
-        # deg at seed 1), and paper_pd falls in combined at seeds 1 and 3
-        # (bench_scenarios.py --set friction_ff_fraction=0.8 --seed N).
-        'friction_ff_fraction': 0.6,
+        # lqr's pitch share of the friction feed-forward and its mode ('drive':
+        # controllers._friction_ff). The friction left over at rest makes a band of
+        # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
+        # the former 0.6), inside which the pitch mode rests and over which it rocked
+        # (README, Results). 0.9 took the max tilt in drive to 3.05 deg at seed 2
+        # (bench_scenarios.py --set friction_ff_fraction=0.9 --seed 2).
+        'friction_ff_fraction': 0.8,
+        'friction_ff_mode': 'drive',
+        # paper_pd keeps its former pitch share and mode, with which its paper
+        # scenarios are checked on the rig; lqr's share at 1.0 made it fall in sine at
+        # seed 0 with the former encoder noise.
+        'pd_friction_ff_fraction': 0.6,
+        'pd_friction_ff_mode': 'state',
         # The yaw mode's share. 0.8 brings lqr's ideal-sensor sine tracking from 2.05 to
         # 1.21 deg, but makes the yaw hunt: ideal staged overshoots 14 % (lqr) and the
         # ideal step 115 % (paper_pd), and paper_pd's realistic staged tilt reaches
         # 3.5 deg (bench_scenarios.py --scenarios step,staged,sine --set
         # diff_friction_ff_fraction=0.8, seed 0). So it stays at the pitch share.
         'diff_friction_ff_fraction': 0.6,
-        'friction_ff_mode': 'state',
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
@@ -232,9 +239,9 @@ class BalanceLoop:
                 raise ValueError(f'parameter controller must be one of '
                                  f'{", ".join(CONTROLLER_NAMES)}, got {value!r}')
             return value
-        if name == 'friction_ff_mode':
+        if name in ('friction_ff_mode', 'pd_friction_ff_mode'):
             if value not in controllers.FRICTION_FF_MODES:
-                raise ValueError(f'parameter friction_ff_mode must be one of '
+                raise ValueError(f'parameter {name} must be one of '
                                  f'{", ".join(controllers.FRICTION_FF_MODES)}, got {value!r}')
             return value
         if name == 'estimator_friction_feedforward':
@@ -260,7 +267,8 @@ class BalanceLoop:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
             return v
-        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction'):
+        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
+                    'pd_friction_ff_fraction'):
             v = _number(name, value)
             if not 0.0 <= v <= 1.5:
                 raise ValueError(f'parameter {name} must be in [0, 1.5], got {v}')
@@ -290,11 +298,12 @@ class BalanceLoop:
         p = self._params
         schedule = schedule if schedule is not None else self._schedule_from(p)
         pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
+        pd = 'pd_' if p['controller'] == 'paper_pd' else ''
         limits = controllers.ControllerLimits(
             max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
-            friction_ff_fraction=p['friction_ff_fraction'],
+            friction_ff_fraction=p[pd + 'friction_ff_fraction'],
             diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
-            friction_ff_mode=p['friction_ff_mode'],
+            friction_ff_mode=p[pd + 'friction_ff_mode'],
             offset_compensation=p['offset_compensation'],
             friction_volts=self._friction_volts)
         old = getattr(self, 'controller', None)
