@@ -183,3 +183,18 @@ def test_lqr_keeps_balance_through_the_step_on_the_rig(params, seed):
     assert result.metrics['fell'] is False
     # Target 3 deg; the rig measured 1.0-1.6 deg at these seeds.
     assert result.metrics['max_tilt_deg'] < 3.0
+
+
+def test_lqr_pitch_mode_rocks_less_in_the_sine(params):
+    # The turning sine commands no pitch motion, so the common (pitch) wheel error is
+    # the rocking. With the former friction feed-forward (0.6 of it, mode 'state') and
+    # the encoders read as white noise of one count / sqrt(12) it was 6.6 deg rms here
+    # (direct path, seed 0); now 4.1 deg (README, Results).
+    scenario = build_scenario('sine', params, duration_s=20.0)
+    result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0)
+    log = result.log
+    after = log.column('t_s') > 1.0
+    common = 0.5 * (log.column('true_left_rad') + log.column('true_right_rad')
+                    - log.column('ref_left_rad') - log.column('ref_right_rad'))
+    assert result.metrics['fell'] is False
+    assert math.degrees(float(np.sqrt(np.mean(common[after] ** 2)))) < 5.5
