@@ -34,8 +34,8 @@ ENCODER_COUNTS_PER_REV = 360
 # The filter's encoder noise, counts rms: twice a count / sqrt(12). The quantisation
 # error is no white noise: at the wheel rates of balancing a count lasts many samples,
 # so its error repeats, and read as independent samples at one count / sqrt(12) it made
-# the wheel-rate estimate chatter (0.3 rad/s rms) and, through the law's rate gains, the
-# output ride the slew limit half the time on the rig (README, Results).
+# the wheel-rate estimate chatter and, through the law's rate gains, the output ride
+# the MD25 slew limit (README, Results).
 ENCODER_NOISE_COUNTS = 2.0 / math.sqrt(12.0)
 
 
