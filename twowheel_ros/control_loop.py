@@ -110,11 +110,19 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'pd_output_alpha': 1.0,
         'max_volts': battery,
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        # 0.8 shrinks the pitch rocking (lqr on the rig, seeds 0-3: tracking 4.5-6.4
-        # deg instead of 6.2-7.7 outside drive) but raises the max tilt (drive: 3.23
-        # deg at seed 1), and paper_pd falls in combined at seeds 1 and 3
-        # (bench_scenarios.py --set friction_ff_fraction=0.8 --seed N).
-        'friction_ff_fraction': 0.6,
+        # lqr's pitch share of the friction feed-forward and its mode ('drive':
+        # controllers._friction_ff). The friction left over at rest makes a band of
+        # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
+        # the former 0.6), inside which the pitch mode rests and over which it rocked
+        # (README, Results). 0.9 took the max tilt in drive to 3.05 deg at seed 2
+        # (bench_scenarios.py --set friction_ff_fraction=0.9 --seed 2).
+        'friction_ff_fraction': 0.8,
+        'friction_ff_mode': 'drive',
+        # paper_pd keeps its former pitch share and mode, with which its paper
+        # scenarios are checked on the rig; lqr's share at 1.0 made it fall in sine at
+        # seed 0 with the former encoder noise.
+        'pd_friction_ff_fraction': 0.6,
+        'pd_friction_ff_mode': 'state',
         # The yaw mode's share. Before lqr's yaw integral (commit 444aa21) 0.8 brought
         # its ideal-sensor sine tracking from 2.05 to 1.21 deg, but made the yaw hunt:
         # ideal staged overshot 14 % (lqr) and the ideal step 115 % (paper_pd), and
@@ -122,7 +130,6 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # --scenarios step,staged,sine --set diff_friction_ff_fraction=0.8, seed 0).
         # So it stays at the pitch share; the integral holds the rest for lqr.
         'diff_friction_ff_fraction': 0.6,
-        'friction_ff_mode': 'state',
         'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,
         # Yaw error (half an encoder count; 1 count = 1 deg) that the yaw integral
         # ignores while a held heading's wheels stick. Without it the integral walks
@@ -242,9 +249,9 @@ class BalanceLoop:
                 raise ValueError(f'parameter controller must be one of '
                                  f'{", ".join(CONTROLLER_NAMES)}, got {value!r}')
             return value
-        if name == 'friction_ff_mode':
+        if name in ('friction_ff_mode', 'pd_friction_ff_mode'):
             if value not in controllers.FRICTION_FF_MODES:
-                raise ValueError(f'parameter friction_ff_mode must be one of '
+                raise ValueError(f'parameter {name} must be one of '
                                  f'{", ".join(controllers.FRICTION_FF_MODES)}, got {value!r}')
             return value
         if name == 'estimator_friction_feedforward':
@@ -275,7 +282,8 @@ class BalanceLoop:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
             return v
-        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction'):
+        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
+                    'pd_friction_ff_fraction'):
             v = _number(name, value)
             if not 0.0 <= v <= 1.5:
                 raise ValueError(f'parameter {name} must be in [0, 1.5], got {v}')
@@ -305,11 +313,12 @@ class BalanceLoop:
         p = self._params
         schedule = schedule if schedule is not None else self._schedule_from(p)
         pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
+        pd = 'pd_' if p['controller'] == 'paper_pd' else ''
         limits = controllers.ControllerLimits(
             max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
-            friction_ff_fraction=p['friction_ff_fraction'],
+            friction_ff_fraction=p[pd + 'friction_ff_fraction'],
             diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
-            friction_ff_mode=p['friction_ff_mode'],
+            friction_ff_mode=p[pd + 'friction_ff_mode'],
             offset_compensation=p['offset_compensation'],
             diff_integral_limit_v=p['diff_integral_limit_v'],
             diff_integral_deadband_rad=p['diff_integral_deadband_rad'],
