@@ -244,3 +244,14 @@ def test_lqr_pitch_mode_rocks_less_in_the_sine(params):
                     - log.column('ref_left_rad') - log.column('ref_right_rad'))
     assert result.metrics['fell'] is False
     assert math.degrees(float(np.sqrt(np.mean(common[after] ** 2)))) < 5.5
+
+
+def test_lqr_drive_starts_backward_without_a_tilt_spike(params):
+    # To start the backward leg the wheels first roll forward so that the body leans
+    # back. A pitch friction feed-forward that followed the reference's sign held them
+    # stuck against that and the body fell back to 3.29 deg at this seed (rig path);
+    # following the law's direction it peaks at 2.02 deg.
+    result = run_scenario(build_scenario('drive', params), params, controller='lqr',
+                          io='rig', seed=5)
+    assert result.metrics['fell'] is False
+    assert result.metrics['max_tilt_deg'] < 3.0

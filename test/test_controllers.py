@@ -136,6 +136,11 @@ def test_drive_friction_feedforward_never_opposes_the_law():
     braking = _inp(tilt_rad=-0.01, **forward)
     assert controller('state').compute(braking, 0.0)[0] == pytest.approx(-1.0 + fv)
     assert controller('drive').compute(braking, 0.0)[0] == pytest.approx(-1.0)
+    # A moving reference: 'state' feeds forward its sign, 'drive' still the law's (to
+    # start backward a balancing robot first rolls forward).
+    backward_ref = _inp(tilt_rad=0.01, ref_l_rate=-1.0, ref_r_rate=-1.0)
+    assert controller('state').compute(backward_ref, 0.0)[0] < 1.0
+    assert controller('drive').compute(backward_ref, 0.0)[0] > 1.0
     # The yaw share keeps the 'state' rule: wheels slipping apart, no law output.
     turning = _inp(wheel_l_rate=-1.0, wheel_r_rate=1.0)
     assert controller('drive').compute(turning, 0.0) == \

@@ -114,8 +114,8 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # controllers._friction_ff). The friction left over at rest makes a band of
         # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
         # the former 0.6), inside which the pitch mode rests and over which it rocked
-        # (README, Results). 0.9 took the max tilt in drive to 3.05 deg at seed 2
-        # (bench_scenarios.py --set friction_ff_fraction=0.9 --seed 2).
+        # (README, Results). 'drive' follows the law's direction, never the reference's
+        # sign (the reason is in controllers._friction_ff).
         'friction_ff_fraction': 0.8,
         'friction_ff_mode': 'drive',
         # paper_pd keeps its former pitch share and mode, with which its paper

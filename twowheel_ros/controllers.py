@@ -284,23 +284,32 @@ class ModalBalanceController:
         `compute` scales its common and differential parts by their fractions.
 
         Mode 'reference': fv sign of the reference wheel rate (smoothed), a pure
-        feedforward that cannot destabilise the loop. Modes 'state' and 'drive' use
-        that too while the reference moves faster than the slip threshold; otherwise,
-        for a wheel at rest (|w_rel| below the threshold) they add fv in the direction
-        the law pushes (ramped over a small band), so a stuck wheel answers as if
-        friction-free. While the wheel slips, 'state' cancels fv sign(w_rel); 'drive'
-        adds fv in the law's direction while the law drives the motion and nothing
-        while it brakes it (the friction then brakes too), so the feedforward never
-        opposes the law and flips by fv, not 2 fv, when the wheel reverses.
+        feedforward that cannot destabilise the loop. Mode 'state' uses that too while
+        the reference moves faster than the slip threshold; otherwise, for a wheel at
+        rest (|w_rel| below the threshold) it adds fv in the direction the law pushes
+        (ramped over a small band), so a stuck wheel answers as if friction-free, and
+        while the wheel slips it cancels fv sign(w_rel). Mode 'drive' never looks at
+        the reference: at rest it pushes the law's way like 'state'; slipping, it adds
+        fv in the law's direction while the law drives the motion and nothing while it
+        brakes it (the friction then brakes too). So it never opposes the law and flips
+        by fv, not 2 fv, when the wheel reverses. The reference sign is wrong for the
+        pitch mode whenever the body must first lean against the motion: to start
+        backward the wheels first roll forward, and a backward feedforward then holds
+        them stuck while the body falls back (lqr's drive scenario, seeds 2 and 5:
+        max tilt 3.21 and 3.29 deg with the reference sign, 2.59 and 2.02 without;
+        `bench/bench_scenarios.py --scenarios drive --controllers lqr --seed N`). In a
+        turn the two wheels' reference signs cancel in the pitch share, which then got
+        no friction feedforward at all.
         """
         lim = self.limits
         fv = lim.friction_volts
         if fv <= 0.0:
             return 0.0
         # A wheel commanded to move faster than the slip threshold: friction opposes
-        # the commanded motion, so the reference sign is used (pure feedforward,
-        # robust while driving and turning); near rest, the mode decides.
-        if mode == 'reference' or abs(ref_rate) > lim.friction_smoothing_rad_s:
+        # the commanded motion, so 'state' uses the reference sign (robust for the
+        # yaw share while turning); near rest, and always for 'drive', the law decides.
+        if mode == 'reference' or (mode == 'state'
+                                   and abs(ref_rate) > lim.friction_smoothing_rad_s):
             return fv * math.tanh(ref_rate / lim.friction_smoothing_rad_s)
         slipping = abs(w_rel) > lim.friction_smoothing_rad_s
         if slipping and mode == 'state':
