@@ -27,6 +27,7 @@ import time
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '30')
 
+import method_timer  # noqa: E402 - bench/method_timer.py, next to this script
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 import rclpy.publisher  # noqa: E402
 
@@ -48,22 +49,6 @@ PARTS = (
 )
 
 
-def _timed(cls, name, sums):
-    """Wrap cls.name to add its calls and thread CPU time to sums; return the original."""
-    original = getattr(cls, name)
-
-    def wrapper(*args, **kwargs):
-        cpu0 = time.thread_time()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            sums[0] += 1
-            sums[1] += time.thread_time() - cpu0
-
-    setattr(cls, name, wrapper)
-    return original
-
-
 def main(argv=None):
     """Run the composed graph and print its factor and CPU per sample."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -77,8 +62,8 @@ def main(argv=None):
     originals = []
     if args.parts:
         for cls, name, label in PARTS:
-            sums[label] = [0, 0.0]
-            originals.append((cls, name, _timed(cls, name, sums[label])))
+            sums[label] = method_timer.new_sums()
+            originals.append((cls, name, method_timer.time_method(cls, name, sums[label])))
     rclpy.init(args=['--ros-args', '--params-file', graph.default_params_file('sim'),
                      '-p', 'lockstep:=true', '-p', 'scenario:=step'])
     nodes = []
@@ -92,7 +77,7 @@ def main(argv=None):
         while time.monotonic() - start < 4.0:
             spinner.spin_once(0.05)
         for value in sums.values():
-            value[:] = [0, 0.0]
+            value[:] = method_timer.new_sums()
         wall0, sim0, steps0, cpu0 = time.perf_counter(), sim.rig.t_s, sim.steps, \
             time.process_time()
         while time.perf_counter() - wall0 < args.seconds:
@@ -103,7 +88,7 @@ def main(argv=None):
         print(f'composed lockstep graph (sim + balance_controller + wheel_trajectory in '
               f'one process, lean): {(sim.rig.t_s - sim0) / wall:.2f}x real time over '
               f'{steps} samples; process CPU per sample {1e3 * cpu / max(steps, 1):.3f} ms')
-        for label, (count, cpu_s) in sums.items():
+        for label, (count, cpu_s, _wall_s) in sums.items():
             print(f'  {label}: {count / max(steps, 1):.2f} calls and '
                   f'{1e3 * cpu_s / max(steps, 1):.3f} ms CPU per sample')
     finally:

@@ -8,9 +8,9 @@ for S wall seconds with a `sitecustomize` (written to a temporary folder put fir
 on PYTHONPATH) that wraps, in the sim and balance_controller processes,
 `rclpy.publisher.Publisher.publish`, `TiltEstimator.update`, `SimRig.advance` and
 `BalanceLoop.step`, and adds up per call the calling thread's CPU time
-(time.thread_time) and wall time (time.perf_counter); each wrapper costs about 2 us
-a call. Each process writes its sums on exit; this prints them per call and per
-sample (in lockstep the controller steps once per sample). A cProfile of the graph
+(time.thread_time) and wall time (time.perf_counter), with `method_timer.py`; each
+wrapper costs about 2 us a call. Each process writes its sums on exit; this prints
+them per call and per sample (in lockstep the controller steps once per sample). A cProfile of the graph
 (`TWOWHEEL_PROFILE_DIR`) shows wall time only, which for a publish on a loaded
 2-core machine includes time the publisher spends descheduled while the woken peer
 runs, and inflates small Python calls.
@@ -36,7 +36,8 @@ import atexit
 import importlib
 import os
 import sys
-import time
+
+import method_timer
 
 _NAME = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ''
 _TARGETS = {targets!r}
@@ -45,20 +46,8 @@ if _NAME in {names!r}:
 
     def _wrap(module, cls_name, method):
         cls = getattr(importlib.import_module(module), cls_name)
-        original = getattr(cls, method)
-        sums = _SUMS.setdefault(cls_name + '.' + method, [0, 0.0, 0.0])
-
-        def timed(*args, **kwargs):
-            cpu0 = time.thread_time()
-            wall0 = time.perf_counter()
-            try:
-                return original(*args, **kwargs)
-            finally:
-                sums[0] += 1
-                sums[1] += time.thread_time() - cpu0
-                sums[2] += time.perf_counter() - wall0
-
-        setattr(cls, method, timed)
+        method_timer.time_method(
+            cls, method, _SUMS.setdefault(cls_name + '.' + method, method_timer.new_sums()))
 
     for _target in _TARGETS:
         _wrap(*_target)
@@ -93,8 +82,10 @@ def main(argv=None):
             out.write(SITECUSTOMIZE.format(names=set(PROCESSES), folder=folder,
                                            targets=TARGETS))
         env = dict(os.environ)
+        # The sitecustomize imports method_timer from this script's folder.
         env['PYTHONPATH'] = os.pathsep.join(
-            [folder] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+            [folder, os.path.dirname(os.path.abspath(__file__))]
+            + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
         proc = subprocess.Popen([bringup, '--sim', '--lockstep', '--scenario', 'step'],
                                 env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, start_new_session=True)

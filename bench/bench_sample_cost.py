@@ -23,29 +23,14 @@ processes' ROS work. The machine is shared (2 cores): the load average is printe
 
 import argparse
 import os
-import time
 
+import method_timer  # bench/method_timer.py, next to this script
 from twowheel_ros import control_loop
 from twowheel_ros import estimator
 from twowheel_ros import scenario_runner
 from twowheel_ros import sim_rig
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.scenarios import build_scenario
-
-
-def _timed(cls, name, key, totals):
-    """Wrap cls.name so that its wall time adds up in totals[key]; return the original."""
-    original = getattr(cls, name)
-
-    def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            totals[key] = totals.get(key, 0.0) + time.perf_counter() - t0
-
-    setattr(cls, name, wrapper)
-    return original
 
 
 def measure(scenario_name, seconds, timed=True):
@@ -65,15 +50,17 @@ def measure(scenario_name, seconds, timed=True):
              (io_class, 'read', 'rig read'),
              (io_class, 'command', 'rig command'),
              (sim_rig.SimRig, 'advance', 'rig advance')]
-    totals = {}
-    originals = [(cls, name, _timed(cls, name, key, totals)) for cls, name, key in parts]
+    totals = {key: method_timer.new_sums() for _, _, key in parts}
+    originals = [(cls, name, method_timer.time_method(cls, name, totals[key]))
+                 for cls, name, key in parts]
     try:
         result = scenario_runner.run_scenario(scenario, params, 'lqr', 'rig', 0)
     finally:
         for cls, name, original in originals:
             setattr(cls, name, original)
     samples = len(result.log)
-    return {key: 1e3 * value / samples for key, value in totals.items()}, \
+    # The wall time per sample (index 2 of the sums).
+    return {key: 1e3 * value[2] / samples for key, value in totals.items()}, \
         result.real_time_factor
 
 
