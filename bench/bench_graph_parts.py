@@ -10,10 +10,10 @@ on PYTHONPATH) that wraps, in the sim and balance_controller processes,
 `BalanceLoop.step`, and adds up per call the calling thread's CPU time
 (time.thread_time) and wall time (time.perf_counter), with `method_timer.py`; each
 wrapper costs about 2 us a call. Each process writes its sums on exit; this prints
-them per call and per sample (in lockstep the controller steps once per sample). A cProfile of the graph
-(`TWOWHEEL_PROFILE_DIR`) shows wall time only, which for a publish on a loaded
-2-core machine includes time the publisher spends descheduled while the woken peer
-runs, and inflates small Python calls.
+them per call and per sample (in lockstep the controller steps once per sample). A
+cProfile of the graph (`TWOWHEEL_PROFILE_DIR`) shows wall time only, which for a
+publish on a loaded 2-core machine includes time the publisher spends descheduled
+while the woken peer runs, and inflates small Python calls.
 
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 29).
 """
