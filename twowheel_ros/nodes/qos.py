@@ -24,9 +24,10 @@ RELIABLE_QOS = QoSProfile(
 # Streams scored from a recorder (sim/state, sim/totals, balance_controller/state): a
 # reliable writer keeps only its history for a reader that lags, and a recorder in
 # another process lags the lockstep graph at times (make demo lost samples of sim/state
-# at depth 10), so these keep 1000 samples (5 s of simulated time).
+# at depth 10, and at depth 1000 while other benchmarks loaded the machine), so these
+# keep 5000 samples (25 s of simulated time).
 RECORDED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    history=HistoryPolicy.KEEP_LAST, depth=5000,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 # rclpy's TimeSource subscribes to /clock best effort, depth 1: publishing reliable is

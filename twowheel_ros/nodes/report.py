@@ -363,6 +363,13 @@ def main(argv=None):
             if not covered:
                 failures.append(f'{rel}: graph stopped at {record["sim_s"]:.2f} s of '
                                 f'{scenario.duration_s:.1f} s')
+            # One truth sample per control period from t = 0 to the end, as the
+            # headless runner logs them; a recorder that lost some scored the rest only.
+            expected = int(round(scenario.duration_s / CONTROL_PERIOD_S)) + 1
+            if covered and len(log) < expected:
+                failures.append(f'{rel}: the recorder lost {expected - len(log)} of '
+                                f'{expected} sim/state samples; its metrics cover the rest '
+                                f'only (a loaded machine: rerun when it is quieter)')
             runs.append({
                 'scenario': name, 'controller': controller, 'dir': rel, 'metrics': result,
                 'headless': headless, 'gaps': record['gaps'], 'samples': len(log),
