@@ -255,3 +255,21 @@ def test_lqr_drive_starts_backward_without_a_tilt_spike(params):
                           io='rig', seed=5)
     assert result.metrics['fell'] is False
     assert result.metrics['max_tilt_deg'] < 3.0
+
+
+def test_yaw_integral_is_dropped_for_a_law_without_one(params):
+    # Switching a running loop from lqr (yaw integral) to paper_pd (none): the carried
+    # volts would stay added to the yaw output forever, since nothing integrates them.
+    loop = BalanceLoop(params)
+    loop.set_trajectory([0.0, 10.0], [[-0.1, 0.1], [-0.1, 0.1]], [[0.0, 0.0], [0.0, 0.0]],
+                        start_time_s=0.0)
+    loop.enable(True)
+    t = 0.0
+    for _ in range(100):
+        loop.step(t, _still(t))
+        t += PERIOD
+    assert loop.controller.diff_integral_v > 0.0
+    loop.set_param('controller', 'paper_pd')
+    assert loop.controller.diff_integral_v == 0.0
+    loop.step(t, _still(t))
+    assert loop.controller.diff_integral_v == 0.0

@@ -282,3 +282,8 @@ def test_lqr_recovers_from_initial_tilt(params):
     rows = _closed_loop(params, 'lqr', 4.0, theta0=math.radians(2.0))
     assert not rows[:, 5].any() and not rows[:, 6].any(), 'fell or tripped'
     assert np.max(np.abs(rows[rows[:, 0] > 1.0, 3])) < math.radians(4.0)
+
+
+def test_negative_yaw_integral_gain_is_refused():
+    with pytest.raises(ValueError, match='wheel_diff_ki must be >= 0'):
+        controllers.ControllerGains(0, 0, 0, 0, 0, 0, wheel_diff_ki=-1.0)

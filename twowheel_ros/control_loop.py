@@ -119,8 +119,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'friction_ff_fraction': 0.8,
         'friction_ff_mode': 'drive',
         # paper_pd keeps its former pitch share and mode, with which its paper
-        # scenarios are checked on the rig; lqr's share at 1.0 made it fall in sine at
-        # seed 0 with the former encoder noise.
+        # scenarios are checked on the rig.
         'pd_friction_ff_fraction': 0.6,
         'pd_friction_ff_mode': 'state',
         # The yaw mode's share. Before lqr's yaw integral (commit 444aa21) 0.8 brought
@@ -332,10 +331,12 @@ class BalanceLoop:
             ctl = controllers.Lqr(schedule, self.period_s, limits)
         if old is not None:
             # Keep the output stage and the yaw integral (V, within the new bound)
-            # continuous across a gain change.
+            # continuous across a gain change; a law without a yaw integrator (paper_pd,
+            # ki = 0) would hold the carried volts forever, so it starts from none.
             bound = limits.diff_integral_limit_v
-            ctl.reset(*self._last_volts,
-                      diff_integral_v=min(max(old.diff_integral_v, -bound), bound))
+            carried = min(max(old.diff_integral_v, -bound), bound) if ctl.integrates_yaw() \
+                else 0.0
+            ctl.reset(*self._last_volts, diff_integral_v=carried)
         self.controller = ctl
         self.supervisor.config = supervisor.SupervisorConfig(
             max_tilt_rad=p['max_tilt_rad'], sensor_timeout_s=p['sensor_timeout_s'],

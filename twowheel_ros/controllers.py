@@ -84,6 +84,9 @@ class ControllerGains:
             if not 0.0 < value < 2.0:
                 raise ValueError(f'gain {name} must be in (0, 2) (1 = no output stage), '
                                  f'got {value}')
+        if self.wheel_diff_ki < 0.0:
+            # A negative integral gain pushes the yaw error further: never stable.
+            raise ValueError(f'gain wheel_diff_ki must be >= 0, got {self.wheel_diff_ki}')
 
     def as_dict(self):
         """Return the gains as a plain dict of floats."""
@@ -205,7 +208,7 @@ class ControllerLimits:
     # Fraction of the estimated input offset cancelled (a disturbance observer).
     offset_compensation: float = 0.0
     # Bound (V) on the yaw integrator's share of the law: it holds the uncompensated
-    # friction (0.44 V at the default share) and little more, so a long blocked wheel
+    # friction (0.44 V at the loop's yaw share of 0.6) and little more, so a long blocked wheel
     # cannot store a large kick.
     diff_integral_limit_v: float = 1.5
     # Yaw error (rad) the integrator ignores: the part of |e_w| beyond it is integrated.
@@ -269,6 +272,10 @@ class ModalBalanceController:
     def gains_at(self, payload_q_m):
         """Return the ControllerGains in force at stroke Q."""
         raise NotImplementedError
+
+    def integrates_yaw(self):
+        """Return True if the law has a yaw integrator (a nonzero ki anywhere)."""
+        return False
 
     def reset(self, volts_l=0.0, volts_r=0.0, diff_integral_v=0.0):
         """Reset the output stage to the given voltages (V) and the yaw integrator (V)."""
@@ -450,6 +457,10 @@ class PaperPd(ModalBalanceController):
         """Return the fixed gains (the paper does not schedule)."""
         return self.gains
 
+    def integrates_yaw(self):
+        """Return True if the gains carry a yaw integral (the paper's have none)."""
+        return self.gains.wheel_diff_ki != 0.0
+
 
 class Lqr(ModalBalanceController):
     """The same law with model-designed gains scheduled over Q."""
@@ -470,3 +481,7 @@ class Lqr(ModalBalanceController):
     def gains_at(self, payload_q_m):
         """Return the scheduled gains at stroke Q."""
         return self.schedule.at(payload_q_m)
+
+    def integrates_yaw(self):
+        """Return True if any entry of the schedule has a yaw integral gain."""
+        return any(g.wheel_diff_ki != 0.0 for g in self.schedule.gains)
