@@ -90,7 +90,9 @@ class RunRecorder(GraphNode):
             profile = qos_for(qos_topic)
             # A deep queue: the recorder must not drop samples while the graph races in
             # lockstep; reliability follows the publisher so that the QoS matches.
-            qos = QoSProfile(depth=2000, reliability=profile.reliability,
+            # At least as deep as the writer's history: a reliable reader's history
+            # drops unread samples too.
+            qos = QoSProfile(depth=max(profile.depth, 2000), reliability=profile.reliability,
                              durability=profile.durability, history=profile.history)
             msg_type = _ros_type(type_name)
             full = self.resolve_topic_name(topic)
