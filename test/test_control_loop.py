@@ -201,21 +201,25 @@ def test_lqr_tracks_the_ideal_sine_and_settles_the_ideal_step(params):
     assert step.metrics['settling_time_s'] is not None and step.metrics['settling_time_s'] < 3.0
 
 
-def test_yaw_integral_is_cleared_when_the_motors_stop(params):
+def _holding_a_turned_heading(params):
+    """Return (loop, run): lqr enabled on a heading 0.1 rad away, run(n) steps n times."""
     loop = BalanceLoop(params)
-    # A held heading 0.1 rad away: the yaw integral builds up once the slew limit
-    # lets the output follow.
+    # The yaw integral builds up once the slew limit lets the output follow.
     loop.set_trajectory([0.0, 10.0], [[-0.1, 0.1], [-0.1, 0.1]], [[0.0, 0.0], [0.0, 0.0]],
                         start_time_s=0.0)
     loop.enable(True)
-    t = 0.0
+    clock = {'t': 0.0}
 
     def run(n):
-        nonlocal t
         for _ in range(n):
-            loop.step(t, _still(t))
-            t += PERIOD
+            loop.step(clock['t'], _still(clock['t']))
+            clock['t'] += PERIOD
 
+    return loop, run
+
+
+def test_yaw_integral_is_cleared_when_the_motors_stop(params):
+    loop, run = _holding_a_turned_heading(params)
     run(100)
     assert loop.controller.diff_integral_v > 0.0
     # A parameter change keeps it (bumpless), within the new bound.
@@ -260,16 +264,10 @@ def test_lqr_drive_starts_backward_without_a_tilt_spike(params):
 def test_yaw_integral_is_dropped_for_a_law_without_one(params):
     # Switching a running loop from lqr (yaw integral) to paper_pd (none): the carried
     # volts would stay added to the yaw output forever, since nothing integrates them.
-    loop = BalanceLoop(params)
-    loop.set_trajectory([0.0, 10.0], [[-0.1, 0.1], [-0.1, 0.1]], [[0.0, 0.0], [0.0, 0.0]],
-                        start_time_s=0.0)
-    loop.enable(True)
-    t = 0.0
-    for _ in range(100):
-        loop.step(t, _still(t))
-        t += PERIOD
+    loop, run = _holding_a_turned_heading(params)
+    run(100)
     assert loop.controller.diff_integral_v > 0.0
     loop.set_param('controller', 'paper_pd')
     assert loop.controller.diff_integral_v == 0.0
-    loop.step(t, _still(t))
+    run(1)
     assert loop.controller.diff_integral_v == 0.0
