@@ -133,9 +133,9 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # Yaw error (half an encoder count; 1 count = 1 deg) that the yaw integral
         # ignores while a held heading's wheels stick. Without it the integral walks
         # the held yaw torque through zero and the stuck wheels let the pitch mode
-        # rock: ideal step 160 % overshoot, staged 14 %; at 0.2 deg staged 4.6 %; at
-        # 0.5 deg 0.07 % and 0.41 %. 1 deg does the same on the rig (step, seeds 0-11)
-        # but settles the ideal step in 3.1 s instead of 2.2 (bench_scenarios.py
+        # rock: ideal step 100 % overshoot, staged 8.7 %; at 0.2 deg 2.0 % and 8.9 %;
+        # at 0.5 deg 0.1 % and 0.4 %; at 1 deg the ideal step settles in 3.1 s instead
+        # of 2.2 (bench_scenarios.py --scenarios step,staged --controllers lqr
         # --sensors ideal --set diff_integral_deadband_rad=R).
         'diff_integral_deadband_rad': math.radians(0.5),
         'offset_compensation': 0.0,
