@@ -380,8 +380,7 @@ class ModalBalanceController:
         # integrating a sub-band error would walk the held torque through zero
         # (stick-slip hunting); a wheel that moves has no friction to hold, and an
         # integral frozen there would leave a steady error of up to the band.
-        stuck = max(abs(inp.wheel_l_rate - inp.tilt_rate),
-                    abs(inp.wheel_r_rate - inp.tilt_rate)) < lim.friction_smoothing_rad_s
+        stuck = max(abs(w_l), abs(w_r)) < lim.friction_smoothing_rad_s
         band = (lim.diff_integral_deadband_rad
                 if stuck and abs(ref_w_rate) < DIFF_HOLD_RATE_RAD_S else 0.0)
         self._integrate_diff(g.wheel_diff_ki * self.period_s * (e_w - _clamp(e_w, -band, band)),
