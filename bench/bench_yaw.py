@@ -26,10 +26,10 @@ from twowheel_ros.scenarios import build_scenario
 
 def mode_errors_deg(log):
     """Return (yaw rms, pitch rms) in deg of a RunLog's wheel errors after t = 1 s."""
+    # true_*_rad are the absolute wheel angles, the ones metrics.tracking_rms_deg scores.
     t = log.column('t_s')
-    theta = log.column('true_theta_rad')
-    e_l = log.column('ref_left_rad') - log.column('true_left_rad') - theta
-    e_r = log.column('ref_right_rad') - log.column('true_right_rad') - theta
+    e_l = log.column('ref_left_rad') - log.column('true_left_rad')
+    e_r = log.column('ref_right_rad') - log.column('true_right_rad')
     keep = t >= 1.0
     yaw = 0.5 * (e_r - e_l)[keep]
     pitch = 0.5 * (e_r + e_l)[keep]
