@@ -7,6 +7,7 @@ import sys
 
 from mcap_ros2.reader import read_ros2_messages
 
+from twowheel_ros.nodes.report import lost_samples
 from twowheel_ros.run_log import read_run_log_csv
 
 
@@ -51,3 +52,10 @@ def test_report_runs_the_graph_and_writes_scored_recorded_runs(tmp_path, ros_env
     assert '| step | paper_pd | graph |' in index and '| step | paper_pd | headless |' in index
     assert os.path.getsize(run_dir / 'plot.png') > 10_000
     assert (out / 'index.html').read_text().startswith('<!DOCTYPE html>')
+
+
+def test_lost_samples_counts_what_the_recorder_missed():
+    # A 100 s run at 200 Hz logs 20001 truth samples, t = 0 to 100 s.
+    assert lost_samples(100.0, 20001) == 0
+    assert lost_samples(100.0, 18543) == 1458
+    assert lost_samples(20.0, 4001) == 0

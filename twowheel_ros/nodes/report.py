@@ -322,6 +322,17 @@ def _graph_env():
     return env
 
 
+def lost_samples(duration_s, rows):
+    """
+    Return how many truth samples a recorded run of `duration_s` (s) lacks.
+
+    A full run has one sample per control period from t = 0 to the end, as the
+    headless runner logs them; a recorder that fell too far behind has fewer.
+    """
+    expected = int(round(duration_s / CONTROL_PERIOD_S)) + 1
+    return max(expected - int(rows), 0)
+
+
 def main(argv=None):
     """Run `twowheel_report`."""
     args = parse_args(argv)
@@ -363,13 +374,11 @@ def main(argv=None):
             if not covered:
                 failures.append(f'{rel}: graph stopped at {record["sim_s"]:.2f} s of '
                                 f'{scenario.duration_s:.1f} s')
-            # One truth sample per control period from t = 0 to the end, as the
-            # headless runner logs them; a recorder that lost some scored the rest only.
-            expected = int(round(scenario.duration_s / CONTROL_PERIOD_S)) + 1
-            if covered and len(log) < expected:
-                failures.append(f'{rel}: the recorder lost {expected - len(log)} of '
-                                f'{expected} sim/state samples; its metrics cover the rest '
-                                f'only (a loaded machine: rerun when it is quieter)')
+            lost = lost_samples(scenario.duration_s, len(log)) if covered else 0
+            if lost:
+                failures.append(f'{rel}: the recorder lost {lost} sim/state samples; its '
+                                f'metrics cover the rest only (a loaded machine: rerun when '
+                                f'it is quieter)')
             runs.append({
                 'scenario': name, 'controller': controller, 'dir': rel, 'metrics': result,
                 'headless': headless, 'gaps': record['gaps'], 'samples': len(log),
