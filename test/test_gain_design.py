@@ -189,3 +189,40 @@ def test_twowheel_gains_reports_a_bad_vehicle_file(tmp_path, capsys):
     bad.write_text('wheel: {radius: 0.05}\n')
     assert gain_design.main(['--vehicle', str(bad)]) == 2
     assert 'missing required key' in capsys.readouterr().err
+
+
+def test_worst_radius_keeps_the_margin_and_finds_a_design_without_one(params):
+    radius, mode, what, scale, q = gain_design.worst_radius(
+        params, gain_design.design_schedule(params))
+    assert radius < 1.0 and mode in ('common', 'differential')
+    assert 0.0 <= q <= params.actuator_stroke and scale in gain_design.MASS_SCALES
+    # Twice the common voltage rate tracks the realistic sine better but loses the
+    # delay margin at half the payload mass (README, Control): the check must see it.
+    faster = gain_design.parse_weight_settings(['common_rate_v_per_s=30'])
+    radius, mode, what, scale, _ = gain_design.worst_radius(
+        params, gain_design.design_schedule(params, weights=faster))
+    assert radius > 1.0
+    assert (mode, what, scale) == ('common', gain_design.DELAY_MARGIN_STEPS, 0.5)
+
+
+@pytest.mark.parametrize('item, reason', [
+    ('tilt_rad', 'NAME=VALUE'), ('foo=1', 'unknown design weight'),
+    ('tilt_rad=x', 'not a number'), ('tilt_rad=-0.1', 'must be positive'),
+    ('tilt_rad=nan', 'must be positive')])
+def test_weight_settings_refuse_bad_items_with_the_reason(item, reason):
+    with pytest.raises(ValueError, match=reason):
+        gain_design.parse_weight_settings([item])
+
+
+def test_twowheel_gains_designs_with_changed_weights(params, tmp_path, capsys):
+    out = tmp_path / 'gains.yaml'
+    assert gain_design.main(['--points', '2', '--weight', 'tilt_rad=0.1',
+                             '--out', str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "{'tilt_rad': 0.1}" in printed and 'worst spectral radius' in printed
+    values = yaml.safe_load(out.read_text())['balance_controller']['ros__parameters']
+    looser = gain_design.design_gains(params, 0.0, gain_design.DesignWeights(tilt_rad=0.1))[0]
+    assert values['lqr_tilt_kp'][0] == pytest.approx(looser.tilt_kp)
+    assert looser.tilt_kp != pytest.approx(gain_design.design_gains(params, 0.0)[0].tilt_kp)
+    assert gain_design.main(['--weight', 'foo=1']) == 2
+    assert 'unknown design weight' in capsys.readouterr().err

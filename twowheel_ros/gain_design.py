@@ -38,6 +38,8 @@ CONTROL_PERIOD_S = 5e-3
 # (35 ms) beyond the board's worst case, as a robustness margin.
 MD25_TICK_S = 0.025
 DELAY_MARGIN_STEPS = 7
+# Payload masses (x the vehicle file's) over which the gains must keep that margin.
+MASS_SCALES = (0.5, 1.0, 1.5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -314,6 +316,58 @@ def spectral_radius(matrix):
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
 
 
+def worst_radius(params, schedule, mass_scales=MASS_SCALES, q_points=9,
+                 period_s=CONTROL_PERIOD_S):
+    """
+    Return the schedule's worst closed-loop spectral radius and where it occurs.
+
+    Over `q_points` strokes and the payload masses `mass_scales` (x the vehicle's), each
+    with the MD25's ticks (`md25_tick_radius`) and with 0..DELAY_MARGIN_STEPS periods
+    of pure delay: (radius, mode, what, mass scale, Q m), mode 'common' or
+    'differential', what 'ticks' or the delay in periods. Below 1 the law keeps both
+    modes stable with that margin; `twowheel_gains` prints it.
+    """
+    worst = (0.0, None, None, None, None)
+    for scale in mass_scales:
+        plant = params.replace(payload_mass=params.payload_mass * float(scale))
+        for q in np.linspace(0.0, params.actuator_stroke, int(q_points)):
+            gains = schedule.at(q)
+            cases = [('ticks', md25_tick_radius(plant, q, gains, period_s))]
+            for delay in range(DELAY_MARGIN_STEPS + 1):
+                loops = closed_loop_matrices(plant, q, gains, period_s, delay_steps=delay)
+                cases.append((delay, [spectral_radius(m) for m in loops]))
+            for what, radii in cases:
+                for mode, radius in zip(('common', 'differential'), radii):
+                    if radius > worst[0]:
+                        worst = (radius, mode, what, float(scale), float(q))
+    return worst
+
+
+def parse_weight_settings(items):
+    """
+    Return DesignWeights with `NAME=VALUE` overrides (as `twowheel_gains --weight`).
+
+    An unknown name or a value that is not a positive number is refused with the reason.
+    """
+    names = {f.name for f in dataclasses.fields(DesignWeights)}
+    changes = {}
+    for item in items or ():
+        name, sep, text = str(item).partition('=')
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f'--weight wants NAME=VALUE, got {item!r}')
+        if name not in names:
+            raise ValueError(f'unknown design weight {name!r} (known: '
+                             f'{", ".join(sorted(names))})')
+        try:
+            changes[name] = float(text)
+        except ValueError:
+            raise ValueError(f'design weight {name}: {text!r} is not a number') from None
+    weights = DesignWeights(**changes)
+    weights.validate()
+    return weights
+
+
 def schedule_params(schedule):
     """Return the balance_controller parameters that load this schedule."""
     out = {'controller': 'lqr'}
@@ -340,16 +394,24 @@ def main(argv=None):
                         help='control period in s (default 0.005)')
     parser.add_argument('--out', default=None,
                         help='write the ROS parameter YAML fragment here (default: stdout)')
+    parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
+                        help='override an LQR design weight (gain_design.DesignWeights, '
+                             'e.g. common_rate_v_per_s=30); repeatable')
     args = parser.parse_args(argv)
     try:
         params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
-        schedule = design_schedule(params, args.points, period_s=args.period)
+        weights = parse_weight_settings(args.weight)
+        schedule = design_schedule(params, args.points, weights, period_s=args.period)
     except ValueError as err:
         print(f'twowheel_gains: {err}', file=sys.stderr)
         return 2
     print(f'# vehicle: {params.source}; control period {args.period} s')
+    changed = {k: v for k, v in dataclasses.asdict(weights).items()
+               if v != getattr(DesignWeights, k)}
+    if changed:
+        print(f'# design weights changed from the defaults: {changed}')
     for q, g in zip(schedule.q_points_m, schedule.gains):
-        _, pc, pd = design_gains(params, q, period_s=args.period)
+        _, pc, pd = design_gains(params, q, weights, period_s=args.period)
         cc, cd = closed_loop_matrices(params, q, g, args.period)
         listed = ', '.join(f'{k}={v:.4g}' for k, v in g.as_dict().items())
         print(f'# Q = {q * 1000:.1f} mm: {listed}')
@@ -362,6 +424,12 @@ def main(argv=None):
               f'differential {spectral_radius(cd):.4f}; with the MD25 25 ms ticks '
               f'{tc:.4f}, {td:.4f}; with {DELAY_MARGIN_STEPS} periods of pure delay '
               f'{spectral_radius(dc):.4f}, {spectral_radius(dd):.4f}')
+    radius, mode, what, scale, q = worst_radius(params, schedule, period_s=args.period)
+    case = 'the MD25 ticks' if what == 'ticks' else f'{what} periods of pure delay'
+    print(f'# worst spectral radius over the stroke, payload mass x '
+          f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the ticks and 0-{DELAY_MARGIN_STEPS} '
+          f'periods of delay: {radius:.4f} ({mode}, {case}, mass x {scale:g}, '
+          f'Q = {q * 1000:.1f} mm){"" if radius < 1.0 else "  NO MARGIN: unstable in that case"}')
     doc = {'balance_controller': {'ros__parameters': schedule_params(schedule)}}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
