@@ -2,7 +2,8 @@
 Benchmark (diagnosis): which part of the realistic plant limits the tracking.
 
     .venv/bin/python bench/bench_realism.py [--scenario sine] [--controller lqr]
-        [--duration S] [--seeds 0,1] [--jobs N]
+        [--duration S] [--seeds 0,1] [--jobs N] [--set NAME=VALUE ...]
+        [--weight NAME=VALUE ...]
 
 Runs one scenario on the direct sensor path (`scenario_runner.run_scenario` with a
 `SimConfig`) once per row of REALISMS: every sensor and output-stage realism off but
@@ -14,7 +15,9 @@ RMS tilt (deg) and the estimator RMS (deg).
 
 In the paper scenarios the wheels turn in opposite directions, so nothing in the
 commanded motion excites the pitch: what a row adds to the ideal row is the pitch
-rocking that its realism sustains through the estimator and the loop.
+rocking that its realism sustains through the estimator and the loop. `--set` changes
+a balance loop parameter in every row (for example the filter's process noise,
+`estimator_*`), `--weight` an LQR design weight (as `twowheel_gains --weight`).
 """
 
 import argparse
@@ -24,8 +27,10 @@ import time
 
 import numpy as np
 
+from twowheel_ros import gain_design
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.plant import PlantConfig
+from twowheel_ros.scenario_runner import parse_loop_settings
 from twowheel_ros.scenario_runner import run_scenario
 from twowheel_ros.scenarios import build_scenario
 from twowheel_ros.simulator import SimConfig
@@ -46,15 +51,17 @@ NO_FRICTION_LOOP = {'friction_ff_fraction': 0.0, 'pd_friction_ff_fraction': 0.0,
 
 
 def _run(job):
-    scenario_name, controller, duration, seed, switches, friction = job
+    scenario_name, controller, duration, seed, switches, friction, extra = job
     params = default_vehicle_params()
     config = dict(ALL_OFF)
     config.update(switches)
     sim_config = SimConfig(seed=seed, plant=PlantConfig(motor_coulomb=friction), **config)
     scenario = build_scenario(scenario_name, params, duration_s=duration)
+    loop_config = dict(extra)
+    if not friction:
+        loop_config.update(NO_FRICTION_LOOP)
     result = run_scenario(scenario, params, controller=controller, io='direct', seed=seed,
-                          loop_config=None if friction else NO_FRICTION_LOOP,
-                          sim_config=sim_config)
+                          loop_config=loop_config, sim_config=sim_config)
     m = result.metrics
     return (m['fell'], m['tracking_rms_deg'], m['rms_tilt_deg'], m['estimator_rms_deg'])
 
@@ -67,15 +74,28 @@ def main(argv=None):
     parser.add_argument('--duration', type=float, default=20.0, help='run length, s')
     parser.add_argument('--seeds', default='0,1', help='comma-separated simulator seeds')
     parser.add_argument('--jobs', type=int, default=2)
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='override a balance loop parameter in every row; repeatable')
+    parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
+                        help='design lqr with this LQR weight changed; repeatable')
     args = parser.parse_args(argv)
+    try:
+        extra = parse_loop_settings(args.set)
+        if args.weight:
+            extra.update(gain_design.design_schedule(
+                default_vehicle_params(),
+                weights=gain_design.parse_weight_settings(args.weight)).to_param_dict())
+    except ValueError as err:
+        parser.error(str(err))
     seeds = [int(s) for s in args.seeds.split(',') if s.strip()]
-    jobs = [(args.scenario, args.controller, args.duration, seed, switches, friction)
+    jobs = [(args.scenario, args.controller, args.duration, seed, switches, friction, extra)
             for friction in (True, False) for _, switches in REALISMS for seed in seeds]
     wall0 = time.perf_counter()
     with multiprocessing.Pool(max(1, args.jobs)) as pool:
         results = pool.map(_run, jobs)
+    changed = ', '.join(args.set + args.weight)
     print(f'{args.scenario}, {args.controller}, {args.duration:g} s, seeds {seeds}, direct '
-          'path; means over the seeds (deg)')
+          f'path{f", with {changed}" if changed else ""}; means over the seeds (deg)')
     print(f'{"realism on":28s} {"Coulomb":>8s} {"fell":>5s} {"track_rms":>10s} '
           f'{"tilt_rms":>9s} {"est_rms":>8s}')
     k = 0

@@ -3,7 +3,7 @@ Benchmark: every scenario x controller x sensor model, scored, against the issue
 
     .venv/bin/python bench/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
         [--sensors realistic] [--duration S] [--seed N] [--io rig|direct] [--jobs N]
-        [--true-tilt] [--set NAME=VALUE ...]
+        [--true-tilt] [--set NAME=VALUE ...] [--weight NAME=VALUE ...]
 
 Runs `scenario_runner.run_scenario` (the push scenario: `search_push`) for each
 combination, prints one row of headline numbers per run and the runner's real-time
@@ -19,6 +19,7 @@ import multiprocessing
 import sys
 import time
 
+from twowheel_ros import gain_design
 from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.scenario_runner import parse_loop_settings
@@ -151,9 +152,19 @@ def main(argv=None):
                         help='diagnosis: the controller gets the true tilt (not a score)')
     parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                         help='override a balance loop parameter in every run; repeatable')
+    parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
+                        help='design the lqr gains with this LQR weight changed '
+                             '(gain_design.DesignWeights, as twowheel_gains --weight); '
+                             'repeatable')
     args = parser.parse_args(argv)
     try:
         loop_config = parse_loop_settings(args.set)
+        shown = dict(loop_config)
+        if args.weight:
+            weights = gain_design.parse_weight_settings(args.weight)
+            loop_config.update(gain_design.design_schedule(
+                default_vehicle_params(), weights=weights).to_param_dict())
+            shown['design weights'] = args.weight
         BalanceLoop(default_vehicle_params(), loop_config)
     except ValueError as err:
         parser.error(str(err))
@@ -185,7 +196,7 @@ def main(argv=None):
           f'realistic path {args.io}, duration '
           f'{"scenario default" if args.duration is None else args.duration}'
           f'{", TRUE TILT given to the controller (diagnosis)" if args.true_tilt else ""}'
-          f'{f", overrides {loop_config}" if loop_config else ""}')
+          f'{f", overrides {shown}" if shown else ""}')
     if args.duration is not None:
         print('(shortened runs: the targets below are indicative only)')
     print('\nissue 5 targets (realistic sensors):')
