@@ -4,6 +4,7 @@ Benchmark: every scenario x controller x sensor model, scored, against the issue
     .venv/bin/python bench/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
         [--sensors realistic] [--duration S] [--seed N] [--io rig|direct] [--jobs N]
         [--true-tilt] [--set NAME=VALUE ...] [--weight NAME=VALUE ...]
+        [--initial-tilt DEG]
 
 Runs `scenario_runner.run_scenario` (the push scenario: `search_push`) for each
 combination, prints one row of headline numbers per run and the runner's real-time
@@ -51,7 +52,7 @@ PUSH_MIN_DURATION_S = 5.0
 
 
 def _run_one(job):
-    name, controller, sensors, duration, seed, io, true_tilt, loop_config = job
+    name, controller, sensors, duration, seed, io, true_tilt, loop_config, tilt0_rad = job
     params = default_vehicle_params()
     path = 'ideal' if sensors == 'ideal' else io
     wall0 = time.perf_counter()
@@ -67,7 +68,8 @@ def _run_one(job):
     else:
         scenario = build_scenario(name, params, duration_s=duration)
         result = run_scenario(scenario, params, controller, path, seed,
-                              loop_config=loop_config, true_tilt=true_tilt)
+                              loop_config=loop_config, true_tilt=true_tilt,
+                              initial_tilt_rad=tilt0_rad)
     metrics = dict(result.metrics)
     # For push: the factor of the best run; the search's total is bench_wall_s.
     metrics['real_time_factor'] = result.real_time_factor
@@ -156,6 +158,8 @@ def main(argv=None):
                         help='design the lqr gains with this LQR weight changed '
                              '(gain_design.DesignWeights, as twowheel_gains --weight); '
                              'repeatable')
+    parser.add_argument('--initial-tilt', type=float, default=0.0, metavar='DEG',
+                        help='start every run but push with the body tilted, at rest')
     args = parser.parse_args(argv)
     try:
         loop_config = parse_loop_settings(args.set)
@@ -169,7 +173,7 @@ def main(argv=None):
     except ValueError as err:
         parser.error(str(err))
     jobs = [(name, ctl, sensors, args.duration, args.seed, args.io, args.true_tilt,
-             loop_config)
+             loop_config, math.radians(args.initial_tilt))
             for name in args.scenarios.split(',')
             for ctl in args.controllers.split(',')
             for sensors in args.sensors.split(',')]
@@ -196,7 +200,8 @@ def main(argv=None):
           f'realistic path {args.io}, duration '
           f'{"scenario default" if args.duration is None else args.duration}'
           f'{", TRUE TILT given to the controller (diagnosis)" if args.true_tilt else ""}'
-          f'{f", overrides {shown}" if shown else ""}')
+          f'{f", overrides {shown}" if shown else ""}'
+          f'{f", initial tilt {args.initial_tilt:g} deg" if args.initial_tilt else ""}')
     if args.duration is not None:
         print('(shortened runs: the targets below are indicative only)')
     print('\nissue 5 targets (realistic sensors):')
