@@ -54,6 +54,11 @@ def test_params_hold_every_tunable_with_defaults(params):
     ('diff_integral_limit_v', 0.0, 'positive'),
     ('diff_integral_deadband_rad', 0.2, r'\[0, 0.1\]'),
     ('lqr_wheel_diff_ki', [1.0], 'entries'),
+    ('recovery_engage_tilt_rad', 0.01, 'release_rad < engage_rad'),
+    ('recovery_release_tilt_rad', -0.01, r'\[0, pi/2\)'),
+    ('recovery_release_s', 0.0, 'positive'),
+    ('recovery_gains', 1, 'bool'),
+    ('lqr_recovery_tilt_kp', [1.0], 'recovery gain schedule refused'),
 ])
 def test_invalid_parameters_are_refused_with_a_reason(params, name, value, match):
     loop = BalanceLoop(params)
@@ -167,13 +172,29 @@ def test_cmd_vel_drives_forward_and_turns(params):
 
 @pytest.mark.parametrize('tilt_deg', [2.0, -4.0])
 def test_step_from_a_tilted_start_survives(params, tilt_deg):
-    # lqr recovers from 4 deg, not 5 (README, Control); a tilted start at rest.
     scenario = build_scenario('step', params, duration_s=4.0)
     result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0,
                           initial_tilt_rad=math.radians(tilt_deg), stop_on_fall=True)
     assert result.metrics['fell'] is False
     truth0 = result.log.column('true_theta_rad')[0]
     assert truth0 == pytest.approx(math.radians(tilt_deg))
+
+
+@pytest.mark.parametrize('tilt_deg', [5.0, -6.0])
+def test_lqr_recovery_mode_recovers_from_a_large_tilt_on_the_rig(params, tilt_deg):
+    # model.md: the structure holds from at least 5 deg. The tracking gains alone fall
+    # there (the slew-limited output reverses too late); the recovery mode does not.
+    scenario = build_scenario('step', params, duration_s=4.0)
+    results = {}
+    for recovery in (True, False):
+        results[recovery] = run_scenario(
+            scenario, params, controller='lqr', io='rig', seed=1,
+            loop_config={'recovery_gains': recovery},
+            initial_tilt_rad=math.radians(tilt_deg), stop_on_fall=True).metrics
+    assert results[False]['fell'] is True
+    assert results[True]['fell'] is False
+    # The rig measured 6.4-9.4 deg of swing from +-5 and +-6 deg at seeds 0-7.
+    assert results[True]['max_tilt_deg'] < 11.0
 
 
 @pytest.mark.parametrize('seed', [0, 3, 4])

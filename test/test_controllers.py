@@ -287,3 +287,48 @@ def test_lqr_recovers_from_initial_tilt(params):
 def test_negative_yaw_integral_gain_is_refused():
     with pytest.raises(ValueError, match='wheel_diff_ki must be >= 0'):
         controllers.ControllerGains(0, 0, 0, 0, 0, 0, wheel_diff_ki=-1.0)
+
+
+def _recovering_lqr(engage_deg=3.0, release_deg=1.0, release_s=0.02):
+    # Tracking gains tilt_kp 10, recovery 30: the blend shows in the tilt's volts.
+    track = controllers.GainSchedule([0.0], [controllers.ControllerGains(0, 0, 0, 0, 10, 0)])
+    slow = controllers.GainSchedule([0.0], [controllers.ControllerGains(0, 0, 0, 0, 30, 0)])
+    mode = controllers.RecoveryMode(slow, math.radians(engage_deg), math.radians(release_deg),
+                                    release_s)
+    limits = controllers.ControllerLimits(max_volts=1e3, ramp_v_per_s=1e9)
+    return controllers.Lqr(track, PERIOD, limits, recovery=mode)
+
+
+def test_lqr_recovery_engages_at_once_holds_and_hands_back_slowly():
+    ctl = _recovering_lqr()
+    tilt_kp = []
+    for tilt_deg in (2.9, 3.0, 2.0, 1.1):
+        ctl.compute(_inp(tilt_rad=math.radians(tilt_deg)), 0.0)
+        tilt_kp.append(ctl.last_gains.tilt_kp)
+    # Below engage: tracking; at engage: recovery at once, kept while above release.
+    assert tilt_kp == [10.0, 30.0, 30.0, 30.0]
+    # Below release it hands back over release_s (4 periods here), linearly.
+    fractions = []
+    for _ in range(5):
+        ctl.compute(_inp(tilt_rad=math.radians(0.5)), 0.0)
+        fractions.append(ctl.recovery_fraction)
+    assert fractions == pytest.approx([0.75, 0.5, 0.25, 0.0, 0.0])
+    assert ctl.last_gains.tilt_kp == 10.0
+    assert ctl.last_terms['recovery_fraction'] == 0.0
+    ctl.compute(_inp(tilt_rad=-math.radians(4.0)), 0.0)
+    assert ctl.recovery_fraction == 1.0
+    ctl.reset()
+    assert ctl.recovery_fraction == 0.0
+
+
+@pytest.mark.parametrize('engage, release, release_s, match', [
+    (3.0, 3.0, 1.0, 'release_rad < engage_rad'), (100.0, 1.0, 1.0, 'pi/2'),
+    (3.0, 0.0, 1.0, 'positive'), (3.0, 1.0, float('nan'), 'positive')])
+def test_recovery_mode_refuses_bad_settings(engage, release, release_s, match):
+    schedule = controllers.GainSchedule([0.0], [controllers.ControllerGains(0, 0, 0, 0, 0, 0)])
+    with pytest.raises(ValueError, match=match):
+        controllers.RecoveryMode(schedule, math.radians(engage), math.radians(release),
+                                 release_s)
+    with pytest.raises(ValueError, match='stroke points'):
+        controllers.Lqr(schedule, PERIOD, recovery=controllers.RecoveryMode(
+            controllers.GainSchedule([0.0, 1.0], [schedule.gains[0]] * 2), 0.05, 0.02, 1.0))

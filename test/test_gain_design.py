@@ -226,3 +226,14 @@ def test_twowheel_gains_designs_with_changed_weights(params, tmp_path, capsys):
     assert looser.tilt_kp != pytest.approx(gain_design.design_gains(params, 0.0)[0].tilt_kp)
     assert gain_design.main(['--weight', 'foo=1']) == 2
     assert 'unknown design weight' in capsys.readouterr().err
+
+
+def test_every_blend_toward_the_recovery_gains_keeps_the_margin(params):
+    tracking = gain_design.design_schedule(params)
+    recovery = gain_design.design_recovery_schedule(params)
+    # The recovery design differs in the pitch mode only.
+    assert recovery.gains[0].tilt_kp != pytest.approx(tracking.gains[0].tilt_kp)
+    assert recovery.gains[0].wheel_diff_kp == tracking.gains[0].wheel_diff_kp
+    for f in gain_design.BLEND_FRACTIONS:
+        blend = gain_design.blend_schedule(tracking, recovery, f)
+        assert gain_design.worst_radius(params, blend)[0] < 1.0, f

@@ -159,6 +159,15 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
     }
     schedule = gain_design.design_schedule(params, period_s=period_s)
     out.update(schedule.to_param_dict())
+    # lqr's recovery mode (controllers.Lqr): its gains take over at |tilt| >= engage and
+    # hand back over release_s once |tilt| < release. The tracking scenarios stay below
+    # 3 deg (README, Results), so they never engage it.
+    out['recovery_gains'] = True
+    out['recovery_engage_tilt_rad'] = math.radians(3.0)
+    out['recovery_release_tilt_rad'] = math.radians(1.0)
+    out['recovery_release_s'] = 2.0
+    out.update(gain_design.design_recovery_schedule(params, period_s=period_s)
+               .to_param_dict(gain_design.RECOVERY_PREFIX))
     return out
 
 
@@ -168,7 +177,7 @@ _POSITIVE = ('max_volts', 'ramp_v_per_s', 'max_tilt_rad', 'sensor_timeout_s',
              'payload_kp_per_s', 'cmd_vel_max_linear_m_s', 'cmd_vel_max_angular_rad_s',
              'cmd_vel_max_linear_acc_m_s2', 'cmd_vel_max_angular_acc_rad_s2',
              'estimator_wheel_accel_noise', 'estimator_tilt_accel_noise',
-             'estimator_offset_walk_v', 'diff_integral_limit_v')
+             'estimator_offset_walk_v', 'diff_integral_limit_v', 'recovery_release_s')
 _REAL = ('pd_wheel_kp', 'pd_wheel_kd', 'pd_yaw_kp', 'pd_yaw_kd', 'pd_tilt_kp',
          'pd_tilt_kd')
 
@@ -234,13 +243,13 @@ class BalanceLoop:
                 raise ValueError(f'unknown parameter {name!r}')
             new[name] = self._validate_one(name, value)
         # Cross-checks that need the whole set.
-        schedule = self._schedule_from(new)
+        schedules = self._schedule_from(new)
         pd_gains = self._pd_gains_from(new)
         if new['max_volts'] > self.vehicle.motor_battery_voltage + 1e-9:
             raise ValueError(f'parameter max_volts {new["max_volts"]} V exceeds the battery '
                              f'voltage {self.vehicle.motor_battery_voltage} V')
         self._params = new
-        self._build_all(schedule, pd_gains)
+        self._build_all(schedules, pd_gains)
 
     def _validate_one(self, name, value):
         if name == 'controller':
@@ -253,7 +262,7 @@ class BalanceLoop:
                 raise ValueError(f'parameter {name} must be one of '
                                  f'{", ".join(controllers.FRICTION_FF_MODES)}, got {value!r}')
             return value
-        if name == 'estimator_friction_feedforward':
+        if name in ('estimator_friction_feedforward', 'recovery_gains'):
             if not isinstance(value, bool):
                 raise ValueError(f'parameter {name} must be a bool, got {value!r}')
             return value
@@ -270,6 +279,11 @@ class BalanceLoop:
             v = _number(name, value)
             if not 0.0 < v < 2.0:
                 raise ValueError(f'parameter pd_output_alpha must be in (0, 2), got {v}')
+            return v
+        if name in ('recovery_engage_tilt_rad', 'recovery_release_tilt_rad'):
+            v = _number(name, value)
+            if not 0.0 <= v < math.pi / 2:
+                raise ValueError(f'parameter {name} must be in [0, pi/2) rad, got {v}')
             return v
         if name == 'diff_integral_deadband_rad':
             v = _number(name, value)
@@ -295,10 +309,26 @@ class BalanceLoop:
 
     @staticmethod
     def _schedule_from(p):
+        """Return (gain schedule, controllers.RecoveryMode or None), both checked."""
         try:
-            return controllers.GainSchedule.from_param_dict(p)
+            schedule = controllers.GainSchedule.from_param_dict(p)
         except ValueError as err:
             raise ValueError(f'parameter gain schedule refused: {err}') from err
+        if not p['recovery_gains']:
+            return schedule, None
+        try:
+            recovery = controllers.GainSchedule.from_param_dict(p, gain_design.RECOVERY_PREFIX)
+        except ValueError as err:
+            raise ValueError(f'parameter recovery gain schedule refused: {err}') from err
+        if recovery.q_points_m != schedule.q_points_m:
+            raise ValueError('parameter recovery gain schedule refused: it must have the '
+                             'stroke points of gain_schedule_q_m')
+        try:
+            return schedule, controllers.RecoveryMode(
+                recovery, p['recovery_engage_tilt_rad'], p['recovery_release_tilt_rad'],
+                p['recovery_release_s'])
+        except ValueError as err:
+            raise ValueError(f'parameter {err}') from err
 
     @staticmethod
     def _pd_gains_from(p):
@@ -308,9 +338,9 @@ class BalanceLoop:
             tilt_kp=p['pd_tilt_kp'], tilt_kd=p['pd_tilt_kd'],
             common_alpha=p['pd_output_alpha'], diff_alpha=p['pd_output_alpha'])
 
-    def _build_all(self, schedule=None, pd_gains=None):
+    def _build_all(self, schedules=None, pd_gains=None):
         p = self._params
-        schedule = schedule if schedule is not None else self._schedule_from(p)
+        schedules = schedules if schedules is not None else self._schedule_from(p)
         pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
         pd = 'pd_' if p['controller'] == 'paper_pd' else ''
         limits = controllers.ControllerLimits(
@@ -328,7 +358,7 @@ class BalanceLoop:
                 pd_gains, self.period_s, limits, yaw_kp=p['pd_yaw_kp'], yaw_kd=p['pd_yaw_kd'],
                 yaw_lever=2.0 * self.vehicle.wheel_radius / self.vehicle.wheel_track)
         else:
-            ctl = controllers.Lqr(schedule, self.period_s, limits)
+            ctl = controllers.Lqr(schedules[0], self.period_s, limits, recovery=schedules[1])
         if old is not None:
             # Keep the output stage and the yaw integral (V, within the new bound)
             # continuous across a gain change; a law without a yaw integrator (paper_pd,
@@ -536,7 +566,7 @@ class BalanceLoop:
                       ref_r_rate=ref[3], wheel_l_rad=inp.wheel_l_rad,
                       wheel_r_rad=inp.wheel_r_rad,
                       payload_setpoint_m=self.payload.setpoint_m,
-                      gains=self.controller.gains_at(finite_q).as_dict())
+                      gains=self.controller.last_gains.as_dict())
         status.update(self.controller.last_terms)
         return LoopOutput(volts_l, volts_r, target, status)
 

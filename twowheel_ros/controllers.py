@@ -20,6 +20,8 @@ integral ki_w (V per rad s; `PaperPd` has none): it removes the yaw error that t
 Coulomb friction left to the PD (ideal-sensor sine 2.05 -> 0.44 deg rms). The integral
 is kept in volts, frozen in the direction the output limits cut, bounded, cleared by
 `reset`, and has a dead band while a held heading's wheels stick (`_integrate_diff`).
+`Lqr` also has a recovery mode: slower pitch gains that take over at a large tilt,
+where the slew-limited tracking gains fall (`Lqr`, `RecoveryMode`).
 """
 
 import dataclasses
@@ -158,16 +160,16 @@ class GainSchedule:
         self._last = (q, gains)
         return gains
 
-    def to_param_dict(self):
-        """Return the schedule as flat lists: {'gain_schedule_q_m': [...], name: [...]}."""
+    def to_param_dict(self, prefix='lqr_'):
+        """Return the schedule as flat lists: {'gain_schedule_q_m': [...], prefix + name: ...}."""
         out = {'gain_schedule_q_m': list(self.q_points_m)}
         for name in _GAIN_FIELDS:
-            out['lqr_' + name] = [float(getattr(g, name)) for g in self.gains]
+            out[prefix + name] = [float(getattr(g, name)) for g in self.gains]
         return out
 
     @classmethod
-    def from_param_dict(cls, data):
-        """Build from the flat form of `to_param_dict`."""
+    def from_param_dict(cls, data, prefix='lqr_'):
+        """Build from the flat form of `to_param_dict` (the gains named with `prefix`)."""
         if 'gain_schedule_q_m' not in data:
             raise ValueError('gain schedule: missing gain_schedule_q_m')
         q = list(data['gain_schedule_q_m'])
@@ -175,7 +177,7 @@ class GainSchedule:
         for i in range(len(q)):
             values = {}
             for name in _GAIN_FIELDS:
-                key = 'lqr_' + name
+                key = prefix + name
                 if key not in data:
                     raise ValueError(f'gain schedule: missing {key}')
                 if len(data[key]) != len(q):
@@ -258,6 +260,8 @@ class ModalBalanceController:
     """The shared law; subclasses choose where the gains come from."""
 
     name = 'modal'
+    # How far the gains in force are blended toward recovery ones (`Lqr`), 0..1.
+    recovery_fraction = 0.0
 
     def __init__(self, period_s, limits=None):
         """Create with the control period (s) and output limits."""
@@ -268,6 +272,7 @@ class ModalBalanceController:
         self.limits.validate()
         self.reset()
         self.last_terms = {}
+        self.last_gains = None
 
     def gains_at(self, payload_q_m):
         """Return the ControllerGains in force at stroke Q."""
@@ -325,9 +330,14 @@ class ModalBalanceController:
             return 0.0
         return fv * _clamp(v_wheel / lim.friction_band_v, -1.0, 1.0)
 
+    def gains_for(self, inp, payload_q_m):
+        """Return the gains the law uses for input `inp` at stroke Q (`Lqr` blends)."""
+        return self.gains_at(payload_q_m)
+
     def compute(self, inp, payload_q_m):
         """Return (volts_l, volts_r) for one control period."""
-        g = self.gains_at(payload_q_m)
+        g = self.gains_for(inp, payload_q_m)
+        self.last_gains = g
         lim = self.limits
         e_l = inp.ref_l_rad - inp.wheel_l_rad
         e_r = inp.ref_r_rad - inp.wheel_r_rad
@@ -392,6 +402,7 @@ class ModalBalanceController:
             'friction_ff_l': ff_c - ff_w, 'friction_ff_r': ff_c + ff_w,
             'saturated': bool(out_l != want_l or out_r != want_r),
             'diff_integral_v': self.diff_integral_v,
+            'recovery_fraction': self.recovery_fraction,
         }
         return out_l, out_r
 
@@ -416,6 +427,34 @@ class ModalBalanceController:
 
 def _clamp(value, low, high):
     return min(max(value, low), high)
+
+
+@dataclasses.dataclass(frozen=True)
+class RecoveryMode:
+    """
+    `Lqr`'s recovery gains and when they are in force.
+
+    schedule: the recovery GainSchedule; engage_rad: the estimated |tilt| (rad) at which
+    they take over at once; release_rad: the |tilt| below which they hand back to the
+    tracking gains, linearly over release_s seconds.
+    """
+
+    schedule: GainSchedule
+    engage_rad: float
+    release_rad: float
+    release_s: float
+
+    def __post_init__(self):
+        """Validate: 0 < release < engage < pi/2, release_s > 0."""
+        if not isinstance(self.schedule, GainSchedule):
+            raise ValueError(f'recovery schedule must be a GainSchedule, got {self.schedule!r}')
+        for name in ('engage_rad', 'release_rad', 'release_s'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f'recovery {name} must be a positive number, got {value!r}')
+        if not self.release_rad < self.engage_rad < math.pi / 2:
+            raise ValueError(f'recovery needs release_rad < engage_rad < pi/2, got '
+                             f'{self.release_rad} and {self.engage_rad}')
 
 
 class PaperPd(ModalBalanceController):
@@ -462,24 +501,67 @@ class PaperPd(ModalBalanceController):
 
 
 class Lqr(ModalBalanceController):
-    """The same law with model-designed gains scheduled over Q."""
+    """
+    The same law with model-designed gains scheduled over Q, and a recovery mode.
+
+    The MD25's slew limit (38 V/s) makes a large tilt a relay oscillation for the
+    tracking gains: the output rides the slew limit, reverses too late, and each swing
+    is larger (from 5 deg at rest the body swings to -8.6 deg and falls). A second
+    schedule (`recovery`, designed for slower voltage moves: `gain_design`
+    RECOVERY_WEIGHTS) recovers from there but tracks worse. So the law switches to it
+    when the estimated |tilt| reaches `recovery.engage_rad`, keeps it through the
+    recovery's swings, and blends back to the tracking gains over `release_s` once
+    |tilt| stays below `release_rad`. The switch is latched rather than a blend by the
+    tilt itself because the recovery must keep its gains through the swing back across
+    upright, where a tilt-driven blend would hand back mid-swing. Every blend keeps the
+    design's stability margins (test_gain_design.py).
+    """
 
     name = 'lqr'
 
-    def __init__(self, schedule, period_s, limits=None):
-        """Create with a GainSchedule."""
+    def __init__(self, schedule, period_s, limits=None, recovery=None):
+        """Create with a GainSchedule and optionally a `RecoveryMode`."""
         super().__init__(period_s, limits)
-        self.set_schedule(schedule)
+        self.set_schedule(schedule, recovery)
 
-    def set_schedule(self, schedule):
-        """Replace the gain schedule."""
+    def set_schedule(self, schedule, recovery=None):
+        """Replace the gain schedule (and the recovery mode); the mode starts off."""
         if not isinstance(schedule, GainSchedule):
             raise ValueError(f'Lqr needs a GainSchedule, got {schedule!r}')
+        if recovery is not None:
+            if not isinstance(recovery, RecoveryMode):
+                raise ValueError(f'Lqr recovery must be a RecoveryMode or None, '
+                                 f'got {recovery!r}')
+            if recovery.schedule.q_points_m != schedule.q_points_m:
+                raise ValueError('the recovery schedule must use the stroke points of the '
+                                 'gain schedule')
         self.schedule = schedule
+        self.recovery = recovery
+        self.recovery_fraction = 0.0
+
+    def reset(self, *args, **kwargs):
+        """Reset the output stage and integrators (see the base class); recovery off."""
+        super().reset(*args, **kwargs)
+        self.recovery_fraction = 0.0
 
     def gains_at(self, payload_q_m):
-        """Return the scheduled gains at stroke Q."""
+        """Return the scheduled (tracking) gains at stroke Q."""
         return self.schedule.at(payload_q_m)
+
+    def gains_for(self, inp, payload_q_m):
+        """Return the gains in force: the tracking ones blended by the recovery mode."""
+        gains = self.schedule.at(payload_q_m)
+        mode = self.recovery
+        if mode is None:
+            return gains
+        tilt = abs(inp.tilt_rad)
+        f = self.recovery_fraction
+        if tilt >= mode.engage_rad:
+            f = 1.0
+        elif tilt < mode.release_rad:
+            f = max(0.0, f - self.period_s / mode.release_s)
+        self.recovery_fraction = f
+        return gains if f == 0.0 else gains.blend(mode.schedule.at(payload_q_m), f)
 
     def integrates_yaw(self):
         """Return True if any entry of the schedule has a yaw integral gain."""

@@ -86,6 +86,15 @@ class DesignWeights:
                 raise ValueError(f'design weight {f.name} must be positive, got {value!r}')
 
 
+# The recovery schedule (`controllers.Lqr`): a common-mode design for slower voltage
+# moves (5 V/s instead of 15) and a firmer tilt rate (0.2 rad/s instead of 0.5). Alone it
+# recovers from 5 deg at rest on the rig where the tracking gains fall, but tracks the
+# sine at 9.3 deg instead of 4.2 (README, Control); the law blends to it at large tilt.
+RECOVERY_WEIGHTS = {'common_rate_v_per_s': 5.0, 'tilt_rate': 0.2}
+BLEND_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
+RECOVERY_PREFIX = 'lqr_recovery_'
+
+
 def _dlqr(phi, gam, qmat, rmat):
     p = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
     k = np.linalg.solve(rmat + gam.T @ p @ gam, gam.T @ p @ phi)
@@ -190,6 +199,23 @@ def design_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S)
     q_points = np.linspace(0.0, params.actuator_stroke, int(n_points))
     gains = [design_gains(params, q, weights, period_s)[0] for q in q_points]
     return controllers.GainSchedule(q_points, gains)
+
+
+def recovery_weights(weights=None):
+    """Return `weights` (default DesignWeights()) with RECOVERY_WEIGHTS applied."""
+    base = weights if weights is not None else DesignWeights()
+    return dataclasses.replace(base, **RECOVERY_WEIGHTS)
+
+
+def design_recovery_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S):
+    """Return the recovery GainSchedule that goes with `design_schedule(..., weights)`."""
+    return design_schedule(params, n_points, recovery_weights(weights), period_s)
+
+
+def blend_schedule(schedule, other, fraction):
+    """Return the schedule (1 - f) schedule + f other, point by point."""
+    return controllers.GainSchedule(
+        schedule.q_points_m, [a.blend(b, fraction) for a, b in zip(schedule.gains, other.gains)])
 
 
 def _modal_law(params, payload_q_m, gains, period_s, substep_s):
@@ -368,10 +394,12 @@ def parse_weight_settings(items):
     return weights
 
 
-def schedule_params(schedule):
-    """Return the balance_controller parameters that load this schedule."""
+def schedule_params(schedule, recovery=None):
+    """Return the balance_controller parameters that load this schedule (and recovery)."""
     out = {'controller': 'lqr'}
     out.update(schedule.to_param_dict())
+    if recovery is not None:
+        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
     return out
 
 
@@ -402,6 +430,7 @@ def main(argv=None):
         params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
         weights = parse_weight_settings(args.weight)
         schedule = design_schedule(params, args.points, weights, period_s=args.period)
+        recovery = design_recovery_schedule(params, args.points, weights, args.period)
     except ValueError as err:
         print(f'twowheel_gains: {err}', file=sys.stderr)
         return 2
@@ -424,13 +453,17 @@ def main(argv=None):
               f'differential {spectral_radius(cd):.4f}; with the MD25 25 ms ticks '
               f'{tc:.4f}, {td:.4f}; with {DELAY_MARGIN_STEPS} periods of pure delay '
               f'{spectral_radius(dc):.4f}, {spectral_radius(dd):.4f}')
-    radius, mode, what, scale, q = worst_radius(params, schedule, period_s=args.period)
-    case = 'the MD25 ticks' if what == 'ticks' else f'{what} periods of pure delay'
-    print(f'# worst spectral radius over the stroke, payload mass x '
-          f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the ticks and 0-{DELAY_MARGIN_STEPS} '
-          f'periods of delay: {radius:.4f} ({mode}, {case}, mass x {scale:g}, '
-          f'Q = {q * 1000:.1f} mm){"" if radius < 1.0 else "  NO MARGIN: unstable in that case"}')
-    doc = {'balance_controller': {'ros__parameters': schedule_params(schedule)}}
+    for f in BLEND_FRACTIONS:
+        radius, mode, what, scale, q = worst_radius(
+            params, blend_schedule(schedule, recovery, f), period_s=args.period)
+        case = 'the MD25 ticks' if what == 'ticks' else f'{what} periods of pure delay'
+        label = {0.0: 'tracking gains', 1.0: 'recovery gains'}.get(f, f'blend {f:g}')
+        print(f'# {label}: worst spectral radius over the stroke, payload mass x '
+              f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the ticks and '
+              f'0-{DELAY_MARGIN_STEPS} periods of delay: {radius:.4f} ({mode}, {case}, '
+              f'mass x {scale:g}, Q = {q * 1000:.1f} mm)'
+              f'{"" if radius < 1.0 else "  NO MARGIN: unstable in that case"}')
+    doc = {'balance_controller': {'ros__parameters': schedule_params(schedule, recovery)}}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
         with open(args.out, 'w', encoding='utf-8') as stream:

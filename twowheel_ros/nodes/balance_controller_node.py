@@ -540,8 +540,11 @@ class BalanceControllerNode(GraphNode):
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
                 pitch_rate_rad_s=output.status.get('tilt_rate_rad_s', 0.0)))
         if self.steps % self.settings['state_every'] == 0 and heard(self._state_pub):
-            q_m = measurement.payload_q_m if measurement.payload_q_m is not None else 0.0
-            gains = self.loop.controller.gains_at(q_m).as_dict()
+            # The gains in force (lqr blends toward its recovery gains at large tilt).
+            gains = output.status.get('gains')
+            if gains is None:
+                q_m = measurement.payload_q_m if measurement.payload_q_m is not None else 0.0
+                gains = self.loop.controller.gains_at(q_m).as_dict()
             self._state_pub.publish(state_msg(t_s, output, gains, period_s, compute_s))
         self.last_output = output
 
