@@ -220,6 +220,7 @@ def test_twowheel_gains_designs_with_changed_weights(params, tmp_path, capsys):
                              '--out', str(out)]) == 0
     printed = capsys.readouterr().out
     assert "{'tilt_rad': 0.1}" in printed and 'worst spectral radius' in printed
+    assert 'tracking gains: common' in printed and 'recovery gains: common' in printed
     values = yaml.safe_load(out.read_text())['balance_controller']['ros__parameters']
     looser = gain_design.design_gains(params, 0.0, gain_design.DesignWeights(tilt_rad=0.1))[0]
     assert values['lqr_tilt_kp'][0] == pytest.approx(looser.tilt_kp)

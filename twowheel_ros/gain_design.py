@@ -343,15 +343,15 @@ def spectral_radius(matrix):
 
 
 def worst_radius(params, schedule, mass_scales=MASS_SCALES, q_points=9,
-                 period_s=CONTROL_PERIOD_S):
+                 period_s=CONTROL_PERIOD_S, modes=('common', 'differential')):
     """
     Return the schedule's worst closed-loop spectral radius and where it occurs.
 
     Over `q_points` strokes and the payload masses `mass_scales` (x the vehicle's), each
     with the MD25's ticks (`md25_tick_radius`) and with 0..DELAY_MARGIN_STEPS periods
     of pure delay: (radius, mode, what, mass scale, Q m), mode 'common' or
-    'differential', what 'ticks' or the delay in periods. Below 1 the law keeps both
-    modes stable with that margin; `twowheel_gains` prints it.
+    'differential' (only those in `modes` count), what 'ticks' or the delay in periods.
+    Below 1 the law keeps the modes stable with that margin; `twowheel_gains` prints it.
     """
     worst = (0.0, None, None, None, None)
     for scale in mass_scales:
@@ -364,7 +364,7 @@ def worst_radius(params, schedule, mass_scales=MASS_SCALES, q_points=9,
                 cases.append((delay, [spectral_radius(m) for m in loops]))
             for what, radii in cases:
                 for mode, radius in zip(('common', 'differential'), radii):
-                    if radius > worst[0]:
+                    if mode in modes and radius > worst[0]:
                         worst = (radius, mode, what, float(scale), float(q))
     return worst
 
@@ -453,16 +453,20 @@ def main(argv=None):
               f'differential {spectral_radius(cd):.4f}; with the MD25 25 ms ticks '
               f'{tc:.4f}, {td:.4f}; with {DELAY_MARGIN_STEPS} periods of pure delay '
               f'{spectral_radius(dc):.4f}, {spectral_radius(dd):.4f}')
+    print(f'# worst spectral radius per mode over the stroke, payload mass x '
+          f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the MD25 ticks and '
+          f'0-{DELAY_MARGIN_STEPS} periods of pure delay (>= 1: no margin):')
     for f in BLEND_FRACTIONS:
-        radius, mode, what, scale, q = worst_radius(
-            params, blend_schedule(schedule, recovery, f), period_s=args.period)
-        case = 'the MD25 ticks' if what == 'ticks' else f'{what} periods of pure delay'
+        blend = blend_schedule(schedule, recovery, f)
+        cases = []
+        for mode in ('common', 'differential'):
+            radius, _, what, scale, q = worst_radius(params, blend, period_s=args.period,
+                                                     modes=(mode,))
+            case = 'ticks' if what == 'ticks' else f'{what} periods of delay'
+            cases.append(f'{mode} {radius:.4f} ({case}, mass x {scale:g}, '
+                         f'Q = {q * 1000:.1f} mm){"" if radius < 1.0 else " NO MARGIN"}')
         label = {0.0: 'tracking gains', 1.0: 'recovery gains'}.get(f, f'blend {f:g}')
-        print(f'# {label}: worst spectral radius over the stroke, payload mass x '
-              f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the ticks and '
-              f'0-{DELAY_MARGIN_STEPS} periods of delay: {radius:.4f} ({mode}, {case}, '
-              f'mass x {scale:g}, Q = {q * 1000:.1f} mm)'
-              f'{"" if radius < 1.0 else "  NO MARGIN: unstable in that case"}')
+        print(f'#   {label}: {"; ".join(cases)}')
     doc = {'balance_controller': {'ros__parameters': schedule_params(schedule, recovery)}}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
