@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from twowheel_ros import controllers
 from twowheel_ros.control_loop import BalanceLoop
 from twowheel_ros.control_loop import default_params
 from twowheel_ros.control_loop import LoopOutput
@@ -292,3 +293,17 @@ def test_yaw_integral_is_dropped_for_a_law_without_one(params):
     assert loop.controller.diff_integral_v == 0.0
     run(1)
     assert loop.controller.diff_integral_v == 0.0
+
+
+def test_a_parameter_change_keeps_the_recovery_mode_engaged(params):
+    loop = BalanceLoop(params)
+    tilted = controllers.ControlInput(
+        ref_l_rad=0.0, ref_r_rad=0.0, ref_l_rate=0.0, ref_r_rate=0.0, wheel_l_rad=0.0,
+        wheel_r_rad=0.0, wheel_l_rate=0.0, wheel_r_rate=0.0, tilt_rad=math.radians(4.0),
+        tilt_rate=0.0, input_offset_v=0.0)
+    loop.controller.compute(tilted, 0.0)
+    assert loop.controller.recovery_fraction == 1.0
+    loop.set_param('cmd_vel_max_linear_m_s', 0.2)
+    assert loop.controller.recovery_fraction == 1.0
+    loop.set_param('recovery_gains', False)
+    assert loop.controller.recovery_fraction == 0.0

@@ -367,6 +367,10 @@ class BalanceLoop:
             carried = min(max(old.diff_integral_v, -bound), bound) if ctl.integrates_yaw() \
                 else 0.0
             ctl.reset(*self._last_volts, diff_integral_v=carried)
+            # A parameter change mid-recovery must not hand the swing back to the
+            # tracking gains at once, which the latch exists to prevent.
+            if getattr(ctl, 'recovery', None) is not None:
+                ctl.recovery_fraction = old.recovery_fraction
         self.controller = ctl
         self.supervisor.config = supervisor.SupervisorConfig(
             max_tilt_rad=p['max_tilt_rad'], sensor_timeout_s=p['sensor_timeout_s'],
