@@ -82,9 +82,7 @@ def main(argv=None):
     try:
         extra = parse_loop_settings(args.set)
         if args.weight:
-            extra.update(gain_design.design_schedule(
-                default_vehicle_params(),
-                weights=gain_design.parse_weight_settings(args.weight)).to_param_dict())
+            extra.update(gain_design.weight_loop_params(default_vehicle_params(), args.weight))
     except ValueError as err:
         parser.error(str(err))
     seeds = [int(s) for s in args.seeds.split(',') if s.strip()]

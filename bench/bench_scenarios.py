@@ -165,9 +165,8 @@ def main(argv=None):
         loop_config = parse_loop_settings(args.set)
         shown = dict(loop_config)
         if args.weight:
-            weights = gain_design.parse_weight_settings(args.weight)
-            loop_config.update(gain_design.design_schedule(
-                default_vehicle_params(), weights=weights).to_param_dict())
+            loop_config.update(gain_design.weight_loop_params(default_vehicle_params(),
+                                                              args.weight))
             shown['design weights'] = args.weight
         BalanceLoop(default_vehicle_params(), loop_config)
     except ValueError as err:

@@ -55,8 +55,9 @@ def test_params_hold_every_tunable_with_defaults(params):
     ('diff_integral_limit_v', 0.0, 'positive'),
     ('diff_integral_deadband_rad', 0.2, r'\[0, 0.1\]'),
     ('lqr_wheel_diff_ki', [1.0], 'entries'),
-    ('recovery_engage_tilt_rad', 0.01, 'release_rad < engage_rad'),
-    ('recovery_release_tilt_rad', -0.01, r'\[0, pi/2\)'),
+    ('recovery_engage_tilt_rad', 0.01, 'recovery_release_tilt_rad .* must be below'),
+    ('recovery_engage_tilt_rad', 0.3, 'below max_tilt_rad'),
+    ('recovery_release_tilt_rad', 0.0, r'\(0, pi/2\)'),
     ('recovery_release_s', 0.0, 'positive'),
     ('recovery_gains', 1, 'bool'),
     ('lqr_recovery_tilt_kp', [1.0], 'recovery gain schedule refused'),
@@ -67,6 +68,13 @@ def test_invalid_parameters_are_refused_with_a_reason(params, name, value, match
     with pytest.raises(ValueError, match=match):
         loop.set_param(name, value)
     assert loop.params == before
+
+
+def test_recovery_lists_are_checked_while_the_mode_is_off(params):
+    loop = BalanceLoop(params, {'recovery_gains': False})
+    assert loop.controller.recovery is None
+    with pytest.raises(ValueError, match='recovery gain schedule refused.*twowheel_gains'):
+        loop.set_param('lqr_recovery_tilt_kp', [1.0])
 
 
 def test_set_params_is_atomic(params):
@@ -194,7 +202,7 @@ def test_lqr_recovery_mode_recovers_from_a_large_tilt_on_the_rig(params, tilt_de
             initial_tilt_rad=math.radians(tilt_deg), stop_on_fall=True).metrics
     assert results[False]['fell'] is True
     assert results[True]['fell'] is False
-    # The rig measured 6.4-9.4 deg of swing from +-5 and +-6 deg at seeds 0-7.
+    # The rig measured 5.4-9.4 deg of swing from +-5 and +-6 deg at seeds 0-7.
     assert results[True]['max_tilt_deg'] < 11.0
 
 
@@ -307,3 +315,10 @@ def test_a_parameter_change_keeps_the_recovery_mode_engaged(params):
     assert loop.controller.recovery_fraction == 1.0
     loop.set_param('recovery_gains', False)
     assert loop.controller.recovery_fraction == 0.0
+    loop.set_param('recovery_gains', True)
+    # Stopping the motors or enabling again starts on the tracking gains.
+    for stop in (loop.estop, lambda: loop.enable(True), lambda: loop.enable(False)):
+        loop.controller.compute(tilted, 0.0)
+        assert loop.controller.recovery_fraction == 1.0
+        stop()
+        assert loop.controller.recovery_fraction == 0.0

@@ -182,6 +182,10 @@ def test_twowheel_gains_writes_a_parameter_file_the_loop_accepts(params, tmp_pat
     loop.set_params(values)
     assert loop.params['gain_schedule_q_m'] == pytest.approx(values['gain_schedule_q_m'])
     assert math.isclose(loop.controller.gains_at(0.0).tilt_kp, values['lqr_tilt_kp'][0])
+    # The recovery schedule comes with it, at the same stroke points.
+    assert len(values['lqr_recovery_tilt_kp']) == 3
+    assert math.isclose(loop.controller.recovery.schedule.at(0.0).tilt_kp,
+                        values['lqr_recovery_tilt_kp'][0])
 
 
 def test_twowheel_gains_reports_a_bad_vehicle_file(tmp_path, capsys):

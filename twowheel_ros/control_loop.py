@@ -282,8 +282,8 @@ class BalanceLoop:
             return v
         if name in ('recovery_engage_tilt_rad', 'recovery_release_tilt_rad'):
             v = _number(name, value)
-            if not 0.0 <= v < math.pi / 2:
-                raise ValueError(f'parameter {name} must be in [0, pi/2) rad, got {v}')
+            if not 0.0 < v < math.pi / 2:
+                raise ValueError(f'parameter {name} must be in (0, pi/2) rad, got {v}')
             return v
         if name == 'diff_integral_deadband_rad':
             v = _number(name, value)
@@ -314,21 +314,25 @@ class BalanceLoop:
             schedule = controllers.GainSchedule.from_param_dict(p)
         except ValueError as err:
             raise ValueError(f'parameter gain schedule refused: {err}') from err
-        if not p['recovery_gains']:
-            return schedule, None
+        # Checked even while the mode is off, so that turning it on cannot fail later.
         try:
             recovery = controllers.GainSchedule.from_param_dict(p, gain_design.RECOVERY_PREFIX)
         except ValueError as err:
-            raise ValueError(f'parameter recovery gain schedule refused: {err}') from err
-        if recovery.q_points_m != schedule.q_points_m:
-            raise ValueError('parameter recovery gain schedule refused: it must have the '
-                             'stroke points of gain_schedule_q_m')
-        try:
-            return schedule, controllers.RecoveryMode(
-                recovery, p['recovery_engage_tilt_rad'], p['recovery_release_tilt_rad'],
-                p['recovery_release_s'])
-        except ValueError as err:
-            raise ValueError(f'parameter {err}') from err
+            raise ValueError(f'parameter recovery gain schedule refused: {err} (twowheel_gains '
+                             f'writes both schedules; or set recovery_gains false)') from err
+        engage = p['recovery_engage_tilt_rad']
+        release = p['recovery_release_tilt_rad']
+        if not release < engage:
+            raise ValueError(f'parameter recovery_release_tilt_rad ({release} rad) must be '
+                             f'below recovery_engage_tilt_rad ({engage} rad)')
+        if not engage < p['max_tilt_rad']:
+            raise ValueError(f'parameter recovery_engage_tilt_rad ({engage} rad) must be '
+                             f'below max_tilt_rad ({p["max_tilt_rad"]} rad), where the '
+                             f'supervisor stops the motors')
+        if not p['recovery_gains']:
+            return schedule, None
+        return schedule, controllers.RecoveryMode(recovery, engage, release,
+                                                  p['recovery_release_s'])
 
     @staticmethod
     def _pd_gains_from(p):

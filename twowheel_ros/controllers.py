@@ -260,7 +260,8 @@ class ModalBalanceController:
     """The shared law; subclasses choose where the gains come from."""
 
     name = 'modal'
-    # How far the gains in force are blended toward recovery ones (`Lqr`), 0..1.
+    # 0..1 toward `Lqr`'s recovery gains; a class default so that code reading it (the
+    # status, a gain change carrying it over) needs no check for the law's kind.
     recovery_fraction = 0.0
 
     def __init__(self, period_s, limits=None):
@@ -513,8 +514,9 @@ class Lqr(ModalBalanceController):
     recovery's swings, and blends back to the tracking gains over `release_s` once
     |tilt| stays below `release_rad`. The switch is latched rather than a blend by the
     tilt itself because the recovery must keep its gains through the swing back across
-    upright, where a tilt-driven blend would hand back mid-swing. Every blend keeps the
-    design's stability margins (test_gain_design.py).
+    upright, where a tilt-driven blend would hand back mid-swing. Every fixed blend keeps
+    the design's stability margins (test_gain_design.py); the switch itself is not part
+    of that check, and the closed-loop tests from a large tilt cover it.
     """
 
     name = 'lqr'

@@ -394,6 +394,20 @@ def parse_weight_settings(items):
     return weights
 
 
+def weight_loop_params(params, items, period_s=CONTROL_PERIOD_S):
+    """
+    Return the loop parameters of the lqr gains designed with `--weight` items.
+
+    Both schedules, as `twowheel_gains --weight` writes them: the tracking one and the
+    recovery one designed from the same changed weights.
+    """
+    weights = parse_weight_settings(items)
+    out = schedule_params(design_schedule(params, weights=weights, period_s=period_s),
+                          design_recovery_schedule(params, weights=weights, period_s=period_s))
+    del out['controller']
+    return out
+
+
 def schedule_params(schedule, recovery=None):
     """Return the balance_controller parameters that load this schedule (and recovery)."""
     out = {'controller': 'lqr'}
