@@ -32,11 +32,13 @@ from twowheel_ros import scenario_runner
 from twowheel_ros.params import default_vehicle_params
 from twowheel_ros.scenarios import build_scenario
 
-# (row name, what is true): 'tilt' and 'wheels' go to the controller; 'volts' and
-# 'friction' to the tilt filter.
+# (row name, what is true): 'tilt' and 'wheels' go to the controller ('relative': the
+# filter's relative wheel angles and rates on the true tilt); 'volts' and 'friction' to
+# the tilt filter.
 ROWS = (
     ('realistic (nothing true)', ()),
     ('controller: true tilt', ('tilt',)),
+    ('controller: true tilt, filter wheels', ('tilt', 'relative')),
     ('controller: true wheels', ('wheels',)),
     ('controller: true tilt + wheels', ('tilt', 'wheels')),
     ('filter: true applied volts', ('volts',)),
@@ -73,6 +75,14 @@ def _update(self, accel_xz, wheel_rel_rad, applied_volts, payload_q_m):
     changes = {}
     if 'tilt' in what:
         changes.update(theta_rad=truth.q[2], rate_rad_s=truth.qd[2])
+    if 'relative' in what:
+        # The filter's wheel angles relative to the body on the true tilt: what a
+        # perfect tilt sensor with these encoders would give.
+        shift = truth.q[2] - est.theta_rad
+        rate_shift = truth.qd[2] - est.rate_rad_s
+        changes.update(wheel_l_rad=est.wheel_l_rad + shift, wheel_r_rad=est.wheel_r_rad + shift,
+                       wheel_l_rate=est.wheel_l_rate + rate_shift,
+                       wheel_r_rate=est.wheel_r_rate + rate_shift)
     if 'wheels' in what:
         changes.update(wheel_l_rad=truth.q[0], wheel_r_rad=truth.q[1],
                        wheel_l_rate=truth.qd[0], wheel_r_rate=truth.qd[1])

@@ -3,7 +3,7 @@ Benchmark (diagnosis): which part of the realistic plant limits the tracking.
 
     .venv/bin/python bench/bench_realism.py [--scenario sine] [--controller lqr]
         [--duration S] [--seeds 0,1] [--jobs N] [--set NAME=VALUE ...]
-        [--weight NAME=VALUE ...]
+        [--weight NAME=VALUE ...] [--vehicle FILE]
 
 Runs one scenario on the direct sensor path (`scenario_runner.run_scenario` with a
 `SimConfig`) once per row of REALISMS: every sensor and output-stage realism off but
@@ -17,7 +17,9 @@ In the paper scenarios the wheels turn in opposite directions, so nothing in the
 commanded motion excites the pitch: what a row adds to the ideal row is the pitch
 rocking that its realism sustains through the estimator and the loop. `--set` changes
 a balance loop parameter in every row (for example the filter's process noise,
-`estimator_*`), `--weight` an LQR design weight (as `twowheel_gains --weight`).
+`estimator_*`), `--weight` an LQR design weight (as `twowheel_gains --weight`), and
+`--vehicle` another vehicle file for the simulator, the filter and the gains alike (for
+example a different `imu.noise_counts`).
 """
 
 import argparse
@@ -29,6 +31,7 @@ import numpy as np
 
 from twowheel_ros import gain_design
 from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.params import load_vehicle_params
 from twowheel_ros.plant import PlantConfig
 from twowheel_ros.scenario_runner import parse_loop_settings
 from twowheel_ros.scenario_runner import run_scenario
@@ -51,8 +54,8 @@ NO_FRICTION_LOOP = {'friction_ff_fraction': 0.0, 'pd_friction_ff_fraction': 0.0,
 
 
 def _run(job):
-    scenario_name, controller, duration, seed, switches, friction, extra = job
-    params = default_vehicle_params()
+    scenario_name, controller, duration, seed, switches, friction, extra, vehicle = job
+    params = load_vehicle_params(vehicle) if vehicle else default_vehicle_params()
     config = dict(ALL_OFF)
     config.update(switches)
     sim_config = SimConfig(seed=seed, plant=PlantConfig(motor_coulomb=friction), **config)
@@ -78,20 +81,25 @@ def main(argv=None):
                         help='override a balance loop parameter in every row; repeatable')
     parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
                         help='design lqr with this LQR weight changed; repeatable')
+    parser.add_argument('--vehicle', default=None,
+                        help='vehicle YAML (default: the installed config/vehicle.yaml)')
     args = parser.parse_args(argv)
     try:
+        params = (load_vehicle_params(args.vehicle) if args.vehicle
+                  else default_vehicle_params())
         extra = parse_loop_settings(args.set)
         if args.weight:
-            extra.update(gain_design.weight_loop_params(default_vehicle_params(), args.weight))
+            extra.update(gain_design.weight_loop_params(params, args.weight))
     except ValueError as err:
         parser.error(str(err))
     seeds = [int(s) for s in args.seeds.split(',') if s.strip()]
-    jobs = [(args.scenario, args.controller, args.duration, seed, switches, friction, extra)
+    jobs = [(args.scenario, args.controller, args.duration, seed, switches, friction, extra,
+             args.vehicle)
             for friction in (True, False) for _, switches in REALISMS for seed in seeds]
     wall0 = time.perf_counter()
     with multiprocessing.Pool(max(1, args.jobs)) as pool:
         results = pool.map(_run, jobs)
-    changed = ', '.join(args.set + args.weight)
+    changed = ', '.join(args.set + args.weight + ([args.vehicle] if args.vehicle else []))
     print(f'{args.scenario}, {args.controller}, {args.duration:g} s, seeds {seeds}, direct '
           f'path{f", with {changed}" if changed else ""}; means over the seeds (deg)')
     print(f'{"realism on":28s} {"Coulomb":>8s} {"fell":>5s} {"track_rms":>10s} '
