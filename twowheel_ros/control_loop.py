@@ -157,8 +157,9 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'estimator_offset_walk_v': EstimatorConfig.offset_walk_v,
         'estimator_friction_feedforward': True,
     }
-    schedule = gain_design.design_schedule(params, period_s=period_s)
-    out.update(schedule.to_param_dict())
+    out.update(gain_design.schedules_to_params(
+        gain_design.design_schedule(params, period_s=period_s),
+        gain_design.design_recovery_schedule(params, period_s=period_s)))
     # lqr's recovery mode (controllers.Lqr): its gains take over at |tilt| >= engage and
     # hand back over release_s once |tilt| < release. The tracking scenarios stay below
     # 3 deg (README, Results), so they never engage it.
@@ -166,8 +167,6 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
     out['recovery_engage_tilt_rad'] = math.radians(3.0)
     out['recovery_release_tilt_rad'] = math.radians(1.0)
     out['recovery_release_s'] = 2.0
-    out.update(gain_design.design_recovery_schedule(params, period_s=period_s)
-               .to_param_dict(gain_design.RECOVERY_PREFIX))
     return out
 
 
@@ -373,7 +372,7 @@ class BalanceLoop:
             ctl.reset(*self._last_volts, diff_integral_v=carried)
             # A parameter change mid-recovery must not hand the swing back to the
             # tracking gains at once, which the latch exists to prevent.
-            if getattr(ctl, 'recovery', None) is not None:
+            if ctl.recovery is not None:
                 ctl.recovery_fraction = old.recovery_fraction
         self.controller = ctl
         self.supervisor.config = supervisor.SupervisorConfig(

@@ -260,8 +260,10 @@ class ModalBalanceController:
     """The shared law; subclasses choose where the gains come from."""
 
     name = 'modal'
-    # 0..1 toward `Lqr`'s recovery gains; a class default so that code reading it (the
-    # status, a gain change carrying it over) needs no check for the law's kind.
+    # `Lqr`'s RecoveryMode and how far (0..1) the gains are blended toward it; class
+    # defaults so that code reading them (the status, a gain change carrying the blend
+    # over) needs no check for the law's kind.
+    recovery = None
     recovery_fraction = 0.0
 
     def __init__(self, period_s, limits=None):
@@ -507,7 +509,7 @@ class Lqr(ModalBalanceController):
 
     The MD25's slew limit (38 V/s) makes a large tilt a relay oscillation for the
     tracking gains: the output rides the slew limit, reverses too late, and each swing
-    is larger (from 5 deg at rest the body swings to -8.6 deg and falls). A second
+    is larger (from 5 deg at rest, ideal sensors: to -8.7 deg, then the fall). A second
     schedule (`recovery`, designed for slower voltage moves: `gain_design`
     RECOVERY_WEIGHTS) recovers from there but tracks worse. So the law switches to it
     when the estimated |tilt| reaches `recovery.engage_rad`, keeps it through the

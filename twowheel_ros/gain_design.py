@@ -342,18 +342,18 @@ def spectral_radius(matrix):
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
 
 
-def worst_radius(params, schedule, mass_scales=MASS_SCALES, q_points=9,
-                 period_s=CONTROL_PERIOD_S, modes=('common', 'differential')):
+def worst_radii(params, schedule, mass_scales=MASS_SCALES, q_points=9,
+                period_s=CONTROL_PERIOD_S):
     """
-    Return the schedule's worst closed-loop spectral radius and where it occurs.
+    Return each mode's worst closed-loop spectral radius and where it occurs.
 
     Over `q_points` strokes and the payload masses `mass_scales` (x the vehicle's), each
     with the MD25's ticks (`md25_tick_radius`) and with 0..DELAY_MARGIN_STEPS periods
-    of pure delay: (radius, mode, what, mass scale, Q m), mode 'common' or
-    'differential' (only those in `modes` count), what 'ticks' or the delay in periods.
-    Below 1 the law keeps the modes stable with that margin; `twowheel_gains` prints it.
+    of pure delay: {'common': (radius, what, mass scale, Q m), 'differential': ...},
+    what 'ticks' or the delay in periods. Below 1 the law keeps the mode stable with
+    that margin; `twowheel_gains` prints it.
     """
-    worst = (0.0, None, None, None, None)
+    worst = {'common': (0.0, None, None, None), 'differential': (0.0, None, None, None)}
     for scale in mass_scales:
         plant = params.replace(payload_mass=params.payload_mass * float(scale))
         for q in np.linspace(0.0, params.actuator_stroke, int(q_points)):
@@ -364,9 +364,16 @@ def worst_radius(params, schedule, mass_scales=MASS_SCALES, q_points=9,
                 cases.append((delay, [spectral_radius(m) for m in loops]))
             for what, radii in cases:
                 for mode, radius in zip(('common', 'differential'), radii):
-                    if mode in modes and radius > worst[0]:
-                        worst = (radius, mode, what, float(scale), float(q))
+                    if radius > worst[mode][0]:
+                        worst[mode] = (radius, what, float(scale), float(q))
     return worst
+
+
+def worst_radius(params, schedule, **kwargs):
+    """Return (radius, mode, what, mass scale, Q m) of the worse mode of `worst_radii`."""
+    mode, (radius, what, scale, q) = max(worst_radii(params, schedule, **kwargs).items(),
+                                         key=lambda item: item[1][0])
+    return radius, mode, what, scale, q
 
 
 def parse_weight_settings(items):
@@ -402,19 +409,22 @@ def weight_loop_params(params, items, period_s=CONTROL_PERIOD_S):
     recovery one designed from the same changed weights.
     """
     weights = parse_weight_settings(items)
-    out = schedule_params(design_schedule(params, weights=weights, period_s=period_s),
-                          design_recovery_schedule(params, weights=weights, period_s=period_s))
-    del out['controller']
+    return schedules_to_params(
+        design_schedule(params, weights=weights, period_s=period_s),
+        design_recovery_schedule(params, weights=weights, period_s=period_s))
+
+
+def schedules_to_params(schedule, recovery=None):
+    """Return the loop's gain parameters: the lqr_* lists (and the lqr_recovery_* ones)."""
+    out = schedule.to_param_dict()
+    if recovery is not None:
+        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
     return out
 
 
 def schedule_params(schedule, recovery=None):
     """Return the balance_controller parameters that load this schedule (and recovery)."""
-    out = {'controller': 'lqr'}
-    out.update(schedule.to_param_dict())
-    if recovery is not None:
-        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
-    return out
+    return {'controller': 'lqr', **schedules_to_params(schedule, recovery)}
 
 
 def _format_poles(poles, period_s):
@@ -473,9 +483,8 @@ def main(argv=None):
     for f in BLEND_FRACTIONS:
         blend = blend_schedule(schedule, recovery, f)
         cases = []
-        for mode in ('common', 'differential'):
-            radius, _, what, scale, q = worst_radius(params, blend, period_s=args.period,
-                                                     modes=(mode,))
+        radii = worst_radii(params, blend, period_s=args.period)
+        for mode, (radius, what, scale, q) in radii.items():
             case = 'ticks' if what == 'ticks' else f'{what} periods of delay'
             cases.append(f'{mode} {radius:.4f} ({case}, mass x {scale:g}, '
                          f'Q = {q * 1000:.1f} mm){"" if radius < 1.0 else " NO MARGIN"}')
