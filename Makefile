@@ -38,7 +38,7 @@ test: venv
 	$(VPY) -m pytest -q $(TESTS); rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest collected no tests: failing'; exit 1; fi; exit $$rc
 
 demo: venv
-	$(VPY) -m twowheel_ros.nodes.report --out report
+	$(VPY) -m twowheel_ros.ros.recording.report --out report
 
 lint: venv
 	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_package_xml.py

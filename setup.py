@@ -11,18 +11,18 @@ package_name = 'twowheel_ros'
 # Executable name -> module:function. The same names are installed to
 # lib/twowheel_ros/ by colcon (setup.cfg) and as console scripts by pip.
 EXECUTABLES = {
-    'md25_driver': 'twowheel_ros.nodes.md25_driver_node:main',
-    'sca3000_imu': 'twowheel_ros.nodes.sca3000_imu_node:main',
-    'linear_actuator': 'twowheel_ros.nodes.linear_actuator_node:main',
-    'balance_controller': 'twowheel_ros.nodes.balance_controller_node:main',
-    'sim': 'twowheel_ros.nodes.sim_node:main',
-    'wheel_trajectory': 'twowheel_ros.nodes.wheel_trajectory_node:main',
-    'teleop_keyboard': 'twowheel_ros.nodes.teleop_keyboard_node:main',
-    'twowheel_bringup': 'twowheel_ros.bringup:main',
-    'twowheel_design': 'twowheel_ros.design:main',
-    'twowheel_gains': 'twowheel_ros.gain_design:main',
-    'twowheel_scenario': 'twowheel_ros.scenario_runner:main',
-    'twowheel_report': 'twowheel_ros.nodes.report:main',
+    'md25_driver': 'twowheel_ros.ros.md25_driver_node:main',
+    'sca3000_imu': 'twowheel_ros.ros.sca3000_imu_node:main',
+    'linear_actuator': 'twowheel_ros.ros.linear_actuator_node:main',
+    'balance_controller': 'twowheel_ros.ros.balance_controller_node:main',
+    'sim': 'twowheel_ros.ros.sim_node:main',
+    'wheel_trajectory': 'twowheel_ros.ros.wheel_trajectory_node:main',
+    'teleop_keyboard': 'twowheel_ros.ros.teleop_keyboard_node:main',
+    'twowheel_bringup': 'twowheel_ros.ros.bringup:main',
+    'twowheel_design': 'twowheel_ros.model.design:main',
+    'twowheel_gains': 'twowheel_ros.control.gain_design:main',
+    'twowheel_scenario': 'twowheel_ros.scenarios.runner:main',
+    'twowheel_report': 'twowheel_ros.ros.recording.report:main',
 }
 
 setup(

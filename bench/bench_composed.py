@@ -31,14 +31,14 @@ import method_timer  # noqa: E402 - bench/method_timer.py, next to this script
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 import rclpy.publisher  # noqa: E402
 
-from twowheel_ros import control_loop  # noqa: E402
-from twowheel_ros import estimator  # noqa: E402
-from twowheel_ros import graph  # noqa: E402
-from twowheel_ros import sim_rig  # noqa: E402
-from twowheel_ros.nodes import lean_executor  # noqa: E402
-from twowheel_ros.nodes.balance_controller_node import BalanceControllerNode  # noqa: E402
-from twowheel_ros.nodes.sim_node import SimNode  # noqa: E402
-from twowheel_ros.nodes.wheel_trajectory_node import WheelTrajectoryNode  # noqa: E402
+from twowheel_ros.control import control_loop  # noqa: E402
+from twowheel_ros.control import estimator  # noqa: E402
+from twowheel_ros.ros import graph  # noqa: E402
+from twowheel_ros.ros.balance_controller_node import BalanceControllerNode  # noqa: E402
+from twowheel_ros.ros.infra import lean_executor  # noqa: E402
+from twowheel_ros.ros.sim_node import SimNode  # noqa: E402
+from twowheel_ros.ros.wheel_trajectory_node import WheelTrajectoryNode  # noqa: E402
+from twowheel_ros.sim import rig as sim_rig  # noqa: E402
 
 PARTS = (
     (estimator.TiltEstimator, 'update', 'TiltEstimator.update (sim + controller)'),

@@ -34,9 +34,9 @@ os.environ.setdefault('ROS_DOMAIN_ID', '28')
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from twowheel_ros.nodes.graph_node import GraphNode  # noqa: E402
-from twowheel_ros.nodes.node_main import make_executor  # noqa: E402
-from twowheel_ros.nodes.qos import qos_for  # noqa: E402
+from twowheel_ros.ros.infra.graph_node import GraphNode  # noqa: E402
+from twowheel_ros.ros.infra.node_main import make_executor  # noqa: E402
+from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
 
 PERIOD_S = 0.005
 TARGET_FACTOR = 10.0

@@ -50,13 +50,13 @@ from sensor_msgs.msg import Imu  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from twowheel_ros import bringup  # noqa: E402
-from twowheel_ros.nodes import conversions  # noqa: E402
-from twowheel_ros.nodes.balance_controller_node import state_fields  # noqa: E402
-from twowheel_ros.nodes.qos import qos_for  # noqa: E402
-from twowheel_ros.params import default_vehicle_params  # noqa: E402
-from twowheel_ros.scenario_runner import run_scenario  # noqa: E402
-from twowheel_ros.scenarios import build_scenario  # noqa: E402
+from twowheel_ros.model.vehicle import default_vehicle_params  # noqa: E402
+from twowheel_ros.ros import bringup  # noqa: E402
+from twowheel_ros.ros.balance_controller_node import state_fields  # noqa: E402
+from twowheel_ros.ros.infra import conversions  # noqa: E402
+from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
+from twowheel_ros.scenarios.catalogue import build_scenario  # noqa: E402
+from twowheel_ros.scenarios.runner import run_scenario  # noqa: E402
 
 PERIOD_S = 0.005
 # The processes of the lockstep graph whose CPU time per sample is reported.
@@ -213,7 +213,7 @@ def measure_lockstep_rtf(context, executor, seconds):
     env = dict(os.environ)
     env['TWOWHEEL_EXECUTOR'] = executor
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'twowheel_ros.bringup', '--sim', '--lockstep', '--scenario',
+        [sys.executable, '-m', 'twowheel_ros.ros.bringup', '--sim', '--lockstep', '--scenario',
          'step'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         start_new_session=True)
     node = rclpy.create_node('bench_rtf', context=context)

@@ -62,9 +62,9 @@ if _NAME in {names!r}:
 
 TARGETS = (
     ('rclpy.publisher', 'Publisher', 'publish'),
-    ('twowheel_ros.estimator', 'TiltEstimator', 'update'),
-    ('twowheel_ros.sim_rig', 'SimRig', 'advance'),
-    ('twowheel_ros.control_loop', 'BalanceLoop', 'step'),
+    ('twowheel_ros.control.estimator', 'TiltEstimator', 'update'),
+    ('twowheel_ros.sim.rig', 'SimRig', 'advance'),
+    ('twowheel_ros.control.control_loop', 'BalanceLoop', 'step'),
 )
 
 

@@ -31,11 +31,11 @@ import argparse
 import statistics
 import time
 
-from twowheel_ros.md25 import Md25Driver
-from twowheel_ros.md25 import Md25I2c
-from twowheel_ros.md25 import Md25Serial
-from twowheel_ros.md25_emulator import Md25Emulator
-from twowheel_ros.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.md25.driver import Md25Driver
+from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.md25.driver import Md25Serial
+from twowheel_ros.devices.md25.emulator import Md25Emulator
 
 I2C_CLOCK_HZ = 100e3
 CLOCKS_PER_BYTE = 9

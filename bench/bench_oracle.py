@@ -27,10 +27,10 @@ import time
 
 import numpy as np
 
-from twowheel_ros import estimator
-from twowheel_ros import scenario_runner
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenarios import build_scenario
+from twowheel_ros.control import estimator
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios import runner as scenario_runner
+from twowheel_ros.scenarios.catalogue import build_scenario
 
 # (row name, what is true): 'tilt' and 'wheels' go to the controller ('relative': the
 # filter's relative wheel angles and rates on the true tilt); 'volts' and 'friction' to

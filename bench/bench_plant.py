@@ -28,10 +28,10 @@ import time
 import numpy as np
 import scipy.linalg
 
-from twowheel_ros import dynamics
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.simulator import SimConfig
-from twowheel_ros.simulator import Simulator
+from twowheel_ros.model import dynamics
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.sim.simulator import SimConfig
+from twowheel_ros.sim.simulator import Simulator
 
 CONTROL_EVERY = 5  # physics steps per control period (200 Hz)
 PERIOD_S = 0.005

@@ -29,14 +29,14 @@ import time
 
 import numpy as np
 
-from twowheel_ros import gain_design
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.params import load_vehicle_params
-from twowheel_ros.plant import PlantConfig
-from twowheel_ros.scenario_runner import parse_loop_settings
-from twowheel_ros.scenario_runner import run_scenario
-from twowheel_ros.scenarios import build_scenario
-from twowheel_ros.simulator import SimConfig
+from twowheel_ros.control import gain_design
+from twowheel_ros.model.plant import PlantConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import parse_loop_settings
+from twowheel_ros.scenarios.runner import run_scenario
+from twowheel_ros.sim.simulator import SimConfig
 
 ALL_OFF = {'md25_ramp': False, 'md25_quantise': False, 'encoder_quantise': False,
            'accel_noise': False, 'accel_quantise': False, 'accel_saturate': False}

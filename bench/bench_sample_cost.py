@@ -25,12 +25,12 @@ import argparse
 import os
 
 import method_timer  # bench/method_timer.py, next to this script
-from twowheel_ros import control_loop
-from twowheel_ros import estimator
-from twowheel_ros import scenario_runner
-from twowheel_ros import sim_rig
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenarios import build_scenario
+from twowheel_ros.control import control_loop
+from twowheel_ros.control import estimator
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios import runner as scenario_runner
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.sim import rig as sim_rig
 
 
 def measure(scenario_name, seconds, timed=True):

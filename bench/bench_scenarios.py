@@ -20,15 +20,15 @@ import multiprocessing
 import sys
 import time
 
-from twowheel_ros import gain_design
-from twowheel_ros.control_loop import BalanceLoop
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenario_runner import parse_loop_settings
-from twowheel_ros.scenario_runner import run_scenario
-from twowheel_ros.scenario_runner import run_smallest_push
-from twowheel_ros.scenario_runner import search_push
-from twowheel_ros.scenarios import build_scenario
-from twowheel_ros.scenarios import SCENARIO_NAMES
+from twowheel_ros.control import gain_design
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.catalogue import SCENARIO_NAMES
+from twowheel_ros.scenarios.runner import parse_loop_settings
+from twowheel_ros.scenarios.runner import run_scenario
+from twowheel_ros.scenarios.runner import run_smallest_push
+from twowheel_ros.scenarios.runner import search_push
 
 COLUMNS = (
     ('fell', 'fell', '{}'),

@@ -24,9 +24,9 @@ from sensor_msgs.msg import Imu  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from twowheel_ros.nodes import conversions  # noqa: E402
-from twowheel_ros.nodes.graph_node import GraphNode  # noqa: E402
-from twowheel_ros.nodes.qos import qos_for  # noqa: E402
+from twowheel_ros.ros.infra import conversions  # noqa: E402
+from twowheel_ros.ros.infra.graph_node import GraphNode  # noqa: E402
+from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
 
 
 def _messages():

@@ -18,10 +18,10 @@ import sys
 
 import numpy as np
 
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenario_runner import parse_loop_settings
-from twowheel_ros.scenario_runner import run_scenario
-from twowheel_ros.scenarios import build_scenario
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import parse_loop_settings
+from twowheel_ros.scenarios.runner import run_scenario
 
 
 def mode_errors_deg(log):

@@ -1,7 +1,7 @@
 """
 Launch the twowheel_ros graph: the real robot, or the simulator with use_sim:=true.
 
-The node list, names, parameter files and options come from `twowheel_ros.graph`,
+The node list, names, parameter files and options come from `twowheel_ros.ros.graph`,
 the same description `twowheel_bringup` starts, so both start the same graph.
 
 Arguments: `use_sim` (false: md25_driver, sca3000_imu, linear_actuator; true: sim on
@@ -17,7 +17,7 @@ from launch.actions import OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from twowheel_ros import graph
+from twowheel_ros.ros import graph
 
 
 def _truthy(text):

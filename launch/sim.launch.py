@@ -2,7 +2,7 @@
 Launch the twowheel_ros graph on the simulator (robot.launch.py with use_sim:=true).
 
 The same arguments as robot.launch.py; `use_sim` defaults to true here, and
-`use_sim_time` comes from config/sim.yaml. The nodes come from `twowheel_ros.graph`.
+`use_sim_time` comes from config/sim.yaml. The nodes come from `twowheel_ros.ros.graph`.
 """
 
 import os
@@ -14,7 +14,7 @@ from launch.actions import IncludeLaunchDescription
 from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import LaunchConfiguration
 
-from twowheel_ros import graph
+from twowheel_ros.ros import graph
 
 _FORWARDED = ('namespace', 'params_file', 'lockstep', 'scenario', 'use_trajectory')
 

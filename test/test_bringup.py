@@ -21,14 +21,14 @@ import pytest
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from twowheel_ros import bringup
-from twowheel_ros import graph
-from twowheel_ros.nodes.conversions import stamp_from_s
-from twowheel_ros.nodes.wheel_trajectory_node import reference_points
-from twowheel_ros.nodes.wheel_trajectory_node import trajectory_from_msg
-from twowheel_ros.nodes.wheel_trajectory_node import trajectory_msg
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenarios import build_scenario
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.ros import bringup
+from twowheel_ros.ros import graph
+from twowheel_ros.ros.infra.conversions import stamp_from_s
+from twowheel_ros.ros.wheel_trajectory_node import reference_points
+from twowheel_ros.ros.wheel_trajectory_node import trajectory_from_msg
+from twowheel_ros.ros.wheel_trajectory_node import trajectory_msg
+from twowheel_ros.scenarios.catalogue import build_scenario
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HARDWARE = {'md25_driver', 'sca3000_imu', 'linear_actuator'}
@@ -125,7 +125,7 @@ def test_launch_entries_match_the_command_lines():
 def test_launch_files_parse_and_read_graph(name):
     tree = ast.parse(open(os.path.join(REPO, 'launch', name)).read())
     imports = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
-    assert 'twowheel_ros' in imports
+    assert 'twowheel_ros.ros' in imports
     functions = {node.name for node in ast.walk(tree) if isinstance(node, ast.FunctionDef)}
     assert 'generate_launch_description' in functions
     declared = {node.args[0].value for node in ast.walk(tree)
@@ -177,8 +177,8 @@ def test_bad_command_lines_are_refused(argv, message, capsys):
 
 
 def test_resolve_command_falls_back_to_python_module():
-    spec = graph.NodeSpec('no_such_executable_xyz', 'twowheel_ros.graph', 'x', 'test')
-    assert bringup.resolve_command(spec) == [sys.executable, '-m', 'twowheel_ros.graph']
+    spec = graph.NodeSpec('no_such_executable_xyz', 'twowheel_ros.ros.graph', 'x', 'test')
+    assert bringup.resolve_command(spec) == [sys.executable, '-m', 'twowheel_ros.ros.graph']
 
 
 # --- process management with stand-in children -------------------------------------
@@ -202,7 +202,7 @@ except KeyboardInterrupt:
 
 RUNNER = r"""
 import sys
-from twowheel_ros import bringup
+from twowheel_ros.ros import bringup
 child = sys.argv[1]
 specs = [s.split(':') for s in sys.argv[2:]]
 commands = [(name, [sys.executable, '-c', child, name, mode]) for name, mode in specs]

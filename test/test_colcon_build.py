@@ -32,7 +32,7 @@ prefix=$(python3 -c 'import sys
 from ament_index_python.packages import get_package_prefix
 print(get_package_prefix(sys.argv[1]))' twowheel_ros)
 echo "PREFIX $prefix"
-python3 -c 'import twowheel_ros, twowheel_ros.params as p
+python3 -c 'import twowheel_ros, twowheel_ros.model.vehicle as p
 print("MODULE", twowheel_ros.__file__)
 print("VEHICLE", p.default_vehicle_params_path())'
 exe=$1

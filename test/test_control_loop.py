@@ -5,18 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros import controllers
-from twowheel_ros.control_loop import BalanceLoop
-from twowheel_ros.control_loop import default_params
-from twowheel_ros.control_loop import LoopOutput
-from twowheel_ros.control_loop import Measurement
-from twowheel_ros.control_loop import measurement_from_counts
-from twowheel_ros.md25_output import volts_to_speed
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenario_runner import run_scenario
-from twowheel_ros.scenarios import build_scenario
-from twowheel_ros.simulator import SimConfig
-from twowheel_ros.simulator import Simulator
+from twowheel_ros.control import controllers
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.control.control_loop import default_params
+from twowheel_ros.control.control_loop import LoopOutput
+from twowheel_ros.control.control_loop import Measurement
+from twowheel_ros.control.control_loop import measurement_from_counts
+from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import run_scenario
+from twowheel_ros.sim.simulator import SimConfig
+from twowheel_ros.sim.simulator import Simulator
 
 PERIOD = 5e-3
 

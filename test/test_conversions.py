@@ -1,4 +1,4 @@
-"""Tests of twowheel_ros.nodes.conversions, qos and params_decl (no DDS traffic)."""
+"""Tests of twowheel_ros.ros.infra.conversions, qos and params_decl (no DDS traffic)."""
 
 import math
 
@@ -8,9 +8,9 @@ from rclpy.qos import ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import MultiArrayDimension
 
-from twowheel_ros.nodes import conversions
-from twowheel_ros.nodes import qos
-from twowheel_ros.nodes.params_decl import ParamSpec
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra import qos
+from twowheel_ros.ros.infra.params_decl import ParamSpec
 
 
 def test_stamp_round_trip_and_negative_refused():

@@ -1,4 +1,4 @@
-"""The core (twowheel_ros/*.py, not nodes/) must import without any ROS 2 runtime."""
+"""Every core subpackage (all of twowheel_ros but ros/) must import without ROS 2."""
 
 import glob
 import json
@@ -21,7 +21,7 @@ def is_ros(name):
     return (top in ('rclpy', 'rpyutils', 'launch', 'launch_ros')
             or top.startswith(('rcl', 'rmw', 'rosidl'))
             or top.endswith(('_msgs', '_srvs', '_interfaces'))
-            or name == 'twowheel_ros.nodes' or name.startswith('twowheel_ros.nodes.'))
+            or name == 'twowheel_ros.ros' or name.startswith('twowheel_ros.ros.'))
 
 
 found = {}
@@ -36,11 +36,16 @@ print(json.dumps(found))
 
 
 def core_modules():
-    """Return the dotted names of every core module (the package's top level)."""
+    """Return the dotted names of every core module: the package but its ros/ layer."""
     names = []
-    for path in sorted(glob.glob(os.path.join(REPO_ROOT, 'twowheel_ros', '*.py'))):
-        stem = os.path.splitext(os.path.basename(path))[0]
-        names.append('twowheel_ros' if stem == '__init__' else f'twowheel_ros.{stem}')
+    package_dir = os.path.join(REPO_ROOT, 'twowheel_ros')
+    for path in sorted(glob.glob(os.path.join(package_dir, '**', '*.py'), recursive=True)):
+        rel = os.path.relpath(path, REPO_ROOT)[:-len('.py')].split(os.sep)
+        if rel[1:2] == ['ros']:
+            continue
+        if rel[-1] == '__init__':
+            rel = rel[:-1]
+        names.append('.'.join(rel))
     return names
 
 
@@ -56,7 +61,12 @@ def ros_modules_pulled_in(modules):
 
 
 def test_core_modules_exist():
-    assert 'twowheel_ros.params' in core_modules()
+    modules = core_modules()
+    for package in ('model', 'sim', 'devices.md25', 'devices.sca3000', 'devices.stepper',
+                    'devices.links', 'control', 'scenarios'):
+        assert f'twowheel_ros.{package}' in modules
+    assert 'twowheel_ros.model.vehicle' in modules
+    assert not any(name.startswith('twowheel_ros.ros') for name in modules)
 
 
 def test_importing_the_core_loads_no_ros():

@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from twowheel_ros import design
-from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.model import design
+from twowheel_ros.model.vehicle import default_vehicle_params
 
 
 @pytest.fixture(scope='module')

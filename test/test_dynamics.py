@@ -1,5 +1,5 @@
 """
-Tests of twowheel_ros.dynamics against model.md: structure, derivation, conservation.
+Tests of twowheel_ros.model.dynamics against model.md: structure, derivation, conservation.
 
 The shipped closed form is compared with a fresh sympy derivation of model.md's
 per-part energies, checked for the structural facts model.md lists, and integrated
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from twowheel_ros import dynamics
-from twowheel_ros.dynamics_generated import mass_and_bias
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.params import load_vehicle_params
-from twowheel_ros.params import vehicle_params_from_dict
+from twowheel_ros.model import dynamics
+from twowheel_ros.model.dynamics_generated import mass_and_bias
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.model.vehicle import vehicle_params_from_dict
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -1,5 +1,5 @@
 """
-Independent check of twowheel_ros.dynamics against a fresh derivation of model.md.
+Independent check of twowheel_ros.model.dynamics against a fresh derivation of model.md.
 
 The reference model is derived here with sympy, straight from the energies of
 /work/shared/spec/model.md (section "Energies"), without using the shipped
@@ -23,8 +23,8 @@ import pytest
 import sympy as sp
 import yaml
 
-from twowheel_ros import dynamics  # noqa: I100
-from twowheel_ros.params import load_vehicle_params
+from twowheel_ros.model import dynamics  # noqa: I100
+from twowheel_ros.model.vehicle import load_vehicle_params
 
 RTOL = 1e-9
 

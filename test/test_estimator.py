@@ -5,16 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros.control_loop import BalanceLoop
-from twowheel_ros.control_loop import measurement_from_counts
-from twowheel_ros.estimator import EstimatorConfig
-from twowheel_ros.estimator import naive_tilt
-from twowheel_ros.estimator import TiltEstimator
-from twowheel_ros.md25_output import volts_to_speed
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.plant import PlantConfig
-from twowheel_ros.simulator import SimConfig
-from twowheel_ros.simulator import Simulator
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.control.control_loop import measurement_from_counts
+from twowheel_ros.control.estimator import EstimatorConfig
+from twowheel_ros.control.estimator import naive_tilt
+from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.model.plant import PlantConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.sim.simulator import SimConfig
+from twowheel_ros.sim.simulator import Simulator
 
 PERIOD = 5e-3
 

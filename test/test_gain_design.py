@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import yaml
 
-from twowheel_ros import controllers  # noqa: I100
-from twowheel_ros import gain_design
-from twowheel_ros import linear_model
-from twowheel_ros.control_loop import BalanceLoop
-from twowheel_ros.params import default_vehicle_params
+from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.control import gain_design
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.model import linear_model
+from twowheel_ros.model.vehicle import default_vehicle_params
 
 
 @pytest.fixture(scope='module')

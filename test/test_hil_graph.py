@@ -50,21 +50,21 @@ from std_srvs.srv import SetBool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from twowheel_ros import bringup
-from twowheel_ros import graph
-from twowheel_ros.metrics import compute_metrics
-from twowheel_ros.nodes.balance_controller_node import state_fields
-from twowheel_ros.nodes.conversions import imu_estimate_msg
-from twowheel_ros.nodes.conversions import stamp_from_ns
-from twowheel_ros.nodes.conversions import stamp_to_ns
-from twowheel_ros.nodes.conversions import wheel_cmd_sample_ns
-from twowheel_ros.nodes.conversions import wheel_joint_state
-from twowheel_ros.nodes.qos import qos_for
-from twowheel_ros.nodes.wheel_trajectory_node import reference_points
-from twowheel_ros.nodes.wheel_trajectory_node import trajectory_msg
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenario_runner import run_scenario
-from twowheel_ros.scenarios import build_scenario
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.ros import bringup
+from twowheel_ros.ros import graph
+from twowheel_ros.ros.balance_controller_node import state_fields
+from twowheel_ros.ros.infra.conversions import imu_estimate_msg
+from twowheel_ros.ros.infra.conversions import stamp_from_ns
+from twowheel_ros.ros.infra.conversions import stamp_to_ns
+from twowheel_ros.ros.infra.conversions import wheel_cmd_sample_ns
+from twowheel_ros.ros.infra.conversions import wheel_joint_state
+from twowheel_ros.ros.infra.qos import qos_for
+from twowheel_ros.ros.wheel_trajectory_node import reference_points
+from twowheel_ros.ros.wheel_trajectory_node import trajectory_msg
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.metrics import compute_metrics
+from twowheel_ros.scenarios.runner import run_scenario
 
 PERIOD_S = 0.005
 # The paper: the target is reached "within less than 10 seconds" (step at 1 s).
@@ -124,7 +124,7 @@ class Bringup:
     def __init__(self, args, env):
         """Start bringup with `args` in `env`."""
         self.proc = subprocess.Popen(
-            [sys.executable, '-m', 'twowheel_ros.bringup', *args], env=env,
+            [sys.executable, '-m', 'twowheel_ros.ros.bringup', *args], env=env,
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True)
         self.lines = []

@@ -29,19 +29,19 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 
-from twowheel_ros.md25_emulator import Md25Emulator
-from twowheel_ros.md25_output import volts_to_speed
-from twowheel_ros.motion_profile import MotionLimits
-from twowheel_ros.nodes import conversions
-from twowheel_ros.nodes.balance_controller_node import BalanceControllerNode
-from twowheel_ros.nodes.linear_actuator_node import LinearActuatorNode
-from twowheel_ros.nodes.md25_driver_node import Md25DriverNode
-from twowheel_ros.nodes.qos import qos_for
-from twowheel_ros.nodes.sca3000_imu_node import Sca3000ImuNode
-from twowheel_ros.nodes.wheel_trajectory_node import trajectory_msg
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.sca3000_emulator import Sca3000Emulator
-from twowheel_ros.stepper_emulator import StepperEmulator
+from twowheel_ros.devices.md25.emulator import Md25Emulator
+from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
+from twowheel_ros.devices.stepper.emulator import StepperEmulator
+from twowheel_ros.devices.stepper.motion_profile import MotionLimits
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.qos import qos_for
+from twowheel_ros.ros.linear_actuator_node import LinearActuatorNode
+from twowheel_ros.ros.md25_driver_node import Md25DriverNode
+from twowheel_ros.ros.sca3000_imu_node import Sca3000ImuNode
+from twowheel_ros.ros.wheel_trajectory_node import trajectory_msg
 
 
 class Harness:
@@ -375,7 +375,7 @@ def test_actuator_stall_fault_on_diagnostics_and_home_service_clears_it(ros_cont
 _SIGTERM_SCRIPT = r"""
 import sys
 import rclpy.node
-from twowheel_ros.nodes.node_main import run_node
+from twowheel_ros.ros.infra.node_main import run_node
 
 class Probe(rclpy.node.Node):
     def __init__(self):
@@ -411,11 +411,11 @@ def test_run_node_calls_on_shutdown_on_sigterm(tmp_path, ros_env):
 _SIGTERM_MD25_SCRIPT = r"""
 import sys
 from std_msgs.msg import Float64MultiArray
-from twowheel_ros.md25_emulator import Md25Emulator
-from twowheel_ros.nodes import conversions
-from twowheel_ros.nodes.md25_driver_node import Md25DriverNode
-from twowheel_ros.nodes.node_main import run_node
-from twowheel_ros.nodes.qos import qos_for
+from twowheel_ros.devices.md25.emulator import Md25Emulator
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.node_main import run_node
+from twowheel_ros.ros.infra.qos import qos_for
+from twowheel_ros.ros.md25_driver_node import Md25DriverNode
 from rclpy.parameter import Parameter
 
 
@@ -469,7 +469,7 @@ def test_run_node_exits_cleanly_on_sigterm_every_time(tmp_path, ros_env):
 
 
 def _sim_harness(context, **params):
-    from twowheel_ros.nodes.sim_node import SimNode
+    from twowheel_ros.ros.sim_node import SimNode
     values = {'diagnostics_period': 0.1}
     values.update(params)
     node = SimNode(context=context, parameter_overrides=_overrides(**values))
@@ -618,7 +618,7 @@ def test_config_files_cover_every_parameter_and_apply_in_a_namespace(
     path = os.path.join(_CONFIG_DIR, filename)
     with open(path) as stream:
         section = yaml.safe_load(stream)[f'/**/{node_name}']['ros__parameters']
-    node_class = getattr(importlib.import_module(f'twowheel_ros.nodes.{module}'), cls)
+    node_class = getattr(importlib.import_module(f'twowheel_ros.ros.{module}'), cls)
     # The robot file names real devices that do not exist here: the node must come up
     # in its safe fault state rather than crash.
     node = node_class(context=ros_context, use_global_arguments=False,
@@ -723,7 +723,7 @@ def test_sim_lockstep_takes_the_payload_target_sent_with_the_command(ros_context
 
 def test_a_bad_parameter_stops_the_node_with_the_reason(ros_env):
     proc = subprocess.run(
-        [sys.executable, '-m', 'twowheel_ros.nodes.md25_driver_node', '--ros-args',
+        [sys.executable, '-m', 'twowheel_ros.ros.md25_driver_node', '--ros-args',
          '-p', 'transport:=usb'], env=ros_env, capture_output=True, text=True, timeout=30)
     assert proc.returncode == 1
     assert "parameter 'transport': 'usb' is not one of i2c, serial, emulator" in proc.stderr
@@ -783,11 +783,11 @@ def _graph_path_run(context, duration_s, tilt_from_imu, controller='paper_pd', *
     (payload/target first), which steps the lockstep sim. Return the list of
     (imu estimate, loop estimate, true theta) per sample.
     """
-    from twowheel_ros.control_loop import BalanceLoop
-    from twowheel_ros.control_loop import Measurement
-    from twowheel_ros.nodes.sim_node import SimNode
-    from twowheel_ros.scenario_runner import _load_trajectory as load_trajectory
-    from twowheel_ros.scenarios import build_scenario
+    from twowheel_ros.control.control_loop import BalanceLoop
+    from twowheel_ros.control.control_loop import Measurement
+    from twowheel_ros.ros.sim_node import SimNode
+    from twowheel_ros.scenarios.catalogue import build_scenario
+    from twowheel_ros.scenarios.runner import _load_trajectory as load_trajectory
     params = default_vehicle_params()
     node = SimNode(context=context,
                    parameter_overrides=_overrides(lockstep=True, **sim_params))
@@ -821,8 +821,8 @@ def _graph_path_run(context, duration_s, tilt_from_imu, controller='paper_pd', *
 
 
 def test_sim_imu_estimate_equals_the_loop_estimator_and_the_headless_run(ros_context):
-    from twowheel_ros.scenario_runner import run_scenario
-    from twowheel_ros.scenarios import build_scenario
+    from twowheel_ros.scenarios.catalogue import build_scenario
+    from twowheel_ros.scenarios.runner import run_scenario
     duration_s = 2.0
     rows = _graph_path_run(ros_context, duration_s, tilt_from_imu=False)
     assert len(rows) == 401

@@ -20,12 +20,12 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from twowheel_ros.nodes.graph_node import GraphNode
-from twowheel_ros.nodes.graph_node import heard
-from twowheel_ros.nodes.graph_node import QOS_EVENTS_ENV
-from twowheel_ros.nodes.lean_executor import LeanExecutor
-from twowheel_ros.nodes.node_main import make_executor
-from twowheel_ros.nodes.qos import RELIABLE_QOS
+from twowheel_ros.ros.infra.graph_node import GraphNode
+from twowheel_ros.ros.infra.graph_node import heard
+from twowheel_ros.ros.infra.graph_node import QOS_EVENTS_ENV
+from twowheel_ros.ros.infra.lean_executor import LeanExecutor
+from twowheel_ros.ros.infra.node_main import make_executor
+from twowheel_ros.ros.infra.qos import RELIABLE_QOS
 
 
 def _spin_until(executor, predicate, timeout_s=10.0):

@@ -6,8 +6,8 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-from twowheel_ros.nodes.mcap_bag import McapBag
-from twowheel_ros.nodes.mcap_bag import message_definition_text
+from twowheel_ros.ros.recording.mcap_bag import McapBag
+from twowheel_ros.ros.recording.mcap_bag import message_definition_text
 
 
 def test_definition_includes_every_nested_type_once():

@@ -4,14 +4,14 @@ import errno
 
 import pytest
 
-from twowheel_ros.md25 import Md25BusError
-from twowheel_ros.md25 import Md25DataError
-from twowheel_ros.md25 import Md25Driver
-from twowheel_ros.md25 import Md25Error
-from twowheel_ros.md25 import Md25I2c
-from twowheel_ros.md25 import Md25OpenError
-from twowheel_ros.md25 import Md25UnsupportedError
-from twowheel_ros.md25_emulator import Md25Emulator
+from twowheel_ros.devices.md25.driver import Md25BusError
+from twowheel_ros.devices.md25.driver import Md25DataError
+from twowheel_ros.devices.md25.driver import Md25Driver
+from twowheel_ros.devices.md25.driver import Md25Error
+from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.md25.driver import Md25OpenError
+from twowheel_ros.devices.md25.driver import Md25UnsupportedError
+from twowheel_ros.devices.md25.emulator import Md25Emulator
 
 ADDR = 0x58
 

@@ -2,9 +2,9 @@
 
 import pytest
 
-from twowheel_ros.md25_output import Md25OutputStage
-from twowheel_ros.md25_output import RAMP_TICK_S
-from twowheel_ros.md25_output import volts_to_speed
+from twowheel_ros.devices.md25.output import Md25OutputStage
+from twowheel_ros.devices.md25.output import RAMP_TICK_S
+from twowheel_ros.devices.md25.output import volts_to_speed
 
 
 def _time_to_reach(stage, target, dt_s=0.001, limit_s=5.0):

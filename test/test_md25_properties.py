@@ -5,14 +5,14 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from twowheel_ros.md25 import Md25BusError
-from twowheel_ros.md25 import Md25DataError
-from twowheel_ros.md25 import Md25Driver
-from twowheel_ros.md25 import Md25Error
-from twowheel_ros.md25 import Md25I2c
-from twowheel_ros.md25 import Md25Serial
-from twowheel_ros.md25_emulator import Md25Emulator
-from twowheel_ros.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.md25.driver import Md25BusError
+from twowheel_ros.devices.md25.driver import Md25DataError
+from twowheel_ros.devices.md25.driver import Md25Driver
+from twowheel_ros.devices.md25.driver import Md25Error
+from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.md25.driver import Md25Serial
+from twowheel_ros.devices.md25.emulator import Md25Emulator
 
 RETRIES = 2
 # Slower than the driver's plausibility limit (2500 counts/s), so every move is legal.

@@ -3,13 +3,13 @@
 import pytest
 import serial
 
-from twowheel_ros.md25 import Md25BusError
-from twowheel_ros.md25 import Md25DataError
-from twowheel_ros.md25 import Md25Driver
-from twowheel_ros.md25 import Md25Serial
-from twowheel_ros.md25 import Md25UnsupportedError
-from twowheel_ros.md25_emulator import Md25Emulator
-from twowheel_ros.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.md25.driver import Md25BusError
+from twowheel_ros.devices.md25.driver import Md25DataError
+from twowheel_ros.devices.md25.driver import Md25Driver
+from twowheel_ros.devices.md25.driver import Md25Serial
+from twowheel_ros.devices.md25.driver import Md25UnsupportedError
+from twowheel_ros.devices.md25.emulator import Md25Emulator
 
 # Reply timeout: only the short-reply fault tests wait for it; long enough for a loaded machine.
 TIMEOUT_S = 0.2

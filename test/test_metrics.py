@@ -6,19 +6,19 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros.metrics import compute_metrics
-from twowheel_ros.metrics import ENCODER_COUNT_RAD
-from twowheel_ros.metrics import overshoot_pct
-from twowheel_ros.metrics import recovery_time_s
-from twowheel_ros.metrics import settling_band_rad
-from twowheel_ros.metrics import settling_time_s
-from twowheel_ros.metrics import write_metrics_json
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.run_log import read_run_log_csv
-from twowheel_ros.run_log import RUN_LOG_COLUMNS
-from twowheel_ros.run_log import RunLog
-from twowheel_ros.scenarios import build_scenario
-from twowheel_ros.scenarios import METRIC_KEYS
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.catalogue import METRIC_KEYS
+from twowheel_ros.scenarios.metrics import compute_metrics
+from twowheel_ros.scenarios.metrics import ENCODER_COUNT_RAD
+from twowheel_ros.scenarios.metrics import overshoot_pct
+from twowheel_ros.scenarios.metrics import recovery_time_s
+from twowheel_ros.scenarios.metrics import settling_band_rad
+from twowheel_ros.scenarios.metrics import settling_time_s
+from twowheel_ros.scenarios.metrics import write_metrics_json
+from twowheel_ros.scenarios.run_log import read_run_log_csv
+from twowheel_ros.scenarios.run_log import RUN_LOG_COLUMNS
+from twowheel_ros.scenarios.run_log import RunLog
 
 PARAMS = default_vehicle_params()
 DT = 5e-3

@@ -129,6 +129,6 @@ def test_required_ros_interfaces_are_declared(package):
 def test_import_scan_sees_through_aliases_and_from_imports():
     source = (
         'import os\nimport numpy as np\nfrom serial.tools import list_ports\n'
-        'import twowheel_ros.params\nfrom . import sibling\n'
+        'import twowheel_ros.model.vehicle\nfrom . import sibling\n'
         'def f():\n    import spidev\n')
     assert third_party_imports(source, 'x.py') == {'numpy', 'serial', 'spidev'}

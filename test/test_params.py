@@ -1,5 +1,5 @@
 """
-Tests of twowheel_ros.params: the default file, and every error path of the loader.
+Tests of twowheel_ros.model.vehicle: the default file, and every error path of the loader.
 
 Each bad file must raise ValueError naming the file and the key (or the reason).
 Files are written as JSON, which is YAML, except where YAML syntax is the point.
@@ -11,11 +11,11 @@ import math
 
 import pytest
 
-from twowheel_ros import params as params_mod
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.params import default_vehicle_params_path
-from twowheel_ros.params import load_vehicle_params
-from twowheel_ros.params import vehicle_params_from_dict
+from twowheel_ros.model import vehicle as params_mod
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.model.vehicle import default_vehicle_params_path
+from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.model.vehicle import vehicle_params_from_dict
 
 
 @pytest.fixture(scope='module')

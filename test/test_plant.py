@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from twowheel_ros import dynamics
-from twowheel_ros import forces
-from twowheel_ros.odometry import Odometry
-from twowheel_ros.odometry import wheel_angles_from_encoders
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.plant import _solve_coulomb_pair
-from twowheel_ros.plant import Plant
-from twowheel_ros.plant import PlantConfig
+from twowheel_ros.model import dynamics
+from twowheel_ros.model import forces
+from twowheel_ros.model.odometry import Odometry
+from twowheel_ros.model.odometry import wheel_angles_from_encoders
+from twowheel_ros.model.plant import _solve_coulomb_pair
+from twowheel_ros.model.plant import Plant
+from twowheel_ros.model.plant import PlantConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
 
 
 @pytest.fixture(scope='module')

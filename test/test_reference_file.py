@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from twowheel_ros.reference_file import load_reference_file
-from twowheel_ros.reference_file import parse_reference_csv
-from twowheel_ros.reference_file import parse_reference_yaml
-from twowheel_ros.reference_file import ReferenceFileError
-from twowheel_ros.reference_file import write_reference_csv
+from twowheel_ros.scenarios.reference_file import load_reference_file
+from twowheel_ros.scenarios.reference_file import parse_reference_csv
+from twowheel_ros.scenarios.reference_file import parse_reference_yaml
+from twowheel_ros.scenarios.reference_file import ReferenceFileError
+from twowheel_ros.scenarios.reference_file import write_reference_csv
 
 GOOD_CSV = """# a ramp and a hold
 time_s,left_wheel_joint,right_wheel_joint

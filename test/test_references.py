@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.references import CmdVelShaper
-from twowheel_ros.references import PayloadLimiter
-from twowheel_ros.references import TrajectoryFollower
+from twowheel_ros.control.references import CmdVelShaper
+from twowheel_ros.control.references import PayloadLimiter
+from twowheel_ros.control.references import TrajectoryFollower
+from twowheel_ros.model.vehicle import default_vehicle_params
 
 
 def test_trajectory_interpolates_positions_and_slope_rates():

@@ -7,14 +7,14 @@ import sys
 
 from mcap_ros2.reader import read_ros2_messages
 
-from twowheel_ros.nodes.report import lost_samples
-from twowheel_ros.run_log import read_run_log_csv
+from twowheel_ros.ros.recording.report import lost_samples
+from twowheel_ros.scenarios.run_log import read_run_log_csv
 
 
 def test_report_runs_the_graph_and_writes_scored_recorded_runs(tmp_path, ros_env):
     out = tmp_path / 'report'
     proc = subprocess.run(
-        [sys.executable, '-m', 'twowheel_ros.nodes.report', '--out', str(out),
+        [sys.executable, '-m', 'twowheel_ros.ros.recording.report', '--out', str(out),
          '--scenarios', 'step', '--controllers', 'paper_pd', '--duration', '2.0',
          '--wall-timeout', '60'],
         env=ros_env, capture_output=True, text=True, timeout=150)

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from twowheel_ros import sca3000
-from twowheel_ros.sca3000 import Sca3000Driver
-from twowheel_ros.sca3000_emulator import Sca3000Emulator
+from twowheel_ros.devices.sca3000 import driver as sca3000
+from twowheel_ros.devices.sca3000.driver import Sca3000Driver
+from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
 
 
 def _rig(variant='d01', **driver_kwargs):

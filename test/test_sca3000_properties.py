@@ -4,9 +4,9 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from twowheel_ros import sca3000
-from twowheel_ros.sca3000 import Sca3000Driver
-from twowheel_ros.sca3000_emulator import Sca3000Emulator
+from twowheel_ros.devices.sca3000 import driver as sca3000
+from twowheel_ros.devices.sca3000.driver import Sca3000Driver
+from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
 
 COUNTS = st.integers(min_value=-6000, max_value=6000)
 OPERATIONS = st.one_of(

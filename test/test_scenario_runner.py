@@ -6,21 +6,21 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros import scenario_runner
-from twowheel_ros.metrics import compute_metrics
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.reference_file import write_reference_csv
-from twowheel_ros.run_log import read_run_log_csv
-from twowheel_ros.run_log import RUN_LOG_COLUMNS
-from twowheel_ros.scenario_runner import main
-from twowheel_ros.scenario_runner import run_scenario
-from twowheel_ros.scenario_runner import run_smallest_push
-from twowheel_ros.scenario_runner import RunResult
-from twowheel_ros.scenario_runner import search_push
-from twowheel_ros.scenario_runner import SimulatorIo
-from twowheel_ros.scenarios import build_scenario
-from twowheel_ros.scenarios import METRIC_KEYS
-from twowheel_ros.simulator import SimConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios import runner as scenario_runner
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.catalogue import METRIC_KEYS
+from twowheel_ros.scenarios.metrics import compute_metrics
+from twowheel_ros.scenarios.reference_file import write_reference_csv
+from twowheel_ros.scenarios.run_log import read_run_log_csv
+from twowheel_ros.scenarios.run_log import RUN_LOG_COLUMNS
+from twowheel_ros.scenarios.runner import main
+from twowheel_ros.scenarios.runner import run_scenario
+from twowheel_ros.scenarios.runner import run_smallest_push
+from twowheel_ros.scenarios.runner import RunResult
+from twowheel_ros.scenarios.runner import search_push
+from twowheel_ros.scenarios.runner import SimulatorIo
+from twowheel_ros.sim.simulator import SimConfig
 
 PARAMS = default_vehicle_params()
 

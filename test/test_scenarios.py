@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.scenarios import build_scenario
-from twowheel_ros.scenarios import cmd_vel_script_reference
-from twowheel_ros.scenarios import cmd_vel_to_wheel_rates
-from twowheel_ros.scenarios import METRIC_KEYS
-from twowheel_ros.scenarios import payload_top_speed_m_s
-from twowheel_ros.scenarios import PiecewiseLinear
-from twowheel_ros.scenarios import SCENARIO_NAMES
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.catalogue import cmd_vel_script_reference
+from twowheel_ros.scenarios.catalogue import cmd_vel_to_wheel_rates
+from twowheel_ros.scenarios.catalogue import METRIC_KEYS
+from twowheel_ros.scenarios.catalogue import payload_top_speed_m_s
+from twowheel_ros.scenarios.catalogue import PiecewiseLinear
+from twowheel_ros.scenarios.catalogue import SCENARIO_NAMES
 
 PARAMS = default_vehicle_params()
 

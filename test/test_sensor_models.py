@@ -11,14 +11,14 @@ import math
 import numpy as np
 import pytest
 
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.plant import PlantConfig
-from twowheel_ros.sensor_models import AccelerometerModel
-from twowheel_ros.sensor_models import EncoderModel
-from twowheel_ros.sensor_models import SCA3000_VARIANTS
-from twowheel_ros.sensor_models import specific_force_xz
-from twowheel_ros.simulator import SimConfig
-from twowheel_ros.simulator import Simulator
+from twowheel_ros.model.plant import PlantConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.sim.sensor_models import AccelerometerModel
+from twowheel_ros.sim.sensor_models import EncoderModel
+from twowheel_ros.sim.sensor_models import SCA3000_VARIANTS
+from twowheel_ros.sim.sensor_models import specific_force_xz
+from twowheel_ros.sim.simulator import SimConfig
+from twowheel_ros.sim.simulator import Simulator
 
 G = 9.81
 

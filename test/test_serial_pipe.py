@@ -6,7 +6,7 @@ import time
 import pytest
 import serial
 
-from twowheel_ros.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
 
 
 def test_bytes_cross_in_both_directions():

@@ -5,17 +5,17 @@ import math
 import pytest
 import serial
 
-from twowheel_ros.forces import stand_up_angle_rad
-from twowheel_ros.md25 import Md25Driver
-from twowheel_ros.md25 import Md25I2c
-from twowheel_ros.motion_profile import StepScale
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.plant import PlantConfig
-from twowheel_ros.sca3000 import Sca3000Driver
-from twowheel_ros.sim_rig import SimRig
-from twowheel_ros.simulator import SimConfig
-from twowheel_ros.simulator import Simulator
-from twowheel_ros.stepper_link import StepperLink
+from twowheel_ros.devices.md25.driver import Md25Driver
+from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.sca3000.driver import Sca3000Driver
+from twowheel_ros.devices.stepper.driver import StepperLink
+from twowheel_ros.devices.stepper.motion_profile import StepScale
+from twowheel_ros.model.forces import stand_up_angle_rad
+from twowheel_ros.model.plant import PlantConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.sim.rig import SimRig
+from twowheel_ros.sim.simulator import SimConfig
+from twowheel_ros.sim.simulator import Simulator
 
 PARAMS = default_vehicle_params()
 # Counts per g of the D01 and the g the simulator scales them with.

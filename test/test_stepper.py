@@ -8,19 +8,19 @@ import struct
 import pytest
 import serial
 
-from twowheel_ros import motion_profile
-from twowheel_ros import stepper_protocol as proto
-from twowheel_ros.motion_profile import MotionLimits
-from twowheel_ros.motion_profile import StepScale
-from twowheel_ros.motion_profile import TrapezoidalProfile
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.serial_pipe import serial_pipe_pair
-from twowheel_ros.stepper_emulator import StepperEmulator
-from twowheel_ros.stepper_link import StepperLink
-from twowheel_ros.stepper_link import StepperNakError
-from twowheel_ros.stepper_link import StepperProtocolError
-from twowheel_ros.stepper_link import StepperTimeoutError
-from twowheel_ros.stepper_link import StepperVersionError
+from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.stepper import motion_profile
+from twowheel_ros.devices.stepper import protocol as proto
+from twowheel_ros.devices.stepper.driver import StepperLink
+from twowheel_ros.devices.stepper.driver import StepperNakError
+from twowheel_ros.devices.stepper.driver import StepperProtocolError
+from twowheel_ros.devices.stepper.driver import StepperTimeoutError
+from twowheel_ros.devices.stepper.driver import StepperVersionError
+from twowheel_ros.devices.stepper.emulator import StepperEmulator
+from twowheel_ros.devices.stepper.motion_profile import MotionLimits
+from twowheel_ros.devices.stepper.motion_profile import StepScale
+from twowheel_ros.devices.stepper.motion_profile import TrapezoidalProfile
+from twowheel_ros.model.vehicle import default_vehicle_params
 
 LIMITS = MotionLimits(1889, 500.0, 2000.0)
 DOC = os.path.join(os.path.dirname(__file__), '..', 'doc', 'stepper_protocol.md')

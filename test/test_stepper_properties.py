@@ -6,14 +6,14 @@ from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from twowheel_ros import stepper_protocol as proto
-from twowheel_ros.motion_profile import MotionLimits
-from twowheel_ros.motion_profile import stop_profile
-from twowheel_ros.motion_profile import TrapezoidalProfile
-from twowheel_ros.serial_pipe import serial_pipe_pair
-from twowheel_ros.stepper_emulator import StepperEmulator
-from twowheel_ros.stepper_link import StepperLink
-from twowheel_ros.stepper_link import StepperNakError
+from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
+from twowheel_ros.devices.stepper import protocol as proto
+from twowheel_ros.devices.stepper.driver import StepperLink
+from twowheel_ros.devices.stepper.driver import StepperNakError
+from twowheel_ros.devices.stepper.emulator import StepperEmulator
+from twowheel_ros.devices.stepper.motion_profile import MotionLimits
+from twowheel_ros.devices.stepper.motion_profile import stop_profile
+from twowheel_ros.devices.stepper.motion_profile import TrapezoidalProfile
 
 MAX_STEPS = 1889
 LIMITS = MotionLimits(MAX_STEPS, 500.0, 2000.0)

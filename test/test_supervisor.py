@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from twowheel_ros.control_loop import BalanceLoop
-from twowheel_ros.control_loop import Measurement
-from twowheel_ros.estimator import TiltEstimate
-from twowheel_ros.params import default_vehicle_params
-from twowheel_ros.supervisor import Supervisor
-from twowheel_ros.supervisor import SupervisorConfig
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.control.control_loop import Measurement
+from twowheel_ros.control.estimator import TiltEstimate
+from twowheel_ros.control.supervisor import Supervisor
+from twowheel_ros.control.supervisor import SupervisorConfig
+from twowheel_ros.model.vehicle import default_vehicle_params
 
 
 def _est(theta=0.0, var=1e-6, sigma=0.0, ok=True, rate=0.0):

@@ -14,15 +14,15 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from twowheel_ros import bringup
-from twowheel_ros import graph
-from twowheel_ros.nodes.qos import qos_for
-from twowheel_ros.nodes.teleop_keyboard_node import help_line
-from twowheel_ros.nodes.teleop_keyboard_node import KeyTeleop
-from twowheel_ros.nodes.teleop_keyboard_node import QUIT_KEY
-from twowheel_ros.nodes.teleop_keyboard_node import RawTerminal
-from twowheel_ros.nodes.teleop_keyboard_node import TeleopKeyboardNode
-from twowheel_ros.nodes.teleop_keyboard_node import twist_message
+from twowheel_ros.ros import bringup
+from twowheel_ros.ros import graph
+from twowheel_ros.ros.infra.qos import qos_for
+from twowheel_ros.ros.teleop_keyboard_node import help_line
+from twowheel_ros.ros.teleop_keyboard_node import KeyTeleop
+from twowheel_ros.ros.teleop_keyboard_node import QUIT_KEY
+from twowheel_ros.ros.teleop_keyboard_node import RawTerminal
+from twowheel_ros.ros.teleop_keyboard_node import TeleopKeyboardNode
+from twowheel_ros.ros.teleop_keyboard_node import twist_message
 
 
 def test_drive_keys_set_the_command():
@@ -151,7 +151,7 @@ def test_executable_on_a_terminal(ros_env, ros_context):
     """Run teleop_keyboard on a pty: help line, keys drive, release stops, Ctrl-C quits."""
     master, slave = pty.openpty()
     before = termios.tcgetattr(slave)
-    spec = graph.NodeSpec('teleop_keyboard', 'twowheel_ros.nodes.teleop_keyboard_node',
+    spec = graph.NodeSpec('teleop_keyboard', 'twowheel_ros.ros.teleop_keyboard_node',
                           'teleop_keyboard', 'keyboard teleop')
     argv = bringup.resolve_command(spec) + ['--ros-args', '-p', 'deadman_timeout:=0.3']
     proc = subprocess.Popen(argv, env=ros_env, stdin=slave, stdout=subprocess.PIPE,

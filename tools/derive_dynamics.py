@@ -12,7 +12,7 @@ Two Lagrangians are built:
 
 `check_aggregation()` proves symbolically that the two are identical. The aggregated
 M(q) and h(q, qd) (M qdd + h = tau, gravity in h) are then printed as straight-line
-Python into twowheel_ros/dynamics_generated.py.
+Python into twowheel_ros/model/dynamics_generated.py.
 
 Usage:
     python tools/derive_dynamics.py            # regenerate, print the diff status
@@ -27,7 +27,7 @@ import sys
 import sympy as sp
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-TARGET = os.path.join(os.path.dirname(HERE), 'twowheel_ros', 'dynamics_generated.py')
+TARGET = os.path.join(os.path.dirname(HERE), 'twowheel_ros', 'model', 'dynamics_generated.py')
 
 # Generalised coordinates and rates.
 dl, dr, th, q = sp.symbols('dl dr th q', real=True)
@@ -43,7 +43,7 @@ ma, ja, jaz = sp.symbols('ma ja jaz', positive=True)
 mu, lu, ju, juz = sp.symbols('mu lu ju juz', positive=True)
 mp, jpay, jpayz = sp.symbols('mp jpay jpayz', positive=True)
 
-# Aggregated constants (see aggregate_constants in twowheel_ros/dynamics.py):
+# Aggregated constants (see aggregate_constants in twowheel_ros/model/dynamics.py):
 # Mb = sum m_i, Mm = Mu + M (the parts the actuator slides), a1 = sum m_i r_i(0),
 # a2 = sum m_i r_i(0)^2, b1 = sum over the moving parts of m_i r_i(0),
 # Jp = sum J_i (pitch), Jz = sum Jz_i (yaw).
@@ -185,7 +185,7 @@ M_ENTRIES = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2,
 
 
 def generate_source():
-    """Return the text of twowheel_ros/dynamics_generated.py."""
+    """Return the text of twowheel_ros/model/dynamics_generated.py."""
     t_kin, v_pot = lagrangian_aggregated(symbolic_a=True)
     mass, h = equations_of_motion(t_kin, v_pot)
     m_exprs = [_compact(mass[j, k]) for j, k in M_ENTRIES]

@@ -1,9 +1,10 @@
 """
 twowheel_ros: a ROS 2 stack for a two-wheeled self-balancing payload vehicle.
 
-The modules directly in this package are the ROS-free core (parameters, dynamics,
-simulation, drivers, estimation, control, trajectories, metrics); `twowheel_ros.nodes`
-holds the thin rclpy nodes that wire the core to topics, parameters and services.
+The subpackages name the parts. ``model`` (vehicle parameters, dynamics, plant), ``sim``
+(the simulator), ``devices`` (drivers and emulators), ``control`` (estimation and control)
+and ``scenarios`` (references, metrics, the headless runner) are the ROS-free core;
+``ros`` holds the thin rclpy nodes that wire the core to topics, parameters and services.
 """
 
 __version__ = '0.1.0'

@@ -1,0 +1,1 @@
+"""Estimation and control: tilt filter, laws, gain design, supervisor, references."""

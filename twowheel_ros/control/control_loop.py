@@ -1,0 +1,585 @@
+"""
+BalanceLoop: estimator, supervisor, references and controller for one robot.
+
+The one object that both the `balance_controller` node and the headless runner call,
+once per control period, in the order of doc/architecture.md: the estimator fuses the
+sample of t_k with the volts this loop applied during [t_{k-1}, t_k], the supervisor
+checks it, the references are sampled at t_k and the controller computes the volts
+for [t_k, t_{k+1}].
+
+Wheel references (trajectories, cmd_vel) are absolute wheel angles relative to the
+pose at the first step after `enable(True)`. Every tunable is in `params` (name ->
+value, the defaults in `default_params`); `set_param` / `set_params` validate and
+refuse a bad value with ValueError naming it and the reason, changing nothing.
+"""
+
+import dataclasses
+import math
+
+from twowheel_ros.control import controllers
+from twowheel_ros.control import gain_design
+from twowheel_ros.control import references
+from twowheel_ros.control import supervisor
+from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
+from twowheel_ros.control.estimator import EstimatorConfig
+from twowheel_ros.control.estimator import naive_tilt
+from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.estimator import VARIANT_COUNTS_PER_G
+from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.model import linear_model
+
+CONTROL_PERIOD_S = 5e-3
+CONTROLLER_NAMES = ('paper_pd', 'lqr')
+
+# Paper PD gains (V/rad, V s/rad), chosen for a stable linear closed loop with up to
+# 15 ms of output delay over the stroke, then checked on the realistic simulator
+# (bench/bench_scenarios.py). The wheel gain is negative: a balancing robot must first
+# roll away from its target to lean toward it; the yaw loop makes the differential
+# (steering) gain positive again.
+PAPER_PD_DEFAULTS = {
+    'pd_wheel_kp': -5.0,
+    'pd_wheel_kd': -3.0,
+    'pd_yaw_kp': 90.0,
+    'pd_yaw_kd': 8.6,
+    'pd_tilt_kp': 80.0,
+    'pd_tilt_kd': 14.0,
+}
+
+
+@dataclasses.dataclass
+class Measurement:
+    """
+    One control sample's sensor data (None = not available this sample).
+
+    wheel_rel_rad: (left, right) encoder angles relative to the body (rad);
+    accel_mps2: specific force in the body frame, (f_x, f_y, f_z) or (f_x, f_z), m/s^2;
+    payload_q_m: the payload stroke (m). Each *_stamp_s is the sample's own time (s);
+    None means t_s of the step. tilt: an external TiltEstimate that replaces the
+    internal tilt (the ROS graph's imu/data). applied_volts: the volts really applied
+    during the last period, when known (else the loop uses what it commanded).
+    """
+
+    wheel_rel_rad: tuple = None
+    accel_mps2: tuple = None
+    payload_q_m: float = None
+    wheel_stamp_s: float = None
+    accel_stamp_s: float = None
+    payload_stamp_s: float = None
+    tilt: object = None
+    tilt_stamp_s: float = None
+    applied_volts: tuple = None
+    battery_v: float = None
+
+
+def measurement_from_counts(encoder_counts, accel_counts, payload_q_m, params,
+                            counts_per_rev=ENCODER_COUNTS_PER_REV, **stamps):
+    """
+    Build a Measurement from raw encoder counts (l, r) and accelerometer counts.
+
+    accel_counts is (cx, cy, cz) in the variant's counts/g or None; encoder_counts may be
+    None. Extra keyword arguments (stamps, battery_v) are passed to Measurement.
+    """
+    wheel = None
+    if encoder_counts is not None:
+        scale = 2.0 * math.pi / counts_per_rev
+        wheel = (encoder_counts[0] * scale, encoder_counts[1] * scale)
+    accel = None
+    if accel_counts is not None:
+        scale = params.gravity / VARIANT_COUNTS_PER_G[params.imu_variant]
+        accel = tuple(c * scale for c in accel_counts)
+    return Measurement(wheel_rel_rad=wheel, accel_mps2=accel, payload_q_m=payload_q_m,
+                       **stamps)
+
+
+@dataclasses.dataclass
+class LoopOutput:
+    """The loop's command for the next period: volts, payload target (m), status."""
+
+    volts_l: float
+    volts_r: float
+    payload_target_m: float
+    status: dict
+
+
+def default_params(params, period_s=CONTROL_PERIOD_S):
+    """Return every tunable of BalanceLoop with its default for vehicle `params`."""
+    battery = params.motor_battery_voltage
+    out = {
+        'controller': 'lqr',
+        **PAPER_PD_DEFAULTS,
+        'pd_output_alpha': 1.0,
+        'max_volts': battery,
+        'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
+        # lqr's pitch share of the friction feed-forward and its mode ('drive':
+        # controllers._friction_ff). The friction left over at rest makes a band of
+        # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
+        # the former 0.6), inside which the pitch mode rests and over which it rocked
+        # (README, Results). 'drive' follows the law's direction, never the reference's
+        # sign (the reason is in controllers._friction_ff).
+        'friction_ff_fraction': 0.8,
+        'friction_ff_mode': 'drive',
+        # paper_pd keeps its former pitch share and mode, with which its paper
+        # scenarios are checked on the rig.
+        'pd_friction_ff_fraction': 0.6,
+        'pd_friction_ff_mode': 'state',
+        # The yaw mode's share. Before lqr's yaw integral (commit 444aa21) 0.8 brought
+        # its ideal-sensor sine tracking from 2.05 to 1.21 deg, but made the yaw hunt:
+        # ideal staged overshot 14 % (lqr) and the ideal step 115 % (paper_pd), and
+        # paper_pd's realistic staged tilt reached 3.5 deg (bench_scenarios.py
+        # --scenarios step,staged,sine --set diff_friction_ff_fraction=0.8, seed 0).
+        # So it stays at the pitch share; the integral holds the rest for lqr.
+        'diff_friction_ff_fraction': 0.6,
+        'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,
+        # Yaw error (half an encoder count; 1 count = 1 deg) that the yaw integral
+        # ignores while a held heading's wheels stick. Without it the integral walks
+        # the held yaw torque through zero and the stuck wheels let the pitch mode
+        # rock: ideal step 100 % overshoot, staged 8.7 %; at 0.2 deg 2.0 % and 8.9 %;
+        # at 0.5 deg 0.1 % and 0.4 %; at 1 deg the ideal step settles in 3.1 s instead
+        # of 2.2 (bench_scenarios.py --scenarios step,staged --controllers lqr
+        # --sensors ideal --set diff_integral_deadband_rad=R).
+        'diff_integral_deadband_rad': math.radians(0.5),
+        'offset_compensation': 0.0,
+        'max_tilt_rad': math.radians(15.0),
+        'sensor_timeout_s': 0.1,
+        'max_tilt_var_rad2': math.radians(5.0) ** 2,
+        'max_innovation_sigma': 6.0,
+        'reference_timeout_s': 0.5,
+        'max_wheel_rate_rad_s': 10.0,
+        'payload_max_speed_m_s': params.actuator_max_step_rate * params.step_length_m,
+        'payload_max_accel_m_s2': 0.05,
+        'payload_kp_per_s': 20.0,
+        'cmd_vel_max_linear_m_s': 0.3,
+        'cmd_vel_max_angular_rad_s': 1.5,
+        'cmd_vel_max_linear_acc_m_s2': 0.05,
+        'cmd_vel_max_angular_acc_rad_s2': 1.0,
+        'estimator_wheel_accel_noise': EstimatorConfig.wheel_accel_noise,
+        'estimator_tilt_accel_noise': EstimatorConfig.tilt_accel_noise,
+        'estimator_offset_walk_v': EstimatorConfig.offset_walk_v,
+        'estimator_friction_feedforward': True,
+    }
+    out.update(gain_design.schedules_to_params(
+        gain_design.design_schedule(params, period_s=period_s),
+        gain_design.design_recovery_schedule(params, period_s=period_s)))
+    # lqr's recovery mode (controllers.Lqr): its gains take over at |tilt| >= engage and
+    # hand back over release_s once |tilt| < release. The tracking scenarios stay below
+    # 3 deg (README, Results), so they never engage it.
+    out['recovery_gains'] = True
+    out['recovery_engage_tilt_rad'] = math.radians(3.0)
+    out['recovery_release_tilt_rad'] = math.radians(1.0)
+    out['recovery_release_s'] = 2.0
+    return out
+
+
+_POSITIVE = ('max_volts', 'ramp_v_per_s', 'max_tilt_rad', 'sensor_timeout_s',
+             'max_tilt_var_rad2', 'max_innovation_sigma', 'reference_timeout_s',
+             'max_wheel_rate_rad_s', 'payload_max_speed_m_s', 'payload_max_accel_m_s2',
+             'payload_kp_per_s', 'cmd_vel_max_linear_m_s', 'cmd_vel_max_angular_rad_s',
+             'cmd_vel_max_linear_acc_m_s2', 'cmd_vel_max_angular_acc_rad_s2',
+             'estimator_wheel_accel_noise', 'estimator_tilt_accel_noise',
+             'estimator_offset_walk_v', 'diff_integral_limit_v', 'recovery_release_s')
+_REAL = ('pd_wheel_kp', 'pd_wheel_kd', 'pd_yaw_kp', 'pd_yaw_kd', 'pd_tilt_kp',
+         'pd_tilt_kd')
+
+
+def _number(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'parameter {name} must be a number, got {type(value).__name__} '
+                         f'{value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'parameter {name} must be finite, got {value}')
+    return value
+
+
+class BalanceLoop:
+    """Estimator + supervisor + references + controller at the control period."""
+
+    def __init__(self, params, config=None, period_s=CONTROL_PERIOD_S):
+        """Create for VehicleParams `params`; `config` overrides defaults (name -> value)."""
+        self.vehicle = params
+        self.period_s = float(period_s)
+        self._params = default_params(params, self.period_s)
+        self._friction_volts = linear_model.friction_volts(params)
+        self.trajectory = references.TrajectoryFollower()
+        self.cmd_vel = references.CmdVelShaper(params)
+        # The stepper reaches whole steps only: the last one inside the stroke.
+        self._reachable_stroke_m = params.stroke_steps * params.step_length_m
+        self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
+        self.supervisor = supervisor.Supervisor()
+        self._last_volts = (0.0, 0.0)
+        self._build_all()
+        if config:
+            self.set_params(config)
+        self._enabled = False
+        self._estopped = False
+        self._need_origin = True
+        self._origin = (0.0, 0.0)
+        self._source = 'hold'
+        self._hold_ref = (0.0, 0.0)
+        self._last_volts = (0.0, 0.0)
+        self._stamps = {}
+        self._initialised = False
+        self._traj_start_pending = False
+        self._setpoint_given = False
+        self.estimate = None
+
+    # -- parameters ----------------------------------------------------------------------
+
+    @property
+    def params(self):
+        """Return a copy of every tunable (name -> value)."""
+        return dict(self._params)
+
+    def set_param(self, name, value):
+        """Set one tunable; raise ValueError with the reason if it is refused."""
+        self.set_params({name: value})
+
+    def set_params(self, changes):
+        """Set several tunables atomically (all validated before any is applied)."""
+        new = dict(self._params)
+        for name, value in changes.items():
+            if name not in new:
+                raise ValueError(f'unknown parameter {name!r}')
+            new[name] = self._validate_one(name, value)
+        # Cross-checks that need the whole set.
+        schedules = self._schedule_from(new)
+        pd_gains = self._pd_gains_from(new)
+        if new['max_volts'] > self.vehicle.motor_battery_voltage + 1e-9:
+            raise ValueError(f'parameter max_volts {new["max_volts"]} V exceeds the battery '
+                             f'voltage {self.vehicle.motor_battery_voltage} V')
+        self._params = new
+        self._build_all(schedules, pd_gains)
+
+    def _validate_one(self, name, value):
+        if name == 'controller':
+            if value not in CONTROLLER_NAMES:
+                raise ValueError(f'parameter controller must be one of '
+                                 f'{", ".join(CONTROLLER_NAMES)}, got {value!r}')
+            return value
+        if name in ('friction_ff_mode', 'pd_friction_ff_mode'):
+            if value not in controllers.FRICTION_FF_MODES:
+                raise ValueError(f'parameter {name} must be one of '
+                                 f'{", ".join(controllers.FRICTION_FF_MODES)}, got {value!r}')
+            return value
+        if name in ('estimator_friction_feedforward', 'recovery_gains'):
+            if not isinstance(value, bool):
+                raise ValueError(f'parameter {name} must be a bool, got {value!r}')
+            return value
+        if name in _POSITIVE:
+            v = _number(name, value)
+            if v <= 0.0:
+                raise ValueError(f'parameter {name} must be positive, got {v}')
+            if name == 'max_tilt_rad' and v >= math.pi / 2:
+                raise ValueError(f'parameter max_tilt_rad must be below pi/2, got {v}')
+            return v
+        if name in _REAL:
+            return _number(name, value)
+        if name == 'pd_output_alpha':
+            v = _number(name, value)
+            if not 0.0 < v < 2.0:
+                raise ValueError(f'parameter pd_output_alpha must be in (0, 2), got {v}')
+            return v
+        if name in ('recovery_engage_tilt_rad', 'recovery_release_tilt_rad'):
+            v = _number(name, value)
+            if not 0.0 < v < math.pi / 2:
+                raise ValueError(f'parameter {name} must be in (0, pi/2) rad, got {v}')
+            return v
+        if name == 'diff_integral_deadband_rad':
+            v = _number(name, value)
+            if not 0.0 <= v <= 0.1:
+                raise ValueError(f'parameter {name} must be in [0, 0.1] rad, got {v}')
+            return v
+        if name == 'offset_compensation':
+            v = _number(name, value)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
+            return v
+        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
+                    'pd_friction_ff_fraction'):
+            v = _number(name, value)
+            if not 0.0 <= v <= 1.5:
+                raise ValueError(f'parameter {name} must be in [0, 1.5], got {v}')
+            return v
+        if name == 'gain_schedule_q_m' or name.startswith('lqr_'):
+            if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
+                raise ValueError(f'parameter {name} must be a list of numbers, got {value!r}')
+            return [_number(name, v) for v in value]
+        raise ValueError(f'parameter {name!r} has no validator')
+
+    @staticmethod
+    def _schedule_from(p):
+        """Return (gain schedule, controllers.RecoveryMode or None), both checked."""
+        try:
+            schedule = controllers.GainSchedule.from_param_dict(p)
+        except ValueError as err:
+            raise ValueError(f'parameter gain schedule refused: {err}') from err
+        # Checked even while the mode is off, so that turning it on cannot fail later.
+        try:
+            recovery = controllers.GainSchedule.from_param_dict(p, gain_design.RECOVERY_PREFIX)
+        except ValueError as err:
+            raise ValueError(f'parameter recovery gain schedule refused: {err} (twowheel_gains '
+                             f'writes both schedules; or set recovery_gains false)') from err
+        engage = p['recovery_engage_tilt_rad']
+        release = p['recovery_release_tilt_rad']
+        if not release < engage:
+            raise ValueError(f'parameter recovery_release_tilt_rad ({release} rad) must be '
+                             f'below recovery_engage_tilt_rad ({engage} rad)')
+        if not engage < p['max_tilt_rad']:
+            raise ValueError(f'parameter recovery_engage_tilt_rad ({engage} rad) must be '
+                             f'below max_tilt_rad ({p["max_tilt_rad"]} rad), where the '
+                             f'supervisor stops the motors')
+        if not p['recovery_gains']:
+            return schedule, None
+        return schedule, controllers.RecoveryMode(recovery, engage, release,
+                                                  p['recovery_release_s'])
+
+    @staticmethod
+    def _pd_gains_from(p):
+        return controllers.ControllerGains(
+            wheel_common_kp=p['pd_wheel_kp'], wheel_common_kd=p['pd_wheel_kd'],
+            wheel_diff_kp=p['pd_wheel_kp'], wheel_diff_kd=p['pd_wheel_kd'],
+            tilt_kp=p['pd_tilt_kp'], tilt_kd=p['pd_tilt_kd'],
+            common_alpha=p['pd_output_alpha'], diff_alpha=p['pd_output_alpha'])
+
+    def _build_all(self, schedules=None, pd_gains=None):
+        p = self._params
+        schedules = schedules if schedules is not None else self._schedule_from(p)
+        pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
+        pd = 'pd_' if p['controller'] == 'paper_pd' else ''
+        limits = controllers.ControllerLimits(
+            max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
+            friction_ff_fraction=p[pd + 'friction_ff_fraction'],
+            diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
+            friction_ff_mode=p[pd + 'friction_ff_mode'],
+            offset_compensation=p['offset_compensation'],
+            diff_integral_limit_v=p['diff_integral_limit_v'],
+            diff_integral_deadband_rad=p['diff_integral_deadband_rad'],
+            friction_volts=self._friction_volts)
+        old = getattr(self, 'controller', None)
+        if p['controller'] == 'paper_pd':
+            ctl = controllers.PaperPd(
+                pd_gains, self.period_s, limits, yaw_kp=p['pd_yaw_kp'], yaw_kd=p['pd_yaw_kd'],
+                yaw_lever=2.0 * self.vehicle.wheel_radius / self.vehicle.wheel_track)
+        else:
+            ctl = controllers.Lqr(schedules[0], self.period_s, limits, recovery=schedules[1])
+        if old is not None:
+            # Keep the output stage and the yaw integral (V, within the new bound)
+            # continuous across a gain change; a law without a yaw integrator (paper_pd,
+            # ki = 0) would hold the carried volts forever, so it starts from none.
+            bound = limits.diff_integral_limit_v
+            carried = min(max(old.diff_integral_v, -bound), bound) if ctl.integrates_yaw() \
+                else 0.0
+            ctl.reset(*self._last_volts, diff_integral_v=carried)
+            # A parameter change mid-recovery must not hand the swing back to the
+            # tracking gains at once, which the latch exists to prevent.
+            if ctl.recovery is not None:
+                ctl.recovery_fraction = old.recovery_fraction
+        self.controller = ctl
+        self.supervisor.config = supervisor.SupervisorConfig(
+            max_tilt_rad=p['max_tilt_rad'], sensor_timeout_s=p['sensor_timeout_s'],
+            max_tilt_var_rad2=p['max_tilt_var_rad2'],
+            max_innovation_sigma=p['max_innovation_sigma'])
+        self.supervisor.config.validate()
+        self.cmd_vel.set_limits(p['cmd_vel_max_linear_m_s'], p['cmd_vel_max_angular_rad_s'],
+                                p['cmd_vel_max_linear_acc_m_s2'],
+                                p['cmd_vel_max_angular_acc_rad_s2'], p['reference_timeout_s'])
+        self.payload.set_limits(p['payload_max_speed_m_s'], p['payload_max_accel_m_s2'],
+                                p['payload_kp_per_s'])
+        est_cfg = EstimatorConfig(
+            wheel_accel_noise=p['estimator_wheel_accel_noise'],
+            tilt_accel_noise=p['estimator_tilt_accel_noise'],
+            offset_walk_v=p['estimator_offset_walk_v'],
+            friction_feedforward=p['estimator_friction_feedforward'])
+        key = (est_cfg.wheel_accel_noise, est_cfg.tilt_accel_noise, est_cfg.offset_walk_v,
+               est_cfg.friction_feedforward)
+        if getattr(self, '_estimator_key', None) != key:
+            self.estimator = TiltEstimator(self.vehicle, self.period_s, est_cfg)
+            self._estimator_key = key
+            self._initialised = False
+
+    # -- commands ------------------------------------------------------------------------
+
+    @property
+    def enabled(self):
+        """Return True while the loop drives the motors."""
+        return self._enabled and not self._estopped and not self.supervisor.tripped
+
+    def enable(self, on):
+        """Enable (references re-anchored at the present pose, latch cleared) or disable."""
+        on = bool(on)
+        if on and not self._enabled or on and (self._estopped or self.supervisor.tripped):
+            self.supervisor.reset()
+            self._estopped = False
+            self._need_origin = True
+            self.controller.reset(0.0, 0.0)
+            self._source = 'trajectory' if self.trajectory.active else 'hold'
+        if not on:
+            self.controller.reset(0.0, 0.0)
+        self._enabled = on
+
+    def estop(self):
+        """Stop the motors and latch until enable(True)."""
+        self._estopped = True
+        self.controller.reset(0.0, 0.0)
+
+    def set_trajectory(self, times_s, positions_rad, rates_rad_s=None, start_time_s=None):
+        """
+        Follow a wheel trajectory: times (m,) s, positions (m, 2) rad, rates (m, 2).
+
+        Positions are absolute wheel angles relative to the pose at enable; times count
+        from `start_time_s` (default: the next step's time).
+        """
+        start = 0.0 if start_time_s is None else start_time_s
+        self.trajectory.load(times_s, positions_rad, rates_rad_s, start)
+        self._traj_start_pending = start_time_s is None
+        self._source = 'trajectory'
+
+    def set_cmd_vel(self, linear_m_s, angular_rad_s, t_s):
+        """Drive by body speed (m/s) and yaw rate (rad/s), received at time t_s."""
+        if self._source != 'cmd_vel':
+            ref = self._current_ref(t_s)
+            self.cmd_vel.reset(ref[0], ref[1])
+        self.cmd_vel.set_command(linear_m_s, angular_rad_s, t_s)
+        self._source = 'cmd_vel'
+
+    def set_payload_setpoint(self, q_m):
+        """Request payload height q_m (m, within the stroke); the loop rate-limits it."""
+        q = float(q_m)
+        stroke = self.vehicle.actuator_stroke
+        if not math.isfinite(q) or q < -1e-9 or q > stroke + 1e-9:
+            raise ValueError(f'payload setpoint {q_m} m is outside the stroke [0, {stroke}] m')
+        self.payload.set_setpoint(min(max(q, 0.0), self._reachable_stroke_m))
+        self._setpoint_given = True
+
+    # -- the control step ----------------------------------------------------------------
+
+    def _current_ref(self, t_s):
+        if self._source == 'trajectory' and self.trajectory.active:
+            s = self.trajectory.sample(t_s)
+            return s[0], s[1]
+        if self._source == 'cmd_vel':
+            return self.cmd_vel.left_rad, self.cmd_vel.right_rad
+        return self._hold_ref
+
+    def _reference(self, t_s):
+        if self._source == 'trajectory' and self.trajectory.active:
+            if self._traj_start_pending:
+                self.trajectory.start_time_s = t_s
+                self._traj_start_pending = False
+            ref = self.trajectory.sample(t_s)
+            self._hold_ref = (ref[0], ref[1])
+        elif self._source == 'cmd_vel':
+            ref = self.cmd_vel.step(t_s, self.period_s)
+            self._hold_ref = (ref[0], ref[1])
+        else:
+            ref = (self._hold_ref[0], self._hold_ref[1], 0.0, 0.0)
+        limit = self._params['max_wheel_rate_rad_s']
+        return (ref[0], ref[1], min(max(ref[2], -limit), limit),
+                min(max(ref[3], -limit), limit))
+
+    def _applied_volts(self, m):
+        if m.applied_volts is not None:
+            return tuple(float(v) for v in m.applied_volts)
+        battery = m.battery_v if m.battery_v is not None else self.vehicle.motor_battery_voltage
+        # The MD25 applies whole speed bytes: feed the estimator what it really gets.
+        scale = battery / 127.0
+        return tuple(volts_to_speed(v, battery) * scale for v in self._last_volts)
+
+    def step(self, t_s, measurement):
+        """Run one control period at time t_s with a Measurement; return a LoopOutput."""
+        m = measurement
+        t_s = float(t_s)
+        accel_xz = None
+        if m.accel_mps2 is not None:
+            a = m.accel_mps2
+            accel_xz = (a[0], a[-1])
+        q_meas = m.payload_q_m if m.payload_q_m is not None else self.payload.target_m
+        if not self._initialised and m.wheel_rel_rad is not None:
+            theta0 = 0.0
+            if accel_xz is not None and all(math.isfinite(v) for v in accel_xz):
+                theta0 = naive_tilt(*accel_xz)
+            self.estimator.reset(theta0, m.wheel_rel_rad)
+            self._initialised = True
+            # Start the payload loop where the payload is; keep a setpoint already asked.
+            self.payload.reset(q_meas if math.isfinite(q_meas) else 0.0,
+                               keep_setpoint=self._setpoint_given)
+        applied = self._applied_volts(m)
+        finite_q = q_meas if math.isfinite(q_meas) else 0.0
+        wheel_ok = m.wheel_rel_rad is not None and all(math.isfinite(v)
+                                                       for v in m.wheel_rel_rad)
+        accel_ok = accel_xz is not None and all(math.isfinite(v) for v in accel_xz)
+        est = self.estimator.update(accel_xz if accel_ok else None,
+                                    m.wheel_rel_rad if wheel_ok else None,
+                                    applied, finite_q)
+        if m.tilt is not None:
+            est = dataclasses.replace(est, theta_rad=m.tilt.theta_rad,
+                                      rate_rad_s=m.tilt.rate_rad_s,
+                                      theta_var=m.tilt.theta_var, rate_var=m.tilt.rate_var,
+                                      ok=est.ok and m.tilt.ok)
+        self.estimate = est
+        # Track the newest sample time of each sensor stream.
+        if m.wheel_rel_rad is not None:
+            self._stamps['encoders'] = m.wheel_stamp_s if m.wheel_stamp_s is not None else t_s
+        if m.accel_mps2 is not None:
+            self._stamps['accelerometer'] = (m.accel_stamp_s if m.accel_stamp_s is not None
+                                             else t_s)
+        if m.tilt is not None:
+            self._stamps['tilt'] = m.tilt_stamp_s if m.tilt_stamp_s is not None else t_s
+        if m.payload_q_m is not None:
+            self._stamps['payload'] = (m.payload_stamp_s if m.payload_stamp_s is not None
+                                       else t_s)
+        status = {'controller': self.controller.name, 'time_s': t_s, 'source': self._source}
+        if not (self._enabled and not self._estopped):
+            self._last_volts = (0.0, 0.0)
+            self.controller.reset(0.0, 0.0)
+            status.update(self._status_estimate(est), enabled=False,
+                          estopped=self._estopped, tripped=self.supervisor.tripped,
+                          trip_reason=self.supervisor.reason)
+            return LoopOutput(0.0, 0.0, self.payload.target_m, status)
+        stamps = {name: self._stamps.get(name) for name in ('encoders', 'accelerometer')}
+        if m.tilt is not None:
+            stamps = {'encoders': self._stamps.get('encoders'), 'tilt': self._stamps['tilt']}
+        values = {'wheel_rel_rad': m.wheel_rel_rad, 'accel_mps2': m.accel_mps2,
+                  'payload_q_m': m.payload_q_m, 'applied_volts': applied}
+        safe = self.supervisor.check(t_s, est, stamps, values)
+        if self._need_origin:
+            self._origin = (est.wheel_l_rad, est.wheel_r_rad)
+            self._hold_ref = (0.0, 0.0)
+            self._need_origin = False
+        if not safe:
+            self._last_volts = (0.0, 0.0)
+            self.controller.reset(0.0, 0.0)
+            status.update(self._status_estimate(est), enabled=True, estopped=False,
+                          tripped=True, trip_reason=self.supervisor.reason)
+            return LoopOutput(0.0, 0.0, self.payload.target_m, status)
+        ref = self._reference(t_s)
+        inp = controllers.ControlInput(
+            ref_l_rad=ref[0], ref_r_rad=ref[1], ref_l_rate=ref[2], ref_r_rate=ref[3],
+            wheel_l_rad=est.wheel_l_rad - self._origin[0],
+            wheel_r_rad=est.wheel_r_rad - self._origin[1],
+            wheel_l_rate=est.wheel_l_rate, wheel_r_rate=est.wheel_r_rate,
+            tilt_rad=est.theta_rad, tilt_rate=est.rate_rad_s,
+            input_offset_v=est.input_offset_v)
+        volts_l, volts_r = self.controller.compute(inp, finite_q)
+        if not (math.isfinite(volts_l) and math.isfinite(volts_r)):
+            self.supervisor.trip(t_s, f'non-finite controller output ({volts_l}, {volts_r})')
+            volts_l, volts_r = 0.0, 0.0
+            self.controller.reset(0.0, 0.0)
+        self._last_volts = (volts_l, volts_r)
+        target = self.payload.step(self.period_s)
+        status.update(self._status_estimate(est), enabled=True, estopped=False,
+                      tripped=self.supervisor.tripped, trip_reason=self.supervisor.reason,
+                      ref_l_rad=ref[0], ref_r_rad=ref[1], ref_l_rate=ref[2],
+                      ref_r_rate=ref[3], wheel_l_rad=inp.wheel_l_rad,
+                      wheel_r_rad=inp.wheel_r_rad,
+                      payload_setpoint_m=self.payload.setpoint_m,
+                      gains=self.controller.last_gains.as_dict())
+        status.update(self.controller.last_terms)
+        return LoopOutput(volts_l, volts_r, target, status)
+
+    @staticmethod
+    def _status_estimate(est):
+        return {'tilt_rad': est.theta_rad, 'tilt_rate_rad_s': est.rate_rad_s,
+                'tilt_var': est.theta_var, 'tilt_rate_var': est.rate_var,
+                'estimator_ok': est.ok, 'accel_used': est.accel_used,
+                'input_offset_v': est.input_offset_v}

@@ -1,0 +1,505 @@
+"""
+LQR design of the balance gains, their schedule over Q, and the `twowheel_gains` CLI.
+
+Each mode of `linear_model` is discretised at the control period with the voltage as a
+zero-order-hold input, then augmented with the previous voltage as a state and the
+voltage rate (V/s) as the design input:
+
+    V_k = V_{k-1} + T r_k,    x_{k+1} = Phi x_k + Gamma V_k
+
+so the weight on r keeps the commanded slew inside the MD25 ramp, and the motor enters
+as a voltage source with back-EMF (never as a torque source). Coulomb friction is not
+in the design model; the differential (yaw) mode therefore also carries the integral of
+its wheel angle, I_{k+1} = I_k + T w_k (rad s), whose gain ki = K_I / K_v removes the
+steady yaw error the friction leaves (`controllers.ModalBalanceController`). The
+optimal r_k = -K [x_k - x_ss; V_{k-1} - u_ss] is rewritten exactly as the paper's PD
+structure followed by a first-order output stage (`controllers` module docstring):
+alpha = T K_v, PD gains = K_x / K_v, ki = K_I / K_v.
+"""
+
+import argparse
+import dataclasses
+import math
+import sys
+
+import numpy as np
+import scipy.linalg
+import yaml
+
+from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.model import linear_model
+from twowheel_ros.model.vehicle import default_vehicle_params_path
+from twowheel_ros.model.vehicle import load_vehicle_params
+
+CONTROL_PERIOD_S = 5e-3
+# The MD25 applies, between two of its 25 ms ticks, the speed byte it took at the first:
+# the applied volts are 0-25 ms (0-5 control periods) older than the newest command.
+# `md25_tick_radius` models that exactly; DELAY_MARGIN_STEPS is a pure output delay
+# (35 ms) beyond the board's worst case, as a robustness margin.
+MD25_TICK_S = 0.025
+DELAY_MARGIN_STEPS = 7
+# Payload masses (x the vehicle file's) over which the gains must keep that margin.
+MASS_SCALES = (0.5, 1.0, 1.5)
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignWeights:
+    """
+    Bryson-style LQR weights: the excursion of each quantity that costs 1.
+
+    Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s. The design
+    model has neither the MD25's ticks nor the controller's slew limit. The first
+    release's tighter weights (tilt 0.01 rad, tilt rate 1 rad/s, common rate 30 V/s,
+    yaw 0.01 rad, differential rate 60 V/s) are stable with the ticks
+    (`md25_tick_radius`) but fell on the rig in the step scenario at 6 of 12 seeds: a
+    pitch oscillation after the turning step that kept the slew limit saturated. These
+    ask for gentler voltage moves (common rate 15 V/s) and a looser tilt, fell at
+    none of the 12, and keep both modes stable with the ticks and with
+    DELAY_MARGIN_STEPS of pure delay, over the stroke and payload mass +-50 % (tested;
+    the old weights have no such margin).
+
+    yaw_integral_rad_s weighs the yaw integral state (rad s). 0.006 gives, at Q = 0,
+    ki 61 V/(rad s), kp 17.8 V/rad (12.9 without the integral) and real yaw poles at
+    -5.5 and -12.2 /s; ideal-sensor sine tracking 0.44 deg rms (0.39 at 0.005, 0.49 at
+    0.007; `bench/bench_scenarios.py --scenarios sine --sensors ideal`). The worst
+    spectral radius with 0-DELAY_MARGIN_STEPS periods of delay over the stroke and mass
+    +-50 % is 0.9974 (0.9995 at 0.005, and 0.003 is unstable there: tested).
+    """
+
+    wheel_rad: float = 0.1
+    tilt_rad: float = 0.05
+    wheel_rate: float = 0.5
+    tilt_rate: float = 0.5
+    common_volts: float = 6.0
+    common_rate_v_per_s: float = 15.0
+    yaw_wheel_rad: float = 0.03
+    yaw_wheel_rate: float = 0.4
+    diff_volts: float = 6.0
+    diff_rate_v_per_s: float = 30.0
+    yaw_integral_rad_s: float = 0.006
+
+    def validate(self):
+        """Raise ValueError naming a weight that is not positive and finite."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f'design weight {f.name} must be positive, got {value!r}')
+
+
+# The recovery schedule (`controllers.Lqr`): a common-mode design for slower voltage
+# moves (5 V/s instead of 15) and a firmer tilt rate (0.2 rad/s instead of 0.5). Alone it
+# recovers from 5 deg at rest on the rig where the tracking gains fall, but tracks the
+# sine at 9.3 deg instead of 4.2 (README, Control); the law blends to it at large tilt.
+RECOVERY_WEIGHTS = {'common_rate_v_per_s': 5.0, 'tilt_rate': 0.2}
+BLEND_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
+RECOVERY_PREFIX = 'lqr_recovery_'
+
+
+def _dlqr(phi, gam, qmat, rmat):
+    p = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
+    k = np.linalg.solve(rmat + gam.T @ p @ gam, gam.T @ p @ phi)
+    return k
+
+
+def _augment(phi, gam, period_s):
+    n = phi.shape[0]
+    phi_z = np.zeros((n + 1, n + 1))
+    phi_z[:n, :n] = phi
+    phi_z[:n, n:] = gam
+    phi_z[n, n] = 1.0
+    gam_z = np.zeros((n + 1, 1))
+    gam_z[:n, :] = gam * period_s
+    gam_z[n, 0] = period_s
+    return phi_z, gam_z
+
+
+def _integrate_first(phi, period_s):
+    """
+    Return phi with an integrator of its first state appended: I_{k+1} = I_k + T x0_k.
+
+    This is the controller's own sum (rad s), updated after the law used I_k.
+    """
+    n = phi.shape[0]
+    out = np.zeros((n + 1, n + 1))
+    out[:n, :n] = phi
+    out[n, 0] = period_s
+    out[n, n] = 1.0
+    return out
+
+
+def steady_state_common(mode):
+    """Return (tilt rad, volts) per rad/s of steady common wheel rate (upright model)."""
+    a = mode.a
+    b = mode.b
+    lhs = np.array([[a[2, 1], b[2, 0]], [a[3, 1], b[3, 0]]])
+    rhs = -a[2:, 2]
+    tilt, volts = np.linalg.solve(lhs, rhs)
+    return float(tilt), float(volts)
+
+
+def steady_state_diff(mode):
+    """Return the volts per rad/s of steady differential wheel rate."""
+    return float(-mode.a[1, 1] / mode.b[1, 0])
+
+
+def design_gains(params, payload_q_m, weights=None, period_s=CONTROL_PERIOD_S):
+    """
+    Return the LQR ControllerGains at stroke Q (m) and the closed-loop poles.
+
+    The poles are those of the augmented design models (common, differential), as
+    z-plane eigenvalues.
+    """
+    weights = weights if weights is not None else DesignWeights()
+    weights.validate()
+    model = linear_model.upright_model(params, payload_q_m)
+    phi, gam = linear_model.discretise(model.common.a, model.common.b, period_s)
+    phi_z, gam_z = _augment(phi, gam, period_s)
+    w = weights
+    qc = np.diag([1 / w.wheel_rad ** 2, 1 / w.tilt_rad ** 2, 1 / w.wheel_rate ** 2,
+                  1 / w.tilt_rate ** 2, 1 / w.common_volts ** 2])
+    rc = np.array([[1 / w.common_rate_v_per_s ** 2]])
+    kc = _dlqr(phi_z, gam_z, qc, rc)[0]
+    poles_c = np.linalg.eigvals(phi_z - gam_z @ kc[None, :])
+    phi_d, gam_d = linear_model.discretise(model.differential.a, model.differential.b,
+                                           period_s)
+    phi_dz, gam_dz = _augment(_integrate_first(phi_d, period_s),
+                              np.vstack([gam_d, [[0.0]]]), period_s)
+    qd = np.diag([1 / w.yaw_wheel_rad ** 2, 1 / w.yaw_wheel_rate ** 2,
+                  1 / w.yaw_integral_rad_s ** 2, 1 / w.diff_volts ** 2])
+    rd = np.array([[1 / w.diff_rate_v_per_s ** 2]])
+    kd = _dlqr(phi_dz, gam_dz, qd, rd)[0]
+    poles_d = np.linalg.eigvals(phi_dz - gam_dz @ kd[None, :])
+    kv_c = kc[4]
+    kv_d = kd[3]
+    if kv_c <= 0.0 or kv_d <= 0.0:
+        raise ValueError(f'LQR design at Q={payload_q_m} m gave a non-positive voltage '
+                         f'feedback ({kv_c}, {kv_d}); the weights do not fit this vehicle')
+    tilt_ff, volts_ff = steady_state_common(model.common)
+    gains = controllers.ControllerGains(
+        wheel_common_kp=kc[0] / kv_c,
+        wheel_common_kd=kc[2] / kv_c,
+        wheel_diff_kp=kd[0] / kv_d,
+        wheel_diff_kd=kd[1] / kv_d,
+        wheel_diff_ki=kd[2] / kv_d,
+        tilt_kp=-kc[1] / kv_c,
+        tilt_kd=-kc[3] / kv_c,
+        common_alpha=kv_c * period_s,
+        diff_alpha=kv_d * period_s,
+        common_ff_v_per_rad_s=volts_ff,
+        tilt_ff_rad_per_rad_s=tilt_ff,
+        diff_ff_v_per_rad_s=steady_state_diff(model.differential),
+    )
+    return gains, poles_c, poles_d
+
+
+def design_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S):
+    """Return a GainSchedule of LQR gains at n_points strokes evenly over [0, stroke]."""
+    if int(n_points) < 2:
+        raise ValueError(f'a schedule needs at least 2 stroke points, got {n_points}')
+    q_points = np.linspace(0.0, params.actuator_stroke, int(n_points))
+    gains = [design_gains(params, q, weights, period_s)[0] for q in q_points]
+    return controllers.GainSchedule(q_points, gains)
+
+
+def recovery_weights(weights=None):
+    """Return `weights` (default DesignWeights()) with RECOVERY_WEIGHTS applied."""
+    base = weights if weights is not None else DesignWeights()
+    return dataclasses.replace(base, **RECOVERY_WEIGHTS)
+
+
+def design_recovery_schedule(params, n_points=7, weights=None, period_s=CONTROL_PERIOD_S):
+    """Return the recovery GainSchedule that goes with `design_schedule(..., weights)`."""
+    return design_schedule(params, n_points, recovery_weights(weights), period_s)
+
+
+def blend_schedule(schedule, other, fraction):
+    """Return the schedule (1 - f) schedule + f other, point by point."""
+    return controllers.GainSchedule(
+        schedule.q_points_m, [a.blend(b, fraction) for a, b in zip(schedule.gains, other.gains)])
+
+
+def _modal_law(params, payload_q_m, gains, period_s, substep_s):
+    """
+    Return [(phi, gamma, PD row, alpha, integrator row)] for the common and differential mode.
+
+    phi, gamma: the mode discretised at `substep_s`; when the law has a yaw integral
+    (ki != 0) the differential state gets I = sum T w (rad s), which the plant
+    holds. The PD row maps the state to the law's volts before the output stage (the
+    common state is [c, theta, c', theta'], the differential one [w, w'] or
+    [w, w', I]); the integrator row (None without one) is I's update per control
+    period, I_{k+1} = row . x_k, made at the law's update after the law read I_k.
+    """
+    model = linear_model.upright_model(params, payload_q_m)
+    g = gains
+    out = []
+    for mode, pd_row, alpha, ki in (
+            (model.common, [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd],
+             g.common_alpha, 0.0),
+            (model.differential, [-g.wheel_diff_kp, -g.wheel_diff_kd], g.diff_alpha,
+             g.wheel_diff_ki)):
+        phi, gam = linear_model.discretise(mode.a, mode.b, substep_s)
+        row = None
+        if ki != 0.0:
+            n = phi.shape[0]
+            phi = _integrate_first(phi, 0.0)
+            gam = np.vstack([gam, [[0.0]]])
+            pd_row = pd_row + [-ki]
+            row = np.zeros(n + 1)
+            row[0] = period_s
+            row[n] = 1.0
+        out.append((phi, gam, np.array(pd_row), alpha, row))
+    return out
+
+
+def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
+                         delay_steps=0):
+    """
+    Return the z-plane closed-loop matrices (common, differential) of the law.
+
+    The plant is the upright model of `params` at Q (which may differ from the design
+    vehicle, to test robustness); the controller is the modal law with `gains`, no
+    saturation. `delay_steps` adds whole control periods of pure output delay (a
+    robustness margin; `md25_tick_radius` models the MD25's ticks themselves).
+    """
+    out = []
+    modes = _modal_law(params, payload_q_m, gains, period_s, period_s)
+    for phi, gam, pd_row, alpha, int_row in modes:
+        if int_row is not None:
+            # At the control period the integrator's update is part of the plant step.
+            phi = phi.copy()
+            phi[-1, :] = int_row
+        n = phi.shape[0]
+        d = int(delay_steps)
+        # State z_k = [x_k, V_{k-1}, ..., V_{k-m}], m = max(1, d); the plant gets
+        # V_{k-d} (V_k itself when d = 0).
+        m = max(1, d)
+        size = n + m
+        v_row = np.zeros(size)
+        v_row[:n] = alpha * pd_row
+        v_row[n] = 1.0 - alpha
+        applied = v_row if d == 0 else np.eye(size)[n + d - 1]
+        a = np.zeros((size, size))
+        a[:n, :n] = phi
+        a[:n, :] += np.outer(gam[:, 0], applied)
+        a[n, :] = v_row
+        for i in range(1, m):
+            a[n + i, n + i - 1] = 1.0
+        out.append(a)
+    return out[0], out[1]
+
+
+def md25_tick_radius(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
+                     tick_s=MD25_TICK_S, substep_s=1e-3):
+    """
+    Return the closed loop's spectral radius per control period with the MD25's ticks.
+
+    The law updates its command every period; the MD25 latches the newest command
+    at each tick and applies it until the next (a periodic sample-and-hold that no
+    whole-period delay describes). The loop over one tick is lifted at `substep_s`
+    resolution for every phase of the tick against the control period; the result
+    is the worst phase's radius, as (common, differential), per control period.
+    """
+    steps = int(round(period_s / substep_s))
+    per_tick = int(round(tick_s / substep_s))
+    if (abs(steps * substep_s - period_s) > 1e-12 or abs(per_tick * substep_s - tick_s) > 1e-12
+            or per_tick % steps):
+        raise ValueError(f'tick {tick_s} s must be a whole number of control periods '
+                         f'{period_s} s, each a whole number of substeps {substep_s} s')
+    worst = []
+    modes = _modal_law(params, payload_q_m, gains, period_s, substep_s)
+    for phi, gam, pd_row, alpha, int_row in modes:
+        n = phi.shape[0]
+        # State [x, V (the law's output stage), H (the volts the MD25 applies)].
+        law = np.eye(n + 2)
+        law[n, :] = 0.0
+        law[n, :n] = alpha * pd_row
+        law[n, n] = 1.0 - alpha
+        if int_row is not None:
+            law[n - 1, :] = 0.0
+            law[n - 1, :n] = int_row
+        latch = np.eye(n + 2)
+        latch[n + 1, :] = 0.0
+        latch[n + 1, n] = 1.0
+        plant = np.eye(n + 2)
+        plant[:n, :n] = phi
+        plant[:n, n + 1] = gam[:, 0]
+        radius = 0.0
+        for phase in range(per_tick):
+            m = np.eye(n + 2)
+            for k in range(per_tick):
+                if k % steps == 0:
+                    m = law @ m
+                if k == phase:
+                    m = latch @ m
+                m = plant @ m
+            radius = max(radius, spectral_radius(m) ** (steps / per_tick))
+        worst.append(radius)
+    return worst[0], worst[1]
+
+
+def spectral_radius(matrix):
+    """Return max |eigenvalue|."""
+    return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+def worst_radii(params, schedule, mass_scales=MASS_SCALES, q_points=9,
+                period_s=CONTROL_PERIOD_S):
+    """
+    Return each mode's worst closed-loop spectral radius and where it occurs.
+
+    Over `q_points` strokes and the payload masses `mass_scales` (x the vehicle's), each
+    with the MD25's ticks (`md25_tick_radius`) and with 0..DELAY_MARGIN_STEPS periods
+    of pure delay: {'common': (radius, what, mass scale, Q m), 'differential': ...},
+    what 'ticks' or the delay in periods. Below 1 the law keeps the mode stable with
+    that margin; `twowheel_gains` prints it.
+    """
+    worst = {'common': (0.0, None, None, None), 'differential': (0.0, None, None, None)}
+    for scale in mass_scales:
+        plant = params.replace(payload_mass=params.payload_mass * float(scale))
+        for q in np.linspace(0.0, params.actuator_stroke, int(q_points)):
+            gains = schedule.at(q)
+            cases = [('ticks', md25_tick_radius(plant, q, gains, period_s))]
+            for delay in range(DELAY_MARGIN_STEPS + 1):
+                loops = closed_loop_matrices(plant, q, gains, period_s, delay_steps=delay)
+                cases.append((delay, [spectral_radius(m) for m in loops]))
+            for what, radii in cases:
+                for mode, radius in zip(('common', 'differential'), radii):
+                    if radius > worst[mode][0]:
+                        worst[mode] = (radius, what, float(scale), float(q))
+    return worst
+
+
+def worst_radius(params, schedule, **kwargs):
+    """Return (radius, mode, what, mass scale, Q m) of the worse mode of `worst_radii`."""
+    mode, (radius, what, scale, q) = max(worst_radii(params, schedule, **kwargs).items(),
+                                         key=lambda item: item[1][0])
+    return radius, mode, what, scale, q
+
+
+def parse_weight_settings(items):
+    """
+    Return DesignWeights with `NAME=VALUE` overrides (as `twowheel_gains --weight`).
+
+    An unknown name or a value that is not a positive number is refused with the reason.
+    """
+    names = {f.name for f in dataclasses.fields(DesignWeights)}
+    changes = {}
+    for item in items or ():
+        name, sep, text = str(item).partition('=')
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f'--weight wants NAME=VALUE, got {item!r}')
+        if name not in names:
+            raise ValueError(f'unknown design weight {name!r} (known: '
+                             f'{", ".join(sorted(names))})')
+        try:
+            changes[name] = float(text)
+        except ValueError:
+            raise ValueError(f'design weight {name}: {text!r} is not a number') from None
+    weights = DesignWeights(**changes)
+    weights.validate()
+    return weights
+
+
+def weight_loop_params(params, items, period_s=CONTROL_PERIOD_S):
+    """
+    Return the loop parameters of the lqr gains designed with `--weight` items.
+
+    Both schedules, as `twowheel_gains --weight` writes them: the tracking one and the
+    recovery one designed from the same changed weights.
+    """
+    weights = parse_weight_settings(items)
+    return schedules_to_params(
+        design_schedule(params, weights=weights, period_s=period_s),
+        design_recovery_schedule(params, weights=weights, period_s=period_s))
+
+
+def schedules_to_params(schedule, recovery=None):
+    """Return the loop's gain parameters: the lqr_* lists (and the lqr_recovery_* ones)."""
+    out = schedule.to_param_dict()
+    if recovery is not None:
+        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
+    return out
+
+
+def schedule_params(schedule, recovery=None):
+    """Return the balance_controller parameters that load this schedule (and recovery)."""
+    return {'controller': 'lqr', **schedules_to_params(schedule, recovery)}
+
+
+def _format_poles(poles, period_s):
+    s = np.log(poles.astype(complex)) / period_s
+    return ', '.join(f'{v.real:.1f}{v.imag:+.1f}j' for v in sorted(s, key=lambda v: v.real))
+
+
+def main(argv=None):
+    """Print the LQR gains and closed-loop poles over the stroke and write the YAML."""
+    parser = argparse.ArgumentParser(
+        prog='twowheel_gains',
+        description='Design the LQR balance gains for a vehicle file, print them with '
+                    'the closed-loop poles, and write a balance_controller parameter file.')
+    parser.add_argument('--vehicle', default=None,
+                        help='vehicle YAML (default: the package config/vehicle.yaml)')
+    parser.add_argument('--points', type=int, default=7,
+                        help='stroke points in the gain schedule (default 7)')
+    parser.add_argument('--period', type=float, default=CONTROL_PERIOD_S,
+                        help='control period in s (default 0.005)')
+    parser.add_argument('--out', default=None,
+                        help='write the ROS parameter YAML fragment here (default: stdout)')
+    parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
+                        help='override an LQR design weight (gain_design.DesignWeights, '
+                             'e.g. common_rate_v_per_s=30); repeatable')
+    args = parser.parse_args(argv)
+    try:
+        params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
+        weights = parse_weight_settings(args.weight)
+        schedule = design_schedule(params, args.points, weights, period_s=args.period)
+        recovery = design_recovery_schedule(params, args.points, weights, args.period)
+    except ValueError as err:
+        print(f'twowheel_gains: {err}', file=sys.stderr)
+        return 2
+    print(f'# vehicle: {params.source}; control period {args.period} s')
+    changed = {k: v for k, v in dataclasses.asdict(weights).items()
+               if v != getattr(DesignWeights, k)}
+    if changed:
+        print(f'# design weights changed from the defaults: {changed}')
+    for q, g in zip(schedule.q_points_m, schedule.gains):
+        _, pc, pd = design_gains(params, q, weights, period_s=args.period)
+        cc, cd = closed_loop_matrices(params, q, g, args.period)
+        listed = ', '.join(f'{k}={v:.4g}' for k, v in g.as_dict().items())
+        print(f'# Q = {q * 1000:.1f} mm: {listed}')
+        print(f'#   common poles (1/s): {_format_poles(pc, args.period)}')
+        print(f'#   differential poles (1/s): {_format_poles(pd, args.period)}')
+        tc, td = md25_tick_radius(params, q, g, args.period)
+        dc, dd = closed_loop_matrices(params, q, g, args.period,
+                                      delay_steps=DELAY_MARGIN_STEPS)
+        print(f'#   spectral radius common {spectral_radius(cc):.4f}, '
+              f'differential {spectral_radius(cd):.4f}; with the MD25 25 ms ticks '
+              f'{tc:.4f}, {td:.4f}; with {DELAY_MARGIN_STEPS} periods of pure delay '
+              f'{spectral_radius(dc):.4f}, {spectral_radius(dd):.4f}')
+    print(f'# worst spectral radius per mode over the stroke, payload mass x '
+          f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the MD25 ticks and '
+          f'0-{DELAY_MARGIN_STEPS} periods of pure delay (>= 1: no margin):')
+    for f in BLEND_FRACTIONS:
+        blend = blend_schedule(schedule, recovery, f)
+        cases = []
+        radii = worst_radii(params, blend, period_s=args.period)
+        for mode, (radius, what, scale, q) in radii.items():
+            case = 'ticks' if what == 'ticks' else f'{what} periods of delay'
+            cases.append(f'{mode} {radius:.4f} ({case}, mass x {scale:g}, '
+                         f'Q = {q * 1000:.1f} mm){"" if radius < 1.0 else " NO MARGIN"}')
+        label = {0.0: 'tracking gains', 1.0: 'recovery gains'}.get(f, f'blend {f:g}')
+        print(f'#   {label}: {"; ".join(cases)}')
+    doc = {'balance_controller': {'ros__parameters': schedule_params(schedule, recovery)}}
+    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    if args.out:
+        with open(args.out, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+        print(f'# wrote {args.out}')
+    else:
+        print(text, end='')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

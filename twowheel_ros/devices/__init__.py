@@ -1,0 +1,1 @@
+"""Device drivers behind injected buses, with an emulator per device."""

@@ -1,0 +1,1 @@
+"""Byte links shared by the serial devices: an in-process pipe and a pty."""

@@ -1,0 +1,1 @@
+"""The MD25 dual motor driver: registers, driver, transports, emulator."""

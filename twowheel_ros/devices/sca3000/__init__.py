@@ -1,0 +1,1 @@
+"""The SCA3000 SPI accelerometer: registers, driver, emulator."""

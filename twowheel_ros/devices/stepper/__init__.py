@@ -1,0 +1,1 @@
+"""The linear actuator stepper board: protocol, driver, motion profile, emulator."""

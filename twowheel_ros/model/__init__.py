@@ -1,0 +1,1 @@
+"""The vehicle model: parameters, dynamics, forces, linearisation, plant, odometry."""

@@ -1,1 +1,0 @@
-"""The rclpy nodes of twowheel_ros: thin wiring of the core to the ROS graph."""

@@ -1,0 +1,1 @@
+"""Node infrastructure shared by every node: main, executor, QoS, params, messages."""

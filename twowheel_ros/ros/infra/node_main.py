@@ -1,0 +1,156 @@
+"""
+The one main() pattern of every twowheel_ros node (rclpy, Jazzy).
+
+`run_node(node_factory)` initialises rclpy, builds the node, spins it and shuts
+down cleanly on every path: a normal return, Ctrl-C (SIGINT), SIGTERM (from a
+launcher or `kill`), an external `rclpy.shutdown()`, or an exception in a
+callback. On each path the node's `on_shutdown()` runs first (the hardware nodes
+put the motors to 0 V there), then the node is destroyed and the context is shut
+down. rclpy's own signal handlers are installed for both SIGINT and SIGTERM: they
+shut the context down and wake the executor, which then raises
+`ExternalShutdownException` out of spin, so a node with no timer still stops. A
+signal that lands while the executor (or a callback, or the constructor) is
+already inside rcl makes rclpy raise RCLError('context is not valid') instead:
+that is treated as the same clean stop (exit 0), never as a failure.
+
+The executor is chosen by the `executor` argument or, if that is None, by the
+environment variable `TWOWHEEL_EXECUTOR`: `lean` (default,
+`lean_executor.LeanExecutor`: SingleThreadedExecutor's behaviour on our nodes with
+far less Python per wait; it relies on rclpy internals, see its module), `single`
+(`SingleThreadedExecutor`, the fallback if `lean` ever misbehaves), `multi`
+(`MultiThreadedExecutor`) or `events` (`rclpy.experimental.EventsExecutor`, lower
+CPU per callback on a working build). Caution, measured here: with the pip rclpy
+7.1.6 of this venv the EventsExecutor fires a 10 ms timer once and then stalls, and
+does not stop on SIGINT/SIGTERM, so `events` is not usable in this environment.
+
+`TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
+writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
+"""
+
+import os
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from twowheel_ros.ros.infra.lean_executor import LeanExecutor
+
+EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
+# A folder: each node writes a cProfile of its spin there, <node name>.prof.
+PROFILE_ENV = 'TWOWHEEL_PROFILE_DIR'
+EXECUTOR_NAMES = ('single', 'lean', 'multi', 'events')
+DEFAULT_EXECUTOR = 'lean'
+
+
+def make_executor(name=None, context=None):
+    """
+    Return a new executor by name (`single`, `lean`, `multi`, `events`).
+
+    None reads the `TWOWHEEL_EXECUTOR` environment variable (default `lean`).
+    Raises ValueError naming the bad value.
+    """
+    if name is None:
+        name = os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR) or DEFAULT_EXECUTOR
+    name = name.strip().lower()
+    if name == 'single':
+        return SingleThreadedExecutor(context=context)
+    if name == 'lean':
+        return LeanExecutor(context=context)
+    if name == 'multi':
+        return MultiThreadedExecutor(context=context)
+    if name == 'events':
+        # Imported here: it is experimental and only needed when asked for.
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    raise ValueError(
+        f'executor {name!r} (from the argument or {EXECUTOR_ENV}) is not one of '
+        f'{", ".join(EXECUTOR_NAMES)}')
+
+
+def _call_on_shutdown(node):
+    """Run the node's on_shutdown() once; log, never raise, if it fails."""
+    hook = getattr(node, 'on_shutdown', None)
+    if hook is None:
+        return
+    try:
+        hook()
+    except Exception as exc:  # noqa: B902 - shutdown must go on whatever the hook did
+        node.get_logger().error(f'on_shutdown failed: {exc!r}')
+
+
+def run_node(node_factory, args=None, executor=None):
+    """
+    Create the node with `node_factory()`, spin it, and shut down cleanly.
+
+    Return the process exit code: 0 after a normal stop (including SIGINT and
+    SIGTERM), 1 if the node could not be built or a callback raised, 2 if rclpy
+    refused the command line (a bad --ros-args or parameter file).
+    """
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    except Exception as exc:  # noqa: B902 - rclpy raises RCLError for a bad command line
+        sys.stderr.write(f'cannot start: {exc}\n')
+        return 2
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        spinner = make_executor(executor)
+        spinner.add_node(node)
+        _spin(spinner, node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: B902 - report any failure, then still stop safely
+        if _stopped_by_signal(exc):
+            pass
+        else:
+            code = 1
+            _report(node, exc)
+    finally:
+        if node is not None:
+            _call_on_shutdown(node)
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: B902 - the context may already be gone
+                pass
+        rclpy.try_shutdown()
+    return code
+
+
+def _spin(spinner, node):
+    """Spin; under cProfile when TWOWHEEL_PROFILE_DIR names a folder."""
+    folder = os.environ.get(PROFILE_ENV)
+    if not folder:
+        spinner.spin()
+        return
+    import cProfile
+    profile = cProfile.Profile()
+    try:
+        profile.runcall(spinner.spin)
+    finally:
+        profile.dump_stats(os.path.join(folder, f'{node.get_name()}.prof'))
+
+
+def _stopped_by_signal(exc):
+    """
+    Return True if `exc` is the shutdown itself, not a failure.
+
+    rclpy's SIGINT/SIGTERM handler shuts the context down from its own thread; an
+    executor (or a node constructor, or a callback publishing) that is past its
+    `context.ok()` check then meets the invalid context in rcl and raises an
+    RCLError or InvalidHandle (both RuntimeError: 'context is not valid', ...)
+    instead of ExternalShutdownException. Once the context is shut down, such an
+    error is that race, not a fault of the node.
+    """
+    return isinstance(exc, RuntimeError) and not rclpy.ok()
+
+
+def _report(node, exc):
+    if node is not None:
+        node.get_logger().fatal(f'stopping after an error: {exc!r}')
+    else:
+        # No node, so no node logger: this is the CLI's own error output.
+        sys.stderr.write(f'{type(exc).__name__}: {exc}\n')

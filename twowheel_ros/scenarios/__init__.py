@@ -1,0 +1,1 @@
+"""The paper scenarios, reference signals, metrics, run logs and the headless runner."""

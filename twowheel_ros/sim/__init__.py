@@ -1,0 +1,1 @@
+"""The simulator: the plant integrated with sensor models, driving the emulated devices."""
