@@ -51,6 +51,12 @@ from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.devices.stepper.motion_profile import StepScale
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
+from twowheel_ros.ros.device_io.actuator_io import ActuatorIo
+from twowheel_ros.ros.device_io.imu_io import IMU_IO_PARAMS
+from twowheel_ros.ros.device_io.imu_io import ImuIo
+from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
+from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.graph_node import heard
@@ -61,12 +67,6 @@ from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
 from twowheel_ros.ros.infra.qos import qos_for
-from twowheel_ros.ros.linear_actuator_node import ACTUATOR_IO_PARAMS
-from twowheel_ros.ros.linear_actuator_node import ActuatorIo
-from twowheel_ros.ros.md25_driver_node import MD25_IO_PARAMS
-from twowheel_ros.ros.md25_driver_node import Md25Io
-from twowheel_ros.ros.sca3000_imu_node import IMU_IO_PARAMS
-from twowheel_ros.ros.sca3000_imu_node import ImuIo
 from twowheel_ros.sim.rig import SimRig
 from twowheel_ros.sim.simulator import SimConfig
 

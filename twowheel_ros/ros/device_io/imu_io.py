@@ -1,0 +1,186 @@
+"""
+The SCA3000 side of the graph: accelerometer reads and the tilt filter to messages.
+
+`ImuIo` is shared by the sca3000_imu node and the sim node.
+"""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import Imu
+
+from twowheel_ros.control.estimator import naive_tilt
+from twowheel_ros.devices.sca3000.driver import parse_axis_map
+from twowheel_ros.devices.sca3000.driver import Sca3000Driver
+from twowheel_ros.devices.sca3000.driver import Sca3000Error
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.device_link import DeviceLink
+from twowheel_ros.ros.infra.graph_node import heard
+from twowheel_ros.ros.infra.params_decl import ParamSpec
+from twowheel_ros.ros.infra.qos import qos_for
+
+TRANSPORTS = ('spidev', 'emulator')
+
+
+VARIANTS = ('', 'd01', 'e02', 'e04', 'e05')
+
+
+def _check_axis_map(value):
+    parse_axis_map(list(value))
+
+
+IMU_IO_PARAMS = (
+    ParamSpec('frame_id', conversions.IMU_FRAME, 'frame of the IMU messages', read_only=True),
+    ParamSpec('error_limit', 5, 'failed reads in a row before the sensor fault', '', 1, 1000),
+    ParamSpec('reconnect_period', 1.0, 'time between re-initialisations in a fault', 's',
+              0.05, 60.0),
+    ParamSpec('diagnostics_period', 0.5, 'time between diagnostics', 's', 0.01, 60.0),
+)
+
+
+class ImuIo(DeviceLink):
+    """
+    The SCA3000 side of the graph: sample, estimate, publish, diagnose.
+
+    `connect()` returns an initialised `Sca3000Driver` or raises
+    `Sca3000Error`/`OSError`; `estimator` is a `TiltEstimator` updated once per
+    `sample()` call; `settings` holds the IMU_IO_PARAMS values.
+    """
+
+    DEVICE = 'SCA3000'
+    CONNECT_ERRORS = (Sca3000Error, OSError, ValueError)
+    CONNECT_VERB = 'initialise'
+    FAULT_ACTION = 'estimating on the encoders alone, '
+
+    def __init__(self, node, connect, estimator, settings, hardware_id):
+        """Create the publishers on `node`; do not touch the device yet."""
+        self._init_link(node, connect, settings, hardware_id)
+        self.estimator = estimator
+        self.driver = None
+        self.dropped_wheel_samples = 0
+        self.accel_mps2 = None
+        self.estimate = None
+        self._initialised = False
+        accel_var = estimator.config.accel_noise_mps2 ** 2
+        self.accel_variance = accel_var
+        self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
+        self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
+        self._diag_pub = node.create_publisher(
+            DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
+
+    def start(self, now_s):
+        """Initialise the sensor; a failure starts in the fault state, retrying."""
+        self._next_diag_s = now_s
+        self._try_connect(now_s, first=True)
+
+    def _attach(self, driver):
+        self.driver = driver
+
+    def read_accel(self, now_s):
+        """Read the specific force (body frame, m/s^2); None on an error or in a fault."""
+        if self.faulted or self.driver is None:
+            if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
+                self._try_connect(now_s)
+            if self.faulted or self.driver is None:
+                return None
+        try:
+            accel = self.driver.read_accel_body_mps2()
+        except Sca3000Error as exc:
+            self._count_error(exc, 'reads')
+            return None
+        self.consecutive_errors = 0
+        return accel
+
+    def sample(self, stamp, now_s, wheel_rel_rad, applied_volts, payload_q_m):
+        """
+        Read, estimate and publish one sample; return the TiltEstimate.
+
+        `wheel_rel_rad` (left, right) or None when stale, `applied_volts` the
+        volts applied during the period that just ended, `payload_q_m` Q or None.
+        """
+        accel = self.read_accel(now_s)
+        frame = self.settings['frame_id']
+        if accel is not None:
+            self.accel_mps2 = accel
+        if accel is not None and heard(self._raw_pub):
+            self._raw_pub.publish(
+                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+        if wheel_rel_rad is None:
+            self.dropped_wheel_samples += 1
+        accel_xz = None if accel is None else (accel[0], accel[2])
+        if not self._initialised and wheel_rel_rad is not None:
+            # Start where BalanceLoop.step starts its own filter (the same code path,
+            # so that both estimates agree sample for sample): at the tilt the
+            # specific force implies and on the first encoder angles.
+            theta0 = 0.0
+            if accel_xz is not None and all(math.isfinite(v) for v in accel_xz):
+                theta0 = naive_tilt(*accel_xz)
+            self.estimator.reset(theta0, wheel_rel_rad)
+            self._initialised = True
+        if accel_xz is not None and not all(math.isfinite(v) for v in accel_xz):
+            accel_xz = None
+        if wheel_rel_rad is not None and not all(math.isfinite(v) for v in wheel_rel_rad):
+            wheel_rel_rad = None
+        est = self.estimator.update(accel_xz, wheel_rel_rad, applied_volts, payload_q_m)
+        self.estimate = est
+        if (math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s)
+                and heard(self._est_pub)):
+            self._est_pub.publish(conversions.imu_estimate_msg(
+                stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
+                accel, self.accel_variance if accel is not None else None))
+        return est
+
+    def publish_last(self, stamp):
+        """Publish the last raw sample and estimate again with `stamp` (lockstep re-offer)."""
+        frame = self.settings['frame_id']
+        accel = self.accel_mps2
+        if accel is not None and heard(self._raw_pub):
+            self._raw_pub.publish(
+                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+        est = self.estimate
+        if est is not None and heard(self._est_pub):
+            self._est_pub.publish(conversions.imu_estimate_msg(
+                stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
+                accel, self.accel_variance if accel is not None else None))
+
+    def diagnostic(self, now_s):
+        """Return the DiagnosticStatus of the sensor and the estimate."""
+        est = self.estimate
+        if self.faulted or self.driver is None:
+            level, message = conversions.DIAG_ERROR, f'sensor fault: {self.fault_reason}'
+        elif est is not None and not est.ok:
+            level, message = conversions.DIAG_WARN, 'estimate not ok (no encoder data yet?)'
+        else:
+            level, message = conversions.DIAG_OK, 'running'
+        values = {
+            'theta_rad': '' if est is None else est.theta_rad,
+            'rate_rad_s': '' if est is None else est.rate_rad_s,
+            'theta_std_rad': '' if est is None else math.sqrt(max(est.theta_var, 0.0)),
+            'accel_used': '' if est is None else est.accel_used,
+            'innovation_sigma': '' if est is None else est.innovation_sigma,
+            'dropped_wheel_samples': self.dropped_wheel_samples,
+            **self.link_diagnostics(),
+        }
+        if self.driver is not None:
+            for key, value in self.driver.stats.items():
+                values[f'spi_{key}'] = value
+        return conversions.diagnostic_status(
+            'sca3000_imu: SCA3000', self.hardware_id, level, message, values)
+
+
+def make_connect(values, variant, emulator=None):
+    """Return the connect() callable of the SCA3000 for the node's parameter values."""
+    kwargs = {'variant': variant, 'spi_mode': values['spi_mode'],
+              'max_speed_hz': values['spi_speed_hz'], 'axis_map': list(values['axis_map'])}
+
+    if values['transport'] == 'spidev':
+        def connect():
+            driver = Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs)
+            driver.initialise()
+            return driver
+    else:
+        def connect():
+            driver = Sca3000Driver(emulator.spi_device(), **kwargs)
+            driver.initialise()
+            return driver
+    return connect
