@@ -3,7 +3,7 @@ Benchmark: the lockstep sim graph with its three nodes composed in one process.
 
     .venv/bin/python bench/bench_composed.py [--seconds S] [--parts]
 
-A diagnosis of issue 6, not a way the package runs: `twowheel_bringup --sim
+A diagnosis of the lockstep speed, not a way the package runs: `twowheel_bringup --sim
 --lockstep` starts sim, balance_controller and wheel_trajectory as three
 processes. Here the same node classes, with the same parameters (config/sim.yaml,
 lockstep:=true, scenario:=step), are created in this one process and spun by one

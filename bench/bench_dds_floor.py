@@ -15,7 +15,7 @@ callback and times each round trip with time.perf_counter.
 It prints the round trip's p50/p99/max (ms) and what that floor alone allows: at
 200 Hz a sample is 5 ms of simulated time, so a lockstep graph can run at most
 5 ms / RTT times real time even if the simulator, the estimators and the controller
-took no time at all. Issue 6 asks for >= 10x, i.e. <= 0.5 ms per sample in total.
+took no time at all. The lockstep target, >= 10x, is <= 0.5 ms per sample in total.
 The machine is shared (2 cores): the load average is printed with each result.
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 28).
 """

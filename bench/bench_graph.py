@@ -24,7 +24,7 @@ node in this process (SingleThreadedExecutor):
    processes spend per control period, which the machine's load disturbs less than
    the wall-clock factor.
 
-Targets of issue 6: p99 jitter < 1 ms, p99 latency < 2 ms, lockstep >= 10x. The
+Targets (doc/performance.md): p99 jitter < 1 ms, p99 latency < 2 ms, lockstep >= 10x. The
 machine is shared (2 cores): run it when it is quiet, and read the load printed.
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 27).
 """

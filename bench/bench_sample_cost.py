@@ -16,7 +16,7 @@ around its method (about 1 us of timing overhead per call):
 - `rig advance`: `SimRig.advance`, five 1 ms physics steps with the emulators.
 
 It prints the best of `--repeat` runs of each figure (ms per sample) and the best
-headless real-time factor of as many runs without the timing wrappers. Issue 6's
+headless real-time factor of as many runs without the timing wrappers. The
 lockstep target (>= 10x) leaves 0.5 ms per sample for all of it plus the two
 processes' ROS work. The machine is shared (2 cores): the load average is printed.
 """

@@ -1,5 +1,5 @@
 """
-Benchmark: every scenario x controller x sensor model, scored, against the issue's targets.
+Benchmark: every scenario x controller x sensor model, scored against the control targets.
 
     .venv/bin/python bench/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
         [--sensors realistic] [--duration S] [--seed N] [--io rig|direct] [--jobs N]
@@ -8,8 +8,8 @@ Benchmark: every scenario x controller x sensor model, scored, against the issue
 
 Runs `scenario_runner.run_scenario` (the push scenario: `search_push`) for each
 combination, prints one row of headline numbers per run and the runner's real-time
-factor (simulated s per wall s), then the targets of issue 5 (realistic sensors, the
-better controller; paper_pd must balance through the paper scenarios) with the
+factor (simulated s per wall s), then the control targets of doc/control.md (realistic
+sensors, the better controller; paper_pd must balance through the paper scenarios) with the
 measured number and PASS or MISS. `--duration` shortens every run (a quick look; the
 targets are only judged on full-length runs).
 """
@@ -87,7 +87,7 @@ def _cell(metrics, key, fmt):
 
 
 def _targets(results):
-    """Return (description, measured text, verdict) rows for the issue's targets."""
+    """Return (description, measured text, verdict) rows for the control targets."""
     rows = []
 
     def get(name, controller, key):

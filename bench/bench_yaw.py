@@ -10,7 +10,7 @@ headline tracking RMS (deg, mean of both wheels, as metrics.json) and the RMS af
 first second of the differential (yaw) part (e_R - e_L) / 2 and the common (pitch) part
 (e_R + e_L) / 2 of the absolute wheel-angle errors from the simulator's truth, then the
 means over the seeds. The yaw integral of `lqr` acts on the first; the pitch rocking
-(README, "Results and the targets of issue 5") is the second.
+(doc/decisions/tracking-floor.md) is the second.
 """
 
 import argparse

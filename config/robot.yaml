@@ -80,7 +80,7 @@
     # rest: pd_* gains, lqr_* schedule, estimator_*, cmd_vel_*, payload_*). Unlisted
     # ones keep the loop's defaults, designed from the vehicle file.
     # lqr (the default: the model-designed gains, which kept the six tracking scenarios in
-    # the tilt bounds on the realistic rig) or paper_pd (the paper's strategy; README, Control).
+    # the tilt bounds on the realistic rig) or paper_pd (the paper's strategy; doc/control.md).
     controller: lqr
     max_tilt_rad: 0.2617993877991494    # 15 deg: beyond it the supervisor trips (0 V)
     sensor_timeout_s: 0.1       # s, older encoder or tilt data trips

@@ -68,7 +68,7 @@
     diagnostics_period: 1.0     # s (wall)
     # BalanceLoop tunables: see config/robot.yaml; unlisted ones keep the loop defaults.
     # lqr (the default: the model-designed gains, which kept the six tracking scenarios in
-    # the tilt bounds on the realistic rig) or paper_pd (the paper's strategy; README, Control).
+    # the tilt bounds on the realistic rig) or paper_pd (the paper's strategy; doc/control.md).
     controller: lqr
     max_tilt_rad: 0.2617993877991494    # 15 deg
     sensor_timeout_s: 0.1

@@ -1,7 +1,7 @@
 # Physical parameters of the twowheel_ros vehicle (the Sheffield rig), SI units.
 #
 # The one source of truth for the simulator, the tilt estimator and the gain design.
-# The schema is in doc/architecture.md and ../shared/spec/model.md. Every key is
+# The schema is in doc/model.md, and doc/hardware.md lists what to measure. Every key is
 # required except imu.variant and imu.noise_counts; an unknown key is an error.
 #
 # Values marked ASSUMED are plausible for the described rig but were not measured:

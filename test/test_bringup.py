@@ -54,7 +54,7 @@ def test_graph_executables_are_the_installed_ones():
                  if isinstance(node, ast.Assign) and node.targets[0].id == 'EXECUTABLES')
     for variant in graph.VARIANTS:
         for spec in graph.nodes(variant):
-            # interfaces.md: the node name is the executable's name
+            # doc/interfaces.md: the node name is the executable's name
             assert spec.name == spec.executable
             assert table[spec.executable] == f'{spec.module}:main'
 

@@ -191,7 +191,7 @@ def test_step_from_a_tilted_start_survives(params, tilt_deg):
 
 @pytest.mark.parametrize('tilt_deg', [5.0, -6.0])
 def test_lqr_recovery_mode_recovers_from_a_large_tilt_on_the_rig(params, tilt_deg):
-    # model.md: the structure holds from at least 5 deg. The tracking gains alone fall
+    # doc/model.md: the structure holds from at least 5 deg. The tracking gains alone fall
     # there (the slew-limited output reverses too late); the recovery mode does not.
     scenario = build_scenario('step', params, duration_s=4.0)
     results = {}
@@ -202,26 +202,25 @@ def test_lqr_recovery_mode_recovers_from_a_large_tilt_on_the_rig(params, tilt_de
             initial_tilt_rad=math.radians(tilt_deg), stop_on_fall=True).metrics
     assert results[False]['fell'] is True
     assert results[True]['fell'] is False
-    # The rig measured 5.4-9.4 deg of swing from +-5 and +-6 deg at seeds 0-7.
+    # Its swings from these tilts: doc/decisions/recovery-mode.md.
     assert results[True]['max_tilt_deg'] < 11.0
 
 
 @pytest.mark.parametrize('seed', [0, 3, 4])
 def test_lqr_keeps_balance_through_the_step_on_the_rig(params, seed):
     # The first release's lqr weights fell here at these seeds: a pitch oscillation
-    # after the 5 deg turning step (gain_design.DesignWeights).
+    # after the 5 deg turning step (doc/decisions/lqr-weights.md).
     scenario = build_scenario('step', params, duration_s=6.0)
     result = run_scenario(scenario, params, controller='lqr', io='rig', seed=seed,
                           stop_on_fall=True)
     assert result.metrics['fell'] is False
-    # Target 3 deg; the rig measured 1.0-1.6 deg at these seeds.
+    # The control target for the tracking scenarios (doc/control.md).
     assert result.metrics['max_tilt_deg'] < 3.0
 
 
 def test_lqr_tracks_the_ideal_sine_and_settles_the_ideal_step(params):
-    # The yaw integral removes the friction error of the turning mode: ideal-sensor
-    # sine 0.44 deg over 30 s (2.05 without it), step settled in 2.2 s with 0.07 %
-    # overshoot (without it the step stays 2 deg short and never settles).
+    # The yaw integral removes the friction error of the turning mode; without it the
+    # ideal step stays short and never settles (doc/decisions/yaw-integral.md).
     sine = run_scenario(build_scenario('sine', params, duration_s=30.0), params,
                         controller='lqr', io='ideal', seed=0)
     assert sine.metrics['tracking_rms_deg'] < 0.8
@@ -267,9 +266,9 @@ def test_yaw_integral_is_cleared_when_the_motors_stop(params):
 
 def test_lqr_pitch_mode_rocks_less_in_the_sine(params):
     # The turning sine commands no pitch motion, so the common (pitch) wheel error is
-    # the rocking. With the former friction feed-forward (0.6 of it, mode 'state') and
-    # the encoders read as white noise of one count / sqrt(12) it was 6.6 deg rms here
-    # (direct path, seed 0); now 4.1 deg (README, Results).
+    # the rocking. The former friction feed-forward (0.6 of it, mode 'state') with the
+    # encoders read as white noise of one count / sqrt(12) rocked above this bound
+    # (doc/decisions/encoder-noise.md).
     scenario = build_scenario('sine', params, duration_s=20.0)
     result = run_scenario(scenario, params, controller='lqr', io='direct', seed=0)
     log = result.log
@@ -283,8 +282,8 @@ def test_lqr_pitch_mode_rocks_less_in_the_sine(params):
 def test_lqr_drive_starts_backward_without_a_tilt_spike(params):
     # To start the backward leg the wheels first roll forward so that the body leans
     # back. A pitch friction feed-forward that followed the reference's sign held them
-    # stuck against that and the body fell back to 3.29 deg at this seed (rig path);
-    # following the law's direction it peaks at 2.02 deg.
+    # stuck against that and the body fell back beyond the bound at this seed
+    # (doc/decisions/friction-feedforward.md).
     result = run_scenario(build_scenario('drive', params), params, controller='lqr',
                           io='rig', seed=5)
     assert result.metrics['fell'] is False

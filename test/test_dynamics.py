@@ -1,8 +1,8 @@
 """
-Tests of twowheel_ros.model.dynamics against model.md: structure, derivation, conservation.
+Tests of twowheel_ros.model.dynamics against doc/model.md: structure, derivation, conservation.
 
-The shipped closed form is compared with a fresh sympy derivation of model.md's
-per-part energies, checked for the structural facts model.md lists, and integrated
+The shipped closed form is compared with a fresh sympy derivation of doc/model.md's
+per-part energies, checked for the structural facts doc/model.md lists, and integrated
 without friction or input to check the conservation laws.
 """
 
@@ -57,7 +57,7 @@ def random_state(rng, params):
 
 
 def test_generated_file_matches_a_fresh_derivation(derivation):
-    # Proves the aggregated Lagrangian equal to model.md's per-part one and regenerates
+    # Proves the aggregated Lagrangian equal to doc/model.md's per-part one and regenerates
     # the code: the shipped file must be byte for byte what the derivation prints.
     assert derivation.check_aggregation()
     with open(derivation.TARGET, encoding='utf-8') as stream:
@@ -268,7 +268,7 @@ def test_free_wheel_unstable_pole_fd_vs_analytic():
         dx[j] = eps
         a[3:, j] = (qdd(dx) - qdd(-dx)) / (2 * eps)
     poles = np.linalg.eigvals(a)
-    # By hand from model.md at theta = 0: common mode c = dL = dR,
+    # By hand from doc/model.md at theta = 0: common mode c = dL = dR,
     # m_cc = 2 (Mw Rw^2 + Jw + Jm) + Mb Rw^2, m_ct = Rw S1 - 2 Jm, m_tt = S2 + 2 Jm
     # (S1 = sum m_i r_i, S2 = sum (J_i + m_i r_i^2)), stiffness g S1 on theta:
     # lambda^2 = g S1 / (m_tt - m_ct^2 / m_cc).

@@ -1,8 +1,8 @@
 """
-Independent check of twowheel_ros.model.dynamics against a fresh derivation of model.md.
+Independent check of twowheel_ros.model.dynamics against a fresh derivation of doc/model.md.
 
 The reference model is derived here with sympy, straight from the energies of
-/work/shared/spec/model.md (section "Energies"), without using the shipped
+doc/model.md (section "Energies"), without using the shipped
 derivation: the body parts of the table with their v_i^2 and T_i as written, the
 wheels, Jwz phi'^2, the motor rotors at the relative rates (dk' - th'), and
 V = g cos th sum m_i r_i. Lagrange's equations give M(q) qdd + h(q, qd) = tau with
@@ -40,7 +40,7 @@ _PARAM_NAMES = (
 
 
 def _param_vector(p):
-    """Return the model.md symbols of `p` in the order of _PARAM_NAMES."""
+    """Return the doc/model.md symbols of `p` in the order of _PARAM_NAMES."""
     return (
         p.wheel_radius, p.wheel_track, p.wheel_mass, p.wheel_spin_inertia,
         p.wheel_diametral_inertia, p.motor_rotor_inertia, p.gravity,
@@ -55,7 +55,7 @@ def _param_vector(p):
 
 @functools.lru_cache(maxsize=None)
 def _reference():
-    """Derive M, h and T + V from model.md once and lambdify them."""
+    """Derive M, h and T + V from doc/model.md once and lambdify them."""
     sym = dict(zip(_PARAM_NAMES, sp.symbols(_PARAM_NAMES, real=True)))
     q = sp.symbols('dL dR th Q', real=True)
     qd = sp.symbols('dLd dRd thd Qd', real=True)
@@ -66,7 +66,7 @@ def _reference():
     lu = sym['Lu']
     sd = rw * (dld + drd) / 2
     phid = rw * (drd - dld) / sym['H']
-    # (mass, r, r', pitch inertia, axial inertia) as in the table of model.md.
+    # (mass, r, r', pitch inertia, axial inertia) as in the table of doc/model.md.
     parts = (
         (sym['Mc'], sym['Lc'], 0, sym['Jc'], sym['Jcz']),
         (sym['Ml'], ll, 0, sym['Jl'], sym['Jlz']),
@@ -76,7 +76,7 @@ def _reference():
     )
     sin = sp.sin(th)
     cos = sp.cos(th)
-    # T as a sum of weight * (linear form in qd)^2, term by term as model.md writes it.
+    # T as a sum of weight * (linear form in qd)^2, term by term as doc/model.md writes it.
     squares = [
         (sym['Mw'] * rw ** 2 / 2, dld), (sym['Mw'] * rw ** 2 / 2, drd),
         (sym['Jw'] / 2, dld), (sym['Jw'] / 2, drd),
@@ -133,7 +133,7 @@ def ref_energy(q, qd, p):
 
 
 def _parts(p, q_m):
-    """Return (mass, r, pitch inertia) of the body parts from the model.md table."""
+    """Return (mass, r, pitch inertia) of the body parts from the doc/model.md table."""
     ll = p.lower_half_length
     lu = p.upper_half_length
     return (
@@ -146,7 +146,7 @@ def _parts(p, q_m):
 
 
 def _random_vehicle_dict(rng, payload_mass_kg, stroke_m):
-    """Return a vehicle file dict in the model.md schema with random valid values."""
+    """Return a vehicle file dict in the doc/model.md schema with random valid values."""
     def u(low, high):
         return float(rng.uniform(low, high))
 
@@ -232,7 +232,7 @@ def _assert_close(actual, expected, what):
 
 
 def test_reference_reproduces_the_spec_structure(vehicles):
-    """Check the derivation itself against the structural facts listed in model.md."""
+    """Check the derivation itself against the structural facts listed in doc/model.md."""
     for p in vehicles:
         q = np.array([0.3, -1.0, 0.7, 0.5 * p.actuator_stroke])
         m = ref_mass_matrix(q, p)
@@ -243,7 +243,7 @@ def test_reference_reproduces_the_spec_structure(vehicles):
         assert m[0, 3] == pytest.approx(rw / 2 * (p.upper_mass + p.payload_mass)
                                         * math.sin(q[2]), rel=1e-12)
         assert m[0, 2] == pytest.approx(rw / 2 * math.cos(q[2]) * sum_mr - jm, rel=1e-12)
-        # The reference M carries all of the T written in model.md (T = qd^T M qd / 2).
+        # The reference M carries all of the T written in doc/model.md (T = qd^T M qd / 2).
         qd = np.array([1.5, -0.7, 2.2, 0.03])
         potential = p.gravity * math.cos(q[2]) * sum_mr
         assert ref_energy(q, qd, p) == pytest.approx(qd @ m @ qd / 2 + potential, rel=1e-12)
@@ -292,7 +292,7 @@ def test_energy_matches_the_derivation(vehicles):
 
 
 def test_mass_matrix_structure(vehicles):
-    """Check the structural facts of model.md on the shipped M(q)."""
+    """Check the structural facts of doc/model.md on the shipped M(q)."""
     rng = np.random.default_rng(14)
     for p in vehicles:
         rw = p.wheel_radius

@@ -107,7 +107,7 @@ def test_torque_source_design_is_not_what_we_ship(params):
 
 def test_the_old_tight_weights_have_no_delay_margin(params):
     # The margin check above can fail: the first release's weights (tight yaw, brisk
-    # output stage), which fell on the rig in the step scenario at half of the seeds,
+    # output stage), which fell on the rig in the step scenario (doc/decisions/lqr-weights.md),
     # are stable without delay and with the MD25's ticks but not with 35 ms of delay.
     old = gain_design.DesignWeights(tilt_rad=0.01, tilt_rate=1.0, common_rate_v_per_s=30.0,
                                     yaw_wheel_rad=0.01, diff_rate_v_per_s=60.0)
@@ -201,7 +201,8 @@ def test_worst_radius_keeps_the_margin_and_finds_a_design_without_one(params):
     assert radius < 1.0 and mode in ('common', 'differential')
     assert 0.0 <= q <= params.actuator_stroke and scale in gain_design.MASS_SCALES
     # Twice the common voltage rate tracks the realistic sine better but loses the
-    # delay margin at half the payload mass (README, Control): the check must see it.
+    # delay margin at half the payload mass (doc/decisions/lqr-weights.md): the check
+    # must see it.
     faster = gain_design.parse_weight_settings(['common_rate_v_per_s=30'])
     radius, mode, what, scale, _ = gain_design.worst_radius(
         params, gain_design.design_schedule(params, weights=faster))

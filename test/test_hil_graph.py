@@ -6,7 +6,7 @@ Every test starts the installed executables as separate processes (through
 checks them from a test node in that domain. The checks of one graph are
 collected and reported together, so one failing check does not hide the others.
 
-- lockstep `step` graph: topics, types, publishers and QoS match interfaces.md;
+- lockstep `step` graph: topics, types, publishers and QoS match doc/interfaces.md;
   the robot stays upright and tracks the step sent on `wheel_trajectory` (ground
   truth from `sim/state`) with metrics within `MARGINS` of the headless runner's
   for the same seed and duration; a gain change takes effect (seen in
@@ -90,7 +90,7 @@ MARGINS = {
 
 DEEP_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
-# interfaces.md: topic -> (type, publishing node or None, best effort?)
+# doc/interfaces.md: topic -> (type, publishing node or None, best effort?)
 SIM_GRAPH_TOPICS = {
     'joint_states': ('sensor_msgs/msg/JointState', 'sim', False),
     'md25/encoder_ticks': ('std_msgs/msg/Int32MultiArray', 'sim', True),
@@ -396,7 +396,7 @@ def _check_against_headless(probe, controller, problems):
           f'graph: robot not upright, max tilt {max_tilt:.1f} deg (limit {UPRIGHT_DEG})')
     check(problems, not head.tripped,
           f'headless runner fell too ({head.trip_reason}): the core does not balance')
-    # Settling within the band is a control target of issue 5 (scored and reported by
+    # Settling within the band is a control target of doc/control.md (scored by
     # bench/bench_scenarios.py); the graph must reproduce the headless verdict.
     check(problems, (graph_m['settling_time_s'] is None) == (head_m['settling_time_s'] is None),
           f'graph settling {graph_m["settling_time_s"]}, headless {head_m["settling_time_s"]}')

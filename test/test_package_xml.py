@@ -116,7 +116,7 @@ def test_every_third_party_import_is_an_exec_depend(package):
 
 
 def test_required_ros_interfaces_are_declared(package):
-    # The graph contract (interfaces.md) uses these message and service packages.
+    # The graph contract (doc/interfaces.md) uses these message and service packages.
     declared = {d.name for d in package.exec_depends}
     for key in ('rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'nav_msgs',
                 'trajectory_msgs', 'diagnostic_msgs', 'std_srvs', 'rosgraph_msgs',

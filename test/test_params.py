@@ -57,7 +57,7 @@ def test_default_file_has_model_md_values():
 
 
 def test_default_file_marks_assumed_values():
-    # model.md: every assumed value says so next to it.
+    # doc/model.md: every assumed value says so next to it.
     with open(default_vehicle_params_path(), encoding='utf-8') as stream:
         lines = stream.read().splitlines()
     sections = {}

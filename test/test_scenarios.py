@@ -1,4 +1,4 @@
-"""Tests of the scenario reference generators (scenarios.md)."""
+"""Tests of the scenario reference generators (doc/scenarios.md)."""
 
 import math
 

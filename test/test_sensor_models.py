@@ -163,7 +163,7 @@ def test_same_seed_same_run_bit_for_bit(params):
 def test_md25_ramp_takes_the_documented_time(params):
     # Acceleration 10: 10 units per 25 ms tick = 400 units/s. 0 -> 127 takes
     # ceil(127 / 10) = 13 ticks = 0.325 s; -127 -> 127 takes 26 ticks = 0.650 s
-    # (hardware.md: "full range in about 0.64 s").
+    # (doc/hardware.md: "full range in about 0.64 s").
     sim = Simulator(params, SimConfig(plant=PlantConfig(initial_theta_rad=0.3)))
     sim.set_motor_speeds(127, 127)
     t_full = None

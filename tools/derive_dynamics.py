@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """
-Derive the vehicle's equations of motion from the energies of model.md with sympy.
+Derive the vehicle's equations of motion from the energies of doc/model.md with sympy.
 
 Two Lagrangians are built:
 
-* the per-part one, written term by term from ../shared/spec/model.md (five body
+* the per-part one, written term by term from doc/model.md (five body
   parts, each with its own v_i^2, pitch and yaw inertia; wheels; motor rotors), and
 * an aggregated one in a handful of constants (body mass, sum m_i r_i, sum m_i r_i^2
   as polynomials in Q, summed inertias), which is what the shipped code evaluates
@@ -35,7 +35,7 @@ dld, drd, thd, qd = sp.symbols('dld drd thd qd', real=True)
 COORDS = (dl, dr, th, q)
 RATES = (dld, drd, thd, qd)
 
-# Physical parameters of model.md.
+# Physical parameters of doc/model.md.
 rw, track, mw, jw, jwz, jm, g = sp.symbols('rw track mw jw jwz jm g', positive=True)
 mc, lc, jc, jcz = sp.symbols('mc lc jc jcz', positive=True)
 ml, ll, jl, jlz = sp.symbols('ml ll jl jlz', positive=True)
@@ -61,14 +61,14 @@ fun_a2 = sp.Function('A2')(q)
 
 
 def kinematics():
-    """Return (s', phi') of model.md: axle speed and yaw rate from the wheel rates."""
+    """Return (s', phi') of doc/model.md: axle speed and yaw rate from the wheel rates."""
     sd = rw * (dld + drd) / 2
     phid = rw * (drd - dld) / track
     return sd, phid
 
 
 def wheel_and_motor_energy():
-    """Return the wheel and rotor kinetic energy of model.md (shared by both forms)."""
+    """Return the wheel and rotor kinetic energy of doc/model.md (shared by both forms)."""
     _, phid = kinematics()
     return (sp.Rational(1, 2) * mw * rw**2 * (dld**2 + drd**2)
             + sp.Rational(1, 2) * jw * (dld**2 + drd**2)
@@ -77,7 +77,7 @@ def wheel_and_motor_energy():
 
 
 def body_parts():
-    """Return model.md's body table: (mass, r, r', pitch inertia, yaw inertia)."""
+    """Return doc/model.md's body table: (mass, r, r', pitch inertia, yaw inertia)."""
     return (
         (mc, lc, 0, jc, jcz),
         (ml, ll, 0, jl, jlz),
@@ -88,7 +88,7 @@ def body_parts():
 
 
 def lagrangian_parts():
-    """Return (T, V) written part by part exactly as in model.md."""
+    """Return (T, V) written part by part exactly as in doc/model.md."""
     sd, phid = kinematics()
     t_kin = wheel_and_motor_energy()
     v_pot = 0

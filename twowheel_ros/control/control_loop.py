@@ -112,31 +112,22 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
         # lqr's pitch share of the friction feed-forward and its mode ('drive':
         # controllers._friction_ff). The friction left over at rest makes a band of
-        # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
-        # the former 0.6), inside which the pitch mode rests and over which it rocked
-        # (README, Results). 'drive' follows the law's direction, never the reference's
-        # sign (the reason is in controllers._friction_ff).
+        # wheel angle, residual friction / |common kp|, inside which the pitch mode
+        # rests and over which it rocks (doc/decisions/friction-feedforward.md).
         'friction_ff_fraction': 0.8,
         'friction_ff_mode': 'drive',
         # paper_pd keeps its former pitch share and mode, with which its paper
         # scenarios are checked on the rig.
         'pd_friction_ff_fraction': 0.6,
         'pd_friction_ff_mode': 'state',
-        # The yaw mode's share. Before lqr's yaw integral (commit 444aa21) 0.8 brought
-        # its ideal-sensor sine tracking from 2.05 to 1.21 deg, but made the yaw hunt:
-        # ideal staged overshot 14 % (lqr) and the ideal step 115 % (paper_pd), and
-        # paper_pd's realistic staged tilt reached 3.5 deg (bench_scenarios.py
-        # --scenarios step,staged,sine --set diff_friction_ff_fraction=0.8, seed 0).
-        # So it stays at the pitch share; the integral holds the rest for lqr.
+        # The yaw mode's share: a larger one made the yaw hunt, so it stays at the pitch
+        # share and lqr's yaw integral holds the rest (doc/decisions/friction-feedforward.md).
         'diff_friction_ff_fraction': 0.6,
         'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,
         # Yaw error (half an encoder count; 1 count = 1 deg) that the yaw integral
         # ignores while a held heading's wheels stick. Without it the integral walks
         # the held yaw torque through zero and the stuck wheels let the pitch mode
-        # rock: ideal step 100 % overshoot, staged 8.7 %; at 0.2 deg 2.0 % and 8.9 %;
-        # at 0.5 deg 0.1 % and 0.4 %; at 1 deg the ideal step settles in 3.1 s instead
-        # of 2.2 (bench_scenarios.py --scenarios step,staged --controllers lqr
-        # --sensors ideal --set diff_integral_deadband_rad=R).
+        # rock (doc/decisions/yaw-integral.md).
         'diff_integral_deadband_rad': math.radians(0.5),
         'offset_compensation': 0.0,
         'max_tilt_rad': math.radians(15.0),
@@ -162,7 +153,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         gain_design.design_recovery_schedule(params, period_s=period_s)))
     # lqr's recovery mode (controllers.Lqr): its gains take over at |tilt| >= engage and
     # hand back over release_s once |tilt| < release. The tracking scenarios stay below
-    # 3 deg (README, Results), so they never engage it.
+    # the engage tilt, so they never use it (doc/decisions/recovery-mode.md).
     out['recovery_gains'] = True
     out['recovery_engage_tilt_rad'] = math.radians(3.0)
     out['recovery_release_tilt_rad'] = math.radians(1.0)

@@ -17,7 +17,7 @@ MD25 ramp. The output stage's state is the voltage actually sent, so saturation 
 the rate limit cannot wind it up. `Lqr` uses the same law with gains designed from the
 model (`gain_design`) and scheduled over the payload stroke Q, including the yaw
 integral ki_w (V per rad s; `PaperPd` has none): it removes the yaw error that the
-Coulomb friction left to the PD (ideal-sensor sine 2.05 -> 0.44 deg rms). The integral
+Coulomb friction left to the PD (doc/decisions/yaw-integral.md). The integral
 is kept in volts, frozen in the direction the output limits cut, bounded, cleared by
 `reset`, and has a dead band while a held heading's wheels stick (`_integrate_diff`).
 `Lqr` also has a recovery mode: slower pitch gains that take over at a large tilt,
@@ -310,11 +310,9 @@ class ModalBalanceController:
         by fv, not 2 fv, when the wheel reverses. The reference sign is wrong for the
         pitch mode whenever the body must first lean against the motion: to start
         backward the wheels first roll forward, and a backward feedforward then holds
-        them stuck while the body falls back (lqr's drive scenario, seeds 2 and 5:
-        max tilt 3.21 and 3.29 deg with the reference sign, 2.59 and 2.02 without;
-        `bench/bench_scenarios.py --scenarios drive --controllers lqr --seed N`). In a
-        turn the two wheels' reference signs cancel in the pitch share, which then got
-        no friction feedforward at all.
+        them stuck while the body falls back. In a turn the two wheels' reference signs
+        cancel in the pitch share, which then gets no friction feedforward at all
+        (doc/decisions/friction-feedforward.md).
         """
         lim = self.limits
         fv = lim.friction_volts
@@ -509,7 +507,7 @@ class Lqr(ModalBalanceController):
 
     The MD25's slew limit (38 V/s) makes a large tilt a relay oscillation for the
     tracking gains: the output rides the slew limit, reverses too late, and each swing
-    is larger (from 5 deg at rest, ideal sensors: to -8.7 deg, then the fall). A second
+    is larger, until the fall (doc/decisions/recovery-mode.md). A second
     schedule (`recovery`, designed for slower voltage moves: `gain_design`
     RECOVERY_WEIGHTS) recovers from there but tracks worse. So the law switches to it
     when the estimated |tilt| reaches `recovery.engage_rad`, keeps it through the

@@ -10,8 +10,8 @@ over the pitch-plane model of `linear_model`, driven by the voltages actually ap
 c is the mean absolute wheel angle (rad), u_off an input offset (V) that absorbs
 torques the model does not know, and f_x the accelerometer's x reading after its
 first-order low-pass (the part's bandwidth). The known Coulomb friction enters as a
-feed-forward voltage on the model input (model.md's estimation note: without it the
-filter reads ~0.8 m/s^2 of false f_x and the robot falls). Measurements: the mean
+feed-forward voltage on the model input (doc/control.md, tilt filter: without it the
+filter reads a false f_x as tilt and the robot falls). Measurements: the mean
 encoder angle c - theta and f_x. A small second filter over [w, w', u_off,d] gives the
 differential (yaw) mode from the encoder difference, where the tilt cancels.
 
@@ -27,7 +27,7 @@ import numpy as np
 
 from twowheel_ros.model import linear_model
 
-# SCA3000 scale and -3 dB bandwidth per variant (hardware.md), and its 13-bit code limit.
+# SCA3000 scale and -3 dB bandwidth per variant (doc/hardware.md), and its 13-bit code limit.
 VARIANT_COUNTS_PER_G = {'d01': 1333.0, 'e02': 1000.0, 'e04': 500.0, 'e05': 160.0}
 VARIANT_BANDWIDTH_HZ = {'d01': 45.0, 'e02': 40.0, 'e04': 38.0, 'e05': 60.0}
 ACCEL_CODE_LIMIT = 4095
@@ -36,7 +36,7 @@ ENCODER_COUNTS_PER_REV = 360
 # error is no white noise: at the wheel rates of balancing a count lasts many samples,
 # so its error repeats, and read as independent samples at one count / sqrt(12) it made
 # the wheel-rate estimate chatter and, through the law's rate gains, the output ride
-# the MD25 slew limit (README, Results).
+# the MD25 slew limit (doc/decisions/encoder-noise.md).
 ENCODER_NOISE_COUNTS = 2.0 / math.sqrt(12.0)
 
 

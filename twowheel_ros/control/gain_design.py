@@ -48,22 +48,14 @@ class DesignWeights:
     Bryson-style LQR weights: the excursion of each quantity that costs 1.
 
     Angles in rad, rates in rad/s, voltages in V, voltage rate in V/s. The design
-    model has neither the MD25's ticks nor the controller's slew limit. The first
-    release's tighter weights (tilt 0.01 rad, tilt rate 1 rad/s, common rate 30 V/s,
-    yaw 0.01 rad, differential rate 60 V/s) are stable with the ticks
-    (`md25_tick_radius`) but fell on the rig in the step scenario at 6 of 12 seeds: a
-    pitch oscillation after the turning step that kept the slew limit saturated. These
-    ask for gentler voltage moves (common rate 15 V/s) and a looser tilt, fell at
-    none of the 12, and keep both modes stable with the ticks and with
-    DELAY_MARGIN_STEPS of pure delay, over the stroke and payload mass +-50 % (tested;
-    the old weights have no such margin).
+    model has neither the MD25's ticks nor the controller's slew limit. These weights
+    ask for gentle voltage moves (common rate 15 V/s) and a loose tilt, and keep both
+    modes stable with the ticks and with DELAY_MARGIN_STEPS of pure delay, over the
+    stroke and payload mass +-50 % (tested). Tighter weights track better on paper but
+    ride the slew limit on the rig (doc/decisions/lqr-weights.md).
 
-    yaw_integral_rad_s weighs the yaw integral state (rad s). 0.006 gives, at Q = 0,
-    ki 61 V/(rad s), kp 17.8 V/rad (12.9 without the integral) and real yaw poles at
-    -5.5 and -12.2 /s; ideal-sensor sine tracking 0.44 deg rms (0.39 at 0.005, 0.49 at
-    0.007; `bench/bench_scenarios.py --scenarios sine --sensors ideal`). The worst
-    spectral radius with 0-DELAY_MARGIN_STEPS periods of delay over the stroke and mass
-    +-50 % is 0.9974 (0.9995 at 0.005, and 0.003 is unstable there: tested).
+    yaw_integral_rad_s weighs the yaw integral state (rad s); a smaller value (a
+    stronger integral) loses the delay margin (tested; doc/decisions/yaw-integral.md).
     """
 
     wheel_rad: float = 0.1
@@ -87,9 +79,9 @@ class DesignWeights:
 
 
 # The recovery schedule (`controllers.Lqr`): a common-mode design for slower voltage
-# moves (5 V/s instead of 15) and a firmer tilt rate (0.2 rad/s instead of 0.5). Alone it
-# recovers from 5 deg at rest on the rig where the tracking gains fall, but tracks the
-# sine at 9.3 deg instead of 4.2 (README, Control); the law blends to it at large tilt.
+# moves (5 V/s instead of 15) and a firmer tilt rate (0.2 rad/s instead of 0.5). It
+# recovers from tilts where the tracking gains fall but tracks worse, so the law only
+# blends to it at a large tilt (doc/decisions/recovery-mode.md).
 RECOVERY_WEIGHTS = {'common_rate_v_per_s': 5.0, 'tilt_rate': 0.2}
 BLEND_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 RECOVERY_PREFIX = 'lqr_recovery_'

@@ -2,7 +2,7 @@
 Static design calculations of the paper's section III, and the `twowheel_design` command.
 
 For a vehicle resting on an auxiliary roller at the stand-up angle theta_o
-(model.md): the roller and main-wheel reactions, the moment about the roller that
+(doc/model.md): the roller and main-wheel reactions, the moment about the roller that
 keeps it from tipping over, the force components when starting from rest, and the
 motor torque needed to lift the body from theta_o to upright against what two EMG30s
 give at the battery voltage.
@@ -18,7 +18,7 @@ from twowheel_ros.model.forces import stand_up_angle_rad
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
 
-# EMG30 rated (continuous) output torque, N m: 1.5 kg cm (hardware.md).
+# EMG30 rated (continuous) output torque, N m: 1.5 kg cm (doc/hardware.md).
 EMG30_RATED_TORQUE_NM = 0.147
 
 

@@ -4,7 +4,7 @@ Rigid-body dynamics of the vehicle: M(q) qdd + h(q, qd) = tau, and the energy T 
 q = [dL, dR, theta, Q] (absolute wheel angles in rad, tilt in rad positive leaning
 forward, payload stroke in m), qd their rates. The closed form lives in
 `dynamics_generated` (written by tools/derive_dynamics.py from the energies of
-../shared/spec/model.md); this module turns a `VehicleParams` into the handful of
+doc/model.md); this module turns a `VehicleParams` into the handful of
 aggregated constants that form needs and wraps it for plain-array callers.
 """
 
@@ -35,7 +35,7 @@ def aggregate_constants(params):
     k = (Rw, H, Mw, Jw, Jwz, Jm, g, Mb, Mm, a1, a2, b1, Jp, Jz) with Mb the body mass,
     Mm = Mu + M the mass the actuator slides, a1 = sum m_i r_i and a2 = sum m_i r_i^2
     at Q = 0, b1 = the moving parts' sum m_i r_i at Q = 0, and Jp, Jz the summed pitch
-    and yaw inertias of the body parts (model.md's table).
+    and yaw inertias of the body parts (doc/model.md's table).
     """
     parts = params.body_parts(0.0)
     mb = sum(m for m, _, _, _, _ in parts)

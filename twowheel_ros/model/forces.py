@@ -1,5 +1,5 @@
 """
-Generalised forces of model.md on q = [dL, dR, theta, Q].
+Generalised forces of doc/model.md on q = [dL, dR, theta, Q].
 
 Each function returns the smooth (or the sign-law) force of one effect as a function
 of the state, in the form the linear model and the tests use. The plant integrates

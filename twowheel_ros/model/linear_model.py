@@ -8,8 +8,8 @@ u_d = (V_R - V_L) / 2. At upright the two modes decouple exactly.
 
 The motor enters as a voltage source with back-EMF and viscous friction,
 tau = Kt / Ra (V - Ke w_rel) - b w_rel; the Coulomb friction is deliberately left out
-(model.md: linearising it gives gains that fail on the plant). Two derivations are kept:
-`upright_model` is analytic from the energies of model.md; `upright_model_fd` takes
+(doc/model.md: linearising it gives gains that fail on the plant). Two derivations are kept:
+`upright_model` is analytic from the energies of doc/model.md; `upright_model_fd` takes
 finite differences of `dynamics.mass_matrix` / `dynamics.bias` and `forces.motor_torque`,
 and the tests check that they agree.
 """

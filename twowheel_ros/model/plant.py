@@ -1,5 +1,5 @@
 """
-The vehicle plant: model.md's rigid-body dynamics with motors, friction and contacts.
+The vehicle plant: doc/model.md's rigid-body dynamics with motors, friction and contacts.
 
 One `Plant.step(volts_l, volts_r)` advances the fixed physics step (1 ms by default).
 The payload stroke Q is driven kinematically by the stepper (it follows the
@@ -287,7 +287,7 @@ class Plant:
         """
         Return the specific force (fx, fy, fz) at height_m on the body axis, m/s^2.
 
-        Pitch plane per model.md from the last step's accelerations; fy is the
+        Pitch plane per doc/model.md from the last step's accelerations; fy is the
         centripetal term s' phi' of the turning axle (smaller lateral terms left out).
         """
         th = self._th
@@ -479,7 +479,7 @@ class Plant:
         # Thrust the Q equation needs (M[th, Q] = 0 and Q'' = 0 by construction).
         self.actuator_thrust_n = m03 * (qdd0 + qdd1) + h3
 
-        # Accelerometer input at the end of the step (model.md's pitch-plane formulas).
+        # Accelerometer input at the end of the step (doc/model.md's pitch-plane formulas).
         s = sin(th)
         c = cos(th)
         self._sin_th = s

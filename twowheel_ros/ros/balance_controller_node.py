@@ -237,7 +237,7 @@ class BalanceControllerNode(GraphNode):
         self._on_sample = s['lockstep'] or s['compute_on_sample']
         if self._on_sample and self.get_parameter('use_sim_time').value:
             # Every time this node uses is a sample stamp (the sim's time) then: it
-            # needs no /clock, whose callbacks cost about 15 % of a shared core.
+            # needs no /clock, whose callbacks at the sample rate only cost CPU.
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
         self._tilt_source = s['tilt_source']
         if self._tilt_source == 'auto':

@@ -1,5 +1,5 @@
 """
-The `wheel_trajectory` node: publish a scenario of scenarios.md or a reference file.
+The `wheel_trajectory` node: publish a scenario of doc/scenarios.md or a reference file.
 
 What it publishes, for the scenario (`scenario`) or file (`reference_file`):
 
@@ -277,7 +277,7 @@ class WheelTrajectoryNode(GraphNode):
             self.trajectory_sends += 1
             if not self._streams() and self.get_parameter('use_sim_time').value:
                 # Nothing left that needs the clock (re-sends reuse start_ns): stop
-                # following /clock, whose 200 Hz callbacks cost a shared core ~15 %.
+                # following /clock, whose 200 Hz callbacks would only cost CPU.
                 self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
         self._matched = count
 

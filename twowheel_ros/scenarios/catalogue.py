@@ -1,5 +1,5 @@
 """
-The scored scenarios of scenarios.md as reference generators.
+The scored scenarios of doc/scenarios.md as reference generators.
 
 A `Scenario` holds everything a run needs besides the vehicle and the controller:
 
@@ -31,7 +31,7 @@ SCENARIO_NAMES = ('step', 'staged', 'sine', 'payload', 'push', 'drive', 'combine
 JOINT_NAMES = ('left_wheel_joint', 'right_wheel_joint')
 
 # Reference motion starts after this settling period in the scenarios this project adds;
-# roller contact is scored only after it (scenarios.md: "after start-up").
+# roller contact is scored only after it (doc/scenarios.md: "after start-up").
 STARTUP_S = 1.0
 
 STEP_AMPLITUDE_RAD = math.radians(5.0)
@@ -52,7 +52,7 @@ DRIVE_TURN_RATE_RAD_S = 0.5
 DRIVE_TURN_RAD = math.pi / 2.0
 DRIVE_PAUSE_S = 1.0
 
-# The metric keys of metrics.json (scenarios.md), in its order.
+# The metric keys of metrics.json (doc/scenarios.md), in its order.
 METRIC_KEYS = (
     'scenario', 'controller', 'sensors', 'seed', 'duration_s', 'fell',
     'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'max_tilt_deg',
@@ -370,7 +370,7 @@ def cmd_vel_to_wheel_rates(linear_m_s, angular_rad_s, params):
     """
     Return the (left, right) wheel rates, rad/s, for a body speed and yaw rate.
 
-    From s' = Rw (dL' + dR') / 2 and phi' = Rw (dR' - dL') / H (model.md).
+    From s' = Rw (dL' + dR') / 2 and phi' = Rw (dR' - dL') / H (doc/model.md).
     """
     half_track = params.wheel_track / 2.0
     left = (linear_m_s - angular_rad_s * half_track) / params.wheel_radius

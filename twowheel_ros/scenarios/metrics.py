@@ -1,5 +1,5 @@
 """
-The scores of scenarios.md, computed from a run's time series (ground truth).
+The scores of doc/scenarios.md, computed from a run's time series (ground truth).
 
 Definitions (angles reported in deg, lengths in mm, as metrics.json names them):
 
@@ -158,7 +158,7 @@ def _arrays(log):
 def compute_metrics(log, scenario, controller, sensors, seed, supervisor_tripped=False,
                     max_impulse_ns=None):
     """
-    Return the metrics dict (the METRIC_KEYS of scenarios.md, then extras) for a run.
+    Return the metrics dict (the METRIC_KEYS of doc/scenarios.md, then extras) for a run.
 
     `log` is a `RunLog` (or its `arrays()` dict), `scenario` the `Scenario` it ran.
     `max_impulse_ns` is the push search's result; without it a push run scores its
@@ -282,7 +282,7 @@ def metrics_for_json(metrics):
 
 
 def write_metrics_json(path, metrics):
-    """Write metrics.json: the required keys first in scenarios.md order, then extras."""
+    """Write metrics.json: the required keys first in doc/scenarios.md order, then extras."""
     clean = metrics_for_json(metrics)
     ordered = {key: clean[key] for key in METRIC_KEYS}
     ordered.update({k: v for k, v in clean.items() if k not in ordered})

@@ -21,7 +21,7 @@ Sensor paths (`--io`):
 - `ideal` (`--ideal-sensors`): the simulator with every sensor realism off, volts
   applied directly (no MD25 ramp or byte quantisation), exact encoder angles.
 
-Outputs in DIR: `metrics.json` (the keys of scenarios.md, then extras:
+Outputs in DIR: `metrics.json` (the keys of doc/scenarios.md, then extras:
 `settled`, per-wheel tracking, `naive_tilt_rms_deg`, `real_time_factor`,
 `trip_reason`, the push search's tries) and `run.csv` (the `run_log` time series;
 its reference columns are the reference the loop followed, for `drive` the

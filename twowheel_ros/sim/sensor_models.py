@@ -9,7 +9,7 @@ seeded simulator repeats bit for bit.
 import math
 
 # counts per g and normal-mode -3 dB bandwidth (Hz) of each SCA3000 variant
-# (hardware.md's table).
+# (doc/hardware.md's table).
 SCA3000_VARIANTS = {
     'd01': (1333.0, 45.0),
     'e02': (1000.0, 40.0),
@@ -29,7 +29,7 @@ def specific_force_xz(sdd_m_s2, theta_rad, theta_rate, theta_acc, height_m, grav
     """
     Return the body-frame specific force (f_x, f_z) at height_m on the body, m/s^2.
 
-    model.md: a_x = s'' + r (th'' cos th - th'^2 sin th),
+    doc/model.md: a_x = s'' + r (th'' cos th - th'^2 sin th),
     a_z = -r (th'' sin th + th'^2 cos th), f_x = a_x cos th - (a_z + g) sin th,
     f_z = a_x sin th + (a_z + g) cos th.
     """

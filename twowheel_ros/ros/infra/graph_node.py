@@ -4,13 +4,13 @@ The rclpy Node base class of every twowheel_ros node: no default QoS event handl
 rclpy gives every publisher and subscription two QoS event handlers by default (the
 "incompatible QoS" and "incompatible type" warnings). Each one is a waitable, and
 the SingleThreadedExecutor rebuilds its whole wait set, in Python, before every
-wait: measured with `bench/bench_graph.py` and a cProfile of the lockstep sim graph,
-those handlers were about 30 of the sim node's waitables and a large share of the
-executor's time per sample. `GraphNode` creates publishers and subscriptions
-(including rclpy's own `/parameter_events` publisher and the `/clock` subscription
-of `use_sim_time`) with `use_default_callbacks=False` unless the caller passes its
-own `event_callbacks`. Parameter services are untouched (parameters stay settable at
-run time) and so is the ROS contract (topics, types, QoS).
+wait, so those handlers were most of the sim node's waitables and a large share of
+the executor's time per sample (doc/decisions/lean-executor.md). `GraphNode`
+creates publishers and subscriptions (including rclpy's own `/parameter_events`
+publisher and the `/clock` subscription of `use_sim_time`) with
+`use_default_callbacks=False` unless the caller passes its own `event_callbacks`.
+Parameter services are untouched (parameters stay settable at run time) and so is the
+ROS contract (topics, types, QoS).
 
 What is lost: the log warning when a peer offers an incompatible QoS or type. Check
 a topic with `ros2 topic info --verbose <topic>`, or set the environment variable
@@ -57,10 +57,9 @@ def heard(publisher):
     Return True if `publisher` has a matched subscription, so that a message reaches one.
 
     A message published with no matched reader reaches nobody: every graph topic is
-    volatile, so nothing is kept for a late joiner either. The check costs about 1 us
-    (the rmw count of matched readers); building and publishing one of the graph's
-    messages costs 5-30 us with no reader (measured here), which the sim and the
-    controller pay for up to 8 topics per sample. Callers skip only the message, never
-    the state update behind it.
+    volatile, so nothing is kept for a late joiner either. The check (the rmw count of
+    matched readers) is far cheaper than building and publishing a message, which the
+    sim and the controller would pay for up to 8 topics per sample. Callers skip only
+    the message, never the state update behind it.
     """
     return publisher.get_subscription_count() > 0

@@ -5,10 +5,7 @@ Why: rclpy's SingleThreadedExecutor rebuilds its wait set in Python before every
 wait (an ExitStack entry, a callback-group check and a handle per entity), wraps
 every callback in a Task, and triggers its own guard condition twice per callback,
 so that each callback is followed by one more full rebuild and a wait that returns
-at once for that guard alone. Counted on the lockstep sim graph (a wait-set wrapper
-around rclpy's waits): the controller did 1.8 waits per received message, half of
-them woken by that guard only; an idle `spin_once(0)` on a node with its parameter
-services cost about 180 us here.
+at once for that guard alone (doc/decisions/lean-executor.md).
 
 `LeanExecutor` keeps SingleThreadedExecutor's behaviour for what our nodes use
 (subscriptions, timers and services; shutdown by `rclpy.shutdown()` or a signal

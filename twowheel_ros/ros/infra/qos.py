@@ -1,7 +1,7 @@
 """
 The QoS profiles of the twowheel_ros graph, one per kind of topic.
 
-interfaces.md: sensor streams use the sensor-data profile (best effort, keep last
+doc/interfaces.md: sensor streams use the sensor-data profile (best effort, keep last
 5); commands, references and state use reliable, keep last 10. A best-effort
 subscriber accepts both kinds of publisher, a reliable one only reliable
 publishers, so `TOPIC_QOS` names the profile for each topic and every node
@@ -63,7 +63,7 @@ TOPIC_QOS = {
 
 def qos_for(topic):
     """
-    Return the QoS profile of a graph topic (relative name as in interfaces.md).
+    Return the QoS profile of a graph topic (relative name as in doc/interfaces.md).
 
     Raises ValueError for a topic the graph does not define, so that a typo does
     not silently pick a default profile.

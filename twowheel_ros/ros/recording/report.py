@@ -38,9 +38,10 @@ from twowheel_ros.scenarios.plots import plot_run
 import yaml
 
 PAPER_SCENARIOS = ('step', 'staged', 'sine')
-# lqr first: the default controller of the graph (README, Control).
+# lqr first: the default controller of the graph (doc/control.md).
 CONTROLLERS = ('lqr', 'paper_pd')
-# The targets for the better controller, realistic sensors: (key, limit, text).
+# The control targets for the better controller, realistic sensors (doc/control.md):
+# (key, limit, text).
 TARGETS = {
     'step': (('settling_time_s', 2.0, 'settles < 2 s'), ('overshoot_pct', 5.0, 'overshoot < 5 %'),
              ('max_tilt_deg', 3.0, 'max tilt < 3 deg')),
