@@ -203,7 +203,7 @@ def main(argv=None):
           f'{f", initial tilt {args.initial_tilt:g} deg" if args.initial_tilt else ""}')
     if args.duration is not None:
         print('(shortened runs: the targets below are indicative only)')
-    print('\nissue 5 targets (realistic sensors):')
+    print('\ncontrol targets (realistic sensors):')
     for text, measured, verdict in _targets(results):
         print(f'  {verdict:4}  {text:55} {measured}')
     return 0

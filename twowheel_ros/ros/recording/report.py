@@ -229,7 +229,7 @@ def write_documents(out, runs, started, command):
                 continue
             md.append(f'| {run["scenario"]} | {run["controller"]} | {source} | '
                       + ' | '.join(_fmt(result.get(k)) for k in TABLE_KEYS) + ' |')
-    md += ['', '## Targets (issue 5, graph runs)', '',
+    md += ['', '## Control targets (graph runs)', '',
            '| scenario | controller | target | value | verdict |',
            '| --- | --- | --- | --- | --- |']
     for run in runs:
