@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from twowheel_ros.devices.sca3000 import driver as sca3000
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
+from twowheel_ros.devices.sca3000.variants import VARIANTS
 
 COUNTS = st.integers(min_value=-6000, max_value=6000)
 OPERATIONS = st.one_of(
@@ -22,7 +23,7 @@ OPERATIONS = st.one_of(
 
 
 @settings(max_examples=60, deadline=None)
-@given(variant=st.sampled_from(sorted(sca3000.COUNTS_PER_G)),
+@given(variant=st.sampled_from(sorted(VARIANTS)),
        burst=st.booleans(),
        operations=st.lists(OPERATIONS, max_size=25))
 def test_driver_and_emulator_agree(variant, burst, operations):
@@ -44,7 +45,7 @@ def test_driver_and_emulator_agree(variant, burst, operations):
             assert counts == emulator.sample
             assert all(sca3000.COUNT_MIN <= c <= sca3000.COUNT_MAX for c in counts)
             fx, fy, fz = driver.read_accel_mps2()
-            scale = sca3000.STANDARD_GRAVITY_MPS2 / sca3000.COUNTS_PER_G[variant]
+            scale = sca3000.STANDARD_GRAVITY_MPS2 / VARIANTS[variant].counts_per_g
             assert (fx, fy, fz) == tuple(c * scale for c in emulator.sample)
         elif kind == 'ctrl':
             driver.write_ctrl(op[1], op[2])

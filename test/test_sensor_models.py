@@ -11,11 +11,11 @@ import math
 import numpy as np
 import pytest
 
+from twowheel_ros.devices.sca3000.variants import VARIANTS
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.sim.sensor_models import AccelerometerModel
 from twowheel_ros.sim.sensor_models import EncoderModel
-from twowheel_ros.sim.sensor_models import SCA3000_VARIANTS
 from twowheel_ros.sim.sensor_models import specific_force_xz
 from twowheel_ros.sim.simulator import SimConfig
 from twowheel_ros.sim.simulator import Simulator
@@ -96,7 +96,7 @@ def test_accelerometer_at_rest_on_the_roller_in_counts(params):
     sim = Simulator(params, SimConfig(ideal=True, plant=PlantConfig(initial_theta_rad=0.3)))
     sim.advance(1.5)
     th = sim.true_state().q[2]
-    cpg = SCA3000_VARIANTS['d01'][0]
+    cpg = VARIANTS['d01'].counts_per_g
     counts = sim.accel_counts()
     assert counts == pytest.approx((-cpg * math.sin(th), 0.0, cpg * math.cos(th)), abs=1e-6)
 
@@ -232,6 +232,6 @@ def test_simulator_set_state_keeps_the_clock(params):
     assert sim.true_state().q[2] == 0.2
     assert sim.true_state().payload_steps == round(0.01 / params.step_length_m)
     assert sim.odometry() == (0.0, 0.0, 0.0)
-    cpg = SCA3000_VARIANTS['d01'][0]
+    cpg = VARIANTS['d01'].counts_per_g
     assert sim.accel_counts() == pytest.approx((-cpg * math.sin(0.2), 0.0,
                                                 cpg * math.cos(0.2)))

@@ -24,8 +24,8 @@ from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
-from twowheel_ros.control.estimator import VARIANT_COUNTS_PER_G
 from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.model import linear_model
 
 CONTROL_PERIOD_S = 5e-3
@@ -85,7 +85,7 @@ def measurement_from_counts(encoder_counts, accel_counts, payload_q_m, params,
         wheel = (encoder_counts[0] * scale, encoder_counts[1] * scale)
     accel = None
     if accel_counts is not None:
-        scale = params.gravity / VARIANT_COUNTS_PER_G[params.imu_variant]
+        scale = params.gravity / variants.variant(params.imu_variant).counts_per_g
         accel = tuple(c * scale for c in accel_counts)
     return Measurement(wheel_rel_rad=wheel, accel_mps2=accel, payload_q_m=payload_q_m,
                        **stamps)

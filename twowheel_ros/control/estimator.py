@@ -25,12 +25,10 @@ import math
 
 import numpy as np
 
+from twowheel_ros.devices.sca3000 import variants
+from twowheel_ros.devices.sca3000.variants import COUNT_MAX
 from twowheel_ros.model import linear_model
 
-# SCA3000 scale and -3 dB bandwidth per variant (hardware.md), and its 13-bit code limit.
-VARIANT_COUNTS_PER_G = {'d01': 1333.0, 'e02': 1000.0, 'e04': 500.0, 'e05': 160.0}
-VARIANT_BANDWIDTH_HZ = {'d01': 45.0, 'e02': 40.0, 'e04': 38.0, 'e05': 60.0}
-ACCEL_CODE_LIMIT = 4095
 ENCODER_COUNTS_PER_REV = 360
 # The filter's encoder noise, counts rms: twice a count / sqrt(12). The quantisation
 # error is no white noise: at the wheel rates of balancing a count lasts many samples,
@@ -144,17 +142,17 @@ class TiltEstimator:
         self.params = params
         self.period_s = float(period_s)
         cfg = config if config is not None else EstimatorConfig()
-        variant = params.imu_variant
+        part = variants.variant(params.imu_variant)
         g = params.gravity
-        counts_per_g = VARIANT_COUNTS_PER_G[variant]
+        counts_per_g = part.counts_per_g
         if cfg.accel_noise_mps2 is None:
             # Noise plus the 13-bit quantisation (one count / sqrt(12)).
             counts = math.sqrt(params.imu_noise_counts ** 2 + 1.0 / 12.0)
             cfg.accel_noise_mps2 = counts / counts_per_g * g
         if cfg.accel_bandwidth_hz is None:
-            cfg.accel_bandwidth_hz = VARIANT_BANDWIDTH_HZ[variant]
+            cfg.accel_bandwidth_hz = part.bandwidth_hz
         if cfg.accel_saturation_mps2 is None:
-            cfg.accel_saturation_mps2 = (ACCEL_CODE_LIMIT - 0.5) / counts_per_g * g
+            cfg.accel_saturation_mps2 = (COUNT_MAX - 0.5) / counts_per_g * g
         if cfg.encoder_noise_rad is None:
             cfg.encoder_noise_rad = (2.0 * math.pi / cfg.encoder_counts_per_rev
                                      * ENCODER_NOISE_COUNTS)

@@ -13,12 +13,11 @@ import math
 import os
 import re
 
+from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
 import yaml
 
 # The linear actuator of the rig has 48 mm of travel; a longer stroke cannot be real.
 ACTUATOR_TRAVEL_M = 0.048
-
-IMU_VARIANTS = ('d01', 'e02', 'e04', 'e05')
 
 
 class _VehicleYamlLoader(yaml.SafeLoader):
@@ -211,8 +210,8 @@ class VehicleParams:
 
 def _check_value(value, kind, where):
     if kind == 'variant':
-        if not isinstance(value, str) or value.lower() not in IMU_VARIANTS:
-            raise ValueError(f'{where}: must be one of {", ".join(IMU_VARIANTS)}, got {value!r}')
+        if not isinstance(value, str) or value.lower() not in VARIANT_NAMES:
+            raise ValueError(f'{where}: must be one of {", ".join(VARIANT_NAMES)}, got {value!r}')
         return value.lower()
     if kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):

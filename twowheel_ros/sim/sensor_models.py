@@ -8,17 +8,10 @@ seeded simulator repeats bit for bit.
 
 import math
 
-# counts per g and normal-mode -3 dB bandwidth (Hz) of each SCA3000 variant
-# (hardware.md's table).
-SCA3000_VARIANTS = {
-    'd01': (1333.0, 45.0),
-    'e02': (1000.0, 40.0),
-    'e04': (500.0, 38.0),
-    'e05': (160.0, 60.0),
-}
-# 13-bit two's complement output codes.
-ACCEL_CODE_MIN = -4096
-ACCEL_CODE_MAX = 4095
+from twowheel_ros.devices.sca3000 import variants
+from twowheel_ros.devices.sca3000.variants import COUNT_MAX
+from twowheel_ros.devices.sca3000.variants import COUNT_MIN
+
 ENCODER_COUNTS_PER_REV = 360
 # Normal draws fetched from the Generator at a time: one call per block instead of one
 # per sample (a small-array Generator call costs microseconds).
@@ -86,17 +79,15 @@ class AccelerometerModel:
     def __init__(self, variant, noise_counts, rng, ideal=False, lowpass=True, noise=True,
                  quantise=True, saturate=True, gravity=9.81):
         """Create a sensor of `variant` drawing noise from numpy Generator `rng`."""
-        key = str(variant).lower()
-        if key not in SCA3000_VARIANTS:
-            raise ValueError(f'SCA3000 variant must be one of {", ".join(SCA3000_VARIANTS)}, '
-                             f'got {variant!r}')
+        part = variants.variant(str(variant))
         noise_counts = float(noise_counts)
         if not (math.isfinite(noise_counts) and noise_counts >= 0.0):
             raise ValueError(f'accelerometer noise_counts must be >= 0, got {noise_counts}')
         if rng is None and noise and not ideal and noise_counts > 0.0:
             raise ValueError('accelerometer noise needs a numpy Generator (rng)')
-        self.variant = key
-        self.counts_per_g, self.bandwidth_hz = SCA3000_VARIANTS[key]
+        self.variant = part.name
+        self.counts_per_g = part.counts_per_g
+        self.bandwidth_hz = part.bandwidth_hz
         self.noise_counts = noise_counts
         self.rng = rng
         self.lowpass = bool(lowpass) and not ideal
@@ -161,8 +152,8 @@ class AccelerometerModel:
             y = round(y)
             z = round(z)
         if self.saturate:
-            lo = ACCEL_CODE_MIN
-            hi = ACCEL_CODE_MAX
+            lo = COUNT_MIN
+            hi = COUNT_MAX
             x = lo if x < lo else (hi if x > hi else x)
             y = lo if y < lo else (hi if y > hi else y)
             z = lo if z < lo else (hi if z > hi else z)

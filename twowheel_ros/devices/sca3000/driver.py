@@ -30,6 +30,10 @@ byte alone cannot tell from a quiet device (`Sca3000BusError`).
 
 import time
 
+from twowheel_ros.devices.sca3000 import variants
+from twowheel_ros.devices.sca3000.variants import COUNT_MAX
+from twowheel_ros.devices.sca3000.variants import COUNT_MIN
+
 # Direct registers (addresses, hardware.md).
 REG_REVID = 0x00
 REG_STATUS = 0x02
@@ -76,17 +80,11 @@ UNLOCK_SEQUENCE = (0x00, 0x50, 0xA0)
 READ_FLAG = 0x00
 WRITE_FLAG = 0x02
 
-# Counts per g for each variant (hardware.md; kernel scale in 1e-6 m/s^2 per LSB).
-COUNTS_PER_G = {'d01': 1333.0, 'e02': 1000.0, 'e04': 500.0, 'e05': 160.0}
-VARIANTS_WITH_TEMPERATURE = ('d01',)
 # The kernel's scales are per standard gravity.
 STANDARD_GRAVITY_MPS2 = 9.80665
 # D01 temperature: T ~ (raw - 214.6) * 0.5556 degC (kernel; the unit is unconfirmed).
 TEMP_OFFSET_RAW = 214.6
 TEMP_SCALE_C = 0.555556
-# A 13-bit two's complement code.
-COUNT_MIN = -4096
-COUNT_MAX = 4095
 
 _AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
 
@@ -230,10 +228,7 @@ class Sca3000Driver:
         """Configure the SPI device (mode, clock) and validate the options."""
         if not hasattr(spi, 'xfer2'):
             raise ValueError(f'spi must have xfer2(list) -> list, got {type(spi).__name__}')
-        variant = str(variant).lower()
-        if variant not in COUNTS_PER_G:
-            raise ValueError(f'SCA3000 variant must be one of {", ".join(COUNTS_PER_G)}, '
-                             f'got {variant!r}')
+        part = variants.variant(str(variant))
         if spi_mode not in (0, 1, 2, 3):
             raise ValueError(f'SPI mode must be 0..3, got {spi_mode!r}')
         if not isinstance(max_speed_hz, int) or max_speed_hz <= 0:
@@ -245,8 +240,9 @@ class Sca3000Driver:
         if not gravity_mps2 > 0.0:
             raise ValueError(f'gravity_mps2 must be positive, got {gravity_mps2!r}')
         self.spi = spi
-        self.variant = variant
-        self.counts_per_g = COUNTS_PER_G[variant]
+        self.variant = part.name
+        self.counts_per_g = part.counts_per_g
+        self.has_temperature = part.has_temperature
         self.retries = retries
         self.burst_read = bool(burst_read)
         self.check_revid = bool(check_revid)
@@ -516,7 +512,7 @@ class Sca3000Driver:
     def read_temperature_c(self):
         """Read the D01 temperature in degrees Celsius (unit per the kernel, unconfirmed)."""
         self._require_initialised()
-        if self.variant not in VARIANTS_WITH_TEMPERATURE:
+        if not self.has_temperature:
             raise Sca3000UnsupportedError(f'SCA3000-{self.variant.upper()} has no '
                                           f'temperature sensor (D01 only)')
         (msb, lsb), _ = self._checked(lambda: self._raw_read(REG_TEMP_MSB, 2))

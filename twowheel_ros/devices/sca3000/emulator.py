@@ -29,6 +29,7 @@ import collections
 import threading
 
 from twowheel_ros.devices.sca3000 import driver as regs
+from twowheel_ros.devices.sca3000 import variants
 
 # The production REVID value was not found in any source; this one is arbitrary.
 DEFAULT_REVID = 0x12
@@ -77,14 +78,12 @@ class Sca3000Emulator:
 
     def __init__(self, variant='d01', revid=DEFAULT_REVID, spi_mode=0, history=256):
         """Create a powered-up part of `variant` (d01, e02, e04, e05)."""
-        variant = str(variant).lower()
-        if variant not in regs.COUNTS_PER_G:
-            raise ValueError(f'SCA3000 variant must be one of '
-                             f'{", ".join(regs.COUNTS_PER_G)}, got {variant!r}')
+        part = variants.variant(str(variant))
         if not isinstance(revid, int) or not 0 <= revid <= 0xFF:
             raise ValueError(f'revid must be a byte, got {revid!r}')
-        self.variant = variant
-        self.counts_per_g = regs.COUNTS_PER_G[variant]
+        self.variant = part.name
+        self.part = part
+        self.counts_per_g = part.counts_per_g
         self.revid = revid
         self.spi_mode = spi_mode
         self._lock = threading.RLock()
@@ -135,10 +134,8 @@ class Sca3000Emulator:
     @property
     def sample_rate_hz(self):
         """Return the direct-read output rate of the current variant and mode, Hz."""
-        rates = {'d01': (250.0, 250.0, 250.0), 'e02': (125.0, 63.0, 125.0),
-                 'e04': (100.0, 50.0, 400.0), 'e05': (200.0, 50.0, 400.0)}
         mode = self.measurement_mode
-        return rates[self.variant][mode if mode < 3 else 0]
+        return self.part.mode_rates_hz[mode if mode < 3 else 0]
 
     # Physical side --------------------------------------------------------------
 
@@ -286,7 +283,7 @@ class Sca3000Emulator:
         return out
 
     def _temperature_byte(self, reg):
-        if self.variant not in regs.VARIANTS_WITH_TEMPERATURE:
+        if not self.part.has_temperature:
             return 0x00
         raw = self._temperature_raw
         if reg == regs.REG_TEMP_MSB:
@@ -328,4 +325,4 @@ def _saturate(count):
     if value != value:
         raise ValueError('SCA3000 sample count must be a number, got NaN')
     value = int(round(value))
-    return min(max(value, regs.COUNT_MIN), regs.COUNT_MAX)
+    return min(max(value, variants.COUNT_MIN), variants.COUNT_MAX)

@@ -13,6 +13,7 @@ from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.sca3000.driver import Sca3000Error
+from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -22,7 +23,8 @@ from twowheel_ros.ros.infra.qos import qos_for
 TRANSPORTS = ('spidev', 'emulator')
 
 
-VARIANTS = ('', 'd01', 'e02', 'e04', 'e05')
+# '' takes the variant of the vehicle file.
+VARIANTS = ('',) + VARIANT_NAMES
 
 
 def _check_axis_map(value):
