@@ -24,11 +24,11 @@ from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.model import linear_model
 
-CONTROL_PERIOD_S = 5e-3
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
 
 # Paper PD gains (V/rad, V s/rad), chosen for a stable linear closed loop with up to

@@ -27,11 +27,11 @@ import scipy.linalg
 import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.model import linear_model
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
 
-CONTROL_PERIOD_S = 5e-3
 # The MD25 applies, between two of its 25 ms ticks, the speed byte it took at the first:
 # the applied volts are 0-25 ms (0-5 control periods) older than the newest command.
 # `md25_tick_radius` models that exactly; DELAY_MARGIN_STEPS is a pure output delay

@@ -72,6 +72,7 @@ from trajectory_msgs.msg import JointTrajectory
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.estimator import TiltEstimate
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.model import odometry
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.infra import conversions
@@ -90,7 +91,7 @@ TILT_SOURCES = ('auto', 'imu', 'loop')
 
 NODE_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('rate', 200.0, 'control rate (timer mode; lockstep follows the sim)', 'Hz',
+    ParamSpec('rate', CONTROL_RATE_HZ, 'control rate (timer mode; lockstep follows the sim)', 'Hz',
               low=1.0, high=2000.0, read_only=True),
     ParamSpec('lockstep', False, 'compute once per sensor sample (the sim lockstep mode)',
               read_only=True),

@@ -21,6 +21,7 @@ shutdown, on every path, the motors are set to 0 V.
 the same code against the emulated MD25 in simulated time.
 """
 
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.emulator import Md25Emulator
 from twowheel_ros.ros.device_io.md25_io import hardware_id
 from twowheel_ros.ros.device_io.md25_io import make_connect
@@ -36,7 +37,7 @@ from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
 
 MD25_NODE_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('rate', 200.0, 'encoder sample and command rate', 'Hz', 1.0, 1000.0,
+    ParamSpec('rate', CONTROL_RATE_HZ, 'encoder sample and command rate', 'Hz', 1.0, 1000.0,
               read_only=True),
     ParamSpec('transport', 'i2c', 'how to reach the MD25', choices=TRANSPORTS,
               read_only=True),

@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.output import FULL_SCALE
 from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
@@ -49,7 +50,8 @@ from twowheel_ros.ros.infra.qos import qos_for
 
 IMU_NODE_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('rate', 200.0, 'sample and estimate rate', 'Hz', 1.0, 1000.0, read_only=True),
+    ParamSpec('rate', CONTROL_RATE_HZ, 'sample and estimate rate', 'Hz', 1.0, 1000.0,
+              read_only=True),
     ParamSpec('transport', 'spidev', 'how to reach the SCA3000', choices=TRANSPORTS,
               read_only=True),
     ParamSpec('spi_bus', 0, 'spidev bus number (/dev/spidev<bus>.<device>)', '', 0, 255,

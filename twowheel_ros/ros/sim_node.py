@@ -43,6 +43,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.period import CONTROL_PERIOD_S
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
@@ -86,9 +88,9 @@ _SHARED_IO_PARAMS = (
 
 SIM_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('control_period', 0.005, 'simulated time per sample (the control period)',
+    ParamSpec('control_period', CONTROL_PERIOD_S, 'simulated time per sample (the control period)',
               's', 0.001, 0.1, read_only=True),
-    ParamSpec('rate', 200.0, 'publish rate of sim/state and sim/ground_truth (sim time)',
+    ParamSpec('rate', CONTROL_RATE_HZ, 'publish rate of sim/state and sim/ground_truth (sim time)',
               'Hz', 1.0, 1000.0, read_only=True),
     ParamSpec('actuator_rate', 50.0, 'stepper status poll and payload_joint rate (sim time)',
               'Hz', 1.0, 1000.0, read_only=True),

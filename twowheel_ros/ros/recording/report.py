@@ -25,7 +25,7 @@ import time
 import rclpy
 from rclpy.parameter import Parameter
 
-from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
+from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.ros import bringup
 from twowheel_ros.ros import graph
