@@ -8,6 +8,7 @@ import pytest
 from twowheel_ros.control import controllers
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import measurement_from_counts
+from twowheel_ros.devices.md25 import output as md25_output
 from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import default_vehicle_params
@@ -81,7 +82,7 @@ def test_tilt_forward_drives_wheels_forward():
 
 def test_output_rate_limit_and_saturation_match_the_md25():
     limits = controllers.ControllerLimits(max_volts=12.0,
-                                          ramp_v_per_s=controllers.md25_ramp_v_per_s(12.0))
+                                          ramp_v_per_s=md25_output.ramp_v_per_s(12.0))
     assert limits.ramp_v_per_s == pytest.approx(400.0 / 127.0 * 12.0)
     ctl = controllers.PaperPd(controllers.ControllerGains(0, 0, 0, 0, 1000, 0), PERIOD, limits)
     outs = [ctl.compute(_inp(tilt_rad=0.5), 0.0)[0] for _ in range(200)]

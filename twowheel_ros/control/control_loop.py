@@ -25,7 +25,7 @@ from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.period import CONTROL_PERIOD_S
-from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.devices.md25 import output as md25_output
 from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.model import linear_model
 
@@ -109,7 +109,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         **PAPER_PD_DEFAULTS,
         'pd_output_alpha': 1.0,
         'max_volts': battery,
-        'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
+        'ramp_v_per_s': md25_output.ramp_v_per_s(battery, md25_output.ACCEL_MAX),
         # lqr's pitch share of the friction feed-forward and its mode ('drive':
         # controllers._friction_ff). The friction left over at rest makes a band of
         # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
@@ -482,8 +482,7 @@ class BalanceLoop:
             return tuple(float(v) for v in m.applied_volts)
         battery = m.battery_v if m.battery_v is not None else self.vehicle.motor_battery_voltage
         # The MD25 applies whole speed bytes: feed the estimator what it really gets.
-        scale = battery / 127.0
-        return tuple(volts_to_speed(v, battery) * scale for v in self._last_volts)
+        return tuple(md25_output.applied_volts(v, battery) for v in self._last_volts)
 
     def step(self, t_s, measurement):
         """Run one control period at time t_s with a Measurement; return a LoopOutput."""

@@ -29,9 +29,8 @@ import math
 
 import numpy as np
 
-# MD25 acceleration setting 10: 400 speed units per second, full scale 127 units.
-MD25_RAMP_UNITS_PER_S = 400.0
-MD25_FULL_SCALE_UNITS = 127.0
+from twowheel_ros.devices.md25 import output as md25_output
+
 FRICTION_FF_MODES = ('reference', 'state', 'drive')
 # Below this yaw reference rate (rad/s) the reference holds a heading, and the yaw
 # integrator ignores the error inside its dead band.
@@ -41,11 +40,6 @@ _GAIN_FIELDS = ('wheel_common_kp', 'wheel_common_kd', 'wheel_diff_kp', 'wheel_di
                 'tilt_kp', 'tilt_kd', 'common_alpha', 'diff_alpha',
                 'common_ff_v_per_rad_s', 'tilt_ff_rad_per_rad_s', 'diff_ff_v_per_rad_s',
                 'wheel_diff_ki')
-
-
-def md25_ramp_v_per_s(battery_v, accel=10):
-    """Return the MD25 output slew rate in V/s for acceleration register `accel`."""
-    return accel * MD25_RAMP_UNITS_PER_S / 10.0 / MD25_FULL_SCALE_UNITS * battery_v
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,7 +187,7 @@ class ControllerLimits:
     """Output limits: max |volts| (V), slew rate (V/s), friction feedforward."""
 
     max_volts: float = 12.0
-    ramp_v_per_s: float = md25_ramp_v_per_s(12.0)
+    ramp_v_per_s: float = md25_output.ramp_v_per_s(12.0)
     # Fraction of the known Coulomb friction voltage fed forward in the common (pitch)
     # and the differential (yaw) mode, the relative wheel rate (rad/s) above which a
     # wheel counts as slipping, and the band (V) of the law's output over which the

@@ -28,6 +28,7 @@ import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
 from twowheel_ros.control.period import CONTROL_PERIOD_S
+from twowheel_ros.devices.md25.output import RAMP_TICK_S as MD25_TICK_S
 from twowheel_ros.model import linear_model
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
@@ -36,7 +37,6 @@ from twowheel_ros.model.vehicle import load_vehicle_params
 # the applied volts are 0-25 ms (0-5 control periods) older than the newest command.
 # `md25_tick_radius` models that exactly; DELAY_MARGIN_STEPS is a pure output delay
 # (35 ms) beyond the board's worst case, as a robustness margin.
-MD25_TICK_S = 0.025
 DELAY_MARGIN_STEPS = 7
 # Payload masses (x the vehicle file's) over which the gains must keep that margin.
 MASS_SCALES = (0.5, 1.0, 1.5)

@@ -2,8 +2,11 @@
 One MD25 output channel: the acceleration ramp and the speed-byte to volts stage.
 
 Shared by the MD25 register emulator and the simulator so that there is one model of
-what the H-bridge does with a speed byte. Speeds are held in the signed mode-1 scale
-(-128..127, 0 = stop); other modes convert to it before they reach this stage.
+what the H-bridge does with a speed byte, and the one home of the byte/volts scale
+(`volts_to_speed`, `speed_to_volts`, `applied_volts`) and the ramp rate
+(`ramp_v_per_s`) that the controllers, the control loop and the nodes use. Speeds are
+held in the signed mode-1 scale (-128..127, 0 = stop); other modes convert to it
+before they reach this stage.
 """
 
 import math
@@ -14,6 +17,8 @@ SPEED_MIN = -128
 SPEED_MAX = 127
 # Full forward (127) gives about the battery voltage with regulation off.
 FULL_SCALE = 127.0
+# The acceleration register's top setting (units per 25 ms tick).
+ACCEL_MAX = 10
 
 
 class Md25OutputStage:
@@ -37,8 +42,8 @@ class Md25OutputStage:
     def set_accel(self, accel):
         """Set the acceleration register value (1..10 units per 25 ms tick)."""
         accel = int(accel)
-        if not 1 <= accel <= 10:
-            raise ValueError(f'MD25 acceleration must be 1..10, got {accel}')
+        if not 1 <= accel <= ACCEL_MAX:
+            raise ValueError(f'MD25 acceleration must be 1..{ACCEL_MAX}, got {accel}')
         self.accel = accel
 
     def set_target(self, speed):
@@ -74,7 +79,22 @@ class Md25OutputStage:
 
     def volts(self, battery_v):
         """Return the motor voltage for the present output at battery voltage battery_v."""
-        return battery_v * self.output / FULL_SCALE
+        return speed_to_volts(self.output, battery_v)
+
+
+def speed_to_volts(speed, battery_v):
+    """Return the volts the board applies for signed speed `speed` at battery_v."""
+    return speed * (battery_v / FULL_SCALE)
+
+
+def applied_volts(volts, battery_v):
+    """Return the volts the board applies when asked for `volts`: a whole speed byte."""
+    return speed_to_volts(volts_to_speed(volts, battery_v), battery_v)
+
+
+def ramp_v_per_s(battery_v, accel=ACCEL_MAX):
+    """Return the output slew rate in V/s for acceleration register `accel`."""
+    return accel / RAMP_TICK_S / FULL_SCALE * battery_v
 
 
 def volts_to_speed(volts, battery_v, quantise=True):

@@ -16,7 +16,7 @@ from std_srvs.srv import Trigger
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
-from twowheel_ros.devices.md25.output import FULL_SCALE
+from twowheel_ros.devices.md25.output import speed_to_volts
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -63,15 +63,14 @@ def applied_volts(speeds, battery_v, invert_left=False, invert_right=False):
     """
     Return the (left_v, right_v) the MD25 applies for the speed bytes it was sent.
 
-    The board applies whole speed bytes (battery_v / 127 V each), not the volts
-    asked for; the tilt estimator needs what it really got, computed exactly as
-    `control_loop.BalanceLoop` computes it from its own command (same expression,
-    so both give the same float). `speeds` are the signed register values written
-    (after any inversion), so a mirrored motor is mirrored back.
+    The board applies whole speed bytes, not the volts asked for; the tilt estimator
+    needs what it really got, computed by `speed_to_volts` as `control_loop.BalanceLoop`
+    computes it from its own command (so both give the same float). `speeds` are the
+    signed register values written (after any inversion), so a mirrored motor is
+    mirrored back.
     """
-    scale = battery_v / FULL_SCALE
-    left_v = speeds[0] * scale
-    right_v = speeds[1] * scale
+    left_v = speed_to_volts(speeds[0], battery_v)
+    right_v = speed_to_volts(speeds[1], battery_v)
     return (-left_v if invert_left else left_v, -right_v if invert_right else right_v)
 
 
