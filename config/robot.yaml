@@ -18,7 +18,7 @@
     emulator_revision: 4        # emulator transport only
     command_timeout: 0.25       # s without a fresh wheel_cmd: 0 V and a WARN
     max_voltage: 12.0           # V, a larger |wheel_cmd| is rejected
-    counts_per_rev: 360
+    counts_per_rev: 0           # 0 = wheel.encoder_counts_per_rev of the vehicle file
     velocity_filter_tau: 0.01   # s, low-pass on the wheel rate
     error_limit: 5              # failed bus operations in a row before the safe stop
     reconnect_period: 1.0       # s between reconnect attempts in the safe stop

@@ -41,7 +41,7 @@
     diagnostics_period: 0.5     # s (sim)
     command_timeout: 0.25       # s (sim) without a fresh wheel_cmd: 0 V and a WARN
     max_voltage: 12.0
-    counts_per_rev: 360
+    counts_per_rev: 0           # 0 = the vehicle file's wheel.encoder_counts_per_rev
     velocity_filter_tau: 0.01
     battery_warn_v: 10.5
     accel: 10

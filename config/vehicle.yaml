@@ -13,6 +13,7 @@ wheel:
   mass: 0.14                 # Mw, kg. Goher 2016 (same author line, 100 mm wheels).
   spin_inertia: 1.75e-4      # Jw, kg m^2. Goher 2016.
   diametral_inertia: 8.75e-5  # Jwz, kg m^2. Mw Rw^2 / 4.
+  encoder_counts_per_rev: 360  # EMG30 encoder counts per wheel revolution, as the MD25 counts.
 
 motor:
   resistance: 7.1            # Ra, ohm. EMG30 identified at the output shaft (public MATLAB model).

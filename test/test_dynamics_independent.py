@@ -153,7 +153,8 @@ def _random_vehicle_dict(rng, payload_mass_kg, stroke_m):
     rw = u(0.03, 0.08)
     return {
         'wheel': {'radius': rw, 'track': u(0.12, 0.35), 'mass': u(0.05, 0.4),
-                  'spin_inertia': u(5e-5, 5e-4), 'diametral_inertia': u(2e-5, 3e-4)},
+                  'spin_inertia': u(5e-5, 5e-4), 'diametral_inertia': u(2e-5, 3e-4),
+                  'encoder_counts_per_rev': 360},
         'motor': {'resistance': u(2.0, 10.0), 'torque_constant': u(0.1, 0.8),
                   'back_emf_constant': u(0.1, 0.8), 'rotor_inertia': u(1e-4, 8e-4),
                   'viscous_friction': u(0.0, 2e-3), 'coulomb_friction': u(0.0, 0.1),

@@ -42,6 +42,7 @@ from twowheel_ros.ros.linear_actuator_node import LinearActuatorNode
 from twowheel_ros.ros.md25_driver_node import Md25DriverNode
 from twowheel_ros.ros.sca3000_imu_node import Sca3000ImuNode
 from twowheel_ros.ros.wheel_trajectory_node import trajectory_msg
+import yaml
 
 
 class Harness:
@@ -127,6 +128,28 @@ def test_md25_publishes_wheel_angles_and_ticks(ros_context):
         assert list(h.received['md25/encoder_ticks'][-1].data) == [90, -180]
     finally:
         h.close()
+
+
+def test_md25_takes_the_encoder_resolution_from_the_vehicle_file(ros_context, tmp_path):
+    data = default_vehicle_params().to_yaml_dict()
+    data['wheel']['encoder_counts_per_rev'] = 720
+    vehicle = tmp_path / 'vehicle.yaml'
+    vehicle.write_text(yaml.safe_dump(data), encoding='utf-8')
+    emulator = Md25Emulator()
+    emulator.set_encoders(90, 0)
+    h = _md25_harness(ros_context, emulator, vehicle_params_file=str(vehicle))
+    try:
+        assert h.node.io.settings['counts_per_rev'] == 720
+        assert h.spin_until(lambda: h.received['joint_states'])
+        assert h.received['joint_states'][-1].position[0] == 90 * (2.0 * math.pi / 720)
+    finally:
+        h.close()
+    # A node parameter that disagrees with the file is refused, naming both.
+    with pytest.raises(ValueError, match='counts_per_rev 360 disagrees with '
+                       'wheel.encoder_counts_per_rev 720'):
+        Md25DriverNode(emulator=Md25Emulator(), context=ros_context,
+                       parameter_overrides=_overrides(transport='emulator', counts_per_rev=360,
+                                                      vehicle_params_file=str(vehicle)))
 
 
 def test_md25_applies_wheel_cmd_and_keeps_the_hardware_timeout(ros_context):

@@ -10,7 +10,6 @@ from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.catalogue import METRIC_KEYS
 from twowheel_ros.scenarios.metrics import compute_metrics
-from twowheel_ros.scenarios.metrics import ENCODER_COUNT_RAD
 from twowheel_ros.scenarios.metrics import overshoot_pct
 from twowheel_ros.scenarios.metrics import recovery_time_s
 from twowheel_ros.scenarios.metrics import settling_band_rad
@@ -84,11 +83,22 @@ def test_overshoot_of_second_order_step_matches_formula():
 
 def test_band_rule_ideal_and_realistic():
     step = math.radians(5.0)
-    assert settling_band_rad(step, 'ideal') == pytest.approx(0.02 * step)
-    assert settling_band_rad(step, 'realistic') == pytest.approx(ENCODER_COUNT_RAD)
-    assert settling_band_rad(3.0, 'realistic') == pytest.approx(0.06)
+    count_rad = 2.0 * math.pi / 360
+    assert settling_band_rad(step, 'ideal', count_rad) == pytest.approx(0.02 * step)
+    assert settling_band_rad(step, 'realistic', count_rad) == pytest.approx(count_rad)
+    assert settling_band_rad(3.0, 'realistic', count_rad) == pytest.approx(0.06)
     with pytest.raises(ValueError, match='sensors'):
-        settling_band_rad(step, 'perfect')
+        settling_band_rad(step, 'perfect', count_rad)
+    with pytest.raises(ValueError, match='encoder count'):
+        settling_band_rad(step, 'realistic', None)
+
+
+def test_scenario_carries_the_vehicle_encoder_count():
+    # The realistic band's floor is one count of the vehicle file's encoder.
+    assert build_scenario('step', PARAMS).encoder_count_rad == PARAMS.encoder_count_rad
+    fine = PARAMS.replace(wheel_encoder_counts_per_rev=3600)
+    assert build_scenario('step', fine).encoder_count_rad == pytest.approx(
+        2.0 * math.pi / 3600)
 
 
 def test_step_scenario_scores_known_response_both_sensor_kinds():

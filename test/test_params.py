@@ -54,6 +54,9 @@ def test_default_file_has_model_md_values():
     assert p.vehicle_mass_kg == pytest.approx(2.73)
     assert p.body_com_height_m(0.0) == pytest.approx(0.264 / 2.45)
     assert p.imu_variant == 'd01' and p.imu_noise_counts == 3.0
+    assert p.wheel_encoder_counts_per_rev == 360
+    assert p.encoder_count_rad == pytest.approx(math.radians(1.0))
+    assert p.encoder_counts_per_rad * p.encoder_count_rad == pytest.approx(1.0)
 
 
 def test_default_file_marks_assumed_values():
@@ -104,6 +107,8 @@ def test_unknown_key_and_section(tmp_path, good):
     ('actuator', 'steps_per_rev', 48.0, 'must be an integer, got float'),
     ('actuator', 'steps_per_rev', True, 'must be an integer, got bool'),
     ('actuator', 'steps_per_rev', 0, 'must be positive, got 0'),
+    ('wheel', 'encoder_counts_per_rev', 360.0, 'must be an integer, got float'),
+    ('wheel', 'encoder_counts_per_rev', -360, 'must be positive, got -360'),
     ('imu', 'variant', 'd02', 'must be one of d01, e02, e04, e05'),
     ('imu', 'variant', 1, 'must be one of'),
 ])

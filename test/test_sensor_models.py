@@ -11,6 +11,8 @@ import math
 import numpy as np
 import pytest
 
+from twowheel_ros.control.control_loop import measurement_from_counts
+from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.devices.sca3000.variants import VARIANTS
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import default_vehicle_params
@@ -29,14 +31,14 @@ def params():
 
 
 def test_encoder_counts_of_the_relative_angle():
-    enc = EncoderModel()
+    enc = EncoderModel(360)
     assert enc.counts(2 * math.pi) == 360
     assert enc.counts(2 * math.pi * 10.5) == 3780
     assert enc.counts(math.radians(0.99)) == 0
     assert enc.counts(math.radians(1.01)) == 1
     assert enc.counts(-1e-6) == -1  # an edge passed backwards
     assert isinstance(enc.counts(1.0), int)
-    ideal = EncoderModel(quantise=False)
+    ideal = EncoderModel(360, quantise=False)
     assert ideal.counts(math.radians(1.5)) == pytest.approx(1.5)
     assert enc.angle_rad(360) == pytest.approx(2 * math.pi)
     with pytest.raises(ValueError, match='counts_per_rev'):
@@ -235,3 +237,15 @@ def test_simulator_set_state_keeps_the_clock(params):
     cpg = VARIANTS['d01'].counts_per_g
     assert sim.accel_counts() == pytest.approx((-cpg * math.sin(0.2), 0.0,
                                                 cpg * math.cos(0.2)))
+
+
+def test_encoder_resolution_comes_from_the_vehicle_file(params):
+    # The simulator, the estimator and the loop's count conversion follow the file.
+    fine = params.replace(wheel_encoder_counts_per_rev=1440)
+    assert Simulator(fine, SimConfig()).encoder.counts_per_rev == 1440
+    assert Simulator(params, SimConfig(encoder_counts_per_rev=90)).encoder.counts_per_rev == 90
+    coarse_noise = TiltEstimator(params, 0.005).config.encoder_noise_rad
+    assert TiltEstimator(fine, 0.005).config.encoder_noise_rad == pytest.approx(
+        coarse_noise / 4.0)
+    m = measurement_from_counts((1440, -720), None, None, fine)
+    assert m.wheel_rel_rad == pytest.approx((2.0 * math.pi, -math.pi))

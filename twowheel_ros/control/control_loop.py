@@ -20,7 +20,6 @@ from twowheel_ros.control import controllers
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import references
 from twowheel_ros.control import supervisor
-from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
@@ -71,17 +70,17 @@ class Measurement:
     battery_v: float = None
 
 
-def measurement_from_counts(encoder_counts, accel_counts, payload_q_m, params,
-                            counts_per_rev=ENCODER_COUNTS_PER_REV, **stamps):
+def measurement_from_counts(encoder_counts, accel_counts, payload_q_m, params, **stamps):
     """
     Build a Measurement from raw encoder counts (l, r) and accelerometer counts.
 
-    accel_counts is (cx, cy, cz) in the variant's counts/g or None; encoder_counts may be
-    None. Extra keyword arguments (stamps, battery_v) are passed to Measurement.
+    encoder_counts are in the vehicle file's counts per revolution, or None;
+    accel_counts is (cx, cy, cz) in the variant's counts/g or None. Extra keyword
+    arguments (stamps, battery_v) are passed to Measurement.
     """
     wheel = None
     if encoder_counts is not None:
-        scale = 2.0 * math.pi / counts_per_rev
+        scale = params.encoder_count_rad
         wheel = (encoder_counts[0] * scale, encoder_counts[1] * scale)
     accel = None
     if accel_counts is not None:

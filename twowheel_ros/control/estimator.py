@@ -29,7 +29,6 @@ from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.devices.sca3000.variants import COUNT_MAX
 from twowheel_ros.model import linear_model
 
-ENCODER_COUNTS_PER_REV = 360
 # The filter's encoder noise, counts rms: twice a count / sqrt(12). The quantisation
 # error is no white noise: at the wheel rates of balancing a count lasts many samples,
 # so its error repeats, and read as independent samples at one count / sqrt(12) it made
@@ -53,8 +52,8 @@ class EstimatorConfig:
     accel_bandwidth_hz: float = None
     # |f| at or above this (m/s^2) counts as saturated; default from the code limit.
     accel_saturation_mps2: float = None
-    encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV
-    # Encoder measurement noise (rad rms); default ENCODER_NOISE_COUNTS counts.
+    # Encoder measurement noise (rad rms); default ENCODER_NOISE_COUNTS counts of the
+    # vehicle file's encoder.
     encoder_noise_rad: float = None
     # Continuous process noise: wheel and tilt acceleration model error (rad/s^2 per
     # sqrt(Hz)) and the input offset's random walk (V per sqrt(s)).
@@ -154,8 +153,7 @@ class TiltEstimator:
         if cfg.accel_saturation_mps2 is None:
             cfg.accel_saturation_mps2 = (COUNT_MAX - 0.5) / counts_per_g * g
         if cfg.encoder_noise_rad is None:
-            cfg.encoder_noise_rad = (2.0 * math.pi / cfg.encoder_counts_per_rev
-                                     * ENCODER_NOISE_COUNTS)
+            cfg.encoder_noise_rad = params.encoder_count_rad * ENCODER_NOISE_COUNTS
         for name in ('accel_noise_mps2', 'accel_saturation_mps2', 'encoder_noise_rad',
                      'wheel_accel_noise', 'tilt_accel_noise', 'offset_walk_v',
                      'friction_smoothing_rad_s', 'innovation_gate_sigma',

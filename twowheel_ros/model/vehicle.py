@@ -42,6 +42,7 @@ _SCHEMA = (
     ('wheel', 'mass', 'wheel_mass', 'pos'),
     ('wheel', 'spin_inertia', 'wheel_spin_inertia', 'pos'),
     ('wheel', 'diametral_inertia', 'wheel_diametral_inertia', 'pos'),
+    ('wheel', 'encoder_counts_per_rev', 'wheel_encoder_counts_per_rev', 'int'),
     ('motor', 'resistance', 'motor_resistance', 'pos'),
     ('motor', 'torque_constant', 'motor_torque_constant', 'pos'),
     ('motor', 'back_emf_constant', 'motor_back_emf_constant', 'pos'),
@@ -94,7 +95,8 @@ class VehicleParams:
     Physical parameters of the vehicle, SI units, flat attribute names.
 
     Attribute names are `<section>_<key>` of the YAML file (for example
-    `wheel_radius` is `wheel.radius`, in m), except `gravity`, `yaw_viscous`,
+    `wheel_radius` is `wheel.radius`, in m; `wheel_encoder_counts_per_rev` is the
+    encoder counts per wheel revolution the MD25 reports), except `gravity`, `yaw_viscous`,
     `yaw_coulomb` (section `ground`) and `aux_wheel_*` (section `aux_wheels`).
     """
 
@@ -103,6 +105,7 @@ class VehicleParams:
     wheel_mass: float
     wheel_spin_inertia: float
     wheel_diametral_inertia: float
+    wheel_encoder_counts_per_rev: int
     motor_resistance: float
     motor_torque_constant: float
     motor_back_emf_constant: float
@@ -143,6 +146,16 @@ class VehicleParams:
     imu_variant: str = 'd01'
     imu_noise_counts: float = 3.0
     source: str = '<defaults>'
+
+    @property
+    def encoder_count_rad(self):
+        """Wheel angle of one encoder count, rad (2 pi / counts per revolution)."""
+        return 2.0 * math.pi / self.wheel_encoder_counts_per_rev
+
+    @property
+    def encoder_counts_per_rad(self):
+        """Return the encoder counts per radian of wheel angle (counts per rev / 2 pi)."""
+        return self.wheel_encoder_counts_per_rev / (2.0 * math.pi)
 
     @property
     def step_length_m(self):

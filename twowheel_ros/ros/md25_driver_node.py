@@ -23,6 +23,8 @@ the same code against the emulated MD25 in simulated time.
 
 from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.emulator import Md25Emulator
+from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.ros.device_io.md25_io import check_counts_per_rev
 from twowheel_ros.ros.device_io.md25_io import hardware_id
 from twowheel_ros.ros.device_io.md25_io import make_connect
 from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
@@ -33,6 +35,7 @@ from twowheel_ros.ros.infra.node_main import run_node
 from twowheel_ros.ros.infra.params_decl import declare_params
 from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import ParamValidator
+from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
 
 MD25_NODE_PARAMS = (
@@ -71,8 +74,10 @@ class Md25DriverNode(GraphNode):
             emulator = Md25Emulator(revision=values['emulator_revision'],
                                     address=values['i2c_address'])
         self.emulator = emulator
-        self.io = Md25Io(self, make_connect(values, emulator),
-                         {spec.name: values[spec.name] for spec in MD25_IO_PARAMS},
+        vehicle = load_vehicle_params(resolve_vehicle_params_file(values['vehicle_params_file']))
+        settings = {spec.name: values[spec.name] for spec in MD25_IO_PARAMS}
+        settings['counts_per_rev'] = check_counts_per_rev(values['counts_per_rev'], vehicle)
+        self.io = Md25Io(self, make_connect(values, emulator), settings,
                          hardware_id(values), self._now_s)
         self._validator = ParamValidator(self, MD25_NODE_PARAMS, self.io.set_setting)
         self._period_s = 1.0 / values['rate']

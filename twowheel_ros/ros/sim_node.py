@@ -57,6 +57,7 @@ from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
 from twowheel_ros.ros.device_io.actuator_io import ActuatorIo
 from twowheel_ros.ros.device_io.imu_io import IMU_IO_PARAMS
 from twowheel_ros.ros.device_io.imu_io import ImuIo
+from twowheel_ros.ros.device_io.md25_io import check_counts_per_rev
 from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
 from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.infra import conversions
@@ -177,7 +178,9 @@ class SimNode(GraphNode):
             out.update(extra)
             return out
 
-        self.md25 = Md25Io(self, self._connect_md25, settings(MD25_IO_PARAMS),
+        counts_per_rev = check_counts_per_rev(values['counts_per_rev'], params)
+        self.md25 = Md25Io(self, self._connect_md25,
+                           settings(MD25_IO_PARAMS, counts_per_rev=counts_per_rev),
                            'MD25 (sim rig emulator)', self.sim_time_s,
                            on_command=self._on_command)
         self.imu = ImuIo(self, self._connect_imu, TiltEstimator(params, self.period_s),

@@ -296,6 +296,8 @@ class Scenario:
     moves: tuple = ()
     metrics: frozenset = frozenset()
     startup_s: float = STARTUP_S
+    # One encoder count of the vehicle it was built for (rad): the settling band's floor.
+    encoder_count_rad: float = None
 
     def wheel_setpoint(self, t_s):
         """Return the `WheelSetpoint` at t_s."""
@@ -524,7 +526,8 @@ def build_scenario(name, params, duration_s=None, impulse_ns=DEFAULT_PUSH_IMPULS
         duration_s = float(duration_s)
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f'scenario duration must be positive and finite, got {duration_s}')
-    return _BUILDERS[name](params, duration_s, impulse_ns=impulse_ns)
+    scenario = _BUILDERS[name](params, duration_s, impulse_ns=impulse_ns)
+    return dataclasses.replace(scenario, encoder_count_rad=params.encoder_count_rad)
 
 
 def scenario_from_reference(name, reference, duration_s=None, payload_setpoint=None):

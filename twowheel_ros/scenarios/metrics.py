@@ -42,8 +42,6 @@ import numpy as np
 
 from twowheel_ros.scenarios.catalogue import METRIC_KEYS
 
-ENCODER_COUNTS_PER_REV = 360
-ENCODER_COUNT_RAD = 2.0 * math.pi / ENCODER_COUNTS_PER_REV
 BAND_FRACTION = 0.02
 TRACKING_SKIP_S = 1.0
 RECOVERY_TILT_BAND_RAD = math.radians(1.0)
@@ -51,13 +49,20 @@ RECOVERY_RATE_BAND_RAD_S = 0.5
 SENSOR_KINDS = ('ideal', 'realistic')
 
 
-def settling_band_rad(step_rad, sensors):
-    """Return the settling band (rad) for a move of step_rad with 'ideal'/'realistic'."""
+def settling_band_rad(step_rad, sensors, count_rad):
+    """
+    Return the settling band (rad) for a move of step_rad with 'ideal'/'realistic'.
+
+    `count_rad` is one encoder count of the vehicle, rad: the realistic band's floor.
+    """
     if sensors not in SENSOR_KINDS:
         raise ValueError(f'sensors must be one of {SENSOR_KINDS}, got {sensors!r}')
     band = BAND_FRACTION * abs(step_rad)
     if sensors == 'realistic':
-        band = max(band, ENCODER_COUNT_RAD)
+        if count_rad is None:
+            raise ValueError('a realistic settling band needs the encoder count (the '
+                             'scenario was not built for a vehicle)')
+        band = max(band, count_rad)
     return band
 
 
@@ -224,7 +229,7 @@ def _score_moves(out, t, true_w, scenario, sensors):
         for wheel, sign in ((0, 1.0), (1, -1.0)):
             start = sign * move.from_rad
             target = sign * move.to_rad
-            band = settling_band_rad(move.size_rad, sensors)
+            band = settling_band_rad(move.size_rad, sensors, scenario.encoder_count_rad)
             err = true_w[:, wheel] - target
             ts = settling_time_s(t, err, band, move.end_s, move.hold_end_s)
             if ts is None:

@@ -44,7 +44,6 @@ from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import CONTROLLER_NAMES
 from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.control_loop import measurement_from_counts
-from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimate
 from twowheel_ros.control.period import CONTROL_PERIOD_S
@@ -168,7 +167,7 @@ class RigIo:
         self.link.handshake()
         self.link.configure(self.limits.max_steps, self.limits.max_rate_steps_s,
                             self.limits.max_accel_steps_s2)
-        self._count_rad = 2.0 * math.pi / ENCODER_COUNTS_PER_REV
+        self._count_rad = params.encoder_count_rad
         self._sent_steps = None
 
     def read(self, t_s):
@@ -327,7 +326,7 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
         accel = meas.accel_mps2
         naive = naive_tilt(accel[0], accel[-1]) if accel is not None else None
         wheel = meas.wheel_rel_rad
-        counts_scale = ENCODER_COUNTS_PER_REV / (2.0 * math.pi)
+        counts_scale = params.encoder_counts_per_rad
         log.append(
             t_s=t, ref_left_rad=ref[0], ref_right_rad=ref[1], ref_left_rate_rad_s=ref[2],
             ref_right_rate_rad_s=ref[3], true_left_rad=truth.q[0], true_right_rad=truth.q[1],

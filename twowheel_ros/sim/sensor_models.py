@@ -12,7 +12,6 @@ from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.devices.sca3000.variants import COUNT_MAX
 from twowheel_ros.devices.sca3000.variants import COUNT_MIN
 
-ENCODER_COUNTS_PER_REV = 360
 # Normal draws fetched from the Generator at a time: one call per block instead of one
 # per sample (a small-array Generator call costs microseconds).
 _NOISE_BLOCK = 3 * 512
@@ -41,7 +40,7 @@ class EncoderModel:
     (floor of alpha * counts_per_rev / 2 pi); off, the exact fractional count.
     """
 
-    def __init__(self, counts_per_rev=ENCODER_COUNTS_PER_REV, quantise=True):
+    def __init__(self, counts_per_rev, quantise=True):
         """Create an encoder with the given resolution."""
         if isinstance(counts_per_rev, bool) or int(counts_per_rev) != counts_per_rev \
                 or counts_per_rev <= 0:

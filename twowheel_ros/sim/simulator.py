@@ -20,7 +20,6 @@ from twowheel_ros.devices.md25.output import RAMP_TICK_S
 from twowheel_ros.model.plant import Plant
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.sim.sensor_models import AccelerometerModel
-from twowheel_ros.sim.sensor_models import ENCODER_COUNTS_PER_REV
 from twowheel_ros.sim.sensor_models import EncoderModel
 
 
@@ -41,7 +40,7 @@ class SimConfig:
     md25_quantise: bool = True
     md25_accel: int = 10
     battery_v: float = None
-    encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV
+    encoder_counts_per_rev: int = None
     encoder_quantise: bool = True
     imu_variant: str = None
     imu_height_m: float = None
@@ -104,7 +103,9 @@ class Simulator:
             Md25OutputStage(cfg.md25_accel, ramp=cfg.md25_ramp and not ideal,
                             quantise=cfg.md25_quantise and not ideal),
         )
-        self.encoder = EncoderModel(cfg.encoder_counts_per_rev,
+        counts_per_rev = (params.wheel_encoder_counts_per_rev
+                          if cfg.encoder_counts_per_rev is None else cfg.encoder_counts_per_rev)
+        self.encoder = EncoderModel(counts_per_rev,
                                     quantise=cfg.encoder_quantise and not ideal)
         variant = params.imu_variant if cfg.imu_variant is None else cfg.imu_variant
         noise = params.imu_noise_counts if cfg.accel_noise_counts is None \

@@ -35,8 +35,9 @@ MD25_IO_PARAMS = (
               's', 0.01, 10.0),
     ParamSpec('max_voltage', 12.0, 'largest |wheel_cmd| accepted; larger is rejected',
               'V', 0.0, 24.0),
-    ParamSpec('counts_per_rev', 360, 'encoder counts per wheel revolution', 'counts',
-              1, 100000, read_only=True),
+    ParamSpec('counts_per_rev', 0, 'encoder counts per wheel revolution: 0 = '
+              'wheel.encoder_counts_per_rev of the vehicle file, which any other value must '
+              'equal', 'counts', 0, 100000, read_only=True),
     ParamSpec('velocity_filter_tau', 0.01,
               'time constant of the low-pass on the wheel rate (0 = raw difference)',
               's', 0.0, 1.0),
@@ -57,6 +58,22 @@ MD25_IO_PARAMS = (
     ParamSpec('invert_right', False, 'mirror the right motor (volts and counts)',
               read_only=True),
 )
+
+
+def check_counts_per_rev(value, params):
+    """
+    Return the encoder counts per revolution for parameter value `value` (0 = the file's).
+
+    The estimator, the controller and the simulator take the resolution from the
+    vehicle file (`params`, VehicleParams): a node that converted counts with another
+    would feed them wrong angles, so a value that differs is refused.
+    """
+    file_value = params.wheel_encoder_counts_per_rev
+    if value not in (0, file_value):
+        raise ValueError(f'counts_per_rev {value} disagrees with wheel.encoder_counts_per_rev '
+                         f'{file_value} of {params.source}: set the resolution in the '
+                         f'vehicle file (counts_per_rev 0 takes it from there)')
+    return file_value
 
 
 def applied_volts(speeds, battery_v, invert_left=False, invert_right=False):

@@ -19,13 +19,12 @@ from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.qos import qos_for
 from twowheel_ros.scenarios.run_log import RUN_LOG_COLUMNS
 from twowheel_ros.scenarios.run_log import RunLog
-
-_COUNTS_PER_RAD = 360.0 / (2.0 * math.pi)
 
 # (topic, ROS type, python type or None when only bagged, QoS source topic).
 RECORDED_TOPICS = (
@@ -73,10 +72,17 @@ _HELD_COLUMNS = ('est_theta_rad', 'est_theta_rate_rad_s', 'naive_theta_rad',
 class RunRecorder(GraphNode):
     """Record a scored run: an MCAP bag of the graph's topics and the RunLog rows."""
 
-    def __init__(self, bag=None, node_name='run_recorder', **kwargs):
-        """Subscribe to RECORDED_TOPICS; `bag` is an McapBag or None (no bag)."""
+    def __init__(self, bag=None, node_name='run_recorder', vehicle=None, **kwargs):
+        """
+        Subscribe to RECORDED_TOPICS; `bag` is an McapBag or None (no bag).
+
+        `vehicle` (VehicleParams, default: the default vehicle file) gives the encoder
+        resolution of the logged counts.
+        """
         super().__init__(node_name, **kwargs)
         self._bag = bag
+        vehicle = default_vehicle_params() if vehicle is None else vehicle
+        self._counts_per_rad = vehicle.encoder_counts_per_rad
         self._rows = {}
         self.received = dict.fromkeys(topic for topic, _, _, _ in RECORDED_TOPICS)
         for key in self.received:
@@ -154,8 +160,8 @@ class RunRecorder(GraphNode):
             wheels = conversions.wheel_angles_from_joint_state(msg)
             if wheels is not None:
                 row = self._row(conversions.stamp_to_ns(msg.header.stamp))
-                row['enc_left_counts'] = round(wheels[0][0] * _COUNTS_PER_RAD)
-                row['enc_right_counts'] = round(wheels[0][1] * _COUNTS_PER_RAD)
+                row['enc_left_counts'] = round(wheels[0][0] * self._counts_per_rad)
+                row['enc_right_counts'] = round(wheels[0][1] * self._counts_per_rad)
         elif topic == 'balance_controller/state':
             fields = conversions.labelled_fields(msg)
             row = self._row(round(fields['t_s'] * 1e9))
