@@ -13,8 +13,9 @@ from scipy.integrate import solve_ivp
 
 from twowheel_ros.model import dynamics
 from twowheel_ros.model import forces
+from twowheel_ros.model import kinematics
+from twowheel_ros.model.kinematics import wheel_angles_from_encoders
 from twowheel_ros.model.odometry import Odometry
-from twowheel_ros.model.odometry import wheel_angles_from_encoders
 from twowheel_ros.model.plant import _solve_coulomb_pair
 from twowheel_ros.model.plant import Plant
 from twowheel_ros.model.plant import PlantConfig
@@ -55,7 +56,7 @@ def test_force_laws_signs(params):
     # Scrub resists yaw: phi' > 0 (right wheel faster) pushes dR back, dL forward.
     f_l, f_r = forces.yaw_scrub_forces(0.0, 1.0, params)
     assert f_l > 0.0 > f_r and f_l == pytest.approx(-f_r)
-    moment = forces.yaw_scrub_moment_nm(forces.yaw_rate_rad_s(0.0, 1.0, params), params)
+    moment = forces.yaw_scrub_moment_nm(kinematics.yaw(0.0, 1.0, params), params)
     assert f_l == pytest.approx(moment * params.wheel_radius / params.wheel_track)
     # A forward push at 0.3 m: +F Rw/2 on each wheel, +F h cos(theta) on theta.
     assert forces.disturbance_forces(2.0, 0.3, 0.1, params) == pytest.approx(

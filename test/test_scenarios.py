@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from twowheel_ros.model import kinematics
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.catalogue import cmd_vel_script_reference
-from twowheel_ros.scenarios.catalogue import cmd_vel_to_wheel_rates
 from twowheel_ros.scenarios.catalogue import METRIC_KEYS
 from twowheel_ros.scenarios.catalogue import payload_top_speed_m_s
 from twowheel_ros.scenarios.catalogue import PiecewiseLinear
@@ -131,7 +131,7 @@ def test_drive_script_forward_turn_back_with_payload_at_top():
 
 
 def test_cmd_vel_to_wheel_rates_inverts_the_kinematics():
-    left, right = cmd_vel_to_wheel_rates(0.3, -0.7, PARAMS)
+    left, right = kinematics.wheel_rates(0.3, -0.7, PARAMS)
     rw, track = PARAMS.wheel_radius, PARAMS.wheel_track
     assert rw * (left + right) / 2.0 == pytest.approx(0.3)
     assert rw * (right - left) / track == pytest.approx(-0.7)

@@ -26,6 +26,7 @@ from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25 import output as md25_output
 from twowheel_ros.devices.sca3000 import variants
+from twowheel_ros.model import kinematics
 from twowheel_ros.model import linear_model
 
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
@@ -358,7 +359,7 @@ class BalanceLoop:
         if p['controller'] == 'paper_pd':
             ctl = controllers.PaperPd(
                 pd_gains, self.period_s, limits, yaw_kp=p['pd_yaw_kp'], yaw_kd=p['pd_yaw_kd'],
-                yaw_lever=2.0 * self.vehicle.wheel_radius / self.vehicle.wheel_track)
+                yaw_lever=2.0 * kinematics.yaw_per_wheel(self.vehicle))
         else:
             ctl = controllers.Lqr(schedules[0], self.period_s, limits, recovery=schedules[1])
         if old is not None:

@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 
+from twowheel_ros.model import kinematics
+
 
 def _finite(name, value):
     value = float(value)
@@ -130,8 +132,7 @@ class CmdVelShaper:
     def __init__(self, params, max_linear_m_s=0.5, max_angular_rad_s=2.0,
                  max_linear_acc=0.5, max_angular_acc=2.0, timeout_s=0.5):
         """Create for the vehicle geometry in `params` with the given limits (SI)."""
-        self.wheel_radius = params.wheel_radius
-        self.track = params.wheel_track
+        self.params = params
         self.set_limits(max_linear_m_s, max_angular_rad_s, max_linear_acc, max_angular_acc,
                         timeout_s)
         self.reset(0.0, 0.0)
@@ -180,9 +181,7 @@ class CmdVelShaper:
             lin_cmd, ang_cmd = 0.0, 0.0
         self.linear = _slew(self.linear, lin_cmd, self.max_linear_acc * dt_s)
         self.angular = _slew(self.angular, ang_cmd, self.max_angular_acc * dt_s)
-        half = 0.5 * self.track * self.angular
-        rate_l = (self.linear - half) / self.wheel_radius
-        rate_r = (self.linear + half) / self.wheel_radius
+        rate_l, rate_r = kinematics.wheel_rates(self.linear, self.angular, self.params)
         self.left_rad += rate_l * dt_s
         self.right_rad += rate_r * dt_s
         return self.left_rad, self.right_rad, rate_l, rate_r

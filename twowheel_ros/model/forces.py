@@ -9,6 +9,8 @@ the numbers come from here so both agree.
 
 import math
 
+from twowheel_ros.model import kinematics
+
 
 def sign(x):
     """Return -1.0, 0.0 or 1.0: the sign law of Coulomb friction (zero at rest)."""
@@ -71,11 +73,6 @@ def electrical_power_w(volts, w_rel_rad_s, params):
     return volts * motor_current_a(volts, w_rel_rad_s, params)
 
 
-def yaw_rate_rad_s(d_l_rate, d_r_rate, params):
-    """Return phi' = Rw (dR' - dL') / H (rad/s): right wheel faster turns left, +yaw."""
-    return params.wheel_radius * (d_r_rate - d_l_rate) / params.wheel_track
-
-
 def yaw_scrub_moment_nm(phi_rate_rad_s, params, coulomb=True):
     """Return the ground scrub moment M_fg = cv phi' + cc sign(phi') (N m)."""
     moment = params.yaw_viscous * phi_rate_rad_s
@@ -91,8 +88,8 @@ def yaw_scrub_forces(d_l_rate, d_r_rate, params, coulomb=True):
     Virtual work -M_fg dphi with dphi = Rw (ddR - ddL) / H gives +M_fg Rw / H on dL
     and -M_fg Rw / H on dR.
     """
-    moment = yaw_scrub_moment_nm(yaw_rate_rad_s(d_l_rate, d_r_rate, params), params, coulomb)
-    lever = params.wheel_radius / params.wheel_track
+    moment = yaw_scrub_moment_nm(kinematics.yaw(d_l_rate, d_r_rate, params), params, coulomb)
+    lever = kinematics.yaw_per_wheel(params)
     return moment * lever, -moment * lever
 
 

@@ -1,19 +1,14 @@
 """
-Odometry kinematics of the paper: the planar pose (X, Y, phi) from the wheel angles.
+Odometry of the paper: the planar pose (X, Y, phi) from the wheel angles.
 
-Absolute wheel angles d (against the ground) give the axle travel
-s = Rw (dL + dR) / 2 and the yaw phi = Rw (dR - dL) / H; the position integrates
-X' = s' cos(phi), Y' = s' sin(phi). Encoders measure the angle relative to the body,
-alpha = d - theta, so the tilt must be added back (d = alpha + theta) before the
-wheel angles reach this: forgetting it turns every tilt into travel.
+The absolute wheel angles give the axle travel s and the yaw phi (`kinematics`); the
+position integrates X' = s' cos(phi), Y' = s' sin(phi). Encoder angles are relative to
+the body: `update_from_encoders` adds the tilt back first.
 """
 
 import math
 
-
-def wheel_angles_from_encoders(alpha_l_rad, alpha_r_rad, theta_rad):
-    """Return the absolute wheel angles (dL, dR) = alpha + theta, rad."""
-    return alpha_l_rad + theta_rad, alpha_r_rad + theta_rad
+from twowheel_ros.model import kinematics
 
 
 class Odometry:
@@ -26,24 +21,23 @@ class Odometry:
 
     def __init__(self, params, d_l_rad=0.0, d_r_rad=0.0):
         """Start at pose (0, 0, 0) with the wheels at the given absolute angles."""
-        self._rw = params.wheel_radius
-        self._track = params.wheel_track
+        self._params = params
         self.reset(d_l_rad, d_r_rad)
 
     def reset(self, d_l_rad=0.0, d_r_rad=0.0):
         """Put the pose back to (0, 0, 0) at the given wheel angles."""
         self._dl = float(d_l_rad)
         self._dr = float(d_r_rad)
-        self._phi0 = self._rw * (self._dr - self._dl) / self._track
+        self._phi0 = kinematics.yaw(self._dl, self._dr, self._params)
         self.x_m = 0.0
         self.y_m = 0.0
         self.phi_rad = 0.0
 
     def update(self, d_l_rad, d_r_rad):
         """Integrate to the new absolute wheel angles; return (X_m, Y_m, phi_rad)."""
-        rw = self._rw
-        ds = 0.5 * rw * ((d_l_rad - self._dl) + (d_r_rad - self._dr))
-        phi = rw * (d_r_rad - d_l_rad) / self._track - self._phi0
+        p = self._params
+        ds = kinematics.forward(d_l_rad - self._dl, d_r_rad - self._dr, p)
+        phi = kinematics.yaw(d_l_rad, d_r_rad, p) - self._phi0
         half = 0.5 * (phi - self.phi_rad)
         if abs(half) > 1e-9:
             # Chord of the arc: the wheels travelled ds along a circle, not a line.
@@ -58,7 +52,7 @@ class Odometry:
 
     def update_from_encoders(self, alpha_l_rad, alpha_r_rad, theta_rad):
         """Integrate from encoder (relative) angles and the tilt; return the pose."""
-        d_l, d_r = wheel_angles_from_encoders(alpha_l_rad, alpha_r_rad, theta_rad)
+        d_l, d_r = kinematics.wheel_angles_from_encoders(alpha_l_rad, alpha_r_rad, theta_rad)
         return self.update(d_l, d_r)
 
     @property

@@ -26,6 +26,7 @@ from math import cos
 from math import sin
 
 from twowheel_ros.model import dynamics
+from twowheel_ros.model import kinematics
 from twowheel_ros.model.dynamics_generated import mass_and_bias
 from twowheel_ros.model.forces import stand_up_angle_rad
 
@@ -143,7 +144,7 @@ class Plant:
         self._ra = p.motor_resistance
         self._tc = p.motor_coulomb_friction if cfg.motor_coulomb else 0.0
         self._rw = p.wheel_radius
-        self._lever = p.wheel_radius / p.wheel_track
+        self._lever = kinematics.yaw_per_wheel(p)
         self._cv = p.yaw_viscous if cfg.yaw_scrub else 0.0
         self._cc = p.yaw_coulomb if cfg.yaw_scrub else 0.0
         self._creep = cfg.yaw_creep_rad_s

@@ -73,6 +73,7 @@ from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.estimator import TiltEstimate
 from twowheel_ros.control.period import CONTROL_RATE_HZ
+from twowheel_ros.model import kinematics
 from twowheel_ros.model import odometry
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.infra import conversions
@@ -194,7 +195,8 @@ class OdometryTracker:
 
     def update(self, t_s, encoder_l_rad, encoder_r_rad, tilt_rad):
         """Advance with encoder angles relative to the body and the tilt at time t_s."""
-        d_l, d_r = odometry.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad, tilt_rad)
+        d_l, d_r = kinematics.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad,
+                                                         tilt_rad)
         if self._last is None:
             self._odometry.reset(d_l, d_r)
             self._last = (t_s, 0.0, 0.0, 0.0)

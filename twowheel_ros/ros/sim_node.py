@@ -51,6 +51,7 @@ from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.stepper.driver import StepperLink
 from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.devices.stepper.motion_profile import StepScale
+from twowheel_ros.model import kinematics
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
@@ -392,8 +393,8 @@ class SimNode(GraphNode):
         if truth_heard:
             p = self.params
             x_m, y_m, yaw = truth.pose
-            v = 0.5 * p.wheel_radius * (qd[0] + qd[1])
-            yaw_rate = p.wheel_radius * (qd[1] - qd[0]) / p.wheel_track
+            v = kinematics.forward(qd[0], qd[1], p)
+            yaw_rate = kinematics.yaw(qd[0], qd[1], p)
             self._truth_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw, pitch_rad=q[2], v_m_s=v, yaw_rate_rad_s=yaw_rate,
                 pitch_rate_rad_s=qd[2]))

@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from twowheel_ros.model import kinematics
+
 SCENARIO_NAMES = ('step', 'staged', 'sine', 'payload', 'push', 'drive', 'combined')
 
 JOINT_NAMES = ('left_wheel_joint', 'right_wheel_joint')
@@ -368,18 +370,6 @@ def _no_payload():
     return PiecewiseLinear([0.0], [0.0])
 
 
-def cmd_vel_to_wheel_rates(linear_m_s, angular_rad_s, params):
-    """
-    Return the (left, right) wheel rates, rad/s, for a body speed and yaw rate.
-
-    From s' = Rw (dL' + dR') / 2 and phi' = Rw (dR' - dL') / H (model.md).
-    """
-    half_track = params.wheel_track / 2.0
-    left = (linear_m_s - angular_rad_s * half_track) / params.wheel_radius
-    right = (linear_m_s + angular_rad_s * half_track) / params.wheel_radius
-    return left, right
-
-
 def cmd_vel_script_reference(script, params, end_s):
     """
     Return the wheel reference that integrates a cmd_vel script without shaping.
@@ -396,7 +386,7 @@ def cmd_vel_script_reference(script, params, end_s):
             times.append(seg.start_s)
             left.append(left[-1])
             right.append(right[-1])
-        rate_l, rate_r = cmd_vel_to_wheel_rates(seg.linear_m_s, seg.angular_rad_s, params)
+        rate_l, rate_r = kinematics.wheel_rates(seg.linear_m_s, seg.angular_rad_s, params)
         span = seg.end_s - seg.start_s
         times.append(seg.end_s)
         left.append(left[-1] + rate_l * span)
