@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from twowheel_ros.control.rate_limit import slew
 from twowheel_ros.devices.md25 import output as md25_output
 
 FRICTION_FF_MODES = ('reference', 'state', 'drive')
@@ -374,10 +375,8 @@ class ModalBalanceController:
         want_r = vc + vw
         prev_l, prev_r = self._last_out
         step = lim.ramp_v_per_s * self.period_s
-        out_l = _clamp(_clamp(want_l, prev_l - step, prev_l + step), -lim.max_volts,
-                       lim.max_volts)
-        out_r = _clamp(_clamp(want_r, prev_r - step, prev_r + step), -lim.max_volts,
-                       lim.max_volts)
+        out_l = _clamp(slew(prev_l, want_l, step), -lim.max_volts, lim.max_volts)
+        out_r = _clamp(slew(prev_r, want_r, step), -lim.max_volts, lim.max_volts)
         self._last_out = (out_l, out_r)
         # The output stage's state is what was really sent: saturation and the slew
         # limit cannot wind it up.

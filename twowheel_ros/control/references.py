@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from twowheel_ros.control.rate_limit import slew
 from twowheel_ros.model import kinematics
 
 
@@ -118,14 +119,6 @@ class TrajectoryFollower:
         return float(p[0]), float(p[1]), float(r[0]), float(r[1])
 
 
-def _slew(value, target, max_step):
-    if target > value + max_step:
-        return value + max_step
-    if target < value - max_step:
-        return value - max_step
-    return target
-
-
 class CmdVelShaper:
     """Integrates limited body speed and yaw rate into wheel-angle references."""
 
@@ -179,8 +172,8 @@ class CmdVelShaper:
         lin_cmd, ang_cmd = self._cmd
         if self.command_age_s(t_s) > self.timeout_s:
             lin_cmd, ang_cmd = 0.0, 0.0
-        self.linear = _slew(self.linear, lin_cmd, self.max_linear_acc * dt_s)
-        self.angular = _slew(self.angular, ang_cmd, self.max_angular_acc * dt_s)
+        self.linear = slew(self.linear, lin_cmd, self.max_linear_acc * dt_s)
+        self.angular = slew(self.angular, ang_cmd, self.max_angular_acc * dt_s)
         rate_l, rate_r = kinematics.wheel_rates(self.linear, self.angular, self.params)
         self.left_rad += rate_l * dt_s
         self.right_rad += rate_r * dt_s
@@ -228,7 +221,7 @@ class PayloadLimiter:
         # ... and never more than reaches the setpoint within this step.
         v_want = min(self.kp * abs(err), v_stop, self.max_speed, abs(err) / dt_s)
         v_want = math.copysign(v_want, err)
-        self.speed_m_s = _slew(self.speed_m_s, v_want, self.max_accel * dt_s)
+        self.speed_m_s = slew(self.speed_m_s, v_want, self.max_accel * dt_s)
         new = self.target_m + self.speed_m_s * dt_s
         # Never step past the setpoint (the last step of the approach).
         if (new - self.setpoint_m) * (self.target_m - self.setpoint_m) < 0.0:
