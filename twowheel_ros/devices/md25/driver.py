@@ -24,6 +24,8 @@ import math
 import struct
 import time
 
+from twowheel_ros.devices.md25.output import SPEED_MAX
+from twowheel_ros.devices.md25.output import SPEED_MIN
 from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.devices.md25.registers import ADDRESS_SEQUENCE
 from twowheel_ros.devices.md25.registers import CMD_REGULATION_OFF
@@ -519,8 +521,10 @@ class Md25Driver:
     # -- writes --------------------------------------------------------------------------
 
     def _encode_speed(self, value):
-        if isinstance(value, bool) or int(value) != value or not -128 <= value <= 127:
-            raise ValueError(f'MD25 signed speed must be an integer -128..127, got {value!r}')
+        if isinstance(value, bool) or int(value) != value \
+                or not SPEED_MIN <= value <= SPEED_MAX:
+            raise ValueError(f'MD25 signed speed must be an integer {SPEED_MIN}..{SPEED_MAX}, '
+                             f'got {value!r}')
         value = int(value)
         if self.mode in (0, 2):
             return value + 128

@@ -38,6 +38,8 @@ import threading
 
 from twowheel_ros.devices.links.pty_link import PtyLink
 from twowheel_ros.devices.md25.output import Md25OutputStage
+from twowheel_ros.devices.md25.output import SPEED_MAX
+from twowheel_ros.devices.md25.output import SPEED_MIN
 from twowheel_ros.devices.md25.registers import ADDRESS_SEQUENCE
 from twowheel_ros.devices.md25.registers import CMD_REGULATION_OFF
 from twowheel_ros.devices.md25.registers import CMD_REGULATION_ON
@@ -76,7 +78,7 @@ def _int8(byte):
 
 
 def _clamp_speed(value):
-    return min(max(int(value), -128), 127)
+    return min(max(int(value), SPEED_MIN), SPEED_MAX)
 
 
 class Md25Emulator:
@@ -267,10 +269,10 @@ class Md25Emulator:
             else:
                 t1, t2 = speed + turn, speed - turn
             # Keep the requested difference when one side saturates.
-            high = max(t1, t2) - 127
+            high = max(t1, t2) - SPEED_MAX
             if high > 0:
                 t1, t2 = t1 - high, t2 - high
-            low = -128 - min(t1, t2)
+            low = SPEED_MIN - min(t1, t2)
             if low > 0:
                 t1, t2 = t1 + low, t2 + low
         if self.timed_out:

@@ -217,7 +217,8 @@ def write_documents(out, runs, started, command):
           '`wheel_trajectory`) through `twowheel_bringup --sim --lockstep` on a private '
           'DDS domain, records the topics into an MCAP bag, and scores the ground truth '
           'of `sim/state` with `twowheel_ros.scenarios.metrics`. Sensors are the realistic models '
-          '(MD25 ramp and byte quantisation, 360-count encoders, noisy 13-bit '
+          '(MD25 ramp and byte quantisation, '
+          f'{default_vehicle_params().wheel_encoder_counts_per_rev}-count encoders, noisy 13-bit '
           'accelerometer, Coulomb friction). The headless runner '
           '(`twowheel_scenario`, same seed) is shown beside each graph run.', '']
     header = '| scenario | controller | source | ' + ' | '.join(TABLE_KEYS) + ' |'
