@@ -2,8 +2,8 @@
 
 import pytest
 
-from twowheel_ros.devices.md25.output import applied_volts
 from twowheel_ros.devices.md25.output import Md25OutputStage
+from twowheel_ros.devices.md25.output import quantised_volts
 from twowheel_ros.devices.md25.output import RAMP_TICK_S
 from twowheel_ros.devices.md25.output import ramp_v_per_s
 from twowheel_ros.devices.md25.output import speed_to_volts
@@ -59,20 +59,20 @@ def test_volts_to_speed_rounds_to_nearest_and_clamps():
     assert volts_to_speed(1.0, 12.0, quantise=False) == pytest.approx(127.0 / 12.0)
 
 
-def test_applied_volts_are_whole_speed_bytes():
+def test_quantised_volts_are_whole_speed_bytes():
     # 5 V at 12 V is 52.9 units: the board applies 53 of them.
-    assert applied_volts(5.0, 12.0) == speed_to_volts(53, 12.0) == pytest.approx(53 * 12.0 / 127)
-    assert applied_volts(-30.0, 12.0) == speed_to_volts(-128, 12.0)
+    assert quantised_volts(5.0, 12.0) == speed_to_volts(53, 12.0) == pytest.approx(53 * 12.0 / 127)
+    assert quantised_volts(-30.0, 12.0) == speed_to_volts(-128, 12.0)
     assert speed_to_volts(127, 11.5) == pytest.approx(11.5)
 
 
-def test_stage_volts_are_the_same_float_as_applied_volts():
+def test_stage_volts_are_the_same_float_as_quantised_volts():
     # The estimator is told exactly the volts the simulated bridge applies.
     stage = Md25OutputStage(ramp=False)
     for battery_v in (12.0, 11.3, 12.6):
         for volts in (-14.0, -7.77, -0.05, 0.0, 0.3, 3.3, 9.99, 14.0):
             stage.set_target(volts_to_speed(volts, battery_v))
-            assert stage.volts(battery_v) == applied_volts(volts, battery_v)
+            assert stage.volts(battery_v) == quantised_volts(volts, battery_v)
 
 
 def test_ramp_rate_is_accel_units_per_tick():

@@ -482,7 +482,7 @@ class BalanceLoop:
             return tuple(float(v) for v in m.applied_volts)
         battery = m.battery_v if m.battery_v is not None else self.vehicle.motor_battery_voltage
         # The MD25 applies whole speed bytes: feed the estimator what it really gets.
-        return tuple(md25_output.applied_volts(v, battery) for v in self._last_volts)
+        return tuple(md25_output.quantised_volts(v, battery) for v in self._last_volts)
 
     def step(self, t_s, measurement):
         """Run one control period at time t_s with a Measurement; return a LoopOutput."""

@@ -28,7 +28,7 @@ from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.period import CONTROL_RATE_HZ
-from twowheel_ros.devices.md25.output import applied_volts
+from twowheel_ros.devices.md25.output import quantised_volts
 from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.device_io.imu_io import _check_axis_map
@@ -153,7 +153,7 @@ class Sca3000ImuNode(GraphNode):
         # What the MD25 applies for it: whole speed bytes at the nominal battery
         # voltage, as BalanceLoop assumes when it knows no battery reading.
         battery_v = self._battery_v
-        volts = tuple(applied_volts(v, battery_v) for v in volts)
+        volts = tuple(quantised_volts(v, battery_v) for v in volts)
         stamp = now.to_msg()
         self.io.sample(stamp, now_s, wheels, volts, self._payload_q)
         self.io.maybe_publish_diagnostics(stamp, now_s)

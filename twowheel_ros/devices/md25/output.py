@@ -3,7 +3,7 @@ One MD25 output channel: the acceleration ramp and the speed-byte to volts stage
 
 Shared by the MD25 register emulator and the simulator so that there is one model of
 what the H-bridge does with a speed byte, and the one home of the byte/volts scale
-(`volts_to_speed`, `speed_to_volts`, `applied_volts`) and the ramp rate
+(`volts_to_speed`, `speed_to_volts`, `quantised_volts`) and the ramp rate
 (`ramp_v_per_s`) that the controllers, the control loop and the nodes use. Speeds are
 held in the signed mode-1 scale (-128..127, 0 = stop); other modes convert to it
 before they reach this stage.
@@ -87,7 +87,7 @@ def speed_to_volts(speed, battery_v):
     return speed * (battery_v / FULL_SCALE)
 
 
-def applied_volts(volts, battery_v):
+def quantised_volts(volts, battery_v):
     """Return the volts the board applies when asked for `volts`: a whole speed byte."""
     return speed_to_volts(volts_to_speed(volts, battery_v), battery_v)
 
