@@ -49,6 +49,7 @@ from twowheel_ros.control.estimator import TiltEstimate
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.md25.output import ACCEL_MAX
 from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.stepper.driver import StepperLink
@@ -159,7 +160,7 @@ class RigIo:
         self.rig = SimRig(params, config)
         self.md25 = Md25Driver(Md25I2c(self.rig.md25_bus, name='sim rig'),
                                clock=self.rig.clock)
-        self.md25.initialise(accel=10)
+        self.md25.initialise(accel=ACCEL_MAX)
         self.imu = Sca3000Driver(self.rig.sca3000_spi, variant=params.imu_variant)
         self.imu.initialise()
         self.limits = MotionLimits.from_params(params, DEFAULT_MAX_ACCEL_STEPS_S2)

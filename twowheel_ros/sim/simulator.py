@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from twowheel_ros.devices.md25.output import ACCEL_MAX
 from twowheel_ros.devices.md25.output import Md25OutputStage
 from twowheel_ros.devices.md25.output import RAMP_TICK_S
 from twowheel_ros.model.plant import Plant
@@ -38,7 +39,7 @@ class SimConfig:
     plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
     md25_ramp: bool = True
     md25_quantise: bool = True
-    md25_accel: int = 10
+    md25_accel: int = ACCEL_MAX
     battery_v: float = None
     encoder_counts_per_rev: int = None
     encoder_quantise: bool = True

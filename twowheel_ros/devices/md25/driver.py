@@ -24,6 +24,7 @@ import math
 import struct
 import time
 
+from twowheel_ros.devices.md25.output import ACCEL_MAX
 from twowheel_ros.devices.md25.output import SPEED_MAX
 from twowheel_ros.devices.md25.output import SPEED_MIN
 from twowheel_ros.devices.md25.output import volts_to_speed
@@ -650,7 +651,7 @@ class Md25Driver:
 
     # -- start-up ------------------------------------------------------------------------
 
-    def initialise(self, accel=10):
+    def initialise(self, accel=ACCEL_MAX):
         """
         Bring the board to the state the balance loop needs; return what was found.
 

@@ -16,6 +16,7 @@ from std_srvs.srv import Trigger
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.md25.output import ACCEL_MAX
 from twowheel_ros.devices.md25.output import speed_to_volts
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
@@ -49,8 +50,8 @@ MD25_IO_PARAMS = (
     ParamSpec('diagnostics_period', 0.5,
               'time between diagnostics (and battery/current reads)', 's', 0.01, 60.0),
     ParamSpec('battery_warn_v', 10.5, 'battery below this: WARN', 'V', 0.0, 20.0),
-    ParamSpec('accel', 10, 'MD25 acceleration register (units per 25 ms)', '', 1, 10,
-              read_only=True),
+    ParamSpec('accel', ACCEL_MAX, 'MD25 acceleration register (units per 25 ms)', '', 1,
+              ACCEL_MAX, read_only=True),
     ParamSpec('bus_retries', 3, 'extra attempts after a failed bus transaction', '', 0, 20,
               read_only=True),
     ParamSpec('invert_left', False, 'mirror the left motor (volts and counts)',
