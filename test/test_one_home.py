@@ -30,6 +30,8 @@ HOMES = {
     'COUNT_MAX': 'devices/sca3000/variants.py',
     'wheel_angles_from_encoders': 'model/kinematics.py',
     'wheel_rates': 'model/kinematics.py',
+    'encoder_count_rad': 'model/kinematics.py',
+    'encoder_counts_per_rad': 'model/kinematics.py',
     'slew': 'control/rate_limit.py',
 }
 # Names that an older layout defined beside their home; none may come back.

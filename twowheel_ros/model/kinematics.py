@@ -9,9 +9,22 @@ With absolute wheel angles d (against the ground, rad), wheel radius Rw and trac
 Both maps are linear, so the same functions turn wheel rates (rad/s) into the body's
 speed (m/s) and yaw rate (rad/s); `wheel_rates` is their inverse, the wheel rates a
 cmd_vel asks for. The encoders measure the angle relative to the body,
-alpha = d - theta, so the tilt is added back (`wheel_angles_from_encoders`) before an
-encoder angle reaches these: forgetting it turns every tilt into travel.
+alpha = d - theta, in counts of 2 pi / counts per revolution; the tilt is added back
+(`wheel_angles_from_encoders`) before an encoder angle reaches these: forgetting it
+turns every tilt into travel.
 """
+
+import math
+
+
+def encoder_count_rad(counts_per_rev):
+    """Return the wheel angle of one encoder count, rad."""
+    return 2.0 * math.pi / counts_per_rev
+
+
+def encoder_counts_per_rad(counts_per_rev):
+    """Return the encoder counts per radian of wheel angle."""
+    return counts_per_rev / (2.0 * math.pi)
 
 
 def wheel_angles_from_encoders(alpha_l_rad, alpha_r_rad, theta_rad):

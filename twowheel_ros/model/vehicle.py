@@ -14,6 +14,7 @@ import os
 import re
 
 from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
+from twowheel_ros.model import kinematics
 import yaml
 
 # The linear actuator of the rig has 48 mm of travel; a longer stroke cannot be real.
@@ -150,12 +151,12 @@ class VehicleParams:
     @property
     def encoder_count_rad(self):
         """Wheel angle of one encoder count, rad (2 pi / counts per revolution)."""
-        return 2.0 * math.pi / self.wheel_encoder_counts_per_rev
+        return kinematics.encoder_count_rad(self.wheel_encoder_counts_per_rev)
 
     @property
     def encoder_counts_per_rad(self):
         """Return the encoder counts per radian of wheel angle (counts per rev / 2 pi)."""
-        return self.wheel_encoder_counts_per_rev / (2.0 * math.pi)
+        return kinematics.encoder_counts_per_rad(self.wheel_encoder_counts_per_rev)
 
     @property
     def step_length_m(self):

@@ -11,6 +11,7 @@ import math
 from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.devices.sca3000.variants import COUNT_MAX
 from twowheel_ros.devices.sca3000.variants import COUNT_MIN
+from twowheel_ros.model import kinematics
 
 # Normal draws fetched from the Generator at a time: one call per block instead of one
 # per sample (a small-array Generator call costs microseconds).
@@ -48,7 +49,7 @@ class EncoderModel:
                              f'got {counts_per_rev!r}')
         self.counts_per_rev = int(counts_per_rev)
         self.quantise = bool(quantise)
-        self._scale = self.counts_per_rev / (2.0 * math.pi)
+        self._scale = kinematics.encoder_counts_per_rad(self.counts_per_rev)
 
     def counts(self, alpha_rad):
         """Return the count for relative angle alpha_rad (int, or float when ideal)."""

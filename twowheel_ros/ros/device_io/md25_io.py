@@ -5,8 +5,6 @@ The MD25 side of the graph: driver reads to messages, commands to volts.
 emulator) and the sim node (on the simulated rig's emulator, in simulated time).
 """
 
-import math
-
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -18,6 +16,7 @@ from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.md25.output import ACCEL_MAX
 from twowheel_ros.devices.md25.output import speed_to_volts
+from twowheel_ros.model import kinematics
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -231,7 +230,7 @@ class Md25Io(DeviceLink):
             self._error(exc)
             return False
         self._success(read=True)
-        scale = 2.0 * math.pi / self.settings['counts_per_rev']
+        scale = kinematics.encoder_count_rad(self.settings['counts_per_rev'])
         angles = (left * scale, right * scale)
         self._update_rates(angles, now_s)
         self.counts = (left, right)
