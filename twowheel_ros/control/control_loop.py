@@ -20,15 +20,15 @@ from twowheel_ros.control import controllers
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import references
 from twowheel_ros.control import supervisor
-from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
-from twowheel_ros.control.estimator import VARIANT_COUNTS_PER_G
-from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.control.period import CONTROL_PERIOD_S
+from twowheel_ros.devices.md25 import output as md25_output
+from twowheel_ros.devices.sca3000 import variants
+from twowheel_ros.model import kinematics
 from twowheel_ros.model import linear_model
 
-CONTROL_PERIOD_S = 5e-3
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
 
 # Paper PD gains (V/rad, V s/rad), chosen for a stable linear closed loop with up to
@@ -71,21 +71,21 @@ class Measurement:
     battery_v: float = None
 
 
-def measurement_from_counts(encoder_counts, accel_counts, payload_q_m, params,
-                            counts_per_rev=ENCODER_COUNTS_PER_REV, **stamps):
+def measurement_from_counts(encoder_counts, accel_counts, payload_q_m, params, **stamps):
     """
     Build a Measurement from raw encoder counts (l, r) and accelerometer counts.
 
-    accel_counts is (cx, cy, cz) in the variant's counts/g or None; encoder_counts may be
-    None. Extra keyword arguments (stamps, battery_v) are passed to Measurement.
+    encoder_counts are in the vehicle file's counts per revolution, or None;
+    accel_counts is (cx, cy, cz) in the variant's counts/g or None. Extra keyword
+    arguments (stamps, battery_v) are passed to Measurement.
     """
     wheel = None
     if encoder_counts is not None:
-        scale = 2.0 * math.pi / counts_per_rev
+        scale = params.encoder_count_rad
         wheel = (encoder_counts[0] * scale, encoder_counts[1] * scale)
     accel = None
     if accel_counts is not None:
-        scale = params.gravity / VARIANT_COUNTS_PER_G[params.imu_variant]
+        scale = params.gravity / variants.variant(params.imu_variant).counts_per_g
         accel = tuple(c * scale for c in accel_counts)
     return Measurement(wheel_rel_rad=wheel, accel_mps2=accel, payload_q_m=payload_q_m,
                        **stamps)
@@ -109,7 +109,7 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         **PAPER_PD_DEFAULTS,
         'pd_output_alpha': 1.0,
         'max_volts': battery,
-        'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
+        'ramp_v_per_s': md25_output.ramp_v_per_s(battery, md25_output.ACCEL_MAX),
         # lqr's pitch share of the friction feed-forward and its mode ('drive':
         # controllers._friction_ff). The friction left over at rest makes a band of
         # wheel angle, residual friction / |common kp|, inside which the pitch mode
@@ -350,7 +350,7 @@ class BalanceLoop:
         if p['controller'] == 'paper_pd':
             ctl = controllers.PaperPd(
                 pd_gains, self.period_s, limits, yaw_kp=p['pd_yaw_kp'], yaw_kd=p['pd_yaw_kd'],
-                yaw_lever=2.0 * self.vehicle.wheel_radius / self.vehicle.wheel_track)
+                yaw_lever=2.0 * kinematics.yaw_per_wheel(self.vehicle))
         else:
             ctl = controllers.Lqr(schedules[0], self.period_s, limits, recovery=schedules[1])
         if old is not None:
@@ -473,8 +473,7 @@ class BalanceLoop:
             return tuple(float(v) for v in m.applied_volts)
         battery = m.battery_v if m.battery_v is not None else self.vehicle.motor_battery_voltage
         # The MD25 applies whole speed bytes: feed the estimator what it really gets.
-        scale = battery / 127.0
-        return tuple(volts_to_speed(v, battery) * scale for v in self._last_volts)
+        return tuple(md25_output.quantised_volts(v, battery) for v in self._last_volts)
 
     def step(self, t_s, measurement):
         """Run one control period at time t_s with a Measurement; return a LoopOutput."""

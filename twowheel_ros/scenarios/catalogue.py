@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from twowheel_ros.model import kinematics
+
 SCENARIO_NAMES = ('step', 'staged', 'sine', 'payload', 'push', 'drive', 'combined')
 
 JOINT_NAMES = ('left_wheel_joint', 'right_wheel_joint')
@@ -296,6 +298,8 @@ class Scenario:
     moves: tuple = ()
     metrics: frozenset = frozenset()
     startup_s: float = STARTUP_S
+    # One encoder count of the vehicle it was built for (rad): the settling band's floor.
+    encoder_count_rad: float = None
 
     def wheel_setpoint(self, t_s):
         """Return the `WheelSetpoint` at t_s."""
@@ -366,18 +370,6 @@ def _no_payload():
     return PiecewiseLinear([0.0], [0.0])
 
 
-def cmd_vel_to_wheel_rates(linear_m_s, angular_rad_s, params):
-    """
-    Return the (left, right) wheel rates, rad/s, for a body speed and yaw rate.
-
-    From s' = Rw (dL' + dR') / 2 and phi' = Rw (dR' - dL') / H (doc/model.md).
-    """
-    half_track = params.wheel_track / 2.0
-    left = (linear_m_s - angular_rad_s * half_track) / params.wheel_radius
-    right = (linear_m_s + angular_rad_s * half_track) / params.wheel_radius
-    return left, right
-
-
 def cmd_vel_script_reference(script, params, end_s):
     """
     Return the wheel reference that integrates a cmd_vel script without shaping.
@@ -394,7 +386,7 @@ def cmd_vel_script_reference(script, params, end_s):
             times.append(seg.start_s)
             left.append(left[-1])
             right.append(right[-1])
-        rate_l, rate_r = cmd_vel_to_wheel_rates(seg.linear_m_s, seg.angular_rad_s, params)
+        rate_l, rate_r = kinematics.wheel_rates(seg.linear_m_s, seg.angular_rad_s, params)
         span = seg.end_s - seg.start_s
         times.append(seg.end_s)
         left.append(left[-1] + rate_l * span)
@@ -524,7 +516,8 @@ def build_scenario(name, params, duration_s=None, impulse_ns=DEFAULT_PUSH_IMPULS
         duration_s = float(duration_s)
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f'scenario duration must be positive and finite, got {duration_s}')
-    return _BUILDERS[name](params, duration_s, impulse_ns=impulse_ns)
+    scenario = _BUILDERS[name](params, duration_s, impulse_ns=impulse_ns)
+    return dataclasses.replace(scenario, encoder_count_rad=params.encoder_count_rad)
 
 
 def scenario_from_reference(name, reference, duration_s=None, payload_setpoint=None):
