@@ -26,6 +26,7 @@
     battery_warn_v: 10.5
     accel: 10                   # MD25 acceleration register
     bus_retries: 3
+    cycle_deadline: 0.0         # s, bus time of one MD25 cycle, retries included; 0 = 80 % of the period
     invert_left: false
     invert_right: false
 

@@ -46,6 +46,7 @@
     battery_warn_v: 10.5
     accel: 10
     bus_retries: 3
+    cycle_deadline: 0.0         # s, bus time of one MD25 cycle, retries included; 0 = 80 % of the period
     frame_id: imu_link
     move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
     move_accel: 2000.0

@@ -734,7 +734,9 @@ def test_md25_over_a_real_serial_port(ros_context):
     emulator.set_encoders(36, 72)
     link = emulator.serial_frontend().open_pty()
     try:
-        h = _md25_harness(ros_context, emulator, transport='serial', serial_port=link.device)
+        # 200 Hz does not fit a 38400-baud line with the state read back every cycle.
+        h = _md25_harness(ros_context, emulator, transport='serial', serial_port=link.device,
+                          rate=100.0)
         pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
         try:
             assert not h.node.io.faulted, h.node.io.fault_reason

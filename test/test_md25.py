@@ -86,7 +86,8 @@ def test_initialise_never_lets_power_up_speed_run_the_motors():
 def test_initialise_on_revision_1_sends_no_timeout_command():
     emu, drv = make(revision=1)
     info = drv.initialise()
-    assert info['revision'] == 1 and info['timeout_enabled']
+    # No command can switch or confirm the timeout on this revision: it is not claimed.
+    assert info['revision'] == 1 and info['timeout_enabled'] is None
     assert emu.ignored_writes == 0
     with pytest.raises(Md25UnsupportedError, match='revision 1'):
         drv.set_timeout(False)

@@ -53,6 +53,7 @@ def build(transport, revision, start):
         link = Md25I2c(emu.i2c_bus())
     else:
         device_end, host_end = serial_pipe_pair('md25-prop')
+        host_end.baudrate = 38400
         host_end.timeout = 0.002  # replies are synchronous; only a dropped byte waits
         emu.serial_frontend().attach(device_end)
         link = Md25Serial(host_end)

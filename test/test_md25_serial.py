@@ -37,6 +37,7 @@ def rig(request):
     else:
         device_end, host_end = serial_pipe_pair('md25')
         host_end.timeout = TIMEOUT_S
+        host_end.baudrate = 38400
         frontend.attach(device_end)
         yield emu, Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
 

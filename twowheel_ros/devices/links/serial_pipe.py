@@ -51,6 +51,11 @@ class SerialPipeEnd:
         self.bytes_read = 0
 
     @property
+    def peer(self):
+        """Return the other end of the pipe (its `baudrate` is the far side's setting)."""
+        return self._peer
+
+    @property
     def is_open(self):
         """Return True until `close` is called."""
         return self._open

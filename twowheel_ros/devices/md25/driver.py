@@ -34,6 +34,7 @@ from twowheel_ros.devices.md25.registers import CMD_TIMEOUT_ON
 from twowheel_ros.devices.md25.registers import DEFAULT_ADDRESS
 from twowheel_ros.devices.md25.registers import MAX_ADDRESS
 from twowheel_ros.devices.md25.registers import MIN_ADDRESS
+from twowheel_ros.devices.md25.registers import NUM_REGISTERS
 from twowheel_ros.devices.md25.registers import REG_ACCEL
 from twowheel_ros.devices.md25.registers import REG_BATTERY
 from twowheel_ros.devices.md25.registers import REG_COMMAND
@@ -57,6 +58,14 @@ DEFAULT_MAX_WHEEL_RATE_COUNTS_S = 2500.0
 DEFAULT_ENCODER_JUMP_MARGIN_COUNTS = 20
 DEFAULT_MIN_BATTERY_V = 5.0
 DEFAULT_MAX_BATTERY_V = 16.0
+# PX4 and the Arduino libraries clock the MD25 at 100 kHz; no faster rate is documented.
+I2C_CLOCK_HZ = 100_000
+# Serial line settings the board is run at (8 data bits, no parity, 2 stop bits).
+SERIAL_DEFAULT_BAUD = 38400
+SERIAL_DEFAULT_STOPBITS = 2
+# What the per-cycle serial queries cost on the line, sent plus received bytes: GET
+# ENCODERS (2 + 8), GET MODE (2 + 1), GET ACCELERATION (2 + 1), SET SPEED 1 and 2 (6).
+SERIAL_BYTES_PER_CYCLE = 10 + 3 + 3 + 6
 
 SERIAL_GET = {'speed1': SERIAL_CODE['get_speed1'], 'speed2': SERIAL_CODE['get_speed2'],
               'encoders': SERIAL_CODE['get_encoders'], 'battery': SERIAL_CODE['get_volts'],
@@ -116,7 +125,10 @@ class Md25Stats:
     operations: transport calls attempted (a retry counts again); retries: attempts
     after a failed one; io_errors: failed attempts; bus_errors: operations that failed
     on every attempt (raised as Md25BusError); data_errors: implausible replies
-    (raised as Md25DataError).
+    (raised as Md25DataError); deadline_misses: operations given up because the next
+    attempt would not fit in the cycle's deadline; resets_detected: board resets or
+    brown-outs seen (mode or acceleration read back changed, battery below the
+    minimum); reinitialisations: full initialisations run after one.
     """
 
     operations: int = 0
@@ -124,6 +136,9 @@ class Md25Stats:
     io_errors: int = 0
     bus_errors: int = 0
     data_errors: int = 0
+    deadline_misses: int = 0
+    resets_detected: int = 0
+    reinitialisations: int = 0
 
     def as_dict(self):
         """Return the counters as a plain dict."""
@@ -145,6 +160,42 @@ def _check_address(address):
     return address
 
 
+def line_budget(transport, rate_hz):
+    """
+    Return the bus load of MD25 cycles at `rate_hz` on `transport`: a dict of figures.
+
+    bits_per_cycle (transport.bits_per_cycle), line_bits_per_s, cycle_s (the bus
+    time of one cycle), utilisation (fraction of the line) and max_rate_hz.
+    """
+    if not rate_hz > 0:
+        raise ValueError(f'cycle rate must be positive, got {rate_hz}')
+    bits = transport.bits_per_cycle()
+    line = transport.line_bits_per_s
+    return {'bits_per_cycle': bits, 'line_bits_per_s': line, 'cycle_s': bits / line,
+            'utilisation': bits * rate_hz / line, 'max_rate_hz': line / bits}
+
+
+def check_cycle_budget(transport, rate_hz, deadline_s=None):
+    """Raise ValueError, with the figures, if cycles at `rate_hz` cannot fit the line."""
+    budget = line_budget(transport, rate_hz)
+    where = f'{transport.name} at {transport.line_description}'
+    if budget['utilisation'] > 1.0:
+        raise ValueError(
+            f'MD25 cycle rate {rate_hz:.0f} Hz does not fit on {where}: a cycle is '
+            f'{budget["bits_per_cycle"] / 8:.0f} bytes, {budget["cycle_s"] * 1e3:.2f} ms '
+            f'of line time, {budget["utilisation"] * 100:.0f} % of the line; at most '
+            f'{budget["max_rate_hz"]:.0f} Hz (or a faster line)')
+    if deadline_s is not None and budget['cycle_s'] > deadline_s:
+        raise ValueError(
+            f'MD25 cycle deadline {deadline_s * 1e3:.2f} ms is shorter than '
+            f'one cycle on {where} ({budget["cycle_s"] * 1e3:.2f} ms)')
+    if deadline_s is not None and deadline_s > 1.0 / rate_hz:
+        raise ValueError(
+            f'MD25 cycle deadline {deadline_s * 1e3:.2f} ms is longer than the '
+            f'cycle period {1e3 / rate_hz:.2f} ms')
+    return budget
+
+
 class Md25I2c:
     """
     MD25 transport over an smbus2.SMBus-like bus.
@@ -157,12 +208,49 @@ class Md25I2c:
 
     name_prefix = 'I2C'
 
-    def __init__(self, bus, address=DEFAULT_ADDRESS, block_speed_write=False, name=None):
+    def __init__(self, bus, address=DEFAULT_ADDRESS, block_speed_write=False, name=None,
+                 clock_hz=I2C_CLOCK_HZ):
         """Use bus (smbus2-like) to talk to the board at 7-bit address."""
+        if not 0 < clock_hz <= I2C_CLOCK_HZ:
+            raise ValueError(f'MD25 I2C clock must be 1..{I2C_CLOCK_HZ} Hz (the fastest rate '
+                             f'the board is known to run at), got {clock_hz}')
         self.bus = bus
         self.address = _check_address(address)
         self.block_speed_write = bool(block_speed_write)
+        self.clock_hz = clock_hz
         self._name = name
+
+    @property
+    def line_bits_per_s(self):
+        """Return the bus clock: bits per second on the wire."""
+        return float(self.clock_hz)
+
+    @property
+    def line_description(self):
+        """Describe the bus speed for budget messages."""
+        return f'{self.clock_hz / 1e3:.0f} kHz I2C'
+
+    def bits_per_cycle(self):
+        """
+        Return the bus bits of one cycle: the 17-register burst read and the speed write.
+
+        Every I2C byte is 9 clocks (8 bits and the acknowledge), start, repeated start
+        and stop one each: the read is address, register, address again and 17 data
+        bytes; each speed write is address, register and data.
+        """
+        read_bits = 9 * (3 + NUM_REGISTERS) + 3
+        write_bits = 9 * 4 + 2 if self.block_speed_write else 2 * (9 * 3 + 2)
+        return read_bits + write_bits
+
+    def read_cycle(self):
+        """Read registers 0..16 in one burst (latches both encoders); return the state."""
+        data = bytes(self.bus.read_i2c_block_data(self.address, REG_SPEED1, NUM_REGISTERS))
+        if len(data) != NUM_REGISTERS:
+            raise Md25ReplyError(f'register burst returned {len(data)} of {NUM_REGISTERS} '
+                                 f'bytes')
+        return {'encoders': data[REG_ENC1:REG_ENC1 + 8], 'mode': data[REG_MODE],
+                'accel': data[REG_ACCEL], 'battery': data[REG_BATTERY],
+                'revision': data[REG_REVISION]}
 
     @property
     def name(self):
@@ -236,6 +324,32 @@ class Md25Serial:
         """Use port (serial-like: read, write, in_waiting, reset_input_buffer)."""
         self.port = port
         self._name = name
+
+    @property
+    def line_bits_per_s(self):
+        """Return the payload bytes per second the line carries, in bits (8 per byte)."""
+        baud = float(getattr(self.port, 'baudrate', SERIAL_DEFAULT_BAUD))
+        return 8.0 * baud / self._bits_per_byte()
+
+    def _bits_per_byte(self):
+        # Start bit, 8 data bits, no parity, the stop bits.
+        return 9.0 + float(getattr(self.port, 'stopbits', SERIAL_DEFAULT_STOPBITS))
+
+    @property
+    def line_description(self):
+        """Describe the line settings for budget messages."""
+        baud = getattr(self.port, 'baudrate', SERIAL_DEFAULT_BAUD)
+        stopbits = getattr(self.port, 'stopbits', SERIAL_DEFAULT_STOPBITS)
+        return f'{baud} baud 8N{stopbits:g} ({self._bits_per_byte():g} bits a byte)'
+
+    def bits_per_cycle(self):
+        """Return the line bits of one cycle (queries, replies and the speed write)."""
+        return 8 * SERIAL_BYTES_PER_CYCLE
+
+    def read_cycle(self):
+        """Query encoders, mode and acceleration (no burst exists over serial)."""
+        return {'encoders': self.read_encoders_raw(), 'mode': self.read_value('mode'),
+                'accel': self.read_value('accel'), 'battery': None, 'revision': None}
 
     @property
     def name(self):
@@ -321,8 +435,15 @@ class Md25Driver:
                  max_wheel_rate_counts_s=DEFAULT_MAX_WHEEL_RATE_COUNTS_S,
                  encoder_jump_margin_counts=DEFAULT_ENCODER_JUMP_MARGIN_COUNTS,
                  min_battery_v=DEFAULT_MIN_BATTERY_V, max_battery_v=DEFAULT_MAX_BATTERY_V,
-                 clock=time.monotonic, sleep=time.sleep):
-        """Wrap transport; retries = extra attempts after a failed transaction."""
+                 clock=time.monotonic, sleep=time.sleep, cycle_rate_hz=None,
+                 cycle_deadline_s=None):
+        """
+        Wrap transport; retries = extra attempts after a failed transaction.
+
+        `cycle_rate_hz`, when given, is checked against the bus: a rate whose cycles
+        do not fit on the line is refused with the figures (`line_budget`).
+        `cycle_deadline_s` bounds the retries between `begin_cycle` and `end_cycle`.
+        """
         retries = int(retries)
         if retries < 0:
             raise ValueError(f'retries must be >= 0, got {retries}')
@@ -332,8 +453,13 @@ class Md25Driver:
         if not 0 < min_battery_v < max_battery_v:
             raise ValueError(f'need 0 < min_battery_v < max_battery_v, got {min_battery_v}, '
                              f'{max_battery_v}')
+        if cycle_deadline_s is not None and not cycle_deadline_s > 0:
+            raise ValueError(f'cycle_deadline_s must be positive, got {cycle_deadline_s}')
         self.transport = transport
         self.retries = retries
+        self.cycle_deadline_s = cycle_deadline_s
+        if cycle_rate_hz is not None:
+            self._check_budget(cycle_rate_hz)
         self.invert_left = bool(invert_left)
         self.invert_right = bool(invert_right)
         self.max_wheel_rate_counts_s = float(max_wheel_rate_counts_s)
@@ -351,6 +477,17 @@ class Md25Driver:
         self.speed_registers = None
         self.battery_v = None
         self._encoder_ref = None
+        # Counts carried over a board reset, so that the wheel angles stay continuous.
+        self._count_offset = (0, 0)
+        self._last_counts = None
+        self._last_raw = None
+        self._rebase_counts = False
+        self._deadline_s = None
+        # What initialise() set up; a read-back that differs means the board reset.
+        self.configured = None
+        self.board_state = None
+        self.last_reset_reason = ''
+        self._reinit_needed = False
 
     # -- opening -------------------------------------------------------------------------
 
@@ -390,11 +527,41 @@ class Md25Driver:
 
     # -- plumbing ------------------------------------------------------------------------
 
+    def line_budget(self, rate_hz):
+        """Return the bus load of cycles at `rate_hz` (see `line_budget`)."""
+        return line_budget(self.transport, rate_hz)
+
+    def _check_budget(self, rate_hz):
+        check_cycle_budget(self.transport, rate_hz, self.cycle_deadline_s)
+
+    def begin_cycle(self):
+        """Start a cycle: retries until `end_cycle` must fit in `cycle_deadline_s`."""
+        if self.cycle_deadline_s is not None:
+            self._deadline_s = self._clock() + self.cycle_deadline_s
+
+    def end_cycle(self):
+        """End the cycle: later operations retry without a deadline."""
+        self._deadline_s = None
+
     def _call(self, operation, func, *args, retry=True):
         attempts = 1 + (self.retries if retry else 0)
         last = None
+        made = 0
+        started_s = self._clock()
         for attempt in range(attempts):
+            if attempt and self._deadline_s is not None:
+                # An attempt takes about as long as the last one did: start it only if it fits.
+                now_s = self._clock()
+                if now_s + (now_s - started_s) / attempt > self._deadline_s:
+                    self.stats.deadline_misses += 1
+                    self.stats.bus_errors += 1
+                    raise Md25BusError(
+                        f'MD25 {operation} on {self.transport.name} failed {made} time(s) '
+                        f'and the cycle deadline ({self.cycle_deadline_s * 1e3:.1f} ms) '
+                        f'leaves no time for another attempt: {last}',
+                        operation=operation, attempts=made) from last
             self.stats.operations += 1
+            made += 1
             if attempt:
                 self.stats.retries += 1
             try:
@@ -459,22 +626,58 @@ class Md25Driver:
         return self.speed_registers
 
     def read_counters(self):
-        """Read both board counters in one latched transaction: (enc1, enc2) counts."""
-        raw = self._call('read encoders', self.transport.read_encoders_raw)
-        counts = struct.unpack('>ii', raw)
+        """
+        Read both counters with mode and acceleration (one burst on I2C): (enc1, enc2).
+
+        A mode or acceleration that differs from what `initialise` set means the board
+        reset: it is counted, the next speed write re-initialises first, and if the
+        counters restarted at 0 the counts carry on from the last reading instead.
+        """
+        state = self._call('read encoders', self.transport.read_cycle)
+        self.board_state = state
         now = self._clock()
+        if state['battery'] is not None:
+            self._note_battery(state['battery'])
+        if self.configured is not None and not self._reinit_needed:
+            changed = [f'{name} {state[name]} (set {want})'
+                       for name, want in self.configured.items() if state[name] != want]
+            if changed:
+                self._reset_detected('board reads ' + ', '.join(changed))
+        raw = struct.unpack('>ii', state['encoders'])
+        if self._rebase_counts:
+            self._rebase_counts = False
+            self._encoder_ref = None
+            last = self._last_raw
+            if last is not None and not self._within_reach(raw, last[0], now - last[1]):
+                # The counters restarted at 0 with the board: continue from the last counts.
+                self._count_offset = self._last_counts
+        counts = tuple(_wrap32(c + o) for c, o in zip(raw, self._count_offset))
         ref = self._encoder_ref
-        if ref is not None:
+        if ref is not None and not self._within_reach(counts, ref[0], now - ref[1]):
             dt_s = max(0.0, now - ref[1])
-            limit = self.max_wheel_rate_counts_s * dt_s + self.encoder_jump_margin_counts
-            for index in (0, 1):
-                jump = _wrap32(counts[index] - ref[0][index])
-                if abs(jump) > limit:
-                    raise self._data_error(
-                        f'MD25 encoder {index + 1} jumped {jump} counts in {dt_s:.4f} s '
-                        f'(at most {limit:.0f} possible): reading not used')
+            jumps = [_wrap32(counts[i] - ref[0][i]) for i in (0, 1)]
+            index = 0 if abs(jumps[0]) >= abs(jumps[1]) else 1
+            raise self._data_error(
+                f'MD25 encoder {index + 1} jumped {jumps[index]} counts in {dt_s:.4f} s (at '
+                f'most {self._reach(dt_s):.0f} possible): reading not used')
         self._encoder_ref = (counts, now)
+        self._last_counts = counts
+        self._last_raw = (raw, now)
         return counts
+
+    def _reach(self, dt_s):
+        return self.max_wheel_rate_counts_s * max(0.0, dt_s) + self.encoder_jump_margin_counts
+
+    def _within_reach(self, counts, ref_counts, dt_s):
+        limit = self._reach(dt_s)
+        return all(abs(_wrap32(c - r)) <= limit for c, r in zip(counts, ref_counts))
+
+    def _reset_detected(self, reason):
+        self.stats.resets_detected += 1
+        self.last_reset_reason = reason
+        self._reinit_needed = True
+        self._rebase_counts = True
+        self.forget_state()
 
     def read_encoders(self):
         """Read both encoders in one latched transaction: (left, right) counts, + forward."""
@@ -487,11 +690,17 @@ class Md25Driver:
         """Accept the next encoder reading whatever it is (after a known board reset)."""
         self._encoder_ref = None
 
-    def _check_battery(self, raw):
+    def _note_battery(self, raw):
+        # Cache a plausible reading; so low a supply may have reset the board.
         volts = raw / 10.0
-        if volts < self.min_battery_v:
-            # So low a supply may have reset the board: its settings are unknown now.
-            self.forget_state()
+        if volts < self.min_battery_v and not self._reinit_needed:
+            self._reset_detected(f'battery {volts:.1f} V below {self.min_battery_v:.1f} V')
+        if self.min_battery_v <= volts <= self.max_battery_v:
+            self.battery_v = volts
+        return volts
+
+    def _check_battery(self, raw):
+        volts = self._note_battery(raw)
         if not self.min_battery_v <= volts <= self.max_battery_v:
             raise self._data_error(
                 f'MD25 battery reading {volts:.1f} V is outside {self.min_battery_v:.1f}..'
@@ -559,6 +768,7 @@ class Md25Driver:
             battery_v = self.battery_v if self.battery_v is not None else self.read_battery_v()
         if not battery_v > 0:
             raise ValueError(f'battery_v must be positive, got {battery_v}')
+        self.reinitialise_if_reset()
         if self.mode is None:
             self.read_mode()
         if self.mode not in (0, 1):
@@ -571,8 +781,32 @@ class Md25Driver:
         return speeds
 
     def stop(self):
-        """Command zero speed on both motors (and zero turn in modes 2/3)."""
+        """
+        Command zero speed on both motors (and zero turn in modes 2/3), in any mode.
+
+        The mode is read first, never assumed: after a reset the board is in mode 0,
+        where the signed stop (0) is full reverse.
+        """
+        self.read_mode()
         self.write_speeds(0, 0)
+
+    def reinitialise_if_reset(self):
+        """Run the whole initialisation again if a board reset was detected; True if so."""
+        if not self._reinit_needed or self.configured is None:
+            return False
+        self.initialise(accel=self.configured['accel'])
+        self.stats.reinitialisations += 1
+        return True
+
+    def hardware_timeout_report(self):
+        """Say what is known of the board's 2 s no-traffic timeout (for diagnostics)."""
+        if self.timeout_enabled is None:
+            if self.revision is not None and self.revision < TIMEOUT_MIN_REVISION:
+                return (f'unverifiable: firmware revision {self.revision} has no timeout '
+                        f'commands (needs >= {TIMEOUT_MIN_REVISION}); only the node command '
+                        f'timeout is certain')
+            return 'unknown'
+        return 'on (2 s)' if self.timeout_enabled else 'off'
 
     def set_mode(self, mode):
         """Write the mode register (0..3)."""
@@ -597,6 +831,9 @@ class Md25Driver:
         except Md25BusError:
             self._encoder_ref = None
             raise
+        self._count_offset = (0, 0)
+        self._last_counts = None
+        self._last_raw = None
         self._encoder_ref = ((0, 0), self._clock())
 
     def set_regulation(self, enabled):
@@ -654,22 +891,25 @@ class Md25Driver:
         power-up holds 128, the mode-0 stop, which mode 1 reads as full reverse; the
         acceleration is set to 1 across that switch so that the window can move the
         output by at most one unit); disables speed regulation; sets `accel`; enables
-        the 2 s timeout where the revision allows; reads back mode, acceleration and
-        battery. Returns a dict with revision, mode, accel, battery_v, timeout_enabled.
+        the 2 s timeout where the revision allows (older revisions: timeout_enabled
+        None, unknown); reads back mode, acceleration and battery. Every later encoder
+        read compares mode and acceleration with these. Returns a dict with revision,
+        mode, accel, battery_v, timeout_enabled.
         """
         if isinstance(accel, bool) or accel not in range(1, 11):
             raise ValueError(f'MD25 acceleration must be an integer 1..10, got {accel!r}')
         revision = self.read_revision()
         self.set_accel(1)
         self.set_mode(1)
-        self.stop()
+        # The mode was just written: the signed stop goes at once, with no read between.
+        self.write_speeds(0, 0)
         self.set_regulation(False)
         self.set_accel(accel)
         if revision >= TIMEOUT_MIN_REVISION:
             self.set_timeout(True)
         else:
-            # Older firmware has the timeout on and no command to change it.
-            self.timeout_enabled = True
+            # Older firmware has no command to switch or confirm the timeout: unknown.
+            self.timeout_enabled = None
         mode = self.read_mode()
         read_accel = self.read_accel()
         if mode != 1 or read_accel != accel:
@@ -677,5 +917,7 @@ class Md25Driver:
                             f'acceleration {read_accel} (wanted {accel})')
         battery_v = self.read_battery_v()
         self.resync_encoders()
+        self.configured = {'mode': 1, 'accel': accel}
+        self._reinit_needed = False
         return {'revision': revision, 'mode': mode, 'accel': read_accel,
                 'battery_v': battery_v, 'timeout_enabled': self.timeout_enabled}

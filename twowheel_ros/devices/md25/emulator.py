@@ -24,7 +24,11 @@ choice and says so here, so that a test against it is a test against these choic
   leave the range, both are shifted to keep the requested difference, then clamped.
 - Speed regulation is a flag only (`regulation_enabled`); `motor_volts()` is the output
   stage value (regulation off, as the balance controller runs it).
-- A brown-out below `LOGIC_RESET_V` resets the board to its power-up state.
+- A brown-out below `LOGIC_RESET_V` resets the board to its power-up state: mode 0,
+  speeds 128, acceleration 5, regulation on, timeout on, counters 0.
+- Serial: the board runs at 9600 or 38400 baud (jumper). In strict mode (the default)
+  a host end of a serial_pipe at another rate gets nothing: the bytes are framing
+  errors (`framing_errors`) and no command runs.
 
 Physical side: `advance(dt_s)`, `motor_volts()`, `set_encoders(c1, c2)` (the shaft
 positions in counts; the board's counters hold shaft - shaft at the last reset, modulo
@@ -69,6 +73,8 @@ LOGIC_RESET_V = 6.0
 I2C_BLOCK_MAX = 32
 
 GARBLE_KINDS = ('drop', 'extra', 'flip')
+# The serial mode's two line speeds, chosen by a jumper (the MD49 sibling's, see module doc).
+SERIAL_BAUDRATES = (9600, 38400)
 
 
 def _int8(byte):
@@ -421,9 +427,9 @@ class Md25Emulator:
 
     # -- serial --------------------------------------------------------------------------
 
-    def serial_frontend(self):
+    def serial_frontend(self, baudrate=38400, strict=True):
         """Return a serial protocol parser on this board (see Md25SerialFrontend)."""
-        return Md25SerialFrontend(self)
+        return Md25SerialFrontend(self, baudrate, strict)
 
     def serial_command(self, command, data=None):
         """Execute one serial command (after the sync byte); return the reply bytes."""
@@ -544,12 +550,18 @@ class Md25SerialFrontend:
     it over a pty with `open_pty()` or on an in-memory serial end with `attach(end)`.
     """
 
-    def __init__(self, emulator):
-        """Attach a parser in its idle state to an Md25Emulator."""
+    def __init__(self, emulator, baudrate=38400, strict=True):
+        """Attach a parser in its idle state to an Md25Emulator, jumpered to `baudrate`."""
+        if baudrate not in SERIAL_BAUDRATES:
+            raise ValueError(f'the MD25 serial mode runs at {SERIAL_BAUDRATES} baud (a '
+                             f'jumper), got {baudrate}')
         self._emulator = emulator
+        self.baudrate = baudrate
+        self.strict = bool(strict)
         self._state = 'sync'
         self._command = None
         self.dropped_bytes = 0
+        self.framing_errors = 0
         self.commands = 0
 
     def feed(self, data):
@@ -586,8 +598,16 @@ class Md25SerialFrontend:
 
     def attach(self, end):
         """Answer synchronously on a serial_pipe end (the driver uses the other end)."""
+        end.baudrate = self.baudrate
+
         def on_receive(port):
-            reply = self.feed(port.read_all())
+            data = port.read_all()
+            host_baud = getattr(port.peer, 'baudrate', self.baudrate)
+            if self.strict and host_baud != self.baudrate:
+                # A UART at another rate samples mid-bit: framing errors, nothing executed.
+                self.framing_errors += len(data)
+                return
+            reply = self.feed(data)
             if reply:
                 port.write(reply)
         end.set_receive_callback(on_receive)

@@ -6,6 +6,7 @@ emulator) and the sim node (on the simulated rig's emulator, in simulated time).
 """
 
 import math
+import types
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -13,9 +14,12 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 
+from twowheel_ros.devices.md25.driver import check_cycle_budget
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
+from twowheel_ros.devices.md25.driver import Md25Serial
+from twowheel_ros.devices.md25.driver import SERIAL_DEFAULT_STOPBITS
 from twowheel_ros.devices.md25.output import FULL_SCALE
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
@@ -27,6 +31,12 @@ TRANSPORTS = ('i2c', 'serial', 'emulator')
 
 
 RESET_SERVICE = 'md25_driver/reset_encoders'
+
+
+# A board reset or brown-out keeps the diagnostics at WARN this long after it was seen.
+RESET_WARN_S = 10.0
+# Without a set deadline a cycle's bus time may use this share of the period.
+DEFAULT_DEADLINE_FRACTION = 0.8
 
 
 # Parameters the MD25 part reads, shared by md25_driver and sim (which uses a subset).
@@ -52,6 +62,9 @@ MD25_IO_PARAMS = (
               read_only=True),
     ParamSpec('bus_retries', 3, 'extra attempts after a failed bus transaction', '', 0, 20,
               read_only=True),
+    ParamSpec('cycle_deadline', 0.0,
+              'bus time a cycle may take, retries included, past it the cycle fails '
+              '(0 = 80 % of the period)', 's', 0.0, 1.0, read_only=True),
     ParamSpec('invert_left', False, 'mirror the left motor (volts and counts)',
               read_only=True),
     ParamSpec('invert_right', False, 'mirror the right motor (volts and counts)',
@@ -112,6 +125,8 @@ class Md25Io(DeviceLink):
         self.currents_a = None
         self._read_ok = False
         self._write_ok = False
+        self._resets_seen = 0
+        self._reset_seen_s = None
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
         self._ticks_pub = node.create_publisher(
@@ -208,11 +223,14 @@ class Md25Io(DeviceLink):
             if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
             return False
+        self.driver.begin_cycle()
         try:
             left, right = self.driver.read_encoders()
         except Md25Error as exc:
             self._error(exc)
             return False
+        finally:
+            self._note_resets(now_s)
         self._success(read=True)
         scale = 2.0 * math.pi / self.settings['counts_per_rev']
         angles = (left * scale, right * scale)
@@ -220,6 +238,15 @@ class Md25Io(DeviceLink):
         self.counts = (left, right)
         self.angles_rad = angles
         return True
+
+    def _note_resets(self, now_s):
+        resets = self.driver.stats.resets_detected
+        if resets != self._resets_seen:
+            self._resets_seen = resets
+            self._reset_seen_s = now_s
+            self._diag_now = True
+            self._log.warning(f'MD25 reset detected ({self.driver.last_reset_reason}): the '
+                              f'whole initialisation runs again before the next command')
 
     def publish_last(self, stamp):
         """Publish the last sample read with `stamp` (after `read`, or the lockstep re-offer)."""
@@ -278,6 +305,8 @@ class Md25Io(DeviceLink):
             self.applied_volts = (0.0, 0.0)
             self._error(exc)
             return
+        finally:
+            driver.end_cycle()
         self.applied_volts = applied_volts(speeds, driver.battery_v, driver.invert_left,
                                            driver.invert_right)
         self._success(read=False)
@@ -342,6 +371,9 @@ class Md25Io(DeviceLink):
             level, message = conversions.DIAG_ERROR, f'safe stop: {self.fault_reason}'
         elif self._timed_out:
             level, message = conversions.DIAG_WARN, 'command timeout: motors 0 V'
+        elif self._reset_seen_s is not None and now_s - self._reset_seen_s < RESET_WARN_S:
+            level, message = conversions.DIAG_WARN, (
+                f'board reset detected and re-initialised: {self.driver.last_reset_reason}')
         elif self.battery_v is not None and self.battery_v < self.settings['battery_warn_v']:
             level, message = conversions.DIAG_WARN, f'battery low: {self.battery_v:.1f} V'
         elif self._cmd is None:
@@ -360,8 +392,9 @@ class Md25Io(DeviceLink):
             'command_timeouts': self.command_timeouts,
             'rejected_commands': self.rejected_commands,
             **self.link_diagnostics(),
-            'hardware_timeout_enabled': (
-                '' if self.driver is None else self.driver.timeout_enabled),
+            'hardware_timeout': (
+                '' if self.driver is None else self.driver.hardware_timeout_report()),
+            'last_reset_reason': '' if self.driver is None else self.driver.last_reset_reason,
             'firmware_revision': '' if self.driver is None else self.driver.revision,
         }
         for key, value in stats.items():
@@ -376,6 +409,11 @@ class Md25Io(DeviceLink):
             self._close_driver()
 
 
+def cycle_deadline_s(values):
+    """Return the MD25 cycle deadline of the node's parameters (0 = 80 % of the period)."""
+    return values['cycle_deadline'] or DEFAULT_DEADLINE_FRACTION / values['rate']
+
+
 def make_connect(values, emulator=None):
     """
     Return the connect() callable of the MD25 for the node's parameter values.
@@ -384,7 +422,17 @@ def make_connect(values, emulator=None):
     `emulator` transport creates one if it is None).
     """
     kwargs = {'retries': values['bus_retries'], 'invert_left': values['invert_left'],
-              'invert_right': values['invert_right']}
+              'invert_right': values['invert_right'],
+              'cycle_deadline_s': cycle_deadline_s(values), 'cycle_rate_hz': values['rate']}
+    transport = values['transport']
+    # Refuse a rate the line cannot carry now, with the figures, not at every reconnect.
+    if transport == 'serial':
+        line = types.SimpleNamespace(baudrate=values['serial_baud'],
+                                     stopbits=SERIAL_DEFAULT_STOPBITS)
+        check_cycle_budget(Md25Serial(line, name=values['serial_port']), values['rate'],
+                           kwargs['cycle_deadline_s'])
+    else:
+        check_cycle_budget(Md25I2c(None), values['rate'], kwargs['cycle_deadline_s'])
 
     def initialised(driver):
         try:
@@ -397,7 +445,6 @@ def make_connect(values, emulator=None):
             raise
         return driver
 
-    transport = values['transport']
     if transport == 'i2c':
         bus = values['i2c_bus']
         bus = int(bus) if bus.isdigit() else bus
