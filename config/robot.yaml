@@ -61,6 +61,7 @@
     move_accel: 2000.0          # steps/s^2
     homing_rate: 200.0          # steps/s
     home_on_start: true
+    watchdog_timeout: 0.5       # s, the board brakes a move after this long without a frame
     error_limit: 5
     reconnect_period: 1.0
     diagnostics_period: 0.5

@@ -52,6 +52,7 @@
     move_accel: 2000.0
     homing_rate: 200.0
     actuator_home_on_start: false   # the simulated board starts homed
+    watchdog_timeout: 0.5       # s (sim), the board brakes a move after this long without a frame
 
 /**/balance_controller:
   ros__parameters:

@@ -8,6 +8,7 @@ import serial
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
+from twowheel_ros.devices.stepper import protocol as proto
 from twowheel_ros.devices.stepper.driver import StepperLink
 from twowheel_ros.devices.stepper.motion_profile import StepScale
 from twowheel_ros.model.forces import stand_up_angle_rad
@@ -110,17 +111,24 @@ def test_voltage_command_turns_the_wheels_the_right_way():
     assert after[0] < before[0] and after[1] > before[1]
 
 
+def _advance_polling(rig, link, seconds, poll_s=0.1):
+    # A host polls the board's status: its host-loss watchdog brakes moves otherwise.
+    for _ in range(round(seconds / poll_s)):
+        rig.advance(poll_s)
+        link.status()
+
+
 def test_payload_move_raises_q():
     scale = StepScale.from_params(PARAMS)
     rig = _rig(theta_rad=stand_up_angle_rad(PARAMS))
     link = StepperLink(rig.stepper_port)
-    assert link.handshake() == (1, 0)
+    assert link.handshake() == (proto.PROTOCOL_MAJOR, proto.PROTOCOL_MINOR)
     assert link.status().homed
     link.move_to(1000, 500, 2000)
-    rig.advance(0.5)
+    _advance_polling(rig, link, 0.5)
     assert link.status().state_name == 'MOVING'
     mid_q = rig.payload_q_m
-    rig.advance(2.0)
+    _advance_polling(rig, link, 2.0)
     status = link.status()
     truth = rig.true_state()
     assert 0.0 < mid_q < truth.q[3]
@@ -164,7 +172,7 @@ def test_homing_over_the_rig_stops_at_the_plant_bottom():
     rig = _rig(theta_rad=stand_up_angle_rad(PARAMS), payload_steps=300)
     link = StepperLink(rig.stepper_port)
     link.home(400)
-    rig.advance(1.5)
+    _advance_polling(rig, link, 1.5)
     status = link.status()
     truth = rig.true_state()
     assert status.homed and status.position_steps == 0

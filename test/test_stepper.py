@@ -28,7 +28,9 @@ DOC = os.path.join(os.path.dirname(__file__), '..', 'doc', 'stepper_protocol.md'
 
 def _pair(homed=True, position=0, **link_kwargs):
     host, device = serial_pipe_pair('stepper')
-    emulator = StepperEmulator(LIMITS, position_steps=position, homed=homed)
+    # These tests step the firmware with no host polling it: the watchdog (tested in
+    # test_stepper_watchdog.py) would brake their moves.
+    emulator = StepperEmulator(LIMITS, position_steps=position, homed=homed, watchdog_s=0.0)
     emulator.attach(device)
     link = StepperLink(host, **link_kwargs)
     return emulator, link
@@ -160,7 +162,7 @@ def test_status_pack_round_trip():
 
 def test_move_status_and_stop_over_the_pipe():
     emulator, link = _pair()
-    assert link.handshake() == (1, 0)
+    assert link.handshake() == (proto.PROTOCOL_MAJOR, proto.PROTOCOL_MINOR)
     link.move_to(600, 400, 2000)
     _run(emulator, 0.3)
     status = link.status()
@@ -238,7 +240,7 @@ def test_homing_finds_the_switch_and_zeroes_the_position():
 def test_homing_without_a_switch_faults():
     host, device = serial_pipe_pair()
     emulator = StepperEmulator(MotionLimits(100, 500.0, 2000.0), position_steps=50,
-                               home_switch=lambda: False)
+                               home_switch=lambda: False, watchdog_s=0.0)
     emulator.attach(device)
     link = StepperLink(host)
     link.home(500)
@@ -353,10 +355,10 @@ def test_version_mismatch_is_refused():
 
     def old_firmware(port):
         frame = proto.FrameParser().feed(port.read_all())[0]
-        port.write(proto.encode_frame(frame.seq, proto.REPLY_ACK, bytes([1, 2, 0, 32])))
+        port.write(proto.encode_frame(frame.seq, proto.REPLY_ACK, bytes([1, 1, 0, 32])))
 
     device.set_receive_callback(old_firmware)
-    with pytest.raises(StepperVersionError, match='2.0'):
+    with pytest.raises(StepperVersionError, match='1.0'):
         StepperLink(host).handshake()
 
 
@@ -396,7 +398,7 @@ def test_link_over_a_real_pty():
         port = serial.Serial(pty.device, baudrate=38400, timeout=0)
         try:
             link = StepperLink(port, timeout_s=0.5)
-            assert link.handshake() == (1, 0)
+            assert link.handshake() == (proto.PROTOCOL_MAJOR, proto.PROTOCOL_MINOR)
             link.move_to(50, 500, 2000)
             _run(emulator, 0.5)
             assert link.status().position_steps == 50
@@ -434,8 +436,8 @@ def test_doc_example_session_matches_the_emulator_byte_for_byte():
         else:
             assert kind == '<'
             assert reply == value
-            frame, = proto.FrameParser().feed(value)
-            assert frame.crc_ok
+            frames = proto.FrameParser().feed(value)
+            assert frames and all(frame.crc_ok for frame in frames)
 
 
 def test_commands_from_several_threads_do_not_interleave():

@@ -114,10 +114,10 @@ class StepperLink:
                     continue
                 return frame
 
-    def transact(self, command, data=b''):
+    def transact(self, command, data=b'', retries=None):
         """Send one command and return the ACK's reply fields (after the command byte)."""
         with self._lock:
-            return self._transact(command, data)
+            return self._transact(command, data, self.retries if retries is None else retries)
 
     def close(self):
         """Close the serial port (if it has a close method)."""
@@ -125,13 +125,13 @@ class StepperLink:
         if close is not None:
             close()
 
-    def _transact(self, command, data):
+    def _transact(self, command, data, retries):
         seq = self._next_seq()
         frame_bytes = proto.encode_frame(seq, command, data)
         self.stats['commands'] += 1
         if hasattr(self.port, 'reset_input_buffer'):
             self.port.reset_input_buffer()
-        for attempt in range(self.retries + 1):
+        for attempt in range(retries + 1):
             if attempt:
                 self.stats['retries'] += 1
             self.port.write(frame_bytes)
@@ -155,7 +155,7 @@ class StepperLink:
             return reply.data[1:]
         raise StepperTimeoutError(
             f'no valid reply to {proto.command_name(command)} (SEQ {seq}) after '
-            f'{self.retries} retries of {self.timeout_s * 1e3:.0f} ms on {self._port_name()}')
+            f'{retries} retries of {self.timeout_s * 1e3:.0f} ms on {self._port_name()}')
 
     def _port_name(self):
         return getattr(self.port, 'port', None) or getattr(self.port, 'name', '?')
@@ -196,10 +196,10 @@ class StepperLink:
                                   _round_u16(accel_steps_s2, 'step acceleration (steps/s^2)'))
         self._expect_empty(proto.CMD_MOVE_TO, self.transact(proto.CMD_MOVE_TO, data))
 
-    def stop(self, immediate=False):
-        """Stop: brake on the ramp, or at once with `immediate`."""
+    def stop(self, immediate=False, retries=None):
+        """Stop: brake on the ramp, or at once with `immediate` (`retries`: link default)."""
         self._expect_empty(proto.CMD_STOP, self.transact(proto.CMD_STOP,
-                                                         proto.pack_stop(immediate)))
+                                                         proto.pack_stop(immediate), retries))
 
     def home(self, rate_steps_s):
         """Start homing toward the switch at `rate_steps_s`."""
@@ -210,12 +210,22 @@ class StepperLink:
         """Clear the latched faults (the device must be homed again after a stall)."""
         self._expect_empty(proto.CMD_CLEAR_FAULTS, self.transact(proto.CMD_CLEAR_FAULTS))
 
-    def configure(self, max_steps, max_rate_steps_s, max_accel_steps_s2):
-        """Set the soft limit 0..max_steps and the rate and acceleration ceilings."""
+    def configure(self, max_steps, max_rate_steps_s, max_accel_steps_s2,
+                  watchdog_s=proto.DEFAULT_WATCHDOG_MS / 1000.0):
+        """
+        Set the soft limit 0..max_steps, the rate and acceleration ceilings and the watchdog.
+
+        The board brakes a move when no valid frame arrives for `watchdog_s` (whole
+        milliseconds, 0 = off): the host must send a frame (a status poll) more often.
+        """
+        watchdog_s = float(watchdog_s)
+        if not 0.0 <= watchdog_s <= 0xFFFF / 1000.0:
+            raise ValueError(f'watchdog must be 0..65.535 s (0 = off), got {watchdog_s}')
         data = proto.pack_configure(max_steps,
                                     _round_u16(max_rate_steps_s, 'max step rate (steps/s)'),
                                     _round_u16(max_accel_steps_s2,
-                                               'max step acceleration (steps/s^2)'))
+                                               'max step acceleration (steps/s^2)'),
+                                    int(round(watchdog_s * 1000.0)))
         self._expect_empty(proto.CMD_CONFIGURE, self.transact(proto.CMD_CONFIGURE, data))
 
     @staticmethod

@@ -21,6 +21,11 @@ a margin. A stall or lost steps stop the motor at once, latch the fault and
 clear the homed flag: the host must CLEAR_FAULTS and HOME again before moving.
 A frame that repeats the previous one (same SEQ, TYPE and DATA) is not executed
 again: its cached reply is re-sent (the host retransmits when an ACK was lost).
+The host-loss watchdog: when no valid frame arrived for `watchdog_s` (CONFIGURE;
+DEFAULT_WATCHDOG_MS at power-up; 0 = off) while moving or homing, the firmware
+brakes on the ramp at the maximum acceleration and latches HOST_LOST (the home is
+kept: no step was lost). Frames found behind a partial frame that the inter-byte
+gap expired are answered late: through the attached end, or `take_output()`.
 """
 
 import collections
@@ -40,14 +45,16 @@ HOME_MARGIN_STEPS = 100
 class StepperEmulator:
     """The microcontroller's firmware: frame parser, step generator, homing, faults."""
 
-    def __init__(self, limits, position_steps=0, homed=False, home_switch=None):
+    def __init__(self, limits, position_steps=0, homed=False, home_switch=None,
+                 watchdog_s=proto.DEFAULT_WATCHDOG_MS / 1000.0):
         """
         Create the firmware with `limits` (a `motion_profile.MotionLimits`).
 
         `position_steps` is where the actuator starts (also the initial pulse
         count), `homed` whether the position is known at power-up (a real board
         starts unhomed), `home_switch` a callable returning True while the switch
-        is closed (default: the emulator's own estimate of the load position <= 0).
+        is closed (default: the emulator's own estimate of the load position <= 0),
+        `watchdog_s` the host-loss watchdog at power-up (0 = off; CONFIGURE sets it).
         """
         if not isinstance(limits, motion_profile.MotionLimits):
             raise ValueError(f'limits must be a MotionLimits, got {type(limits).__name__}')
@@ -57,6 +64,11 @@ class StepperEmulator:
         if home_switch is not None and not callable(home_switch):
             raise ValueError(f'home_switch must be callable, got {home_switch!r}')
         self.limits = limits
+        self.watchdog_s = float(watchdog_s)
+        self._since_frame_s = 0.0
+        self.watchdog_trips = 0
+        self._end = None
+        self._late_output = bytearray()
         self._home_switch = home_switch
         self._lock = threading.RLock()
         self._parser = proto.FrameParser()
@@ -116,32 +128,82 @@ class StepperEmulator:
             if self._parser.pending:
                 self._since_byte_s += dt_s
                 if self._since_byte_s > INTER_BYTE_TIMEOUT_S:
-                    self._parser.reset()
-            if self._profile is None:
-                return
-            self._profile_t += dt_s
-            logical = self._profile.step_position(self._profile_t)
-            if self._homing:
-                # The firmware looks at the switch before every pulse while homing.
-                while self.position_steps != logical:
-                    if self.home_switch_closed():
-                        self._finish_homing()
-                        return
-                    self.pulse_count += 1 if logical > self.position_steps else -1
+                    self._answer_late(self._parser.expire())
+            if self.watchdog_s and self.state in (proto.STATE_MOVING, proto.STATE_HOMING):
+                # Trip at the moment the watchdog runs out, also inside a long step.
+                before_s = max(0.0, self.watchdog_s - self._since_frame_s)
+                if before_s < dt_s:
+                    self._move(before_s)
+                    self._since_frame_s += before_s
+                    dt_s -= before_s
+                    if self.state in (proto.STATE_MOVING, proto.STATE_HOMING):
+                        self._host_lost()
+            self._since_frame_s += dt_s
+            self._move(dt_s)
+
+    def _move(self, dt_s):
+        if self._profile is None:
+            return
+        self._profile_t += dt_s
+        logical = self._profile.step_position(self._profile_t)
+        if self._homing:
+            # The firmware looks at the switch before every pulse while homing.
+            while self.position_steps != logical:
                 if self.home_switch_closed():
                     self._finish_homing()
                     return
-            self._x = self._profile.position(self._profile_t)
-            self._v = self._profile.velocity(self._profile_t)
-            self.pulse_count = logical + self.offset_steps
-            if self._profile.done(self._profile_t):
-                self._profile = None
-                self._v = 0.0
-                if self._homing:
-                    self._homing = False
-                    self._fault(proto.FAULT_HOME_FAILED)
-                else:
-                    self.state = proto.STATE_IDLE
+                self.pulse_count += 1 if logical > self.position_steps else -1
+            if self.home_switch_closed():
+                self._finish_homing()
+                return
+        self._x = self._profile.position(self._profile_t)
+        self._v = self._profile.velocity(self._profile_t)
+        self.pulse_count = logical + self.offset_steps
+        if self._profile.done(self._profile_t):
+            self._profile = None
+            self._v = 0.0
+            if self._homing:
+                self._homing = False
+                self._fault(proto.FAULT_HOME_FAILED)
+            else:
+                self.state = proto.STATE_FAULT if self.faults else proto.STATE_IDLE
+
+    def _host_lost(self):
+        self.watchdog_trips += 1
+        self.faults |= proto.FAULT_HOST_LOST
+        self._brake()
+
+    def _brake(self):
+        # Brake on the ramp at the configured maximum acceleration, to the next whole step.
+        self._homing = False
+        self._profile = motion_profile.stop_profile(self._x, self._v,
+                                                    self.limits.max_accel_steps_s2)
+        self._profile_t = 0.0
+        self.target_steps = self._profile.target
+        self.state = proto.STATE_STOPPING
+        if self._profile.done(0.0):
+            self._halt()
+            self.state = proto.STATE_FAULT if self.faults else proto.STATE_IDLE
+
+    def _answer_late(self, frames):
+        out = bytearray()
+        for frame in frames:
+            reply = self._handle(frame)
+            if reply:
+                out.extend(reply)
+        if not out:
+            return
+        if self._end is not None:
+            self._end.write(bytes(out))
+        else:
+            self._late_output.extend(out)
+
+    def take_output(self):
+        """Return (and forget) replies sent outside `feed`, when no end is attached."""
+        with self._lock:
+            out = bytes(self._late_output)
+            self._late_output.clear()
+            return out
 
     def _finish_homing(self):
         self._profile = None
@@ -201,6 +263,7 @@ class StepperEmulator:
             if reply:
                 port.write(reply)
         end.set_receive_callback(on_receive)
+        self._end = end
         return end
 
     def open_pty(self):
@@ -231,6 +294,7 @@ class StepperEmulator:
             self.crc_errors += 1
             self._last_frame = None
             return self._nak(frame, proto.ERR_BAD_CRC)
+        self._since_frame_s = 0.0
         key = (frame.seq, frame.frame_type, frame.data)
         if frame.frame_type not in proto.QUERY_COMMANDS and key == self._last_frame:
             return self._last_reply
@@ -285,10 +349,11 @@ class StepperEmulator:
         target, rate, accel = proto.struct.unpack(proto.MOVE_TO_FORMAT, data)
         if self.faults:
             return proto.ERR_FAULT_ACTIVE, b''
-        if not self.homed:
-            return proto.ERR_NOT_HOMED, b''
+        # HOME clears the homed flag, so homing must be answered before NOT_HOMED.
         if self._homing:
             return proto.ERR_BUSY, b''
+        if not self.homed:
+            return proto.ERR_NOT_HOMED, b''
         if rate == 0 or accel == 0:
             return proto.ERR_BAD_ARGUMENT, b''
         try:
@@ -318,12 +383,7 @@ class StepperEmulator:
             self._halt()
             self.state = proto.STATE_IDLE
             return 0, b''
-        self._homing = False
-        self._profile = motion_profile.stop_profile(self._x, self._v,
-                                                    self.limits.max_accel_steps_s2)
-        self._profile_t = 0.0
-        self.target_steps = self._profile.target
-        self.state = proto.STATE_STOPPING
+        self._brake()
         return 0, b''
 
     def _cmd_home(self, data):
@@ -354,7 +414,8 @@ class StepperEmulator:
         return 0, b''
 
     def _cmd_configure(self, data):
-        max_steps, max_rate, max_accel = proto.struct.unpack(proto.CONFIGURE_FORMAT, data)
+        max_steps, max_rate, max_accel, watchdog_ms = proto.struct.unpack(
+            proto.CONFIGURE_FORMAT, data)
         if self.state not in (proto.STATE_IDLE, proto.STATE_FAULT):
             return proto.ERR_BUSY, b''
         try:
@@ -364,4 +425,5 @@ class StepperEmulator:
         if not 0 <= self.position_steps <= limits.max_steps:
             return proto.ERR_OUT_OF_RANGE, b''
         self.limits = limits
+        self.watchdog_s = watchdog_ms / 1000.0
         return 0, b''

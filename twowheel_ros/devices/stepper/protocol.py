@@ -1,5 +1,5 @@
 """
-The serial protocol between the node and the step-generating microcontroller (v1.0).
+The serial protocol between the node and the step-generating microcontroller (v2.0).
 
 Spec for firmware authors: doc/stepper_protocol.md. Every frame, both ways::
 
@@ -19,7 +19,7 @@ This module holds the constants, the CRC, frame encoding, a byte-wise
 import dataclasses
 import struct
 
-PROTOCOL_MAJOR = 1
+PROTOCOL_MAJOR = 2
 PROTOCOL_MINOR = 0
 
 START = 0xA5
@@ -76,8 +76,12 @@ STATE_NAMES = {STATE_IDLE: 'IDLE', STATE_MOVING: 'MOVING', STATE_HOMING: 'HOMING
 FAULT_STALL = 0x01
 FAULT_LOST_STEPS = 0x02
 FAULT_HOME_FAILED = 0x04
+FAULT_HOST_LOST = 0x08
 FAULT_NAMES = {FAULT_STALL: 'STALL', FAULT_LOST_STEPS: 'LOST_STEPS',
-               FAULT_HOME_FAILED: 'HOME_FAILED'}
+               FAULT_HOME_FAILED: 'HOME_FAILED', FAULT_HOST_LOST: 'HOST_LOST'}
+
+# Host-loss watchdog at power-up: a move is braked when no valid frame came for this long.
+DEFAULT_WATCHDOG_MS = 500
 
 # Flag bits.
 FLAG_HOMED = 0x01
@@ -90,7 +94,7 @@ STOP_IMMEDIATE = 1
 MOVE_TO_FORMAT = '<iHH'       # target steps, rate steps/s, accel steps/s^2
 STOP_FORMAT = '<B'            # mode
 HOME_FORMAT = '<H'            # homing rate steps/s
-CONFIGURE_FORMAT = '<iHH'     # max steps, max rate steps/s, max accel steps/s^2
+CONFIGURE_FORMAT = '<iHHH'    # max steps, max rate, max accel, watchdog ms (0 = off)
 VERSION_FORMAT = '<BBB'       # protocol major, minor, max DATA length
 STATUS_FORMAT = '<iihBBBH'    # position, target, velocity, state, faults, flags, lost
 NAK_FORMAT = '<BB'            # command, error code
@@ -153,8 +157,10 @@ class FrameParser:
     Bytes before a START byte are skipped. A LEN above MAX_DATA means the START
     was noise: it is dropped and the search goes on from the next byte. A frame
     whose CRC does not match is returned with `crc_ok=False` (the device NAKs it
-    with BAD_CRC) and skipped by its length. `reset()` drops a partial frame (the
-    firmware does that after an inter-byte gap).
+    with BAD_CRC) and only its START byte is dropped: the search goes on from the
+    byte after it, so a damaged LEN cannot swallow the frames behind it. `expire()`
+    gives up a partial frame the same way (the firmware does that after an
+    inter-byte gap) and returns whatever whole frames the rest still holds.
     """
 
     def __init__(self):
@@ -164,9 +170,18 @@ class FrameParser:
         self.dropped_bytes = 0
 
     def reset(self):
-        """Drop any partial frame."""
+        """Drop any partial frame and everything behind it."""
         self.dropped_bytes += len(self._buffer)
         self._buffer.clear()
+
+    def expire(self):
+        """Give up the partial frame byte by byte; return the whole frames found behind it."""
+        frames = []
+        while self._buffer:
+            self.dropped_bytes += 1
+            del self._buffer[:1]
+            frames.extend(self.feed(b''))
+        return frames
 
     @property
     def pending(self):
@@ -198,10 +213,13 @@ class FrameParser:
             if len(buf) < total:
                 break
             body = bytes(buf[1:total - 1])
-            crc_ok = crc8(body) == buf[total - 1]
-            if not crc_ok:
+            if crc8(body) != buf[total - 1]:
                 self.crc_errors += 1
-            frames.append(Frame(body[1], body[2], body[3:], crc_ok))
+                frames.append(Frame(body[1], body[2], body[3:], False))
+                self.dropped_bytes += 1
+                del buf[:1]
+                continue
+            frames.append(Frame(body[1], body[2], body[3:], True))
             del buf[:total]
         return frames
 
@@ -291,11 +309,13 @@ def pack_stop(immediate=False):
     return struct.pack(STOP_FORMAT, STOP_IMMEDIATE if immediate else STOP_RAMP)
 
 
-def pack_configure(max_steps, max_rate_steps_s, max_accel_steps_s2):
-    """Return CONFIGURE DATA: int32 max steps, uint16 max rate, uint16 max accel."""
+def pack_configure(max_steps, max_rate_steps_s, max_accel_steps_s2,
+                   watchdog_ms=DEFAULT_WATCHDOG_MS):
+    """Return CONFIGURE DATA: int32 max steps, uint16 max rate, max accel, watchdog ms."""
     return struct.pack(CONFIGURE_FORMAT, _check_i32(max_steps, 'max steps'),
                        _check_u16(max_rate_steps_s, 'max step rate (steps/s)'),
-                       _check_u16(max_accel_steps_s2, 'max step acceleration (steps/s^2)'))
+                       _check_u16(max_accel_steps_s2, 'max step acceleration (steps/s^2)'),
+                       _check_u16(watchdog_ms, 'watchdog (ms, 0 = off)'))
 
 
 def pack_version(max_data=MAX_DATA):

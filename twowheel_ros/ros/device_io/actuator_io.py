@@ -4,6 +4,7 @@ The stepper side of the graph: payload setpoints to moves, device state to messa
 `ActuatorIo` is shared by the linear_actuator node and the sim node.
 """
 
+import dataclasses
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -15,6 +16,9 @@ from twowheel_ros.devices.stepper.driver import StepperError
 from twowheel_ros.devices.stepper.driver import StepperLink
 from twowheel_ros.devices.stepper.driver import StepperNakError
 from twowheel_ros.devices.stepper.motion_profile import DEFAULT_MAX_ACCEL_STEPS_S2
+from twowheel_ros.devices.stepper.protocol import DEFAULT_WATCHDOG_MS
+from twowheel_ros.devices.stepper.protocol import FAULT_HOST_LOST
+from twowheel_ros.devices.stepper.protocol import STATE_IDLE
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -36,6 +40,9 @@ ACTUATOR_IO_PARAMS = (
     ParamSpec('homing_rate', 200.0, 'step rate while homing', 'steps/s', 1.0, 65535.0),
     ParamSpec('home_on_start', True, 'start homing once connected (the board starts unhomed)',
               read_only=True),
+    ParamSpec('watchdog_timeout', DEFAULT_WATCHDOG_MS / 1000.0,
+              'the board brakes a move when no frame came for this long (0 = off)', 's',
+              0.0, 60.0, read_only=True),
     ParamSpec('error_limit', 5, 'failed link operations in a row before the fault', '',
               1, 1000),
     ParamSpec('reconnect_period', 1.0, 'time between reconnect attempts in a fault', 's',
@@ -64,6 +71,7 @@ class ActuatorIo(DeviceLink):
         self.clamped_targets = 0
         self.rejected_targets = 0
         self.refused_moves = 0
+        self.host_lost_recoveries = 0
         self.status = None
         self.target_m = None
         self._target_steps = None
@@ -99,9 +107,20 @@ class ActuatorIo(DeviceLink):
     def _error(self, exc):
         self._count_error(exc)
 
+    def _on_fault(self):
+        # Whatever put the node in its fault, the board must not go on moving unwatched.
+        if self.link is None:
+            return
+        try:
+            self.link.stop(retries=0)
+        except StepperError as exc:
+            self.last_error = str(exc)
+
     def _start_homing(self):
         try:
-            if self.status is not None and self.status.faults:
+            if self.status is None:
+                self.status = self.link.status()
+            if self.status.faults:
                 self.link.clear_faults()
             self.link.home(self.settings['homing_rate'])
         except StepperError as exc:
@@ -174,6 +193,8 @@ class ActuatorIo(DeviceLink):
             return
         self.consecutive_errors = 0
         self.status = status
+        if status.faults == FAULT_HOST_LOST and status.state_name == 'FAULT':
+            self._recover_host_lost()
         if status.faults != self._last_faults:
             self._last_faults = status.faults
             self._diag_now = True
@@ -185,6 +206,21 @@ class ActuatorIo(DeviceLink):
         q_m = self.scale.to_m(status.position_steps)
         rate_m_s = self.scale.to_m(status.velocity_steps_s)
         self._joint_pub.publish(conversions.payload_joint_state(stamp, q_m, rate_m_s))
+
+    def _recover_host_lost(self):
+        # The board braked because this node went quiet; it kept its home: resume.
+        try:
+            self.link.clear_faults()
+        except StepperError as exc:
+            self._error(exc)
+            return
+        self.host_lost_recoveries += 1
+        self._sent_steps = None
+        self._diag_now = True
+        self._log.warning('stepper braked on its host-loss watchdog (no frame for '
+                          f'{self.settings["watchdog_timeout"]:.3f} s): faults cleared, '
+                          'the target is sent again')
+        self.status = dataclasses.replace(self.status, faults=0, state=STATE_IDLE)
 
     def _send_target(self):
         status = self.status
@@ -233,6 +269,7 @@ class ActuatorIo(DeviceLink):
             'clamped_targets': self.clamped_targets,
             'rejected_targets': self.rejected_targets,
             'refused_moves': self.refused_moves,
+            'host_lost_recoveries': self.host_lost_recoveries,
             **self.link_diagnostics(),
         }
         if self.link is not None:
@@ -255,7 +292,8 @@ def make_connect(values, limits, port=None):
     """Return the connect() callable: open (or use `port`), handshake, configure limits."""
     def ready(link):
         link.handshake()
-        link.configure(limits.max_steps, limits.max_rate_steps_s, limits.max_accel_steps_s2)
+        link.configure(limits.max_steps, limits.max_rate_steps_s, limits.max_accel_steps_s2,
+                       values['watchdog_timeout'])
         return link
 
     if port is not None:
