@@ -94,6 +94,8 @@ def test_move_while_homing_is_answered_busy():
 
 
 class _Logger:
+    """Collects log lines."""
+
     def __init__(self):
         self.lines = []
 
