@@ -41,6 +41,11 @@
     spi_speed_hz: 1000000
     variant: ''                 # empty = imu.variant of the vehicle file
     axis_map: ['x', 'y', 'z']   # quoted: YAML 1.1 reads a bare y as true
+    burst_read: false           # one frame per axis (the 6-byte burst is unverified on the part)
+    revision_check: true        # STATUS and REVID read after every transaction
+    unlock_check: true          # STATUS read after the unlock sequence
+    startup_delay: 0.02         # s before the first frame
+    at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
     frame_id: imu_link
     sensor_timeout: 0.05        # s, older wheel angles are dropped
     command_timeout: 0.25       # s, an older wheel_cmd counts as 0 V

@@ -46,8 +46,12 @@
     battery_warn_v: 10.5
     accel: 10
     bus_retries: 3
-    cycle_deadline: 0.0         # s, bus time of one MD25 cycle, retries included; 0 = 80 % of the period
     frame_id: imu_link
+    burst_read: false           # one frame per axis (the 6-byte burst is unverified on the part)
+    revision_check: true        # STATUS and REVID read after every transaction
+    unlock_check: true          # STATUS read after the unlock sequence
+    startup_delay: 0.02         # s before the first frame
+    at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
     move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
     move_accel: 2000.0
     homing_rate: 200.0

@@ -116,7 +116,7 @@ def test_driver_re_unlocks_when_the_part_locked_again():
 
 
 def test_burst_read_is_one_frame_from_z_msb():
-    emulator, driver = _rig()
+    emulator, driver = _rig(burst_read=True)
     emulator.set_sample(-5, 700, 1333)
     before = emulator.frame_count
     assert driver.read_accel_counts() == (-5, 700, 1333)
@@ -231,11 +231,11 @@ def test_corrupt_write_during_initialise_is_re_sent():
     count = {'n': 0}
     real = emulator.transfer
 
-    def flaky(data, mode=0):
+    def flaky(data, mode=0, speed_hz=None):
         count['n'] += 1
         if count['n'] == frames_before_mode:
             emulator.inject_frame_errors(1)
-        return real(data, mode)
+        return real(data, mode, speed_hz)
 
     emulator.transfer = flaky
     driver.initialise()

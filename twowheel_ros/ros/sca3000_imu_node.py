@@ -29,6 +29,7 @@ from std_msgs.msg import Float64MultiArray
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.devices.md25.output import FULL_SCALE
 from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.devices.sca3000.driver import SPI_MAX_HZ
 from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.device_io.imu_io import _check_axis_map
@@ -56,7 +57,7 @@ IMU_NODE_PARAMS = (
               read_only=True),
     ParamSpec('spi_device', 0, 'spidev chip select', '', 0, 255, read_only=True),
     ParamSpec('spi_mode', 0, 'SPI mode', '', 0, 3, read_only=True),
-    ParamSpec('spi_speed_hz', 1000000, 'SPI clock', 'Hz', 1000, 8000000, read_only=True),
+    ParamSpec('spi_speed_hz', 1000000, 'SPI clock', 'Hz', 1000, SPI_MAX_HZ, read_only=True),
     ParamSpec('variant', '', 'SCA3000 variant; empty = imu.variant of the vehicle file',
               choices=VARIANTS, read_only=True),
     ParamSpec('axis_map', ['x', 'y', 'z'],

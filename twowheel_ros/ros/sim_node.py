@@ -73,7 +73,8 @@ from twowheel_ros.sim.simulator import SimConfig
 # The parameter tables of the three I/O classes, minus what the sim fixes itself.
 _IO_PARAMS = tuple(spec for spec in MD25_IO_PARAMS + IMU_IO_PARAMS + ACTUATOR_IO_PARAMS
                    if spec.name not in ('error_limit', 'reconnect_period',
-                                        'diagnostics_period', 'invert_left', 'invert_right'))
+                                        'diagnostics_period', 'invert_left', 'invert_right',
+                                        'cycle_deadline'))
 _IO_NAMES = {spec.name for spec in _IO_PARAMS}
 # error_limit, reconnect_period and diagnostics_period are shared by the three parts.
 _SHARED_IO_PARAMS = (
@@ -238,15 +239,22 @@ class SimNode(GraphNode):
         return driver
 
     def _connect_imu(self):
-        driver = Sca3000Driver(_Unclosable(self.rig.sca3000_spi), variant=self.params.imu_variant)
-        driver.initialise()
+        values = self.values
+        driver = Sca3000Driver(_Unclosable(self.rig.sca3000_spi), variant=self.params.imu_variant,
+                               burst_read=values['burst_read'],
+                               check_revid=values['revision_check'],
+                               unlock_check=values['unlock_check'],
+                               startup_delay_s=values['startup_delay'],
+                               at_rest_tolerance_g=values['at_rest_tolerance'])
+        driver.initialise(check_at_rest=self.imu.reconnects == 0 and not self.imu.faulted)
         return driver
 
     def _connect_stepper(self):
         link = StepperLink(_Unclosable(self.rig.stepper_port))
         link.handshake()
         limits = self._limits
-        link.configure(limits.max_steps, limits.max_rate_steps_s, limits.max_accel_steps_s2)
+        link.configure(limits.max_steps, limits.max_rate_steps_s, limits.max_accel_steps_s2,
+                       self.values['watchdog_timeout'])
         return link
 
     # -- time --------------------------------------------------------------------------

@@ -15,8 +15,8 @@ return MSB then LSB (the kernel reads every axis that way). Carrying the
 decrement on, a 6-byte read that starts at Z_MSB (0x09) returns Z_MSB, Z_LSB,
 Y_MSB, Y_LSB, X_MSB, X_LSB: one frame, one consistent sample. That multi-axis
 continuation is derived from the decrement rule, not verified against the
-datasheet, so `burst_read=False` falls back to one 2-byte frame per axis MSB (the
-kernel's proven access).
+datasheet, so it is off by default (`burst_read=False`): one 2-byte frame per axis
+MSB, the kernel's proven access.
 
 Every transaction is followed by a verification frame, a 3-byte read from
 STATUS (STATUS, register 0x01, REVID by the same auto-decrement): STATUS bit 0
@@ -90,6 +90,16 @@ COUNT_MAX = 4095
 
 _AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
 
+# Fastest SPI clock the part is known to run at (an ATmega128 example for the D01 runs
+# it at 4 MHz); the datasheet's own figure could not be retrieved. Faster is refused.
+SPI_MAX_HZ = 4_000_000
+# Wait after RST is released before the first frame (openmag waits about 20 ms).
+DEFAULT_STARTUP_DELAY_S = 0.02
+# At rest |f| must be within this of 1 g. The closest two sensitivities (D01 1333 and
+# E02 1000 counts/g) differ by a third, so a wrong variant cannot pass.
+DEFAULT_AT_REST_TOLERANCE_G = 0.15
+AT_REST_SAMPLES = 8
+
 
 class Sca3000Error(Exception):
     """Base class of every SCA3000 driver error."""
@@ -121,6 +131,10 @@ class Sca3000ChecksumError(Sca3000Error):
 
 class Sca3000StuckError(Sca3000Error):
     """The same sample came back too many reads in a row (stuck data path)."""
+
+
+class Sca3000AtRestError(Sca3000Error):
+    """At start the part does not read 1 g: the wrong variant, or not at rest."""
 
 
 class Sca3000UnsupportedError(Sca3000Error):
@@ -169,6 +183,17 @@ def decode_temperature_raw(msb, lsb):
 def temperature_raw_to_c(raw):
     """Convert the 9-bit temperature code to degrees Celsius (kernel scale/offset)."""
     return (raw - TEMP_OFFSET_RAW) * TEMP_SCALE_C
+
+
+def check_spi_speed(max_speed_hz):
+    """Raise ValueError unless `max_speed_hz` is a clock the part allows (<= SPI_MAX_HZ)."""
+    if isinstance(max_speed_hz, bool) or not isinstance(max_speed_hz, int) \
+            or max_speed_hz <= 0:
+        raise ValueError(f'max_speed_hz must be a positive int, got {max_speed_hz!r}')
+    if max_speed_hz > SPI_MAX_HZ:
+        raise ValueError(f'SPI clock {max_speed_hz / 1e6:g} MHz is above the '
+                         f'{SPI_MAX_HZ / 1e6:g} MHz the SCA3000 is known to run at')
+    return max_speed_hz
 
 
 def parse_axis_map(axis_map):
@@ -224,10 +249,19 @@ class Sca3000Driver:
     """
 
     def __init__(self, spi, variant='d01', spi_mode=0, max_speed_hz=1_000_000,
-                 retries=3, burst_read=True, check_revid=True, axis_map=None,
+                 retries=3, burst_read=False, check_revid=True, axis_map=None,
                  expected_revid_major=None, stuck_limit=None,
-                 gravity_mps2=STANDARD_GRAVITY_MPS2):
-        """Configure the SPI device (mode, clock) and validate the options."""
+                 gravity_mps2=STANDARD_GRAVITY_MPS2, unlock_check=True,
+                 startup_delay_s=DEFAULT_STARTUP_DELAY_S,
+                 at_rest_tolerance_g=DEFAULT_AT_REST_TOLERANCE_G, sleep=time.sleep):
+        """
+        Configure the SPI device (mode, clock) and validate the options.
+
+        Safe defaults: one proven 2-byte frame per axis (`burst_read` off), every
+        transaction checked against REVID (`check_revid`), STATUS read after the
+        unlock (`unlock_check`), `startup_delay_s` before the first frame, and the
+        at-rest check of `initialise` (`at_rest_tolerance_g`, 0 = off).
+        """
         if not hasattr(spi, 'xfer2'):
             raise ValueError(f'spi must have xfer2(list) -> list, got {type(spi).__name__}')
         variant = str(variant).lower()
@@ -236,8 +270,12 @@ class Sca3000Driver:
                              f'got {variant!r}')
         if spi_mode not in (0, 1, 2, 3):
             raise ValueError(f'SPI mode must be 0..3, got {spi_mode!r}')
-        if not isinstance(max_speed_hz, int) or max_speed_hz <= 0:
-            raise ValueError(f'max_speed_hz must be a positive int, got {max_speed_hz!r}')
+        check_spi_speed(max_speed_hz)
+        if not startup_delay_s >= 0.0:
+            raise ValueError(f'startup_delay_s must be >= 0, got {startup_delay_s!r}')
+        if not 0.0 <= at_rest_tolerance_g < 1.0:
+            raise ValueError(f'at_rest_tolerance_g must be 0 (off) .. < 1, got '
+                             f'{at_rest_tolerance_g!r}')
         if not isinstance(retries, int) or retries < 0:
             raise ValueError(f'retries must be an int >= 0, got {retries!r}')
         if stuck_limit is not None and (not isinstance(stuck_limit, int) or stuck_limit < 2):
@@ -255,6 +293,10 @@ class Sca3000Driver:
                                      else frozenset(int(m) for m in expected_revid_major))
         self.stuck_limit = stuck_limit
         self.gravity_mps2 = float(gravity_mps2)
+        self.unlock_check = bool(unlock_check)
+        self.startup_delay_s = float(startup_delay_s)
+        self.at_rest_tolerance_g = float(at_rest_tolerance_g)
+        self._sleep = sleep
         self.revid = None
         self.initialised = False
         self.stats = {'frames': 0, 'reads': 0, 'frame_errors': 0, 'retries': 0}
@@ -372,10 +414,15 @@ class Sca3000Driver:
         return bool(self.read_register(REG_STATUS) & STATUS_LOCK_BIT)
 
     def unlock(self):
-        """Send the unlock sequence (three separate frames) and check it took."""
+        """
+        Send the unlock sequence as the kernel does: three frames, back to back.
+
+        No frame goes between them (the part may restart the sequence on any other
+        frame). With `unlock_check` a checked STATUS read then confirms bit 5.
+        """
         for value in UNLOCK_SEQUENCE:
-            self.write_register(REG_UNLOCK, value)
-        if not self.is_unlocked():
+            self._raw_write(REG_UNLOCK, value)
+        if self.unlock_check and not self.is_unlocked():
             raise Sca3000LockError('SCA3000 did not unlock: STATUS bit 5 still clear after '
                                    'writing 0x00, 0x50, 0xA0 to UNLOCK')
 
@@ -395,20 +442,22 @@ class Sca3000Driver:
 
     # Start-up -----------------------------------------------------------------
 
-    def initialise(self, startup_delay_s=0.0):
+    def initialise(self, startup_delay_s=None, check_at_rest=True):
         """
         Identify the part and put it in normal measurement mode; return REVID.
 
-        `startup_delay_s` waits before the first frame (about 0.02 s after RST is
-        released on a real board). The set-up follows the kernel's clean set-up:
+        `startup_delay_s` (default: the driver's) waits before the first frame. With
+        `check_at_rest` (and a non-zero tolerance) the part must read 1 g at the end
+        (`check_at_rest`). The set-up follows the kernel's clean set-up:
         acknowledge INT_STATUS, clear the motion-detect enables (keeping MD_CTRL
         bits 7:6), OUT_CTRL X/Y/Z with /4 keeping bits 7:5, INT_MASK active-low
         with no sources keeping bits 4:2, MODE normal measurement keeping bits 5
         and 3. The MODE and OUT_CTRL read-backs reject a device that does not
         behave like an SCA3000.
         """
-        if startup_delay_s:
-            time.sleep(startup_delay_s)
+        delay_s = self.startup_delay_s if startup_delay_s is None else startup_delay_s
+        if delay_s:
+            self._sleep(delay_s)
         self.initialised = False
         self.revid = None
         # Two equal reads in a row: a corrupt first frame must not become the reference.
@@ -457,7 +506,43 @@ class Sca3000Driver:
         self.initialised = True
         self._last_sample = None
         self._same_count = 0
+        if check_at_rest and self.at_rest_tolerance_g:
+            self.check_at_rest()
         return revid
+
+    def check_at_rest(self):
+        """
+        Check that the part, at rest, reads 1 g; return |f| in g.
+
+        The mean of AT_REST_SAMPLES samples must be within `at_rest_tolerance_g` of
+        1 g, else `Sca3000AtRestError` names the variant whose sensitivity would make
+        it 1 g (a D01 configured as E05 reads 8.3 g), or says that none does.
+        """
+        sums = [0.0, 0.0, 0.0]
+        # Equal samples at rest are no stuck data path: the stuck count starts afterwards.
+        stuck_limit, self.stuck_limit = self.stuck_limit, None
+        try:
+            for _ in range(AT_REST_SAMPLES):
+                for axis, count in enumerate(self.read_accel_counts()):
+                    sums[axis] += count
+        finally:
+            self.stuck_limit = stuck_limit
+        counts = sum((total / AT_REST_SAMPLES) ** 2 for total in sums) ** 0.5
+        magnitude_g = counts / self.counts_per_g
+        tolerance = self.at_rest_tolerance_g
+        if abs(magnitude_g - 1.0) <= tolerance:
+            return magnitude_g
+        fits = sorted((abs(counts / per_g - 1.0), name) for name, per_g in COUNTS_PER_G.items()
+                      if abs(counts / per_g - 1.0) <= tolerance)
+        if fits:
+            name = fits[0][1]
+            hint = (f'the counts fit an SCA3000-{name.upper()} '
+                    f'({counts / COUNTS_PER_G[name]:.2f} g): set the variant to {name}')
+        else:
+            hint = 'no variant fits: the part is not at rest, or not an SCA3000 listed here'
+        raise Sca3000AtRestError(
+            f'SCA3000-{self.variant.upper()} reads {magnitude_g:.2f} g at rest '
+            f'({counts:.0f} counts, expected 1 g +- {tolerance:.2f} g); {hint}')
 
     @staticmethod
     def _verify(reg, wrote, read_back, name):

@@ -20,6 +20,10 @@ data registers read zero in motion-detection mode and while OUT_CTRL bits 7:5
 are not all set; reads below address 0x00 return 0x00. The ring buffer is not
 modelled (BUF_COUNT reads 0).
 
+Strict mode (the default): any frame other than the next UNLOCK write aborts an
+unlock in progress, and a clock above the part's limit (`SPI_MAX_HZ`) corrupts every
+frame as a wrong SPI mode does. The part powers up at rest, 1 g on +z.
+
 The physical side is `set_sample(cx, cy, cz)` (13-bit counts, saturated) and
 `set_temperature_c`. Faults: `inject_frame_errors(n)`, `set_stuck(on)`,
 `set_miso(level)` (None, 0x00 or 0xFF), `set_checksum_error(on)`.
@@ -65,7 +69,7 @@ class Sca3000SpiFrontend:
         """Run one chip-select frame and return the bytes clocked out on MISO."""
         if not self.is_open:
             raise OSError(9, 'SCA3000 emulator SPI front end is closed')
-        return self._emulator.transfer(data, self.mode)
+        return self._emulator.transfer(data, self.mode, self.max_speed_hz)
 
     def xfer(self, data):
         """Run one frame (spidev's xfer; the same as xfer2 for one frame)."""
@@ -75,8 +79,15 @@ class Sca3000SpiFrontend:
 class Sca3000Emulator:
     """An SCA3000 register file with the part's SPI semantics and fault injection."""
 
-    def __init__(self, variant='d01', revid=DEFAULT_REVID, spi_mode=0, history=256):
-        """Create a powered-up part of `variant` (d01, e02, e04, e05)."""
+    def __init__(self, variant='d01', revid=DEFAULT_REVID, spi_mode=0, history=256,
+                 strict=True):
+        """
+        Create a powered-up part of `variant` (d01, e02, e04, e05), at rest (+1 g on z).
+
+        `strict` (the default) is the part as demanding as its documentation allows:
+        an unlock sequence is aborted by any other frame between its three writes,
+        and a clock above `regs.SPI_MAX_HZ` corrupts every frame.
+        """
         variant = str(variant).lower()
         if variant not in regs.COUNTS_PER_G:
             raise ValueError(f'SCA3000 variant must be one of '
@@ -87,6 +98,7 @@ class Sca3000Emulator:
         self.counts_per_g = regs.COUNTS_PER_G[variant]
         self.revid = revid
         self.spi_mode = spi_mode
+        self.strict = bool(strict)
         self._lock = threading.RLock()
         self.frames = collections.deque(maxlen=history)
         self.frame_count = 0
@@ -113,7 +125,7 @@ class Sca3000Emulator:
             self._unlock_progress = 0
             self._previous_frame_corrupt = False
             if not hasattr(self, '_sample'):
-                self._sample = (0, 0, 0)
+                self._sample = (0, 0, int(round(self.counts_per_g)))
                 self.set_temperature_c(ROOM_TEMPERATURE_C)
             self._frozen = self._sample
 
@@ -191,8 +203,8 @@ class Sca3000Emulator:
 
     # SPI side ---------------------------------------------------------------------
 
-    def transfer(self, data, spi_mode=0):
-        """Process one chip-select frame `data` and return the MISO bytes."""
+    def transfer(self, data, spi_mode=0, speed_hz=None):
+        """Process one chip-select frame `data` (at clock `speed_hz`); return MISO bytes."""
         frame = [int(b) & 0xFF for b in data]
         with self._lock:
             self.frame_count += 1
@@ -205,9 +217,14 @@ class Sca3000Emulator:
                 corrupt = True
             if spi_mode != self.spi_mode:
                 corrupt = True
+            if self.strict and speed_hz is not None and speed_hz > regs.SPI_MAX_HZ:
+                corrupt = True
             addr_byte = frame[0]
             reg = addr_byte >> 2
             is_write = bool(addr_byte & regs.WRITE_FLAG)
+            if self.strict and not (is_write and reg == regs.REG_UNLOCK):
+                # The three unlock writes must follow each other with no other frame.
+                self._unlock_progress = 0
             if addr_byte & 0x01 or (is_write and len(frame) != 2):
                 corrupt = True
             status = self._status_byte()

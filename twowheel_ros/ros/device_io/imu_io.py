@@ -10,6 +10,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
 from twowheel_ros.control.estimator import naive_tilt
+from twowheel_ros.devices.sca3000.driver import check_spi_speed
+from twowheel_ros.devices.sca3000.driver import DEFAULT_AT_REST_TOLERANCE_G
+from twowheel_ros.devices.sca3000.driver import DEFAULT_STARTUP_DELAY_S
 from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.sca3000.driver import Sca3000Error
@@ -35,6 +38,20 @@ IMU_IO_PARAMS = (
     ParamSpec('reconnect_period', 1.0, 'time between re-initialisations in a fault', 's',
               0.05, 60.0),
     ParamSpec('diagnostics_period', 0.5, 'time between diagnostics', 's', 0.01, 60.0),
+    ParamSpec('burst_read', False,
+              'X, Y, Z in one 6-byte frame (unverified on the part; off = a frame per axis)',
+              read_only=True),
+    ParamSpec('revision_check', True,
+              'check every transaction with a STATUS and REVID read (catches a lost MISO)',
+              read_only=True),
+    ParamSpec('unlock_check', True, 'read STATUS after the unlock sequence to confirm it',
+              read_only=True),
+    ParamSpec('startup_delay', DEFAULT_STARTUP_DELAY_S,
+              'wait before the first frame (after power-up or reset)', 's', 0.0, 1.0,
+              read_only=True),
+    ParamSpec('at_rest_tolerance', DEFAULT_AT_REST_TOLERANCE_G,
+              'at start |f| must be 1 g within this (names the variant otherwise; 0 = off)',
+              'g', 0.0, 0.5, read_only=True),
 )
 
 
@@ -169,18 +186,32 @@ class ImuIo(DeviceLink):
 
 
 def make_connect(values, variant, emulator=None):
-    """Return the connect() callable of the SCA3000 for the node's parameter values."""
+    """
+    Return the connect() callable of the SCA3000 for the node's parameter values.
+
+    An SPI clock the part does not allow is refused here, at configuration. The
+    at-rest check runs on the first connection only: a reconnect may happen while
+    the robot moves.
+    """
+    check_spi_speed(values['spi_speed_hz'])
     kwargs = {'variant': variant, 'spi_mode': values['spi_mode'],
-              'max_speed_hz': values['spi_speed_hz'], 'axis_map': list(values['axis_map'])}
+              'max_speed_hz': values['spi_speed_hz'], 'axis_map': list(values['axis_map']),
+              'burst_read': values['burst_read'], 'check_revid': values['revision_check'],
+              'unlock_check': values['unlock_check'],
+              'startup_delay_s': values['startup_delay'],
+              'at_rest_tolerance_g': values['at_rest_tolerance']}
+    first = [True]
+
+    def initialised(driver):
+        driver.initialise(check_at_rest=first[0])
+        first[0] = False
+        return driver
 
     if values['transport'] == 'spidev':
         def connect():
-            driver = Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs)
-            driver.initialise()
-            return driver
+            return initialised(
+                Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs))
     else:
         def connect():
-            driver = Sca3000Driver(emulator.spi_device(), **kwargs)
-            driver.initialise()
-            return driver
+            return initialised(Sca3000Driver(emulator.spi_device(), **kwargs))
     return connect
