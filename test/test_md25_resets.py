@@ -5,6 +5,7 @@ import pytest
 from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
 from twowheel_ros.devices.md25.driver import Md25BusError
 from twowheel_ros.devices.md25.driver import Md25Driver
+from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.md25.driver import Md25Serial
 from twowheel_ros.devices.md25.emulator import Md25Emulator
@@ -187,3 +188,14 @@ def test_serial_at_the_wrong_baud_rate_reads_garbage_and_fails():
         drv.read_revision()
     host_end.baudrate = 38400
     assert drv.read_revision() == 4
+
+
+def test_i2c_clock_above_100_khz_gives_garbage_and_start_up_fails():
+    emu = Md25Emulator(address=ADDR)
+    drv = Md25Driver(Md25I2c(emu.i2c_bus(clock_hz=400_000), address=ADDR),
+                     clock=lambda: emu.t_s)
+    with pytest.raises(Md25Error):
+        drv.initialise(accel=10)
+    assert emu.mode == 0
+    with pytest.raises(ValueError, match='100000 Hz'):
+        Md25I2c(emu.i2c_bus(), address=ADDR, clock_hz=400_000)

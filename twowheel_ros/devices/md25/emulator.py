@@ -26,6 +26,8 @@ choice and says so here, so that a test against it is a test against these choic
   stage value (regulation off, as the balance controller runs it).
 - A brown-out below `LOGIC_RESET_V` resets the board to its power-up state: mode 0,
   speeds 128, acceleration 5, regulation on, timeout on, counters 0.
+- I2C: a bus clocked above 100 kHz (`I2C_MAX_CLOCK_HZ`) gives garbage in strict mode
+  (the default): writes are lost, read bytes garbled.
 - Serial: the board runs at 9600 or 38400 baud (jumper). In strict mode (the default)
   a host end of a serial_pipe at another rate gets nothing: the bytes are framing
   errors (`framing_errors`) and no command runs.
@@ -71,6 +73,8 @@ POWER_UP_SPEED = 128
 LOGIC_RESET_V = 6.0
 # smbus2 / the kernel limit an I2C block transfer to 32 bytes.
 I2C_BLOCK_MAX = 32
+# Drivers clock the board at 100 kHz; no faster rate is documented (strict: garbage above).
+I2C_MAX_CLOCK_HZ = 100_000
 
 GARBLE_KINDS = ('drop', 'extra', 'flip')
 # The serial mode's two line speeds, chosen by a jumper (the MD49 sibling's, see module doc).
@@ -421,9 +425,9 @@ class Md25Emulator:
             self._pointer += 1
             return value
 
-    def i2c_bus(self):
-        """Return an smbus2.SMBus-like front end on this board."""
-        return Md25I2cFrontend(self)
+    def i2c_bus(self, clock_hz=I2C_MAX_CLOCK_HZ, strict=True):
+        """Return an smbus2.SMBus-like front end on this board (bus clock `clock_hz`)."""
+        return Md25I2cFrontend(self, clock_hz, strict)
 
     # -- serial --------------------------------------------------------------------------
 
@@ -487,10 +491,18 @@ class Md25I2cFrontend:
     Method signatures match smbus2 (`force` is accepted and has no effect).
     """
 
-    def __init__(self, emulator):
-        """Attach to an Md25Emulator."""
+    def __init__(self, emulator, clock_hz=I2C_MAX_CLOCK_HZ, strict=True):
+        """
+        Attach to an Md25Emulator on a bus clocked at `clock_hz`.
+
+        With `strict` (the default) a clock above I2C_MAX_CLOCK_HZ gives garbage: the
+        board misreads every write (ignored) and every byte read comes back garbled.
+        """
         self._emulator = emulator
+        self.clock_hz = clock_hz
+        self.strict = bool(strict)
         self.closed = False
+        self._garble_state = 0xA5
 
     def _check(self, length=None):
         if self.closed:
@@ -498,25 +510,47 @@ class Md25I2cFrontend:
         if length is not None and not 0 <= length <= I2C_BLOCK_MAX:
             raise ValueError(f'I2C block length must be 0..{I2C_BLOCK_MAX}, got {length}')
 
+    @property
+    def _overclocked(self):
+        return self.strict and self.clock_hz > I2C_MAX_CLOCK_HZ
+
+    def _read(self, i2c_addr, register, length):
+        data = self._emulator.i2c_read(i2c_addr, register, length)
+        if not self._overclocked:
+            return list(data)
+        out = []
+        for byte in data:
+            # An 8-bit Galois LFSR: garbage that changes from byte to byte.
+            state = self._garble_state
+            state = ((state >> 1) ^ 0xB8) if state & 1 else state >> 1
+            self._garble_state = state
+            out.append(byte ^ state)
+        return out
+
+    def _write(self, i2c_addr, register, data):
+        if self._overclocked:
+            return
+        self._emulator.i2c_write(i2c_addr, register, data)
+
     def read_byte_data(self, i2c_addr, register, force=None):
         """Read one byte from `register`."""
         self._check()
-        return self._emulator.i2c_read(i2c_addr, register, 1)[0]
+        return self._read(i2c_addr, register, 1)[0]
 
     def read_i2c_block_data(self, i2c_addr, register, length, force=None):
         """Read `length` bytes from `register` upward (auto-increment); return a list."""
         self._check(length)
-        return list(self._emulator.i2c_read(i2c_addr, register, length))
+        return self._read(i2c_addr, register, length)
 
     def write_byte_data(self, i2c_addr, register, value, force=None):
         """Write one byte to `register`."""
         self._check()
-        self._emulator.i2c_write(i2c_addr, register, [value])
+        self._write(i2c_addr, register, [value])
 
     def write_i2c_block_data(self, i2c_addr, register, data, force=None):
         """Write bytes to `register` upward (auto-increment)."""
         self._check(len(data))
-        self._emulator.i2c_write(i2c_addr, register, list(data))
+        self._write(i2c_addr, register, list(data))
 
     def write_byte(self, i2c_addr, value, force=None):
         """Write a bare byte: the MD25 takes it as the register pointer."""

@@ -1,0 +1,86 @@
+"""Md25Io (the MD25 side of the graph) through a board reset, on the strict emulator."""
+
+from twowheel_ros.devices.md25.emulator import Md25Emulator
+from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
+from twowheel_ros.ros.device_io.md25_io import make_connect
+from twowheel_ros.ros.device_io.md25_io import Md25Io
+from twowheel_ros.ros.infra import conversions
+
+
+class _Logger:
+    """Collects log lines."""
+
+    def __init__(self):
+        self.lines = []
+
+    def _log(self, text, **kwargs):
+        self.lines.append(text)
+
+    info = warning = error = debug = _log
+
+
+class _Node:
+    """Just enough of an rclpy node for Md25Io (publishers nobody listens to)."""
+
+    def __init__(self):
+        self.logger = _Logger()
+
+    def get_logger(self):
+        return self.logger
+
+    def create_publisher(self, *args):
+        return type('Pub', (), {'get_subscription_count': lambda self: 0})()
+
+    def create_subscription(self, *args):
+        return None
+
+    def create_service(self, *args):
+        return None
+
+
+def _io(revision=4):
+    emulator = Md25Emulator(revision=revision)
+    values = {spec.name: spec.default for spec in MD25_IO_PARAMS}
+    values.update(transport='emulator', rate=200.0)
+    node = _Node()
+    io = Md25Io(node, make_connect(values, emulator), values, 'test', lambda: emulator.t_s)
+    io.start(0.0)
+    assert io.connected
+    return emulator, io, node
+
+
+def _values(status):
+    return {item.key: item.value for item in status.values}
+
+
+def test_a_reset_at_full_battery_is_reported_and_zero_volts_stays_a_stop():
+    emulator, io, node = _io()
+    io.cycle(None, 0.0)
+    emulator.power_cycle()
+    for k in range(1, 4):
+        emulator.advance(0.005)
+        io.cycle(None, 0.005 * k)
+        # 0 V (no command yet) after the reset: no byte the board reads as reverse.
+        assert emulator.motor_targets() == (0.0, 0.0)
+    assert (emulator.mode, emulator.regulation_enabled) == (1, False)
+    status = io.diagnostic(0.02)
+    assert status.level == conversions.DIAG_WARN
+    assert 'reset detected' in status.message and 'mode 0' in status.message
+    assert _values(status)['bus_reinitialisations'] == '1'
+    assert any('reset detected' in line for line in node.logger.lines)
+
+
+def test_safe_stop_after_an_unnoticed_reset_is_still_a_stop():
+    emulator, io, node = _io()
+    io.cycle(None, 0.0)
+    emulator.i2c_write(0x58, 0, [100, 100])
+    emulator.power_cycle()
+    emulator.i2c_write(0x58, 0, [100, 100])  # mode 0: both motors at -28 until stopped
+    io.shutdown()
+    assert emulator.motor_targets() == (0.0, 0.0)
+
+
+def test_old_revision_diagnostics_do_not_claim_the_hardware_timeout():
+    emulator, io, node = _io(revision=1)
+    status = io.diagnostic(0.0)
+    assert _values(status)['hardware_timeout'].startswith('unverifiable')
