@@ -1,8 +1,8 @@
 """Md25Io (the MD25 side of the graph) through a board reset, on the strict emulator."""
 
 from twowheel_ros.devices.md25.emulator import Md25Emulator
-from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
 from twowheel_ros.ros.device_io.md25_io import make_connect
+from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
 from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.infra import conversions
 
