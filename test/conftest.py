@@ -166,3 +166,40 @@ def ros_context(ros_domain_id):
         yield context
     finally:
         context.try_shutdown()
+
+
+class _FakeLogger:
+    """Collects log lines (the rclpy logger methods, throttling ignored)."""
+
+    def __init__(self):
+        self.lines = []
+
+    def _log(self, text, **kwargs):
+        self.lines.append(text)
+
+    info = warning = error = debug = _log
+
+
+class _FakeNode:
+    """Just enough of an rclpy node for the device I/O classes: nobody listens."""
+
+    def __init__(self):
+        self.logger = _FakeLogger()
+
+    def get_logger(self):
+        return self.logger
+
+    def create_publisher(self, *args):
+        return type('Pub', (), {'get_subscription_count': lambda self: 0})()
+
+    def create_subscription(self, *args):
+        return None
+
+    def create_service(self, *args):
+        return None
+
+
+@pytest.fixture
+def fake_node():
+    """Return a stand-in rclpy node for Md25Io, ImuIo, ActuatorIo driven without ROS."""
+    return _FakeNode()

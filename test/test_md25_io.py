@@ -7,42 +7,10 @@ from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.infra import conversions
 
 
-class _Logger:
-    """Collects log lines."""
-
-    def __init__(self):
-        self.lines = []
-
-    def _log(self, text, **kwargs):
-        self.lines.append(text)
-
-    info = warning = error = debug = _log
-
-
-class _Node:
-    """Just enough of an rclpy node for Md25Io (publishers nobody listens to)."""
-
-    def __init__(self):
-        self.logger = _Logger()
-
-    def get_logger(self):
-        return self.logger
-
-    def create_publisher(self, *args):
-        return type('Pub', (), {'get_subscription_count': lambda self: 0})()
-
-    def create_subscription(self, *args):
-        return None
-
-    def create_service(self, *args):
-        return None
-
-
-def _io(revision=4):
+def _io(node, revision=4):
     emulator = Md25Emulator(revision=revision)
     values = {spec.name: spec.default for spec in MD25_IO_PARAMS}
     values.update(transport='emulator', rate=200.0)
-    node = _Node()
     io = Md25Io(node, make_connect(values, emulator), values, 'test', lambda: emulator.t_s)
     io.start(0.0)
     assert io.connected
@@ -53,8 +21,8 @@ def _values(status):
     return {item.key: item.value for item in status.values}
 
 
-def test_a_reset_at_full_battery_is_reported_and_zero_volts_stays_a_stop():
-    emulator, io, node = _io()
+def test_a_reset_at_full_battery_is_reported_and_zero_volts_stays_a_stop(fake_node):
+    emulator, io, node = _io(fake_node)
     io.cycle(None, 0.0)
     emulator.power_cycle()
     for k in range(1, 4):
@@ -70,8 +38,8 @@ def test_a_reset_at_full_battery_is_reported_and_zero_volts_stays_a_stop():
     assert any('reset detected' in line for line in node.logger.lines)
 
 
-def test_safe_stop_after_an_unnoticed_reset_is_still_a_stop():
-    emulator, io, node = _io()
+def test_safe_stop_after_an_unnoticed_reset_is_still_a_stop(fake_node):
+    emulator, io, node = _io(fake_node)
     io.cycle(None, 0.0)
     emulator.i2c_write(0x58, 0, [100, 100])
     emulator.power_cycle()
@@ -80,7 +48,7 @@ def test_safe_stop_after_an_unnoticed_reset_is_still_a_stop():
     assert emulator.motor_targets() == (0.0, 0.0)
 
 
-def test_old_revision_diagnostics_do_not_claim_the_hardware_timeout():
-    emulator, io, node = _io(revision=1)
+def test_old_revision_diagnostics_do_not_claim_the_hardware_timeout(fake_node):
+    emulator, io, node = _io(fake_node, revision=1)
     status = io.diagnostic(0.0)
     assert _values(status)['hardware_timeout'].startswith('unverifiable')

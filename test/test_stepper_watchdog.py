@@ -93,38 +93,7 @@ def test_move_while_homing_is_answered_busy():
         link.move_to(100, 500, 2000)
 
 
-class _Logger:
-    """Collects log lines."""
-
-    def __init__(self):
-        self.lines = []
-
-    def _log(self, text, **kwargs):
-        self.lines.append(text)
-
-    info = warning = error = debug = _log
-
-
-class _Node:
-    """Just enough of an rclpy node for ActuatorIo (publishers nobody listens to)."""
-
-    def __init__(self):
-        self.logger = _Logger()
-
-    def get_logger(self):
-        return self.logger
-
-    def create_publisher(self, *args):
-        return type('Pub', (), {'get_subscription_count': lambda self: 0})()
-
-    def create_subscription(self, *args):
-        return None
-
-    def create_service(self, *args):
-        return None
-
-
-def _actuator_io(emulator, port, **settings):
+def _actuator_io(node, port, **settings):
     from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
     from twowheel_ros.ros.device_io.actuator_io import ActuatorIo
     from twowheel_ros.ros.device_io.actuator_io import make_connect
@@ -132,14 +101,14 @@ def _actuator_io(emulator, port, **settings):
     values.update({'link_timeout': 0.005, 'link_retries': 1}, **settings)
     connect = make_connect(values, LIMITS, port=port)
     scale = StepScale(0.0254e-3, LIMITS.max_steps)
-    return ActuatorIo(_Node(), connect, LIMITS, scale, values, 'test')
+    return ActuatorIo(node, connect, LIMITS, scale, values, 'test')
 
 
-def test_actuator_io_sends_stop_when_it_enters_a_fault():
+def test_actuator_io_sends_stop_when_it_enters_a_fault(fake_node):
     host, device = serial_pipe_pair('stepper')
     emulator = StepperEmulator(LIMITS, homed=True)
     emulator.attach(device)
-    io = _actuator_io(emulator, host, error_limit=2, home_on_start=False)
+    io = _actuator_io(fake_node, host, error_limit=2, home_on_start=False)
     io.start(0.0)
     io.cycle(None, 0.0)
     io._target_steps = 1500
@@ -154,11 +123,11 @@ def test_actuator_io_sends_stop_when_it_enters_a_fault():
     assert emulator.state == proto.STATE_STOPPING
 
 
-def test_actuator_io_recovers_from_a_host_lost_fault_and_resumes():
+def test_actuator_io_recovers_from_a_host_lost_fault_and_resumes(fake_node):
     host, device = serial_pipe_pair('stepper')
     emulator = StepperEmulator(LIMITS, homed=True)
     emulator.attach(device)
-    io = _actuator_io(emulator, host, home_on_start=False, watchdog_timeout=0.1)
+    io = _actuator_io(fake_node, host, home_on_start=False, watchdog_timeout=0.1)
     io.start(0.0)
     io.cycle(None, 0.0)
     io._target_steps = 1000
