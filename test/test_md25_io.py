@@ -1,5 +1,7 @@
 """Md25Io (the MD25 side of the graph) through a board reset, on the strict emulator."""
 
+import pytest
+
 from twowheel_ros.devices.md25.emulator import Md25Emulator
 from twowheel_ros.ros.device_io.md25_io import make_connect
 from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
@@ -52,3 +54,16 @@ def test_old_revision_diagnostics_do_not_claim_the_hardware_timeout(fake_node):
     emulator, io, node = _io(fake_node, revision=1)
     status = io.diagnostic(0.0)
     assert _values(status)['hardware_timeout'].startswith('unverifiable')
+
+
+def test_a_rate_the_line_cannot_carry_is_refused_at_configuration():
+    values = {spec.name: spec.default for spec in MD25_IO_PARAMS}
+    values.update(transport='serial', rate=200.0, serial_port='/dev/ttyUSB0',
+                  serial_baud=38400)
+    with pytest.raises(ValueError, match=r'200 Hz.*at most 158 Hz'):
+        make_connect(values)
+    values.update(transport='i2c', i2c_bus='/dev/i2c-1', i2c_address=0x58, rate=500.0)
+    with pytest.raises(ValueError, match=r'/dev/i2c-1.*at most 414 Hz'):
+        make_connect(values)
+    values.update(rate=200.0)
+    make_connect(values)

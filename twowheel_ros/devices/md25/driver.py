@@ -184,7 +184,7 @@ def check_cycle_budget(transport, rate_hz, deadline_s=None):
             f'MD25 cycle rate {rate_hz:.0f} Hz does not fit on {where}: a cycle is '
             f'{budget["bits_per_cycle"] / 8:.0f} bytes, {budget["cycle_s"] * 1e3:.2f} ms '
             f'of line time, {budget["utilisation"] * 100:.0f} % of the line; at most '
-            f'{budget["max_rate_hz"]:.0f} Hz (or a faster line)')
+            f'{math.floor(budget["max_rate_hz"])} Hz (or a faster line)')
     if deadline_s is not None and budget['cycle_s'] > deadline_s:
         raise ValueError(
             f'MD25 cycle deadline {deadline_s * 1e3:.2f} ms is shorter than '

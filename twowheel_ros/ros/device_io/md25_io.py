@@ -423,16 +423,18 @@ def make_connect(values, emulator=None):
     """
     kwargs = {'retries': values['bus_retries'], 'invert_left': values['invert_left'],
               'invert_right': values['invert_right'],
-              'cycle_deadline_s': cycle_deadline_s(values), 'cycle_rate_hz': values['rate']}
+              'cycle_deadline_s': cycle_deadline_s(values)}
     transport = values['transport']
     # Refuse a rate the line cannot carry now, with the figures, not at every reconnect.
+    # The in-process emulator has no wire to fill.
     if transport == 'serial':
         line = types.SimpleNamespace(baudrate=values['serial_baud'],
                                      stopbits=SERIAL_DEFAULT_STOPBITS)
         check_cycle_budget(Md25Serial(line, name=values['serial_port']), values['rate'],
                            kwargs['cycle_deadline_s'])
-    else:
-        check_cycle_budget(Md25I2c(None), values['rate'], kwargs['cycle_deadline_s'])
+    elif transport == 'i2c':
+        check_cycle_budget(Md25I2c(None, name=values['i2c_bus']), values['rate'],
+                           kwargs['cycle_deadline_s'])
 
     def initialised(driver):
         try:
