@@ -1,8 +1,9 @@
 """
 Benchmark one MD25 control cycle: driver overhead, bytes on the wire, and the bus ceiling.
 
-A control cycle is what the balance loop does every period: read both encoders (one
-latched 8-byte read from register 2) and write both speeds (set_voltages against the
+A control cycle is what the balance loop does every period: read both encoders with the
+mode and acceleration (one latched 17-byte burst from register 0 on I2C; GET ENCODERS,
+GET MODE and GET ACCELERATION over serial) and write both speeds (set_voltages against the
 cached battery voltage). Printed:
 
 1. Host time per cycle (percentiles over many cycles, time.perf_counter_ns):
@@ -145,7 +146,7 @@ def main():
     args = parser.parse_args()
     cycles = args.cycles
 
-    print('MD25 control cycle = read both encoders (8-byte latched read) + set_voltages')
+    print('MD25 control cycle = read encoders, mode and acceleration (17-byte burst) + set_voltages')
     print('1. host time per cycle')
     for block in (False, True):
         emu = Md25Emulator()
@@ -161,6 +162,7 @@ def main():
     emu = Md25Emulator()
     device_end, host_end = serial_pipe_pair('bench')
     host_end.timeout = 0.1
+    host_end.baudrate = 38400  # the board's jumpered rate: the strict emulator ignores others
     emu.serial_frontend().attach(device_end)
     driver = Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
     driver.initialise()
@@ -208,6 +210,7 @@ def main():
     emu = Md25Emulator()
     device_end, host_end = serial_pipe_pair('count')
     host_end.timeout = 0.1
+    host_end.baudrate = 38400  # the board's jumpered rate: the strict emulator ignores others
     emu.serial_frontend().attach(device_end)
     driver = Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
     driver.initialise()
