@@ -5,7 +5,7 @@ Driver for the Devantech MD25 dual H-bridge over I2C (smbus2) or serial (pyseria
 speed byte, state it has written); a transport (`Md25I2c`, `Md25Serial`, both in this
 module) only moves bytes. The bus or port object is injected, so tests run against
 `twowheel_ros.devices.md25.emulator` and the robot runs on `smbus2.SMBus` or `serial.Serial`.
-Facts: ../shared/spec/hardware.md.
+Facts: the Devantech MD25 I2C and serial documentation, and PX4's MD25 driver.
 
 Errors (all `Md25Error`):
 - `Md25BusError`: a transaction failed (I2C OSError such as a NACK or a timeout, a short

@@ -2,7 +2,7 @@
 Register-level emulator of the Devantech MD25 dual H-bridge, with I2C and serial front ends.
 
 The register map, modes, command register, encoder latch and serial command set follow
-../shared/spec/hardware.md. Where the documentation is silent the emulator makes a
+the Devantech MD25 documentation. Where the documentation is silent the emulator makes a
 choice and says so here, so that a test against it is a test against these choices:
 
 - Speed registers power up at 128 (the mode-0 stop value). Switching to mode 1 without

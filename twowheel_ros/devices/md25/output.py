@@ -8,7 +8,7 @@ what the H-bridge does with a speed byte. Speeds are held in the signed mode-1 s
 
 import math
 
-# The MD25 updates its output ramp every 25 ms (hardware.md).
+# The MD25 updates its output ramp every 25 ms (the Devantech documentation).
 RAMP_TICK_S = 0.025
 SPEED_MIN = -128
 SPEED_MAX = 127

@@ -1,5 +1,5 @@
 """
-The MD25's register map, command codes and serial command table (hardware.md).
+The MD25's register map, command codes and serial command table (the Devantech documentation).
 
 One definition shared by the driver (`md25.py`) and the emulator
 (`md25_emulator.py`), so that the two cannot drift apart.

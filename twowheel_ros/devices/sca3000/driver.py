@@ -5,7 +5,7 @@ The SPI device is anything with `xfer2(list) -> list` and `mode`, `max_speed_hz`
 attributes: a `spidev.SpiDev` on the robot, the front end of
 `sca3000_emulator.Sca3000Emulator` in tests and in the simulator.
 
-Frames (hardware.md): the first byte is `reg << 2` for a read and
+Frames (the kernel's IIO driver): the first byte is `reg << 2` for a read and
 `(reg << 2) | 0x02` for a write; a write is `[addr, value]` in one chip-select
 frame, a read clocks out N bytes after the address byte, and multi-byte reads
 auto-decrement the register address.
@@ -30,7 +30,7 @@ byte alone cannot tell from a quiet device (`Sca3000BusError`).
 
 import time
 
-# Direct registers (addresses, hardware.md).
+# Direct registers (addresses as the kernel's driver has them).
 REG_REVID = 0x00
 REG_STATUS = 0x02
 REG_X_LSB = 0x04
@@ -76,7 +76,7 @@ UNLOCK_SEQUENCE = (0x00, 0x50, 0xA0)
 READ_FLAG = 0x00
 WRITE_FLAG = 0x02
 
-# Counts per g for each variant (hardware.md; kernel scale in 1e-6 m/s^2 per LSB).
+# Counts per g for each variant (the kernel's scale, 1e-6 m/s^2 per LSB).
 COUNTS_PER_G = {'d01': 1333.0, 'e02': 1000.0, 'e04': 500.0, 'e05': 160.0}
 VARIANTS_WITH_TEMPERATURE = ('d01',)
 # The kernel's scales are per standard gravity.

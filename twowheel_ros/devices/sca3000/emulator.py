@@ -2,7 +2,7 @@
 Register-level emulator of the SCA3000 accelerometer with a spidev-like front end.
 
 The emulator keeps the register file, the lock state and the indirect registers
-of the part and answers SPI frames the way hardware.md describes them: read
+of the part and answers SPI frames the way the kernel's driver uses them: read
 address `reg << 2`, write address `(reg << 2) | 0x02`, `[addr, value]` writes,
 auto-decrementing multi-byte reads, STATUS bit 0 set when the previous frame was
 corrupt, bit 1 for an EEPROM checksum error, bit 5 set once the three-frame
