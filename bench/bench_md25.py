@@ -146,7 +146,8 @@ def main():
     args = parser.parse_args()
     cycles = args.cycles
 
-    print('MD25 control cycle = read encoders, mode and acceleration (17-byte burst) + set_voltages')
+    print('MD25 control cycle = read encoders, mode and acceleration (17-byte burst) '
+          '+ set_voltages')
     print('1. host time per cycle')
     for block in (False, True):
         emu = Md25Emulator()
