@@ -2,7 +2,7 @@
 Register-level emulator of the Devantech MD25 dual H-bridge, with I2C and serial front ends.
 
 The register map, modes, command register, encoder latch and serial command set follow
-doc/hardware.md. Where the documentation is silent the emulator makes a
+the Devantech MD25 documentation. Where the documentation is silent the emulator makes a
 choice and says so here, so that a test against it is a test against these choices:
 
 - Speed registers power up at 128 (the mode-0 stop value). Switching to mode 1 without
@@ -24,7 +24,13 @@ choice and says so here, so that a test against it is a test against these choic
   leave the range, both are shifted to keep the requested difference, then clamped.
 - Speed regulation is a flag only (`regulation_enabled`); `motor_volts()` is the output
   stage value (regulation off, as the balance controller runs it).
-- A brown-out below `LOGIC_RESET_V` resets the board to its power-up state.
+- A brown-out below `LOGIC_RESET_V` resets the board to its power-up state: mode 0,
+  speeds 128, acceleration 5, regulation on, timeout on, counters 0.
+- I2C: a bus clocked above 100 kHz (`I2C_MAX_CLOCK_HZ`) gives garbage in strict mode
+  (the default): writes are lost, read bytes garbled.
+- Serial: the board runs at 9600 or 38400 baud (jumper). In strict mode (the default)
+  a host end of a serial_pipe at another rate gets nothing: the bytes are framing
+  errors (`framing_errors`) and no command runs.
 
 Physical side: `advance(dt_s)`, `motor_volts()`, `set_encoders(c1, c2)` (the shaft
 positions in counts; the board's counters hold shaft - shaft at the last reset, modulo
@@ -69,8 +75,12 @@ POWER_UP_SPEED = 128
 LOGIC_RESET_V = 6.0
 # smbus2 / the kernel limit an I2C block transfer to 32 bytes.
 I2C_BLOCK_MAX = 32
+# Drivers clock the board at 100 kHz; no faster rate is documented (strict: garbage above).
+I2C_MAX_CLOCK_HZ = 100_000
 
 GARBLE_KINDS = ('drop', 'extra', 'flip')
+# The serial mode's two line speeds, chosen by a jumper (the MD49 sibling's, see module doc).
+SERIAL_BAUDRATES = (9600, 38400)
 
 
 def _int8(byte):
@@ -417,15 +427,15 @@ class Md25Emulator:
             self._pointer += 1
             return value
 
-    def i2c_bus(self):
-        """Return an smbus2.SMBus-like front end on this board."""
-        return Md25I2cFrontend(self)
+    def i2c_bus(self, clock_hz=I2C_MAX_CLOCK_HZ, strict=True):
+        """Return an smbus2.SMBus-like front end on this board (bus clock `clock_hz`)."""
+        return Md25I2cFrontend(self, clock_hz, strict)
 
     # -- serial --------------------------------------------------------------------------
 
-    def serial_frontend(self):
+    def serial_frontend(self, baudrate=38400, strict=True):
         """Return a serial protocol parser on this board (see Md25SerialFrontend)."""
-        return Md25SerialFrontend(self)
+        return Md25SerialFrontend(self, baudrate, strict)
 
     def serial_command(self, command, data=None):
         """Execute one serial command (after the sync byte); return the reply bytes."""
@@ -483,10 +493,18 @@ class Md25I2cFrontend:
     Method signatures match smbus2 (`force` is accepted and has no effect).
     """
 
-    def __init__(self, emulator):
-        """Attach to an Md25Emulator."""
+    def __init__(self, emulator, clock_hz=I2C_MAX_CLOCK_HZ, strict=True):
+        """
+        Attach to an Md25Emulator on a bus clocked at `clock_hz`.
+
+        With `strict` (the default) a clock above I2C_MAX_CLOCK_HZ gives garbage: the
+        board misreads every write (ignored) and every byte read comes back garbled.
+        """
         self._emulator = emulator
+        self.clock_hz = clock_hz
+        self.strict = bool(strict)
         self.closed = False
+        self._garble_state = 0xA5
 
     def _check(self, length=None):
         if self.closed:
@@ -494,25 +512,47 @@ class Md25I2cFrontend:
         if length is not None and not 0 <= length <= I2C_BLOCK_MAX:
             raise ValueError(f'I2C block length must be 0..{I2C_BLOCK_MAX}, got {length}')
 
+    @property
+    def _overclocked(self):
+        return self.strict and self.clock_hz > I2C_MAX_CLOCK_HZ
+
+    def _read(self, i2c_addr, register, length):
+        data = self._emulator.i2c_read(i2c_addr, register, length)
+        if not self._overclocked:
+            return list(data)
+        out = []
+        for byte in data:
+            # An 8-bit Galois LFSR: garbage that changes from byte to byte.
+            state = self._garble_state
+            state = ((state >> 1) ^ 0xB8) if state & 1 else state >> 1
+            self._garble_state = state
+            out.append(byte ^ state)
+        return out
+
+    def _write(self, i2c_addr, register, data):
+        if self._overclocked:
+            return
+        self._emulator.i2c_write(i2c_addr, register, data)
+
     def read_byte_data(self, i2c_addr, register, force=None):
         """Read one byte from `register`."""
         self._check()
-        return self._emulator.i2c_read(i2c_addr, register, 1)[0]
+        return self._read(i2c_addr, register, 1)[0]
 
     def read_i2c_block_data(self, i2c_addr, register, length, force=None):
         """Read `length` bytes from `register` upward (auto-increment); return a list."""
         self._check(length)
-        return list(self._emulator.i2c_read(i2c_addr, register, length))
+        return self._read(i2c_addr, register, length)
 
     def write_byte_data(self, i2c_addr, register, value, force=None):
         """Write one byte to `register`."""
         self._check()
-        self._emulator.i2c_write(i2c_addr, register, [value])
+        self._write(i2c_addr, register, [value])
 
     def write_i2c_block_data(self, i2c_addr, register, data, force=None):
         """Write bytes to `register` upward (auto-increment)."""
         self._check(len(data))
-        self._emulator.i2c_write(i2c_addr, register, list(data))
+        self._write(i2c_addr, register, list(data))
 
     def write_byte(self, i2c_addr, value, force=None):
         """Write a bare byte: the MD25 takes it as the register pointer."""
@@ -546,12 +586,18 @@ class Md25SerialFrontend:
     it over a pty with `open_pty()` or on an in-memory serial end with `attach(end)`.
     """
 
-    def __init__(self, emulator):
-        """Attach a parser in its idle state to an Md25Emulator."""
+    def __init__(self, emulator, baudrate=38400, strict=True):
+        """Attach a parser in its idle state to an Md25Emulator, jumpered to `baudrate`."""
+        if baudrate not in SERIAL_BAUDRATES:
+            raise ValueError(f'the MD25 serial mode runs at {SERIAL_BAUDRATES} baud (a '
+                             f'jumper), got {baudrate}')
         self._emulator = emulator
+        self.baudrate = baudrate
+        self.strict = bool(strict)
         self._state = 'sync'
         self._command = None
         self.dropped_bytes = 0
+        self.framing_errors = 0
         self.commands = 0
 
     def feed(self, data):
@@ -588,8 +634,16 @@ class Md25SerialFrontend:
 
     def attach(self, end):
         """Answer synchronously on a serial_pipe end (the driver uses the other end)."""
+        end.baudrate = self.baudrate
+
         def on_receive(port):
-            reply = self.feed(port.read_all())
+            data = port.read_all()
+            host_baud = getattr(port.peer, 'baudrate', self.baudrate)
+            if self.strict and host_baud != self.baudrate:
+                # A UART at another rate samples mid-bit: framing errors, nothing executed.
+                self.framing_errors += len(data)
+                return
+            reply = self.feed(data)
             if reply:
                 port.write(reply)
         end.set_receive_callback(on_receive)
