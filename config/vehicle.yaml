@@ -2,7 +2,8 @@
 #
 # The one source of truth for the simulator, the tilt estimator and the gain design.
 # The schema is in doc/architecture.md and ../shared/spec/model.md. Every key is
-# required except imu.variant and imu.noise_counts; an unknown key is an error.
+# required except imu.variant, imu.noise_counts, imu.mounting_pitch, imu.offset_*
+# and chassis.com_forward_offset; an unknown key is an error.
 #
 # Values marked ASSUMED are plausible for the described rig but were not measured:
 # replace them with measured ones before trusting the gains on a real robot.
@@ -28,6 +29,7 @@ chassis:
   com_height: 0.03           # Lc, m. ASSUMED.
   pitch_inertia: 2.0e-3      # Jc, kg m^2. ASSUMED.
   axial_inertia: 3.0e-3      # Jcz, kg m^2. ASSUMED.
+  com_forward_offset: 0.0    # m, optional: chassis COM ahead (+x) of the body axis (commission trim).
 
 lower:
   mass: 0.4                  # Ml, kg. ASSUMED.
@@ -70,3 +72,7 @@ imu:
   height: 0.10               # r_s, m above the axle. ASSUMED.
   variant: d01               # SCA3000 variant: d01, e02, e04 or e05.
   noise_counts: 3.0          # rms noise per axis, counts. ASSUMED (no datasheet figure found).
+  mounting_pitch: 0.0        # rad, optional: sensor pitch on the body about +y (commission imu).
+  offset_x: 0.0              # m/s^2, optional: sensor x-axis bias (commission imu).
+  offset_y: 0.0              # m/s^2, optional: sensor y-axis bias.
+  offset_z: 0.0              # m/s^2, optional: sensor z-axis bias.

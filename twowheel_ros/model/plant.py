@@ -157,6 +157,11 @@ class Plant:
         self._stroke_steps = p.stroke_steps
         self._thrust_limit = p.actuator_thrust_limit
         self._stall = cfg.stepper_stall
+        # Gravity torque of a chassis centre of mass ahead of the body axis, per cos(theta).
+        self._com_torque_nm = p.gravity * p.chassis_mass * p.chassis_com_forward_offset
+        # Spin inertia of one wheel and its motor, for a body held with the wheels lifted.
+        self._lifted_inertia = p.wheel_spin_inertia + p.motor_rotor_inertia
+        self._held = False
         self._consts = (self._dt, self._kt_ra, self._c1, self._tc, self._rw, self._lever,
                         self._cv, self._cc, self._creep, self._theta_o, self._roller,
                         self._kr, self._cr, self._g)
@@ -198,6 +203,7 @@ class Plant:
         self._pos_steps = steps
         self._cmd_steps = steps
         self._pending = 0
+        self._held = False
         self._budget = 0.0
         self._q = steps * self._step_len
         self._qdot = 0.0
@@ -254,6 +260,48 @@ class Plant:
         X' = s' cos(phi), Y' = s' sin(phi), integrated each step at the midpoint heading.
         """
         return (self._pose_x, self._pose_y, self._phi)
+
+    def hold_body(self, theta_rad):
+        """
+        Hold the body still at tilt theta_rad with both wheels off the ground.
+
+        A stand or a hand holds the body: until `set_state`, each wheel spins freely on
+        its shaft (its spin inertia plus the motor's, the motor law and the Coulomb
+        friction with sticking), the body and the axle do not move, and the sensor
+        reads gravity at the held tilt.
+        """
+        q = self.q
+        self.set_state((q[0], q[1], float(theta_rad), q[3]), (0.0, 0.0, 0.0, 0.0))
+        self._held = True
+
+    @property
+    def held(self):
+        """Return True while the body is held with the wheels lifted (`hold_body`)."""
+        return self._held
+
+    def _step_held(self, volts_l, volts_r):
+        dt = self._dt
+        inertia = self._lifted_inertia
+        denom = inertia + dt * self._c1
+        slip = dt * self._tc / denom
+        rates = []
+        for rate, volts in ((self._dld, volts_l), (self._drd, volts_r)):
+            free = (inertia * rate + dt * self._kt_ra * volts) / denom
+            if abs(free) <= slip:
+                rates.append(0.0)
+            else:
+                rates.append(free - slip if free > 0.0 else free + slip)
+        self._qdd = ((rates[0] - self._dld) / dt, (rates[1] - self._drd) / dt, 0.0, 0.0)
+        self._dld, self._drd = rates
+        self._dl += dt * rates[0]
+        self._dr += dt * rates[1]
+        self.sensor_force = (-self._g * self._sin_th, 0.0, self._g * self._cos_th)
+        il = (volts_l - self._ke * rates[0]) / self._ra
+        ir = (volts_r - self._ke * rates[1]) / self._ra
+        self.motor_currents_a = (il, ir)
+        self.motor_volts = (volts_l, volts_r)
+        self.electrical_energy_j += dt * (volts_l * il + volts_r * ir)
+        self.t_s += dt
 
     def relative_wheel_angles(self):
         """Return the encoder angles alpha = d - theta (left, right), rad."""
@@ -331,6 +379,9 @@ class Plant:
 
     def step(self, volts_l, volts_r):
         """Advance one physics step with the motor voltages (V) held over it."""
+        if self._held:
+            self._step_held(volts_l, volts_r)
+            return
         (dt, kt_ra, c1, tc, rw, lever, cv, cc, creep, theta_o, roller, kr, cr,
          gravity) = self._consts
         if self._pending:
@@ -384,6 +435,9 @@ class Plant:
             dy = dt * slope * lever * lever
             a00 += dy
             a01 -= dy
+
+        if self._com_torque_nm != 0.0:
+            f2 += self._com_torque_nm * c
 
         # Push at a height.
         fd = self._fd

@@ -86,6 +86,11 @@ _SCHEMA = (
 _OPTIONAL = (
     ('imu', 'variant', 'imu_variant', 'variant', 'd01'),
     ('imu', 'noise_counts', 'imu_noise_counts', 'nonneg', 3.0),
+    ('imu', 'mounting_pitch', 'imu_mounting_pitch', 'real', 0.0),
+    ('imu', 'offset_x', 'imu_offset_x', 'real', 0.0),
+    ('imu', 'offset_y', 'imu_offset_y', 'real', 0.0),
+    ('imu', 'offset_z', 'imu_offset_z', 'real', 0.0),
+    ('chassis', 'com_forward_offset', 'chassis_com_forward_offset', 'real', 0.0),
 )
 
 
@@ -97,6 +102,13 @@ class VehicleParams:
     Attribute names are `<section>_<key>` of the YAML file (for example
     `wheel_radius` is `wheel.radius`, in m), except `gravity`, `yaw_viscous`,
     `yaw_coulomb` (section `ground`) and `aux_wheel_*` (section `aux_wheels`).
+
+    Optional imperfections, zero on an ideal build: `imu_mounting_pitch` (rad) is the
+    accelerometer's pitch on the body about +y, positive in the sense of the tilt (the
+    sensor reads the tilt plus this angle); `imu_offset_x/y/z` (m/s^2) are the biases
+    each sensor axis adds to its reading; `chassis_com_forward_offset` (m) is how far
+    the chassis centre of mass sits ahead of the body axis (+x), which makes the body
+    balance leaning back.
     """
 
     wheel_radius: float
@@ -143,6 +155,11 @@ class VehicleParams:
     imu_height: float
     imu_variant: str = 'd01'
     imu_noise_counts: float = 3.0
+    imu_mounting_pitch: float = 0.0
+    imu_offset_x: float = 0.0
+    imu_offset_y: float = 0.0
+    imu_offset_z: float = 0.0
+    chassis_com_forward_offset: float = 0.0
     source: str = '<defaults>'
 
     @property

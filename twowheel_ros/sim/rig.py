@@ -25,6 +25,10 @@ plant's actual payload position at 0.
 Drivers that time their checks (the MD25 encoder plausibility check) must be
 given the rig's `clock` (simulated seconds), not the wall clock.
 
+`wiring` (a `sim.wiring.Wiring`) builds the robot with wiring mistakes (crossed
+motor channels, reversed motor leads or encoders, a turned accelerometer chip)
+between the devices and the mechanics; the default is a correct build.
+
 Ground truth: `true_state()`, `t_s`, and the parts themselves (`simulator`,
 `md25`, `sca3000`, `stepper`). The MD25 battery follows changes of the
 simulator's (`simulator.set_battery_v`); a brown-out injected on the MD25
@@ -42,13 +46,15 @@ from twowheel_ros.devices.stepper.motion_profile import DEFAULT_MAX_ACCEL_STEPS_
 from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.sim.simulator import SimConfig
 from twowheel_ros.sim.simulator import Simulator
+from twowheel_ros.sim.wiring import Wiring
 
 
 class SimRig:
     """A `Simulator` wired to an MD25, an SCA3000 and a stepper-board emulator."""
 
     def __init__(self, params, sim_config=None, md25_revision=4, md25_address=0x58,
-                 stepper_max_accel_steps_s2=DEFAULT_MAX_ACCEL_STEPS_S2, stepper_pty=False):
+                 stepper_max_accel_steps_s2=DEFAULT_MAX_ACCEL_STEPS_S2, stepper_pty=False,
+                 wiring=None):
         """
         Build the simulated robot for vehicle `params` and its three device emulators.
 
@@ -58,6 +64,8 @@ class SimRig:
         config = sim_config if sim_config is not None else SimConfig()
         self.params = params
         self.config = config
+        self.wiring = wiring if wiring is not None else Wiring()
+        self._miswired = not self.wiring.is_correct
         self.simulator = Simulator(params, config)
         self.dt_s = self.simulator.dt_s
         self._lock = threading.RLock()
@@ -114,6 +122,8 @@ class SimRig:
                 self.md25.battery_v = sim.battery_v
             self.md25.advance(dt)
             volts_1, volts_2 = self.md25.motor_volts()
+            if self._miswired:
+                volts_1, volts_2 = self.wiring.motor_volts(volts_1, volts_2)
             sim.set_motor_volts(volts_1, volts_2)
             self.stepper.advance(dt)
             sim.set_payload_step_command(self.stepper.step_position)
@@ -141,12 +151,19 @@ class SimRig:
         sim = self.simulator
         left, right = sim.encoder_counts()
         # An ideal simulator gives fractional counts; the board's counters are whole.
-        self.md25.set_encoders(int(round(left)), int(round(right)))
+        left, right = int(round(left)), int(round(right))
         current_l, current_r = sim.plant.motor_currents_a
+        if self._miswired:
+            left, right = self.wiring.encoder_counts(left, right)
+            current_l, current_r = self.wiring.motor_currents(current_l, current_r)
+        self.md25.set_encoders(left, right)
         self.md25.set_currents(abs(current_l), abs(current_r))
 
     def _load_accel_sample(self):
-        self.sca3000.set_sample(*self.simulator.accel_counts())
+        codes = self.simulator.accel_counts()
+        if self._miswired:
+            codes = self.wiring.accel_codes(codes)
+        self.sca3000.set_sample(*codes)
 
     def _report_lost_steps(self):
         plant = self.simulator.plant

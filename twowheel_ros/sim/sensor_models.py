@@ -40,6 +40,21 @@ def specific_force_xz(sdd_m_s2, theta_rad, theta_rate, theta_acc, height_m, grav
     return ax * c - az * s, ax * s + az * c
 
 
+def mounted_specific_force(f_xyz, pitch_rad, offsets_mps2):
+    """
+    Return what an accelerometer pitched by pitch_rad on the body reads, m/s^2.
+
+    The sensor frame is the body frame turned by pitch_rad about +y (the sense of the
+    tilt), so it reads the body-frame specific force f_xyz as a body tilted that much
+    further would, plus a bias per sensor axis (`offsets_mps2`, x, y, z).
+    """
+    fx, fy, fz = f_xyz
+    s = math.sin(pitch_rad)
+    c = math.cos(pitch_rad)
+    return (fx * c - fz * s + offsets_mps2[0], fy + offsets_mps2[1],
+            fx * s + fz * c + offsets_mps2[2])
+
+
 class EncoderModel:
     """
     An incremental encoder on the relative wheel angle alpha = d - theta.

@@ -22,6 +22,7 @@ from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.sim.sensor_models import AccelerometerModel
 from twowheel_ros.sim.sensor_models import ENCODER_COUNTS_PER_REV
 from twowheel_ros.sim.sensor_models import EncoderModel
+from twowheel_ros.sim.sensor_models import mounted_specific_force
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,7 +117,12 @@ class Simulator:
             noise=cfg.accel_noise, quantise=cfg.accel_quantise, saturate=cfg.accel_saturate,
             gravity=params.gravity)
         self.plant.sensor_height_m = self.imu_height_m
-        self.accelerometer.reset(self.plant.specific_force_body(self.imu_height_m))
+        # The accelerometer's mounting on the body (vehicle file), None when ideal.
+        mount = (params.imu_mounting_pitch,
+                 (params.imu_offset_x, params.imu_offset_y, params.imu_offset_z))
+        self._mount = None if mount == (0.0, (0.0, 0.0, 0.0)) else mount
+        self.accelerometer.reset(self._sensor_force(self.plant.specific_force_body(
+            self.imu_height_m)))
         self._speed_mode = False
         self._volts = (0.0, 0.0)
         # Time since the MD25 stages last advanced: they only change on their 25 ms
@@ -166,7 +172,18 @@ class Simulator:
     def set_state(self, q, qd):
         """Put the plant in state q, qd (see Plant.set_state); the accelerometer settles."""
         self.plant.set_state(q, qd)
-        self.accelerometer.reset(self.plant.specific_force_body(self.imu_height_m))
+        self.accelerometer.reset(self._sensor_force(
+            self.plant.specific_force_body(self.imu_height_m)))
+
+    def hold_body(self, theta_rad):
+        """Hold the body at tilt theta_rad, wheels lifted (Plant.hold_body); it settles."""
+        self.plant.hold_body(theta_rad)
+        self.accelerometer.reset(self._sensor_force(self.plant.sensor_force))
+
+    def _sensor_force(self, f_xyz):
+        if self._mount is None:
+            return f_xyz
+        return mounted_specific_force(f_xyz, *self._mount)
 
     def set_payload_step_command(self, steps):
         """Command the stepper's step position (see Plant.set_payload_step_command)."""
@@ -193,7 +210,10 @@ class Simulator:
         plant = self.plant
         volts = self._volts
         plant.step(volts[0], volts[1])
-        self.accelerometer.lowpass_step(plant.sensor_force, dt)
+        force = plant.sensor_force
+        if self._mount is not None:
+            force = mounted_specific_force(force, *self._mount)
+        self.accelerometer.lowpass_step(force, dt)
 
     def advance(self, duration_s):
         """Advance by duration_s, a whole number of physics steps."""
