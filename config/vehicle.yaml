@@ -29,7 +29,7 @@ chassis:
   com_height: 0.03           # Lc, m. ASSUMED.
   pitch_inertia: 2.0e-3      # Jc, kg m^2. ASSUMED.
   axial_inertia: 3.0e-3      # Jcz, kg m^2. ASSUMED.
-  com_forward_offset: 0.0    # m, optional: chassis COM ahead (+x) of the body axis (commission trim).
+  com_forward_offset: 0.0    # m, optional: COM ahead (+x) of the axis. ASSUMED (commission trim).
 
 lower:
   mass: 0.4                  # Ml, kg. ASSUMED.

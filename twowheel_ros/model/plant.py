@@ -162,6 +162,7 @@ class Plant:
         # Spin inertia of one wheel and its motor, for a body held with the wheels lifted.
         self._lifted_inertia = p.wheel_spin_inertia + p.motor_rotor_inertia
         self._held = False
+        self._blocked = False
         self._consts = (self._dt, self._kt_ra, self._c1, self._tc, self._rw, self._lever,
                         self._cv, self._cc, self._creep, self._theta_o, self._roller,
                         self._kr, self._cr, self._g)
@@ -261,18 +262,20 @@ class Plant:
         """
         return (self._pose_x, self._pose_y, self._phi)
 
-    def hold_body(self, theta_rad):
+    def hold_body(self, theta_rad, wheels_blocked=False):
         """
         Hold the body still at tilt theta_rad with both wheels off the ground.
 
         A stand or a hand holds the body: until `set_state`, each wheel spins freely on
         its shaft (its spin inertia plus the motor's, the motor law and the Coulomb
         friction with sticking), the body and the axle do not move, and the sensor
-        reads gravity at the held tilt.
+        reads gravity at the held tilt. With `wheels_blocked` the wheels are wedged
+        too: the motors stall and draw V / Ra.
         """
         q = self.q
         self.set_state((q[0], q[1], float(theta_rad), q[3]), (0.0, 0.0, 0.0, 0.0))
         self._held = True
+        self._blocked = bool(wheels_blocked)
 
     @property
     def held(self):
@@ -286,6 +289,9 @@ class Plant:
         slip = dt * self._tc / denom
         rates = []
         for rate, volts in ((self._dld, volts_l), (self._drd, volts_r)):
+            if self._blocked:
+                rates.append(0.0)
+                continue
             free = (inertia * rate + dt * self._kt_ra * volts) / denom
             if abs(free) <= slip:
                 rates.append(0.0)

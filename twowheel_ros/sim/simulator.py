@@ -175,9 +175,9 @@ class Simulator:
         self.accelerometer.reset(self._sensor_force(
             self.plant.specific_force_body(self.imu_height_m)))
 
-    def hold_body(self, theta_rad):
+    def hold_body(self, theta_rad, wheels_blocked=False):
         """Hold the body at tilt theta_rad, wheels lifted (Plant.hold_body); it settles."""
-        self.plant.hold_body(theta_rad)
+        self.plant.hold_body(theta_rad, wheels_blocked)
         self.accelerometer.reset(self._sensor_force(self.plant.sensor_force))
 
     def _sensor_force(self, f_xyz):

@@ -1,0 +1,1 @@
+"""Commissioning of a built robot: checks, polarity, calibration, trim, identification."""
