@@ -23,6 +23,7 @@ EXECUTABLES = {
     'twowheel_gains': 'twowheel_ros.control.gain_design:main',
     'twowheel_scenario': 'twowheel_ros.scenarios.runner:main',
     'twowheel_report': 'twowheel_ros.ros.recording.report:main',
+    'twowheel_commission': 'twowheel_ros.commission.cli:main',
 }
 
 setup(

@@ -14,6 +14,7 @@ import math
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
 from twowheel_ros.control.control_loop import Measurement
+from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.devices.stepper.motion_profile import DEFAULT_MAX_ACCEL_STEPS_S2
 from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.sim.sensor_models import ENCODER_COUNTS_PER_REV
@@ -89,10 +90,13 @@ def _parsed(axis_map):
 
 def balance_for(robot, calibration, vehicle, duration_s, trim=True):
     """
-    Balance in place for duration_s; return (times_s, estimated tilts_rad, tripped reason).
+    Balance in place for duration_s; return (times_s, accelerometer tilts_rad, tripped).
 
-    The loop starts enabled with no wheel trajectory (hold position); the motors are
-    stopped at the end and on any error.
+    The tilts are atan2(-f_x, f_z) of the corrected accelerometer, not the estimator's:
+    averaged over a run in place (where the mean acceleration is nil) they give the
+    true mean tilt, whereas the estimator's model does not know why the body balances
+    off upright. The loop starts enabled with no wheel trajectory (hold position); the
+    motors are stopped at the end and on any error. `tripped` is None or the reason.
     """
     io = CalibratedIo(robot, calibration, vehicle, trim=trim)
     loop = BalanceLoop(vehicle, {'controller': 'lqr'}, period_s=CONTROL_PERIOD_S)
@@ -103,11 +107,12 @@ def balance_for(robot, calibration, vehicle, duration_s, trim=True):
     try:
         for k in range(count):
             t = k * CONTROL_PERIOD_S
-            out = loop.step(t, io.read(t))
+            meas = io.read(t)
+            out = loop.step(t, meas)
             if loop.supervisor.tripped:
                 return times, tilts, loop.supervisor.reason
             times.append(t)
-            tilts.append(out.status.get('tilt_rad'))
+            tilts.append(naive_tilt(meas.accel_mps2[0], meas.accel_mps2[2]))
             io.command(out.volts_l, out.volts_r, out.payload_target_m)
             io.advance(CONTROL_PERIOD_S)
     finally:
