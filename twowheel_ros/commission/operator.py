@@ -103,6 +103,7 @@ class SimOperator:
             tilt = {'stand': 0.0, 'blocked': 0.0, 'front_roller': theta_o,
                     'rear_roller': -theta_o}[pose]
             sim.hold_body(tilt, wheels_blocked=pose == 'blocked')
+        self.rig.refresh_sensors()
         self.say(f'[sim] robot placed: {pose}')
 
     def confirm(self, question, default=True):

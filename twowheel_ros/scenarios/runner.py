@@ -268,7 +268,8 @@ def _status_text(status):
 
 
 def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_config=None,
-                 stop_on_fall=False, true_tilt=False, sim_config=None, initial_tilt_rad=0.0):
+                 stop_on_fall=False, true_tilt=False, sim_config=None, initial_tilt_rad=0.0,
+                 plant_io=None):
     """
     Run one scenario closed loop and score it; return a `RunResult`.
 
@@ -279,7 +280,9 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     that separates estimator errors from controller errors, never a score.
     `sim_config` (direct path only) replaces the simulator settings, for diagnoses
     that switch single realisms off (bench/bench_realism.py); `initial_tilt_rad`
-    starts the body tilted, at rest.
+    starts the body tilted, at rest. `plant_io`, a sensor path built by the caller
+    (the methods of `RigIo`), replaces `io`: a robot whose physics differ from
+    `params`, which the loop is designed from.
     """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {controller!r} (known: '
@@ -288,7 +291,8 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     config = {'controller': controller}
     config.update(loop_config or {})
     loop = BalanceLoop(params, config, period_s=period)
-    plant_io = make_io(io, params, seed, sim_config, initial_tilt_rad)
+    if plant_io is None:
+        plant_io = make_io(io, params, seed, sim_config, initial_tilt_rad)
     if not scenario.cmd_vel_script:
         _load_trajectory(loop, scenario, period)
     cmd_start = scenario.cmd_vel_script[0].start_s if scenario.cmd_vel_script else None

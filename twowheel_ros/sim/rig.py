@@ -147,6 +147,16 @@ class SimRig:
         for i in range(n):
             self._step(i == n - 1)
 
+    def refresh_sensors(self):
+        """Load the encoder, current and accelerometer registers from the simulator now.
+
+        For after the state was set by hand (a placed or released body), so that the next
+        read does not return the sample of before.
+        """
+        with self._lock:
+            self._feed_sensors()
+            self._load_accel_sample()
+
     def _feed_sensors(self):
         sim = self.simulator
         left, right = sim.encoder_counts()
