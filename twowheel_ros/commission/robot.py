@@ -66,14 +66,18 @@ def open_sim_robot(sim_params, wiring=None, rig_settings=None, seed=0):
     Open the drivers on the simulated robot built from vehicle `sim_params`.
 
     `wiring` is a `sim.wiring.Wiring`; `rig_settings` (dict) may set `md25_address`,
-    `md25_revision`, `sca3000_revid`, `battery_v` and `imu_variant` (the part fitted,
-    whatever the vehicle file says) to build a robot with those faults.
+    `md25_revision`, `sca3000_revid`, `battery_v`, `imu_variant` (the part fitted,
+    whatever the vehicle file says) and `md25_unplugged` (no answer at any address) to
+    build a robot with those faults.
     """
     settings = dict(rig_settings or {})
     config = SimConfig(seed=seed, battery_v=settings.pop('battery_v', None),
                        imu_variant=settings.pop('imu_variant', None))
     rig = SimRig(sim_params, config, md25_revision=settings.pop('md25_revision', 4),
                  md25_address=settings.pop('md25_address', 0x58), wiring=wiring)
+    if settings.pop('md25_unplugged', False):
+        # No 7-bit address matches: every transaction is refused as by an empty bus.
+        rig.md25.address = -1
     if 'sca3000_revid' in settings:
         rig.sca3000.revid = settings.pop('sca3000_revid')
     if settings:

@@ -9,7 +9,7 @@ Three kinds of key:
   `invert_motor_right`, `invert_encoder_left`, `invert_encoder_right`,
   `accel_axes=-x,-y,z`): how it was built;
 - `rig.SETTING` (`md25_address`, `md25_revision`, `sca3000_revid`, `battery_v`,
-  `imu_variant`): the parts fitted.
+  `imu_variant`, `md25_unplugged`): the parts fitted.
 
 Values are YAML scalars (`true`, `0x5A`, `9.2`); an unknown key is refused.
 """
@@ -20,7 +20,8 @@ from twowheel_ros.model.vehicle import vehicle_params_from_dict
 from twowheel_ros.sim.wiring import Wiring
 import yaml
 
-RIG_SETTINGS = ('md25_address', 'md25_revision', 'sca3000_revid', 'battery_v', 'imu_variant')
+RIG_SETTINGS = ('md25_address', 'md25_revision', 'sca3000_revid', 'battery_v', 'imu_variant',
+                'md25_unplugged')
 
 
 def _value(text):

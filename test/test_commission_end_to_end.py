@@ -1,0 +1,82 @@
+"""
+End to end: commission a miswired robot with moved constants, then balance it on `sine`.
+
+`twowheel_commission all --sim --yes` on a simulated robot whose motor constants differ
+from the vehicle file and whose motor channels are swapped; then the headless runner
+balances the same robot with the written vehicle.yaml and calibration.yaml, and with
+its true vehicle file (and the true wiring correction), over the same seeds. The
+sine tracking of single runs varies by about 15 % with the seed (the friction band's
+rocking), so the means over two seeds are compared with that allowance, and both
+must beat the prior vehicle file by far.
+"""
+
+import os
+
+import pytest
+
+from twowheel_ros.commission import cli
+from twowheel_ros.commission.balance_run import CalibratedIo
+from twowheel_ros.commission.calibration import Calibration
+from twowheel_ros.commission.calibration import load_calibration
+from twowheel_ros.commission.robot import open_sim_robot
+from twowheel_ros.commission.sim_settings import parse_sim_settings
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import run_scenario
+
+SIM_SET = ('motor.resistance=8.5', 'motor.torque_constant=0.41',
+           'motor.back_emf_constant=0.41', 'motor.coulomb_friction=0.09',
+           'motor.rotor_inertia=4.5e-4', 'wiring.swap_channels=true')
+SEEDS = (1, 2)
+SINE_S = 10.0
+SEED_SPREAD = 1.15
+
+
+def _sine_tracking(sim_params, wiring, vehicle, calibration):
+    values = []
+    for seed in SEEDS:
+        robot = open_sim_robot(sim_params, wiring, seed=seed)
+        robot.operator.place('ground')
+        io = CalibratedIo(robot, calibration, vehicle)
+        result = run_scenario(build_scenario('sine', vehicle, duration_s=SINE_S), vehicle,
+                              plant_io=io)
+        robot.close()
+        assert not result.metrics['fell']
+        values.append(result.metrics['tracking_rms_deg'])
+    return sum(values) / len(values)
+
+
+@pytest.fixture(scope='module')
+def commissioned(tmp_path_factory):
+    out = tmp_path_factory.mktemp('commission')
+    argv = ['all', '--sim', '--yes', '--out', str(out), '--balance-s', '4']
+    for item in SIM_SET:
+        argv += ['--sim-set', item]
+    assert cli.main(argv) == 0
+    return out
+
+
+def test_writes_every_output(commissioned):
+    for name in ('calibration.yaml', 'vehicle.yaml', 'commission_params.yaml', 'report.md',
+                 'identify.png', 'trim.png'):
+        assert os.path.getsize(commissioned / name) > 0, name
+    report = (commissioned / 'report.md').read_text()
+    for title in ('Check', 'Polarity', 'IMU', 'Identify', 'Trim',
+                  'Balance gains redesigned'):
+        assert f'## {title}' in report
+    assert '(FAILED)' not in report
+    assert load_calibration(commissioned / 'calibration.yaml').left_channel == 2
+
+
+def test_balances_sine_as_well_as_with_the_true_vehicle_file(commissioned):
+    prior = default_vehicle_params()
+    sim_params, wiring, _ = parse_sim_settings(SIM_SET, prior)
+    true_wiring = Calibration(left_channel=2)
+    proposed = load_vehicle_params(commissioned / 'vehicle.yaml')
+    calibration = load_calibration(commissioned / 'calibration.yaml')
+    with_files = _sine_tracking(sim_params, wiring, proposed, calibration)
+    with_truth = _sine_tracking(sim_params, wiring, sim_params, true_wiring)
+    with_prior = _sine_tracking(sim_params, wiring, prior, true_wiring)
+    assert with_files <= SEED_SPREAD * with_truth, (with_files, with_truth, with_prior)
+    assert with_files < 0.8 * with_prior, (with_files, with_truth, with_prior)
