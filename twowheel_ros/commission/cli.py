@@ -191,6 +191,8 @@ def main(argv=None, read=input):
             sim_base = load_vehicle_params(args.sim_vehicle) if args.sim_vehicle else prior
             sim_params, wiring, rig = parse_sim_settings(args.sim_set, sim_base)
             robot = open_sim_robot(sim_params, wiring, rig, seed=args.seed)
+            # The simulated robot places itself; the console still shows each pose.
+            robot.operator.console = operator
         else:
             robot = open_hardware_robot(prior, operator, args.i2c_bus, args.md25_address,
                                         args.spi_bus, args.spi_device, args.stepper_port)

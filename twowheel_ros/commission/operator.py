@@ -79,21 +79,23 @@ class ConsoleOperator:
 class SimOperator:
     """The simulated robot's operator: places it and reports its true wheel motion."""
 
-    def __init__(self, rig, stream=None):
-        """Operate on the `SimRig`; instructions are echoed to `stream` when given."""
+    def __init__(self, rig, console=None):
+        """Operate on the `SimRig`; a `console` operator also sees (and confirms) each pose."""
         self.rig = rig
         self.yes = True
-        self._stream = stream
+        self.console = console
 
     def say(self, text):
-        """Echo to the stream, if any."""
-        if self._stream is not None:
-            print(text, file=self._stream, flush=True)
+        """Pass text on to the console operator, if any."""
+        if self.console is not None:
+            self.console.say(text)
 
     def place(self, pose):
         """Put the simulated robot in `pose` (held still, or released upright)."""
         if pose not in POSES:
             raise ValueError(f'unknown pose {pose!r}')
+        if self.console is not None:
+            self.console.place(pose)
         sim = self.rig.simulator
         theta_o = stand_up_angle_rad(self.rig.params)
         if pose == 'ground':
