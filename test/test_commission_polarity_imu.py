@@ -9,7 +9,6 @@ from twowheel_ros.commission.imu_calibration import run_imu
 from twowheel_ros.commission.polarity import find_wheel_wiring
 from twowheel_ros.commission.polarity import run_polarity
 from twowheel_ros.commission.robot import open_sim_robot
-from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.sim.wiring import Wiring
 

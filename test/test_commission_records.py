@@ -3,7 +3,6 @@
 import math
 
 import pytest
-import yaml
 
 from twowheel_ros.commission import cli
 from twowheel_ros.commission.calibration import Calibration
@@ -18,6 +17,7 @@ from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.sim.wiring import Wiring
+import yaml
 
 PRIOR = default_vehicle_params()
 

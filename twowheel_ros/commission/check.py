@@ -1,5 +1,5 @@
 """
-`check`: is every device on its bus, the one expected, and in a sane state?
+`check`: every device on its bus, the one expected, and in a sane state.
 
 MD25: scan the I2C bus and name what answers, the board at its address, its
 software revision, the battery in range. SCA3000: found, REVID, STATUS clean, an
@@ -148,7 +148,7 @@ def check_stepper(robot):
         raise CheckFailed(f'{err}: update the stepper board firmware or this package') from err
     except StepperTimeoutError as err:
         raise CheckFailed(f'stepper board does not answer ({err}): check the serial port '
-                          f'name, the baud rate (38400), TX/RX crossed, the board\'s power, '
+                          f"name, the baud rate (38400), TX/RX crossed, the board's power, "
                           f'and that this user may open the port (dialout group)') from err
     except StepperError as err:
         raise CheckFailed(f'stepper link failed: {err}') from err

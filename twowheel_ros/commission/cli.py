@@ -34,7 +34,7 @@ from twowheel_ros.commission.identify import run_identify
 from twowheel_ros.commission.identify import UNITS
 from twowheel_ros.commission.imu_calibration import ImuCalibrationFailed
 from twowheel_ros.commission.imu_calibration import run_imu
-from twowheel_ros.commission.operator import ConsoleOperator
+from twowheel_ros.commission.operators import ConsoleOperator
 from twowheel_ros.commission.plots import plot_identification
 from twowheel_ros.commission.plots import plot_trim
 from twowheel_ros.commission.polarity import PolarityFailed
@@ -70,8 +70,8 @@ def bring_up(robot):
 
 def step_check(robot, findings, args):
     """Run `check`; return its report section."""
-    return Section('Check: devices on their buses', run_check(robot, findings.prior,
-                                                                 args.md25_address))
+    lines = run_check(robot, findings.prior, args.md25_address)
+    return Section('Check: devices on their buses', lines)
 
 
 def step_polarity(robot, findings, args):
@@ -125,9 +125,8 @@ def step_trim(robot, findings, args):
     """Run `trim`; update the calibration and the vehicle file's COM offset."""
     bring_up(robot)
     vehicle = findings.proposed()
-    findings.calibration, changes, result, lines = run_trim(robot, vehicle,
-                                                             findings.calibration,
-                                                             args.balance_s)
+    findings.calibration, changes, result, lines = run_trim(
+        robot, vehicle, findings.calibration, args.balance_s)
     findings.vehicle_changes.update(changes)
     section = Section('Trim: balance point', lines)
     section.figures.append(plot_trim(result, os.path.join(args.out, 'trim.png')))

@@ -16,11 +16,11 @@ with the two wheels disagreeing are refused.
 import dataclasses
 import math
 
+from twowheel_ros.commission import motor_fit
 from twowheel_ros.commission.excitation import excitation_bytes
 from twowheel_ros.commission.excitation import SAMPLE_S
 from twowheel_ros.commission.excitation import stall_bytes
 from twowheel_ros.commission.lifted_run import record_lifted_run
-from twowheel_ros.commission import motor_fit
 
 # A constant more than this factor away from the prior is refused as implausible.
 MAX_PRIOR_FACTOR = 3.0

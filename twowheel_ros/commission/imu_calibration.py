@@ -66,8 +66,8 @@ def fit_offsets(readings, gravity, tilt_guess_rad):
         'offset_mps2': (float(ox), oy, float(oz)),
         'offset_sigma': (float(sig[0]), oy_sigma, float(sig[1])),
         'mounting_pitch_rad': float(pitch), 'pitch_sigma': float(sig[2]),
-        'roller_tilts_rad': (float(tf), float(tr)), 'roller_sigma': (float(sig[3]),
-                                                                      float(sig[4])),
+        'roller_tilts_rad': (float(tf), float(tr)),
+        'roller_sigma': (float(sig[3]), float(sig[4])),
         'residual_mps2': float(np.sqrt(np.mean(resid ** 2))), 'scale_check': scale,
     }
 

@@ -60,12 +60,12 @@ def find_wheel_wiring(robot):
         if abs(moved[encoder]) < MIN_COUNTS:
             raise PolarityFailed(
                 f'MD25 channel {channel} at {SPIN_V} V moved no encoder (counts '
-                f'{moved[0]:+d}, {moved[1]:+d}): check that motor\'s cable and that the '
+                f"{moved[0]:+d}, {moved[1]:+d}): check that motor's cable and that the "
                 f'encoder cable is plugged in; is the wheel free?')
         if encoder + 1 != channel:
             raise PolarityFailed(
                 f'MD25 motor {channel} moved encoder {encoder + 1}: the encoder cables are '
-                f'crossed against the motor cables; plug each motor\'s encoder lead into '
+                f"crossed against the motor cables; plug each motor's encoder lead into "
                 f'the encoder connector of the same channel')
         if seen is None:
             # No one to ask (--yes on hardware): keep the documented wiring, left = motor 1.

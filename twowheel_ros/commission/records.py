@@ -183,4 +183,3 @@ def report_text(findings, prior_path, vehicle_path, stamp):
             yaml.safe_dump(findings.calibration.to_yaml_dict(), sort_keys=False).rstrip(),
             '```', '']
     return '\n'.join(out)
-

@@ -11,7 +11,7 @@ of the simulated robot (`sim.rig.SimRig`), which waits by stepping its physics.
 
 import time
 
-from twowheel_ros.commission.operator import SimOperator
+from twowheel_ros.commission.operators import SimOperator
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver

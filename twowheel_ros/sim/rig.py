@@ -148,7 +148,8 @@ class SimRig:
             self._step(i == n - 1)
 
     def refresh_sensors(self):
-        """Load the encoder, current and accelerometer registers from the simulator now.
+        """
+        Load the encoder, current and accelerometer registers from the simulator now.
 
         For after the state was set by hand (a placed or released body), so that the next
         read does not return the sample of before.

@@ -2,8 +2,9 @@
 Who places the robot and reports what it did: a person at a console, or the simulator.
 
 Poses (`POSES`): `stand` (the body held upright on a stand, both wheels off the
-ground), `blocked` (on the stand with both wheels wedged), `front_roller` / `rear_roller` (tipped forward / back onto that roller),
-`ground` (upright on its wheels, held, ready to balance). `ConsoleOperator` prints the
+ground), `blocked` (on the stand with both wheels wedged), `front_roller` /
+`rear_roller` (tipped forward / back onto that roller), `ground` (upright on its
+wheels, held, ready to balance). `ConsoleOperator` prints the
 instruction and waits for Enter (with `yes`, it prints and goes on: the robot must
 already be placed); `SimOperator` puts the simulated robot there itself and answers
 questions from the simulator's ground truth.
