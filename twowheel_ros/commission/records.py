@@ -97,12 +97,20 @@ def rewrite_vehicle_text(text, old, changes, note):
     return '\n'.join(lines) + '\n'
 
 
+# The nodes that read the drivers the calibration corrects (the tilt estimator, and so
+# the trim, runs where the accelerometer is read).
+CALIBRATED_NODES = ('md25_driver', 'sca3000_imu')
+
+
 def node_params(out_dir, vehicle_path, calibration_path):
     """Return the node parameter document that loads the written files."""
-    common = {'vehicle_params_file': vehicle_path, 'calibration_file': calibration_path}
-    return {name: {'ros__parameters': dict(common)}
-            for name in ('/**/md25_driver', '/**/sca3000_imu', '/**/balance_controller',
-                         '/**/sim')}
+    out = {}
+    for name in ('md25_driver', 'sca3000_imu', 'balance_controller', 'sim'):
+        params = {'vehicle_params_file': vehicle_path}
+        if name in CALIBRATED_NODES:
+            params['calibration_file'] = calibration_path
+        out[f'/**/{name}'] = {'ros__parameters': params}
+    return out
 
 
 def gains_table(prior, proposed):

@@ -50,6 +50,9 @@ MD25_NODE_PARAMS = (
               read_only=True),
     ParamSpec('emulator_revision', 4, 'firmware revision of the in-process emulator',
               '', 0, 255, read_only=True),
+    ParamSpec('calibration_file', '',
+              'calibration.yaml of twowheel_commission (channel map, motor and encoder '
+              'sense); empty = none', read_only=True),
 ) + MD25_IO_PARAMS
 
 

@@ -62,6 +62,9 @@ IMU_NODE_PARAMS = (
     ParamSpec('axis_map', ['x', 'y', 'z'],
               'sensor axis (with sign) along body x, y, z, e.g. [y, -x, z]',
               read_only=True, check=_check_axis_map),
+    ParamSpec('calibration_file', '',
+              'calibration.yaml of twowheel_commission (axis map, offsets, mounting pitch, '
+              'balance trim; its axis map replaces axis_map); empty = none', read_only=True),
     ParamSpec('sensor_timeout', 0.05, 'wheel angles older than this are dropped', 's',
               0.001, 10.0),
     ParamSpec('command_timeout', 0.25, 'wheel_cmd older than this counts as 0 V', 's',

@@ -9,6 +9,8 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
+from twowheel_ros.commission.calibrated_devices import CalibratedSca3000
+from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
@@ -172,15 +174,21 @@ def make_connect(values, variant, emulator=None):
     """Return the connect() callable of the SCA3000 for the node's parameter values."""
     kwargs = {'variant': variant, 'spi_mode': values['spi_mode'],
               'max_speed_hz': values['spi_speed_hz'], 'axis_map': list(values['axis_map'])}
+    # twowheel_commission's record (sca3000_imu's calibration_file): the corrected reading.
+    calibration_file = values.get('calibration_file', '')
+    calibration = load_calibration(calibration_file)
+
+    def calibrated(driver):
+        return CalibratedSca3000(driver, calibration) if calibration_file else driver
 
     if values['transport'] == 'spidev':
         def connect():
             driver = Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs)
             driver.initialise()
-            return driver
+            return calibrated(driver)
     else:
         def connect():
             driver = Sca3000Driver(emulator.spi_device(), **kwargs)
             driver.initialise()
-            return driver
+            return calibrated(driver)
     return connect

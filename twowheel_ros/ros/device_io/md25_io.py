@@ -13,6 +13,8 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 
+from twowheel_ros.commission.calibrated_devices import CalibratedMd25
+from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
@@ -386,6 +388,10 @@ def make_connect(values, emulator=None):
     kwargs = {'retries': values['bus_retries'], 'invert_left': values['invert_left'],
               'invert_right': values['invert_right']}
 
+    # twowheel_commission's record (md25_driver's calibration_file): channel map and senses.
+    calibration_file = values.get('calibration_file', '')
+    calibration = load_calibration(calibration_file)
+
     def initialised(driver):
         try:
             driver.initialise(accel=values['accel'])
@@ -395,6 +401,8 @@ def make_connect(values, emulator=None):
             except (Md25Error, OSError):
                 pass
             raise
+        if calibration_file:
+            return CalibratedMd25(driver, calibration)
         return driver
 
     transport = values['transport']
