@@ -28,6 +28,7 @@
     bus_retries: 3
     invert_left: false
     invert_right: false
+    calibration_file: ''        # twowheel_commission's calibration.yaml (wheel map, senses)
 
 /**/sca3000_imu:
   ros__parameters:
@@ -40,6 +41,7 @@
     spi_speed_hz: 1000000
     variant: ''                 # empty = imu.variant of the vehicle file
     axis_map: ['x', 'y', 'z']   # quoted: YAML 1.1 reads a bare y as true
+    calibration_file: ''        # twowheel_commission's calibration.yaml (replaces axis_map)
     frame_id: imu_link
     sensor_timeout: 0.05        # s, older wheel angles are dropped
     command_timeout: 0.25       # s, an older wheel_cmd counts as 0 V
