@@ -12,6 +12,7 @@
   ros__parameters:
     use_sim_time: false
     vehicle_params_file: ''     # empty = the installed config/vehicle.yaml
+    calibration_file: ''        # twowheel_commission's calibration.yaml (accelerometer part)
     control_period: 0.005       # s of simulated time per sample (200 Hz control)
     rate: 200.0                 # Hz (sim time), sim/state and sim/ground_truth
     actuator_rate: 50.0         # Hz (sim time), stepper status poll and payload_joint

@@ -61,3 +61,31 @@ def test_a_bad_calibration_file_is_refused(tmp_path):
     path.write_text('md25: {left_channel: 7}\n')
     with pytest.raises(ValueError, match='left_channel must be 1 or 2'):
         _md25(str(path))
+
+
+def test_sim_node_applies_the_accelerometer_part(tmp_path, ros_context):
+    from rclpy.parameter import Parameter
+
+    from twowheel_ros.model.vehicle import default_vehicle_params
+    from twowheel_ros.ros.sim_node import SimNode
+    import yaml
+    vehicle = default_vehicle_params().replace(imu_offset_x=-0.3, imu_mounting_pitch=0.03)
+    vehicle_path = tmp_path / 'vehicle.yaml'
+    vehicle_path.write_text(yaml.safe_dump(vehicle.to_yaml_dict()))
+    path = tmp_path / 'calibration.yaml'
+    # The wheel and axis maps of a real robot's record must not reach the simulated one.
+    write_calibration(Calibration(left_channel=2, axis_map=('-x', '-y', 'z'),
+                                  offset_mps2=(-0.3, 0.0, 0.0), mounting_pitch_rad=0.03),
+                      path)
+    readings = []
+    for calibration_file in ('', str(path)):
+        node = SimNode(context=ros_context, parameter_overrides=[
+            Parameter('vehicle_params_file', value=str(vehicle_path)),
+            Parameter('calibration_file', value=calibration_file)])
+        try:
+            fx, _, fz = node._connect_imu().read_accel_body_mps2()
+            readings.append(math.atan2(-fx, fz))
+        finally:
+            node.destroy_node()
+    assert abs(readings[0]) > math.radians(2.5)
+    assert abs(readings[1]) < math.radians(0.2)

@@ -98,8 +98,8 @@ def rewrite_vehicle_text(text, old, changes, note):
 
 
 # The nodes that read the drivers the calibration corrects (the tilt estimator, and so
-# the trim, runs where the accelerometer is read).
-CALIBRATED_NODES = ('md25_driver', 'sca3000_imu')
+# the trim, runs where the accelerometer is read; sim applies the accelerometer part).
+CALIBRATED_NODES = ('md25_driver', 'sca3000_imu', 'sim')
 
 
 def node_params(out_dir, vehicle_path, calibration_path):

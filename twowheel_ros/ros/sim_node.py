@@ -42,6 +42,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from twowheel_ros.commission.calibrated_devices import CalibratedSca3000
+from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
@@ -86,6 +88,11 @@ _SHARED_IO_PARAMS = (
 
 SIM_PARAMS = (
     vehicle_params_file_spec(),
+    ParamSpec('calibration_file', '',
+              "calibration.yaml of twowheel_commission: its accelerometer offsets, mounting "
+              "pitch and trim correct the simulated reading (the simulated robot is wired "
+              "as built, so its wheel and axis maps do not apply); empty = none",
+              read_only=True),
     ParamSpec('control_period', 0.005, 'simulated time per sample (the control period)',
               's', 0.001, 0.1, read_only=True),
     ParamSpec('rate', 200.0, 'publish rate of sim/state and sim/ground_truth (sim time)',
@@ -240,6 +247,9 @@ class SimNode(GraphNode):
     def _connect_imu(self):
         driver = Sca3000Driver(_Unclosable(self.rig.sca3000_spi), variant=self.params.imu_variant)
         driver.initialise()
+        if self.values['calibration_file']:
+            calibration = load_calibration(self.values['calibration_file'])
+            return CalibratedSca3000(driver, calibration.replace(axis_map=('x', 'y', 'z')))
         return driver
 
     def _connect_stepper(self):
