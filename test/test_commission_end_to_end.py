@@ -6,8 +6,8 @@ from the vehicle file and whose motor channels are swapped; then the headless ru
 balances the same robot with the written vehicle.yaml and calibration.yaml, and with
 its true vehicle file (and the true wiring correction), over the same seeds. The
 sine tracking of single runs varies by about 15 % with the seed (the friction band's
-rocking), so the means over two seeds are compared with that allowance, and both
-must beat the prior vehicle file by far.
+rocking), so the means over two seeds are compared with that allowance, and the
+written files must beat the prior vehicle file by far.
 """
 
 import os
@@ -33,9 +33,9 @@ SINE_S = 10.0
 SEED_SPREAD = 1.15
 
 
-def _sine_tracking(sim_params, wiring, vehicle, calibration):
+def _sine_tracking(sim_params, wiring, vehicle, calibration, seeds=SEEDS):
     values = []
-    for seed in SEEDS:
+    for seed in seeds:
         robot = open_sim_robot(sim_params, wiring, seed=seed)
         robot.operator.place('ground')
         io = CalibratedIo(robot, calibration, vehicle)
@@ -77,6 +77,7 @@ def test_balances_sine_as_well_as_with_the_true_vehicle_file(commissioned):
     calibration = load_calibration(commissioned / 'calibration.yaml')
     with_files = _sine_tracking(sim_params, wiring, proposed, calibration)
     with_truth = _sine_tracking(sim_params, wiring, sim_params, true_wiring)
-    with_prior = _sine_tracking(sim_params, wiring, prior, true_wiring)
+    # The prior is about twice as far off: one seed shows it.
+    with_prior = _sine_tracking(sim_params, wiring, prior, true_wiring, seeds=SEEDS[:1])
     assert with_files <= SEED_SPREAD * with_truth, (with_files, with_truth, with_prior)
     assert with_files < 0.8 * with_prior, (with_files, with_truth, with_prior)

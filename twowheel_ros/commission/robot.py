@@ -116,7 +116,17 @@ def open_hardware_robot(vehicle, operator, i2c_bus='/dev/i2c-1', md25_address=0x
         stepper.close()
         bus.close()
 
+    pace = {'deadline_s': None}
+
     def advance(duration_s):
-        time.sleep(duration_s)
+        # Paced on deadlines, so the bus time of each sample is inside its period; after
+        # a stall of more than 0.1 s the pacing restarts from now.
+        now = time.monotonic()
+        deadline = (pace['deadline_s'] if pace['deadline_s'] is not None else now)
+        deadline += duration_s
+        if deadline < now - 0.1:
+            deadline = now
+        time.sleep(max(0.0, deadline - now))
+        pace['deadline_s'] = deadline
 
     return Robot(bus, md25, imu, stepper, operator, advance, time.monotonic, close=close)
