@@ -15,6 +15,7 @@ from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
 from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.estimator import naive_tilt
+from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.stepper.motion_profile import DEFAULT_MAX_ACCEL_STEPS_S2
 from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.sim.sensor_models import ENCODER_COUNTS_PER_REV
@@ -33,8 +34,7 @@ class CalibratedIo:
             robot.md25.initialise(accel=10)
         if not robot.imu.initialised:
             robot.imu.initialise()
-        self.imu_axes = calibration.axis_map
-        robot.imu.axis_map = _parsed(calibration.axis_map)
+        robot.imu.axis_map = parse_axis_map(calibration.axis_map)
         self.limits = MotionLimits.from_params(vehicle, DEFAULT_MAX_ACCEL_STEPS_S2)
         link = robot.stepper
         if getattr(link, 'protocol_version', None) is None:
@@ -81,11 +81,6 @@ class CalibratedIo:
         if self.robot.rig is None:
             raise RuntimeError('a real robot has no ground truth')
         return self.robot.rig.true_state()
-
-
-def _parsed(axis_map):
-    from twowheel_ros.devices.sca3000.driver import parse_axis_map
-    return parse_axis_map(axis_map)
 
 
 def balance_for(robot, calibration, vehicle, duration_s, trim=True):

@@ -12,6 +12,7 @@ import math
 import statistics
 
 from twowheel_ros.devices.md25.driver import Md25Error
+from twowheel_ros.devices.sca3000.driver import COUNTS_PER_G
 from twowheel_ros.devices.sca3000.driver import Sca3000Error
 from twowheel_ros.devices.sca3000.driver import Sca3000NotFoundError
 from twowheel_ros.devices.stepper import protocol as stepper_protocol
@@ -132,10 +133,9 @@ def check_sca3000(robot, variant):
 
 
 def _variant_hint(counts_per_g_seen):
-    from twowheel_ros.sim.sensor_models import SCA3000_VARIANTS
-    best = min(SCA3000_VARIANTS, key=lambda v: abs(SCA3000_VARIANTS[v][0] - counts_per_g_seen))
-    if abs(SCA3000_VARIANTS[best][0] - counts_per_g_seen) < 0.08 * SCA3000_VARIANTS[best][0]:
-        return f' (it reads like an {best.upper()}, {SCA3000_VARIANTS[best][0]:g} counts/g)'
+    best = min(COUNTS_PER_G, key=lambda v: abs(COUNTS_PER_G[v] - counts_per_g_seen))
+    if abs(COUNTS_PER_G[best] - counts_per_g_seen) < ONE_G_TOLERANCE * COUNTS_PER_G[best]:
+        return f' (it reads like an {best.upper()}, {COUNTS_PER_G[best]:g} counts/g)'
     return ''
 
 

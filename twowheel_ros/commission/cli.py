@@ -54,8 +54,10 @@ from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
 
 STEPS = ('check', 'polarity', 'imu', 'identify', 'trim')
+# A step that raises one of these fails with its message (ValueError: a fit or a record
+# that cannot be made); anything else is a bug and propagates.
 FAILURES = (CheckFailed, PolarityFailed, ImuCalibrationFailed, IdentifyFailed, TrimFailed,
-            Md25Error, Sca3000Error, StepperError)
+            Md25Error, Sca3000Error, StepperError, OSError, ValueError)
 
 
 def bring_up(robot):

@@ -30,11 +30,8 @@ class LiftedRecord:
 
 def channel_bytes(calibration, left_byte, right_byte):
     """Return the MD25 (speed 1, speed 2) bytes that drive the wheels with these bytes."""
-    left = -left_byte if calibration.invert_motor_left else left_byte
-    right = -right_byte if calibration.invert_motor_right else right_byte
-    left = max(-128, min(127, int(left)))
-    right = max(-128, min(127, int(right)))
-    return (left, right) if calibration.left_channel == 1 else (right, left)
+    return tuple(max(-128, min(127, int(b)))
+                 for b in calibration.channel_volts(left_byte, right_byte))
 
 
 def record_lifted_run(robot, calibration, bytes_per_sample, sample_s, read_currents=True):

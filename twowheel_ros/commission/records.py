@@ -21,8 +21,7 @@ import re
 
 from twowheel_ros.commission.calibration import Calibration
 from twowheel_ros.commission.calibration import write_calibration
-from twowheel_ros.model.vehicle import _OPTIONAL
-from twowheel_ros.model.vehicle import _SCHEMA
+from twowheel_ros.model.vehicle import yaml_key_of
 import yaml
 
 
@@ -51,13 +50,6 @@ class Findings:
         return self.prior.replace(**self.vehicle_changes)
 
 
-def _yaml_key(attr):
-    for section, key, name, *_ in tuple(_SCHEMA) + tuple(_OPTIONAL):
-        if name == attr:
-            return section, key
-    raise KeyError(attr)
-
-
 def _format(value):
     return f'{float(value):.6g}'
 
@@ -71,7 +63,7 @@ def rewrite_vehicle_text(text, old, changes, note):
     """
     lines = text.splitlines()
     for attr, value in changes.items():
-        section, key = _yaml_key(attr)
+        section, key = yaml_key_of(attr)
         start = next((i for i, line in enumerate(lines) if line.rstrip() == f'{section}:'),
                      None)
         if start is None:
@@ -177,7 +169,7 @@ def report_text(findings, prior_path, vehicle_path, stamp):
     if findings.vehicle_changes:
         out += ['## Vehicle file changes', '', '| key | prior | proposed |', '|---|---|---|']
         for attr, value in findings.vehicle_changes.items():
-            section, key = _yaml_key(attr)
+            section, key = yaml_key_of(attr)
             out.append(f'| {section}.{key} | {_format(getattr(findings.prior, attr))} | '
                        f'{_format(value)} |')
         out.append('')

@@ -226,6 +226,14 @@ class VehicleParams:
         return out
 
 
+def yaml_key_of(attr):
+    """Return the (section, key) of the vehicle file that holds attribute `attr`."""
+    for section, key, name, *_ in _SCHEMA + _OPTIONAL:
+        if name == attr:
+            return section, key
+    raise KeyError(f'no vehicle file key holds {attr!r}')
+
+
 def _check_value(value, kind, where):
     if kind == 'variant':
         if not isinstance(value, str) or value.lower() not in IMU_VARIANTS:
