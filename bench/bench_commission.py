@@ -38,6 +38,7 @@ E2E_SET = ('motor.resistance=8.5', 'motor.torque_constant=0.41',
 
 
 def identify_errors(prior):
+    """Print each case's identification errors and sigmas (percent)."""
     for name, (ra, kt, jm, b, tc) in CASES.items():
         sim = prior.replace(motor_resistance=prior.motor_resistance * ra,
                             motor_torque_constant=prior.motor_torque_constant * kt,
@@ -60,6 +61,7 @@ def identify_errors(prior):
 
 
 def sine(sim_params, wiring, vehicle, calibration, duration_s):
+    """Return the sine tracking rms (deg) of seeds 1 and 2 for one vehicle file."""
     values = []
     for seed in (1, 2):
         robot = open_sim_robot(sim_params, wiring, seed=seed)
@@ -73,6 +75,7 @@ def sine(sim_params, wiring, vehicle, calibration, duration_s):
 
 
 def main():
+    """Run both parts and print them."""
     parser = argparse.ArgumentParser()
     parser.add_argument('--sine-s', type=float, default=10.0)
     args = parser.parse_args()

@@ -89,9 +89,9 @@ _SHARED_IO_PARAMS = (
 SIM_PARAMS = (
     vehicle_params_file_spec(),
     ParamSpec('calibration_file', '',
-              "calibration.yaml of twowheel_commission: its accelerometer offsets, mounting "
-              "pitch and trim correct the simulated reading (the simulated robot is wired "
-              "as built, so its wheel and axis maps do not apply); empty = none",
+              'calibration.yaml of twowheel_commission: its accelerometer offsets, mounting '
+              'pitch and trim correct the simulated reading (the simulated robot is wired '
+              'as built, so its wheel and axis maps do not apply); empty = none',
               read_only=True),
     ParamSpec('control_period', 0.005, 'simulated time per sample (the control period)',
               's', 0.001, 0.1, read_only=True),
