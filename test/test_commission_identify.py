@@ -13,16 +13,22 @@ from twowheel_ros.commission.robot import open_sim_robot
 from twowheel_ros.model.vehicle import default_vehicle_params
 
 PRIOR = default_vehicle_params()
-# Every motor constant moved by 25-30 % from the prior, the directions chosen so that
-# the damping term the prior's b stands for weighs most (larger b and Ra, smaller Ke).
-MOVED = {'motor_resistance': 1.3, 'motor_torque_constant': 0.75,
-         'motor_back_emf_constant': 0.75, 'motor_rotor_inertia': 1.3,
-         'motor_viscous_friction': 1.3, 'motor_coulomb_friction': 0.7}
+# Every motor constant moved by 25-30 % from the prior, both ways; the first is the
+# case where the damping term the prior's b stands for weighs most (larger b and Ra,
+# smaller Ke).
+MOVED = (
+    {'motor_resistance': 1.3, 'motor_torque_constant': 0.75,
+     'motor_back_emf_constant': 0.75, 'motor_rotor_inertia': 1.3,
+     'motor_viscous_friction': 1.3, 'motor_coulomb_friction': 0.7},
+    {'motor_resistance': 0.7, 'motor_torque_constant': 1.3,
+     'motor_back_emf_constant': 1.3, 'motor_rotor_inertia': 0.7,
+     'motor_viscous_friction': 0.7, 'motor_coulomb_friction': 1.3},
+)
 
 
-@pytest.fixture(scope='module')
-def identified():
-    sim = PRIOR.replace(**{k: getattr(PRIOR, k) * f for k, f in MOVED.items()})
+@pytest.fixture(scope='module', params=MOVED, ids=('weaker', 'stronger'))
+def identified(request):
+    sim = PRIOR.replace(**{k: getattr(PRIOR, k) * f for k, f in request.param.items()})
     robot = open_sim_robot(sim)
     robot.md25.initialise(accel=10)
     try:
