@@ -29,6 +29,7 @@
     cycle_deadline: 0.0         # s, bus time of one MD25 cycle, retries included; 0 = 80 % of the period
     invert_left: false
     invert_right: false
+    calibration_file: ''        # twowheel_commission's calibration.yaml (wheel map, senses)
 
 /**/sca3000_imu:
   ros__parameters:
@@ -46,6 +47,7 @@
     unlock_check: true          # STATUS read after the unlock sequence
     startup_delay: 0.02         # s before the first frame
     at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
+    calibration_file: ''        # twowheel_commission's calibration.yaml (replaces axis_map)
     frame_id: imu_link
     sensor_timeout: 0.05        # s, older wheel angles are dropped
     command_timeout: 0.25       # s, an older wheel_cmd counts as 0 V

@@ -87,6 +87,11 @@ _SCHEMA = (
 _OPTIONAL = (
     ('imu', 'variant', 'imu_variant', 'variant', 'd01'),
     ('imu', 'noise_counts', 'imu_noise_counts', 'nonneg', 3.0),
+    ('imu', 'mounting_pitch', 'imu_mounting_pitch', 'real', 0.0),
+    ('imu', 'offset_x', 'imu_offset_x', 'real', 0.0),
+    ('imu', 'offset_y', 'imu_offset_y', 'real', 0.0),
+    ('imu', 'offset_z', 'imu_offset_z', 'real', 0.0),
+    ('chassis', 'com_forward_offset', 'chassis_com_forward_offset', 'real', 0.0),
 )
 
 
@@ -99,6 +104,13 @@ class VehicleParams:
     `wheel_radius` is `wheel.radius`, in m; `wheel_encoder_counts_per_rev` is the
     encoder counts per wheel revolution the MD25 reports), except `gravity`, `yaw_viscous`,
     `yaw_coulomb` (section `ground`) and `aux_wheel_*` (section `aux_wheels`).
+
+    Optional imperfections, zero on an ideal build: `imu_mounting_pitch` (rad) is the
+    accelerometer's pitch on the body about +y, positive in the sense of the tilt (the
+    sensor reads the tilt plus this angle); `imu_offset_x/y/z` (m/s^2) are the biases
+    each sensor axis adds to its reading; `chassis_com_forward_offset` (m) is how far
+    the chassis centre of mass sits ahead of the body axis (+x), which makes the body
+    balance leaning back.
     """
 
     wheel_radius: float
@@ -146,6 +158,11 @@ class VehicleParams:
     imu_height: float
     imu_variant: str = 'd01'
     imu_noise_counts: float = 3.0
+    imu_mounting_pitch: float = 0.0
+    imu_offset_x: float = 0.0
+    imu_offset_y: float = 0.0
+    imu_offset_z: float = 0.0
+    chassis_com_forward_offset: float = 0.0
     source: str = '<defaults>'
 
     @property
@@ -220,6 +237,14 @@ class VehicleParams:
         for section, key, attr, _, _ in _OPTIONAL:
             out.setdefault(section, {})[key] = getattr(self, attr)
         return out
+
+
+def yaml_key_of(attr):
+    """Return the (section, key) of the vehicle file that holds attribute `attr`."""
+    for section, key, name, *_ in _SCHEMA + _OPTIONAL:
+        if name == attr:
+            return section, key
+    raise KeyError(f'no vehicle file key holds {attr!r}')
 
 
 def _check_value(value, kind, where):

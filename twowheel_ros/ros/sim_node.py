@@ -42,6 +42,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from twowheel_ros.commission.calibrated_devices import CalibratedSca3000
+from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.control.period import CONTROL_RATE_HZ
@@ -91,6 +93,11 @@ _SHARED_IO_PARAMS = (
 
 SIM_PARAMS = (
     vehicle_params_file_spec(),
+    ParamSpec('calibration_file', '',
+              'calibration.yaml of twowheel_commission: its accelerometer offsets, mounting '
+              'pitch and trim correct the simulated reading (the simulated robot is wired '
+              'as built, so its wheel and axis maps do not apply); empty = none',
+              read_only=True),
     ParamSpec('control_period', CONTROL_PERIOD_S, 'simulated time per sample (the control period)',
               's', 0.001, 0.1, read_only=True),
     ParamSpec('rate', CONTROL_RATE_HZ, 'publish rate of sim/state and sim/ground_truth (sim time)',
@@ -253,6 +260,9 @@ class SimNode(GraphNode):
                                startup_delay_s=values['startup_delay'],
                                at_rest_tolerance_g=values['at_rest_tolerance'])
         driver.initialise(check_at_rest=self.imu.reconnects == 0 and not self.imu.faulted)
+        if values['calibration_file']:
+            calibration = load_calibration(values['calibration_file'])
+            return CalibratedSca3000(driver, calibration.replace(axis_map=('x', 'y', 'z')))
         return driver
 
     def _connect_stepper(self):

@@ -9,6 +9,8 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
+from twowheel_ros.commission.calibrated_devices import CalibratedSca3000
+from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.devices.sca3000.driver import check_spi_speed
 from twowheel_ros.devices.sca3000.driver import DEFAULT_AT_REST_TOLERANCE_G
@@ -203,11 +205,14 @@ def make_connect(values, variant, emulator=None):
               'startup_delay_s': values['startup_delay'],
               'at_rest_tolerance_g': values['at_rest_tolerance']}
     first = [True]
+    # twowheel_commission's record (sca3000_imu's calibration_file): the corrected reading.
+    calibration_file = values.get('calibration_file', '')
+    calibration = load_calibration(calibration_file)
 
     def initialised(driver):
         driver.initialise(check_at_rest=first[0])
         first[0] = False
-        return driver
+        return CalibratedSca3000(driver, calibration) if calibration_file else driver
 
     if values['transport'] == 'spidev':
         def connect():
