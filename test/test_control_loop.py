@@ -44,23 +44,26 @@ def test_params_hold_every_tunable_with_defaults(params):
 
 
 @pytest.mark.parametrize('name, value, match', [
-    ('controller', 'pid', 'controller must be one of'),
-    ('max_volts', -1.0, 'positive'),
-    ('max_volts', 20.0, 'battery'),
-    ('pd_tilt_kp', float('nan'), 'finite'),
-    ('pd_tilt_kp', 'high', 'number'),
+    ('controller', 'pid', "'controller': 'pid' is not one of paper_pd, lqr"),
+    ('max_volts', -1.0, r"'max_volts': -1.0 is below the minimum 0.1 \(allowed: \[0.1, 12\] V\)"),
+    ('max_volts', 20.0, r"'max_volts': 20.0 is above the maximum 12 \(allowed: \[0.1, 12\] V\)"),
+    ('pd_tilt_kp', float('nan'), r"'pd_tilt_kp': nan is not finite \(allowed: .* V/rad\)"),
+    ('pd_tilt_kp', 'high', "'pd_tilt_kp': 'high' is not of type float"),
+    ('pd_tilt_kp', 1e30, r'above the maximum 1000 \(allowed: \[-1000, 1000\] V/rad\)'),
     ('no_such_gain', 1.0, 'unknown parameter'),
     ('lqr_tilt_kp', [1.0], 'entries'),
-    ('max_tilt_rad', 2.0, 'pi/2'),
-    ('diff_integral_limit_v', 0.0, 'positive'),
-    ('diff_integral_deadband_rad', 0.2, r'\[0, 0.1\]'),
+    ('lqr_tilt_kp', [1.0, float('inf')], r"'lqr_tilt_kp': item 1 = inf is not finite"),
+    ('max_tilt_rad', 2.0, r'above the maximum 1.5 \(allowed: \[0.01, 1.5\] rad\)'),
+    ('diff_integral_limit_v', 0.0, 'below the minimum 0.01'),
+    ('diff_integral_deadband_rad', 0.2, r'\[0, 0.1\] rad'),
     ('lqr_wheel_diff_ki', [1.0], 'entries'),
     ('recovery_engage_tilt_rad', 0.01, 'recovery_release_tilt_rad .* must be below'),
     ('recovery_engage_tilt_rad', 0.3, 'below max_tilt_rad'),
-    ('recovery_release_tilt_rad', 0.0, r'\(0, pi/2\)'),
-    ('recovery_release_s', 0.0, 'positive'),
-    ('recovery_gains', 1, 'bool'),
+    ('recovery_release_tilt_rad', 0.0, r'below the minimum 0.001 \(allowed: \[0.001, 1.5\] rad'),
+    ('recovery_release_s', 0.0, 'below the minimum'),
+    ('recovery_gains', 1, 'is not of type bool'),
     ('lqr_recovery_tilt_kp', [1.0], 'recovery gain schedule refused'),
+    ('trajectory_max_points', 0.5, 'is not of type int'),
 ])
 def test_invalid_parameters_are_refused_with_a_reason(params, name, value, match):
     loop = BalanceLoop(params)

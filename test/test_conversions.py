@@ -8,9 +8,10 @@ from rclpy.qos import ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import MultiArrayDimension
 
+from twowheel_ros.control.param_schema import ParamSpec
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra import qos
-from twowheel_ros.ros.infra.params_decl import ParamSpec
+from twowheel_ros.ros.infra.params_decl import descriptor
 
 
 def test_stamp_round_trip_and_negative_refused():
@@ -158,13 +159,13 @@ def test_param_spec_validation_reasons():
     assert spec.validate(1) == 1.0
     with pytest.raises(ValueError, match='below the minimum 0.01'):
         spec.validate(0.0)
-    with pytest.raises(ValueError, match='expected float'):
+    with pytest.raises(ValueError, match="'fast' is not of type float"):
         spec.validate('fast')
     with pytest.raises(ValueError, match='not finite'):
         spec.validate(math.nan)
     choice = ParamSpec('transport', 'i2c', 'how', choices=('i2c', 'serial'))
     with pytest.raises(ValueError, match='not one of i2c, serial'):
         choice.validate('usb')
-    desc = spec.descriptor()
+    desc = descriptor(spec)
     assert desc.floating_point_range[0].to_value == 10.0
     assert '[s]' in desc.description

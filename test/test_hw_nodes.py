@@ -21,6 +21,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
@@ -849,13 +850,15 @@ def test_controller_keeps_a_running_trajectory_when_it_is_sent_again(ros_context
     node = BalanceControllerNode(context=ros_context, use_global_arguments=False)
     try:
         times, pos = [0.0, 2.0], [[0.0, 0.0], [0.1, -0.1]]
-        msg = trajectory_msg(conversions.stamp_from_ns(0), times, pos, None)
-        node._on_trajectory(msg)
-        node._on_trajectory(msg)
-        assert node.duplicate_trajectories == 1
+        raw = serialize_message(trajectory_msg(conversions.stamp_from_ns(0), times, pos, None))
+        for _ in range(2):
+            node._on_trajectory(raw)
+            node._on_timer()
+        assert (node.intake.accepted, node.intake.duplicates) == (1, 1)
         # Another stamp (or other points) is a new trajectory and replaces it.
-        node._on_trajectory(trajectory_msg(conversions.stamp_from_ns(5 * 10 ** 9), times, pos,
-                                           None))
-        assert node.duplicate_trajectories == 1
+        node._on_trajectory(serialize_message(trajectory_msg(
+            conversions.stamp_from_ns(5 * 10 ** 9), times, pos, None)))
+        node._on_timer()
+        assert (node.intake.accepted, node.intake.duplicates) == (2, 1)
     finally:
         node.destroy_node()

@@ -18,32 +18,21 @@ import math
 
 from twowheel_ros.control import controllers
 from twowheel_ros.control import gain_design
+from twowheel_ros.control import loop_params
 from twowheel_ros.control import references
 from twowheel_ros.control import supervisor
+from twowheel_ros.control import trajectory_intake
 from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.estimator import VARIANT_COUNTS_PER_G
+from twowheel_ros.control.loop_params import loop_param_specs
+from twowheel_ros.control.param_schema import spec_table
 from twowheel_ros.devices.md25.output import volts_to_speed
 from twowheel_ros.model import linear_model
 
 CONTROL_PERIOD_S = 5e-3
-CONTROLLER_NAMES = ('paper_pd', 'lqr')
-
-# Paper PD gains (V/rad, V s/rad), chosen for a stable linear closed loop with up to
-# 15 ms of output delay over the stroke, then checked on the realistic simulator
-# (bench/bench_scenarios.py). The wheel gain is negative: a balancing robot must first
-# roll away from its target to lean toward it; the yaw loop makes the differential
-# (steering) gain positive again.
-PAPER_PD_DEFAULTS = {
-    'pd_wheel_kp': -5.0,
-    'pd_wheel_kd': -3.0,
-    'pd_yaw_kp': 90.0,
-    'pd_yaw_kd': 8.6,
-    'pd_tilt_kp': 80.0,
-    'pd_tilt_kd': 14.0,
-}
 
 
 @dataclasses.dataclass
@@ -101,94 +90,22 @@ class LoopOutput:
     status: dict
 
 
-def default_params(params, period_s=CONTROL_PERIOD_S):
-    """Return every tunable of BalanceLoop with its default for vehicle `params`."""
-    battery = params.motor_battery_voltage
-    out = {
-        'controller': 'lqr',
-        **PAPER_PD_DEFAULTS,
-        'pd_output_alpha': 1.0,
-        'max_volts': battery,
-        'ramp_v_per_s': controllers.md25_ramp_v_per_s(battery, 10),
-        # lqr's pitch share of the friction feed-forward and its mode ('drive':
-        # controllers._friction_ff). The friction left over at rest makes a band of
-        # wheel angle, residual friction / |common kp| (0.44 V / 3.2 V/rad = 8 deg at
-        # the former 0.6), inside which the pitch mode rests and over which it rocked
-        # (README, Results). 'drive' follows the law's direction, never the reference's
-        # sign (the reason is in controllers._friction_ff).
-        'friction_ff_fraction': 0.8,
-        'friction_ff_mode': 'drive',
-        # paper_pd keeps its former pitch share and mode, with which its paper
-        # scenarios are checked on the rig.
-        'pd_friction_ff_fraction': 0.6,
-        'pd_friction_ff_mode': 'state',
-        # The yaw mode's share. Before lqr's yaw integral (commit 444aa21) 0.8 brought
-        # its ideal-sensor sine tracking from 2.05 to 1.21 deg, but made the yaw hunt:
-        # ideal staged overshot 14 % (lqr) and the ideal step 115 % (paper_pd), and
-        # paper_pd's realistic staged tilt reached 3.5 deg (bench_scenarios.py
-        # --scenarios step,staged,sine --set diff_friction_ff_fraction=0.8, seed 0).
-        # So it stays at the pitch share; the integral holds the rest for lqr.
-        'diff_friction_ff_fraction': 0.6,
-        'diff_integral_limit_v': controllers.ControllerLimits.diff_integral_limit_v,
-        # Yaw error (half an encoder count; 1 count = 1 deg) that the yaw integral
-        # ignores while a held heading's wheels stick. Without it the integral walks
-        # the held yaw torque through zero and the stuck wheels let the pitch mode
-        # rock: ideal step 100 % overshoot, staged 8.7 %; at 0.2 deg 2.0 % and 8.9 %;
-        # at 0.5 deg 0.1 % and 0.4 %; at 1 deg the ideal step settles in 3.1 s instead
-        # of 2.2 (bench_scenarios.py --scenarios step,staged --controllers lqr
-        # --sensors ideal --set diff_integral_deadband_rad=R).
-        'diff_integral_deadband_rad': math.radians(0.5),
-        'offset_compensation': 0.0,
-        'max_tilt_rad': math.radians(15.0),
-        'sensor_timeout_s': 0.1,
-        'max_tilt_var_rad2': math.radians(5.0) ** 2,
-        'max_innovation_sigma': 6.0,
-        'reference_timeout_s': 0.5,
-        'max_wheel_rate_rad_s': 10.0,
-        'payload_max_speed_m_s': params.actuator_max_step_rate * params.step_length_m,
-        'payload_max_accel_m_s2': 0.05,
-        'payload_kp_per_s': 20.0,
-        'cmd_vel_max_linear_m_s': 0.3,
-        'cmd_vel_max_angular_rad_s': 1.5,
-        'cmd_vel_max_linear_acc_m_s2': 0.05,
-        'cmd_vel_max_angular_acc_rad_s2': 1.0,
-        'estimator_wheel_accel_noise': EstimatorConfig.wheel_accel_noise,
-        'estimator_tilt_accel_noise': EstimatorConfig.tilt_accel_noise,
-        'estimator_offset_walk_v': EstimatorConfig.offset_walk_v,
-        'estimator_friction_feedforward': True,
-    }
-    out.update(gain_design.schedules_to_params(
+def loop_specs(params, period_s=CONTROL_PERIOD_S):
+    """Return the ParamSpec of every BalanceLoop tunable for vehicle `params`."""
+    return loop_param_specs(params, (
         gain_design.design_schedule(params, period_s=period_s),
         gain_design.design_recovery_schedule(params, period_s=period_s)))
-    # lqr's recovery mode (controllers.Lqr): its gains take over at |tilt| >= engage and
-    # hand back over release_s once |tilt| < release. The tracking scenarios stay below
-    # 3 deg (README, Results), so they never engage it.
-    out['recovery_gains'] = True
-    out['recovery_engage_tilt_rad'] = math.radians(3.0)
-    out['recovery_release_tilt_rad'] = math.radians(1.0)
-    out['recovery_release_s'] = 2.0
-    return out
 
 
-_POSITIVE = ('max_volts', 'ramp_v_per_s', 'max_tilt_rad', 'sensor_timeout_s',
-             'max_tilt_var_rad2', 'max_innovation_sigma', 'reference_timeout_s',
-             'max_wheel_rate_rad_s', 'payload_max_speed_m_s', 'payload_max_accel_m_s2',
-             'payload_kp_per_s', 'cmd_vel_max_linear_m_s', 'cmd_vel_max_angular_rad_s',
-             'cmd_vel_max_linear_acc_m_s2', 'cmd_vel_max_angular_acc_rad_s2',
-             'estimator_wheel_accel_noise', 'estimator_tilt_accel_noise',
-             'estimator_offset_walk_v', 'diff_integral_limit_v', 'recovery_release_s')
-_REAL = ('pd_wheel_kp', 'pd_wheel_kd', 'pd_yaw_kp', 'pd_yaw_kd', 'pd_tilt_kp',
-         'pd_tilt_kd')
+def default_params(params, period_s=CONTROL_PERIOD_S):
+    """Return every tunable of BalanceLoop with its default for vehicle `params`."""
+    return {spec.name: spec.default for spec in loop_specs(params, period_s)}
 
 
-def _number(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f'parameter {name} must be a number, got {type(value).__name__} '
-                         f'{value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f'parameter {name} must be finite, got {value}')
-    return value
+# The tunables the gain schedules and the recovery mode are built from.
+_SCHEDULE_INPUTS = frozenset(loop_params.schedule_param_names()) | {
+    'recovery_gains', 'recovery_engage_tilt_rad', 'recovery_release_tilt_rad',
+    'recovery_release_s', 'max_tilt_rad'}
 
 
 class BalanceLoop:
@@ -198,7 +115,9 @@ class BalanceLoop:
         """Create for VehicleParams `params`; `config` overrides defaults (name -> value)."""
         self.vehicle = params
         self.period_s = float(period_s)
-        self._params = default_params(params, self.period_s)
+        self._specs = spec_table(loop_specs(params, self.period_s))
+        self._params = {name: spec.default for name, spec in self._specs.items()}
+        self._schedules = loop_params.schedules_from_params(self._params)
         self._friction_volts = linear_model.friction_volts(params)
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
@@ -221,6 +140,7 @@ class BalanceLoop:
         self._initialised = False
         self._traj_start_pending = False
         self._setpoint_given = False
+        self._last_t_s = None
         self.estimate = None
 
     # -- parameters ----------------------------------------------------------------------
@@ -234,104 +154,32 @@ class BalanceLoop:
         """Set one tunable; raise ValueError with the reason if it is refused."""
         self.set_params({name: value})
 
+    @property
+    def param_specs(self):
+        """Return the ParamSpec of every tunable (loop_params), defaults for this vehicle."""
+        return tuple(self._specs.values())
+
     def set_params(self, changes):
-        """Set several tunables atomically (all validated before any is applied)."""
+        """
+        Set several tunables atomically (all validated before any is applied).
+
+        Raises ValueError naming the parameter, the value and its range; nothing changes.
+        """
         new = dict(self._params)
         for name, value in changes.items():
-            if name not in new:
+            spec = self._specs.get(name)
+            if spec is None:
                 raise ValueError(f'unknown parameter {name!r}')
-            new[name] = self._validate_one(name, value)
-        # Cross-checks that need the whole set.
-        schedules = self._schedule_from(new)
+            new[name] = spec.validate(value)
+        # Cross-checks that need the whole set; the schedules are parsed only when a
+        # parameter they depend on changed.
+        schedules = self._schedules
+        if set(changes) & _SCHEDULE_INPUTS:
+            schedules = loop_params.schedules_from_params(new)
         pd_gains = self._pd_gains_from(new)
-        if new['max_volts'] > self.vehicle.motor_battery_voltage + 1e-9:
-            raise ValueError(f'parameter max_volts {new["max_volts"]} V exceeds the battery '
-                             f'voltage {self.vehicle.motor_battery_voltage} V')
         self._params = new
+        self._schedules = schedules
         self._build_all(schedules, pd_gains)
-
-    def _validate_one(self, name, value):
-        if name == 'controller':
-            if value not in CONTROLLER_NAMES:
-                raise ValueError(f'parameter controller must be one of '
-                                 f'{", ".join(CONTROLLER_NAMES)}, got {value!r}')
-            return value
-        if name in ('friction_ff_mode', 'pd_friction_ff_mode'):
-            if value not in controllers.FRICTION_FF_MODES:
-                raise ValueError(f'parameter {name} must be one of '
-                                 f'{", ".join(controllers.FRICTION_FF_MODES)}, got {value!r}')
-            return value
-        if name in ('estimator_friction_feedforward', 'recovery_gains'):
-            if not isinstance(value, bool):
-                raise ValueError(f'parameter {name} must be a bool, got {value!r}')
-            return value
-        if name in _POSITIVE:
-            v = _number(name, value)
-            if v <= 0.0:
-                raise ValueError(f'parameter {name} must be positive, got {v}')
-            if name == 'max_tilt_rad' and v >= math.pi / 2:
-                raise ValueError(f'parameter max_tilt_rad must be below pi/2, got {v}')
-            return v
-        if name in _REAL:
-            return _number(name, value)
-        if name == 'pd_output_alpha':
-            v = _number(name, value)
-            if not 0.0 < v < 2.0:
-                raise ValueError(f'parameter pd_output_alpha must be in (0, 2), got {v}')
-            return v
-        if name in ('recovery_engage_tilt_rad', 'recovery_release_tilt_rad'):
-            v = _number(name, value)
-            if not 0.0 < v < math.pi / 2:
-                raise ValueError(f'parameter {name} must be in (0, pi/2) rad, got {v}')
-            return v
-        if name == 'diff_integral_deadband_rad':
-            v = _number(name, value)
-            if not 0.0 <= v <= 0.1:
-                raise ValueError(f'parameter {name} must be in [0, 0.1] rad, got {v}')
-            return v
-        if name == 'offset_compensation':
-            v = _number(name, value)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
-            return v
-        if name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
-                    'pd_friction_ff_fraction'):
-            v = _number(name, value)
-            if not 0.0 <= v <= 1.5:
-                raise ValueError(f'parameter {name} must be in [0, 1.5], got {v}')
-            return v
-        if name == 'gain_schedule_q_m' or name.startswith('lqr_'):
-            if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
-                raise ValueError(f'parameter {name} must be a list of numbers, got {value!r}')
-            return [_number(name, v) for v in value]
-        raise ValueError(f'parameter {name!r} has no validator')
-
-    @staticmethod
-    def _schedule_from(p):
-        """Return (gain schedule, controllers.RecoveryMode or None), both checked."""
-        try:
-            schedule = controllers.GainSchedule.from_param_dict(p)
-        except ValueError as err:
-            raise ValueError(f'parameter gain schedule refused: {err}') from err
-        # Checked even while the mode is off, so that turning it on cannot fail later.
-        try:
-            recovery = controllers.GainSchedule.from_param_dict(p, gain_design.RECOVERY_PREFIX)
-        except ValueError as err:
-            raise ValueError(f'parameter recovery gain schedule refused: {err} (twowheel_gains '
-                             f'writes both schedules; or set recovery_gains false)') from err
-        engage = p['recovery_engage_tilt_rad']
-        release = p['recovery_release_tilt_rad']
-        if not release < engage:
-            raise ValueError(f'parameter recovery_release_tilt_rad ({release} rad) must be '
-                             f'below recovery_engage_tilt_rad ({engage} rad)')
-        if not engage < p['max_tilt_rad']:
-            raise ValueError(f'parameter recovery_engage_tilt_rad ({engage} rad) must be '
-                             f'below max_tilt_rad ({p["max_tilt_rad"]} rad), where the '
-                             f'supervisor stops the motors')
-        if not p['recovery_gains']:
-            return schedule, None
-        return schedule, controllers.RecoveryMode(recovery, engage, release,
-                                                  p['recovery_release_s'])
 
     @staticmethod
     def _pd_gains_from(p):
@@ -343,7 +191,7 @@ class BalanceLoop:
 
     def _build_all(self, schedules=None, pd_gains=None):
         p = self._params
-        schedules = schedules if schedules is not None else self._schedule_from(p)
+        schedules = schedules if schedules is not None else self._schedules
         pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
         pd = 'pd_' if p['controller'] == 'paper_pd' else ''
         limits = controllers.ControllerLimits(
@@ -427,8 +275,14 @@ class BalanceLoop:
         Follow a wheel trajectory: times (m,) s, positions (m, 2) rad, rates (m, 2).
 
         Positions are absolute wheel angles relative to the pose at enable; times count
-        from `start_time_s` (default: the next step's time).
+        from `start_time_s` (default: the next step's time). Raises ValueError naming
+        the bound (trajectory_max_*) a trajectory breaks; the one in force stays.
         """
+        ref_t_s = 0.0 if self._last_t_s is None else self._last_t_s
+        trajectory_intake.check_bounds(
+            times_s, positions_rad, rates_rad_s,
+            trajectory_intake.TrajectoryLimits.from_params(self._params),
+            self._current_ref(ref_t_s))
         start = 0.0 if start_time_s is None else start_time_s
         self.trajectory.load(times_s, positions_rad, rates_rad_s, start)
         self._traj_start_pending = start_time_s is None
@@ -489,6 +343,7 @@ class BalanceLoop:
         """Run one control period at time t_s with a Measurement; return a LoopOutput."""
         m = measurement
         t_s = float(t_s)
+        self._last_t_s = t_s
         accel_xz = None
         if m.accel_mps2 is not None:
             a = m.accel_mps2

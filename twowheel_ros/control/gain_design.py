@@ -27,6 +27,7 @@ import scipy.linalg
 import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.control.loop_params import schedules_to_params
 from twowheel_ros.model import linear_model
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
@@ -92,7 +93,6 @@ class DesignWeights:
 # sine at 9.3 deg instead of 4.2 (README, Control); the law blends to it at large tilt.
 RECOVERY_WEIGHTS = {'common_rate_v_per_s': 5.0, 'tilt_rate': 0.2}
 BLEND_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
-RECOVERY_PREFIX = 'lqr_recovery_'
 
 
 def _dlqr(phi, gam, qmat, rmat):
@@ -412,14 +412,6 @@ def weight_loop_params(params, items, period_s=CONTROL_PERIOD_S):
     return schedules_to_params(
         design_schedule(params, weights=weights, period_s=period_s),
         design_recovery_schedule(params, weights=weights, period_s=period_s))
-
-
-def schedules_to_params(schedule, recovery=None):
-    """Return the loop's gain parameters: the lqr_* lists (and the lqr_recovery_* ones)."""
-    out = schedule.to_param_dict()
-    if recovery is not None:
-        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
-    return out
 
 
 def schedule_params(schedule, recovery=None):

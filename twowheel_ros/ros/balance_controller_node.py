@@ -55,11 +55,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -69,21 +68,26 @@ from std_srvs.srv import SetBool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+
 from twowheel_ros.control.control_loop import BalanceLoop
-from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.estimator import TiltEstimate
-from twowheel_ros.model import odometry
+from twowheel_ros.control.input_rate import InputRateLimit
+from twowheel_ros.control.loop_timing import LoopTiming
+from twowheel_ros.control.param_schema import ParamSpec
+from twowheel_ros.control.sample_pairing import SamplePairing
+from twowheel_ros.control.trajectory_intake import TrajectoryIntake
+from twowheel_ros.model.odometry_tracker import OdometryTracker
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.node_main import run_node
 from twowheel_ros.ros.infra.params_decl import declare_params
-from twowheel_ros.ros.infra.params_decl import ParamSpec
+from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
 from twowheel_ros.ros.infra.qos import qos_for
-from twowheel_ros.ros.wheel_trajectory_node import trajectory_from_msg
+from twowheel_ros.ros.infra.trajectory_wire import CdrTrajectorySource
 
 NS_PER_S = 1_000_000_000
 TILT_SOURCES = ('auto', 'imu', 'loop')
@@ -116,6 +120,20 @@ NODE_PARAMS = (
               low=1, high=1000),
     ParamSpec('diagnostics_period', 1.0, 'time between diagnostics', 's', low=0.01,
               high=60.0),
+    ParamSpec('cmd_vel_max_rate_hz', 200.0, 'cmd_vel messages accepted per second (the '
+              'rest are dropped unread, counted on diagnostics)', 'Hz', 0.1, 10000.0),
+    ParamSpec('payload_setpoint_max_rate_hz', 200.0, 'payload/setpoint messages accepted '
+              'per second', 'Hz', 0.1, 10000.0),
+    ParamSpec('wheel_trajectory_max_rate_hz', 5.0, 'wheel_trajectory messages accepted '
+              'per second', 'Hz', 0.01, 1000.0),
+    ParamSpec('input_burst', 10, 'messages of one input accepted at once before its rate '
+              'limit applies', 'messages', 1, 1000),
+    ParamSpec('trajectory_points_per_step', 200, 'wheel_trajectory points converted per '
+              'control step after the command left (lockstep: all at once, the sim waits)',
+              'points', 1, 1000000),
+    ParamSpec('deadline_tolerance', 0.5, 'timer mode: a step that starts later than this '
+              'share of a period after its due time counts as a deadline miss (a step '
+              'whose command takes longer than a period always does)', 'periods', 0.0, 100.0),
 )
 _NODE_PARAM_NAMES = frozenset(spec.name for spec in NODE_PARAMS)
 
@@ -172,60 +190,6 @@ def state_fields(msg):
     return dict(zip(names, msg.data))
 
 
-class OdometryTracker:
-    """
-    The `odom` pose and twist: `odometry.Odometry` plus rates from successive samples.
-
-    The first sample sets the origin (pose 0 at the wheels' angles then).
-    """
-
-    def __init__(self, params):
-        """Create for VehicleParams `params` (wheel radius and track)."""
-        self._odometry = odometry.Odometry(params)
-        self._last = None
-        self.v_m_s = 0.0
-        self.yaw_rate_rad_s = 0.0
-
-    @property
-    def pose(self):
-        """Return (x_m, y_m, yaw_rad)."""
-        return self._odometry.x_m, self._odometry.y_m, self._odometry.phi_rad
-
-    def update(self, t_s, encoder_l_rad, encoder_r_rad, tilt_rad):
-        """Advance with encoder angles relative to the body and the tilt at time t_s."""
-        d_l, d_r = odometry.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad, tilt_rad)
-        if self._last is None:
-            self._odometry.reset(d_l, d_r)
-            self._last = (t_s, 0.0, 0.0, 0.0)
-            return
-        x, y, yaw = self._odometry.update(d_l, d_r)
-        t0, x0, y0, yaw0 = self._last
-        dt = t_s - t0
-        if dt > 0.0:
-            self.v_m_s = math.hypot(x - x0, y - y0) / dt * (
-                1.0 if (x - x0) * math.cos(yaw) + (y - y0) * math.sin(yaw) >= 0.0 else -1.0)
-            self.yaw_rate_rad_s = (yaw - yaw0) / dt
-        self._last = (t_s, x, y, yaw)
-
-
-def _stamp_s(stamp):
-    return conversions.stamp_to_ns(stamp) / NS_PER_S
-
-
-def _ros_value(value):
-    """Return a value as a plain Python one (rclpy gives double arrays as array.array)."""
-    if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
-        return value
-    return [float(v) for v in value]
-
-
-def _trajectory_fingerprint(msg):
-    """Return what identifies a JointTrajectory: stamp, joint names and every point."""
-    return (msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.joint_names),
-            tuple((pt.time_from_start.sec, pt.time_from_start.nanosec, tuple(pt.positions),
-                   tuple(pt.velocities)) for pt in msg.points))
-
-
 class BalanceControllerNode(GraphNode):
     """Run BalanceLoop on the newest sensor data; publish commands, odom and state."""
 
@@ -246,29 +210,29 @@ class BalanceControllerNode(GraphNode):
         self.vehicle = load_vehicle_params(resolve_vehicle_params_file(s['vehicle_params_file']))
         self.loop = BalanceLoop(self.vehicle, period_s=1.0 / s['rate'])
         self._declare_loop_params()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._odometry = OdometryTracker(self.vehicle)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wall_clock = time.perf_counter
 
-        self._wheels = None          # ((l, r) rad, stamp msg)
-        self._payload_q = None       # (Q m, stamp msg)
-        self._tilt = None            # (TiltEstimate, accel (fx, fy, fz) or None, stamp msg)
-        self._last_computed_ns = None
+        self.pairing = SamplePairing()
+        self.intake = TrajectoryIntake(open_source=CdrTrajectorySource)
+        self.timing = LoopTiming(1.0 / s['rate'], s['deadline_tolerance'],
+                                 paced_by_samples=self._on_sample)
+        self.limits = {}
+        self._configure_rate_limits()
+        self._pending_cmd_vel = None      # (serialized Twist, receipt time s)
+        self._pending_setpoint = None     # serialized Float64
+        self.rejected = {'cmd_vel': 0, 'payload/setpoint': 0}
+        self._last_rejection = ''
         self._last_step_wall = None
         self._last_payload_target = None
         self._last_payload_pub_ns = None
-        self._fresh_wheels = False
-        self._fresh_tilt = False
-        self._used_ns = (None, None)  # stamps of the last sample handed to the loop
         self._have_trajectory = False
-        # (fingerprint, end time s) of the trajectory in force, to spot re-sends.
-        self._active_trajectory = None
-        self.duplicate_trajectories = 0
         self._last_cmd = None
         self.steps = 0
-        self.resends = 0
-        self.sample_mismatches = 0
         self._enable_pending = s['enable_on_start']
+        self._reported_input_counts = (0, 0)
+        self._cmd_vel_type = TwistStamped if s['enable_stamped_cmd_vel'] else Twist
 
         self._cmd_pub = self.create_publisher(Float64MultiArray, 'wheel_cmd',
                                               qos_for('wheel_cmd'))
@@ -282,12 +246,14 @@ class BalanceControllerNode(GraphNode):
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                  qos_for('joint_states'))
         self.create_subscription(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
+        # The command inputs are taken serialized: a dropped message costs no parsing,
+        # and a trajectory is read point by point away from the callback.
         self.create_subscription(JointTrajectory, 'wheel_trajectory', self._on_trajectory,
-                                 qos_for('wheel_trajectory'))
-        cmd_type = TwistStamped if s['enable_stamped_cmd_vel'] else Twist
-        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, qos_for('cmd_vel'))
+                                 qos_for('wheel_trajectory'), raw=True)
+        self.create_subscription(self._cmd_vel_type, 'cmd_vel', self._on_cmd_vel,
+                                 qos_for('cmd_vel'), raw=True)
         self.create_subscription(Float64, 'payload/setpoint', self._on_payload_setpoint,
-                                 qos_for('payload/setpoint'))
+                                 qos_for('payload/setpoint'), raw=True)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/estop', self._on_estop)
         if not self._on_sample:
@@ -304,43 +270,39 @@ class BalanceControllerNode(GraphNode):
     # -- parameters ------------------------------------------------------------------
 
     def _declare_loop_params(self):
-        defaults = self.loop.params
-        given = {}
-        for name, value in defaults.items():
-            desc = ParameterDescriptor(
-                description=f'BalanceLoop tunable {name} (validated by BalanceLoop.set_param)')
-            param = self.declare_parameter(name, _ros_value(value), desc)
-            if _ros_value(param.value) != _ros_value(value):
-                given[name] = param.value
+        specs = self.loop.param_specs
+        values = declare_params(self, specs)
+        given = {name: value for name, value in values.items()
+                 if value != self.loop.params[name]}
         if given:
             # Raises ValueError naming the parameter: the node refuses to start with it.
-            self.loop.set_params({k: _ros_value(v) for k, v in given.items()})
+            self.loop.set_params(given)
+        self._validator = ParamValidator(self, NODE_PARAMS + specs,
+                                         apply=self._apply_parameters)
 
-    def _on_set_parameters(self, parameters):
-        changes = {}
-        for param in parameters:
-            if param.name in _NODE_PARAM_NAMES:
-                spec = next(sp for sp in NODE_PARAMS if sp.name == param.name)
-                if spec.read_only:
-                    return SetParametersResult(
-                        successful=False,
-                        reason=f'parameter {param.name!r} is read-only (set it at start-up)')
-                try:
-                    self.settings[param.name] = spec.validate(param.value)
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-            elif param.name in self.loop.params:
-                changes[param.name] = _ros_value(param.value)
-        if changes:
-            try:
-                self.loop.set_params(changes)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
+    def _apply_parameters(self, changes):
+        loop_changes = {k: v for k, v in changes.items() if k not in _NODE_PARAM_NAMES}
+        if loop_changes:
+            self.loop.set_params(loop_changes)
             self.get_logger().info(
-                'parameters changed: ' + ', '.join(f'{k}={v}' for k, v in changes.items()))
-        return SetParametersResult(successful=True)
+                'parameters changed: ' + ', '.join(f'{k}={v}' for k, v in loop_changes.items()))
+        node_changes = {k: v for k, v in changes.items() if k in _NODE_PARAM_NAMES}
+        if node_changes:
+            self.settings.update(node_changes)
+            self.timing.tolerance = self.settings['deadline_tolerance']
+            self._configure_rate_limits()
 
-    # -- inputs ----------------------------------------------------------------------
+    def _configure_rate_limits(self):
+        s = self.settings
+        for topic, rate_hz in (('cmd_vel', s['cmd_vel_max_rate_hz']),
+                               ('payload/setpoint', s['payload_setpoint_max_rate_hz']),
+                               ('wheel_trajectory', s['wheel_trajectory_max_rate_hz'])):
+            if topic in self.limits:
+                self.limits[topic].configure(rate_hz, s['input_burst'])
+            else:
+                self.limits[topic] = InputRateLimit(rate_hz, s['input_burst'])
+
+    # -- inputs: sensor samples are stored, commands queued (constant time) ----------
 
     def _on_joint_states(self, msg):
         try:
@@ -350,11 +312,11 @@ class BalanceControllerNode(GraphNode):
             self.get_logger().warning(f'joint_states ignored: {exc}',
                                       throttle_duration_sec=1.0)
             return
+        stamp_ns = conversions.stamp_to_ns(msg.header.stamp)
         if payload is not None:
-            self._payload_q = (payload[0], msg.header.stamp)
+            self.pairing.put_payload(payload[0], stamp_ns)
         if wheels is not None:
-            self._wheels = (wheels[0], msg.header.stamp)
-            self._fresh_wheels = True
+            self.pairing.put_wheels(wheels[0], stamp_ns)
             if self._on_sample:
                 self._step_if_sample_complete()
 
@@ -369,60 +331,99 @@ class BalanceControllerNode(GraphNode):
             a = msg.linear_acceleration
             accel = (a.x, a.y, a.z)
         ok = math.isfinite(theta_var) and math.isfinite(rate_var)
-        self._tilt = (TiltEstimate(theta, rate, theta_var, rate_var, ok), accel,
-                      msg.header.stamp)
-        self._fresh_tilt = True
+        self.pairing.put_tilt(TiltEstimate(theta, rate, theta_var, rate_var, ok), accel,
+                              conversions.stamp_to_ns(msg.header.stamp))
         if self._on_sample:
             self._step_if_sample_complete()
 
-    def _on_trajectory(self, msg):
+    def _admit(self, topic):
+        if self.limits[topic].allow(self._now_s()):
+            return True
+        self.get_logger().warning(
+            f'{topic}: more than {self.limits[topic].rate_hz:g} messages/s, dropped '
+            f'(total {self.limits[topic].dropped})', throttle_duration_sec=1.0)
+        return False
+
+    def _on_trajectory(self, data):
+        if not self._admit('wheel_trajectory'):
+            return
+        self.intake.offer(data, data, self._now_s())
+        if self.settings['lockstep']:
+            # The sim waits for the command in lockstep: no deadline to keep, and the
+            # trajectory is in force for the next sample, as the headless run has it.
+            self._advance_intake(budget=None)
+
+    def _on_cmd_vel(self, data):
+        # The age of a command is measured from its receipt (diff_drive_controller rule).
+        if self._admit('cmd_vel'):
+            self._pending_cmd_vel = (data, self._now_s())
+
+    def _on_payload_setpoint(self, data):
+        if self._admit('payload/setpoint'):
+            self._pending_setpoint = data
+
+    def _reject(self, topic, reason):
+        self.rejected[topic] += 1
+        self._last_rejection = f'{topic}: {reason}'
+        self.get_logger().warning(f'{topic} refused: {reason}', throttle_duration_sec=1.0)
+
+    def _apply_pending_inputs(self):
+        # At most one cmd_vel and one setpoint per step: the newest of each.
+        if self._pending_cmd_vel is not None:
+            data, received_s = self._pending_cmd_vel
+            self._pending_cmd_vel = None
+            msg = deserialize_message(data, self._cmd_vel_type)
+            twist = msg.twist if isinstance(msg, TwistStamped) else msg
+            lin, ang = float(twist.linear.x), float(twist.angular.z)
+            if math.isfinite(lin) and math.isfinite(ang):
+                self.loop.set_cmd_vel(lin, ang, received_s)
+            else:
+                self._reject('cmd_vel', f'non-finite value ({lin}, {ang})')
+        if self._pending_setpoint is not None:
+            data = self._pending_setpoint
+            self._pending_setpoint = None
+            try:
+                self.loop.set_payload_setpoint(float(deserialize_message(data, Float64).data))
+            except ValueError as exc:
+                self._reject('payload/setpoint', str(exc))
+
+    def _advance_intake(self, budget):
+        if not self.intake.busy:
+            return
+        duplicates = self.intake.duplicates
         try:
-            start_ns, ref = trajectory_from_msg(msg)
+            converted = self.intake.advance(self.loop.params['trajectory_max_points'], budget)
         except ValueError as exc:
             self.get_logger().error(f'{exc}: trajectory refused')
             return
-        path = ref.path
-        # A zero stamp means "start now" (JointTrajectory convention).
-        start_s = None if start_ns == 0 else start_ns / NS_PER_S
-        now_s = self._now_s()
-        fingerprint = _trajectory_fingerprint(msg)
-        active = self._active_trajectory
-        if active is not None and active[0] == fingerprint and now_s <= active[1]:
+        if self.intake.duplicates != duplicates:
             # The same message again while it runs: a publisher re-sending for a late
             # subscriber (wheel_trajectory does), not a request to restart it.
-            self.duplicate_trajectories += 1
             self.get_logger().info('wheel trajectory identical to the one in force: kept '
                                    'running (send a new stamp to restart it)')
+        if converted is None:
             return
-        end_s = (now_s if start_s is None else start_s) + float(path.times_s[-1])
-        self._active_trajectory = (fingerprint, end_s)
-        self.loop.set_trajectory(path.times_s, path.values, path.rates, start_time_s=start_s)
+        # A zero stamp means "start now" (JointTrajectory convention).
+        start_s = None if converted.stamp_ns == 0 else converted.stamp_ns / NS_PER_S
+        try:
+            self.loop.set_trajectory(converted.times_s, converted.positions_rad,
+                                     converted.rates_rad_s, start_time_s=start_s)
+        except ValueError as exc:
+            self.intake.refuse(exc)
+            self.get_logger().error(f'wheel_trajectory: {exc}: trajectory refused')
+            return
+        end_s = (self._now_s() if start_s is None else start_s) + converted.duration_s
+        self.intake.in_force(converted.fingerprint, end_s)
         first = not self._have_trajectory
         self._have_trajectory = True
         self.get_logger().info(
-            f'wheel trajectory: {len(path.times_s)} points over {path.times_s[-1]:.2f} s, '
-            f'start {"now" if start_s is None else f"{start_s:.3f} s"}')
-        if first and self._on_sample and self._wheels and self._tilt:
+            f'wheel trajectory: {len(converted.times_s)} points over '
+            f'{converted.duration_s:.2f} s, start '
+            f'{"now" if start_s is None else f"{start_s:.3f} s"}')
+        if first and self._on_sample:
             # The sample the sim is waiting on may already be here.
-            self._fresh_wheels = self._fresh_tilt = True
+            self.pairing.offer_again()
             self._step_if_sample_complete()
-
-    def _on_cmd_vel(self, msg):
-        twist = msg.twist if isinstance(msg, TwistStamped) else msg
-        lin, ang = float(twist.linear.x), float(twist.angular.z)
-        if not (math.isfinite(lin) and math.isfinite(ang)):
-            self.get_logger().warning('cmd_vel with a non-finite value ignored',
-                                      throttle_duration_sec=1.0)
-            return
-        # The age of a command is measured from its receipt (diff_drive_controller rule).
-        self.loop.set_cmd_vel(lin, ang, self._now_s())
-
-    def _on_payload_setpoint(self, msg):
-        try:
-            self.loop.set_payload_setpoint(float(msg.data))
-        except ValueError as exc:
-            self.get_logger().warning(f'payload/setpoint refused: {exc}',
-                                      throttle_duration_sec=1.0)
 
     def _on_enable(self, request, response):
         self.loop.enable(request.data)
@@ -448,89 +449,51 @@ class BalanceControllerNode(GraphNode):
     def _now_s(self):
         if self._on_sample:
             # Stepping on sample stamps: "now" is the newest sample's time.
-            return 0.0 if self._wheels is None else _stamp_s(self._wheels[1])
+            wheels = self.pairing.wheels
+            return 0.0 if wheels is None else wheels[1] / NS_PER_S
         return self.get_clock().now().nanoseconds / NS_PER_S
 
     def _on_timer(self):
-        if self._wheels is None or self._tilt is None:
-            return
-        self._step(self._now_s(), self._wheels[1])
+        if self.pairing.ready:
+            self._step(self._now_s(), self.pairing.wheels[1])
+        else:
+            self._advance_intake(self.settings['trajectory_points_per_step'])
 
     def _step_if_sample_complete(self):
-        # Lockstep rule (doc/architecture.md): one step per sample, once both its
-        # wheels joint_states and its imu/data (same stamp) are here; a sample the
-        # sim re-sends (same stamps) is answered with the same command, no new step.
-        if not (self._fresh_wheels and self._fresh_tilt):
-            return
         if (self.settings['wait_for_trajectory'] and self.settings['lockstep']
                 and not self._have_trajectory):
             return
-        wheel_stamp = self._wheels[1]
-        wheel_ns = conversions.stamp_to_ns(wheel_stamp)
-        tilt_ns = conversions.stamp_to_ns(self._tilt[2])
-        if wheel_ns != tilt_ns:
-            self.sample_mismatches += 1
-            # Keep the newer one and wait for its partner.
-            if wheel_ns > tilt_ns:
-                self._fresh_tilt = False
-            else:
-                self._fresh_wheels = False
-            return
-        self._fresh_wheels = self._fresh_tilt = False
-        if self._last_computed_ns is not None and wheel_ns <= self._last_computed_ns:
-            if wheel_ns == self._last_computed_ns and self._last_cmd is not None:
-                self.resends += 1
-                self._payload_pub.publish(Float64(data=float(self._last_payload_target)))
-                self._cmd_pub.publish(self._last_cmd)
-            return
-        self._step(wheel_ns / NS_PER_S, wheel_stamp)
+        decision = self.pairing.decide()
+        if decision.action == 'resend' and self._last_cmd is not None:
+            self._payload_pub.publish(Float64(data=float(self._last_payload_target)))
+            self._cmd_pub.publish(self._last_cmd)
+        elif decision.action == 'step':
+            self._step(decision.stamp_ns / NS_PER_S, decision.stamp_ns)
 
-    def _measurement(self):
-        # A sample is used once: a timer step with no new sample since the last step
-        # hands the loop "dropped" (None) fields, so its estimator predicts instead of
-        # fusing the same sample twice.
-        wheels, wheel_stamp = self._wheels
-        tilt, accel, tilt_stamp = self._tilt
-        wheel_ns = conversions.stamp_to_ns(wheel_stamp)
-        tilt_ns = conversions.stamp_to_ns(tilt_stamp)
-        new_wheels = wheel_ns != self._used_ns[0]
-        new_tilt = tilt_ns != self._used_ns[1]
-        self._used_ns = (wheel_ns, tilt_ns)
-        q = None
-        q_stamp_s = None
-        if self._payload_q is not None:
-            q, q_stamp = self._payload_q
-            q_stamp_s = _stamp_s(q_stamp)
-        use_imu_tilt = self._tilt_source == 'imu' or accel is None
-        return Measurement(
-            wheel_rel_rad=tuple(wheels) if new_wheels else None,
-            accel_mps2=accel if new_tilt else None, payload_q_m=q,
-            wheel_stamp_s=_stamp_s(wheel_stamp), accel_stamp_s=_stamp_s(tilt_stamp),
-            payload_stamp_s=q_stamp_s,
-            tilt=tilt if use_imu_tilt else None,
-            tilt_stamp_s=_stamp_s(tilt_stamp))
-
-    def _step(self, t_s, sample_stamp):
-        wall0 = time.perf_counter()
+    def _step(self, t_s, sample_ns):
+        wall0 = self._wall_clock()
         if self._enable_pending:
             self.loop.enable(True)
             self._enable_pending = False
-        measurement = self._measurement()
+        self._apply_pending_inputs()
+        measurement = self.pairing.measurement(self._tilt_source == 'imu')
         output = self.loop.step(t_s, measurement)
         # payload/target first: the sim applies the latest one when the command arrives.
         self._publish_payload_target(output.payload_target_m, t_s)
         self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
-                                                   sample_stamp)
+                                                   conversions.stamp_from_ns(sample_ns))
         self._cmd_pub.publish(self._last_cmd)
-        self._last_computed_ns = conversions.stamp_to_ns(sample_stamp)
-        compute_s = time.perf_counter() - wall0
+        self.pairing.computed(sample_ns)
+        wall1 = self._wall_clock()
+        self.timing.step(wall0, wall1)
+        compute_s = wall1 - wall0
         period_s = math.nan if self._last_step_wall is None else wall0 - self._last_step_wall
         self._last_step_wall = wall0
         self.steps += 1
         stamp = conversions.stamp_from_ns(round(t_s * NS_PER_S))
         # The tilt the loop used (imu/data's, or its own estimator's).
-        tilt = output.status.get('tilt_rad', self._tilt[0].theta_rad)
-        wheels = self._wheels[0]
+        tilt = output.status.get('tilt_rad', self.pairing.tilt[0].theta_rad)
+        wheels = self.pairing.wheels[0]
         self._odometry.update(t_s, wheels[0], wheels[1], tilt)
         if self.steps % self.settings['odom_every'] == 0 and heard(self._odom_pub):
             odo = self._odometry
@@ -547,6 +510,9 @@ class BalanceControllerNode(GraphNode):
                 gains = self.loop.controller.gains_at(q_m).as_dict()
             self._state_pub.publish(state_msg(t_s, output, gains, period_s, compute_s))
         self.last_output = output
+        # After the command: a trajectory being read costs a bounded share of the period.
+        if not self.settings['lockstep']:
+            self._advance_intake(self.settings['trajectory_points_per_step'])
 
     def _publish_payload_target(self, target_m, t_s):
         now_ns = round(t_s * NS_PER_S)
@@ -568,6 +534,7 @@ class BalanceControllerNode(GraphNode):
         loop = self.loop
         status = getattr(self, 'last_output', None)
         status = status.status if status is not None else {}
+        timing = self.timing.report()
         if status.get('tripped'):
             level = conversions.DIAG_ERROR
             message = f'tripped: {status.get("trip_reason")}'
@@ -575,19 +542,50 @@ class BalanceControllerNode(GraphNode):
             level, message = conversions.DIAG_WARN, 'estop latched'
         elif not loop.enabled:
             level, message = conversions.DIAG_WARN, 'disabled (motors 0 V)'
-        elif self._wheels is None or self._tilt is None:
+        elif not self.pairing.ready:
             level, message = conversions.DIAG_STALE, 'waiting for joint_states and imu/data'
+        elif timing['window_deadline_misses']:
+            level = conversions.DIAG_WARN
+            message = (f'balancing; {timing["window_deadline_misses"]} of '
+                       f'{timing["window_steps"]} steps missed their deadline')
         else:
             level, message = conversions.DIAG_OK, 'balancing'
-        values = {'controller': loop.params['controller'], 'steps': self.steps,
-                  'source': status.get('source', ''),
-                  'lockstep': self.settings['lockstep'], 'resends': self.resends,
-                  'sample_mismatches': self.sample_mismatches}
-        diag = conversions.diagnostic_status(
+        values = {'controller': loop.params['controller'], 'source': status.get('source', ''),
+                  'lockstep': self.settings['lockstep'], 'resends': self.pairing.resends,
+                  'sample_mismatches': self.pairing.mismatches,
+                  'nominal_period_ms': 1e3 * self.timing.period_s, **timing}
+        stamp = conversions.stamp_from_ns(round(self._now_s() * NS_PER_S))
+        diags = [conversions.diagnostic_status(
             f'{self.get_name()}: control loop', self.get_fully_qualified_name(), level,
-            message, values)
-        self._diag_pub.publish(conversions.diagnostic_array(
-            conversions.stamp_from_ns(round(self._now_s() * NS_PER_S)), [diag]))
+            message, values), self._inputs_status()]
+        self._diag_pub.publish(conversions.diagnostic_array(stamp, diags))
+
+    def _inputs_status(self):
+        intake = self.intake
+        values = {}
+        for topic, limit in self.limits.items():
+            values[f'{topic} accepted'] = limit.accepted
+            values[f'{topic} dropped (rate limit)'] = limit.dropped
+        values.update({f'{topic} refused': n for topic, n in self.rejected.items()})
+        values.update({
+            'wheel_trajectory refused': intake.refused,
+            'wheel_trajectory superseded': intake.superseded,
+            'wheel_trajectory duplicates': intake.duplicates,
+            'wheel_trajectory in force': intake.accepted,
+            'wheel_trajectory points read': intake.points_read,
+            'last refusal': intake.last_refusal or self._last_rejection})
+        counts = (sum(limit.dropped for limit in self.limits.values()),
+                  sum(self.rejected.values()) + intake.refused)
+        if counts != self._reported_input_counts:
+            level = conversions.DIAG_WARN
+            message = (f'{counts[0]} messages dropped by rate limits, {counts[1]} refused '
+                       f'in total (some since the last report)')
+        else:
+            level, message = conversions.DIAG_OK, 'inputs within their limits'
+        self._reported_input_counts = counts
+        return conversions.diagnostic_status(
+            f'{self.get_name()}: inputs', self.get_fully_qualified_name(), level, message,
+            values)
 
     def on_shutdown(self):
         """Send 0 V once more so that the motor side does not wait for its timeout."""

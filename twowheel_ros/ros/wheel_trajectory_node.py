@@ -29,7 +29,6 @@ tick. A zero stamp means "start now" to the controller (JointTrajectory rule), s
 `start_time: 0.0` starts the reference at the controller's next step.
 """
 
-import math
 import sys
 
 from builtin_interfaces.msg import Duration
@@ -44,9 +43,9 @@ from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
 
+from twowheel_ros.control.trajectory_intake import convert_all
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.infra.conversions import stamp_from_ns
-from twowheel_ros.ros.infra.conversions import stamp_to_ns
 from twowheel_ros.ros.infra.conversions import WHEEL_JOINTS
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.node_main import run_node
@@ -55,6 +54,7 @@ from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
 from twowheel_ros.ros.infra.qos import qos_for
+from twowheel_ros.ros.infra.trajectory_wire import MessageTrajectorySource
 from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.catalogue import PiecewiseWheelReference
 from twowheel_ros.scenarios.catalogue import scenario_from_reference
@@ -114,47 +114,18 @@ def trajectory_from_msg(msg):
     """
     Return (start_ns, PiecewiseWheelReference) of a wheel_trajectory message.
 
-    Joints may come in any order but must include both wheel joints exactly once
-    (other joints are ignored); times must not decrease (a repeat is a step);
-    every value must be finite; velocities on every point or on none. Raises
-    ValueError naming the field and the reason.
+    The rules are control/trajectory_intake.TrajectoryConversion's (both wheel
+    joints exactly once, in any order; times not decreasing; every value finite;
+    velocities on every point or on none). Raises ValueError naming the reason.
     """
-    names = list(msg.joint_names)
-    for joint in WHEEL_JOINTS:
-        if names.count(joint) != 1:
-            raise ValueError(
-                f'wheel_trajectory: joint_names {names} must hold {joint!r} exactly once')
-    il, ir = names.index(WHEEL_JOINTS[0]), names.index(WHEEL_JOINTS[1])
-    if not msg.points:
-        raise ValueError('wheel_trajectory: no points')
-    times, left, right, vel_l, vel_r = [], [], [], [], []
-    with_vel = len(msg.points[0].velocities) > 0
-    for k, point in enumerate(msg.points):
-        if len(point.positions) != len(names):
-            raise ValueError(f'wheel_trajectory: point {k} has {len(point.positions)} '
-                             f'positions for {len(names)} joints')
-        if (len(point.velocities) > 0) != with_vel or (
-                with_vel and len(point.velocities) != len(names)):
-            raise ValueError(f'wheel_trajectory: point {k}: velocities must be on every '
-                             'point (one per joint) or on none')
-        t_s = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
-        if times and t_s < times[-1]:
-            raise ValueError(f'wheel_trajectory: point {k} time_from_start {t_s} s is before '
-                             f'the previous point ({times[-1]} s)')
-        times.append(t_s)
-        left.append(point.positions[il])
-        right.append(point.positions[ir])
-        if with_vel:
-            vel_l.append(point.velocities[il])
-            vel_r.append(point.velocities[ir])
-    values = left + right + vel_l + vel_r
-    if not all(math.isfinite(v) for v in values):
-        raise ValueError('wheel_trajectory: a position or velocity is not finite')
-    if with_vel:
-        ref = PiecewiseWheelReference(times, left, right, vel_l, vel_r)
+    converted = convert_all(MessageTrajectorySource(msg))
+    pos, rates = converted.positions_rad, converted.rates_rad_s
+    if rates is None:
+        ref = PiecewiseWheelReference(converted.times_s, pos[:, 0], pos[:, 1])
     else:
-        ref = PiecewiseWheelReference(times, left, right)
-    return stamp_to_ns(msg.header.stamp), ref
+        ref = PiecewiseWheelReference(converted.times_s, pos[:, 0], pos[:, 1],
+                                      rates[:, 0], rates[:, 1])
+    return converted.stamp_ns, ref
 
 
 PARAM_SPECS = (

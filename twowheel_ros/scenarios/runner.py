@@ -42,12 +42,12 @@ import time
 
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
-from twowheel_ros.control.control_loop import CONTROLLER_NAMES
 from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.control_loop import measurement_from_counts
 from twowheel_ros.control.estimator import ENCODER_COUNTS_PER_REV
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimate
+from twowheel_ros.control.loop_params import CONTROLLER_NAMES
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.md25.output import volts_to_speed

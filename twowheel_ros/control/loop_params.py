@@ -1,0 +1,228 @@
+"""
+The schema of every `BalanceLoop` tunable, and the flat form of its gain schedules.
+
+`loop_param_specs(vehicle, schedules)` returns one `ParamSpec` per tunable (name,
+type, unit, range or choices, description), with its default for that vehicle:
+limits that depend on the vehicle (the battery voltage, the stroke, the stepper's
+top speed) are part of the range. `BalanceLoop.set_params` validates with these
+entries, and the balance_controller node declares its parameters from them, so
+`ros2 param describe balance_controller pd_tilt_kp` shows the same range and unit
+that the loop enforces.
+
+Gain schedules travel as flat lists: `gain_schedule_q_m` (the stroke points, m),
+`lqr_<gain>` (the tracking gains, one per point) and `lqr_recovery_<gain>` (the
+recovery gains). `schedules_to_params` flattens and `schedules_from_params`
+parses them; nothing else does either.
+"""
+
+import math
+
+from twowheel_ros.control import controllers
+from twowheel_ros.control.estimator import EstimatorConfig
+from twowheel_ros.control.param_schema import ParamSpec
+
+CONTROLLER_NAMES = ('paper_pd', 'lqr')
+LQR_PREFIX = 'lqr_'
+RECOVERY_PREFIX = 'lqr_recovery_'
+
+# Paper PD gains (V/rad, V s/rad): a stable linear closed loop with up to 15 ms of
+# output delay over the stroke. The wheel gain is negative: a balancing robot must
+# first roll away from its target to lean toward it; the yaw loop makes the
+# differential (steering) gain positive again.
+PAPER_PD_DEFAULTS = {
+    'pd_wheel_kp': -5.0,
+    'pd_wheel_kd': -3.0,
+    'pd_yaw_kp': 90.0,
+    'pd_yaw_kd': 8.6,
+    'pd_tilt_kp': 80.0,
+    'pd_tilt_kd': 14.0,
+}
+
+# Bounds of any proportional / derivative gain: far beyond a stable design (12 V at
+# 1000 V/rad is 0.7 deg of error) and low enough to catch a slipped exponent.
+GAIN_BOUND = 1000.0
+
+# Unit and range of each scheduled gain (controllers.ControllerGains).
+_GAIN_UNITS = {
+    'wheel_common_kp': ('V/rad', -GAIN_BOUND, GAIN_BOUND),
+    'wheel_common_kd': ('V s/rad', -GAIN_BOUND, GAIN_BOUND),
+    'wheel_diff_kp': ('V/rad', -GAIN_BOUND, GAIN_BOUND),
+    'wheel_diff_kd': ('V s/rad', -GAIN_BOUND, GAIN_BOUND),
+    'tilt_kp': ('V/rad', -GAIN_BOUND, GAIN_BOUND),
+    'tilt_kd': ('V s/rad', -GAIN_BOUND, GAIN_BOUND),
+    'common_alpha': ('1 per period', 0.01, 1.99),
+    'diff_alpha': ('1 per period', 0.01, 1.99),
+    'common_ff_v_per_rad_s': ('V s/rad', -GAIN_BOUND, GAIN_BOUND),
+    'tilt_ff_rad_per_rad_s': ('s', -10.0, 10.0),
+    'diff_ff_v_per_rad_s': ('V s/rad', -GAIN_BOUND, GAIN_BOUND),
+    'wheel_diff_ki': ('V/(rad s)', 0.0, 10.0 * GAIN_BOUND),
+}
+
+
+def _gain_list_specs(prefix, schedule, what):
+    flat = schedule.to_param_dict(prefix)
+    specs = []
+    for name in controllers.ControllerGains.field_names():
+        unit, low, high = _GAIN_UNITS[name]
+        specs.append(ParamSpec(
+            prefix + name, flat[prefix + name],
+            f'{what} gain {name} at each gain_schedule_q_m point', unit, low, high))
+    return specs
+
+
+def loop_param_specs(vehicle, schedules):
+    """
+    Return the ParamSpec of every BalanceLoop tunable, defaults for VehicleParams `vehicle`.
+
+    `schedules` is (tracking GainSchedule, recovery GainSchedule): the default lqr
+    gains (control_loop.default_params designs them from the vehicle).
+    """
+    schedule, recovery = schedules
+    battery_v = vehicle.motor_battery_voltage
+    stroke_m = vehicle.actuator_stroke
+    top_payload_speed = vehicle.actuator_max_step_rate * vehicle.step_length_m
+    ramp = controllers.md25_ramp_v_per_s(battery_v, 10)
+    fraction = ('1', 0.0, 1.5)
+    specs = [
+        ParamSpec('controller', 'lqr', 'balance law: lqr (model-designed, gain-scheduled) '
+                  'or paper_pd (the three PD loops of the paper)', choices=CONTROLLER_NAMES),
+        ParamSpec('pd_wheel_kp', PAPER_PD_DEFAULTS['pd_wheel_kp'],
+                  'paper_pd wheel angle gain (per wheel)', 'V/rad', -GAIN_BOUND, GAIN_BOUND),
+        ParamSpec('pd_wheel_kd', PAPER_PD_DEFAULTS['pd_wheel_kd'],
+                  'paper_pd wheel rate gain (per wheel)', 'V s/rad', -GAIN_BOUND, GAIN_BOUND),
+        ParamSpec('pd_yaw_kp', PAPER_PD_DEFAULTS['pd_yaw_kp'],
+                  'paper_pd heading gain', 'V/rad', -GAIN_BOUND, GAIN_BOUND),
+        ParamSpec('pd_yaw_kd', PAPER_PD_DEFAULTS['pd_yaw_kd'],
+                  'paper_pd heading rate gain', 'V s/rad', -GAIN_BOUND, GAIN_BOUND),
+        ParamSpec('pd_tilt_kp', PAPER_PD_DEFAULTS['pd_tilt_kp'],
+                  'paper_pd tilt gain', 'V/rad', -GAIN_BOUND, GAIN_BOUND),
+        ParamSpec('pd_tilt_kd', PAPER_PD_DEFAULTS['pd_tilt_kd'],
+                  'paper_pd tilt rate gain', 'V s/rad', -GAIN_BOUND, GAIN_BOUND),
+        ParamSpec('pd_output_alpha', 1.0, 'paper_pd output stage per period (1 = none, the '
+                  'paper)', '1 per period', 0.01, 1.99),
+        ParamSpec('max_volts', battery_v, 'largest motor voltage commanded (at most the '
+                  'battery voltage)', 'V', 0.1, battery_v),
+        ParamSpec('ramp_v_per_s', ramp, 'output slew limit (default: the MD25 ramp at '
+                  'acceleration 10)', 'V/s', 0.1, 1000.0),
+        ParamSpec('friction_ff_fraction', 0.8, 'lqr: share of the Coulomb friction voltage '
+                  'fed forward in the pitch mode', *fraction),
+        ParamSpec('friction_ff_mode', 'drive', 'lqr: sign of the pitch friction '
+                  'feed-forward (drive: the direction of the law)',
+                  choices=controllers.FRICTION_FF_MODES),
+        ParamSpec('pd_friction_ff_fraction', 0.6, 'paper_pd: share of the Coulomb friction '
+                  'voltage fed forward in the pitch mode', *fraction),
+        ParamSpec('pd_friction_ff_mode', 'state', 'paper_pd: sign of the pitch friction '
+                  'feed-forward', choices=controllers.FRICTION_FF_MODES),
+        ParamSpec('diff_friction_ff_fraction', 0.6, 'share of the Coulomb friction voltage '
+                  'fed forward in the yaw mode', *fraction),
+        ParamSpec('diff_integral_limit_v', controllers.ControllerLimits.diff_integral_limit_v,
+                  'bound of the share of the yaw integral in the output', 'V', 0.01, battery_v),
+        ParamSpec('diff_integral_deadband_rad', math.radians(0.5),
+                  'yaw error the yaw integral ignores while the wheels of a held heading stick',
+                  'rad', 0.0, 0.1),
+        ParamSpec('offset_compensation', 0.0, 'share of the estimated input offset '
+                  'cancelled (0 = none)', '1', 0.0, 1.0),
+        ParamSpec('max_tilt_rad', math.radians(15.0), 'tilt beyond which the supervisor '
+                  'stops the motors and latches', 'rad', 0.01, 1.5),
+        ParamSpec('sensor_timeout_s', 0.1, 'age of encoder or tilt data that trips the '
+                  'supervisor', 's', 0.001, 10.0),
+        ParamSpec('max_tilt_var_rad2', math.radians(5.0) ** 2, 'tilt variance of the '
+                  'estimate that trips the supervisor', 'rad^2', 1e-9, 1.0),
+        ParamSpec('max_innovation_sigma', 6.0, 'accelerometer innovation (in sigmas) that '
+                  'counts as implausible', 'sigma', 0.5, 1000.0),
+        ParamSpec('reference_timeout_s', 0.5, 'age of a cmd_vel after which the robot brakes '
+                  'to a stop', 's', 0.01, 60.0),
+        ParamSpec('max_wheel_rate_rad_s', 10.0, 'bound of the wheel reference rate', 'rad/s',
+                  0.01, 100.0),
+        ParamSpec('payload_max_speed_m_s', top_payload_speed, 'payload target speed limit '
+                  '(at most the top speed of the stepper)', 'm/s', 1e-6, top_payload_speed),
+        ParamSpec('payload_max_accel_m_s2', 0.05, 'payload target acceleration limit',
+                  'm/s^2', 1e-4, 10.0),
+        ParamSpec('payload_kp_per_s', 20.0, 'payload loop gain', '1/s', 0.01, 1000.0),
+        ParamSpec('cmd_vel_max_linear_m_s', 0.3, 'cmd_vel speed bound', 'm/s', 0.001, 5.0),
+        ParamSpec('cmd_vel_max_angular_rad_s', 1.5, 'cmd_vel yaw rate bound', 'rad/s',
+                  0.001, 20.0),
+        ParamSpec('cmd_vel_max_linear_acc_m_s2', 0.05, 'cmd_vel acceleration bound',
+                  'm/s^2', 0.001, 50.0),
+        ParamSpec('cmd_vel_max_angular_acc_rad_s2', 1.0, 'cmd_vel yaw acceleration bound',
+                  'rad/s^2', 0.001, 100.0),
+        ParamSpec('estimator_wheel_accel_noise', EstimatorConfig.wheel_accel_noise,
+                  'tilt filter: wheel acceleration process noise', 'rad/s^2/sqrt(Hz)',
+                  1e-6, 1e6),
+        ParamSpec('estimator_tilt_accel_noise', EstimatorConfig.tilt_accel_noise,
+                  'tilt filter: tilt acceleration process noise', 'rad/s^2/sqrt(Hz)',
+                  1e-6, 1e6),
+        ParamSpec('estimator_offset_walk_v', EstimatorConfig.offset_walk_v,
+                  'tilt filter: input offset random walk', 'V/sqrt(s)', 1e-6, 1e6),
+        ParamSpec('estimator_friction_feedforward', EstimatorConfig.friction_feedforward,
+                  'tilt filter: predict with the Coulomb friction'),
+        ParamSpec('gain_schedule_q_m', list(schedule.q_points_m), 'lqr: payload stroke '
+                  'points of the gain schedules (increasing)', 'm', 0.0, stroke_m),
+        *_gain_list_specs(LQR_PREFIX, schedule, 'lqr tracking'),
+        *_gain_list_specs(RECOVERY_PREFIX, recovery, 'lqr recovery'),
+        ParamSpec('recovery_gains', True, 'lqr: blend to the recovery gains at a large tilt'),
+        ParamSpec('recovery_engage_tilt_rad', math.radians(3.0), 'lqr: tilt at which the '
+                  'recovery gains take over (below max_tilt_rad)', 'rad', 0.001, 1.5),
+        ParamSpec('recovery_release_tilt_rad', math.radians(1.0), 'lqr: tilt below which '
+                  'the tracking gains come back (below the engage tilt)', 'rad', 0.001, 1.5),
+        ParamSpec('recovery_release_s', 2.0, 'lqr: time over which the tracking gains come '
+                  'back', 's', 0.01, 60.0),
+        ParamSpec('trajectory_max_points', 50000, 'largest wheel trajectory accepted (points)',
+                  'points', 1, 1000000),
+        ParamSpec('trajectory_max_duration_s', 3600.0, 'longest wheel trajectory accepted '
+                  '(time of its last point)', 's', 0.01, 1e6),
+        ParamSpec('trajectory_max_position_rad', 2.0e4, 'largest |wheel angle| of a '
+                  'trajectory point', 'rad', 1.0, 1e7),
+        ParamSpec('trajectory_max_rate_rad_s', 100.0, 'largest |wheel rate| of a trajectory '
+                  'point', 'rad/s', 0.1, 1e4),
+        ParamSpec('trajectory_max_jump_rad', 20.0, 'largest distance of the first point of a '
+                  'trajectory from the reference in force', 'rad', 0.01, 1e7),
+    ]
+    return tuple(specs)
+
+
+def schedules_to_params(schedule, recovery=None):
+    """Return the loop's gain parameters: the lqr_* lists (and the lqr_recovery_* ones)."""
+    out = schedule.to_param_dict(LQR_PREFIX)
+    if recovery is not None:
+        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
+    return out
+
+
+def schedule_param_names():
+    """Return the names of the parameters that hold the two gain schedules."""
+    names = ['gain_schedule_q_m']
+    for prefix in (LQR_PREFIX, RECOVERY_PREFIX):
+        names.extend(prefix + n for n in controllers.ControllerGains.field_names())
+    return tuple(names)
+
+
+def schedules_from_params(p):
+    """
+    Return (tracking GainSchedule, controllers.RecoveryMode or None) from tunables `p`.
+
+    Both schedules are checked even while the recovery mode is off, so that turning
+    it on cannot fail later. Raises ValueError naming the parameter and the reason.
+    """
+    try:
+        schedule = controllers.GainSchedule.from_param_dict(p, LQR_PREFIX)
+    except ValueError as err:
+        raise ValueError(f'parameter gain schedule refused: {err}') from err
+    try:
+        recovery = controllers.GainSchedule.from_param_dict(p, RECOVERY_PREFIX)
+    except ValueError as err:
+        raise ValueError(f'parameter recovery gain schedule refused: {err} (twowheel_gains '
+                         f'writes both schedules; or set recovery_gains false)') from err
+    engage = p['recovery_engage_tilt_rad']
+    release = p['recovery_release_tilt_rad']
+    if not release < engage:
+        raise ValueError(f'parameter recovery_release_tilt_rad ({release} rad) must be '
+                         f'below recovery_engage_tilt_rad ({engage} rad)')
+    if not engage < p['max_tilt_rad']:
+        raise ValueError(f'parameter recovery_engage_tilt_rad ({engage} rad) must be '
+                         f'below max_tilt_rad ({p["max_tilt_rad"]} rad), where the '
+                         f'supervisor stops the motors')
+    if not p['recovery_gains']:
+        return schedule, None
+    return schedule, controllers.RecoveryMode(recovery, engage, release,
+                                              p['recovery_release_s'])

@@ -1,0 +1,120 @@
+"""
+Pair the sensor messages of one control sample and hand each sample to the loop once.
+
+The balance controller gets its sample in two messages: the wheel angles
+(joint_states) and the tilt (imu/data), both stamped with the sample's time. In
+lockstep (doc/architecture.md, ROS graph rules) it steps once per sample, when both
+halves of the same stamp are in; a sample the sim re-sends (same stamps) is
+answered with the same command, not a second step. On the timer it steps on the
+newest data, and a sample already used is handed to the loop as missing (None), so
+the estimator predicts instead of fusing the same sample twice. `SamplePairing`
+holds that logic, free of ROS.
+"""
+
+import dataclasses
+
+from twowheel_ros.control.control_loop import Measurement
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class SampleDecision:
+    """What to do with the messages in: `step` at stamp_ns, `resend` the last command, or wait."""
+
+    action: str
+    stamp_ns: int = None
+
+
+WAIT = SampleDecision('wait')
+
+
+class SamplePairing:
+    """The newest wheels, tilt and payload samples, and which of them the loop has used."""
+
+    def __init__(self):
+        """Create with no sample."""
+        self.wheels = None    # ((left, right) rad, stamp ns)
+        self.tilt = None      # (TiltEstimate, specific force (fx, fy, fz) or None, stamp ns)
+        self.payload = None   # (Q m, stamp ns)
+        self._fresh_wheels = False
+        self._fresh_tilt = False
+        self._used_ns = (None, None)
+        self.last_computed_ns = None
+        self.mismatches = 0
+        self.resends = 0
+
+    @property
+    def ready(self):
+        """Return True once wheels and tilt have both arrived at least once."""
+        return self.wheels is not None and self.tilt is not None
+
+    def put_wheels(self, angles_rad, stamp_ns):
+        """Store the wheel encoder angles (rad, relative to the body) of a sample."""
+        self.wheels = (tuple(angles_rad), stamp_ns)
+        self._fresh_wheels = True
+
+    def put_tilt(self, tilt, accel_mps2, stamp_ns):
+        """Store a sample's TiltEstimate and its specific force (or None)."""
+        self.tilt = (tilt, accel_mps2, stamp_ns)
+        self._fresh_tilt = True
+
+    def put_payload(self, q_m, stamp_ns):
+        """Store the payload stroke Q (m) of a sample."""
+        self.payload = (q_m, stamp_ns)
+
+    def offer_again(self):
+        """Treat the stored halves as new (the sample a waiting sim holds may be here)."""
+        if self.ready:
+            self._fresh_wheels = self._fresh_tilt = True
+
+    def decide(self):
+        """Return the SampleDecision for the halves in (lockstep rule, module docstring)."""
+        if not (self._fresh_wheels and self._fresh_tilt):
+            return WAIT
+        wheel_ns = self.wheels[1]
+        tilt_ns = self.tilt[2]
+        if wheel_ns != tilt_ns:
+            self.mismatches += 1
+            # Keep the newer one and wait for its partner.
+            if wheel_ns > tilt_ns:
+                self._fresh_tilt = False
+            else:
+                self._fresh_wheels = False
+            return WAIT
+        self._fresh_wheels = self._fresh_tilt = False
+        last = self.last_computed_ns
+        if last is not None and wheel_ns <= last:
+            if wheel_ns == last:
+                self.resends += 1
+                return SampleDecision('resend', wheel_ns)
+            return WAIT
+        return SampleDecision('step', wheel_ns)
+
+    def computed(self, stamp_ns):
+        """Note that the command for the sample at stamp_ns has left."""
+        self.last_computed_ns = stamp_ns
+
+    def measurement(self, use_imu_tilt):
+        """
+        Return the Measurement for a step on the newest halves; mark them used.
+
+        With `use_imu_tilt` (or when imu/data carried no specific force) the loop
+        controls on the tilt estimate; else it runs its own filter on the force.
+        """
+        wheels, wheel_ns = self.wheels
+        tilt, accel, tilt_ns = self.tilt
+        new_wheels = wheel_ns != self._used_ns[0]
+        new_tilt = tilt_ns != self._used_ns[1]
+        self._used_ns = (wheel_ns, tilt_ns)
+        q = q_stamp_s = None
+        if self.payload is not None:
+            q, q_ns = self.payload
+            q_stamp_s = q_ns / NS_PER_S
+        return Measurement(
+            wheel_rel_rad=wheels if new_wheels else None,
+            accel_mps2=accel if new_tilt else None, payload_q_m=q,
+            wheel_stamp_s=wheel_ns / NS_PER_S, accel_stamp_s=tilt_ns / NS_PER_S,
+            payload_stamp_s=q_stamp_s,
+            tilt=tilt if use_imu_tilt or accel is None else None,
+            tilt_stamp_s=tilt_ns / NS_PER_S)
