@@ -454,10 +454,12 @@ def _check_parameters(probe, controller, problems):
     check(problems, changed,
           f'{name} change not in effect: state gain_tilt_kd {probe.ctl_state[-1]["gain_tilt_kd"]}'
           f', want {want} (was {before["gain_tilt_kd"]})')
+    # A number beyond its descriptor's range is refused by rclpy itself, naming the
+    # parameter, the range (max_volts: up to the battery's 12 V) and the value.
     for bad_name, bad_value, reason in (
-            ('max_volts', 100.0, 'battery'),
+            ('max_volts', 100.0, '12.0'),
             ('controller', 'pid', 'paper_pd'),
-            ('pd_tilt_kp', float('nan'), 'finite')):
+            ('pd_tilt_kp', float('nan'), 'nan')):
         previous = probe.get_param('balance_controller', bad_name)
         result = probe.set_param('balance_controller', bad_name, bad_value)
         check(problems, not result.successful, f'invalid {bad_name}={bad_value} accepted')
