@@ -104,19 +104,29 @@ def loop_param_specs(vehicle, schedules):
                   'battery voltage)', 'V', 0.1, battery_v),
         ParamSpec('ramp_v_per_s', ramp, 'output slew limit (default: the MD25 ramp at '
                   'acceleration 10)', 'V/s', 0.1, 1000.0),
+        # The friction left over at rest makes a band of wheel angle, residual friction /
+        # |common kp|, inside which the pitch mode rests and over which it rocks
+        # (doc/decisions/friction-feedforward.md).
         ParamSpec('friction_ff_fraction', 0.8, 'lqr: share of the Coulomb friction voltage '
                   'fed forward in the pitch mode', *fraction),
         ParamSpec('friction_ff_mode', 'drive', 'lqr: sign of the pitch friction '
                   'feed-forward (drive: the direction of the law)',
                   choices=controllers.FRICTION_FF_MODES),
+        # paper_pd keeps its former pitch share and mode, with which its paper scenarios
+        # are checked on the rig.
         ParamSpec('pd_friction_ff_fraction', 0.6, 'paper_pd: share of the Coulomb friction '
                   'voltage fed forward in the pitch mode', *fraction),
         ParamSpec('pd_friction_ff_mode', 'state', 'paper_pd: sign of the pitch friction '
                   'feed-forward', choices=controllers.FRICTION_FF_MODES),
+        # A larger yaw share made the yaw hunt, so it stays at the pitch share and lqr's
+        # yaw integral holds the rest (doc/decisions/friction-feedforward.md).
         ParamSpec('diff_friction_ff_fraction', 0.6, 'share of the Coulomb friction voltage '
                   'fed forward in the yaw mode', *fraction),
         ParamSpec('diff_integral_limit_v', controllers.ControllerLimits.diff_integral_limit_v,
                   'bound of the share of the yaw integral in the output', 'V', 0.01, battery_v),
+        # Half an encoder count: without it the integral walks the held yaw torque
+        # through zero and the stuck wheels let the pitch mode rock
+        # (doc/decisions/yaw-integral.md).
         ParamSpec('diff_integral_deadband_rad', math.radians(0.5),
                   'yaw error the yaw integral ignores while the wheels of a held heading stick',
                   'rad', 0.0, 0.1),
@@ -160,6 +170,8 @@ def loop_param_specs(vehicle, schedules):
                   'points of the gain schedules (increasing)', 'm', 0.0, stroke_m),
         *_gain_list_specs(LQR_PREFIX, schedule, 'lqr tracking'),
         *_gain_list_specs(RECOVERY_PREFIX, recovery, 'lqr recovery'),
+        # The tracking scenarios stay below the engage tilt, so they never use the
+        # recovery gains (doc/decisions/recovery-mode.md).
         ParamSpec('recovery_gains', True, 'lqr: blend to the recovery gains at a large tilt'),
         ParamSpec('recovery_engage_tilt_rad', math.radians(3.0), 'lqr: tilt at which the '
                   'recovery gains take over (below max_tilt_rad)', 'rad', 0.001, 1.5),
