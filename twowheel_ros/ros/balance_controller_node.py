@@ -42,9 +42,23 @@ where the loop's own estimate kept the robot up. (imu/data without a specific
 force: `imu` whatever the setting.)
 
 Parameters: every tunable of `BalanceLoop.params` (gains, limits, timeouts,
-`controller`) is a ROS parameter of the same name, changeable at run time; a change
-is applied through `BalanceLoop.set_params` and refused with its reason when that
-raises. The node's own parameters are in `NODE_PARAMS`.
+`controller`) is a ROS parameter of the same name, changeable at run time. Their
+schema (control/loop_params.py) and the node's own (`NODE_PARAMS`) give the
+descriptors (range, unit) and the validation; a change is applied through
+`BalanceLoop.set_params` and refused with its reason when that raises.
+
+Inputs keep off the loop's deadline: the command topics (`cmd_vel`,
+`payload/setpoint`, `wheel_trajectory`) are taken serialized and each passes a rate
+limit (`*_max_rate_hz`, `input_burst`) before anything is parsed; a dropped message
+is counted. Their callbacks only store: the newest cmd_vel and setpoint are applied
+at the next step, and a trajectory is read from its bytes
+`trajectory_points_per_step` points at a time after each step's command has left
+(all at once in lockstep, where the sim waits). A trajectory over
+`trajectory_max_points` is refused from its header, unread; the loop refuses one
+beyond the other `trajectory_max_*` bounds. `diagnostics` carries two statuses: the
+control loop (measured period, jitter, compute time and deadline misses,
+control/loop_timing.py) and the inputs (accepted, dropped and refused messages, the
+last refusal's reason).
 """
 
 import math
