@@ -142,7 +142,7 @@ NODE_PARAMS = (
               'per second', 'Hz', 0.01, 1000.0),
     ParamSpec('input_burst', 10, 'messages of one input accepted at once before its rate '
               'limit applies', 'messages', 1, 1000),
-    ParamSpec('trajectory_points_per_step', 200, 'wheel_trajectory points converted per '
+    ParamSpec('trajectory_points_per_step', 100, 'wheel_trajectory points converted per '
               'control step after the command left (lockstep: all at once, the sim waits)',
               'points', 1, 1000000),
     ParamSpec('deadline_tolerance', 0.5, 'timer mode: a step that starts later than this '
@@ -233,6 +233,7 @@ class BalanceControllerNode(GraphNode):
         self.timing = LoopTiming(1.0 / s['rate'], s['deadline_tolerance'],
                                  paced_by_samples=self._on_sample)
         self.limits = {}
+        self._drop_logged_s = {}
         self._configure_rate_limits()
         self._pending_cmd_vel = None      # (serialized Twist, receipt time s)
         self._pending_setpoint = None     # serialized Float64
@@ -351,11 +352,18 @@ class BalanceControllerNode(GraphNode):
             self._step_if_sample_complete()
 
     def _admit(self, topic):
-        if self.limits[topic].allow(self._now_s()):
+        limit = self.limits[topic]
+        now_s = self._now_s()
+        if limit.allow(now_s):
             return True
-        self.get_logger().warning(
-            f'{topic}: more than {self.limits[topic].rate_hz:g} messages/s, dropped '
-            f'(total {self.limits[topic].dropped})', throttle_duration_sec=1.0)
+        # A flood must cost as little as possible per message: one log line a second,
+        # decided here rather than by building a throttled one for every drop.
+        last_s = self._drop_logged_s.get(topic)
+        if last_s is None or not 0.0 <= now_s - last_s < 1.0:
+            self._drop_logged_s[topic] = now_s
+            self.get_logger().warning(
+                f'{topic}: more than {limit.rate_hz:g} messages/s, dropped unread '
+                f'(total {limit.dropped})')
         return False
 
     def _on_trajectory(self, data):
