@@ -1,14 +1,15 @@
 """
 Benchmark: bad input on the controller's subscriptions against its control rate.
 
-    .venv/bin/python bench/bench_bad_inputs.py [--phase-s S] [--flood-s S]
+    .venv/bin/python bench/bench_bad_inputs.py [--phase-s S] [--flood-s S] [--flood-hz F]
+                                               [--conversion]
 
 Starts `twowheel_bringup --sim --no-trajectory` in real time (the robot balancing at
 rest) and, after a quiet phase, sends three inputs, each followed by a phase of
 `--phase-s` seconds: a trajectory with finite but absurd positions (1e30 rad); a
-trajectory of 100 000 points; and a flood of valid, zero cmd_vel published as fast as
-this process can (its rate is measured) for `--flood-s` seconds. For each phase it
-reports the rate of wheel_cmd in 0.25 s windows of wall time (min and mean; the
+trajectory of 100 000 points; and a flood of valid, zero cmd_vel published at
+`--flood-hz` (default 10 000; the rate reached is measured) for `--flood-s` seconds.
+For each phase it reports the rate of wheel_cmd in 0.25 s windows of wall time (min and mean; the
 loop runs at 200 Hz), the largest |pitch| of sim/state, the controller's own steps,
 deadline misses, compute and period maxima from its diagnostics, and at the end its
 inputs diagnostics (drops and refusals). Prints one JSON object.
@@ -44,9 +45,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
 
-from twowheel_ros.control.trajectory_intake import convert_all  # noqa: E402
 from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
-from twowheel_ros.ros.infra.trajectory_wire import CdrTrajectorySource  # noqa: E402
 
 WINDOW_S = 0.25
 
@@ -130,6 +129,9 @@ class Watch:
 
 def measure_conversion(n_points=10_000, repeats=3):
     """Return {way: us per point} of taking in a serialized n-point trajectory."""
+    # Imported here: the graph phases also run against code that has no such reader.
+    from twowheel_ros.control.trajectory_intake import convert_all
+    from twowheel_ros.ros.infra.trajectory_wire import CdrTrajectorySource
     data = serialize_message(_trajectory(n_points, 0.1))
     ways = {'rclpy deserialize_message': lambda: deserialize_message(data, JointTrajectory),
             'CDR reader + conversion': lambda: convert_all(CdrTrajectorySource(data))}
@@ -149,6 +151,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--phase-s', type=float, default=4.0)
     parser.add_argument('--flood-s', type=float, default=2.0)
+    parser.add_argument('--flood-hz', type=float, default=10000.0,
+                        help='cmd_vel messages per second in the flood (paced in batches)')
     parser.add_argument('--conversion', action='store_true')
     args = parser.parse_args(argv)
     if args.conversion:
@@ -185,6 +189,10 @@ def main(argv=None):
                 watch.cmd_pub.publish(zero)
             sent += 50
             watch.executor.spin_once(timeout_sec=0.0)
+            # Keep to --flood-hz: wait for the time the next batch is due.
+            due = t0 + sent / args.flood_hz
+            while time.monotonic() < due:
+                watch.executor.spin_once(timeout_sec=max(due - time.monotonic(), 0.0))
         flood_s = time.monotonic() - t0
         watch.spin_for(max(args.phase_s - flood_s, 0.5))
         row = watch.phase('cmd_vel flood', t0, time.monotonic())
