@@ -20,6 +20,7 @@ import math
 from twowheel_ros.control import controllers
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.param_schema import ParamSpec
+from twowheel_ros.devices.md25 import output as md25_output
 
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
 LQR_PREFIX = 'lqr_'
@@ -81,7 +82,7 @@ def loop_param_specs(vehicle, schedules):
     battery_v = vehicle.motor_battery_voltage
     stroke_m = vehicle.actuator_stroke
     top_payload_speed = vehicle.actuator_max_step_rate * vehicle.step_length_m
-    ramp = controllers.md25_ramp_v_per_s(battery_v, 10)
+    ramp = md25_output.ramp_v_per_s(battery_v, md25_output.ACCEL_MAX)
     fraction = ('1', 0.0, 1.5)
     specs = [
         ParamSpec('controller', 'lqr', 'balance law: lqr (model-designed, gain-scheduled) '
@@ -102,8 +103,8 @@ def loop_param_specs(vehicle, schedules):
                   'paper)', '1 per period', 0.01, 1.99),
         ParamSpec('max_volts', battery_v, 'largest motor voltage commanded (at most the '
                   'battery voltage)', 'V', 0.1, battery_v),
-        ParamSpec('ramp_v_per_s', ramp, 'output slew limit (default: the MD25 ramp at '
-                  'acceleration 10)', 'V/s', 0.1, 1000.0),
+        ParamSpec('ramp_v_per_s', ramp, 'output slew limit (default: the MD25 ramp at its '
+                  'fastest acceleration setting)', 'V/s', 0.1, 1000.0),
         # The friction left over at rest makes a band of wheel angle, residual friction /
         # |common kp|, inside which the pitch mode rests and over which it rocks
         # (doc/decisions/friction-feedforward.md).

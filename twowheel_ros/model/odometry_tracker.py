@@ -2,6 +2,7 @@
 
 import math
 
+from twowheel_ros.model import kinematics
 from twowheel_ros.model import odometry
 
 
@@ -26,7 +27,8 @@ class OdometryTracker:
 
     def update(self, t_s, encoder_l_rad, encoder_r_rad, tilt_rad):
         """Advance with encoder angles relative to the body and the tilt at time t_s."""
-        d_l, d_r = odometry.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad, tilt_rad)
+        d_l, d_r = kinematics.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad,
+                                                         tilt_rad)
         if self._last is None:
             self._odometry.reset(d_l, d_r)
             self._last = (t_s, 0.0, 0.0, 0.0)

@@ -13,12 +13,12 @@ import math
 import os
 import re
 
+from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
+from twowheel_ros.model import kinematics
 import yaml
 
 # The linear actuator of the rig has 48 mm of travel; a longer stroke cannot be real.
 ACTUATOR_TRAVEL_M = 0.048
-
-IMU_VARIANTS = ('d01', 'e02', 'e04', 'e05')
 
 
 class _VehicleYamlLoader(yaml.SafeLoader):
@@ -43,6 +43,7 @@ _SCHEMA = (
     ('wheel', 'mass', 'wheel_mass', 'pos'),
     ('wheel', 'spin_inertia', 'wheel_spin_inertia', 'pos'),
     ('wheel', 'diametral_inertia', 'wheel_diametral_inertia', 'pos'),
+    ('wheel', 'encoder_counts_per_rev', 'wheel_encoder_counts_per_rev', 'int'),
     ('motor', 'resistance', 'motor_resistance', 'pos'),
     ('motor', 'torque_constant', 'motor_torque_constant', 'pos'),
     ('motor', 'back_emf_constant', 'motor_back_emf_constant', 'pos'),
@@ -95,7 +96,8 @@ class VehicleParams:
     Physical parameters of the vehicle, SI units, flat attribute names.
 
     Attribute names are `<section>_<key>` of the YAML file (for example
-    `wheel_radius` is `wheel.radius`, in m), except `gravity`, `yaw_viscous`,
+    `wheel_radius` is `wheel.radius`, in m; `wheel_encoder_counts_per_rev` is the
+    encoder counts per wheel revolution the MD25 reports), except `gravity`, `yaw_viscous`,
     `yaw_coulomb` (section `ground`) and `aux_wheel_*` (section `aux_wheels`).
     """
 
@@ -104,6 +106,7 @@ class VehicleParams:
     wheel_mass: float
     wheel_spin_inertia: float
     wheel_diametral_inertia: float
+    wheel_encoder_counts_per_rev: int
     motor_resistance: float
     motor_torque_constant: float
     motor_back_emf_constant: float
@@ -144,6 +147,16 @@ class VehicleParams:
     imu_variant: str = 'd01'
     imu_noise_counts: float = 3.0
     source: str = '<defaults>'
+
+    @property
+    def encoder_count_rad(self):
+        """Wheel angle of one encoder count, rad (2 pi / counts per revolution)."""
+        return kinematics.encoder_count_rad(self.wheel_encoder_counts_per_rev)
+
+    @property
+    def encoder_counts_per_rad(self):
+        """Return the encoder counts per radian of wheel angle (counts per rev / 2 pi)."""
+        return kinematics.encoder_counts_per_rad(self.wheel_encoder_counts_per_rev)
 
     @property
     def step_length_m(self):
@@ -211,8 +224,8 @@ class VehicleParams:
 
 def _check_value(value, kind, where):
     if kind == 'variant':
-        if not isinstance(value, str) or value.lower() not in IMU_VARIANTS:
-            raise ValueError(f'{where}: must be one of {", ".join(IMU_VARIANTS)}, got {value!r}')
+        if not isinstance(value, str) or value.lower() not in VARIANT_NAMES:
+            raise ValueError(f'{where}: must be one of {", ".join(VARIANT_NAMES)}, got {value!r}')
         return value.lower()
     if kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):

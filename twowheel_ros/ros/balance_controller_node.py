@@ -88,6 +88,7 @@ from twowheel_ros.control.estimator import TiltEstimate
 from twowheel_ros.control.input_rate import InputRateLimit
 from twowheel_ros.control.loop_timing import LoopTiming
 from twowheel_ros.control.param_schema import ParamSpec
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.control.sample_pairing import SamplePairing
 from twowheel_ros.control.trajectory_intake import TrajectoryIntake
 from twowheel_ros.model.odometry_tracker import OdometryTracker
@@ -108,8 +109,8 @@ TILT_SOURCES = ('auto', 'imu', 'loop')
 
 NODE_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('rate', 200.0, 'control rate (timer mode; lockstep follows the sim)', 'Hz',
-              low=1.0, high=2000.0, read_only=True),
+    ParamSpec('rate', CONTROL_RATE_HZ, 'control rate (timer mode; lockstep follows the sim)',
+              'Hz', low=1.0, high=2000.0, read_only=True),
     ParamSpec('lockstep', False, 'compute once per sensor sample (the sim lockstep mode)',
               read_only=True),
     ParamSpec('enable_on_start', True, 'enable the loop as soon as sensor data arrive',

@@ -27,8 +27,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.estimator import TiltEstimator
-from twowheel_ros.devices.md25.output import FULL_SCALE
-from twowheel_ros.devices.md25.output import volts_to_speed
+from twowheel_ros.control.period import CONTROL_RATE_HZ
+from twowheel_ros.devices.md25.output import quantised_volts
 from twowheel_ros.devices.sca3000.emulator import Sca3000Emulator
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.device_io.imu_io import _check_axis_map
@@ -49,7 +49,8 @@ from twowheel_ros.ros.infra.qos import qos_for
 
 IMU_NODE_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('rate', 200.0, 'sample and estimate rate', 'Hz', 1.0, 1000.0, read_only=True),
+    ParamSpec('rate', CONTROL_RATE_HZ, 'sample and estimate rate', 'Hz', 1.0, 1000.0,
+              read_only=True),
     ParamSpec('transport', 'spidev', 'how to reach the SCA3000', choices=TRANSPORTS,
               read_only=True),
     ParamSpec('spi_bus', 0, 'spidev bus number (/dev/spidev<bus>.<device>)', '', 0, 255,
@@ -152,8 +153,7 @@ class Sca3000ImuNode(GraphNode):
         # What the MD25 applies for it: whole speed bytes at the nominal battery
         # voltage, as BalanceLoop assumes when it knows no battery reading.
         battery_v = self._battery_v
-        scale = battery_v / FULL_SCALE
-        volts = tuple(volts_to_speed(v, battery_v) * scale for v in volts)
+        volts = tuple(quantised_volts(v, battery_v) for v in volts)
         stamp = now.to_msg()
         self.io.sample(stamp, now_s, wheels, volts, self._payload_q)
         self.io.maybe_publish_diagnostics(stamp, now_s)

@@ -43,18 +43,22 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.period import CONTROL_PERIOD_S
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.stepper.driver import StepperLink
 from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.devices.stepper.motion_profile import StepScale
+from twowheel_ros.model import kinematics
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
 from twowheel_ros.ros.device_io.actuator_io import ActuatorIo
 from twowheel_ros.ros.device_io.imu_io import IMU_IO_PARAMS
 from twowheel_ros.ros.device_io.imu_io import ImuIo
+from twowheel_ros.ros.device_io.md25_io import check_counts_per_rev
 from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
 from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.infra import conversions
@@ -86,9 +90,9 @@ _SHARED_IO_PARAMS = (
 
 SIM_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('control_period', 0.005, 'simulated time per sample (the control period)',
+    ParamSpec('control_period', CONTROL_PERIOD_S, 'simulated time per sample (the control period)',
               's', 0.001, 0.1, read_only=True),
-    ParamSpec('rate', 200.0, 'publish rate of sim/state and sim/ground_truth (sim time)',
+    ParamSpec('rate', CONTROL_RATE_HZ, 'publish rate of sim/state and sim/ground_truth (sim time)',
               'Hz', 1.0, 1000.0, read_only=True),
     ParamSpec('actuator_rate', 50.0, 'stepper status poll and payload_joint rate (sim time)',
               'Hz', 1.0, 1000.0, read_only=True),
@@ -175,7 +179,9 @@ class SimNode(GraphNode):
             out.update(extra)
             return out
 
-        self.md25 = Md25Io(self, self._connect_md25, settings(MD25_IO_PARAMS),
+        counts_per_rev = check_counts_per_rev(values['counts_per_rev'], params)
+        self.md25 = Md25Io(self, self._connect_md25,
+                           settings(MD25_IO_PARAMS, counts_per_rev=counts_per_rev),
                            'MD25 (sim rig emulator)', self.sim_time_s,
                            on_command=self._on_command)
         self.imu = ImuIo(self, self._connect_imu, TiltEstimator(params, self.period_s),
@@ -387,8 +393,8 @@ class SimNode(GraphNode):
         if truth_heard:
             p = self.params
             x_m, y_m, yaw = truth.pose
-            v = 0.5 * p.wheel_radius * (qd[0] + qd[1])
-            yaw_rate = p.wheel_radius * (qd[1] - qd[0]) / p.wheel_track
+            v = kinematics.forward(qd[0], qd[1], p)
+            yaw_rate = kinematics.yaw(qd[0], qd[1], p)
             self._truth_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw, pitch_rad=q[2], v_m_s=v, yaw_rate_rad_s=yaw_rate,
                 pitch_rate_rad_s=qd[2]))

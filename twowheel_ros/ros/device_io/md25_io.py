@@ -5,8 +5,6 @@ The MD25 side of the graph: driver reads to messages, commands to volts.
 emulator) and the sim node (on the simulated rig's emulator, in simulated time).
 """
 
-import math
-
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -16,7 +14,9 @@ from std_srvs.srv import Trigger
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
-from twowheel_ros.devices.md25.output import FULL_SCALE
+from twowheel_ros.devices.md25.output import ACCEL_MAX
+from twowheel_ros.devices.md25.output import speed_to_volts
+from twowheel_ros.model import kinematics
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -35,8 +35,9 @@ MD25_IO_PARAMS = (
               's', 0.01, 10.0),
     ParamSpec('max_voltage', 12.0, 'largest |wheel_cmd| accepted; larger is rejected',
               'V', 0.0, 24.0),
-    ParamSpec('counts_per_rev', 360, 'encoder counts per wheel revolution', 'counts',
-              1, 100000, read_only=True),
+    ParamSpec('counts_per_rev', 0, 'encoder counts per wheel revolution: 0 = '
+              'wheel.encoder_counts_per_rev of the vehicle file, which any other value must '
+              'equal', 'counts', 0, 100000, read_only=True),
     ParamSpec('velocity_filter_tau', 0.01,
               'time constant of the low-pass on the wheel rate (0 = raw difference)',
               's', 0.0, 1.0),
@@ -48,8 +49,8 @@ MD25_IO_PARAMS = (
     ParamSpec('diagnostics_period', 0.5,
               'time between diagnostics (and battery/current reads)', 's', 0.01, 60.0),
     ParamSpec('battery_warn_v', 10.5, 'battery below this: WARN', 'V', 0.0, 20.0),
-    ParamSpec('accel', 10, 'MD25 acceleration register (units per 25 ms)', '', 1, 10,
-              read_only=True),
+    ParamSpec('accel', ACCEL_MAX, 'MD25 acceleration register (units per 25 ms)', '', 1,
+              ACCEL_MAX, read_only=True),
     ParamSpec('bus_retries', 3, 'extra attempts after a failed bus transaction', '', 0, 20,
               read_only=True),
     ParamSpec('invert_left', False, 'mirror the left motor (volts and counts)',
@@ -59,19 +60,34 @@ MD25_IO_PARAMS = (
 )
 
 
+def check_counts_per_rev(value, params):
+    """
+    Return the encoder counts per revolution for parameter value `value` (0 = the file's).
+
+    The estimator, the controller and the simulator take the resolution from the
+    vehicle file (`params`, VehicleParams): a node that converted counts with another
+    would feed them wrong angles, so a value that differs is refused.
+    """
+    file_value = params.wheel_encoder_counts_per_rev
+    if value not in (0, file_value):
+        raise ValueError(f'counts_per_rev {value} disagrees with wheel.encoder_counts_per_rev '
+                         f'{file_value} of {params.source}: set the resolution in the '
+                         f'vehicle file (counts_per_rev 0 takes it from there)')
+    return file_value
+
+
 def applied_volts(speeds, battery_v, invert_left=False, invert_right=False):
     """
     Return the (left_v, right_v) the MD25 applies for the speed bytes it was sent.
 
-    The board applies whole speed bytes (battery_v / 127 V each), not the volts
-    asked for; the tilt estimator needs what it really got, computed exactly as
-    `control_loop.BalanceLoop` computes it from its own command (same expression,
-    so both give the same float). `speeds` are the signed register values written
-    (after any inversion), so a mirrored motor is mirrored back.
+    The board applies whole speed bytes, not the volts asked for; the tilt estimator
+    needs what it really got, computed by `speed_to_volts` as `control_loop.BalanceLoop`
+    computes it from its own command (so both give the same float). `speeds` are the
+    signed register values written (after any inversion), so a mirrored motor is
+    mirrored back.
     """
-    scale = battery_v / FULL_SCALE
-    left_v = speeds[0] * scale
-    right_v = speeds[1] * scale
+    left_v = speed_to_volts(speeds[0], battery_v)
+    right_v = speed_to_volts(speeds[1], battery_v)
     return (-left_v if invert_left else left_v, -right_v if invert_right else right_v)
 
 
@@ -214,7 +230,7 @@ class Md25Io(DeviceLink):
             self._error(exc)
             return False
         self._success(read=True)
-        scale = 2.0 * math.pi / self.settings['counts_per_rev']
+        scale = kinematics.encoder_count_rad(self.settings['counts_per_rev'])
         angles = (left * scale, right * scale)
         self._update_rates(angles, now_s)
         self.counts = (left, right)
