@@ -74,6 +74,26 @@ def test_describe_shows_range_and_unit_of_a_loop_tunable(ros_context):
         node.destroy_node()
 
 
+def test_every_declared_parameter_has_a_schema_descriptor(ros_context):
+    # The list comes from the live node, not from the schema it is checked against.
+    node = _node(ros_context)
+    try:
+        names = sorted(set(node._parameters) - {'use_sim_time', 'start_type_description_service'})
+        assert len(names) > 70
+        for name, desc in zip(names, node.describe_parameters(names)):
+            value = node.get_parameter(name).value
+            assert desc.description, name
+            free_text = isinstance(value, str) and not desc.additional_constraints
+            if isinstance(value, bool) or free_text:
+                continue
+            ranged = desc.floating_point_range or desc.integer_range
+            assert ranged or desc.additional_constraints, f'{name}: no range'
+            if not isinstance(value, str):
+                assert '[' in desc.description, f'{name}: no unit'
+    finally:
+        node.destroy_node()
+
+
 def test_a_refused_value_names_parameter_value_range_and_keeps_the_old(ros_context):
     node = _node(ros_context)
     try:
