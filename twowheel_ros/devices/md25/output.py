@@ -11,7 +11,7 @@ before they reach this stage.
 
 import math
 
-# The MD25 updates its output ramp every 25 ms (doc/hardware.md).
+# The MD25 updates its output ramp every 25 ms (the Devantech documentation).
 RAMP_TICK_S = 0.025
 SPEED_MIN = -128
 SPEED_MAX = 127

@@ -2,7 +2,7 @@
 Register-level emulator of the SCA3000 accelerometer with a spidev-like front end.
 
 The emulator keeps the register file, the lock state and the indirect registers
-of the part and answers SPI frames the way doc/hardware.md describes them: read
+of the part and answers SPI frames the way the kernel's driver uses them: read
 address `reg << 2`, write address `(reg << 2) | 0x02`, `[addr, value]` writes,
 auto-decrementing multi-byte reads, STATUS bit 0 set when the previous frame was
 corrupt, bit 1 for an EEPROM checksum error, bit 5 set once the three-frame
@@ -19,6 +19,10 @@ clocked out during the address byte is 0x00; writing 0xCC to UNLOCK locks again
 data registers read zero in motion-detection mode and while OUT_CTRL bits 7:5
 are not all set; reads below address 0x00 return 0x00. The ring buffer is not
 modelled (BUF_COUNT reads 0).
+
+Strict mode (the default): any frame other than the next UNLOCK write aborts an
+unlock in progress, and a clock above the part's limit (`SPI_MAX_HZ`) corrupts every
+frame as a wrong SPI mode does. The part powers up at rest, 1 g on +z.
 
 The physical side is `set_sample(cx, cy, cz)` (13-bit counts, saturated) and
 `set_temperature_c`. Faults: `inject_frame_errors(n)`, `set_stuck(on)`,
@@ -66,7 +70,7 @@ class Sca3000SpiFrontend:
         """Run one chip-select frame and return the bytes clocked out on MISO."""
         if not self.is_open:
             raise OSError(9, 'SCA3000 emulator SPI front end is closed')
-        return self._emulator.transfer(data, self.mode)
+        return self._emulator.transfer(data, self.mode, self.max_speed_hz)
 
     def xfer(self, data):
         """Run one frame (spidev's xfer; the same as xfer2 for one frame)."""
@@ -76,8 +80,15 @@ class Sca3000SpiFrontend:
 class Sca3000Emulator:
     """An SCA3000 register file with the part's SPI semantics and fault injection."""
 
-    def __init__(self, variant='d01', revid=DEFAULT_REVID, spi_mode=0, history=256):
-        """Create a powered-up part of `variant` (d01, e02, e04, e05)."""
+    def __init__(self, variant='d01', revid=DEFAULT_REVID, spi_mode=0, history=256,
+                 strict=True):
+        """
+        Create a powered-up part of `variant` (d01, e02, e04, e05), at rest (+1 g on z).
+
+        `strict` (the default) is the part as demanding as its documentation allows:
+        an unlock sequence is aborted by any other frame between its three writes,
+        and a clock above `regs.SPI_MAX_HZ` corrupts every frame.
+        """
         part = variants.variant(str(variant))
         if not isinstance(revid, int) or not 0 <= revid <= 0xFF:
             raise ValueError(f'revid must be a byte, got {revid!r}')
@@ -86,6 +97,7 @@ class Sca3000Emulator:
         self.counts_per_g = part.counts_per_g
         self.revid = revid
         self.spi_mode = spi_mode
+        self.strict = bool(strict)
         self._lock = threading.RLock()
         self.frames = collections.deque(maxlen=history)
         self.frame_count = 0
@@ -112,7 +124,7 @@ class Sca3000Emulator:
             self._unlock_progress = 0
             self._previous_frame_corrupt = False
             if not hasattr(self, '_sample'):
-                self._sample = (0, 0, 0)
+                self._sample = (0, 0, int(round(self.counts_per_g)))
                 self.set_temperature_c(ROOM_TEMPERATURE_C)
             self._frozen = self._sample
 
@@ -188,8 +200,8 @@ class Sca3000Emulator:
 
     # SPI side ---------------------------------------------------------------------
 
-    def transfer(self, data, spi_mode=0):
-        """Process one chip-select frame `data` and return the MISO bytes."""
+    def transfer(self, data, spi_mode=0, speed_hz=None):
+        """Process one chip-select frame `data` (at clock `speed_hz`); return MISO bytes."""
         frame = [int(b) & 0xFF for b in data]
         with self._lock:
             self.frame_count += 1
@@ -202,9 +214,14 @@ class Sca3000Emulator:
                 corrupt = True
             if spi_mode != self.spi_mode:
                 corrupt = True
+            if self.strict and speed_hz is not None and speed_hz > regs.SPI_MAX_HZ:
+                corrupt = True
             addr_byte = frame[0]
             reg = addr_byte >> 2
             is_write = bool(addr_byte & regs.WRITE_FLAG)
+            if self.strict and not (is_write and reg == regs.REG_UNLOCK):
+                # The three unlock writes must follow each other with no other frame.
+                self._unlock_progress = 0
             if addr_byte & 0x01 or (is_write and len(frame) != 2):
                 corrupt = True
             status = self._status_byte()
