@@ -19,7 +19,9 @@ import math
 
 import numpy as np
 
-WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
+from twowheel_ros.model import joints
+
+WHEEL_JOINTS = joints.WHEEL_JOINTS
 # More joint names than any wheel trajectory needs: a message with more is refused
 # before its names are compared.
 MAX_JOINT_NAMES = 64

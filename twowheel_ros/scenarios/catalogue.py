@@ -26,11 +26,12 @@ import math
 
 import numpy as np
 
+from twowheel_ros.model import joints
 from twowheel_ros.model import kinematics
 
 SCENARIO_NAMES = ('step', 'staged', 'sine', 'payload', 'push', 'drive', 'combined')
 
-JOINT_NAMES = ('left_wheel_joint', 'right_wheel_joint')
+JOINT_NAMES = joints.WHEEL_JOINTS
 
 # Reference motion starts after this settling period in the scenarios this project adds;
 # roller contact is scored only after it (doc/scenarios.md: "after start-up").

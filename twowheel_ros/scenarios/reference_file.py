@@ -44,12 +44,13 @@ import os
 import numpy as np
 import yaml
 
-from twowheel_ros.scenarios.catalogue import PiecewiseLinear  # noqa: I100
+from twowheel_ros.model import joints  # noqa: I100
+from twowheel_ros.scenarios.catalogue import PiecewiseLinear
 from twowheel_ros.scenarios.catalogue import PiecewiseWheelReference
 
-LEFT_JOINT = 'left_wheel_joint'
-RIGHT_JOINT = 'right_wheel_joint'
-PAYLOAD_JOINT = 'payload_joint'
+LEFT_JOINT = joints.LEFT_WHEEL_JOINT
+RIGHT_JOINT = joints.RIGHT_WHEEL_JOINT
+PAYLOAD_JOINT = joints.PAYLOAD_JOINT
 TIME_COLUMN = 'time_s'
 VELOCITY_SUFFIX = '_velocity'
 _WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)

@@ -26,11 +26,13 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Int32MultiArray
 from std_msgs.msg import MultiArrayDimension
 
-LEFT_WHEEL_JOINT = 'left_wheel_joint'
-RIGHT_WHEEL_JOINT = 'right_wheel_joint'
-PAYLOAD_JOINT = 'payload_joint'
-BODY_PITCH_JOINT = 'body_pitch_joint'
-WHEEL_JOINTS = (LEFT_WHEEL_JOINT, RIGHT_WHEEL_JOINT)
+from twowheel_ros.model import joints
+
+LEFT_WHEEL_JOINT = joints.LEFT_WHEEL_JOINT
+RIGHT_WHEEL_JOINT = joints.RIGHT_WHEEL_JOINT
+PAYLOAD_JOINT = joints.PAYLOAD_JOINT
+BODY_PITCH_JOINT = joints.BODY_PITCH_JOINT
+WHEEL_JOINTS = joints.WHEEL_JOINTS
 
 BASE_FRAME = 'base_link'
 FOOTPRINT_FRAME = 'base_footprint'
