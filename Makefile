@@ -44,7 +44,7 @@ lint: venv
 	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_package_xml.py
 
 bench: venv
-	@benches="$(wildcard bench/bench_*.py)"; if [ -z "$$benches" ]; then echo 'no bench/bench_*.py scripts'; exit 1; fi; \
+	@benches="$(wildcard bench/perf/bench_*.py)"; if [ -z "$$benches" ]; then echo 'no bench/perf/bench_*.py scripts'; exit 1; fi; \
 	for b in $$benches; do echo "== $$b"; $(VPY) $$b || exit 1; done
 
 clean:

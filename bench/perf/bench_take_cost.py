@@ -1,7 +1,7 @@
 """
 Benchmark: what taking one lockstep message costs in rclpy, as an object and raw.
 
-    .venv/bin/python bench/bench_take_cost.py [--count N]
+    .venv/bin/python bench/perf/bench_take_cost.py [--count N]
 
 One GraphNode publishes each of the lockstep messages (imu/data, the wheels'
 joint_states, wheel_cmd, built by `conversions` as the nodes build them) to itself

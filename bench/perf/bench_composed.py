@@ -1,7 +1,7 @@
 """
 Benchmark: the lockstep sim graph with its three nodes composed in one process.
 
-    .venv/bin/python bench/bench_composed.py [--seconds S] [--parts]
+    .venv/bin/python bench/perf/bench_composed.py [--seconds S] [--parts]
 
 A diagnosis of issue 6, not a way the package runs: `twowheel_bringup --sim
 --lockstep` starts sim, balance_controller and wheel_trajectory as three
@@ -11,7 +11,7 @@ LeanExecutor, so that every message of the lockstep round trip is delivered insi
 the process (Fast DDS intra-process delivery) instead of through shared memory to
 another process. It prints the lockstep real-time factor (simulated s per wall s,
 from the sim's own clock, after 4 s of start-up) and the process CPU time per
-control sample, to compare with `bench/bench_graph.py --parts lockstep`.
+control sample, to compare with `bench/perf/bench_graph.py --parts lockstep`.
 
 With `--parts` it also times (time.thread_time per call, about 2 us of overhead
 each) the main parts of one sample: the two TiltEstimator updates, the rig's

@@ -1,7 +1,7 @@
 """
 Benchmark: the floor that rclpy and Fast DDS set under the lockstep graph.
 
-    .venv/bin/python bench/bench_dds_floor.py [--round-trips N] [--executors lean,single]
+    .venv/bin/python bench/perf/bench_dds_floor.py [--round-trips N] [--executors lean,single]
 
 One lockstep sample of the sim graph is at least one round trip between two
 processes: the sim publishes the sample's sensor messages, balance_controller takes

@@ -15,7 +15,7 @@ Prints the real-time factor and the cost per physics step of the whole closed lo
 shared machine inflate), and of Simulator.step and Plant.step alone; medians of
 `--repeats` runs. The target is >= 100x real time.
 
-Usage: python bench/bench_plant.py [--seconds 100] [--repeats 3]
+Usage: python bench/perf/bench_plant.py [--seconds 100] [--repeats 3]
 """
 
 import argparse

@@ -1,7 +1,7 @@
 """
 Benchmark: CPU time per lockstep sample of the main parts, in the graph's own processes.
 
-    .venv/bin/python bench/bench_graph_parts.py [--seconds S]
+    .venv/bin/python bench/perf/bench_graph_parts.py [--seconds S]
 
 Runs the lockstep sim graph (`twowheel_bringup --sim --lockstep --scenario step`)
 for S wall seconds with a `sitecustomize` (written to a temporary folder put first

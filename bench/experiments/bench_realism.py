@@ -1,7 +1,7 @@
 """
 Benchmark (diagnosis): which part of the realistic plant limits the tracking.
 
-    .venv/bin/python bench/bench_realism.py [--scenario sine] [--controller lqr]
+    .venv/bin/python bench/experiments/bench_realism.py [--scenario sine] [--controller lqr]
         [--duration S] [--seeds 0,1] [--jobs N] [--set NAME=VALUE ...]
         [--weight NAME=VALUE ...] [--vehicle FILE]
 

@@ -1,7 +1,7 @@
 """
 Benchmark of the node graph: loop jitter, sensor-to-command latency, lockstep speed.
 
-    .venv/bin/python bench/bench_graph.py [--seconds S] [--executors lean,single]
+    .venv/bin/python bench/perf/bench_graph.py [--seconds S] [--executors lean,single]
                                           [--parts jitter,latency,lockstep,headless]
 
 Three measurements, each with the balance_controller executable as its own process

@@ -1,7 +1,7 @@
 """
 Benchmark (diagnosis): the wheel tracking error split into its yaw and pitch modes.
 
-    .venv/bin/python bench/bench_yaw.py [--scenarios step,staged,sine] [--controller lqr]
+    .venv/bin/python bench/experiments/bench_yaw.py [--scenarios step,staged,sine] [--controller lqr]
         [--sensors realistic|ideal] [--io rig|direct] [--seeds 0,1,2,3] [--duration S]
         [--set NAME=VALUE ...]
 

@@ -1,7 +1,7 @@
 """
 Benchmark: every scenario x controller x sensor model, scored, against the issue's targets.
 
-    .venv/bin/python bench/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
+    .venv/bin/python bench/experiments/bench_scenarios.py [--scenarios step,sine] [--controllers lqr]
         [--sensors realistic] [--duration S] [--seed N] [--io rig|direct] [--jobs N]
         [--true-tilt] [--set NAME=VALUE ...] [--weight NAME=VALUE ...]
         [--initial-tilt DEG]

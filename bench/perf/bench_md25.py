@@ -24,7 +24,7 @@ cached battery voltage). Printed:
 3. The same for the serial link: bytes each way at 38400 and 9600 baud, 8N2 (11 bits
    per byte), request and reply in sequence.
 
-Run: .venv/bin/python bench/bench_md25.py [--cycles N]
+Run: .venv/bin/python bench/perf/bench_md25.py [--cycles N]
 """
 
 import argparse

@@ -1,7 +1,7 @@
 """
 Benchmark (diagnosis): which estimate limits the tracking, by handing the loop the truth.
 
-    .venv/bin/python bench/bench_oracle.py [--scenario sine] [--duration S]
+    .venv/bin/python bench/experiments/bench_oracle.py [--scenario sine] [--duration S]
         [--seeds 0,1] [--io direct|rig] [--jobs N]
 
 Runs `lqr` on the realistic plant once per row of ROWS. A row replaces some of the

@@ -1,7 +1,7 @@
 """
 Benchmark: wall time per 5 ms control sample of the headless closed loop, by part.
 
-    .venv/bin/python bench/bench_sample_cost.py [--scenario step] [--seconds 10]
+    .venv/bin/python bench/perf/bench_sample_cost.py [--scenario step] [--seconds 10]
                                                 [--repeat 3]
 
 Runs `scenario_runner.run_scenario` (io='rig', lqr, seed 0), the same computation
