@@ -2,7 +2,8 @@
 Benchmark (diagnosis): which estimate limits the tracking, by handing the loop the truth.
 
     .venv/bin/python bench/experiments/bench_oracle.py [--scenario sine] [--duration S]
-        [--seeds 0,1] [--io direct|rig] [--jobs N]
+        [--seeds 0,1] [--io direct|rig] [--jobs N] [--set NAME=VALUE ...]
+        [--weight NAME=VALUE ...] [--vehicle FILE] [--out FILE]
 
 Runs `lqr` on the realistic plant once per row of ROWS. A row replaces some of the
 estimates the controller gets with the simulator's ground truth (the tilt and its
@@ -12,23 +13,22 @@ the loop knows only its command; the relative wheel rates its Coulomb friction m
 decides stick or slip from). It prints, per row, the mean over the seeds of the
 tracking RMS (deg, both wheels) split into its common (pitch) and differential (yaw)
 parts, the filter's own tilt error (deg RMS, whatever the controller got) and the
-largest tilt (deg).
+largest tilt (deg), and writes them to `bench/results/bench_oracle.json` (the
+options are those of `study_options`).
 
 The truth is injected by wrapping `TiltEstimator.update` (and, for the friction row,
 `TiltEstimator._friction_inputs`) in this process only: a diagnosis, never a score.
 """
 
-import argparse
 import dataclasses
 import math
-import multiprocessing
 import sys
 import time
 
 import numpy as np
-
+import study_options  # bench/experiments/study_options.py, next to this script
+import study_runs
 from twowheel_ros.control import estimator
-from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios import runner as scenario_runner
 from twowheel_ros.scenarios.catalogue import build_scenario
 
@@ -104,15 +104,29 @@ def _friction_inputs(self, volts, q):
         self._kc.x, self._kd.x = saved
 
 
+COLUMNS = (
+    ('what', 'what is true', '{}'),
+    ('fell', 'fell', '{:d}'),
+    ('tracking_rms_deg', 'track', '{:.2f}'),
+    ('common_rms_deg', 'common', '{:.2f}'),
+    ('yaw_rms_deg', 'yaw', '{:.2f}'),
+    ('filter_error_deg', 'filter_err', '{:.3f}'),
+    ('max_tilt_deg', 'tilt_max', '{:.2f}'),
+)
+FOLD = {'fell': 'count', 'tracking_rms_deg': 'mean', 'common_rms_deg': 'mean',
+        'yaw_rms_deg': 'mean', 'filter_error_deg': 'mean', 'max_tilt_deg': 'max'}
+
+
 def _run(job):
-    scenario_name, duration, seed, io, what = job
+    study, seed, what = job
     scenario_runner.make_io = _make_io
     estimator.TiltEstimator.update = _update
     estimator.TiltEstimator._friction_inputs = _friction_inputs
     _STATE.update(what=what, errors=[])
-    params = default_vehicle_params()
-    scenario = build_scenario(scenario_name, params, duration_s=duration)
-    result = scenario_runner.run_scenario(scenario, params, controller='lqr', io=io, seed=seed)
+    params = study.vehicle_params()
+    scenario = build_scenario(study.scenarios[0], params, duration_s=study.duration_s)
+    result = scenario_runner.run_scenario(scenario, params, controller='lqr', io=study.io,
+                                          seed=seed, loop_config=study.loop_config)
     log = result.log
     after = log.column('t_s') > 1.0
     err_l = np.degrees(log.column('ref_left_rad') - log.column('true_left_rad'))[after]
@@ -120,8 +134,10 @@ def _run(job):
     period = scenario_runner.CONTROL_PERIOD_S
     own = np.degrees(np.array(_STATE['errors'][int(round(1.0 / period)):]))
     m = result.metrics
-    return (m['fell'], m['tracking_rms_deg'], _rms(0.5 * (err_l + err_r)),
-            _rms(0.5 * (err_r - err_l)), _rms(own), m['max_tilt_deg'])
+    return {'fell': m['fell'], 'tracking_rms_deg': m['tracking_rms_deg'],
+            'common_rms_deg': _rms(0.5 * (err_l + err_r)),
+            'yaw_rms_deg': _rms(0.5 * (err_r - err_l)), 'filter_error_deg': _rms(own),
+            'max_tilt_deg': m['max_tilt_deg']}
 
 
 def _rms(values):
@@ -129,33 +145,26 @@ def _rms(values):
 
 
 def main(argv=None):
-    """Run the rows and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    parser.add_argument('--scenario', default='sine')
-    parser.add_argument('--duration', type=float, default=20.0, help='run length, s')
-    parser.add_argument('--seeds', default='0,1', help='comma-separated simulator seeds')
-    parser.add_argument('--io', choices=('direct', 'rig'), default='direct')
-    parser.add_argument('--jobs', type=int, default=2)
-    args = parser.parse_args(argv)
-    seeds = [int(s) for s in args.seeds.split(',') if s.strip()]
-    jobs = [(args.scenario, args.duration, seed, args.io, what)
-            for _, what in ROWS for seed in seeds]
-    wall0 = time.perf_counter()
+    """Run the rows, print the table and write the JSON."""
+    parser = study_options.study_parser('bench_oracle', __doc__.split('\n')[1],
+                                        scenarios='sine', duration=20.0, seeds='0,1',
+                                        io='direct')
+    _, study = study_options.resolve(parser, argv, single=('scenarios',))
+    if study.controllers != ('lqr',):
+        parser.error('--controllers: this study runs lqr only')
+    started = time.perf_counter()
     # One fresh process per run: the wrappers read process-global state.
-    with multiprocessing.Pool(max(1, args.jobs), maxtasksperchild=1) as pool:
-        results = pool.map(_run, jobs)
-    print(f'{args.scenario}, lqr, realistic, {args.duration:g} s, seeds {seeds}, '
-          f'{args.io} path; means over the seeds (deg)')
-    print(f'{"what is true":32s} {"fell":>4s} {"track":>7s} {"common":>7s} {"yaw":>6s} '
-          f'{"filter_err":>10s} {"tilt_max":>8s}')
-    for i, (name, _) in enumerate(ROWS):
-        rows = results[i * len(seeds):(i + 1) * len(seeds)]
-        cols = np.array([r[1:] for r in rows], dtype=float)
-        mean = cols.mean(axis=0)
-        print(f'{name:32s} {sum(r[0] for r in rows):4d} {mean[0]:7.2f} {mean[1]:7.2f} '
-              f'{mean[2]:6.2f} {mean[3]:10.3f} {cols[:, 4].max():8.2f}')
-    print(f'wall {time.perf_counter() - wall0:.0f} s')
-    return 0
+    runs = study_runs.run_jobs(_run, [(study, seed, what) for _, what in ROWS
+                                      for seed in study.seeds], study.jobs,
+                               fresh_process=True)
+    n = len(study.seeds)
+    rows = [dict(what=name, **study_runs.fold_seeds(runs[i * n:(i + 1) * n], FOLD))
+            for i, (name, _) in enumerate(ROWS)]
+    changed = ', '.join(study.changes)
+    title = (f'{study.scenarios[0]}, lqr, realistic, {study.duration_s:g} s, seeds '
+             f'{list(study.seeds)}, {study.io} path{f", with {changed}" if changed else ""};'
+             ' means over the seeds (deg), tilt_max the largest')
+    return study_runs.report(study, COLUMNS, rows, title, argv=argv, started=started)
 
 
 if __name__ == '__main__':

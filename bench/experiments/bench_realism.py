@@ -3,7 +3,7 @@ Benchmark (diagnosis): which part of the realistic plant limits the tracking.
 
     .venv/bin/python bench/experiments/bench_realism.py [--scenario sine] [--controller lqr]
         [--duration S] [--seeds 0,1] [--jobs N] [--set NAME=VALUE ...]
-        [--weight NAME=VALUE ...] [--vehicle FILE]
+        [--weight NAME=VALUE ...] [--vehicle FILE] [--out FILE]
 
 Runs one scenario on the direct sensor path (`scenario_runner.run_scenario` with a
 `SimConfig`) once per row of REALISMS: every sensor and output-stage realism off but
@@ -11,7 +11,8 @@ the accelerometer low-pass (the estimator models it), then each one switched on 
 then all of them; each row with and without the motors' Coulomb friction (without it
 the controller's and the estimator's friction feed-forwards are off as well). It
 prints, per row, the mean over the seeds of the tracking RMS (deg, both wheels), the
-RMS tilt (deg) and the estimator RMS (deg).
+RMS tilt (deg) and the estimator RMS (deg), and writes them to
+`bench/results/bench_realism.json` (the options are those of `study_options`).
 
 In the paper scenarios the wheels turn in opposite directions, so nothing in the
 commanded motion excites the pitch: what a row adds to the ideal row is the pitch
@@ -22,19 +23,13 @@ a balance loop parameter in every row (for example the filter's process noise,
 example a different `imu.noise_counts`).
 """
 
-import argparse
-import multiprocessing
 import sys
 import time
 
-import numpy as np
-
-from twowheel_ros.control import gain_design
+import study_options  # bench/experiments/study_options.py, next to this script
+import study_runs
 from twowheel_ros.model.plant import PlantConfig
-from twowheel_ros.model.vehicle import default_vehicle_params
-from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
-from twowheel_ros.scenarios.runner import parse_loop_settings
 from twowheel_ros.scenarios.runner import run_scenario
 from twowheel_ros.sim.simulator import SimConfig
 
@@ -51,70 +46,53 @@ REALISMS = (
 )
 NO_FRICTION_LOOP = {'friction_ff_fraction': 0.0, 'pd_friction_ff_fraction': 0.0,
                     'diff_friction_ff_fraction': 0.0, 'estimator_friction_feedforward': False}
+COLUMNS = (
+    ('realism', 'realism on', '{}'),
+    ('coulomb', 'Coulomb', '{}'),
+    ('fell', 'fell', '{:d}'),
+    ('tracking_rms_deg', 'track_rms', '{:.2f}'),
+    ('rms_tilt_deg', 'tilt_rms', '{:.2f}'),
+    ('estimator_rms_deg', 'est_rms', '{:.3f}'),
+)
+FOLD = {'fell': 'count', 'tracking_rms_deg': 'mean', 'rms_tilt_deg': 'mean',
+        'estimator_rms_deg': 'mean'}
 
 
 def _run(job):
-    scenario_name, controller, duration, seed, switches, friction, extra, vehicle = job
-    params = load_vehicle_params(vehicle) if vehicle else default_vehicle_params()
+    study, seed, switches, friction = job
+    params = study.vehicle_params()
     config = dict(ALL_OFF)
     config.update(switches)
     sim_config = SimConfig(seed=seed, plant=PlantConfig(motor_coulomb=friction), **config)
-    scenario = build_scenario(scenario_name, params, duration_s=duration)
-    loop_config = dict(extra)
+    scenario = build_scenario(study.scenarios[0], params, duration_s=study.duration_s)
+    loop_config = dict(study.loop_config)
     if not friction:
         loop_config.update(NO_FRICTION_LOOP)
-    result = run_scenario(scenario, params, controller=controller, io='direct', seed=seed,
-                          loop_config=loop_config, sim_config=sim_config)
-    m = result.metrics
-    return (m['fell'], m['tracking_rms_deg'], m['rms_tilt_deg'], m['estimator_rms_deg'])
+    result = run_scenario(scenario, params, controller=study.controllers[0], io='direct',
+                          seed=seed, loop_config=loop_config, sim_config=sim_config)
+    return {key: result.metrics[key] for key in FOLD}
 
 
 def main(argv=None):
-    """Run the realism rows and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    parser.add_argument('--scenario', default='sine')
-    parser.add_argument('--controller', default='lqr', choices=('lqr', 'paper_pd'))
-    parser.add_argument('--duration', type=float, default=20.0, help='run length, s')
-    parser.add_argument('--seeds', default='0,1', help='comma-separated simulator seeds')
-    parser.add_argument('--jobs', type=int, default=2)
-    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
-                        help='override a balance loop parameter in every row; repeatable')
-    parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
-                        help='design lqr with this LQR weight changed; repeatable')
-    parser.add_argument('--vehicle', default=None,
-                        help='vehicle YAML (default: the installed config/vehicle.yaml)')
-    args = parser.parse_args(argv)
-    try:
-        params = (load_vehicle_params(args.vehicle) if args.vehicle
-                  else default_vehicle_params())
-        extra = parse_loop_settings(args.set)
-        if args.weight:
-            extra.update(gain_design.weight_loop_params(params, args.weight))
-    except ValueError as err:
-        parser.error(str(err))
-    seeds = [int(s) for s in args.seeds.split(',') if s.strip()]
-    jobs = [(args.scenario, args.controller, args.duration, seed, switches, friction, extra,
-             args.vehicle)
-            for friction in (True, False) for _, switches in REALISMS for seed in seeds]
-    wall0 = time.perf_counter()
-    with multiprocessing.Pool(max(1, args.jobs)) as pool:
-        results = pool.map(_run, jobs)
-    changed = ', '.join(args.set + args.weight + ([args.vehicle] if args.vehicle else []))
-    print(f'{args.scenario}, {args.controller}, {args.duration:g} s, seeds {seeds}, direct '
-          f'path{f", with {changed}" if changed else ""}; means over the seeds (deg)')
-    print(f'{"realism on":28s} {"Coulomb":>8s} {"fell":>5s} {"track_rms":>10s} '
-          f'{"tilt_rms":>9s} {"est_rms":>8s}')
-    k = 0
-    for friction in (True, False):
-        for name, _ in REALISMS:
-            rows = results[k:k + len(seeds)]
-            k += len(seeds)
-            fell = sum(1 for r in rows if r[0])
-            track, tilt, est = (float(np.mean([r[i] for r in rows])) for i in (1, 2, 3))
-            print(f'{name:28s} {"on" if friction else "off":>8s} {fell:>5d} {track:10.2f} '
-                  f'{tilt:9.2f} {est:8.3f}')
-    print(f'wall {time.perf_counter() - wall0:.0f} s')
-    return 0
+    """Run the realism rows, print the table and write the JSON."""
+    parser = study_options.study_parser('bench_realism', __doc__.split('\n')[1],
+                                        scenarios='sine', duration=20.0, seeds='0,1')
+    _, study = study_options.resolve(parser, argv, single=('scenarios', 'controllers'))
+    cases = [(name, switches, friction) for friction in (True, False)
+             for name, switches in REALISMS]
+    started = time.perf_counter()
+    runs = study_runs.run_jobs(_run, [(study, seed, switches, friction)
+                                      for _, switches, friction in cases
+                                      for seed in study.seeds], study.jobs)
+    n = len(study.seeds)
+    rows = [dict(realism=name, coulomb='on' if friction else 'off',
+                 **study_runs.fold_seeds(runs[i * n:(i + 1) * n], FOLD))
+            for i, (name, _, friction) in enumerate(cases)]
+    changed = ', '.join(study.changes)
+    title = (f'{study.scenarios[0]}, {study.controllers[0]}, {study.duration_s:g} s, seeds '
+             f'{list(study.seeds)}, direct path{f", with {changed}" if changed else ""}; '
+             'means over the seeds (deg)')
+    return study_runs.report(study, COLUMNS, rows, title, argv=argv, started=started)
 
 
 if __name__ == '__main__':

@@ -1,27 +1,40 @@
 """
 Benchmark (diagnosis): the wheel tracking error split into its yaw and pitch modes.
 
-    .venv/bin/python bench/experiments/bench_yaw.py [--scenarios step,staged,sine] [--controller lqr]
-        [--sensors realistic|ideal] [--io rig|direct] [--seeds 0,1,2,3] [--duration S]
-        [--set NAME=VALUE ...]
+    .venv/bin/python bench/experiments/bench_yaw.py [--scenarios step,staged,sine]
+        [--controller lqr] [--sensors realistic|ideal] [--io rig|direct] [--seeds 0,1,2,3] [--duration S]
+        [--set NAME=VALUE ...] [--weight NAME=VALUE ...] [--vehicle FILE] [--jobs N]
+        [--out FILE]
 
 Runs each scenario with `scenario_runner.run_scenario` and prints, per run, the
 headline tracking RMS (deg, mean of both wheels, as metrics.json) and the RMS after the
 first second of the differential (yaw) part (e_R - e_L) / 2 and the common (pitch) part
 (e_R + e_L) / 2 of the absolute wheel-angle errors from the simulator's truth, then the
-means over the seeds. The yaw integral of `lqr` acts on the first; the pitch rocking
-(README, "Results and the targets of issue 5") is the second.
+means over the seeds, and writes both to `bench/results/bench_yaw.json` (the options
+are those of `study_options`). The yaw integral of `lqr` acts on the first; the
+pitch rocking is the second.
 """
 
-import argparse
 import sys
+import time
 
 import numpy as np
-
-from twowheel_ros.model.vehicle import default_vehicle_params
+import study_options  # bench/experiments/study_options.py, next to this script
+import study_runs
 from twowheel_ros.scenarios.catalogue import build_scenario
-from twowheel_ros.scenarios.runner import parse_loop_settings
 from twowheel_ros.scenarios.runner import run_scenario
+
+COLUMNS = (
+    ('scenario', 'scenario', '{}'),
+    ('seed', 'seed', '{}'),
+    ('fell', 'fell', '{}'),
+    ('tracking_rms_deg', 'track_deg', '{:.3f}'),
+    ('yaw_rms_deg', 'yaw_deg', '{:.3f}'),
+    ('pitch_rms_deg', 'pitch_deg', '{:.3f}'),
+    ('max_tilt_deg', 'tilt_max', '{:.2f}'),
+)
+FOLD = {'fell': 'count', 'tracking_rms_deg': 'mean', 'yaw_rms_deg': 'mean',
+        'pitch_rms_deg': 'mean', 'max_tilt_deg': 'mean'}
 
 
 def mode_errors_deg(log):
@@ -37,38 +50,37 @@ def mode_errors_deg(log):
             float(np.degrees(np.sqrt(np.mean(pitch ** 2)))))
 
 
+def _run(job):
+    study, name, seed = job
+    params = study.vehicle_params()
+    scenario = build_scenario(name, params, duration_s=study.duration_s)
+    result = run_scenario(scenario, params, study.controllers[0], study.path(study.sensors[0]),
+                          seed, loop_config=study.loop_config)
+    m = result.metrics
+    yaw, pitch = mode_errors_deg(result.log)
+    return {'scenario': name, 'seed': seed, 'fell': m['fell'],
+            'tracking_rms_deg': m['tracking_rms_deg'], 'yaw_rms_deg': yaw,
+            'pitch_rms_deg': pitch, 'max_tilt_deg': m['max_tilt_deg']}
+
+
 def main(argv=None):
-    """Run the scenarios and print the split errors."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--scenarios', default='step,staged,sine,drive,combined')
-    parser.add_argument('--controller', default='lqr', choices=('lqr', 'paper_pd'))
-    parser.add_argument('--sensors', default='realistic', choices=('realistic', 'ideal'))
-    parser.add_argument('--io', default='rig', choices=('rig', 'direct'))
-    parser.add_argument('--seeds', default='0,1,2,3')
-    parser.add_argument('--duration', type=float, default=None)
-    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE')
-    args = parser.parse_args(argv)
-    params = default_vehicle_params()
-    config = parse_loop_settings(args.set)
-    seeds = [int(s) for s in args.seeds.split(',')]
-    path = 'ideal' if args.sensors == 'ideal' else args.io
-    print(f'{"scenario":>9} {"seed":>4} {"fell":>5} {"track_deg":>9} {"yaw_deg":>8} '
-          f'{"pitch_deg":>9} {"tilt_max":>8}')
-    for name in args.scenarios.split(','):
-        rows = []
-        for seed in seeds:
-            scenario = build_scenario(name, params, duration_s=args.duration)
-            result = run_scenario(scenario, params, args.controller, path, seed,
-                                  loop_config=config)
-            m = result.metrics
-            yaw, pitch = mode_errors_deg(result.log)
-            rows.append((m['tracking_rms_deg'], yaw, pitch, m['max_tilt_deg']))
-            print(f'{name:>9} {seed:>4} {str(m["fell"]):>5} {m["tracking_rms_deg"]:9.3f} '
-                  f'{yaw:8.3f} {pitch:9.3f} {m["max_tilt_deg"]:8.2f}', flush=True)
-        mean = np.mean(np.array(rows), axis=0)
-        print(f'{name:>9} {"mean":>4} {"":>5} {mean[0]:9.3f} {mean[1]:8.3f} {mean[2]:9.3f} '
-              f'{mean[3]:8.2f}', flush=True)
-    return 0
+    """Run the scenarios, print the split errors and write the JSON."""
+    parser = study_options.study_parser('bench_yaw', __doc__.strip().splitlines()[0],
+                                        scenarios='step,staged,sine,drive,combined',
+                                        seeds='0,1,2,3')
+    _, study = study_options.resolve(parser, argv, single=('controllers', 'sensors'))
+    started = time.perf_counter()
+    runs = study_runs.run_jobs(_run, [(study, name, seed) for name in study.scenarios
+                                      for seed in study.seeds], study.jobs)
+    rows = []
+    n = len(study.seeds)
+    for i, name in enumerate(study.scenarios):
+        group = runs[i * n:(i + 1) * n]
+        rows += group + [dict(scenario=name, seed='mean', **study_runs.fold_seeds(group, FOLD))]
+    title = (f'{study.controllers[0]}, {study.sensors[0]} sensors, '
+             f'{study.path(study.sensors[0])} path, seeds {list(study.seeds)}: the wheel '
+             'tracking error split into its yaw and pitch parts (deg RMS after 1 s)')
+    return study_runs.report(study, COLUMNS, rows, title, argv=argv, started=started)
 
 
 if __name__ == '__main__':
