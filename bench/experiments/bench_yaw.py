@@ -3,8 +3,8 @@ Benchmark (diagnosis): the wheel tracking error split into its yaw and pitch mod
 
     .venv/bin/python bench/experiments/bench_yaw.py [--scenarios step,staged,sine]
         [--controller lqr] [--sensors realistic|ideal] [--io rig|direct]
-        [--seeds 0,1,2,3] [--duration S] [--set NAME=VALUE ...] [--weight NAME=VALUE ...] [--vehicle FILE] [--jobs N]
-        [--out FILE]
+        [--seeds 0,1,2,3] [--duration S] [--set NAME=VALUE ...]
+        [--weight NAME=VALUE ...] [--vehicle FILE] [--jobs N] [--out FILE]
 
 Runs each scenario with `scenario_runner.run_scenario` and prints, per run, the
 headline tracking RMS (deg, mean of both wheels, as metrics.json) and the RMS after the
