@@ -43,9 +43,10 @@ demo: venv
 lint: venv
 	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_package_xml.py
 
+# The speed benches (bench/perf/, each with --quick; FULL=1 for their own longer defaults)
+# into bench/results/perf.json, then the table.
 bench: venv
-	@benches="$(wildcard bench/perf/bench_*.py)"; if [ -z "$$benches" ]; then echo 'no bench/perf/bench_*.py scripts'; exit 1; fi; \
-	for b in $$benches; do echo "== $$b"; $(VPY) $$b || exit 1; done
+	$(VPY) bench/perf/run_perf.py $(if $(FULL),--full,)
 
 clean:
 	rm -rf $(VENV) build install log report

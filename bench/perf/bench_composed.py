@@ -1,9 +1,10 @@
 """
 Benchmark: the lockstep sim graph with its three nodes composed in one process.
 
-    .venv/bin/python bench/perf/bench_composed.py [--seconds S] [--parts]
+    .venv/bin/python bench/perf/bench_composed.py [--seconds S] [--parts] [--quick]
+                                             [--json FILE]
 
-A diagnosis of issue 6, not a way the package runs: `twowheel_bringup --sim
+A diagnosis, not a way the package runs: `twowheel_bringup --sim
 --lockstep` starts sim, balance_controller and wheel_trajectory as three
 processes. Here the same node classes, with the same parameters (config/sim.yaml,
 lockstep:=true, scenario:=step), are created in this one process and spun by one
@@ -15,7 +16,8 @@ control sample, to compare with `bench/perf/bench_graph.py --parts lockstep`.
 
 With `--parts` it also times (time.thread_time per call, about 2 us of overhead
 each) the main parts of one sample: the two TiltEstimator updates, the rig's
-physics, BalanceLoop.step, every publish, and every message take with its callback.
+physics, BalanceLoop.step, every publish, and every message take with its callback
+(`--quick`: a 6 s window).
 
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 30).
 """
@@ -27,7 +29,8 @@ import time
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '30')
 
-import method_timer  # noqa: E402 - bench/method_timer.py, next to this script
+import method_timer  # noqa: E402 - bench/perf/method_timer.py, next to this script
+import perf_output  # noqa: E402
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 import rclpy.publisher  # noqa: E402
 
@@ -52,10 +55,14 @@ PARTS = (
 def main(argv=None):
     """Run the composed graph and print its factor and CPU per sample."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=12.0,
+    parser.add_argument('--seconds', type=float, default=None,
                         help='measurement window (wall s, default 12) after 4 s of start-up')
     parser.add_argument('--parts', action='store_true', help='also time the main parts')
+    perf_output.add_options(parser, 'a 6 s window')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 6.0, 12.0)
+    figures = perf_output.Figures('bench_composed', {'seconds': args.seconds,
+                                                     'parts': args.parts})
     print(f'bench_composed: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
           f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
     sums = {}
@@ -88,15 +95,20 @@ def main(argv=None):
         print(f'composed lockstep graph (sim + balance_controller + wheel_trajectory in '
               f'one process, lean): {(sim.rig.t_s - sim0) / wall:.2f}x real time over '
               f'{steps} samples; process CPU per sample {1e3 * cpu / max(steps, 1):.3f} ms')
+        figures.add('composed lockstep graph real-time factor', (sim.rig.t_s - sim0) / wall,
+                    'x')
+        figures.add('process CPU per sample', 1e3 * cpu / max(steps, 1), 'ms')
         for label, (count, cpu_s, _wall_s) in sums.items():
             print(f'  {label}: {count / max(steps, 1):.2f} calls and '
                   f'{1e3 * cpu_s / max(steps, 1):.3f} ms CPU per sample')
+            figures.add(f'{label} CPU per sample', 1e3 * cpu_s / max(steps, 1), 'ms')
     finally:
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
         for cls, name, original in originals:
             setattr(cls, name, original)
+    figures.write(args.json)
     return 0
 
 

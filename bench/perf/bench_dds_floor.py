@@ -2,6 +2,7 @@
 Benchmark: the floor that rclpy and Fast DDS set under the lockstep graph.
 
     .venv/bin/python bench/perf/bench_dds_floor.py [--round-trips N] [--executors lean,single]
+                                               [--quick] [--json FILE]
 
 One lockstep sample of the sim graph is at least one round trip between two
 processes: the sim publishes the sample's sensor messages, balance_controller takes
@@ -15,7 +16,8 @@ callback and times each round trip with time.perf_counter.
 It prints the round trip's p50/p99/max (ms) and what that floor alone allows: at
 200 Hz a sample is 5 ms of simulated time, so a lockstep graph can run at most
 5 ms / RTT times real time even if the simulator, the estimators and the controller
-took no time at all. Issue 6 asks for >= 10x, i.e. <= 0.5 ms per sample in total.
+took no time at all; the lockstep target, 10x, leaves 0.5 ms per sample in total
+(`--quick`: 2000 round trips).
 The machine is shared (2 cores): the load average is printed with each result.
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 28).
 """
@@ -31,6 +33,7 @@ import numpy as np
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '28')
 
+import perf_output  # noqa: E402 - bench/perf/perf_output.py, next to this script
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from sensor_msgs.msg import JointState  # noqa: E402
 
@@ -137,13 +140,17 @@ def _measure(executor_name, round_trips, timeout_s=120.0):
 def main(argv=None):
     """Measure the round-trip floor per executor and print it with its ceiling."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--round-trips', type=int, default=5000)
+    parser.add_argument('--round-trips', type=int, default=None, help='default 5000')
     parser.add_argument('--executors', default='lean,single')
     parser.add_argument('--echo', help=argparse.SUPPRESS)
+    perf_output.add_options(parser, '2000 round trips per executor')
     args = parser.parse_args(argv)
     if args.echo:
         _echo_main(args.echo)
         return 0
+    args.round_trips = perf_output.quick_default(args, 'round_trips', 2000, 5000)
+    figures = perf_output.Figures('bench_dds_floor', {'round_trips': args.round_trips,
+                                                      'executors': args.executors})
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {args.round_trips} round trips '
           f'per executor; lockstep target {TARGET_FACTOR:.0f}x = '
           f'{1e3 * PERIOD_S / TARGET_FACTOR:.2f} ms per sample in all')
@@ -154,6 +161,8 @@ def main(argv=None):
             print(f'{name}: no round trip completed')
             continue
         p50, p99 = np.percentile(rtt_ms, [50, 99])
+        figures.add_percentiles('round trip', rtt_ms, 'ms', group=name)
+        figures.add('lockstep ceiling with zero work (p50)', 1e3 * PERIOD_S / p50, 'x', name)
         print(f'{name}: load {load:.2f}, n={len(rtt_ms)}: round trip p50 {p50:.3f} ms, '
               f'p99 {p99:.3f} ms, max {rtt_ms.max():.3f} ms -> lockstep ceiling with '
               f'zero work {1e3 * PERIOD_S / p50:.1f}x (p50)')

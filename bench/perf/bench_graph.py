@@ -3,6 +3,7 @@ Benchmark of the node graph: loop jitter, sensor-to-command latency, lockstep sp
 
     .venv/bin/python bench/perf/bench_graph.py [--seconds S] [--executors lean,single]
                                           [--parts jitter,latency,lockstep,headless]
+                                          [--quick] [--json FILE]
 
 Three measurements, each with the balance_controller executable as its own process
 (its executor chosen by TWOWHEEL_EXECUTOR, node_main.make_executor) and a bench
@@ -24,8 +25,9 @@ node in this process (SingleThreadedExecutor):
    processes spend per control period, which the machine's load disturbs less than
    the wall-clock factor.
 
-Targets of issue 6: p99 jitter < 1 ms, p99 latency < 2 ms, lockstep >= 10x. The
-machine is shared (2 cores): run it when it is quiet, and read the load printed.
+Targets: p99 jitter < 1 ms, p99 latency < 2 ms, lockstep >= 10x. The machine is
+shared (2 cores): run it when it is quiet, and read the load printed (`--quick`: 4 s
+windows).
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 27).
 """
 
@@ -42,6 +44,7 @@ import numpy as np
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '27')
 
+import perf_output  # noqa: E402 - bench/perf/perf_output.py, next to this script
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
@@ -253,14 +256,19 @@ def measure_lockstep_rtf(context, executor, seconds):
 def main(argv=None):
     """Run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=8.0,
+    parser.add_argument('--seconds', type=float, default=None,
                         help='measurement window of each run (wall s, default 8)')
     # `events` (rclpy's EventsExecutor) stalls on this pip build: ask for it explicitly.
     parser.add_argument('--executors', default='lean,single',
                         help='controller executors to try (node_main names)')
     parser.add_argument('--parts', default='jitter,latency,lockstep,headless',
                         help='which measurements to run (comma-separated, default all)')
+    perf_output.add_options(parser, '4 s windows')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 4.0, 8.0)
+    figures = perf_output.Figures('bench_graph', {'seconds': args.seconds,
+                                                  'executors': args.executors,
+                                                  'parts': args.parts})
     parts = {name.strip() for name in args.parts.split(',') if name.strip()}
     executors = [name.strip() for name in args.executors.split(',') if name.strip()]
     print(f'bench_graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
@@ -270,13 +278,17 @@ def main(argv=None):
     try:
         for executor in executors:
             if 'jitter' in parts:
-                _print_jitter(context, executor, args.seconds)
+                _print_jitter(context, executor, args.seconds, figures)
             if 'latency' in parts:
-                _print_latency(context, executor, args.seconds)
+                _print_latency(context, executor, args.seconds, figures)
             if 'lockstep' in parts:
                 rtf, samples, cpu, ended = measure_lockstep_rtf(context, executor,
                                                                 args.seconds)
                 cpu_text = ', '.join(f'{name} {ms:.3f} ms' for name, ms in cpu.items())
+                figures.add('lockstep sim graph real-time factor', rtf, 'x', executor)
+                for name, ms in cpu.items():
+                    figures.add(f'{name} CPU per control period (lockstep)', ms, 'ms',
+                                executor)
                 print(f'[{executor}] lockstep sim graph (sim + balance_controller + '
                       f'wheel_trajectory, all on {executor}): {rtf:.2f}x real time over '
                       f'{samples} samples; CPU per sample: {cpu_text or "n/a"}; '
@@ -287,12 +299,15 @@ def main(argv=None):
                                   io='rig', seed=0)
             print(f'headless runner (no ROS, io=rig, same scenario): '
                   f'{result.real_time_factor:.2f}x real time')
+            figures.add('headless runner real-time factor (step)', result.real_time_factor,
+                        'x')
     finally:
         context.try_shutdown()
+    figures.write(args.json)
     return 0
 
 
-def _print_jitter(context, executor, seconds):
+def _print_jitter(context, executor, seconds, figures):
     feed, ended = measure_controller(context, executor, seconds, lockstep=False)
     periods = np.array([s['step_period_wall_s'] for s in feed.states
                         if math.isfinite(s['step_period_wall_s'])])
@@ -305,9 +320,11 @@ def _print_jitter(context, executor, seconds):
           f' ms, max {1e3 * (jitter.max() if jitter.size else math.nan):.3f} ms; step '
           f'compute p50 {1e3 * _pct(compute, 50):.3f} ms, p99 '
           f'{1e3 * _pct(compute, 99):.3f} ms; controller {ended}')
+    figures.add_percentiles('loop period jitter at 200 Hz', jitter, 'ms', executor, scale=1e3)
+    figures.add_percentiles('step compute', compute, 'ms', executor, scale=1e3)
 
 
-def _print_latency(context, executor, seconds):
+def _print_latency(context, executor, seconds, figures):
     feed, ended = measure_controller(context, executor, seconds, lockstep=True)
     lat = np.array(feed.latencies)
     sent = int(round(seconds / PERIOD_S))
@@ -316,6 +333,8 @@ def _print_latency(context, executor, seconds):
           f'sample -> bench), {lat.size} of ~{sent} samples answered: p50 '
           f'{1e3 * _pct(lat, 50):.3f} ms, p99 {1e3 * _pct(lat, 99):.3f} ms, max '
           f'{1e3 * (lat.max() if lat.size else math.nan):.3f} ms; controller {ended}')
+    figures.add_percentiles('sensor-to-command latency', lat, 'ms', executor, scale=1e3)
+    figures.add('samples answered', lat.size / max(sent, 1), 'ratio', executor)
 
 
 if __name__ == '__main__':

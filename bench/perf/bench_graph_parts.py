@@ -1,7 +1,7 @@
 """
 Benchmark: CPU time per lockstep sample of the main parts, in the graph's own processes.
 
-    .venv/bin/python bench/perf/bench_graph_parts.py [--seconds S]
+    .venv/bin/python bench/perf/bench_graph_parts.py [--seconds S] [--quick] [--json FILE]
 
 Runs the lockstep sim graph (`twowheel_bringup --sim --lockstep --scenario step`)
 for S wall seconds with a `sitecustomize` (written to a temporary folder put first
@@ -13,7 +13,7 @@ wrapper costs about 2 us a call. Each process writes its sums on exit; this prin
 them per call and per sample (in lockstep the controller steps once per sample). A
 cProfile of the graph (`TWOWHEEL_PROFILE_DIR`) shows wall time only, which for a
 publish on a loaded 2-core machine includes time the publisher spends descheduled
-while the woken peer runs, and inflates small Python calls.
+while the woken peer runs, and inflates small Python calls (`--quick`: 8 s).
 
 DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 29).
 """
@@ -28,6 +28,8 @@ import time
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '29')
+
+import perf_output  # noqa: E402 - bench/perf/perf_output.py, next to this script
 
 PROCESSES = ('sim', 'balance_controller')
 
@@ -71,9 +73,12 @@ TARGETS = (
 def main(argv=None):
     """Run the graph with the wrappers and print the costs."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=15.0,
+    parser.add_argument('--seconds', type=float, default=None,
                         help='wall seconds to run the graph (default 15)')
+    perf_output.add_options(parser, '8 s of the graph')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 8.0, 15.0)
+    figures = perf_output.Figures('bench_graph_parts', {'seconds': args.seconds})
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
     print(f'bench_graph_parts: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
           f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
@@ -118,7 +123,10 @@ def main(argv=None):
                 if samples:
                     line += (f'; per sample CPU {1e3 * cpu_s / samples:.3f} ms, wall '
                              f'{1e3 * wall_s / samples:.3f} ms')
+                    figures.add(f'{key} CPU per sample', 1e3 * cpu_s / samples, 'ms', name)
                 print(line)
+    figures.add('lockstep samples measured', samples, 'samples')
+    figures.write(args.json)
     return 0
 
 

@@ -24,13 +24,15 @@ cached battery voltage). Printed:
 3. The same for the serial link: bytes each way at 38400 and 9600 baud, 8N2 (11 bits
    per byte), request and reply in sequence.
 
-Run: .venv/bin/python bench/perf/bench_md25.py [--cycles N]
+Run: .venv/bin/python bench/perf/bench_md25.py [--cycles N] [--quick] [--json FILE]
+(`--quick`: 4000 cycles.)
 """
 
 import argparse
 import statistics
 import time
 
+import perf_output  # bench/perf/perf_output.py, next to this script
 from twowheel_ros.devices.links.serial_pipe import serial_pipe_pair
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
@@ -131,19 +133,24 @@ def percentiles(values):
     return cuts[49], cuts[89], cuts[98], max(values)
 
 
-def report(label, times):
-    """Print one line of cycle-time percentiles."""
+def report(label, times, figures=None):
+    """Print one line of cycle-time percentiles (and record them in `figures`)."""
     p50, p90, p99, worst = percentiles(times)
     print(f'  {label:<48} p50 {p50:8.1f}  p90 {p90:8.1f}  p99 {p99:8.1f}  '
           f'max {worst:9.1f} us  (n={len(times)})')
+    if figures is not None:
+        figures.add_percentiles('cycle', times, 'us', group=label)
+    return p50
 
 
 def main():
     """Run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    parser.add_argument('--cycles', type=int, default=20000)
+    parser.add_argument('--cycles', type=int, default=None, help='cycles per case (20000)')
+    perf_output.add_options(parser, '4000 cycles per case')
     args = parser.parse_args()
-    cycles = args.cycles
+    cycles = perf_output.quick_default(args, 'cycles', 4000, 20000)
+    figures = perf_output.Figures('bench_md25', {'cycles': cycles})
 
     print('MD25 control cycle = read both encoders (8-byte latched read) + set_voltages')
     print('1. host time per cycle')
@@ -153,10 +160,14 @@ def main():
                             clock=lambda: emu.t_s)
         driver.initialise()
         kind = 'block speed write' if block else 'two speed writes'
-        report(f'I2C driver + emulator ({kind})', cycle_times_us(driver, cycles))
+        with_emulator = report(f'I2C driver + emulator ({kind})',
+                               cycle_times_us(driver, cycles), figures)
         null = Md25Driver(Md25I2c(NullBus(), block_speed_write=block))
         null.initialise()
-        report(f'I2C driver alone, null bus ({kind})', cycle_times_us(null, cycles))
+        alone = report(f'I2C driver alone, null bus ({kind})', cycle_times_us(null, cycles),
+                       figures)
+        figures.add('driver share of the emulated cycle (p50)', alone / with_emulator,
+                    'ratio', group=f'I2C ({kind})')
 
     emu = Md25Emulator()
     device_end, host_end = serial_pipe_pair('bench')
@@ -164,14 +175,15 @@ def main():
     emu.serial_frontend().attach(device_end)
     driver = Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
     driver.initialise()
-    report('serial driver + emulator, serial_pipe', cycle_times_us(driver, cycles))
+    report('serial driver + emulator, serial_pipe', cycle_times_us(driver, cycles), figures)
 
     emu = Md25Emulator()
     with emu.serial_frontend().open_pty() as link:
         driver = Md25Driver.open_serial(link.device, timeout_s=0.5, clock=lambda: emu.t_s)
         driver.initialise()
         pty_cycles = max(100, cycles // 10)
-        report('serial driver + emulator, pty + pyserial', cycle_times_us(driver, pty_cycles))
+        report('serial driver + emulator, pty + pyserial', cycle_times_us(driver, pty_cycles),
+               figures)
         driver.close()
 
     print('2. I2C traffic per cycle (counted from the smbus2 calls; see the docstring)')
@@ -203,6 +215,11 @@ def main():
               f'{1.0 / bus_s:.0f} Hz; with t_BUF {bus_free_s * 1e3:.3f} ms -> '
               f'{1.0 / bus_free_s:.0f} Hz; 200 Hz loop uses {bus_s * 200 * 100:.0f} % of '
               f'the bus')
+        group = f'I2C bus, {kind}'
+        figures.add('bytes per cycle', nbytes, 'bytes', group)
+        figures.add('bus time per cycle at 100 kHz', bus_s * 1e3, 'ms', group)
+        figures.add('bus time per cycle with t_BUF', bus_free_s * 1e3, 'ms', group)
+        figures.add('control rate ceiling of the bus', 1.0 / bus_free_s, 'Hz', group)
 
     print('3. serial traffic per cycle (8N2, request then reply)')
     emu = Md25Emulator()
@@ -219,6 +236,10 @@ def main():
         line_s = (out_bytes + in_bytes) * SERIAL_BITS_PER_BYTE / baud
         print(f'  {baud} baud: {out_bytes:.0f} bytes out + {in_bytes:.0f} bytes in = '
               f'{line_s * 1e3:.2f} ms -> ceiling {1.0 / line_s:.0f} Hz')
+        figures.add('line time per cycle', line_s * 1e3, 'ms', f'serial {baud} baud')
+        figures.add('control rate ceiling of the line', 1.0 / line_s, 'Hz',
+                    f'serial {baud} baud')
+    figures.write(args.json)
 
 
 if __name__ == '__main__':

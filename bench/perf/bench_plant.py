@@ -15,7 +15,8 @@ Prints the real-time factor and the cost per physics step of the whole closed lo
 shared machine inflate), and of Simulator.step and Plant.step alone; medians of
 `--repeats` runs. The target is >= 100x real time.
 
-Usage: python bench/perf/bench_plant.py [--seconds 100] [--repeats 3]
+Usage: python bench/perf/bench_plant.py [--seconds 100] [--repeats 3] [--quick] [--json FILE]
+(`--quick`: 20 s per run.)
 """
 
 import argparse
@@ -26,8 +27,8 @@ import sys
 import time
 
 import numpy as np
+import perf_output  # bench/perf/perf_output.py, next to this script
 import scipy.linalg
-
 from twowheel_ros.model import dynamics
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.sim.simulator import SimConfig
@@ -146,9 +147,12 @@ def simulator_only(params, seconds):
 def main(argv=None):
     """Run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description='simulator speed benchmark')
-    parser.add_argument('--seconds', type=float, default=100.0)
+    parser.add_argument('--seconds', type=float, default=None,
+                        help='simulated seconds per run (default 100)')
     parser.add_argument('--repeats', type=int, default=3)
+    perf_output.add_options(parser, '20 simulated seconds per run')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 20.0, 100.0)
     params = default_vehicle_params()
     steps = int(round(args.seconds / 1e-3))
     walls, cpus, sims, plants = [], [], [], []
@@ -166,6 +170,15 @@ def main(argv=None):
     sim_s = statistics.median(sims) / (short_s / 1e-3)
     plant_s = statistics.median(plants) / (short_s / 1e-3)
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
+    figures = perf_output.Figures('bench_plant', {'seconds': args.seconds,
+                                                  'repeats': args.repeats})
+    figures.add('closed loop real-time factor (CPU)', args.seconds / cpu, 'x')
+    figures.add('closed loop per physics step (CPU)', cpu / steps * 1e6, 'us')
+    figures.add('closed loop real-time factor (wall)', args.seconds / wall, 'x')
+    figures.add('Simulator.step alone (CPU)', sim_s * 1e6, 'us')
+    figures.add('Plant.step alone (CPU)', plant_s * 1e6, 'us')
+    figures.add('Plant.step share of Simulator.step', plant_s / sim_s, 'ratio')
+    figures.write(args.json)
     print(f'simulated {args.seconds:.0f} s at 1 kHz ({steps} steps), every model on, '
           f'median of {args.repeats} runs; load average {load:.2f} on {os.cpu_count()} cores')
     print(f'closed loop, CPU time    {cpu:8.3f} s  real-time factor {args.seconds / cpu:7.1f}x  '

@@ -2,7 +2,7 @@
 Benchmark: wall time per 5 ms control sample of the headless closed loop, by part.
 
     .venv/bin/python bench/perf/bench_sample_cost.py [--scenario step] [--seconds 10]
-                                                [--repeat 3]
+                                                [--repeat 3] [--quick] [--json FILE]
 
 Runs `scenario_runner.run_scenario` (io='rig', lqr, seed 0), the same computation
 as the lockstep sim graph without ROS, and times each part with time.perf_counter
@@ -16,15 +16,16 @@ around its method (about 1 us of timing overhead per call):
 - `rig advance`: `SimRig.advance`, five 1 ms physics steps with the emulators.
 
 It prints the best of `--repeat` runs of each figure (ms per sample) and the best
-headless real-time factor of as many runs without the timing wrappers. Issue 6's
-lockstep target (>= 10x) leaves 0.5 ms per sample for all of it plus the two
-processes' ROS work. The machine is shared (2 cores): the load average is printed.
+headless real-time factor of as many runs without the timing wrappers (`--quick`: 4 s
+runs). The lockstep target (>= 10x) leaves 0.5 ms per sample for all of it plus the
+two processes' ROS work. The machine is shared (2 cores): the load average is printed.
 """
 
 import argparse
 import os
 
-import method_timer  # bench/method_timer.py, next to this script
+import method_timer  # bench/perf/method_timer.py, next to this script
+import perf_output
 from twowheel_ros.control import control_loop
 from twowheel_ros.control import estimator
 from twowheel_ros.model.vehicle import default_vehicle_params
@@ -68,10 +69,15 @@ def main(argv=None):
     """Run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--scenario', default='step', help='scenario (default step)')
-    parser.add_argument('--seconds', type=float, default=10.0,
+    parser.add_argument('--seconds', type=float, default=None,
                         help='simulated seconds per run (default 10)')
     parser.add_argument('--repeat', type=int, default=3, help='runs (default 3)')
+    perf_output.add_options(parser, '4 simulated seconds per run')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 4.0, 10.0)
+    figures = perf_output.Figures('bench_sample_cost', {'scenario': args.scenario,
+                                                        'seconds': args.seconds,
+                                                        'repeat': args.repeat})
     print(f'bench_sample_cost: load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} '
           f'cores; headless {args.scenario}, io=rig, lqr, seed 0, {args.seconds:g} s')
     best = {}
@@ -83,8 +89,12 @@ def main(argv=None):
         best_rtf = max(best_rtf, measure(args.scenario, args.seconds, timed=False)[1])
     for key, value in best.items():
         print(f'  {key:12s} {value:.3f} ms per sample')
+        figures.add(f'{key} per sample (best)', value, 'ms')
     print(f'  real-time factor (best, untimed runs) {best_rtf:.2f}x, i.e. '
           f'{5.0 / best_rtf:.3f} ms per 5 ms sample')
+    figures.add('headless real-time factor (best, untimed)', best_rtf, 'x')
+    figures.add('headless wall time per 5 ms sample', 5.0 / best_rtf, 'ms')
+    figures.write(args.json)
     return 0
 
 

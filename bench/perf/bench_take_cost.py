@@ -1,7 +1,7 @@
 """
 Benchmark: what taking one lockstep message costs in rclpy, as an object and raw.
 
-    .venv/bin/python bench/perf/bench_take_cost.py [--count N]
+    .venv/bin/python bench/perf/bench_take_cost.py [--count N] [--quick] [--json FILE]
 
 One GraphNode publishes each of the lockstep messages (imu/data, the wheels'
 joint_states, wheel_cmd, built by `conversions` as the nodes build them) to itself
@@ -9,7 +9,8 @@ and takes it with the subscription's own take (as LeanExecutor does), timing the
 take with time.thread_time: once with the message class (rclpy builds the Python
 message object, the default) and once raw (`raw=True`: the serialized CDR bytes).
 Delivery is intra-process and the cache warm, so these are lower bounds for the
-graph. DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 31).
+graph (`--quick`: 1000 takes per case). DDS stays on this machine (LOCALHOST) on
+ROS_DOMAIN_ID (default 31).
 """
 
 import argparse
@@ -19,6 +20,7 @@ import time
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '31')
 
+import perf_output  # noqa: E402 - bench/perf/perf_output.py, next to this script
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from sensor_msgs.msg import Imu  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -43,8 +45,11 @@ def _messages():
 def main(argv=None):
     """Time the takes and print them."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--count', type=int, default=2000, help='takes per case')
+    parser.add_argument('--count', type=int, default=None, help='takes per case (2000)')
+    perf_output.add_options(parser, '1000 takes per case')
     args = parser.parse_args(argv)
+    args.count = perf_output.quick_default(args, 'count', 1000, 2000)
+    figures = perf_output.Figures('bench_take_cost', {'count': args.count})
     print(f'bench_take_cost: load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} '
           f'cores, {args.count} takes per case')
     context = rclpy.Context()
@@ -52,6 +57,7 @@ def main(argv=None):
     node = GraphNode('bench_take_cost', context=context)
     try:
         for topic, msg_type, msg in _messages():
+            per_take_us = {}
             for raw in (False, True):
                 sub = node.create_subscription(msg_type, topic, lambda _: None,
                                                qos_for(topic), raw=raw)
@@ -69,8 +75,13 @@ def main(argv=None):
                 kind = 'raw bytes' if raw else 'message object'
                 print(f'  {topic} ({msg_type.__name__}) as {kind}: '
                       f'{1e6 * cpu_s / args.count:.1f} us CPU per take ({taken} taken)')
+                per_take_us[raw] = figures.add(f'take as {kind} (CPU)',
+                                               1e6 * cpu_s / args.count, 'us', topic)
                 node.destroy_subscription(sub)
                 node.destroy_publisher(pub)
+            figures.add('message object / raw bytes', per_take_us[False] / per_take_us[True],
+                        'ratio', topic)
+        figures.write(args.json)
     finally:
         node.destroy_node()
         context.try_shutdown()
