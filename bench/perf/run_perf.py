@@ -124,7 +124,7 @@ def main(argv=None):
     """Run the benches, write perf.json, print the table; return 0 if all gave figures."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('--full', action='store_true',
-                        help='the benches\' own (longer) defaults instead of --quick')
+                        help='each bench with its own (longer) defaults instead of --quick')
     parser.add_argument('--only', default='', help='comma-separated bench names')
     parser.add_argument('--out', default=RESULTS, help='JSON file (default %(default)s)')
     args = parser.parse_args(argv)
