@@ -92,6 +92,9 @@ def paper_claim_verdict(scenario, result):
     if claim.limit is None:
         verdict = 'no number to compare'
     else:
-        verdict = judge(value, claim.limit)
-        verdict = {'met': 'as the paper', 'MISSED': 'not as the paper'}.get(verdict, verdict)
+        settled = result.get('settled') if claim.key == 'settling_time_s' else None
+        verdict = judge(value, claim.limit, settled=settled)
+        verdict = {'met': 'as the paper', 'MISSED': 'not as the paper',
+                   'MISSED (never settled)': 'not as the paper (never settled)'}.get(
+                       verdict, verdict)
     return claim, value, verdict
