@@ -13,7 +13,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 # What `make test` runs (pytest options, including the per-test timeout, are in setup.cfg).
 TESTS ?= test
 
-.PHONY: venv test demo lint bench clean
+.PHONY: venv test demo lint bench tables clean
 
 venv: $(STAMP)
 
@@ -47,6 +47,11 @@ lint: venv
 # into bench/results/perf.json, then the table.
 bench: venv
 	$(VPY) bench/perf/run_perf.py $(if $(FULL),--full,)
+
+# The result tables of doc/results.md and doc/performance.md, from the fresh JSON of
+# `make demo` (report/summary.json) and the benches (bench/results/), copied to doc/data/.
+tables: venv
+	$(VPY) tools/results_tables.py --collect
 
 clean:
 	rm -rf $(VENV) build install log report

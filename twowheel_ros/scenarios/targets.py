@@ -42,21 +42,22 @@ TARGETS = {
 
 @dataclasses.dataclass(frozen=True)
 class PaperClaim:
-    """What the paper reports for a scenario, and the metric that answers it (or None)."""
+    """What the paper reports for a scenario, and the metric that answers it."""
 
     text: str
-    key: object = None
+    key: str
+    measure: str
     limit: object = None
 
 
 PAPER_CLAIMS = {
     # The wheels turn in opposite directions: the orientation settles with the wheels.
     'step': PaperClaim('reaches the target orientation in less than 10 s and keeps the '
-                       'body upright', 'settling_time_s', 10.0),
+                       'body upright', 'settling_time_s', 'settling time (s)', 10.0),
     'staged': PaperClaim('follows each stage within about 10 s, after a big overshoot in '
-                         'the transient', 'settling_time_s', 10.0),
+                         'the transient', 'settling_time_s', 'settling time (s)', 10.0),
     'sine': PaperClaim('tracks the sine "efficiently"; the paper gives no number',
-                       'tracking_rms_deg'),
+                       'tracking_rms_deg', 'tracking RMS (deg)'),
 }
 
 
@@ -88,8 +89,10 @@ def paper_claim_verdict(scenario, result):
     claim = PAPER_CLAIMS.get(scenario)
     if claim is None:
         return None
-    value = result.get(claim.key) if claim.key else None
-    if claim.limit is None:
+    value = result.get(claim.key)
+    if result.get('fell'):
+        verdict = 'fell'
+    elif claim.limit is None:
         verdict = 'no number to compare'
     else:
         settled = result.get('settled') if claim.key == 'settling_time_s' else None
@@ -98,3 +101,27 @@ def paper_claim_verdict(scenario, result):
                    'MISSED (never settled)': 'not as the paper (never settled)'}.get(
                        verdict, verdict)
     return claim, value, verdict
+
+
+def paper_claim_rows(runs):
+    """
+    Return (scenario, claim, measure, controller, value, verdict) rows for the runs.
+
+    `runs` are dicts with 'scenario', 'controller' and 'metrics' (a metrics.json dict);
+    runs of scenarios the paper did not run give no row.
+    """
+    rows = []
+    for run in runs:
+        found = paper_claim_verdict(run['scenario'], run['metrics'])
+        if found is not None:
+            claim, value, verdict = found
+            rows.append((run['scenario'], claim.text, claim.measure, run['controller'], value,
+                         verdict))
+    return rows
+
+
+def target_rows(runs):
+    """Return (scenario, controller, target text, value, verdict) rows for the runs."""
+    return [(run['scenario'], run['controller'], target.text, value, verdict)
+            for run in runs
+            for target, value, verdict in target_verdicts(run['scenario'], run['metrics'])]

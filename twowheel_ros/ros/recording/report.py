@@ -14,7 +14,7 @@ figure of the report with the commit that made it. Per run: `metrics.json`,
 
 Graph runs go `--jobs` at a time (default 2), each robot in a namespace of its own
 on the one DDS domain (its bag keeps the graph's topic names), while the headless
-runs go one at a time beside them at a lower CPU priority. A progress line per run
+runs go one at a time beside them. A progress line per run
 shows the simulated time and the real-time factor (plain lines when stdout is not a
 terminal).
 """
@@ -27,7 +27,6 @@ import math
 import multiprocessing
 import os
 import queue
-import shutil
 import signal
 import subprocess
 import sys
@@ -145,9 +144,11 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s, namespac
     executor = make_executor(context=context)
     sim_time = Parameter('use_sim_time', Parameter.Type.BOOL, True)
     cli_args = ['--ros-args', '-r', f'/clock:={namespace}/clock'] if namespace else None
+    # Deferred: the messages are read after the run, so the recorder keeps up with the
+    # lockstep graph however loaded the machine is.
     recorder = RunRecorder(bag=_BagWithoutNamespace(bag, namespace), context=context,
                            parameter_overrides=[sim_time], namespace=namespace or None,
-                           cli_args=cli_args)
+                           cli_args=cli_args, deferred=True)
     executor.add_node(recorder)
     last_report = [-math.inf]
 
@@ -199,6 +200,7 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s, namespac
             finally:
                 for proc in reversed(procs):
                     _stop(proc)
+    recorder.finish()
     log, gaps = recorder.run_log(t_end_s=scenario.duration_s)
     record = {
         'log': log, 'gaps': gaps, 'received': dict(recorder.received),
@@ -214,19 +216,12 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s, namespac
     return record
 
 
-def _headless_command(scenario, controller, seed, out_dir):
+def run_headless(scenario, controller, seed, out_dir):
+    """Run the headless runner for the same scenario and seed; return its metrics dict."""
     cmd = [sys.executable, '-m', 'twowheel_ros.scenarios.runner', '--scenario', scenario.name,
            '--controller', controller, '--seed', str(seed), '--out', out_dir,
            '--duration', repr(scenario.duration_s)]
-    # Beside the graph runs, at a lower priority: the lockstep graph sets the pace.
-    nice = shutil.which('nice')
-    return [nice, '-n', '10'] + cmd if nice else cmd
-
-
-def run_headless(scenario, controller, seed, out_dir):
-    """Run the headless runner for the same scenario and seed; return its metrics dict."""
-    subprocess.run(_headless_command(scenario, controller, seed, out_dir), check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     with open(os.path.join(out_dir, 'metrics.json'), 'r', encoding='utf-8') as stream:
         return json.load(stream)
 
@@ -247,17 +242,9 @@ def _paper_lines(runs):
     """Return the markdown table of the paper's claims beside the graph's figures."""
     lines = ['| scenario | the paper reports | measured here | controller | value | '
              'verdict |', '| --- | --- | --- | --- | --- | --- |']
-    for run in runs:
-        found = targets.paper_claim_verdict(run['scenario'], run['metrics'])
-        if found is None:
-            continue
-        claim, value, verdict = found
-        measured = {'settling_time_s': 'settling time (s)',
-                    'tracking_rms_deg': 'tracking RMS (deg)'}.get(claim.key, claim.key)
-        if run['metrics'].get('fell'):
-            verdict = 'fell'
-        lines.append(f'| {run["scenario"]} | {claim.text} | {measured} | '
-                     f'{run["controller"]} | {_fmt(value)} | {verdict} |')
+    for scenario, claim, measure, controller, value, verdict in targets.paper_claim_rows(runs):
+        lines.append(f'| {scenario} | {claim} | {measure} | {controller} | {_fmt(value)} | '
+                     f'{verdict} |')
     return lines
 
 
@@ -292,11 +279,8 @@ def write_documents(out, summary):
     md += ['', '## Control targets (realistic sensors, graph runs)', '',
            '| scenario | controller | target | value | verdict |',
            '| --- | --- | --- | --- | --- |']
-    for run in runs:
-        for target, value, verdict in targets.target_verdicts(run['scenario'],
-                                                              run['metrics']):
-            md.append(f'| {run["scenario"]} | {run["controller"]} | {target.text} | '
-                      f'{_fmt(value)} | {verdict} |')
+    for scenario, controller, text, value, verdict in targets.target_rows(runs):
+        md.append(f'| {scenario} | {controller} | {text} | {_fmt(value)} | {verdict} |')
     if summary.get('comparison'):
         md += ['', '## The two controllers', '',
                'The left wheel against its reference, the true tilt and the energy drawn, '
@@ -569,9 +553,14 @@ def main(argv=None):
               f'fell={run["metrics"]["fell"]} max_tilt={_fmt(run["metrics"]["max_tilt_deg"])} '
               f'deg, {run["sim_s"]:.1f} s simulated in {run["wall_s"]:.1f} s', flush=True)
     summary = provenance(command)
-    summary = {'provenance': summary, 'jobs': args.jobs, 'seed': args.seed,
-               'comparison': _comparison(out, runs, args.controllers), 'runs': runs,
-               'failures': failures, 'wall_s': time.monotonic() - started}
+    summary = {
+        'provenance': summary, 'jobs': args.jobs, 'seed': args.seed,
+        'comparison': _comparison(out, runs, args.controllers), 'runs': runs,
+        'paper_claims': [dict(zip(('scenario', 'claim', 'measure', 'controller', 'value',
+                                   'verdict'), row)) for row in targets.paper_claim_rows(runs)],
+        'targets': [dict(zip(('scenario', 'controller', 'target', 'value', 'verdict'), row))
+                    for row in targets.target_rows(runs)],
+        'failures': failures, 'wall_s': time.monotonic() - started}
     with open(os.path.join(out, 'summary.json'), 'w', encoding='utf-8') as stream:
         json.dump(json_safe(summary), stream, indent=1, allow_nan=False)
         stream.write('\n')

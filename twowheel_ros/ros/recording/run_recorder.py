@@ -11,6 +11,7 @@ the encoder angles of `joint_states`. The report scores that log with the same
 """
 
 import math
+import struct
 import time
 
 from rclpy.qos import QoSProfile
@@ -73,10 +74,18 @@ _HELD_COLUMNS = ('est_theta_rad', 'est_theta_rate_rad_s', 'naive_theta_rad',
 class RunRecorder(GraphNode):
     """Record a scored run: an MCAP bag of the graph's topics and the RunLog rows."""
 
-    def __init__(self, bag=None, node_name='run_recorder', **kwargs):
-        """Subscribe to RECORDED_TOPICS; `bag` is an McapBag or None (no bag)."""
+    def __init__(self, bag=None, node_name='run_recorder', deferred=False, **kwargs):
+        """
+        Subscribe to RECORDED_TOPICS; `bag` is an McapBag or None (no bag).
+
+        With `deferred` a message is only kept as it arrives (so that the recorder keeps
+        up with a lockstep graph on a loaded machine); `finish()` bags and reads them
+        after the run. `received` and `last_truth_s` are live either way.
+        """
         super().__init__(node_name, **kwargs)
         self._bag = bag
+        self._deferred = deferred
+        self._pending = []
         self._rows = {}
         self.received = dict.fromkeys(topic for topic, _, _, _ in RECORDED_TOPICS)
         for key in self.received:
@@ -111,6 +120,27 @@ class RunRecorder(GraphNode):
     def _on_raw(self, topic, full_name, py_type, raw):
         now_ns = self.get_clock().now().nanoseconds
         self.received[topic] += 1
+        if self._deferred:
+            self._pending.append((topic, full_name, py_type, raw, now_ns))
+            if topic == 'sim/state':
+                self._note_truth(_header_stamp_ns(raw) * 1e-9)
+            return
+        self._record(topic, full_name, py_type, raw, now_ns)
+
+    def finish(self):
+        """Bag and read the messages a deferred recorder kept; return how many."""
+        pending, self._pending = self._pending, []
+        for topic, full_name, py_type, raw, now_ns in pending:
+            self._record(topic, full_name, py_type, raw, now_ns)
+        return len(pending)
+
+    def _note_truth(self, t_s):
+        self.last_truth_s = t_s
+        self._last_truth_wall_s = time.monotonic()
+        if self._first_truth is None:
+            self._first_truth = (self.last_truth_s, self._last_truth_wall_s)
+
+    def _record(self, topic, full_name, py_type, raw, now_ns):
         if self._bag is not None:
             self._bag.write(full_name, raw, now_ns)
         if py_type is None:
@@ -137,10 +167,8 @@ class RunRecorder(GraphNode):
                 position, velocity = values[joint][:2]
                 row[prefix + unit] = position
                 row[prefix + rate_unit] = velocity
-            self.last_truth_s = conversions.stamp_to_ns(msg.header.stamp) * 1e-9
-            self._last_truth_wall_s = time.monotonic()
-            if self._first_truth is None:
-                self._first_truth = (self.last_truth_s, self._last_truth_wall_s)
+            if not self._deferred:
+                self._note_truth(conversions.stamp_to_ns(msg.header.stamp) * 1e-9)
         elif topic == 'imu/data':
             theta, rate = conversions.tilt_from_imu(msg)[:2]
             row = self._row(conversions.stamp_to_ns(msg.header.stamp))
@@ -205,6 +233,15 @@ class RunRecorder(GraphNode):
             previous = values
             log.append(**values)
         return log, gaps
+
+
+def _header_stamp_ns(cdr_bytes):
+    """Return the header stamp (ns) of a CDR message whose first field is a Header."""
+    # A 4-byte encapsulation header, then builtin_interfaces/Time: int32 sec, uint32 nanosec.
+    encapsulation = bytes(cdr_bytes[:2])
+    order = '<' if encapsulation in (b'\x00\x01', b'\x00\x03') else '>'
+    sec, nanosec = struct.unpack_from(order + 'iI', cdr_bytes, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _ros_type(type_name):

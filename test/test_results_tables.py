@@ -1,0 +1,112 @@
+"""The result tables in doc/ are what tools/results_tables.py makes of the committed JSON."""
+
+import importlib.util
+import json
+import os
+import shutil
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location(
+        'results_tables', os.path.join(REPO, 'tools', 'results_tables.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+PROVENANCE = {'command': 'twowheel_report --out report', 'commit': 'abc123def456',
+              'date': '2026-01-02 03:04 UTC',
+              'machine': {'cpu': 'Test CPU', 'cores': 2, 'load_average_1min': 1.5}}
+
+
+def _demo():
+    metrics = {'scenario': 'step', 'controller': 'lqr', 'fell': False,
+               'settling_time_s': 1.25, 'overshoot_pct': 3.5, 'tracking_rms_deg': 0.4321,
+               'max_tilt_deg': 1.19, 'rms_tilt_deg': 0.5, 'estimator_rms_deg': 0.12,
+               'energy_j': 12.34}
+    headless = dict(metrics, tracking_rms_deg=0.4)
+    return {
+        'provenance': PROVENANCE, 'jobs': 2, 'seed': 0, 'wall_s': 201.4,
+        'runs': [{'scenario': 'step', 'controller': 'lqr', 'metrics': metrics,
+                  'headless': headless, 'sim_s': 20.0, 'wall_s': 15.5, 'rtf': 1.31}],
+        'paper_claims': [{'scenario': 'step', 'claim': 'reaches the target orientation',
+                          'measure': 'settling time (s)', 'controller': 'lqr',
+                          'value': 1.25, 'verdict': 'as the paper'}],
+        'targets': [{'scenario': 'step', 'controller': 'lqr', 'target': 'settles < 2 s',
+                     'value': 1.25, 'verdict': 'met'}],
+    }
+
+
+def _study():
+    return {
+        'study': 'bench_oracle', 'title': 'sine, lqr, 20 s', 'provenance': dict(
+            PROVENANCE, command='.venv/bin/python bench/experiments/bench_oracle.py'),
+        'columns': [{'key': 'what', 'header': 'what is true', 'format': '{}'},
+                    {'key': 'tracking_rms_deg', 'header': 'track', 'format': '{:.2f}'}],
+        'rows': [{'what': 'nothing', 'tracking_rms_deg': 2.4567},
+                 {'what': 'true tilt', 'tracking_rms_deg': None}],
+        'notes': [], 'tables': [],
+    }
+
+
+def _perf():
+    return dict(PROVENANCE, command='.venv/bin/python bench/perf/run_perf.py', benches=[
+        {'name': 'bench_md25', 'rc': 0, 'wall_s': 3.2, 'settings': {'cycles': 4000},
+         'figures': [{'group': 'I2C', 'name': 'cycle p50', 'value': 13.04, 'unit': 'us'}]}],
+        ratios=[{'group': 'lean', 'name': 'lockstep graph / headless runner',
+                 'value': 0.1234, 'unit': 'ratio'}])
+
+
+def _fixture_repo(tmp_path):
+    data = tmp_path / 'doc' / 'data'
+    data.mkdir(parents=True)
+    for name, content in (('demo.json', _demo()), ('bench_oracle.json', _study()),
+                          ('perf.json', _perf())):
+        (data / name).write_text(json.dumps(content))
+    return tmp_path
+
+
+def test_the_committed_tables_are_those_of_the_committed_json(tmp_path):
+    if not os.path.isdir(os.path.join(REPO, 'doc', 'data')):
+        raise AssertionError('doc/data/ (the JSON behind the result tables) is missing')
+    # The generator reads the copy, so the check cannot touch the checkout.
+    shutil.copytree(os.path.join(REPO, 'doc'), tmp_path / 'doc')
+    assert _tool().main(['--check', '--repo', str(tmp_path)]) == 0
+
+
+def test_tables_carry_the_figures_the_command_and_the_commit(tmp_path):
+    repo = _fixture_repo(tmp_path)
+    tool = _tool()
+    assert tool.main(['--repo', str(repo)]) == 0
+    results = (repo / 'doc' / 'results.md').read_text()
+    assert '| step | lqr | graph | no | 1.25 | 3.5 | 0.432 | 1.19 | 0.5 | 0.12 | 12.3 |' \
+        in results
+    assert '| step | lqr | headless | no | 1.25 | 3.5 | 0.4 |' in results
+    assert '| step | lqr | settles < 2 s | 1.25 | met |' in results
+    assert '| nothing | 2.46 |' in results and '| true tilt | - |' in results
+    assert 'at commit `abc123def456`' in results
+    assert '`twowheel_report --out report`' in results
+    performance = (repo / 'doc' / 'performance.md').read_text()
+    assert '| I2C | cycle p50 | 13 | us |' in performance
+    assert '| lean | lockstep graph / headless runner | 0.123 | ratio |' in performance
+    assert '`.venv/bin/python bench/perf/run_perf.py`' in performance
+
+
+def test_prose_around_the_tables_stays_and_a_stale_table_is_found(tmp_path):
+    repo = _fixture_repo(tmp_path)
+    tool = _tool()
+    tool.main(['--repo', str(repo)])
+    doc = repo / 'doc' / 'results.md'
+    doc.write_text(doc.read_text().replace('# Results', '# Results\n\nA word of prose.'))
+    assert tool.main(['--check', '--repo', str(repo)]) == 0
+    demo = _demo()
+    demo['runs'][0]['metrics']['max_tilt_deg'] = 2.5
+    (repo / 'doc' / 'data' / 'demo.json').write_text(json.dumps(demo))
+    assert tool.main(['--check', '--repo', str(repo)]) == 1
+    assert tool.main(['--repo', str(repo)]) == 0
+    text = doc.read_text()
+    assert 'A word of prose.' in text
+    assert '| step | lqr | graph | no | 1.25 | 3.5 | 0.432 | 2.5 |' in text
+    assert tool.main(['--check', '--repo', str(repo)]) == 0
