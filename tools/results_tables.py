@@ -100,14 +100,16 @@ def _cell(value, spec):
 
 
 def demo_tables(data, source):
-    """Return {name: lines} of the tables from the demo report's summary."""
+    """Return {name: (heading, lines)} of the tables from the demo report's summary."""
     runs = data['runs']
     head = [stamp(source, data['provenance']), '']
     paper = [(r['scenario'], r['claim'], r['measure'], r['controller'], fmt(r['value']),
               r['verdict']) for r in data.get('paper_claims', [])]
     out = {
-        'demo-paper': head + table(('scenario', 'the paper reports', 'measured here',
-                                    'controller', 'value', 'verdict'), paper),
+        'demo-paper': ("The paper's scenarios on the ROS graph: the paper's claims beside "
+                       'the measured figures',
+                       head + table(('scenario', 'the paper reports', 'measured here',
+                                     'controller', 'value', 'verdict'), paper)),
     }
     rows = []
     for run in runs:
@@ -115,24 +117,26 @@ def demo_tables(data, source):
             if result:
                 rows.append([run['scenario'], run['controller'], label]
                             + [fmt(result.get(key)) for key, _ in DEMO_KEYS])
-    out['demo-metrics'] = head + table(
-        ['scenario', 'controller', 'run'] + [label for _, label in DEMO_KEYS], rows)
+    out['demo-metrics'] = ('The metrics of the graph runs and of the headless runner',
+                           head + table(['scenario', 'controller', 'run']
+                                        + [label for _, label in DEMO_KEYS], rows))
     target_rows = [(r['scenario'], r['controller'], r['target'], fmt(r['value']),
                     r['verdict']) for r in data.get('targets', [])]
-    out['demo-targets'] = head + table(('scenario', 'controller', 'target', 'value',
-                                        'verdict'), target_rows)
+    out['demo-targets'] = ('The control targets (realistic sensors, graph runs)',
+                           head + table(('scenario', 'controller', 'target', 'value',
+                                         'verdict'), target_rows))
     speed = [(run['scenario'], run['controller'], fmt(run['sim_s']), fmt(run['wall_s']),
               fmt(run['rtf'])) for run in runs]
-    out['demo-speed'] = head + [
+    out['demo-speed'] = ('How long the report takes', head + [
         f'{fmt(data["wall_s"])} s wall for the whole report, {data["jobs"]} graph runs at '
         'a time with the headless runs beside them.', ''] + table(
         ('scenario', 'controller', 'simulated (s)', 'wall (s)', 'lockstep real-time factor'),
-        speed)
+        speed))
     return out
 
 
 def study_tables(data, source):
-    """Return {name: lines} of a control study's tables (bench/experiments/)."""
+    """Return {name: (heading, lines)} of a control study's tables (bench/experiments/)."""
     name = data['study']
     lines = [stamp(source, data['provenance']), '', data['title'], '']
     columns = data['columns']
@@ -141,19 +145,20 @@ def study_tables(data, source):
                     for row in data['rows']])
     for note in data.get('notes', []):
         lines += ['', note]
-    out = {name: lines}
+    heading = f'Control study `bench/experiments/{name}.py`'
+    out = {name: (heading, lines)}
     for i, extra in enumerate(data.get('tables', [])):
         columns = extra['columns']
-        out[f'{name}-{i + 1}'] = [stamp(source, data['provenance']), '', extra['title'],
-                                  ''] + table(
+        out[f'{name}-{i + 1}'] = (f'{heading}: {extra["title"]}', [
+            stamp(source, data['provenance']), ''] + table(
             [c['header'] for c in columns],
             [[_cell(row.get(c['key']), c['format']) for c in columns]
-             for row in extra['rows']])
+             for row in extra['rows']]))
     return out
 
 
 def perf_tables(data, source):
-    """Return {name: lines} of the speed benches' tables, one per bench and the ratios."""
+    """Return {name: (heading, lines)} of the speed benches' tables and the ratios."""
     out = {}
     for bench in data['benches']:
         status = '' if bench['rc'] == 0 else f' (exit {bench["rc"]})'
@@ -164,11 +169,11 @@ def perf_tables(data, source):
         lines += table(('part', 'figure', 'value', 'unit'),
                        [(row['group'] or '-', row['name'], fmt(row['value']), row['unit'])
                         for row in bench['figures']])
-        out[bench['name']] = lines
-    out['perf-ratios'] = [stamp(source, data), ''] + table(
+        out[bench['name']] = (f'`bench/perf/{bench["name"]}.py`', lines)
+    out['perf-ratios'] = ('Ratios across the benches', [stamp(source, data), ''] + table(
         ('between', 'figure', 'value', 'unit'),
         [(row['group'], row['name'], fmt(row['value']), row['unit'])
-         for row in data.get('ratios', [])])
+         for row in data.get('ratios', [])]))
     return out
 
 
@@ -192,7 +197,7 @@ def collect(repo):
 
 
 def all_tables(repo):
-    """Return ({name: lines} for results.md, {name: lines} for performance.md)."""
+    """Return the tables ({name: (heading, lines)}) of results.md and of performance.md."""
     results, performance = {}, {}
     data_dir = os.path.join(repo, DATA)
     demo = os.path.join(data_dir, 'demo.json')
@@ -214,8 +219,8 @@ def render(text, tables, head):
     """
     Return `text` with each generated block replaced by its table.
 
-    Tables without a block in `text` are appended, each under a heading of its name;
-    blocks whose table is gone are left as they are.
+    Tables without a block in `text` are appended, each under its heading; blocks
+    whose table is gone are left as they are.
     """
     if not text:
         text = head
@@ -226,12 +231,12 @@ def render(text, tables, head):
         if name not in tables:
             return match.group(0)
         seen.add(name)
-        return _block(name, tables[name])
+        return _block(name, tables[name][1])
 
     text = _BLOCK.sub(replace, text)
-    for name, lines in tables.items():
+    for name, (heading, lines) in tables.items():
         if name not in seen:
-            text = text.rstrip('\n') + f'\n\n## {name}\n\n' + _block(name, lines) + '\n'
+            text = text.rstrip('\n') + f'\n\n## {heading}\n\n' + _block(name, lines) + '\n'
     return text if text.endswith('\n') else text + '\n'
 
 

@@ -20,6 +20,7 @@ terminal).
 """
 
 import argparse
+import atexit
 import concurrent.futures
 import html
 import json
@@ -126,14 +127,15 @@ class _BagWithoutNamespace:
 
 
 def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s, namespace='',
-              progress=None):
+              progress=None, teardown=True):
     """
     Run one scenario on the ROS graph in lockstep and return its record.
 
     The robot runs in `namespace` ('' for none); `progress(sim_s, rtf)` is called about
-    every PROGRESS_EVERY_S of wall time. Returns a dict with the RunLog (`log`),
-    held-over values (`gaps`), messages per topic, supervisor trip, the bringup exit
-    code, wall time and the bag path.
+    every PROGRESS_EVERY_S of wall time. Without `teardown` the recorder's node and
+    context are left as they are, for a process that ends right after. Returns a dict
+    with the RunLog (`log`), held-over values (`gaps`), messages per topic, supervisor
+    trip, the bringup exit code, wall time and the bag path.
     """
     namespace = graph.normalise_namespace(namespace)
     bag_path = os.path.join(out_dir, 'run.mcap')
@@ -208,11 +210,14 @@ def run_graph(scenario, controller, seed, out_dir, env, wall_timeout_s, namespac
         'bringup_rc': procs[0].returncode, 'wall_s': wall_s, 'bag': bag_path,
         'sim_s': recorder.last_truth_s, 'rtf': recorder.real_time_factor(),
     }
-    executor.remove_node(recorder)
-    recorder.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
     bag.close()
+    if teardown:
+        executor.remove_node(recorder)
+        recorder.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    else:
+        _KEPT.append((executor, recorder, context))
     return record
 
 
@@ -395,10 +400,16 @@ def lost_samples(duration_s, rows):
 
 
 _PROGRESS = {'queue': None}
+# A worker process runs one graph run and ends without tearing its DDS participant
+# down: Fast DDS 2.14 can deadlock destroying a participant while it processes the
+# removal of another (its graph's, just stopped), and the process end frees it anyway.
+_KEPT = []
 
 
 def _init_worker(progress_queue):
     _PROGRESS['queue'] = progress_queue
+    # Registered after rclpy's own handlers, so it runs first: no teardown at exit.
+    atexit.register(os._exit, 0)
 
 
 def _post(*values):
@@ -424,7 +435,7 @@ def graph_task(task):
         scenario, controller, seed, run_dir, task['env'], task['wall_timeout'],
         namespace=task['namespace'],
         progress=lambda sim_s, rtf: _post(rel, 'running', sim_s, total_s, rtf,
-                                          time.monotonic() - start))
+                                          time.monotonic() - start), teardown=False)
     log = record['log']
     if len(log) == 0:
         _post(rel, 'FAILED', math.nan, total_s, None, time.monotonic() - start)
@@ -526,14 +537,15 @@ def main(argv=None):
     progress_queue = context.Queue()
     with concurrent.futures.ProcessPoolExecutor(
             max_workers=min(args.jobs, len(tasks)) or 1, mp_context=context,
-            initializer=_init_worker, initargs=(progress_queue,)) as graph_pool, \
+            initializer=_init_worker, initargs=(progress_queue,),
+            max_tasks_per_child=1) as graph_pool, \
             concurrent.futures.ThreadPoolExecutor(max_workers=1) as headless_pool:
         graph_futures = {t['rel']: graph_pool.submit(graph_task, t) for t in tasks}
         headless_futures = {} if args.no_headless else {
             t['rel']: headless_pool.submit(_headless_task, t, progress_queue) for t in tasks}
         pending = set(graph_futures.values()) | set(headless_futures.values())
         while pending:
-            done, pending = concurrent.futures.wait(pending, timeout=0.2)
+            pending = concurrent.futures.wait(pending, timeout=0.2).not_done
             _drain(progress_queue, board)
         _drain(progress_queue, board)
     board.close()
@@ -541,13 +553,20 @@ def main(argv=None):
     failures = []
     for task in sorted(tasks, key=lambda t: (args.scenarios.index(t['scenario']),
                                              args.controllers.index(t['controller']))):
-        run = graph_futures[task['rel']].result()
+        try:
+            run = graph_futures[task['rel']].result()
+        except Exception as exc:  # noqa: B902 - a failed run must not lose the others
+            run = {'failure': f'{task["rel"]}: the graph run failed: {exc!r}'}
         if 'failure' in run:
             failures.append(run['failure'])
             continue
         failures += run.pop('problems')
         future = headless_futures.get(task['rel'])
-        run['headless'] = future.result() if future is not None else None
+        try:
+            run['headless'] = future.result() if future is not None else None
+        except (OSError, subprocess.CalledProcessError) as exc:
+            run['headless'] = None
+            failures.append(f'{task["rel"]}: the headless run failed: {exc}')
         runs.append(run)
         print(f'[report] {run["scenario"]} / {run["controller"]}: '
               f'fell={run["metrics"]["fell"]} max_tilt={_fmt(run["metrics"]["max_tilt_deg"])} '
