@@ -166,6 +166,7 @@ def main(argv=None):
         print(f'{name}: load {load:.2f}, n={len(rtt_ms)}: round trip p50 {p50:.3f} ms, '
               f'p99 {p99:.3f} ms, max {rtt_ms.max():.3f} ms -> lockstep ceiling with '
               f'zero work {1e3 * PERIOD_S / p50:.1f}x (p50)')
+    figures.write(args.json)
     return 0
 
 
