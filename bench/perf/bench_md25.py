@@ -143,6 +143,17 @@ def report(label, times, figures=None):
     return p50
 
 
+def serial_driver(name):
+    """Return (initialised serial driver, host end of its pipe) on a fresh emulator."""
+    emu = Md25Emulator()
+    device_end, host_end = serial_pipe_pair(name)
+    host_end.timeout = 0.1
+    emu.serial_frontend().attach(device_end)
+    driver = Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
+    driver.initialise()
+    return driver, host_end
+
+
 def main():
     """Run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -169,12 +180,7 @@ def main():
         figures.add('driver share of the emulated cycle (p50)', alone / with_emulator,
                     'ratio', group=f'I2C ({kind})')
 
-    emu = Md25Emulator()
-    device_end, host_end = serial_pipe_pair('bench')
-    host_end.timeout = 0.1
-    emu.serial_frontend().attach(device_end)
-    driver = Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
-    driver.initialise()
+    driver, _ = serial_driver('bench')
     report('serial driver + emulator, serial_pipe', cycle_times_us(driver, cycles), figures)
 
     emu = Md25Emulator()
@@ -222,12 +228,7 @@ def main():
         figures.add('control rate ceiling of the bus', 1.0 / bus_free_s, 'Hz', group)
 
     print('3. serial traffic per cycle (8N2, request then reply)')
-    emu = Md25Emulator()
-    device_end, host_end = serial_pipe_pair('count')
-    host_end.timeout = 0.1
-    emu.serial_frontend().attach(device_end)
-    driver = Md25Driver(Md25Serial(host_end), clock=lambda: emu.t_s)
-    driver.initialise()
+    driver, host_end = serial_driver('count')
     out0, in0 = host_end.bytes_written, host_end.bytes_read
     cycle_times_us(driver, 100)
     out_bytes = (host_end.bytes_written - out0) / 100
