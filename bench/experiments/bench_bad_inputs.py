@@ -1,8 +1,8 @@
 """
 Benchmark: bad input on the controller's subscriptions against its control rate.
 
-    .venv/bin/python bench/bench_bad_inputs.py [--phase-s S] [--flood-s S] [--flood-hz F]
-                                               [--conversion]
+    .venv/bin/python bench/experiments/bench_bad_inputs.py [--phase-s S] [--flood-s S]
+        [--flood-hz F] [--conversion]
 
 Starts `twowheel_bringup --sim --no-trajectory` in real time (the robot balancing at
 rest) and, after a quiet phase, sends three inputs, each followed by a phase of

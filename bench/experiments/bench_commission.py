@@ -1,7 +1,7 @@
 """
 Benchmark: how close `twowheel_commission` gets on simulated robots with known errors.
 
-    .venv/bin/python bench/bench_commission.py [--sine-s S]
+    .venv/bin/python bench/experiments/bench_commission.py [--sine-s S]
 
 Prints, for three robots whose motor constants are moved by up to 30 % from the
 default vehicle file (the prior), the relative error of each identified constant
