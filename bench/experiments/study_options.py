@@ -16,7 +16,7 @@ import os
 
 from twowheel_ros.control import gain_design
 from twowheel_ros.control.control_loop import BalanceLoop
-from twowheel_ros.control.control_loop import CONTROLLER_NAMES
+from twowheel_ros.control.loop_params import CONTROLLER_NAMES
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.scenarios.catalogue import SCENARIO_NAMES
