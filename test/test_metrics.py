@@ -165,6 +165,75 @@ def test_sine_tracking_tilt_estimator_energy_known_values():
     assert m['settling_time_s'] is None and m['overshoot_pct'] is None
 
 
+def test_mode_split_separates_driving_from_turning_and_scores_heading():
+    sc = build_scenario('sine', PARAMS, duration_s=21.0)
+    common = math.radians(3.0)
+    diff = math.radians(0.4)
+
+    def wheels(t):
+        ref = sc.wheel_reference.sample_many(t)[0]
+        c = common * np.sin(2 * np.pi * 0.3 * t)
+        d = diff * np.sin(2 * np.pi * 1.0 * t)
+        return ref[:, 0] + c - d, ref[:, 1] + c + d
+
+    cols = _with_reference(_log(sc.duration_s, lambda t: wheels(t)[0],
+                                right=lambda t: wheels(t)[1]), sc)
+    m = compute_metrics(cols, sc, 'lqr', 'realistic', 0)
+    assert m['common_rms_deg'] == pytest.approx(3.0 / math.sqrt(2), rel=2e-3)
+    assert m['diff_rms_deg'] == pytest.approx(0.4 / math.sqrt(2), rel=2e-3)
+    yaw_per_diff = 2.0 * PARAMS.wheel_radius / PARAMS.wheel_track
+    assert m['heading_rms_deg'] == pytest.approx(yaw_per_diff * 0.4 / math.sqrt(2), rel=2e-3)
+    # Each wheel carries both errors: the per-wheel score cannot tell them apart.
+    assert m['tracking_rms_deg'] == pytest.approx(math.hypot(3.0, 0.4) / math.sqrt(2),
+                                                  rel=2e-3)
+    assert m['heading_settling_time_s'] is None and m['heading_overshoot_pct'] is None
+
+
+def test_heading_scores_ignore_common_mode_wander_on_a_step():
+    sc = build_scenario('step', PARAMS)
+    a = math.radians(5.0)
+    tau = 0.25
+    wander = math.radians(4.0)
+
+    def turn(t):
+        return np.where(t >= 1.0, a * (1 - np.exp(-(t - 1.0) / tau)), 0.0)
+
+    def drift(t):
+        return wander * np.sin(2 * np.pi * 0.2 * t)
+
+    cols = _with_reference(_log(sc.duration_s, lambda t: turn(t) + drift(t),
+                                right=lambda t: -turn(t) + drift(t)), sc)
+    ideal = compute_metrics(cols, sc, 'lqr', 'ideal', 0)
+    # The per-wheel scores see the wander; the differential part does not.
+    assert ideal['settling_time_s'] > 15.0 and ideal['overshoot_pct'] > 50.0
+    assert ideal['heading_settling_time_s'] == pytest.approx(tau * math.log(20.0), abs=2e-3)
+    assert ideal['heading_overshoot_pct'] == 0.0
+    real = compute_metrics(cols, sc, 'lqr', 'realistic', 0)
+    # Band = max(5 % of 5 deg, one count of 1 deg) = 1 deg = a / 5.
+    assert real['heading_settling_time_s'] == pytest.approx(tau * math.log(5.0), abs=2e-3)
+
+
+def test_heading_overshoot_counts_from_the_band():
+    sc = build_scenario('step', PARAMS)
+    a = math.radians(5.0)
+    zeta, wn = 0.5, 8.0
+    wd = wn * math.sqrt(1 - zeta ** 2)
+
+    def turn(t):
+        tau = np.maximum(t - 1.0, 0.0)
+        shape = np.cos(wd * tau) + zeta / math.sqrt(1 - zeta ** 2) * np.sin(wd * tau)
+        return np.where(t >= 1.0, a * (1 - np.exp(-zeta * wn * tau) * shape), 0.0)
+
+    cols = _with_reference(_log(sc.duration_s, turn), sc)
+    peak_pct = 100.0 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2))
+    ideal = compute_metrics(cols, sc, 'lqr', 'ideal', 0)
+    assert ideal['overshoot_pct'] == pytest.approx(peak_pct, rel=1e-2)
+    assert ideal['heading_overshoot_pct'] == pytest.approx(peak_pct - 5.0, rel=1e-2)
+    # Realistic: the band is one count, 20 % of the step, beyond the 16 % peak.
+    real = compute_metrics(cols, sc, 'lqr', 'realistic', 0)
+    assert real['heading_overshoot_pct'] == 0.0
+
+
 def test_roller_contact_only_after_startup_counts_and_means_fell():
     sc = build_scenario('sine', PARAMS, duration_s=5.0)
 

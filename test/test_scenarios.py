@@ -10,6 +10,7 @@ from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.catalogue import cmd_vel_script_reference
 from twowheel_ros.scenarios.catalogue import cmd_vel_to_wheel_rates
 from twowheel_ros.scenarios.catalogue import METRIC_KEYS
+from twowheel_ros.scenarios.catalogue import MODE_METRIC_KEYS
 from twowheel_ros.scenarios.catalogue import payload_top_speed_m_s
 from twowheel_ros.scenarios.catalogue import PiecewiseLinear
 from twowheel_ros.scenarios.catalogue import SCENARIO_NAMES
@@ -22,12 +23,12 @@ def test_every_scenario_builds_with_opposite_wheels_and_known_metrics():
         sc = build_scenario(name, PARAMS)
         assert sc.name == name
         assert sc.duration_s > 0.0
-        assert sc.metrics <= set(METRIC_KEYS)
+        assert sc.metrics <= set(METRIC_KEYS + MODE_METRIC_KEYS)
         t = np.linspace(0.0, sc.duration_s, 777)
         pos, rate = sc.wheel_reference.sample_many(t)
         assert pos.shape == (777, 2) and rate.shape == (777, 2)
         assert np.all(np.isfinite(pos)) and np.all(np.isfinite(rate))
-        if name != 'drive':
+        if name not in ('drive', 'sweep'):
             np.testing.assert_allclose(pos[:, 1], -pos[:, 0], atol=1e-15)
             np.testing.assert_allclose(rate[:, 1], -rate[:, 0], atol=1e-15)
 
@@ -146,6 +147,28 @@ def test_combined_is_sine_plus_payload_cycles():
     for t in (0.3, 3.7, 12.2, 40.0):
         assert sc.wheel_setpoint(t) == sine.wheel_setpoint(t)
         assert sc.payload_setpoint_m(t) == pay.payload_setpoint_m(t)
+
+
+def test_sweep_drives_both_wheels_together_with_a_smaller_turn_from_rest():
+    sc = build_scenario('sweep', PARAMS)
+    assert sc.duration_s == pytest.approx(63.0)
+    t = np.arange(0.0, sc.duration_s, 1e-3)
+    pos, rate = sc.wheel_reference.sample_many(t)
+    common = 0.5 * (pos[:, 0] + pos[:, 1])
+    diff = 0.5 * (pos[:, 1] - pos[:, 0])
+    assert np.max(np.abs(common)) == pytest.approx(math.radians(10.0), rel=1e-3)
+    assert np.max(np.abs(diff)) == pytest.approx(math.radians(5.0), rel=1e-2)
+    # Starts and ends at rest: no jump in position or rate at either end.
+    for k in (0, np.searchsorted(t, 1.0), np.searchsorted(t, 61.0), -1):
+        assert np.all(np.abs(pos[k]) < 1e-6) and np.all(np.abs(rate[k]) < 1e-3)
+    # The given rates are the derivative of the positions.
+    np.testing.assert_allclose(np.gradient(pos[:, 0], t), rate[:, 0], atol=2e-3)
+    # The sweep's frequency: zero crossings of the common mode grow from 0.05 to 0.5 Hz.
+    early = (t > 4.0) & (t < 24.0)
+    late = (t > 50.0) & (t < 58.0)
+    crossings = np.abs(np.diff(np.sign(common)))
+    assert np.sum(crossings[early[1:]]) / 2 < np.sum(crossings[late[1:]]) / 2
+    assert sc.applies('common_rms_deg') and not sc.applies('heading_overshoot_pct')
 
 
 def test_short_duration_truncates_scored_moves():

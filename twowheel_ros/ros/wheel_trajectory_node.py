@@ -197,7 +197,7 @@ class WheelTrajectoryNode(GraphNode):
             data = load_reference_file(v['reference_file'])
             self.scenario = scenario_from_reference(
                 v['reference_file'], data.wheel_reference(), duration_s=duration,
-                payload_setpoint=data.payload_setpoint())
+                payload_setpoint=data.payload_setpoint(), params=params)
         elif v['scenario']:
             self.scenario = build_scenario(v['scenario'], params, duration_s=duration)
         self._stamped = v['enable_stamped_cmd_vel']

@@ -14,7 +14,9 @@ A `Scenario` holds everything a run needs besides the vehicle and the controller
   body axis, held for a time window;
 - the reference moves (ramps or steps of the left wheel, the right one mirrored) that
   settling time and overshoot are scored on, the duration, and the set of metric keys
-  of metrics.json that apply (the others are written as null).
+  of metrics.json that apply (the others are written as null);
+- the vehicle's heading per differential wheel angle, 2 Rw / H, that turns the
+  differential wheel error into a heading error.
 
 `build_scenario(name, params)` builds one; `SCENARIO_NAMES` lists them. Nothing here
 depends on ROS or on the controller: the headless runner and the `wheel_trajectory`
@@ -26,7 +28,7 @@ import math
 
 import numpy as np
 
-SCENARIO_NAMES = ('step', 'staged', 'sine', 'payload', 'push', 'drive', 'combined')
+SCENARIO_NAMES = ('step', 'staged', 'sine', 'payload', 'push', 'drive', 'combined', 'sweep')
 
 JOINT_NAMES = ('left_wheel_joint', 'right_wheel_joint')
 
@@ -51,6 +53,15 @@ DRIVE_TIME_S = 5.0
 DRIVE_TURN_RATE_RAD_S = 0.5
 DRIVE_TURN_RAD = math.pi / 2.0
 DRIVE_PAUSE_S = 1.0
+SWEEP_AMPLITUDE_RAD = math.radians(10.0)
+SWEEP_START_HZ = 0.05
+SWEEP_END_HZ = 0.5
+SWEEP_TIME_S = 60.0
+SWEEP_TURN_AMPLITUDE_RAD = math.radians(5.0)
+SWEEP_TURN_HZ = 0.1
+# The sweep fades in and out over this time so that it starts and ends at rest.
+SWEEP_TAPER_S = 2.0
+SWEEP_HOLD_S = 2.0
 
 # The metric keys of metrics.json (scenarios.md), in its order.
 METRIC_KEYS = (
@@ -60,12 +71,21 @@ METRIC_KEYS = (
     'lost_steps', 'energy_j', 'max_impulse_ns', 'recovery_time_s',
 )
 
+# Scores this project adds after the METRIC_KEYS: the wheel error split into the common
+# mode (both wheels together: driving) and the differential mode (turning), the heading
+# error, and the step scores on the differential part.
+MODE_METRIC_KEYS = (
+    'common_rms_deg', 'diff_rms_deg', 'heading_rms_deg',
+    'heading_settling_time_s', 'heading_overshoot_pct',
+)
+
 # Scored in every scenario.
 _COMMON_METRICS = frozenset((
     'tracking_rms_deg', 'max_tilt_deg', 'rms_tilt_deg', 'roller_contact_s',
-    'estimator_rms_deg', 'energy_j',
+    'estimator_rms_deg', 'energy_j', 'common_rms_deg', 'diff_rms_deg', 'heading_rms_deg',
 ))
-_STEP_METRICS = frozenset(('settling_time_s', 'overshoot_pct'))
+_STEP_METRICS = frozenset(('settling_time_s', 'overshoot_pct', 'heading_settling_time_s',
+                           'heading_overshoot_pct'))
 _PAYLOAD_METRICS = frozenset(('payload_max_error_mm', 'lost_steps'))
 _PUSH_METRICS = frozenset(('max_impulse_ns', 'recovery_time_s'))
 
@@ -231,6 +251,68 @@ class SineWheelReference(WheelReference):
         return (np.column_stack([left, -left]), np.column_stack([left_rate, -left_rate]))
 
 
+def _taper(t, start_s, end_s, taper_s):
+    """Return (w, w') of a raised-cosine fade-in and fade-out on [start_s, end_s]."""
+    w = np.ones_like(t)
+    dw = np.zeros_like(t)
+    k = math.pi / taper_s
+    rise = (t >= start_s) & (t < start_s + taper_s)
+    fall = (t > end_s - taper_s) & (t <= end_s)
+    w[rise] = 0.5 - 0.5 * np.cos(k * (t[rise] - start_s))
+    dw[rise] = 0.5 * k * np.sin(k * (t[rise] - start_s))
+    w[fall] = 0.5 - 0.5 * np.cos(k * (end_s - t[fall]))
+    dw[fall] = -0.5 * k * np.sin(k * (end_s - t[fall]))
+    outside = (t < start_s) | (t > end_s)
+    w[outside] = 0.0
+    dw[outside] = 0.0
+    return w, dw
+
+
+class SweepWheelReference(WheelReference):
+    """
+    Both wheels forward and back together with a smaller turn on top.
+
+    The common mode (dL + dR) / 2 is a linear sine sweep of `amplitude_rad` from
+    `start_hz` to `end_hz` over [start_s, start_s + sweep_s]; the differential mode
+    (dR - dL) / 2 a sine of `turn_amplitude_rad` at `turn_hz`. Both fade in and out
+    with a raised cosine over `taper_s`, so that the reference starts and ends at rest.
+    """
+
+    def __init__(self, amplitude_rad, start_hz, end_hz, sweep_s, turn_amplitude_rad,
+                 turn_hz, start_s, taper_s, end_time_s):
+        """Build the sweep; all times in s, frequencies in Hz."""
+        if not (sweep_s > 2.0 * taper_s > 0.0):
+            raise ValueError(f'sweep of {sweep_s} s is too short for two tapers of '
+                             f'{taper_s} s')
+        self.amplitude_rad = float(amplitude_rad)
+        self.start_hz = float(start_hz)
+        self.end_hz = float(end_hz)
+        self.sweep_s = float(sweep_s)
+        self.turn_amplitude_rad = float(turn_amplitude_rad)
+        self.turn_hz = float(turn_hz)
+        self.start_s = float(start_s)
+        self.taper_s = float(taper_s)
+        self.end_time_s = float(end_time_s)
+
+    def sample_many(self, t_s):
+        """Return (positions (m, 2) rad, rates (m, 2) rad/s) at the times t_s."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        tau = t - self.start_s
+        chirp_hz = (self.end_hz - self.start_hz) / self.sweep_s
+        phase = 2.0 * math.pi * (self.start_hz * tau + 0.5 * chirp_hz * tau * tau)
+        phase_rate = 2.0 * math.pi * (self.start_hz + chirp_hz * tau)
+        w, dw = _taper(t, self.start_s, self.start_s + self.sweep_s, self.taper_s)
+        common = self.amplitude_rad * w * np.sin(phase)
+        common_rate = self.amplitude_rad * (dw * np.sin(phase) +
+                                            w * phase_rate * np.cos(phase))
+        turn_w = 2.0 * math.pi * self.turn_hz
+        diff = self.turn_amplitude_rad * w * np.sin(turn_w * tau)
+        diff_rate = self.turn_amplitude_rad * (dw * np.sin(turn_w * tau) +
+                                               w * turn_w * np.cos(turn_w * tau))
+        return (np.column_stack([common - diff, common + diff]),
+                np.column_stack([common_rate - diff_rate, common_rate + diff_rate]))
+
+
 @dataclasses.dataclass(frozen=True)
 class Move:
     """
@@ -296,6 +378,7 @@ class Scenario:
     moves: tuple = ()
     metrics: frozenset = frozenset()
     startup_s: float = STARTUP_S
+    heading_per_diff: float = None
 
     def wheel_setpoint(self, t_s):
         """Return the `WheelSetpoint` at t_s."""
@@ -328,6 +411,15 @@ class Scenario:
     def applies(self, metric_key):
         """Return True if the metric key is scored in this scenario."""
         return metric_key in self.metrics
+
+
+def heading_per_diff(params):
+    """
+    Return the heading change per differential wheel angle (eR - eL) / 2, rad/rad.
+
+    From phi = Rw (dR - dL) / H (model.md): 2 Rw / H.
+    """
+    return 2.0 * params.wheel_radius / params.wheel_track
 
 
 def payload_top_speed_m_s(params):
@@ -504,9 +596,18 @@ def _combined(params, duration_s, **_):
                     metrics=_COMMON_METRICS | _PAYLOAD_METRICS)
 
 
+def _sweep(params, duration_s, **_):
+    end = STARTUP_S + SWEEP_TIME_S + SWEEP_HOLD_S
+    duration = end if duration_s is None else duration_s
+    ref = SweepWheelReference(SWEEP_AMPLITUDE_RAD, SWEEP_START_HZ, SWEEP_END_HZ,
+                              SWEEP_TIME_S, SWEEP_TURN_AMPLITUDE_RAD, SWEEP_TURN_HZ,
+                              STARTUP_S, SWEEP_TAPER_S, max(duration, end))
+    return Scenario('sweep', duration, ref, _no_payload(), metrics=_COMMON_METRICS)
+
+
 _BUILDERS = {
     'step': _step, 'staged': _staged, 'sine': _sine, 'payload': _payload,
-    'push': _push, 'drive': _drive, 'combined': _combined,
+    'push': _push, 'drive': _drive, 'combined': _combined, 'sweep': _sweep,
 }
 
 
@@ -524,15 +625,18 @@ def build_scenario(name, params, duration_s=None, impulse_ns=DEFAULT_PUSH_IMPULS
         duration_s = float(duration_s)
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f'scenario duration must be positive and finite, got {duration_s}')
-    return _BUILDERS[name](params, duration_s, impulse_ns=impulse_ns)
+    scenario = _BUILDERS[name](params, duration_s, impulse_ns=impulse_ns)
+    return dataclasses.replace(scenario, heading_per_diff=heading_per_diff(params))
 
 
-def scenario_from_reference(name, reference, duration_s=None, payload_setpoint=None):
+def scenario_from_reference(name, reference, duration_s=None, payload_setpoint=None,
+                            params=None):
     """
     Build a scored scenario around a loaded wheel reference (a reference file).
 
     Scored like `sine`: tracking, tilt, estimator, energy; payload metrics when a
-    payload profile is given.
+    payload profile is given. Without the vehicle `params` the heading error is not
+    scored (null).
     """
     duration = reference.end_time_s if duration_s is None else float(duration_s)
     if not (math.isfinite(duration) and duration > 0.0):
@@ -542,4 +646,6 @@ def scenario_from_reference(name, reference, duration_s=None, payload_setpoint=N
         payload_setpoint = _no_payload()
     else:
         metrics = metrics | _PAYLOAD_METRICS
-    return Scenario(name, duration, reference, payload_setpoint, metrics=metrics)
+    heading = None if params is None else heading_per_diff(params)
+    return Scenario(name, duration, reference, payload_setpoint, metrics=metrics,
+                    heading_per_diff=heading)

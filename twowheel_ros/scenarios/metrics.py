@@ -15,6 +15,17 @@ Definitions (angles reported in deg, lengths in mm, as metrics.json names them):
   the target); worst over wheels and moves.
 - tracking RMS: RMS of (true - reference) wheel angle per wheel after the first
   second; `tracking_rms_deg` is the mean of both wheels.
+- mode split: with eL, eR the per-wheel errors after the first second,
+  `common_rms_deg` is the RMS of (eL + eR) / 2 (both wheels together: driving) and
+  `diff_rms_deg` the RMS of (eR - eL) / 2 (turning), both in wheel-angle degrees;
+  `heading_rms_deg` is the RMS of the vehicle's heading error, Rw (eR - eL) / H, in
+  degrees of yaw (null without the vehicle's geometry).
+- heading settling and overshoot (`step`, `staged`): the settling and overshoot rules
+  above on the differential part (dR - dL) / 2 of each move, with a band of
+  max(5 % of the move, one encoder count) for realistic sensors and 5 % for ideal
+  ones. The heading overshoot counts from that band: the peak beyond the target less
+  the band, in % of the move (0 while it stays inside), since the wheels cannot be
+  held closer than about a count.
 - tilt: max |theta| and RMS theta over the run; roller contact: time spent on an
   auxiliary roller after start-up; `fell` if there was any, or if the supervisor
   tripped, or if the state stopped being finite.
@@ -41,21 +52,23 @@ import os
 import numpy as np
 
 from twowheel_ros.scenarios.catalogue import METRIC_KEYS
+from twowheel_ros.scenarios.catalogue import MODE_METRIC_KEYS
 
 ENCODER_COUNTS_PER_REV = 360
 ENCODER_COUNT_RAD = 2.0 * math.pi / ENCODER_COUNTS_PER_REV
 BAND_FRACTION = 0.02
+HEADING_BAND_FRACTION = 0.05
 TRACKING_SKIP_S = 1.0
 RECOVERY_TILT_BAND_RAD = math.radians(1.0)
 RECOVERY_RATE_BAND_RAD_S = 0.5
 SENSOR_KINDS = ('ideal', 'realistic')
 
 
-def settling_band_rad(step_rad, sensors):
+def settling_band_rad(step_rad, sensors, fraction=BAND_FRACTION):
     """Return the settling band (rad) for a move of step_rad with 'ideal'/'realistic'."""
     if sensors not in SENSOR_KINDS:
         raise ValueError(f'sensors must be one of {SENSOR_KINDS}, got {sensors!r}')
-    band = BAND_FRACTION * abs(step_rad)
+    band = fraction * abs(step_rad)
     if sensors == 'realistic':
         band = max(band, ENCODER_COUNT_RAD)
     return band
@@ -96,8 +109,12 @@ def settling_time_s(t_s, error, band, t_from_s, t_to_s=None):
     return float(t_in - t_from_s)
 
 
-def overshoot_pct(t_s, position, from_rad, to_rad, t_from_s, t_to_s=None):
-    """Return the peak excursion beyond to_rad in the move's direction, % of the move."""
+def overshoot_pct(t_s, position, from_rad, to_rad, t_from_s, t_to_s=None, dead_band=0.0):
+    """
+    Return the peak excursion beyond to_rad in the move's direction, % of the move.
+
+    With a `dead_band` the excursion counts from that far beyond the target.
+    """
     size = to_rad - from_rad
     if size == 0.0:
         raise ValueError('overshoot of a zero-size move is undefined')
@@ -105,7 +122,7 @@ def overshoot_pct(t_s, position, from_rad, to_rad, t_from_s, t_to_s=None):
     if idx.size == 0:
         return None
     beyond = (np.asarray(position, dtype=float)[idx] - to_rad) * math.copysign(1.0, size)
-    peak = float(np.max(beyond))
+    peak = float(np.max(beyond)) - dead_band
     return max(peak, 0.0) / abs(size) * 100.0
 
 
@@ -175,7 +192,7 @@ def compute_metrics(log, scenario, controller, sensors, seed, supervisor_tripped
     theta = np.asarray(cols['true_theta_rad'], dtype=float)
     state_ok = bool(np.all(np.isfinite(true_w)) and np.all(np.isfinite(theta)))
 
-    out = dict.fromkeys(METRIC_KEYS)
+    out = dict.fromkeys(METRIC_KEYS + MODE_METRIC_KEYS)
     out.update(scenario=scenario.name, controller=controller, sensors=sensors,
                seed=seed, duration_s=float(scenario.duration_s))
 
@@ -195,6 +212,12 @@ def compute_metrics(log, scenario, controller, sensors, seed, supervisor_tripped
     out['tracking_rms_deg'] = math.degrees(0.5 * (per_wheel[0] + per_wheel[1]))
     out['tracking_rms_left_deg'] = math.degrees(per_wheel[0])
     out['tracking_rms_right_deg'] = math.degrees(per_wheel[1])
+    err_w = (true_w - ref_w)[track]
+    out['common_rms_deg'] = math.degrees(rms(0.5 * (err_w[:, 0] + err_w[:, 1])))
+    diff_rms = rms(0.5 * (err_w[:, 1] - err_w[:, 0]))
+    out['diff_rms_deg'] = math.degrees(diff_rms)
+    if scenario.heading_per_diff is not None:
+        out['heading_rms_deg'] = math.degrees(scenario.heading_per_diff * diff_rms)
     out['max_tilt_deg'] = math.degrees(float(np.max(np.abs(theta))))
     out['rms_tilt_deg'] = math.degrees(rms(theta))
     out['estimator_rms_deg'] = math.degrees(rms(np.asarray(cols['est_theta_rad']) - theta))
@@ -206,9 +229,10 @@ def compute_metrics(log, scenario, controller, sensors, seed, supervisor_tripped
     out['energy_j'] = _delta_from(t, np.asarray(cols['energy_j'], dtype=float), t[0])
 
     _score_moves(out, t, true_w, scenario, sensors)
+    _score_heading_moves(out, t, true_w, scenario, sensors)
     _score_push(out, t, theta, cols, scenario, max_impulse_ns)
 
-    for key in METRIC_KEYS[6:]:
+    for key in METRIC_KEYS[6:] + MODE_METRIC_KEYS:
         if not scenario.applies(key):
             out[key] = None
     if not scenario.applies('settling_time_s'):
@@ -238,6 +262,29 @@ def _score_moves(out, t, true_w, scenario, sensors):
     out['settled'] = settled if scenario.moves else None
     out['settling_time_s'] = max(settle) if (settle and settled) else None
     out['overshoot_pct'] = max(overshoot) if overshoot else None
+
+
+def _score_heading_moves(out, t, true_w, scenario, sensors):
+    """Settling and overshoot of the differential part (dR - dL) / 2 of each move."""
+    diff = 0.5 * (true_w[:, 1] - true_w[:, 0])
+    settle = []
+    overshoot = []
+    settled = True
+    for move in scenario.moves:
+        # The right wheel mirrors the left, so the differential move is the left's negated.
+        start = -move.from_rad
+        target = -move.to_rad
+        band = settling_band_rad(move.size_rad, sensors, HEADING_BAND_FRACTION)
+        ts = settling_time_s(t, diff - target, band, move.end_s, move.hold_end_s)
+        if ts is None:
+            settled = False
+        else:
+            settle.append(ts)
+        ov = overshoot_pct(t, diff, start, target, move.start_s, move.hold_end_s, band)
+        if ov is not None:
+            overshoot.append(ov)
+    out['heading_settling_time_s'] = max(settle) if (settle and settled) else None
+    out['heading_overshoot_pct'] = max(overshoot) if overshoot else None
 
 
 def _score_push(out, t, theta, cols, scenario, max_impulse_ns):

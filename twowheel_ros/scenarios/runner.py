@@ -523,7 +523,7 @@ def main(argv=None):
                 data = load_reference_file(args.reference_file)
                 scenario = scenario_from_reference(os.path.basename(args.reference_file),
                                                    data.wheel_reference(), args.duration,
-                                                   data.payload_setpoint())
+                                                   data.payload_setpoint(), params)
             else:
                 kwargs = {} if args.impulse is None else {'impulse_ns': args.impulse}
                 scenario = build_scenario(args.scenario, params, args.duration, **kwargs)
@@ -542,9 +542,10 @@ def main(argv=None):
     write_metrics_json(os.path.join(out_dir, 'metrics.json'), result.metrics)
     result.log.write_csv(os.path.join(out_dir, 'run.csv'))
     m = result.metrics
-    shown = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'max_tilt_deg',
-             'estimator_rms_deg', 'payload_max_error_mm', 'energy_j', 'max_impulse_ns',
-             'recovery_time_s')
+    shown = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'common_rms_deg',
+             'diff_rms_deg', 'heading_rms_deg', 'heading_settling_time_s',
+             'heading_overshoot_pct', 'max_tilt_deg', 'rms_tilt_deg', 'estimator_rms_deg',
+             'payload_max_error_mm', 'energy_j', 'max_impulse_ns', 'recovery_time_s')
     summary = ', '.join(f'{k}={_fmt(m[k])}' for k in shown if m.get(k) is not None)
     print(f'{m["scenario"]} {m["controller"]} {m["sensors"]} seed {m["seed"]}: {summary}')
     print(f'wrote {os.path.join(out_dir, "metrics.json")} and {os.path.join(out_dir, "run.csv")}')

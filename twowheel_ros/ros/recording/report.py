@@ -54,9 +54,10 @@ TARGETS = {
                  ('estimator_rms_deg', 0.3, 'estimator RMS < 0.3 deg')),
     'drive': (('max_tilt_deg', 3.0, 'max tilt < 3 deg'),),
 }
-TABLE_KEYS = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'max_tilt_deg',
-              'rms_tilt_deg', 'roller_contact_s', 'estimator_rms_deg', 'payload_max_error_mm',
-              'lost_steps', 'energy_j')
+TABLE_KEYS = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'common_rms_deg',
+              'diff_rms_deg', 'heading_rms_deg', 'heading_settling_time_s',
+              'heading_overshoot_pct', 'max_tilt_deg', 'rms_tilt_deg', 'roller_contact_s',
+              'estimator_rms_deg', 'payload_max_error_mm', 'lost_steps', 'energy_j')
 
 
 def _bringup_command():
