@@ -78,7 +78,9 @@
   ros__parameters:
     use_sim_time: true
     vehicle_params_file: ''
-    scenario: step              # step, staged, sine, payload, push, drive, combined, '' = none
+    # '' = none; twowheel_bringup --scenario NAME sets one of: step, staged, sine,
+    # payload, push, drive, combined, sweep.
+    scenario: ''
     reference_file: ''
     duration: 0.0               # s, 0 = the scenario's own
     start_time: -1.0            # s (sim) of t = 0; < 0 = start_delay after start

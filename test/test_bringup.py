@@ -152,6 +152,15 @@ def test_print_commands_for_the_sim_graph(capsys):
     assert 'scenario:=sine' in lines[2]
 
 
+def test_sim_graph_runs_no_scenario_unless_asked(capsys):
+    assert bringup.main(['--sim', '--print-commands']) == 0
+    names = [line.split(':', 1)[0] for line in capsys.readouterr().out.strip().splitlines()]
+    assert names == ['sim', 'balance_controller']
+    assert bringup.main(['--sim', '--scenario', 'sweep', '--print-commands']) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1].startswith('wheel_trajectory:') and 'scenario:=sweep' in lines[-1]
+
+
 def test_params_files_layer_after_the_default(tmp_path, capsys):
     extra = tmp_path / 'gains.yaml'
     extra.write_text('balance_controller:\n  ros__parameters: {}\n')

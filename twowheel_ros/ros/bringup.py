@@ -225,7 +225,8 @@ def parse_args(argv=None):
                         help='sim only: advance one control period per controller command')
     parser.add_argument('--scenario', default=None, metavar='NAME',
                         help='scenario for wheel_trajectory (step, staged, sine, ...), or a '
-                             'reference file (.csv, .yaml)')
+                             'reference file (.csv, .yaml); without it wheel_trajectory '
+                             'does not run and the robot follows only your references')
     parser.add_argument('--no-trajectory', action='store_true',
                         help='do not start wheel_trajectory')
     parser.add_argument('--grace', type=float, default=DEFAULT_GRACE_S, metavar='S',
@@ -263,7 +264,8 @@ def main(argv=None):
             return 2
     commands = build_commands(variant, files, namespace=args.namespace,
                               lockstep=True if args.lockstep else None,
-                              scenario=args.scenario, trajectory=not args.no_trajectory)
+                              scenario=args.scenario,
+                              trajectory=args.scenario is not None and not args.no_trajectory)
     if args.print_commands:
         for name, argv_ in commands:
             print(f'{name}: {" ".join(argv_)}')

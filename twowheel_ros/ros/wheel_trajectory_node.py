@@ -159,7 +159,7 @@ def trajectory_from_msg(msg):
 
 PARAM_SPECS = (
     vehicle_params_file_spec(),
-    ParamSpec('scenario', 'step', 'scenario of scenarios.md to publish ("" = none)',
+    ParamSpec('scenario', '', 'scenario of scenarios.md to publish ("" = none)',
               choices=('',) + SCENARIO_NAMES, read_only=True),
     ParamSpec('reference_file', '', 'CSV or YAML reference file; overrides scenario',
               read_only=True),
