@@ -120,13 +120,39 @@ def test_status_reports_references_errors_and_gains(params):
     loop = BalanceLoop(params)
     loop.set_trajectory([0.0, 1.0], [[0.0, 0.0], [0.1, -0.1]], start_time_s=0.0)
     loop.enable(True)
-    out = loop.step(0.5, _still(0.5))
+    # The reference starts at rest and has joined the trajectory well before 0.5 s.
+    for k in range(101):
+        out = loop.step(k * PERIOD, _still(k * PERIOD))
     for key in ('ref_l_rad', 'ref_r_rad', 'ref_l_rate', 'error_l_rad', 'error_r_rad',
                 'tilt_rad', 'tilt_var', 'gains', 'payload_setpoint_m'):
         assert key in out.status
     assert out.status['ref_l_rad'] == pytest.approx(0.05)
     assert out.status['ref_r_rate'] == pytest.approx(-0.1)
     assert out.status['gains']['tilt_kp'] == loop.controller.gains_at(0.0).tilt_kp
+
+
+def test_a_second_trajectory_or_cmd_vel_never_steps_the_reference(params):
+    loop = BalanceLoop(params)
+    loop.set_trajectory([0.0, 10.0], [[0.0, 0.0], [5.0, 5.0]], start_time_s=0.0)
+    loop.enable(True)
+    refs = []
+    for k in range(1200):
+        t = k * PERIOD
+        if k == 400:
+            # A second publisher: hold still far away, from now on.
+            loop.set_trajectory([0.0], [[-1.0, 1.0]])
+        if 800 <= k < 1000:
+            loop.set_cmd_vel(0.0, 1.0, t)
+        if k == 1000:
+            loop.set_trajectory([0.0, 1.0], [[0.0, 0.0], [0.5, 0.5]], start_time_s=t)
+        out = loop.step(t, _still(t))
+        refs.append((out.status['ref_l_rad'], out.status['ref_r_rad']))
+    refs = np.array(refs)
+    acc = np.diff(refs, n=2, axis=0) / PERIOD ** 2
+    c_lim, d_lim = loop.cmd_vel.wheel_acc_limits()
+    # Each wheel's acceleration is bounded by both modes' limits (plus the sources' own).
+    assert np.max(np.abs(acc)) < 1.05 * (c_lim + d_lim)
+    assert np.max(np.abs(np.diff(refs, axis=0))) < 0.6 * PERIOD * 10.0
 
 
 def _closed_loop(params, duration_s, setup=None, each=None, seed=7, controller='lqr'):

@@ -7,6 +7,7 @@ import pytest
 
 from twowheel_ros.control.references import CmdVelShaper
 from twowheel_ros.control.references import PayloadLimiter
+from twowheel_ros.control.references import ReferenceBlend
 from twowheel_ros.control.references import TrajectoryFollower
 from twowheel_ros.model.vehicle import default_vehicle_params
 
@@ -118,3 +119,71 @@ def test_payload_setpoint_outside_stroke_is_refused():
         lim.set_setpoint(0.05)
     with pytest.raises(ValueError, match='finite'):
         lim.set_setpoint(math.nan)
+
+
+def _run_blend(blend, source, steps, dt=5e-3, acc=(1.0, 2.0)):
+    """Step the blend over `source(t)` and return the outputs (steps, 4)."""
+    return np.array([blend.step(source(k * dt), dt, acc) for k in range(steps)])
+
+
+def _modes_of(out):
+    common = 0.5 * (out[:, 0] + out[:, 1])
+    diff = 0.5 * (out[:, 1] - out[:, 0])
+    return common, diff
+
+
+def test_blend_joins_a_distant_new_reference_within_the_acceleration_limits():
+    dt = 5e-3
+    blend = ReferenceBlend()
+    # The old source: both wheels forward at 2 rad/s, turning at 0.5 rad/s.
+    before = _run_blend(blend, lambda t: (2.0 * t - 0.5 * t, 2.0 * t + 0.5 * t, 1.5, 2.5), 200)
+    assert before[-1] == pytest.approx((1.5 * 0.995, 2.5 * 0.995, 1.5, 2.5))
+    blend.restart()
+    # The new one: hold 30 deg back on both wheels.
+    hold = math.radians(-30.0)
+    after = _run_blend(blend, lambda t: (hold, hold, 0.0, 0.0), 2000)
+    out = np.vstack([before, after])
+    common, diff = _modes_of(out)
+    # No step in angle or rate at the switch; the rates are the angles' derivative.
+    for series, limit in ((common, 1.0), (diff, 2.0)):
+        rate = np.diff(series) / dt
+        acc = np.diff(rate) / dt
+        assert np.max(np.abs(acc)) <= limit * (1.0 + 1e-9)
+    np.testing.assert_allclose(np.diff(out[:, 0]) / dt, out[1:, 2], atol=2.0 * dt)
+    # ... and it arrives, exactly, and stays.
+    assert not blend.blending
+    assert out[-1] == pytest.approx((hold, hold, 0.0, 0.0), abs=1e-12)
+
+
+def test_blend_passes_the_reference_through_when_nothing_changed():
+    blend = ReferenceBlend()
+    blend.restart()
+    step = [(0.0, 0.0, 0.0, 0.0)] * 10 + [(0.1, -0.1, 0.0, 0.0)] * 10
+
+    out = _run_blend(blend, lambda t: step[int(round(t / 5e-3))], 20)
+    # A step inside one source is the source's own: the blend adds no gap to it.
+    np.testing.assert_allclose(out, np.array(step), atol=0.0)
+    assert not blend.blending
+
+
+def test_blend_restarts_from_a_moving_reference_keep_its_rate():
+    dt = 5e-3
+    blend = ReferenceBlend()
+    _run_blend(blend, lambda t: (t, t, 1.0, 1.0), 100)
+    blend.restart()
+    first = blend.step((0.0, 0.0, 0.0, 0.0), dt, (1.0, 1.0))
+    # Carried on one period at 1 rad/s, still at 1 rad/s.
+    assert first == pytest.approx((0.5, 0.5, 1.0, 1.0))
+
+
+def test_cmd_vel_taking_over_starts_at_the_present_speed(params):
+    shaper = CmdVelShaper(params, max_linear_acc=0.5, timeout_s=1.0)
+    rate = 0.1 / params.wheel_radius
+    shaper.reset(1.0, 2.0, rate, rate)
+    assert shaper.linear == pytest.approx(0.1) and shaper.angular == pytest.approx(0.0)
+    left, right, lr, rr = shaper.step(0.0, 0.01)
+    # No command yet: it brakes from 0.1 m/s at 0.5 m/s^2, not from a standstill.
+    assert lr == pytest.approx((0.1 - 0.005) / params.wheel_radius)
+    assert left == pytest.approx(1.0 + lr * 0.01)
+    common, diff = shaper.wheel_acc_limits()
+    assert common == pytest.approx(0.5 / params.wheel_radius)

@@ -202,6 +202,7 @@ class BalanceLoop:
         self._friction_volts = linear_model.friction_volts(params)
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
+        self.blend = references.ReferenceBlend()
         # The stepper reaches whole steps only: the last one inside the stroke.
         self._reachable_stroke_m = params.stroke_steps * params.step_length_m
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
@@ -433,12 +434,14 @@ class BalanceLoop:
         self.trajectory.load(times_s, positions_rad, rates_rad_s, start)
         self._traj_start_pending = start_time_s is None
         self._source = 'trajectory'
+        # A new trajectory starts where the reference is, at its rate (ReferenceBlend).
+        self.blend.restart()
 
     def set_cmd_vel(self, linear_m_s, angular_rad_s, t_s):
         """Drive by body speed (m/s) and yaw rate (rad/s), received at time t_s."""
         if self._source != 'cmd_vel':
-            ref = self._current_ref(t_s)
-            self.cmd_vel.reset(ref[0], ref[1])
+            self.cmd_vel.reset(*self.blend.last)
+            self.blend.hand_over()
         self.cmd_vel.set_command(linear_m_s, angular_rad_s, t_s)
         self._source = 'cmd_vel'
 
@@ -453,14 +456,6 @@ class BalanceLoop:
 
     # -- the control step ----------------------------------------------------------------
 
-    def _current_ref(self, t_s):
-        if self._source == 'trajectory' and self.trajectory.active:
-            s = self.trajectory.sample(t_s)
-            return s[0], s[1]
-        if self._source == 'cmd_vel':
-            return self.cmd_vel.left_rad, self.cmd_vel.right_rad
-        return self._hold_ref
-
     def _reference(self, t_s):
         if self._source == 'trajectory' and self.trajectory.active:
             if self._traj_start_pending:
@@ -473,6 +468,7 @@ class BalanceLoop:
             self._hold_ref = (ref[0], ref[1])
         else:
             ref = (self._hold_ref[0], self._hold_ref[1], 0.0, 0.0)
+        ref = self.blend.step(ref, self.period_s, self.cmd_vel.wheel_acc_limits())
         limit = self._params['max_wheel_rate_rad_s']
         return (ref[0], ref[1], min(max(ref[2], -limit), limit),
                 min(max(ref[3], -limit), limit))
@@ -545,6 +541,9 @@ class BalanceLoop:
         if self._need_origin:
             self._origin = (est.wheel_l_rad, est.wheel_r_rad)
             self._hold_ref = (0.0, 0.0)
+            # Anchored at the present pose: whatever reference is set starts from there.
+            self.blend.reset(0.0, 0.0)
+            self.blend.restart()
             self._need_origin = False
         if not safe:
             self._last_volts = (0.0, 0.0)

@@ -7,6 +7,10 @@ Wheel and payload references: trajectory following, cmd_vel shaping, payload lim
   segment slope. A repeated knot time is a step (right-continuous).
 - `CmdVelShaper`: body speed and yaw rate commands turned into wheel-angle references,
   with speed and acceleration limits and a command timeout (then it brakes to zero).
+- `ReferenceBlend`: carries the wheel reference across a change of source (a new
+  trajectory, a second publisher, cmd_vel after a trajectory and back) without a step:
+  the gap between where the reference was going and the new one is closed within the
+  acceleration limits.
 - `PayloadLimiter`: the payload position loop. The setpoint is followed with a speed
   and an acceleration limit (a trapezoidal approach that stops on the setpoint), which
   bounds the inertial reaction the moving payload puts on the body.
@@ -99,7 +103,9 @@ class TrajectoryFollower:
             return None
         times = self._times
         tau = t_s - self.start_time_s
-        if tau <= times[0]:
+        # Right-continuous at the first knot too: a trajectory that starts moving has its
+        # rate from its first instant.
+        if tau < times[0]:
             p = self._pos[0]
             return p[0], p[1], 0.0, 0.0
         if tau >= times[-1]:
@@ -124,6 +130,22 @@ def _slew(value, target, max_step):
     return target
 
 
+def approach_speed(err, speed, max_accel, dt_s, max_speed=math.inf, kp_per_s=None):
+    """
+    Return the next speed that closes `err` (signed distance to go) within max_accel.
+
+    The fastest speed from which the acceleration limit still stops at the goal, in
+    its discrete-time form (speeds fall by max_accel dt each step), never more than
+    reaches the goal within this step, nor max_speed, nor kp_per_s |err| when given.
+    """
+    half = 0.5 * max_accel * dt_s
+    v_want = min(-half + math.sqrt(half * half + 2.0 * max_accel * abs(err)), max_speed,
+                 abs(err) / dt_s)
+    if kp_per_s is not None:
+        v_want = min(v_want, kp_per_s * abs(err))
+    return _slew(speed, math.copysign(v_want, err), max_accel * dt_s)
+
+
 class CmdVelShaper:
     """Integrates limited body speed and yaw rate into wheel-angle references."""
 
@@ -146,14 +168,27 @@ class CmdVelShaper:
                                          max_angular_acc)
         self.timeout_s = _positive('cmd_vel timeout', timeout_s)
 
-    def reset(self, left_rad, right_rad):
-        """Stop and start integrating from the given wheel angles (rad)."""
+    def reset(self, left_rad, right_rad, left_rate_rad_s=0.0, right_rate_rad_s=0.0):
+        """
+        Start integrating from the given wheel angles (rad) and rates (rad/s).
+
+        The shaped speeds start from the body speed and yaw rate of those wheel rates
+        (within the speed limits), so that taking over from another reference does not
+        step the rate; with no command they brake to zero.
+        """
         self.left_rad = float(left_rad)
         self.right_rad = float(right_rad)
-        self.linear = 0.0
-        self.angular = 0.0
+        lin = 0.5 * self.wheel_radius * (left_rate_rad_s + right_rate_rad_s)
+        ang = self.wheel_radius * (right_rate_rad_s - left_rate_rad_s) / self.track
+        self.linear = min(max(lin, -self.max_linear), self.max_linear)
+        self.angular = min(max(ang, -self.max_angular), self.max_angular)
         self._cmd = (0.0, 0.0)
         self._cmd_time = -math.inf
+
+    def wheel_acc_limits(self):
+        """Return the limits as wheel accelerations (common, differential), rad/s^2."""
+        return (self.max_linear_acc / self.wheel_radius,
+                self.max_angular_acc * 0.5 * self.track / self.wheel_radius)
 
     def set_command(self, linear_m_s, angular_rad_s, t_s):
         """Set the commanded body speed (m/s) and yaw rate (rad/s) received at t_s."""
@@ -186,6 +221,87 @@ class CmdVelShaper:
         self.left_rad += rate_l * dt_s
         self.right_rad += rate_r * dt_s
         return self.left_rad, self.right_rad, rate_l, rate_r
+
+
+class ReferenceBlend:
+    """
+    Blends the wheel reference into a new source instead of stepping to it.
+
+    `restart` marks a change of source; the next `step` measures the gap between the
+    last output, carried on one period at its rate, and the new reference, in angle and
+    rate, for the common mode (dL + dR) / 2 and the differential mode (dR - dL) / 2.
+    The output is the new reference plus that gap, and the gap is closed like a
+    time-optimal approach within the given wheel accelerations: the reference starts
+    from where it was, at its rate, and joins the new one.
+    """
+
+    def __init__(self):
+        """Start at rest at zero with no gap."""
+        self.reset(0.0, 0.0)
+
+    def reset(self, left_rad, right_rad):
+        """Hold the last output at the given wheel angles (rad), at rest, with no gap."""
+        self.last = (float(left_rad), float(right_rad), 0.0, 0.0)
+        self._gap = [0.0, 0.0]
+        self._gap_rate = [0.0, 0.0]
+        self._pending = False
+
+    def restart(self):
+        """Mark a change of source: the next step blends from the last output."""
+        self._pending = True
+
+    def hand_over(self):
+        """
+        Let a new source that starts exactly at the last output, at its rate, take over.
+
+        The gap is dropped: the new source (a `CmdVelShaper` reset from `last`) carries
+        on from there within its own limits.
+        """
+        self._gap = [0.0, 0.0]
+        self._gap_rate = [0.0, 0.0]
+        self._pending = False
+
+    @property
+    def blending(self):
+        """Return True while a gap is still being closed."""
+        return self._pending or any(self._gap) or any(self._gap_rate)
+
+    def step(self, ref, dt_s, max_acc_rad_s2):
+        """
+        Return the blended (left, right, left_rate, right_rate) for the new `ref`.
+
+        `max_acc_rad_s2` is (common, differential), the wheel accelerations the gap
+        may use.
+        """
+        c, d, c_rate, d_rate = _modes(ref)
+        if self._pending:
+            last_c, last_d, last_c_rate, last_d_rate = _modes(self.last)
+            self._gap = [last_c + last_c_rate * dt_s - c, last_d + last_d_rate * dt_s - d]
+            self._gap_rate = [last_c_rate - c_rate, last_d_rate - d_rate]
+            self._pending = False
+        else:
+            for i, acc in enumerate(max_acc_rad_s2):
+                gap, rate = self._gap[i], self._gap_rate[i]
+                if gap == 0.0 and rate == 0.0:
+                    continue
+                rate = approach_speed(-gap, rate, acc, dt_s)
+                gap += rate * dt_s
+                if abs(gap) < 1e-12 and abs(rate) <= acc * dt_s:
+                    gap, rate = 0.0, 0.0
+                self._gap[i], self._gap_rate[i] = gap, rate
+        c += self._gap[0]
+        d += self._gap[1]
+        c_rate += self._gap_rate[0]
+        d_rate += self._gap_rate[1]
+        self.last = (c - d, c + d, c_rate - d_rate, c_rate + d_rate)
+        return self.last
+
+
+def _modes(ref):
+    """Return (common, differential, their rates) of (left, right, rates)."""
+    left, right, left_rate, right_rate = ref
+    return (0.5 * (left + right), 0.5 * (right - left), 0.5 * (left_rate + right_rate),
+            0.5 * (right_rate - left_rate))
 
 
 class PayloadLimiter:
@@ -222,14 +338,8 @@ class PayloadLimiter:
     def step(self, dt_s):
         """Advance by dt_s; return the new target (m)."""
         err = self.setpoint_m - self.target_m
-        # Largest speed from which the acceleration limit still stops on the setpoint
-        # (the discrete-time form: speeds fall by a dt each step).
-        half = 0.5 * self.max_accel * dt_s
-        v_stop = -half + math.sqrt(half * half + 2.0 * self.max_accel * abs(err))
-        # ... and never more than reaches the setpoint within this step.
-        v_want = min(self.kp * abs(err), v_stop, self.max_speed, abs(err) / dt_s)
-        v_want = math.copysign(v_want, err)
-        self.speed_m_s = _slew(self.speed_m_s, v_want, self.max_accel * dt_s)
+        self.speed_m_s = approach_speed(err, self.speed_m_s, self.max_accel, dt_s,
+                                        self.max_speed, self.kp)
         new = self.target_m + self.speed_m_s * dt_s
         # Never step past the setpoint (the last step of the approach).
         if (new - self.setpoint_m) * (self.target_m - self.setpoint_m) < 0.0:
