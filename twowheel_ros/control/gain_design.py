@@ -27,6 +27,7 @@ import scipy.linalg
 import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.control import sensing_limit
 from twowheel_ros.model import linear_model
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
@@ -432,6 +433,23 @@ def _format_poles(poles, period_s):
     return ', '.join(f'{v.real:.1f}{v.imag:+.1f}j' for v in sorted(s, key=lambda v: v.real))
 
 
+def _print_limit(args):
+    """Print the sensing floor table of `sensing_limit` for each payload stroke asked."""
+    try:
+        params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
+        strokes = args.payload
+        if strokes is None:
+            strokes = [0.0, 0.5 * params.actuator_stroke, params.actuator_stroke]
+        tables = [(q, sensing_limit.floor_table(params, q, args.period)) for q in strokes]
+    except ValueError as err:
+        print(f'twowheel_gains: {err}', file=sys.stderr)
+        return 2
+    print(f'# vehicle: {params.source}; control period {args.period} s')
+    for q, rows in tables:
+        print('\n'.join(sensing_limit.format_floor_table(rows, q)))
+    return 0
+
+
 def main(argv=None):
     """Print the LQR gains and closed-loop poles over the stroke and write the YAML."""
     parser = argparse.ArgumentParser(
@@ -449,7 +467,18 @@ def main(argv=None):
     parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
                         help='override an LQR design weight (gain_design.DesignWeights, '
                              'e.g. common_rate_v_per_s=30); repeatable')
+    parser.add_argument('--limit', action='store_true',
+                        help='print the LQG floor of the common wheel RMS and the tilt RMS '
+                             'under the sensor models of the vehicle file (and quieter ones) '
+                             'instead of designing gains')
+    parser.add_argument('--payload', type=float, action='append', default=None,
+                        metavar='Q_M', help='with --limit: payload stroke, m (repeatable; '
+                                            'default: bottom, middle and top)')
     args = parser.parse_args(argv)
+    if args.limit:
+        return _print_limit(args)
+    if args.payload is not None:
+        parser.error('--payload goes with --limit')
     try:
         params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
         weights = parse_weight_settings(args.weight)

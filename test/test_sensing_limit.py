@@ -1,0 +1,80 @@
+"""Tests of the LQG sensing floor: its covariance against a simulation of the same loop."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from twowheel_ros.control import sensing_limit
+from twowheel_ros.control.gain_design import main as gains_main
+from twowheel_ros.model.vehicle import default_vehicle_params
+
+
+@pytest.fixture(scope='module')
+def params():
+    return default_vehicle_params()
+
+
+def test_covariance_matches_a_simulation_of_the_same_loop(params):
+    phi, gam, g_noise, c_meas, counts_per_g = sensing_limit._pitch_plant(params, 0.024, 5e-3)
+    setting = sensing_limit.vehicle_setting(params)
+    rv, input_var = sensing_limit._noises(params, setting, counts_per_g)
+    qmat = np.diag([1 / 0.02 ** 2, 1 / 0.05 ** 2, 4.0, 4.0, 0.0, 1 / 36.0])
+    rmat = np.array([[1 / 38.0 ** 2]])
+    cov, rate_var = sensing_limit.lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var,
+                                                 qmat, rmat)
+    # The same filter and law, stepped with drawn noise.
+    n = phi.shape[0]
+    qw = g_noise @ g_noise.T * input_var + 1e-14 * np.eye(n)
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    s = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
+    gain_k = np.linalg.solve(rmat + gam.T @ s @ gam, gam.T @ s @ phi)
+    rng = np.random.default_rng(3)
+    steps = 60000
+    w = rng.normal(0.0, math.sqrt(input_var), steps)
+    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    x = np.zeros(n)
+    x_hat = np.zeros(n)
+    c_sq = tilt_sq = rate_sq = 0.0
+    for k in range(steps):
+        r = -(gain_k @ x_hat)
+        x = phi @ x + gam[:, 0] * r[0] + g_noise[:, 0] * w[k]
+        pred = phi @ x_hat + gam[:, 0] * r[0]
+        x_hat = pred + gain_l @ (c_meas @ x + v[k] - c_meas @ pred)
+        if k >= 2000:
+            c_sq += x[0] ** 2
+            tilt_sq += x[1] ** 2
+            rate_sq += r[0] ** 2
+    count = steps - 2000
+    assert math.sqrt(c_sq / count) == pytest.approx(math.sqrt(cov[0, 0]), rel=0.1)
+    assert math.sqrt(tilt_sq / count) == pytest.approx(math.sqrt(cov[1, 1]), rel=0.1)
+    assert math.sqrt(rate_sq / count) == pytest.approx(math.sqrt(rate_var), rel=0.1)
+
+
+def test_quieter_sensors_lower_the_floor_and_the_ramp_is_kept(params):
+    base = sensing_limit.vehicle_setting(params)
+    floor = sensing_limit.sensing_floor(params, 0.024, base)
+    quiet = sensing_limit.sensing_floor(
+        params, 0.024, dataclasses.replace(base, accel_noise_counts=1.0))
+    noisy = sensing_limit.sensing_floor(
+        params, 0.024, dataclasses.replace(base, input_noise_v=0.3))
+    assert quiet.common_rms_deg < floor.common_rms_deg < noisy.common_rms_deg
+    assert quiet.tilt_rms_deg < floor.tilt_rms_deg
+    for f in (floor, quiet, noisy):
+        assert sensing_limit.RAMP_SIGMA * f.volts_rate_rms_v_s <= f.ramp_v_per_s
+    # Nothing to disturb the loop and nothing to mislead it: the floor all but vanishes.
+    none = dataclasses.replace(base, accel_noise_counts=0.0, accel_quantise=False,
+                               encoder_quantise=False, md25=False)
+    assert sensing_limit.sensing_floor(params, 0.024, none).common_rms_deg < 0.01
+
+
+def test_gains_limit_prints_the_floor_table(capsys):
+    assert gains_main(['--limit', '--payload', '0.048']) == 0
+    out = capsys.readouterr().out
+    assert 'Q = 48.0 mm' in out and 'vehicle file sensors' in out
+    assert 'all of them' in out and 'MD25 stage alone' in out
+    with pytest.raises(SystemExit):
+        gains_main(['--payload', '0.048'])

@@ -1,0 +1,274 @@
+"""
+The sensing limit: the steady-state LQG floor of the pitch mode under the sensor models.
+
+What a linear controller can reach at best, for a vehicle file and a payload stroke,
+with the information its sensors give. The common (pitch) mode of `linear_model`
+(voltage input with back-EMF) is extended by:
+
+- the accelerometer's first-order low-pass as a state, driven by the specific force
+  along the body x axis at the sensor, f_x = Rw c'' + r_s theta'' - g theta (the only
+  axis with tilt information to first order);
+- one control period of delay: the volts computed from the sample of t_k act over
+  [t_{k+1}, t_{k+2}] (the last command is a state, and its rate is the design input, so
+  a weight on it keeps the MD25 ramp);
+- white measurement noise: the accelerometer's rms counts plus its code rounding
+  (1/12 count^2), and each encoder's count^2 / 12 (the common mode averages two);
+- white input noise: the MD25's speed-byte rounding of the applied volts,
+  (V_battery / 127)^2 / 12, and an optional unknown input (torque) noise in volts.
+
+The Kalman filter and the LQR are both steady state (`solve_discrete_are`); the closed
+loop's covariance (`solve_discrete_lyapunov`) gives the RMS of the common wheel angle,
+the tilt and the voltage rate. The LQR's wheel weight is scanned and the floor is the
+lowest common-mode RMS whose voltage rate keeps 3 sigma inside the MD25 ramp. What
+stays outside a time-invariant linear model: the MD25's 25 ms ticks, the floor (not
+rounding) of the encoder counts, and Coulomb friction.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import scipy.linalg
+
+from twowheel_ros.control import controllers
+from twowheel_ros.model import linear_model
+from twowheel_ros.sim.sensor_models import ENCODER_COUNTS_PER_REV
+from twowheel_ros.sim.sensor_models import SCA3000_VARIANTS
+
+CONTROL_PERIOD_S = 5e-3
+MD25_SPEED_STEPS = 127
+# The scan of the LQR's wheel-angle weight (rad of excursion that costs 1).
+WHEEL_WEIGHTS_RAD = tuple(float(w) for w in np.geomspace(3e-4, 0.3, 19))
+# Bryson weights of the other states (rad, rad/s, V), as the tracking design's.
+TILT_WEIGHT_RAD = 0.05
+RATE_WEIGHT_RAD_S = 0.5
+VOLTS_WEIGHT_V = 6.0
+# The voltage rate may use this many sigma of the MD25 ramp.
+RAMP_SIGMA = 3.0
+# An input the model does not know (friction, slope, torque ripple), V rms, for one row.
+UNKNOWN_INPUT_NOISE_V = 0.3
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorSetting:
+    """
+    The noise sources of one floor: what each realism contributes, SI units.
+
+    `accel_noise_counts` rms per axis (counts of the vehicle's SCA3000 variant), with
+    `accel_quantise` adding the code rounding; `encoder_counts_per_rev` with
+    `encoder_quantise` (off: exact fractional counts); `md25` the speed-byte rounding
+    of the applied volts and the ramp as a limit on the voltage rate; `input_noise_v`
+    an unknown input noise, V rms.
+    """
+
+    accel_noise_counts: float
+    accel_quantise: bool = True
+    encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV
+    encoder_quantise: bool = True
+    md25: bool = True
+    input_noise_v: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Floor:
+    """The floor of one setting: RMS (deg, V/s) at the best wheel weight (rad)."""
+
+    common_rms_deg: float
+    tilt_rms_deg: float
+    volts_rate_rms_v_s: float
+    wheel_weight_rad: float
+    ramp_v_per_s: float
+
+
+def vehicle_setting(params, **changes):
+    """Return the SensorSetting of the vehicle file's sensors, with `changes` applied."""
+    return dataclasses.replace(SensorSetting(accel_noise_counts=params.imu_noise_counts),
+                               **changes)
+
+
+def _pitch_plant(params, payload_q_m, period_s):
+    """
+    Return (phi, gamma, c_meas, names) of the delayed pitch mode with the accel filter.
+
+    State [c, theta, c', theta', f_filtered, V_last]; input: the voltage rate (V/s).
+    Measurements: the common relative encoder angle c - theta (rad) and the filtered
+    specific force (m/s^2).
+    """
+    mode = linear_model.upright_model(params, payload_q_m).common
+    a, b = mode.a, mode.b
+    counts_per_g, bandwidth_hz = SCA3000_VARIANTS[params.imu_variant]
+    omega = 2.0 * math.pi * bandwidth_hz
+    rw = params.wheel_radius
+    rs = params.imu_height
+    # f_x = Rw c'' + r_s theta'' - g theta, with the accelerations from x' = A x + B u.
+    f_row = rw * a[2] + rs * a[3]
+    f_row = f_row - np.array([0.0, params.gravity, 0.0, 0.0])
+    f_in = rw * b[2, 0] + rs * b[3, 0]
+    ac = np.zeros((5, 5))
+    ac[:4, :4] = a
+    ac[4, :4] = omega * f_row
+    ac[4, 4] = -omega
+    bc = np.zeros((5, 1))
+    bc[:4] = b
+    bc[4, 0] = omega * f_in
+    phi5, gam5 = linear_model.discretise(ac, bc, period_s)
+    # Delay: V_last acts over the next period; the new V = V_last + T r is held a period.
+    phi = np.zeros((6, 6))
+    phi[:5, :5] = phi5
+    phi[:5, 5:] = gam5
+    phi[5, 5] = 1.0
+    gam = np.zeros((6, 1))
+    gam[5, 0] = period_s
+    # The input noise rides on the applied volts.
+    g_noise = np.zeros((6, 1))
+    g_noise[:5] = gam5
+    c_meas = np.zeros((2, 6))
+    c_meas[0, 0] = 1.0
+    c_meas[0, 1] = -1.0
+    c_meas[1, 4] = 1.0
+    return phi, gam, g_noise, c_meas, counts_per_g
+
+
+def _noises(params, setting, counts_per_g):
+    """Return (measurement covariance 2x2, input noise variance V^2)."""
+    count_rad = 2.0 * math.pi / setting.encoder_counts_per_rev
+    # Unquantised encoders still have a tiny floor so that the filter stays well posed.
+    enc_var = count_rad ** 2 / 12.0 if setting.encoder_quantise else (1e-3 * count_rad) ** 2
+    accel_counts_var = setting.accel_noise_counts ** 2
+    if setting.accel_quantise:
+        accel_counts_var += 1.0 / 12.0
+    accel_var = max(accel_counts_var, 1e-6) * (params.gravity / counts_per_g) ** 2
+    # The common mode is the mean of two independent wheels.
+    rv = np.diag([enc_var / 2.0, accel_var])
+    input_var = setting.input_noise_v ** 2
+    if setting.md25:
+        step_v = params.motor_battery_voltage / MD25_SPEED_STEPS
+        input_var += step_v ** 2 / 12.0
+    return rv, input_var
+
+
+def lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat, rmat):
+    """
+    Return (state covariance 6x6, voltage-rate variance) of the steady-state LQG loop.
+
+    The filter is the current-estimate form: x^_k from the prediction and y_k; the law
+    r_k = -K x^_k.
+    """
+    n = phi.shape[0]
+    # A small floor on the process noise keeps the filter's Riccati equation regular.
+    qw = g_noise @ g_noise.T * max(input_var, 1e-12) + 1e-14 * np.eye(n)
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    s = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
+    gain_k = np.linalg.solve(rmat + gam.T @ s @ gam, gam.T @ s @ phi)
+    lc = gain_l @ c_meas
+    a_cl = np.block([[phi, -gam @ gain_k],
+                     [lc @ phi, phi - gam @ gain_k - lc @ phi]])
+    b_w = np.vstack([g_noise, lc @ g_noise])
+    b_v = np.vstack([np.zeros((n, rv.shape[0])), gain_l])
+    drive = b_w @ b_w.T * input_var + b_v @ rv @ b_v.T
+    cov = scipy.linalg.solve_discrete_lyapunov(a_cl, drive)
+    k_hat = np.hstack([np.zeros((1, n)), gain_k])
+    rate_var = float((k_hat @ cov @ k_hat.T)[0, 0])
+    return cov[:n, :n], rate_var
+
+
+def sensing_floor(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
+                  wheel_weights_rad=WHEEL_WEIGHTS_RAD):
+    """
+    Return the `Floor` of the common wheel angle and the tilt for a SensorSetting.
+
+    The lowest common-mode RMS over the scanned wheel weights whose voltage rate keeps
+    RAMP_SIGMA sigma inside the MD25 ramp (without the MD25 stage, the fastest rate the
+    scan's designs ask for is accepted).
+    """
+    phi, gam, g_noise, c_meas, counts_per_g = _pitch_plant(params, payload_q_m, period_s)
+    rv, input_var = _noises(params, setting, counts_per_g)
+    ramp = controllers.md25_ramp_v_per_s(params.motor_battery_voltage)
+    best = None
+    for weight in wheel_weights_rad:
+        qmat = np.diag([1.0 / weight ** 2, 1.0 / TILT_WEIGHT_RAD ** 2,
+                        1.0 / RATE_WEIGHT_RAD_S ** 2, 1.0 / RATE_WEIGHT_RAD_S ** 2, 0.0,
+                        1.0 / VOLTS_WEIGHT_V ** 2])
+        rmat = np.array([[1.0 / ramp ** 2]])
+        try:
+            cov, rate_var = lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat,
+                                           rmat)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        rate_rms = math.sqrt(max(rate_var, 0.0))
+        if setting.md25 and RAMP_SIGMA * rate_rms > ramp:
+            continue
+        floor = Floor(common_rms_deg=math.degrees(math.sqrt(cov[0, 0])),
+                      tilt_rms_deg=math.degrees(math.sqrt(cov[1, 1])),
+                      volts_rate_rms_v_s=rate_rms, wheel_weight_rad=weight,
+                      ramp_v_per_s=ramp)
+        if best is None or floor.common_rms_deg < best.common_rms_deg:
+            best = floor
+    if best is None:
+        raise ValueError('no LQG design of the scan keeps the voltage rate inside the MD25 '
+                         'ramp for this vehicle')
+    return best
+
+
+def floor_table(params, payload_q_m, period_s=CONTROL_PERIOD_S):
+    """
+    Return [(label, SensorSetting, Floor)]: the vehicle's sensors and quieter ones.
+
+    The vehicle file's sensors; the accelerometer at a third of its noise; encoders of
+    four times the counts; both; the vehicle's sensors with an unknown input noise
+    (friction, slope, torque ripple) of UNKNOWN_INPUT_NOISE_V; and each noise source
+    alone.
+    """
+    base = vehicle_setting(params)
+    quiet = base.accel_noise_counts / 3.0
+    fine = 4 * base.encoder_counts_per_rev
+    rows = [
+        ('vehicle file sensors', base),
+        (f'accelerometer {quiet:.3g} counts rms', dataclasses.replace(
+            base, accel_noise_counts=quiet)),
+        (f'encoders {fine} counts/rev', dataclasses.replace(
+            base, encoder_counts_per_rev=fine)),
+        ('both', dataclasses.replace(base, accel_noise_counts=quiet,
+                                     encoder_counts_per_rev=fine)),
+    ]
+    rows.append((f'with {UNKNOWN_INPUT_NOISE_V:g} V rms unknown input', dataclasses.replace(
+        base, input_noise_v=UNKNOWN_INPUT_NOISE_V)))
+    rows += [(label, setting) for label, setting in realism_settings(params)]
+    return [(label, setting, sensing_floor(params, payload_q_m, setting, period_s))
+            for label, setting in rows]
+
+
+def realism_settings(params):
+    """
+    Return [(label, SensorSetting)] with each realism of the simulator alone, then all.
+
+    The rows of the floor ladder: accelerometer noise, accelerometer code rounding,
+    encoder counts, the MD25 stage (bytes and ramp), all of them.
+    """
+    none = SensorSetting(accel_noise_counts=0.0, accel_quantise=False, encoder_quantise=False,
+                         md25=False)
+    return [
+        ('accelerometer noise alone', dataclasses.replace(
+            none, accel_noise_counts=params.imu_noise_counts)),
+        ('accelerometer rounding alone', dataclasses.replace(none, accel_quantise=True)),
+        ('encoder counts alone', dataclasses.replace(none, encoder_quantise=True)),
+        ('MD25 stage alone', dataclasses.replace(none, md25=True)),
+        ('all of them', vehicle_setting(params)),
+    ]
+
+
+def format_floor_table(rows, payload_q_m):
+    """Return the lines that `twowheel_gains --limit` prints."""
+    lines = [f'# LQG floor of the pitch mode at Q = {payload_q_m * 1000:.1f} mm '
+             f'(one period of delay, accelerometer low-pass as a state)',
+             f'# {"sensors":36s} {"common_deg":>10s} {"tilt_deg":>9s} '
+             f'{"dV/dt_V_s":>10s} {"wheel_w_rad":>11s}']
+    for label, _, floor in rows:
+        lines.append(f'  {label:36s} {floor.common_rms_deg:10.3f} '
+                     f'{floor.tilt_rms_deg:9.3f} {floor.volts_rate_rms_v_s:10.1f} '
+                     f'{floor.wheel_weight_rad:11.4f}')
+    ramp = rows[0][2].ramp_v_per_s if rows else math.nan
+    lines.append(f'# dV/dt: rms voltage rate; kept to 1/{RAMP_SIGMA:g} of the MD25 ramp '
+                 f'({ramp:.0f} V/s) when the MD25 stage is on')
+    return lines
