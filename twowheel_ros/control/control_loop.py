@@ -16,6 +16,8 @@ refuse a bad value with ValueError naming it and the reason, changing nothing.
 import dataclasses
 import math
 
+import numpy as np
+
 from twowheel_ros.control import controllers
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import references
@@ -139,6 +141,9 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         # --sensors ideal --set diff_integral_deadband_rad=R).
         'diff_integral_deadband_rad': math.radians(0.5),
         'offset_compensation': 0.0,
+        # Share (0..1) of the model's lean and voltage for the reference's common
+        # acceleration that is fed forward (gain_design.accel_feedforward_common).
+        'accel_ff_fraction': 0.0,
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
         'max_tilt_var_rad2': math.radians(5.0) ** 2,
@@ -203,6 +208,8 @@ class BalanceLoop:
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
         self.blend = references.ReferenceBlend()
+        self._accel_ff_q, self._accel_ff_table = gain_design.accel_feedforward_table(params)
+        self._last_ref_c_rate = None
         # The stepper reaches whole steps only: the last one inside the stroke.
         self._reachable_stroke_m = params.stroke_steps * params.step_length_m
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
@@ -290,10 +297,10 @@ class BalanceLoop:
             if not 0.0 <= v <= 0.1:
                 raise ValueError(f'parameter {name} must be in [0, 0.1] rad, got {v}')
             return v
-        if name == 'offset_compensation':
+        if name in ('offset_compensation', 'accel_ff_fraction'):
             v = _number(name, value)
             if not 0.0 <= v <= 1.0:
-                raise ValueError(f'parameter offset_compensation must be in [0, 1], got {v}')
+                raise ValueError(f'parameter {name} must be in [0, 1], got {v}')
             return v
         if name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
                     'pd_friction_ff_fraction'):
@@ -544,6 +551,7 @@ class BalanceLoop:
             # Anchored at the present pose: whatever reference is set starts from there.
             self.blend.reset(0.0, 0.0)
             self.blend.restart()
+            self._last_ref_c_rate = None
             self._need_origin = False
         if not safe:
             self._last_volts = (0.0, 0.0)
@@ -552,13 +560,14 @@ class BalanceLoop:
                           tripped=True, trip_reason=self.supervisor.reason)
             return LoopOutput(0.0, 0.0, self.payload.target_m, status)
         ref = self._reference(t_s)
+        ff_tilt, ff_v = self._accel_feedforward(ref, finite_q)
         inp = controllers.ControlInput(
             ref_l_rad=ref[0], ref_r_rad=ref[1], ref_l_rate=ref[2], ref_r_rate=ref[3],
             wheel_l_rad=est.wheel_l_rad - self._origin[0],
             wheel_r_rad=est.wheel_r_rad - self._origin[1],
             wheel_l_rate=est.wheel_l_rate, wheel_r_rate=est.wheel_r_rate,
             tilt_rad=est.theta_rad, tilt_rate=est.rate_rad_s,
-            input_offset_v=est.input_offset_v)
+            input_offset_v=est.input_offset_v, accel_ff_tilt_rad=ff_tilt, accel_ff_v=ff_v)
         volts_l, volts_r = self.controller.compute(inp, finite_q)
         if not (math.isfinite(volts_l) and math.isfinite(volts_r)):
             self.supervisor.trip(t_s, f'non-finite controller output ({volts_l}, {volts_r})')
@@ -575,6 +584,27 @@ class BalanceLoop:
                       gains=self.controller.last_gains.as_dict())
         status.update(self.controller.last_terms)
         return LoopOutput(volts_l, volts_r, target, status)
+
+    def _accel_feedforward(self, ref, payload_q_m):
+        """
+        Return (lean rad, volts) for the reference's common acceleration.
+
+        The acceleration is the change of the common reference rate over a period,
+        limited to the cmd_vel common acceleration: a sharper reference (a corner of
+        a ramp) gets the feedforward of the limit, not a one-period spike.
+        """
+        rate_c = 0.5 * (ref[2] + ref[3])
+        last = self._last_ref_c_rate
+        self._last_ref_c_rate = rate_c
+        fraction = self._params['accel_ff_fraction']
+        if last is None or fraction == 0.0:
+            return 0.0, 0.0
+        limit = self.cmd_vel.wheel_acc_limits()[0]
+        acc = min(max((rate_c - last) / self.period_s, -limit), limit)
+        q = self._accel_ff_q
+        tilt = float(np.interp(payload_q_m, q, self._accel_ff_table[:, 0]))
+        volts = float(np.interp(payload_q_m, q, self._accel_ff_table[:, 1]))
+        return fraction * tilt * acc, fraction * volts * acc
 
     @staticmethod
     def _status_estimate(est):

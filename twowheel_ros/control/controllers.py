@@ -254,6 +254,10 @@ class ControlInput:
     tilt_rate: float
     # The estimator's input offset (V, common mode): torques the model does not know.
     input_offset_v: float = 0.0
+    # Feedforward of the reference's common acceleration: the lean (rad) and the common
+    # voltage (V) it needs beyond the rate terms of the gains.
+    accel_ff_tilt_rad: float = 0.0
+    accel_ff_v: float = 0.0
 
 
 class ModalBalanceController:
@@ -352,11 +356,12 @@ class ModalBalanceController:
         ed_w = 0.5 * (ed_r - ed_l)
         ref_c_rate = 0.5 * (inp.ref_l_rate + inp.ref_r_rate)
         ref_w_rate = 0.5 * (inp.ref_r_rate - inp.ref_l_rate)
-        tilt_err = inp.tilt_rad - g.tilt_ff_rad_per_rad_s * ref_c_rate
+        tilt_err = (inp.tilt_rad - g.tilt_ff_rad_per_rad_s * ref_c_rate
+                    - inp.accel_ff_tilt_rad)
         v_wheel_c = g.wheel_common_kp * e_c + g.wheel_common_kd * ed_c
         v_tilt = g.tilt_kp * tilt_err + g.tilt_kd * inp.tilt_rate
         v_pd_c = (v_wheel_c + v_tilt + g.common_ff_v_per_rad_s * ref_c_rate
-                  - lim.offset_compensation * inp.input_offset_v)
+                  + inp.accel_ff_v - lim.offset_compensation * inp.input_offset_v)
         v_pd_w = (g.wheel_diff_kp * e_w + g.wheel_diff_kd * ed_w
                   + g.diff_ff_v_per_rad_s * ref_w_rate + self.diff_integral_v)
         # Friction feedforward from the law's own output, inside the output stage, so

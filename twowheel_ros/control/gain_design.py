@@ -138,6 +138,28 @@ def steady_state_common(mode):
     return float(tilt), float(volts)
 
 
+def accel_feedforward_common(mode):
+    """
+    Return (tilt rad, volts) per rad/s^2 of common wheel acceleration (upright model).
+
+    The lean and the voltage that hold the body's tilt still (theta'' = 0) while the
+    wheels accelerate: the rest of the feedforward the rate terms leave out.
+    """
+    a = mode.a
+    b = mode.b
+    lhs = np.array([[a[2, 1], b[2, 0]], [a[3, 1], b[3, 0]]])
+    tilt, volts = np.linalg.solve(lhs, np.array([1.0, 0.0]))
+    return float(tilt), float(volts)
+
+
+def accel_feedforward_table(params, n_points=9):
+    """Return (strokes (n,) m, [(tilt rad, volts) per rad/s^2] (n, 2)) over the stroke."""
+    q_points = np.linspace(0.0, params.actuator_stroke, int(n_points))
+    table = np.array([accel_feedforward_common(linear_model.upright_model(params, q).common)
+                      for q in q_points])
+    return q_points, table
+
+
 def steady_state_diff(mode):
     """Return the volts per rad/s of steady differential wheel rate."""
     return float(-mode.a[1, 1] / mode.b[1, 0])

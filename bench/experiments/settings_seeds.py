@@ -1,0 +1,70 @@
+"""
+Experiment: balance-loop settings compared on the same seeds, median and worst.
+
+    .venv/bin/python bench/experiments/settings_seeds.py [--scenario sine]
+        [--seeds 0-7] [--duration S] [--keys common_rms_deg,rms_tilt_deg]
+        [--variant 'NAME=VALUE NAME=VALUE' ...]
+
+Runs the scenario on the rig path (realistic sensors, `lqr`) once per seed for the
+defaults and for each `--variant` (space-separated loop settings, as the runner's
+`--set`), one job at a time, and prints for each variant and key the value per seed,
+the median and the worst (largest), plus how many runs fell.
+"""
+
+import argparse
+import statistics
+import sys
+
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import parse_loop_settings
+from twowheel_ros.scenarios.runner import run_scenario
+
+
+def parse_seeds(text):
+    """Return the seeds of '0-7' or '0,3,5'."""
+    if '-' in text:
+        low, high = (int(part) for part in text.split('-', 1))
+        return list(range(low, high + 1))
+    return [int(part) for part in text.split(',') if part.strip()]
+
+
+def main(argv=None):
+    """Run every variant on every seed and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--scenario', default='sine')
+    parser.add_argument('--controller', default='lqr', choices=('lqr', 'paper_pd'))
+    parser.add_argument('--seeds', default='0-7')
+    parser.add_argument('--duration', type=float, default=None, help='run length, s')
+    parser.add_argument('--keys', default='common_rms_deg,diff_rms_deg,rms_tilt_deg,'
+                                          'estimator_rms_deg')
+    parser.add_argument('--variant', action='append', default=[],
+                        help='space-separated NAME=VALUE loop settings; repeatable')
+    args = parser.parse_args(argv)
+    params = default_vehicle_params()
+    keys = [k for k in args.keys.split(',') if k]
+    seeds = parse_seeds(args.seeds)
+    try:
+        variants = [('defaults', {})] + [(text, parse_loop_settings(text.split()))
+                                         for text in args.variant]
+    except ValueError as err:
+        parser.error(str(err))
+    scenario = build_scenario(args.scenario, params, duration_s=args.duration)
+    print(f'{args.scenario}, {args.controller}, realistic, rig path, seeds {seeds}')
+    for label, settings in variants:
+        results = [run_scenario(scenario, params, controller=args.controller, io='rig',
+                                seed=seed, loop_config=settings).metrics for seed in seeds]
+        fell = sum(1 for m in results if m['fell'])
+        print(f'{label}: fell {fell}/{len(seeds)}')
+        for key in keys:
+            values = [m[key] for m in results]
+            shown = ' '.join('   nan' if v is None else f'{v:6.3f}' for v in values)
+            finite = [v for v in values if v is not None]
+            median = statistics.median(finite) if finite else float('nan')
+            worst = max(finite) if finite else float('nan')
+            print(f'  {key:26s} median {median:7.3f} worst {worst:7.3f} | {shown}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
