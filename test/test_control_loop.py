@@ -155,6 +155,39 @@ def test_a_second_trajectory_or_cmd_vel_never_steps_the_reference(params):
     assert np.max(np.abs(np.diff(refs, axis=0))) < 0.6 * PERIOD * 10.0
 
 
+def test_accel_feedforward_leans_for_the_reference_acceleration(params):
+    from twowheel_ros.control import gain_design
+    from twowheel_ros.model import linear_model
+    # 0.5 rad/s^2 on both wheels from t = 0, as given rates.
+    times = np.arange(0.0, 2.0, 0.01)
+    pos = 0.25 * times[:, None] ** 2 * np.ones((1, 2))
+    rates = 0.5 * times[:, None] * np.ones((1, 2))
+    tilt_per, volts_per = gain_design.accel_feedforward_common(
+        linear_model.upright_model(params, 0.0).common)
+    outs = {}
+    for fraction in (0.0, 1.0):
+        loop = BalanceLoop(params, {'accel_ff_fraction': fraction})
+        loop.set_trajectory(times, pos, rates, start_time_s=0.0)
+        loop.enable(True)
+        for k in range(200):
+            out = loop.step(k * PERIOD, _still(k * PERIOD))
+        outs[fraction] = out.status
+    assert outs[0.0]['accel_ff_tilt_rad'] == 0.0 and outs[0.0]['accel_ff_v'] == 0.0
+    assert outs[1.0]['accel_ff_tilt_rad'] == pytest.approx(0.5 * tilt_per, rel=1e-6)
+    assert outs[1.0]['accel_ff_v'] == pytest.approx(0.5 * volts_per, rel=1e-6)
+    # Forward acceleration needs a forward lean.
+    assert tilt_per > 0.0
+
+
+def test_accel_feedforward_holds_the_linear_model_still_in_tilt(params):
+    from twowheel_ros.control import gain_design
+    from twowheel_ros.model import linear_model
+    mode = linear_model.upright_model(params, 0.03).common
+    tilt, volts = gain_design.accel_feedforward_common(mode)
+    acc = mode.a @ np.array([0.0, tilt, 0.0, 0.0]) + mode.b[:, 0] * volts
+    assert acc[2] == pytest.approx(1.0) and acc[3] == pytest.approx(0.0, abs=1e-9)
+
+
 def _closed_loop(params, duration_s, setup=None, each=None, seed=7, controller='lqr'):
     sim = Simulator(params, SimConfig(seed=seed))
     loop = BalanceLoop(params, {'controller': controller})

@@ -581,6 +581,7 @@ class BalanceLoop:
                       ref_r_rate=ref[3], wheel_l_rad=inp.wheel_l_rad,
                       wheel_r_rad=inp.wheel_r_rad,
                       payload_setpoint_m=self.payload.setpoint_m,
+                      accel_ff_tilt_rad=ff_tilt, accel_ff_v=ff_v,
                       gains=self.controller.last_gains.as_dict())
         status.update(self.controller.last_terms)
         return LoopOutput(volts_l, volts_r, target, status)
