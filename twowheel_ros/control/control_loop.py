@@ -142,8 +142,9 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
         'diff_integral_deadband_rad': math.radians(0.5),
         'offset_compensation': 0.0,
         # Share (0..1) of the model's lean and voltage for the reference's common
-        # acceleration that is fed forward (gain_design.accel_feedforward_common).
-        'accel_ff_fraction': 0.0,
+        # acceleration that is fed forward (gain_design.accel_feedforward_common); fully,
+        # since the common mode then follows forward motion instead of being dragged.
+        'accel_ff_fraction': 1.0,
         'max_tilt_rad': math.radians(15.0),
         'sensor_timeout_s': 0.1,
         'max_tilt_var_rad2': math.radians(5.0) ** 2,
