@@ -159,6 +159,9 @@ def test_sim_graph_runs_no_scenario_unless_asked(capsys):
     assert bringup.main(['--sim', '--scenario', 'sweep', '--print-commands']) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[-1].startswith('wheel_trajectory:') and 'scenario:=sweep' in lines[-1]
+    # An empty scenario runs the node with none, as a value rcl can parse.
+    assert bringup.main(['--sim', '--scenario', '', '--print-commands']) == 0
+    assert "scenario:=''" in capsys.readouterr().out.strip().splitlines()[-1]
 
 
 def test_params_files_layer_after_the_default(tmp_path, capsys):

@@ -532,7 +532,9 @@ def test_lockstep_step_graph(ros_env, ros_context, tmp_path):
         'balance_controller': {'wait_for_trajectory': True},
         'wheel_trajectory': {'scenario': ''},
     })
-    graph_proc = Bringup(['--sim', '--lockstep', '--params', files], ros_env)
+    # --scenario '': wheel_trajectory runs, publishing nothing, so the whole graph's
+    # topics are checked; the test sends the step itself.
+    graph_proc = Bringup(['--sim', '--lockstep', '--scenario', '', '--params', files], ros_env)
     probe = Probe(ros_context)
     problems = []
     try:

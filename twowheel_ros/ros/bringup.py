@@ -226,7 +226,8 @@ def parse_args(argv=None):
     parser.add_argument('--scenario', default=None, metavar='NAME',
                         help='scenario for wheel_trajectory (step, staged, sine, ...), or a '
                              'reference file (.csv, .yaml); without it wheel_trajectory '
-                             'does not run and the robot follows only your references')
+                             'does not run and the robot follows only your references '
+                             '("" runs it with none)')
     parser.add_argument('--no-trajectory', action='store_true',
                         help='do not start wheel_trajectory')
     parser.add_argument('--grace', type=float, default=DEFAULT_GRACE_S, metavar='S',

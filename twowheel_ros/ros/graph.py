@@ -147,6 +147,9 @@ def normalise_namespace(namespace):
 def _format_value(value):
     if isinstance(value, bool):
         return 'true' if value else 'false'
+    if value == '':
+        # rcl refuses `name:=` with nothing after it; '' is YAML's empty string.
+        return "''"
     return str(value)
 
 
