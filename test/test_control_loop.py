@@ -123,13 +123,72 @@ def test_status_reports_references_errors_and_gains(params):
     loop = BalanceLoop(params)
     loop.set_trajectory([0.0, 1.0], [[0.0, 0.0], [0.1, -0.1]], start_time_s=0.0)
     loop.enable(True)
-    out = loop.step(0.5, _still(0.5))
+    # The reference starts at rest and has joined the trajectory well before 0.5 s.
+    for k in range(101):
+        out = loop.step(k * PERIOD, _still(k * PERIOD))
     for key in ('ref_l_rad', 'ref_r_rad', 'ref_l_rate', 'error_l_rad', 'error_r_rad',
                 'tilt_rad', 'tilt_var', 'gains', 'payload_setpoint_m'):
         assert key in out.status
     assert out.status['ref_l_rad'] == pytest.approx(0.05)
     assert out.status['ref_r_rate'] == pytest.approx(-0.1)
     assert out.status['gains']['tilt_kp'] == loop.controller.gains_at(0.0).tilt_kp
+
+
+def test_a_second_trajectory_or_cmd_vel_never_steps_the_reference(params):
+    loop = BalanceLoop(params)
+    loop.set_trajectory([0.0, 10.0], [[0.0, 0.0], [5.0, 5.0]], start_time_s=0.0)
+    loop.enable(True)
+    refs = []
+    for k in range(1200):
+        t = k * PERIOD
+        if k == 400:
+            # A second publisher: hold still far away, from now on.
+            loop.set_trajectory([0.0], [[-1.0, 1.0]])
+        if 800 <= k < 1000:
+            loop.set_cmd_vel(0.0, 1.0, t)
+        if k == 1000:
+            loop.set_trajectory([0.0, 1.0], [[0.0, 0.0], [0.5, 0.5]], start_time_s=t)
+        out = loop.step(t, _still(t))
+        refs.append((out.status['ref_l_rad'], out.status['ref_r_rad']))
+    refs = np.array(refs)
+    acc = np.diff(refs, n=2, axis=0) / PERIOD ** 2
+    c_lim, d_lim = loop.cmd_vel.wheel_acc_limits()
+    # Each wheel's acceleration is bounded by both modes' limits (plus the sources' own).
+    assert np.max(np.abs(acc)) < 1.05 * (c_lim + d_lim)
+    assert np.max(np.abs(np.diff(refs, axis=0))) < 0.6 * PERIOD * 10.0
+
+
+def test_accel_feedforward_leans_for_the_reference_acceleration(params):
+    from twowheel_ros.control import gain_design
+    from twowheel_ros.model import linear_model
+    # 0.5 rad/s^2 on both wheels from t = 0, as given rates.
+    times = np.arange(0.0, 2.0, 0.01)
+    pos = 0.25 * times[:, None] ** 2 * np.ones((1, 2))
+    rates = 0.5 * times[:, None] * np.ones((1, 2))
+    tilt_per, volts_per = gain_design.accel_feedforward_common(
+        linear_model.upright_model(params, 0.0).common)
+    outs = {}
+    for fraction in (0.0, 1.0):
+        loop = BalanceLoop(params, {'accel_ff_fraction': fraction})
+        loop.set_trajectory(times, pos, rates, start_time_s=0.0)
+        loop.enable(True)
+        for k in range(200):
+            out = loop.step(k * PERIOD, _still(k * PERIOD))
+        outs[fraction] = out.status
+    assert outs[0.0]['accel_ff_tilt_rad'] == 0.0 and outs[0.0]['accel_ff_v'] == 0.0
+    assert outs[1.0]['accel_ff_tilt_rad'] == pytest.approx(0.5 * tilt_per, rel=1e-6)
+    assert outs[1.0]['accel_ff_v'] == pytest.approx(0.5 * volts_per, rel=1e-6)
+    # Forward acceleration needs a forward lean.
+    assert tilt_per > 0.0
+
+
+def test_accel_feedforward_holds_the_linear_model_still_in_tilt(params):
+    from twowheel_ros.control import gain_design
+    from twowheel_ros.model import linear_model
+    mode = linear_model.upright_model(params, 0.03).common
+    tilt, volts = gain_design.accel_feedforward_common(mode)
+    acc = mode.a @ np.array([0.0, tilt, 0.0, 0.0]) + mode.b[:, 0] * volts
+    assert acc[2] == pytest.approx(1.0) and acc[3] == pytest.approx(0.0, abs=1e-9)
 
 
 def _closed_loop(params, duration_s, setup=None, each=None, seed=7, controller='lqr'):

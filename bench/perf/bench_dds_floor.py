@@ -37,11 +37,12 @@ import perf_output  # noqa: E402 - bench/perf/perf_output.py, next to this scrip
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from twowheel_ros.control.period import CONTROL_PERIOD_S  # noqa: E402
 from twowheel_ros.ros.infra.graph_node import GraphNode  # noqa: E402
 from twowheel_ros.ros.infra.node_main import make_executor  # noqa: E402
 from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
 
-PERIOD_S = 0.005
+PERIOD_S = CONTROL_PERIOD_S
 TARGET_FACTOR = 10.0
 
 

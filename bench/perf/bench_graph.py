@@ -53,6 +53,7 @@ from sensor_msgs.msg import Imu  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from twowheel_ros.control.period import CONTROL_PERIOD_S  # noqa: E402
 from twowheel_ros.model.vehicle import default_vehicle_params  # noqa: E402
 from twowheel_ros.ros import bringup  # noqa: E402
 from twowheel_ros.ros.balance_controller_node import state_fields  # noqa: E402
@@ -61,7 +62,7 @@ from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
 from twowheel_ros.scenarios.catalogue import build_scenario  # noqa: E402
 from twowheel_ros.scenarios.runner import run_scenario  # noqa: E402
 
-PERIOD_S = 0.005
+PERIOD_S = CONTROL_PERIOD_S
 # The processes of the lockstep graph whose CPU time per sample is reported.
 CPU_NODES = ('sim', 'balance_controller')
 DEEP = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)

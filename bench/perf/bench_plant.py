@@ -29,13 +29,15 @@ import time
 import numpy as np
 import perf_output  # bench/perf/perf_output.py, next to this script
 import scipy.linalg
+from twowheel_ros.control.period import CONTROL_PERIOD_S
+from twowheel_ros.devices.md25 import output as md25_output
 from twowheel_ros.model import dynamics
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.sim.simulator import SimConfig
 from twowheel_ros.sim.simulator import Simulator
 
 CONTROL_EVERY = 5  # physics steps per control period (200 Hz)
-PERIOD_S = 0.005
+PERIOD_S = CONTROL_PERIOD_S
 
 
 def design_gains(params):
@@ -75,7 +77,7 @@ def run(params, seconds, seed=1):
     sim = Simulator(params, SimConfig(seed=seed))
     k0, k1, k2, k3, k4 = design_gains(params)
     vb = sim.battery_v
-    dv_max = 400.0 / 127.0 * vb * PERIOD_S  # MD25 setting 10: 400 units/s
+    dv_max = md25_output.ramp_v_per_s(vb) * PERIOD_S
     plant = sim.plant
     step = sim.step
     n = int(round(seconds / sim.dt_s))
@@ -95,7 +97,8 @@ def run(params, seconds, seed=1):
         du = min(max(du, -dv_max), dv_max)
         volts = min(max(volts + du, -vb), vb)
         turn = 0.4 * math.sin(0.3e-3 * k)
-        sim.set_motor_speeds((volts - turn) / vb * 127.0, (volts + turn) / vb * 127.0)
+        sim.set_motor_speeds(md25_output.volts_to_speed(volts - turn, vb, quantise=False),
+                             md25_output.volts_to_speed(volts + turn, vb, quantise=False))
         if k % 20000 == 0:
             # Payload to the top and back every 20 s.
             sim.set_payload_step_command(params.stroke_steps if k % 40000 == 0 else 0)

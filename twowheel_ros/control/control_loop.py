@@ -16,6 +16,8 @@ refuse a bad value with ValueError naming it and the reason, changing nothing.
 import dataclasses
 import math
 
+import numpy as np
+
 from twowheel_ros.control import controllers
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import loop_params
@@ -120,6 +122,9 @@ class BalanceLoop:
         self._friction_volts = linear_model.friction_volts(params)
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
+        self.blend = references.ReferenceBlend()
+        self._accel_ff_q, self._accel_ff_table = gain_design.accel_feedforward_table(params)
+        self._last_ref_c_rate = None
         # The stepper reaches whole steps only: the last one inside the stroke.
         self._reachable_stroke_m = params.stroke_steps * params.step_length_m
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
@@ -286,12 +291,14 @@ class BalanceLoop:
         self.trajectory.load(times_s, positions_rad, rates_rad_s, start)
         self._traj_start_pending = start_time_s is None
         self._source = 'trajectory'
+        # A new trajectory starts where the reference is, at its rate (ReferenceBlend).
+        self.blend.restart()
 
     def set_cmd_vel(self, linear_m_s, angular_rad_s, t_s):
         """Drive by body speed (m/s) and yaw rate (rad/s), received at time t_s."""
         if self._source != 'cmd_vel':
-            ref = self._current_ref(t_s)
-            self.cmd_vel.reset(ref[0], ref[1])
+            self.cmd_vel.reset(*self.blend.last)
+            self.blend.hand_over()
         self.cmd_vel.set_command(linear_m_s, angular_rad_s, t_s)
         self._source = 'cmd_vel'
 
@@ -307,12 +314,10 @@ class BalanceLoop:
     # -- the control step ----------------------------------------------------------------
 
     def _current_ref(self, t_s):
-        if self._source == 'trajectory' and self.trajectory.active:
-            s = self.trajectory.sample(t_s)
-            return s[0], s[1]
-        if self._source == 'cmd_vel':
-            return self.cmd_vel.left_rad, self.cmd_vel.right_rad
-        return self._hold_ref
+        # The reference the wheels follow now: the blend's output, whatever its source.
+        del t_s
+        left_rad, right_rad = self.blend.last[:2]
+        return left_rad, right_rad
 
     def _reference(self, t_s):
         if self._source == 'trajectory' and self.trajectory.active:
@@ -326,6 +331,7 @@ class BalanceLoop:
             self._hold_ref = (ref[0], ref[1])
         else:
             ref = (self._hold_ref[0], self._hold_ref[1], 0.0, 0.0)
+        ref = self.blend.step(ref, self.period_s, self.cmd_vel.wheel_acc_limits())
         limit = self._params['max_wheel_rate_rad_s']
         return (ref[0], ref[1], min(max(ref[2], -limit), limit),
                 min(max(ref[3], -limit), limit))
@@ -398,6 +404,10 @@ class BalanceLoop:
         if self._need_origin:
             self._origin = (est.wheel_l_rad, est.wheel_r_rad)
             self._hold_ref = (0.0, 0.0)
+            # Anchored at the present pose: whatever reference is set starts from there.
+            self.blend.reset(0.0, 0.0)
+            self.blend.restart()
+            self._last_ref_c_rate = None
             self._need_origin = False
         if not safe:
             self._last_volts = (0.0, 0.0)
@@ -406,13 +416,14 @@ class BalanceLoop:
                           tripped=True, trip_reason=self.supervisor.reason)
             return LoopOutput(0.0, 0.0, self.payload.target_m, status)
         ref = self._reference(t_s)
+        ff_tilt, ff_v = self._accel_feedforward(ref, finite_q)
         inp = controllers.ControlInput(
             ref_l_rad=ref[0], ref_r_rad=ref[1], ref_l_rate=ref[2], ref_r_rate=ref[3],
             wheel_l_rad=est.wheel_l_rad - self._origin[0],
             wheel_r_rad=est.wheel_r_rad - self._origin[1],
             wheel_l_rate=est.wheel_l_rate, wheel_r_rate=est.wheel_r_rate,
             tilt_rad=est.theta_rad, tilt_rate=est.rate_rad_s,
-            input_offset_v=est.input_offset_v)
+            input_offset_v=est.input_offset_v, accel_ff_tilt_rad=ff_tilt, accel_ff_v=ff_v)
         volts_l, volts_r = self.controller.compute(inp, finite_q)
         if not (math.isfinite(volts_l) and math.isfinite(volts_r)):
             self.supervisor.trip(t_s, f'non-finite controller output ({volts_l}, {volts_r})')
@@ -426,9 +437,31 @@ class BalanceLoop:
                       ref_r_rate=ref[3], wheel_l_rad=inp.wheel_l_rad,
                       wheel_r_rad=inp.wheel_r_rad,
                       payload_setpoint_m=self.payload.setpoint_m,
+                      accel_ff_tilt_rad=ff_tilt, accel_ff_v=ff_v,
                       gains=self.controller.last_gains.as_dict())
         status.update(self.controller.last_terms)
         return LoopOutput(volts_l, volts_r, target, status)
+
+    def _accel_feedforward(self, ref, payload_q_m):
+        """
+        Return (lean rad, volts) for the reference's common acceleration.
+
+        The acceleration is the change of the common reference rate over a period,
+        limited to the cmd_vel common acceleration: a sharper reference (a corner of
+        a ramp) gets the feedforward of the limit, not a one-period spike.
+        """
+        rate_c = 0.5 * (ref[2] + ref[3])
+        last = self._last_ref_c_rate
+        self._last_ref_c_rate = rate_c
+        fraction = self._params['accel_ff_fraction']
+        if last is None or fraction == 0.0:
+            return 0.0, 0.0
+        limit = self.cmd_vel.wheel_acc_limits()[0]
+        acc = min(max((rate_c - last) / self.period_s, -limit), limit)
+        q = self._accel_ff_q
+        tilt = float(np.interp(payload_q_m, q, self._accel_ff_table[:, 0]))
+        volts = float(np.interp(payload_q_m, q, self._accel_ff_table[:, 1]))
+        return fraction * tilt * acc, fraction * volts * acc
 
     @staticmethod
     def _status_estimate(est):

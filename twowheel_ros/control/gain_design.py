@@ -27,6 +27,7 @@ import scipy.linalg
 import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.control import sensing_limit
 from twowheel_ros.control.loop_params import schedules_to_params
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25.output import RAMP_TICK_S as MD25_TICK_S
@@ -127,6 +128,28 @@ def steady_state_common(mode):
     rhs = -a[2:, 2]
     tilt, volts = np.linalg.solve(lhs, rhs)
     return float(tilt), float(volts)
+
+
+def accel_feedforward_common(mode):
+    """
+    Return (tilt rad, volts) per rad/s^2 of common wheel acceleration (upright model).
+
+    The lean and the voltage that hold the body's tilt still (theta'' = 0) while the
+    wheels accelerate: the rest of the feedforward the rate terms leave out.
+    """
+    a = mode.a
+    b = mode.b
+    lhs = np.array([[a[2, 1], b[2, 0]], [a[3, 1], b[3, 0]]])
+    tilt, volts = np.linalg.solve(lhs, np.array([1.0, 0.0]))
+    return float(tilt), float(volts)
+
+
+def accel_feedforward_table(params, n_points=9):
+    """Return (strokes (n,) m, [(tilt rad, volts) per rad/s^2] (n, 2)) over the stroke."""
+    q_points = np.linspace(0.0, params.actuator_stroke, int(n_points))
+    table = np.array([accel_feedforward_common(linear_model.upright_model(params, q).common)
+                      for q in q_points])
+    return q_points, table
 
 
 def steady_state_diff(mode):
@@ -416,6 +439,23 @@ def _format_poles(poles, period_s):
     return ', '.join(f'{v.real:.1f}{v.imag:+.1f}j' for v in sorted(s, key=lambda v: v.real))
 
 
+def _print_limit(args):
+    """Print the sensing floor table of `sensing_limit` for each payload stroke asked."""
+    try:
+        params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
+        strokes = args.payload
+        if strokes is None:
+            strokes = [0.0, 0.5 * params.actuator_stroke, params.actuator_stroke]
+        tables = [(q, sensing_limit.floor_table(params, q, args.period)) for q in strokes]
+    except ValueError as err:
+        print(f'twowheel_gains: {err}', file=sys.stderr)
+        return 2
+    print(f'# vehicle: {params.source}; control period {args.period} s')
+    for q, rows in tables:
+        print('\n'.join(sensing_limit.format_floor_table(rows, q)))
+    return 0
+
+
 def main(argv=None):
     """Print the LQR gains and closed-loop poles over the stroke and write the YAML."""
     parser = argparse.ArgumentParser(
@@ -433,7 +473,18 @@ def main(argv=None):
     parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
                         help='override an LQR design weight (gain_design.DesignWeights, '
                              'e.g. common_rate_v_per_s=30); repeatable')
+    parser.add_argument('--limit', action='store_true',
+                        help='print the LQG floor of the common wheel RMS and the tilt RMS '
+                             'under the sensor models of the vehicle file (and quieter ones) '
+                             'instead of designing gains')
+    parser.add_argument('--payload', type=float, action='append', default=None,
+                        metavar='Q_M', help='with --limit: payload stroke, m (repeatable; '
+                                            'default: bottom, middle and top)')
     args = parser.parse_args(argv)
+    if args.limit:
+        return _print_limit(args)
+    if args.payload is not None:
+        parser.error('--payload goes with --limit')
     try:
         params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
         weights = parse_weight_settings(args.weight)

@@ -133,6 +133,10 @@ def loop_param_specs(vehicle, schedules):
                   'rad', 0.0, 0.1),
         ParamSpec('offset_compensation', 0.0, 'share of the estimated input offset '
                   'cancelled (0 = none)', '1', 0.0, 1.0),
+        # Fully: the common mode then follows forward motion instead of being dragged
+        # behind it (doc/decisions/control-to-the-sensing-limit.md).
+        ParamSpec('accel_ff_fraction', 1.0, "share of the model's lean and voltage for the "
+                  "reference's common acceleration that is fed forward", '1', 0.0, 1.0),
         ParamSpec('max_tilt_rad', math.radians(15.0), 'tilt beyond which the supervisor '
                   'stops the motors and latches', 'rad', 0.01, 1.5),
         ParamSpec('sensor_timeout_s', 0.1, 'age of encoder or tilt data that trips the '

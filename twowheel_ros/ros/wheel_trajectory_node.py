@@ -130,7 +130,7 @@ def trajectory_from_msg(msg):
 
 PARAM_SPECS = (
     vehicle_params_file_spec(),
-    ParamSpec('scenario', 'step', 'scenario of scenarios.md to publish ("" = none)',
+    ParamSpec('scenario', '', 'scenario of scenarios.md to publish ("" = none)',
               choices=('',) + SCENARIO_NAMES, read_only=True),
     ParamSpec('reference_file', '', 'CSV or YAML reference file; overrides scenario',
               read_only=True),
@@ -168,7 +168,7 @@ class WheelTrajectoryNode(GraphNode):
             data = load_reference_file(v['reference_file'])
             self.scenario = scenario_from_reference(
                 v['reference_file'], data.wheel_reference(), duration_s=duration,
-                payload_setpoint=data.payload_setpoint())
+                payload_setpoint=data.payload_setpoint(), params=params)
         elif v['scenario']:
             self.scenario = build_scenario(v['scenario'], params, duration_s=duration)
         self._stamped = v['enable_stamped_cmd_vel']

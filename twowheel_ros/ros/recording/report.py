@@ -57,9 +57,10 @@ import yaml
 PAPER_SCENARIOS = ('step', 'staged', 'sine')
 # lqr first: the default controller of the graph.
 CONTROLLERS = ('lqr', 'paper_pd')
-TABLE_KEYS = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'max_tilt_deg',
-              'rms_tilt_deg', 'roller_contact_s', 'estimator_rms_deg', 'payload_max_error_mm',
-              'lost_steps', 'energy_j')
+TABLE_KEYS = ('fell', 'settling_time_s', 'overshoot_pct', 'tracking_rms_deg', 'common_rms_deg',
+              'diff_rms_deg', 'heading_rms_deg', 'heading_settling_time_s',
+              'heading_overshoot_pct', 'max_tilt_deg', 'rms_tilt_deg', 'roller_contact_s',
+              'estimator_rms_deg', 'payload_max_error_mm', 'lost_steps', 'energy_j')
 PROGRESS_EVERY_S = 0.5
 
 
