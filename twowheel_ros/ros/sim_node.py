@@ -303,6 +303,10 @@ class SimNode(GraphNode):
         self._publish_sample()
         self._last_progress_wall_s = time.monotonic()
 
+    def step_sample(self):
+        """Advance one control period and publish its sample (a harness owning the clock)."""
+        self._step_and_publish()
+
     def _on_command(self, msg):
         if not self.values['lockstep']:
             return

@@ -1,0 +1,92 @@
+"""
+The rows of the fault matrix that inject a fault into the simulated rig.
+
+Each `RigRow` names the fault, states the required behaviour, the injectors and when
+they act, and how the run is judged: `ride` (ride through upright with a report) or
+`stop` (motors at 0 V within `stop_within_s`, latched, reason on `diagnostics` and in
+the log). Every run settles for `ONSET_S` before the fault and lasts `after_s` after
+it. The graph-level rows (bad input, parameters, processes, disturbances) are built
+by the ROS harness, `twowheel_ros.ros.faults`.
+"""
+
+import dataclasses
+
+from twowheel_ros.faults import injectors as inj
+from twowheel_ros.faults.injectors import Timed
+
+ONSET_S = 1.0
+# Long sensor or bus faults must stop the motors within this of their onset.
+SENSOR_STOP_S = 0.5
+# With the bus itself gone only the MD25's own 2 s no-traffic timeout can stop it.
+BUS_GONE_STOP_S = 2.3
+
+
+@dataclasses.dataclass
+class RigRow:
+    """One fault-matrix row run on the simulated rig."""
+
+    group: str
+    fault: str
+    expected: str
+    entries: tuple
+    kind: str = 'ride'
+    stop_within_s: float = None
+    after_s: float = 3.0
+    payload_setpoint_m: float = None
+    fast: bool = False
+
+
+def _at(injector, duration_s=None, delay_s=0.0):
+    return Timed(injector, ONSET_S + delay_s, duration_s)
+
+
+RIDE = 'rides through upright, the fault reported on diagnostics or in the log'
+
+
+def _stop(within_s):
+    return (f'motors at 0 V within {within_s:g} s, latched, the reason on diagnostics '
+            'and in the log')
+
+
+RIG_ROWS = (
+    RigRow('sensors', 'accelerometer dropout 50 ms (MISO reads 0xFF)', RIDE,
+           (_at(inj.AccelMiso(), 0.05),), fast=True),
+    RigRow('sensors', 'accelerometer dropout 200 ms (MISO reads 0xFF)', RIDE,
+           (_at(inj.AccelMiso(), 0.2),)),
+    RigRow('sensors', 'accelerometer dropout, permanent (MISO reads 0xFF)',
+           _stop(SENSOR_STOP_S), (_at(inj.AccelMiso()),), 'stop', SENSOR_STOP_S),
+    RigRow('sensors', 'accelerometer data registers stuck, permanent',
+           _stop(SENSOR_STOP_S), (_at(inj.AccelStuck()),), 'stop', SENSOR_STOP_S),
+    RigRow('sensors', 'accelerometer spikes: 1 sample in 10 off by 3000 counts on X, 1 s',
+           RIDE, (_at(inj.AccelSpikes(10, 3000), 1.0),)),
+    RigRow('sensors', 'accelerometer X saturated at full scale, 100 ms', RIDE,
+           (_at(inj.AccelSaturated(), 0.1),)),
+    RigRow('sensors', 'accelerometer X saturated at full scale, permanent',
+           _stop(SENSOR_STOP_S), (_at(inj.AccelSaturated()),), 'stop', SENSOR_STOP_S),
+    RigRow('sensors', 'SPI frame errors: 3 corrupted frames', RIDE,
+           (_at(inj.SpiFrameErrors(3)),), fast=True),
+    RigRow('sensors', 'SPI frame errors: 40 corrupted frames', RIDE,
+           (_at(inj.SpiFrameErrors(40)),)),
+    RigRow('sensors', 'left encoder jumps by 2000 counts', RIDE,
+           (_at(inj.EncoderJump(2000)),)),
+    RigRow('sensors', 'left encoder stuck, permanent', _stop(SENSOR_STOP_S),
+           (_at(inj.EncoderStuck()),), 'stop', SENSOR_STOP_S),
+    RigRow('sensors', 'I2C NACK burst: 3 transactions', RIDE,
+           (_at(inj.I2cNackBurst(3)),), fast=True),
+    RigRow('sensors', 'I2C NACK burst: 30 transactions', RIDE,
+           (_at(inj.I2cNackBurst(30)),)),
+    RigRow('sensors', 'I2C bus stuck, permanent', _stop(BUS_GONE_STOP_S),
+           (_at(inj.I2cStuck()),), 'stop', BUS_GONE_STOP_S, after_s=4.0),
+    RigRow('actuators', 'left motor disconnected, permanent', _stop(SENSOR_STOP_S * 2),
+           (_at(inj.MotorDisconnected()),), 'stop', SENSOR_STOP_S * 2),
+    RigRow('actuators', 'battery sags from 12 V to 9 V', RIDE,
+           (_at(inj.BatterySag(9.0)),), fast=True),
+    RigRow('actuators', 'MD25 reset (power-on state at full battery)', RIDE,
+           (_at(inj.Md25PowerCycle()),), fast=True),
+    RigRow('actuators', 'MD25 brown-out to 4 V for 20 ms (logic resets)', RIDE,
+           (_at(inj.Md25Brownout(4.0), 0.02),)),
+    RigRow('actuators', 'stepper stall during a payload move', RIDE,
+           (_at(inj.StepperStall(), delay_s=0.3),), payload_setpoint_m=0.03),
+    RigRow('actuators', 'stepper loses 40 steps during a payload move', RIDE,
+           (_at(inj.StepperLostSteps(40), delay_s=0.3),), payload_setpoint_m=0.03),
+)

@@ -1,0 +1,158 @@
+"""
+The sim graph's real nodes in one process, stepped by the fault harness.
+
+`SteppedGraph` creates `SimNode` and `BalanceControllerNode` (the parameters of
+config/sim.yaml plus any overrides) and a probe node that records every
+`diagnostics` status and every `/rosout` line with the simulated time it arrived.
+The harness owns the clock: `step()` advances the sim one control period and
+publishes its sample (`SimNode.step_sample`), then spins until the controller has
+answered it (or, if it cannot, a few short waits), so every run is deterministic
+and faster than real time whatever the machine's load. The controller steps once
+per complete sample (compute_on_sample), as in the real-time sim graph, and the sim
+applies the newest wheel_cmd: a controller that stops answering leaves the motor
+side to its own command timeout, as on the robot.
+"""
+
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Log
+
+from twowheel_ros.faults.verdicts import Event
+from twowheel_ros.faults.verdicts import Sample
+from twowheel_ros.faults.verdicts import Trace
+from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
+from twowheel_ros.ros.infra.graph_node import GraphNode
+from twowheel_ros.ros.infra.lean_executor import LeanExecutor
+from twowheel_ros.ros.infra.qos import qos_for
+from twowheel_ros.ros.sim_node import SimNode
+
+# The sim's own pacing timer never runs ahead of the harness at this factor.
+_IDLE_REAL_TIME_FACTOR = 0.01
+# Waits for a controller answer before the sample counts as unanswered, s (wall).
+_ANSWER_WAIT_S = 0.002
+_ANSWER_TRIES = 3
+# The controller's diagnostics timer is wall-clock: fast enough to see in a short run.
+_CONTROLLER_DIAG_PERIOD_S = 0.05
+ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _overrides(values):
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+class ProbeNode(GraphNode):
+    """Records diagnostics and log lines into a `Trace`, stamped with `now_s()`."""
+
+    def __init__(self, trace, now_s):
+        """Subscribe to `diagnostics` and `/rosout`."""
+        super().__init__('fault_probe', start_parameter_services=False)
+        self.trace = trace
+        self._now_s = now_s
+        self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
+                                 qos_for('diagnostics'))
+        self.create_subscription(Log, '/rosout', self._on_log, ROSOUT_QOS)
+        self._fault_publishers = {}
+
+    def _on_diagnostics(self, msg):
+        t_s = self._now_s()
+        for status in msg.status:
+            level = status.level if isinstance(status.level, int) else ord(status.level)
+            values = {kv.key: kv.value for kv in status.values}
+            self.trace.diagnostics.append(
+                Event(t_s, level, status.name, status.message, values))
+
+    def _on_log(self, msg):
+        if msg.name == self.get_name():
+            return
+        self.trace.logs.append(Event(self._now_s(), msg.level, msg.name, msg.msg))
+
+    def publisher(self, msg_type, topic, qos=None):
+        """Return (creating once) a publisher of `msg_type` on `topic`."""
+        key = (msg_type, topic)
+        if key not in self._fault_publishers:
+            self._fault_publishers[key] = self.create_publisher(
+                msg_type, topic, qos if qos is not None else qos_for(topic))
+        return self._fault_publishers[key]
+
+
+class SteppedGraph:
+    """SimNode + BalanceControllerNode + a probe under one executor, stepped by `step()`."""
+
+    def __init__(self, sim_params=None, controller_params=None):
+        """Create the nodes (rclpy must be initialised with the sim graph's params file)."""
+        sim_values = {'real_time_factor': _IDLE_REAL_TIME_FACTOR, 'lockstep': False}
+        sim_values.update(sim_params or {})
+        ctrl_values = {'use_sim_time': False, 'lockstep': False, 'compute_on_sample': True,
+                       'diagnostics_period': _CONTROLLER_DIAG_PERIOD_S}
+        ctrl_values.update(controller_params or {})
+        self.trace = Trace()
+        self.executor = LeanExecutor()
+        self.sim = SimNode(parameter_overrides=_overrides(sim_values))
+        self.controller = BalanceControllerNode(parameter_overrides=_overrides(ctrl_values))
+        self.probe = ProbeNode(self.trace, self.sim.sim_time_s)
+        self._nodes = [self.sim, self.controller, self.probe]
+        for node in self._nodes:
+            self.executor.add_node(node)
+        self.rig = self.sim.rig
+        self.unanswered = 0
+        self.spin(0.05)
+
+    @property
+    def t_s(self):
+        """Return the simulated time, s."""
+        return self.sim.sim_time_s()
+
+    def spin(self, wall_s=0.0):
+        """Run every ready callback once, waiting at most `wall_s` for one."""
+        self.executor.spin_once(wall_s)
+
+    def step(self):
+        """Advance one control period, record the sample, let the controller answer."""
+        steps = self.controller.steps
+        self.sim.step_sample()
+        for _ in range(_ANSWER_TRIES):
+            self.spin(_ANSWER_WAIT_S)
+            if self.controller.steps != steps:
+                break
+        else:
+            self.unanswered += 1
+        self.spin(0.0)
+        truth = self.rig.true_state()
+        self.trace.samples.append(Sample(truth.t_s, float(truth.q[2]), bool(truth.on_roller),
+                                         tuple(self.rig.md25.motor_volts())))
+
+    def run(self, duration_s, each_step=None):
+        """Step for `duration_s` of simulated time, calling `each_step(t_s)` before each."""
+        period = self.sim.period_s
+        for _ in range(round(duration_s / period)):
+            if each_step is not None:
+                each_step(self.t_s)
+            self.step()
+
+    def remove(self, node):
+        """Take `node` out of the executor (a frozen process: it runs no more callbacks)."""
+        self.executor.remove_node(node)
+
+    def close(self):
+        """Destroy every node of the graph."""
+        for node in reversed(self._nodes):
+            try:
+                self.executor.remove_node(node)
+            except (KeyError, ValueError):
+                pass
+            node.destroy_node()
+        self.executor.shutdown()
+
+    def __enter__(self):
+        """Return the graph (closed on leaving the block)."""
+        return self
+
+    def __exit__(self, *exc_info):
+        """Close the graph."""
+        self.close()
