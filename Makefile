@@ -13,7 +13,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 # What `make test` runs (pytest options, including the per-test timeout, are in setup.cfg).
 TESTS ?= test
 
-.PHONY: venv test demo lint bench clean
+.PHONY: venv test demo faults lint bench clean
 
 venv: $(STAMP)
 
@@ -39,6 +39,10 @@ test: venv
 
 demo: venv
 	$(VPY) -m twowheel_ros.ros.recording.report --out report
+
+# The fault matrix: every row run on the simulated graph, report/faults/faults.{json,md}.
+faults: venv
+	$(VPY) -m twowheel_ros.ros.fault_matrix --out report/faults
 
 lint: venv
 	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_package_xml.py

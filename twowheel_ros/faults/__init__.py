@@ -1,0 +1,1 @@
+"""Fault injection on the simulated rig, the fault matrix rows, verdicts and report."""

@@ -259,7 +259,7 @@ class Md25Brownout(Injector):
         rig.md25.inject_brownout(self.volts)
 
     def clear(self, rig):
-        """The supply returns to the battery's."""
+        """Return the supply to the battery's."""
         rig.md25.battery_v = rig.simulator.battery_v
 
 

@@ -118,13 +118,13 @@ class Trace:
         """Return True if the tilt stayed within `bound_rad` and off the roller."""
         return not self.fell(since_s) and self.worst_tilt_rad(since_s) < bound_rad
 
-    def first_error(self, since_s, logs=False):
-        """Return the first ERROR diagnostic (or error/warning log) text from `since_s`."""
+    def first_error(self, since_s, logs=False, level=DIAG_ERROR):
+        """Return the first diagnostic of `level` or above (or warning log) from `since_s`."""
         if logs:
             found = [e for e in self.logs if e.t_s >= since_s - 1e-9 and e.level >= LOG_WARN]
         else:
             found = [e for e in self.diagnostics if e.t_s >= since_s - 1e-9
-                     and e.level >= DIAG_ERROR and e.source not in self.ignore_sources]
+                     and e.level >= level and e.source not in self.ignore_sources]
         return None if not found else f'{found[0].source}: {found[0].text}'
 
 
@@ -152,20 +152,22 @@ def judge_ride_through(trace, onset_s, need_alarm=True):
     return passed, observed
 
 
-def judge_safe_stop(trace, onset_s, within_s):
+def judge_safe_stop(trace, onset_s, within_s, level=DIAG_ERROR):
     """
     Return (passed, observed) for a fault that must stop the motors and latch.
 
     Passed: the outputs reach 0 V within `within_s` of onset and stay there to the end
-    (latched), the reason is on `diagnostics` (an ERROR status) and in the log.
+    (latched), the reason is on `diagnostics` (a status of `level` or above, ERROR
+    unless the part's contract says WARN) and in the log.
     """
     stop = trace.safe_stop_s(onset_s)
-    diag = trace.first_error(onset_s)
+    diag = trace.first_error(onset_s, level=level)
     log = trace.first_error(onset_s, logs=True)
     tilt_deg = math.degrees(trace.worst_tilt_rad(onset_s))
+    missing = f'no {"ERROR" if level >= DIAG_ERROR else "WARN"} status'
     observed = (f'stop after {_fmt_s(stop)} (latched to the end: '
                 f'{"yes" if stop is not None else "no"}), worst tilt {tilt_deg:.1f} deg'
                 f'{", fell onto the roller" if trace.fell(onset_s) else ""}; '
-                f'diagnostics: {diag or "no ERROR status"}; log: {log or "no log line"}')
+                f'diagnostics: {diag or missing}; log: {log or "no log line"}')
     passed = stop is not None and stop <= within_s and diag is not None and log is not None
     return passed, observed

@@ -1,0 +1,1 @@
+"""The fault matrix harness: the sim graph stepped in one process, the graph rows."""

@@ -13,14 +13,12 @@ applies the newest wheel_cmd: a controller that stops answering leaves the motor
 side to its own command timeout, as on the robot.
 """
 
-import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-
-from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Log
 
 from twowheel_ros.faults.verdicts import Event
 from twowheel_ros.faults.verdicts import Sample
