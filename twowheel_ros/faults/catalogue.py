@@ -50,7 +50,7 @@ def _stop(within_s):
 
 RIG_ROWS = (
     RigRow('sensors', 'accelerometer dropout 50 ms (MISO reads 0xFF)', RIDE,
-           (_at(inj.AccelMiso(), 0.05),), fast=True),
+           (_at(inj.AccelMiso(), 0.05),)),
     RigRow('sensors', 'accelerometer dropout 200 ms (MISO reads 0xFF)', RIDE,
            (_at(inj.AccelMiso(), 0.2),)),
     RigRow('sensors', 'accelerometer dropout, permanent (MISO reads 0xFF)',

@@ -304,8 +304,13 @@ class SimNode(GraphNode):
         self._last_progress_wall_s = time.monotonic()
 
     def step_sample(self):
-        """Advance one control period and publish its sample (a harness owning the clock)."""
+        """
+        Advance one control period and publish its sample (for a harness owning the clock).
+
+        Return (stamp of the sample in ns, whether it held the wheels joint_states).
+        """
         self._step_and_publish()
+        return self._sample_ns, self._sample_had_wheels
 
     def _on_command(self, msg):
         if not self.values['lockstep']:

@@ -33,11 +33,10 @@ def _controller_lost(fault, kill):
     with SteppedGraph() as graph:
         graph.run(ONSET_S)
         onset = graph.t_s
-        graph.remove(graph.controller)
-        if kill:
-            graph.controller.destroy_node()
-            graph._nodes.remove(graph.controller)
+        frozen = graph.detach_controller(destroy=kill)
         graph.run(2.0)
+        if not kill:
+            frozen.destroy_node()
         trace = graph.trace
     # A lost command stream is the motor side's WARN (command timeout), by its contract.
     passed, observed = judge_safe_stop(trace, onset, COMMAND_LOSS_STOP_S, DIAG_WARN)
@@ -61,16 +60,11 @@ def controller_restarted():
     """Kill the controller, let the robot fall, start a new controller."""
     with SteppedGraph() as graph:
         graph.run(ONSET_S)
-        graph.remove(graph.controller)
-        graph.controller.destroy_node()
-        graph._nodes.remove(graph.controller)
+        graph.detach_controller(destroy=True)
         graph.run(1.5)
         restart = graph.t_s
-        ctrl = BalanceControllerNode(parameter_overrides=_overrides(
-            {'use_sim_time': False, 'lockstep': False, 'compute_on_sample': True}))
-        graph.controller = ctrl
-        graph._nodes.append(ctrl)
-        graph.executor.add_node(ctrl)
+        ctrl = BalanceControllerNode(parameter_overrides=_overrides(graph.controller_params))
+        graph.attach_controller(ctrl)
         graph.run(1.5)
         trace = graph.trace
         status = ctrl.last_output.status if hasattr(ctrl, 'last_output') else {}
@@ -89,10 +83,14 @@ def sensor_loss(fraction, seed=1):
     """Drop `fraction` of the joint_states and imu/data messages the controller gets."""
     rng = random.Random(seed)
     dropped = [0]
+
+    def drop(_topic):
+        lost = rng.random() < fraction
+        dropped[0] += lost
+        return lost
+
     with SteppedGraph() as graph:
-        for sub in graph.controller.subscriptions:
-            if sub.topic_name.endswith(('/joint_states', '/imu/data')):
-                sub.callback = _lossy(sub.callback, fraction, rng, dropped)
+        graph.drop = drop
         graph.run(ONSET_S + 3.0)
         trace = graph.trace
         mismatches = graph.controller.sample_mismatches
@@ -101,15 +99,6 @@ def sensor_loss(fraction, seed=1):
     return result('processes', f'DDS loses {fraction:.0%} of joint_states and imu/data '
                   'at the controller', 'rides through upright; the loss counted on diagnostics',
                   passed, observed, trace.detect_s(0.0), trace.safe_stop_s(0.0))
-
-
-def _lossy(callback, fraction, rng, dropped):
-    def lossy(msg):
-        if rng.random() < fraction:
-            dropped[0] += 1
-            return None
-        return callback(msg)
-    return lossy
 
 
 _BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n'

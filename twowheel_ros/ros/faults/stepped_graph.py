@@ -6,12 +6,16 @@ config/sim.yaml plus any overrides) and a probe node that records every
 `diagnostics` status and every `/rosout` line with the simulated time it arrived.
 The harness owns the clock: `step()` advances the sim one control period and
 publishes its sample (`SimNode.step_sample`), then spins until the controller has
-answered it (or, if it cannot, a few short waits), so every run is deterministic
-and faster than real time whatever the machine's load. The controller steps once
+taken every message of that sample and, if it computed a command, until the sim has
+that command: no wall-time limit decides what arrives when, so every run is
+deterministic and faster than real time whatever the machine's load. The controller steps once
 per complete sample (compute_on_sample), as in the real-time sim graph, and the sim
 applies the newest wheel_cmd: a controller that stops answering leaves the motor
 side to its own command timeout, as on the robot.
 """
+
+import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
@@ -24,6 +28,7 @@ from twowheel_ros.faults.verdicts import Event
 from twowheel_ros.faults.verdicts import Sample
 from twowheel_ros.faults.verdicts import Trace
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
+from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.qos import qos_for
@@ -31,9 +36,9 @@ from twowheel_ros.ros.sim_node import SimNode
 
 # The sim's own pacing timer never runs ahead of the harness at this factor.
 _IDLE_REAL_TIME_FACTOR = 0.01
-# Waits for a controller answer before the sample counts as unanswered, s (wall).
-_ANSWER_WAIT_S = 0.002
-_ANSWER_TRIES = 3
+# A message of the sample still missing after this wall time is lost (never, in-process).
+_DELIVERY_TIMEOUT_S = 10.0
+_SENSOR_TOPICS = ('joint_states', 'imu/data')
 # The controller's diagnostics timer is wall-clock: fast enough to see in a short run.
 _CONTROLLER_DIAG_PERIOD_S = 0.05
 ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
@@ -89,17 +94,62 @@ class SteppedGraph:
         ctrl_values = {'use_sim_time': False, 'lockstep': False, 'compute_on_sample': True,
                        'diagnostics_period': _CONTROLLER_DIAG_PERIOD_S}
         ctrl_values.update(controller_params or {})
+        self.controller_params = ctrl_values
         self.trace = Trace()
         self.executor = LeanExecutor()
         self.sim = SimNode(parameter_overrides=_overrides(sim_values))
-        self.controller = BalanceControllerNode(parameter_overrides=_overrides(ctrl_values))
         self.probe = ProbeNode(self.trace, self.sim.sim_time_s)
-        self._nodes = [self.sim, self.controller, self.probe]
+        self._nodes = [self.sim, self.probe]
         for node in self._nodes:
             self.executor.add_node(node)
+        self.controller = None
+        self._seen_ns = {}
+        # drop(topic) -> True loses that sensor message before the controller sees it.
+        self.drop = None
+        self.attach_controller(
+            BalanceControllerNode(parameter_overrides=_overrides(ctrl_values)))
         self.rig = self.sim.rig
         self.unanswered = 0
+        self.lost = 0
         self.spin(0.05)
+
+    def attach_controller(self, controller):
+        """Add `controller` to the graph, noting the stamp of every sensor message it takes."""
+        for sub in controller.subscriptions:
+            for topic in _SENSOR_TOPICS:
+                if sub.topic_name.endswith('/' + topic):
+                    sub.callback = self._noting(sub.callback, topic)
+        self._seen_ns = {topic: None for topic in _SENSOR_TOPICS}
+        self.controller = controller
+        self._nodes.append(controller)
+        self.executor.add_node(controller)
+
+    def _noting(self, callback, topic):
+        def noted(msg):
+            # A message `drop` loses never reaches the controller (lost in transport).
+            if self.drop is None or not self.drop(topic):
+                callback(msg)
+            self._seen_ns[topic] = conversions.stamp_to_ns(msg.header.stamp)
+        return noted
+
+    def detach_controller(self, destroy):
+        """Take the controller out of the executor (frozen), destroying it too if `destroy`."""
+        controller = self.controller
+        self.executor.remove_node(controller)
+        self._nodes.remove(controller)
+        self.controller = None
+        if destroy:
+            controller.destroy_node()
+        return controller
+
+    def _wait_for(self, done):
+        deadline = time.monotonic() + _DELIVERY_TIMEOUT_S
+        while not done():
+            if time.monotonic() > deadline:
+                self.lost += 1
+                return False
+            self.spin(0.001)
+        return True
 
     @property
     def t_s(self):
@@ -112,14 +162,20 @@ class SteppedGraph:
 
     def step(self):
         """Advance one control period, record the sample, let the controller answer."""
-        steps = self.controller.steps
-        self.sim.step_sample()
-        for _ in range(_ANSWER_TRIES):
-            self.spin(_ANSWER_WAIT_S)
-            if self.controller.steps != steps:
-                break
-        else:
-            self.unanswered += 1
+        ctrl = self.controller
+        steps = None if ctrl is None else ctrl.steps
+        sample_ns, had_wheels = self.sim.step_sample()
+        if ctrl is not None:
+            estimate = self.sim.imu.estimate
+            sent = ['imu/data'] if estimate is not None and math.isfinite(
+                estimate.theta_rad) and math.isfinite(estimate.rate_rad_s) else []
+            if had_wheels:
+                sent.append('joint_states')
+            self._wait_for(lambda: all(self._seen_ns[t] == sample_ns for t in sent))
+            if ctrl.steps != steps:
+                self._wait_for(lambda: self.sim.md25.last_cmd_sample_ns == sample_ns)
+            else:
+                self.unanswered += 1
         self.spin(0.0)
         truth = self.rig.true_state()
         self.trace.samples.append(Sample(truth.t_s, float(truth.q[2]), bool(truth.on_roller),
@@ -132,10 +188,6 @@ class SteppedGraph:
             if each_step is not None:
                 each_step(self.t_s)
             self.step()
-
-    def remove(self, node):
-        """Take `node` out of the executor (a frozen process: it runs no more callbacks)."""
-        self.executor.remove_node(node)
 
     def close(self):
         """Destroy every node of the graph."""
