@@ -41,16 +41,22 @@
     diagnostics_period: 0.5     # s (sim)
     command_timeout: 0.25       # s (sim) without a fresh wheel_cmd: 0 V and a WARN
     max_voltage: 12.0
-    counts_per_rev: 360
+    counts_per_rev: 0           # 0 = the vehicle file's wheel.encoder_counts_per_rev
     velocity_filter_tau: 0.01
     battery_warn_v: 10.5
     accel: 10
     bus_retries: 3
     frame_id: imu_link
+    burst_read: false           # one frame per axis (the 6-byte burst is unverified on the part)
+    revision_check: true        # STATUS and REVID read after every transaction
+    unlock_check: true          # STATUS read after the unlock sequence
+    startup_delay: 0.02         # s before the first frame
+    at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
     move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
     move_accel: 2000.0
     homing_rate: 200.0
     actuator_home_on_start: false   # the simulated board starts homed
+    watchdog_timeout: 0.5       # s (sim), the board brakes a move after this long without a frame
 
 /**/balance_controller:
   ros__parameters:

@@ -72,6 +72,8 @@ from trajectory_msgs.msg import JointTrajectory
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.estimator import TiltEstimate
+from twowheel_ros.control.period import CONTROL_RATE_HZ
+from twowheel_ros.model import kinematics
 from twowheel_ros.model import odometry
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.infra import conversions
@@ -90,7 +92,7 @@ TILT_SOURCES = ('auto', 'imu', 'loop')
 
 NODE_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('rate', 200.0, 'control rate (timer mode; lockstep follows the sim)', 'Hz',
+    ParamSpec('rate', CONTROL_RATE_HZ, 'control rate (timer mode; lockstep follows the sim)', 'Hz',
               low=1.0, high=2000.0, read_only=True),
     ParamSpec('lockstep', False, 'compute once per sensor sample (the sim lockstep mode)',
               read_only=True),
@@ -193,7 +195,8 @@ class OdometryTracker:
 
     def update(self, t_s, encoder_l_rad, encoder_r_rad, tilt_rad):
         """Advance with encoder angles relative to the body and the tilt at time t_s."""
-        d_l, d_r = odometry.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad, tilt_rad)
+        d_l, d_r = kinematics.wheel_angles_from_encoders(encoder_l_rad, encoder_r_rad,
+                                                         tilt_rad)
         if self._last is None:
             self._odometry.reset(d_l, d_r)
             self._last = (t_s, 0.0, 0.0, 0.0)

@@ -43,18 +43,22 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.period import CONTROL_PERIOD_S
+from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25I2c
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.stepper.driver import StepperLink
 from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.devices.stepper.motion_profile import StepScale
+from twowheel_ros.model import kinematics
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
 from twowheel_ros.ros.device_io.actuator_io import ActuatorIo
 from twowheel_ros.ros.device_io.imu_io import IMU_IO_PARAMS
 from twowheel_ros.ros.device_io.imu_io import ImuIo
+from twowheel_ros.ros.device_io.md25_io import check_counts_per_rev
 from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
 from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.infra import conversions
@@ -73,7 +77,8 @@ from twowheel_ros.sim.simulator import SimConfig
 # The parameter tables of the three I/O classes, minus what the sim fixes itself.
 _IO_PARAMS = tuple(spec for spec in MD25_IO_PARAMS + IMU_IO_PARAMS + ACTUATOR_IO_PARAMS
                    if spec.name not in ('error_limit', 'reconnect_period',
-                                        'diagnostics_period', 'invert_left', 'invert_right'))
+                                        'diagnostics_period', 'invert_left', 'invert_right',
+                                        'cycle_deadline'))
 _IO_NAMES = {spec.name for spec in _IO_PARAMS}
 # error_limit, reconnect_period and diagnostics_period are shared by the three parts.
 _SHARED_IO_PARAMS = (
@@ -86,9 +91,9 @@ _SHARED_IO_PARAMS = (
 
 SIM_PARAMS = (
     vehicle_params_file_spec(),
-    ParamSpec('control_period', 0.005, 'simulated time per sample (the control period)',
+    ParamSpec('control_period', CONTROL_PERIOD_S, 'simulated time per sample (the control period)',
               's', 0.001, 0.1, read_only=True),
-    ParamSpec('rate', 200.0, 'publish rate of sim/state and sim/ground_truth (sim time)',
+    ParamSpec('rate', CONTROL_RATE_HZ, 'publish rate of sim/state and sim/ground_truth (sim time)',
               'Hz', 1.0, 1000.0, read_only=True),
     ParamSpec('actuator_rate', 50.0, 'stepper status poll and payload_joint rate (sim time)',
               'Hz', 1.0, 1000.0, read_only=True),
@@ -175,7 +180,9 @@ class SimNode(GraphNode):
             out.update(extra)
             return out
 
-        self.md25 = Md25Io(self, self._connect_md25, settings(MD25_IO_PARAMS),
+        counts_per_rev = check_counts_per_rev(values['counts_per_rev'], params)
+        self.md25 = Md25Io(self, self._connect_md25,
+                           settings(MD25_IO_PARAMS, counts_per_rev=counts_per_rev),
                            'MD25 (sim rig emulator)', self.sim_time_s,
                            on_command=self._on_command)
         self.imu = ImuIo(self, self._connect_imu, TiltEstimator(params, self.period_s),
@@ -238,15 +245,22 @@ class SimNode(GraphNode):
         return driver
 
     def _connect_imu(self):
-        driver = Sca3000Driver(_Unclosable(self.rig.sca3000_spi), variant=self.params.imu_variant)
-        driver.initialise()
+        values = self.values
+        driver = Sca3000Driver(_Unclosable(self.rig.sca3000_spi), variant=self.params.imu_variant,
+                               burst_read=values['burst_read'],
+                               check_revid=values['revision_check'],
+                               unlock_check=values['unlock_check'],
+                               startup_delay_s=values['startup_delay'],
+                               at_rest_tolerance_g=values['at_rest_tolerance'])
+        driver.initialise(check_at_rest=self.imu.reconnects == 0 and not self.imu.faulted)
         return driver
 
     def _connect_stepper(self):
         link = StepperLink(_Unclosable(self.rig.stepper_port))
         link.handshake()
         limits = self._limits
-        link.configure(limits.max_steps, limits.max_rate_steps_s, limits.max_accel_steps_s2)
+        link.configure(limits.max_steps, limits.max_rate_steps_s, limits.max_accel_steps_s2,
+                       self.values['watchdog_timeout'])
         return link
 
     # -- time --------------------------------------------------------------------------
@@ -396,8 +410,8 @@ class SimNode(GraphNode):
         if truth_heard:
             p = self.params
             x_m, y_m, yaw = truth.pose
-            v = 0.5 * p.wheel_radius * (qd[0] + qd[1])
-            yaw_rate = p.wheel_radius * (qd[1] - qd[0]) / p.wheel_track
+            v = kinematics.forward(qd[0], qd[1], p)
+            yaw_rate = kinematics.yaw(qd[0], qd[1], p)
             self._truth_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw, pitch_rad=q[2], v_m_s=v, yaw_rate_rad_s=yaw_rate,
                 pitch_rate_rad_s=qd[2]))

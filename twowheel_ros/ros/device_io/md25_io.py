@@ -5,7 +5,7 @@ The MD25 side of the graph: driver reads to messages, commands to volts.
 emulator) and the sim node (on the simulated rig's emulator, in simulated time).
 """
 
-import math
+import types
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -13,10 +13,15 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import Int32MultiArray
 from std_srvs.srv import Trigger
 
+from twowheel_ros.devices.md25.driver import check_cycle_budget
 from twowheel_ros.devices.md25.driver import Md25Driver
 from twowheel_ros.devices.md25.driver import Md25Error
 from twowheel_ros.devices.md25.driver import Md25I2c
-from twowheel_ros.devices.md25.output import FULL_SCALE
+from twowheel_ros.devices.md25.driver import Md25Serial
+from twowheel_ros.devices.md25.driver import SERIAL_DEFAULT_STOPBITS
+from twowheel_ros.devices.md25.output import ACCEL_MAX
+from twowheel_ros.devices.md25.output import speed_to_volts
+from twowheel_ros.model import kinematics
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -29,14 +34,21 @@ TRANSPORTS = ('i2c', 'serial', 'emulator')
 RESET_SERVICE = 'md25_driver/reset_encoders'
 
 
+# A board reset or brown-out keeps the diagnostics at WARN this long after it was seen.
+RESET_WARN_S = 10.0
+# Without a set deadline a cycle's bus time may use this share of the period.
+DEFAULT_DEADLINE_FRACTION = 0.8
+
+
 # Parameters the MD25 part reads, shared by md25_driver and sim (which uses a subset).
 MD25_IO_PARAMS = (
     ParamSpec('command_timeout', 0.25, 'no fresh wheel_cmd within this: 0 V and a WARN',
               's', 0.01, 10.0),
     ParamSpec('max_voltage', 12.0, 'largest |wheel_cmd| accepted; larger is rejected',
               'V', 0.0, 24.0),
-    ParamSpec('counts_per_rev', 360, 'encoder counts per wheel revolution', 'counts',
-              1, 100000, read_only=True),
+    ParamSpec('counts_per_rev', 0, 'encoder counts per wheel revolution: 0 = '
+              'wheel.encoder_counts_per_rev of the vehicle file, which any other value must '
+              'equal', 'counts', 0, 100000, read_only=True),
     ParamSpec('velocity_filter_tau', 0.01,
               'time constant of the low-pass on the wheel rate (0 = raw difference)',
               's', 0.0, 1.0),
@@ -48,10 +60,13 @@ MD25_IO_PARAMS = (
     ParamSpec('diagnostics_period', 0.5,
               'time between diagnostics (and battery/current reads)', 's', 0.01, 60.0),
     ParamSpec('battery_warn_v', 10.5, 'battery below this: WARN', 'V', 0.0, 20.0),
-    ParamSpec('accel', 10, 'MD25 acceleration register (units per 25 ms)', '', 1, 10,
-              read_only=True),
+    ParamSpec('accel', ACCEL_MAX, 'MD25 acceleration register (units per 25 ms)', '', 1,
+              ACCEL_MAX, read_only=True),
     ParamSpec('bus_retries', 3, 'extra attempts after a failed bus transaction', '', 0, 20,
               read_only=True),
+    ParamSpec('cycle_deadline', 0.0,
+              'bus time a cycle may take, retries included, past it the cycle fails '
+              '(0 = 80 % of the period)', 's', 0.0, 1.0, read_only=True),
     ParamSpec('invert_left', False, 'mirror the left motor (volts and counts)',
               read_only=True),
     ParamSpec('invert_right', False, 'mirror the right motor (volts and counts)',
@@ -59,19 +74,34 @@ MD25_IO_PARAMS = (
 )
 
 
+def check_counts_per_rev(value, params):
+    """
+    Return the encoder counts per revolution for parameter value `value` (0 = the file's).
+
+    The estimator, the controller and the simulator take the resolution from the
+    vehicle file (`params`, VehicleParams): a node that converted counts with another
+    would feed them wrong angles, so a value that differs is refused.
+    """
+    file_value = params.wheel_encoder_counts_per_rev
+    if value not in (0, file_value):
+        raise ValueError(f'counts_per_rev {value} disagrees with wheel.encoder_counts_per_rev '
+                         f'{file_value} of {params.source}: set the resolution in the '
+                         f'vehicle file (counts_per_rev 0 takes it from there)')
+    return file_value
+
+
 def applied_volts(speeds, battery_v, invert_left=False, invert_right=False):
     """
     Return the (left_v, right_v) the MD25 applies for the speed bytes it was sent.
 
-    The board applies whole speed bytes (battery_v / 127 V each), not the volts
-    asked for; the tilt estimator needs what it really got, computed exactly as
-    `control_loop.BalanceLoop` computes it from its own command (same expression,
-    so both give the same float). `speeds` are the signed register values written
-    (after any inversion), so a mirrored motor is mirrored back.
+    The board applies whole speed bytes, not the volts asked for; the tilt estimator
+    needs what it really got, computed by `speed_to_volts` as `control_loop.BalanceLoop`
+    computes it from its own command (so both give the same float). `speeds` are the
+    signed register values written (after any inversion), so a mirrored motor is
+    mirrored back.
     """
-    scale = battery_v / FULL_SCALE
-    left_v = speeds[0] * scale
-    right_v = speeds[1] * scale
+    left_v = speed_to_volts(speeds[0], battery_v)
+    right_v = speed_to_volts(speeds[1], battery_v)
     return (-left_v if invert_left else left_v, -right_v if invert_right else right_v)
 
 
@@ -112,6 +142,8 @@ class Md25Io(DeviceLink):
         self.currents_a = None
         self._read_ok = False
         self._write_ok = False
+        self._resets_seen = 0
+        self._reset_seen_s = None
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
         self._ticks_pub = node.create_publisher(
@@ -208,18 +240,30 @@ class Md25Io(DeviceLink):
             if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
             return False
+        self.driver.begin_cycle()
         try:
             left, right = self.driver.read_encoders()
         except Md25Error as exc:
             self._error(exc)
             return False
+        finally:
+            self._note_resets(now_s)
         self._success(read=True)
-        scale = 2.0 * math.pi / self.settings['counts_per_rev']
+        scale = kinematics.encoder_count_rad(self.settings['counts_per_rev'])
         angles = (left * scale, right * scale)
         self._update_rates(angles, now_s)
         self.counts = (left, right)
         self.angles_rad = angles
         return True
+
+    def _note_resets(self, now_s):
+        resets = self.driver.stats.resets_detected
+        if resets != self._resets_seen:
+            self._resets_seen = resets
+            self._reset_seen_s = now_s
+            self._diag_now = True
+            self._log.warning(f'MD25 reset detected ({self.driver.last_reset_reason}): the '
+                              f'whole initialisation runs again before the next command')
 
     def publish_last(self, stamp):
         """Publish the last sample read with `stamp` (after `read`, or the lockstep re-offer)."""
@@ -278,6 +322,8 @@ class Md25Io(DeviceLink):
             self.applied_volts = (0.0, 0.0)
             self._error(exc)
             return
+        finally:
+            driver.end_cycle()
         self.applied_volts = applied_volts(speeds, driver.battery_v, driver.invert_left,
                                            driver.invert_right)
         self._success(read=False)
@@ -342,6 +388,9 @@ class Md25Io(DeviceLink):
             level, message = conversions.DIAG_ERROR, f'safe stop: {self.fault_reason}'
         elif self._timed_out:
             level, message = conversions.DIAG_WARN, 'command timeout: motors 0 V'
+        elif self._reset_seen_s is not None and now_s - self._reset_seen_s < RESET_WARN_S:
+            level, message = conversions.DIAG_WARN, (
+                f'board reset detected and re-initialised: {self.driver.last_reset_reason}')
         elif self.battery_v is not None and self.battery_v < self.settings['battery_warn_v']:
             level, message = conversions.DIAG_WARN, f'battery low: {self.battery_v:.1f} V'
         elif self._cmd is None:
@@ -360,8 +409,9 @@ class Md25Io(DeviceLink):
             'command_timeouts': self.command_timeouts,
             'rejected_commands': self.rejected_commands,
             **self.link_diagnostics(),
-            'hardware_timeout_enabled': (
-                '' if self.driver is None else self.driver.timeout_enabled),
+            'hardware_timeout': (
+                '' if self.driver is None else self.driver.hardware_timeout_report()),
+            'last_reset_reason': '' if self.driver is None else self.driver.last_reset_reason,
             'firmware_revision': '' if self.driver is None else self.driver.revision,
         }
         for key, value in stats.items():
@@ -376,6 +426,11 @@ class Md25Io(DeviceLink):
             self._close_driver()
 
 
+def cycle_deadline_s(values):
+    """Return the MD25 cycle deadline of the node's parameters (0 = 80 % of the period)."""
+    return values['cycle_deadline'] or DEFAULT_DEADLINE_FRACTION / values['rate']
+
+
 def make_connect(values, emulator=None):
     """
     Return the connect() callable of the MD25 for the node's parameter values.
@@ -384,7 +439,19 @@ def make_connect(values, emulator=None):
     `emulator` transport creates one if it is None).
     """
     kwargs = {'retries': values['bus_retries'], 'invert_left': values['invert_left'],
-              'invert_right': values['invert_right']}
+              'invert_right': values['invert_right'],
+              'cycle_deadline_s': cycle_deadline_s(values)}
+    transport = values['transport']
+    # Refuse a rate the line cannot carry now, with the figures, not at every reconnect.
+    # The in-process emulator has no wire to fill.
+    if transport == 'serial':
+        line = types.SimpleNamespace(baudrate=values['serial_baud'],
+                                     stopbits=SERIAL_DEFAULT_STOPBITS)
+        check_cycle_budget(Md25Serial(line, name=values['serial_port']), values['rate'],
+                           kwargs['cycle_deadline_s'])
+    elif transport == 'i2c':
+        check_cycle_budget(Md25I2c(None, name=values['i2c_bus']), values['rate'],
+                           kwargs['cycle_deadline_s'])
 
     def initialised(driver):
         try:
@@ -397,7 +464,6 @@ def make_connect(values, emulator=None):
             raise
         return driver
 
-    transport = values['transport']
     if transport == 'i2c':
         bus = values['i2c_bus']
         bus = int(bus) if bus.isdigit() else bus
