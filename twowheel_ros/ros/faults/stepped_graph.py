@@ -119,7 +119,7 @@ class SteppedGraph:
             for topic in _SENSOR_TOPICS:
                 if sub.topic_name.endswith('/' + topic):
                     sub.callback = self._noting(sub.callback, topic)
-        self._seen_ns = {topic: None for topic in _SENSOR_TOPICS}
+        self._seen_ns = dict.fromkeys(_SENSOR_TOPICS)
         self.controller = controller
         self._nodes.append(controller)
         self.executor.add_node(controller)
