@@ -53,9 +53,14 @@ def init_ros(domain_id=None):
 def run_rows(rows, progress=None):
     """Run `rows` ((fault, runner) pairs) in order; return their result dicts."""
     results = []
-    for _name, runner in rows:
+    for name, runner in rows:
         wall0 = time.monotonic()
-        row = runner()
+        try:
+            row = runner()
+        except Exception as exc:  # noqa: B902 - one broken row must not lose the others
+            row = {'group': '', 'fault': name, 'expected': '', 'passed': False,
+                   'observed': f'the row raised {type(exc).__name__}: {exc}',
+                   'detect_s': None, 'safe_stop_s': None}
         results.append(row)
         if progress is not None:
             progress(row, time.monotonic() - wall0)

@@ -238,6 +238,9 @@ def run_bad_input_row(fault, expected, topic, msg_type, messages, words, samples
                          suppress_health_check=list(HealthCheck))(given(source)(send))()
         except AssertionError as exc:
             failure = f'{exc} after {len(sent)} messages, the last: {_short(sent[-1])}'
+        except Exception as exc:  # noqa: B902 - a callback that raises is the finding
+            failure = (f'a callback raised {type(exc).__name__}: {exc} (the node would '
+                       f'crash) on message {len(sent)}: {_short(sent[-1])}')
         graph.run(0.5)
         trace = graph.trace
         answered = graph.controller.steps - steps0
