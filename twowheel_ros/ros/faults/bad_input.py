@@ -210,7 +210,7 @@ def run_bad_input_row(fault, expected, topic, msg_type, messages, words, samples
     `words`: what a refusal log line must contain (one of them).
     """
     with SteppedGraph() as graph:
-        pub = graph.probe.publisher(msg_type, topic)
+        pub = graph.publisher(msg_type, topic)
         cost = CallbackCost([graph.sim, graph.controller], topic)
         graph.run(SETTLE_S)
         onset = graph.t_s

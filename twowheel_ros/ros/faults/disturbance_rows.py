@@ -34,7 +34,7 @@ AFTER_S = 2.5
 def _push(impulse_ns):
     """Push once with `impulse_ns`; return (survived, recovery_s, stopped, trace)."""
     with SteppedGraph(sim_params={'disturbance_hold': PUSH_HOLD_S}) as graph:
-        pub = graph.probe.publisher(WrenchStamped, 'sim/disturbance')
+        pub = graph.publisher(WrenchStamped, 'sim/disturbance')
         graph.run(ONSET_S)
         onset = graph.t_s
         msg = WrenchStamped()
@@ -122,7 +122,7 @@ def mismatch_row(label, keys, factor):
         scales = {k: factor for k in keys if k[1] in data.get(k[0], {})}
         path = _scaled_vehicle(directory, scales)
         with SteppedGraph(sim_params={'vehicle_params_file': path}) as graph:
-            pub = graph.probe.publisher(Float64, 'payload/setpoint')
+            pub = graph.publisher(Float64, 'payload/setpoint')
             graph.run(ONSET_S)
             pub.publish(Float64(data=0.03))
             graph.run(4.0)

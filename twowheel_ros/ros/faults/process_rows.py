@@ -16,12 +16,14 @@ import subprocess
 import sys
 import time
 
+from rclpy.parameter import Parameter
+
 from twowheel_ros.faults.verdicts import DIAG_WARN
 from twowheel_ros.faults.verdicts import judge_ride_through
 from twowheel_ros.faults.verdicts import judge_safe_stop
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
 from twowheel_ros.ros.faults.rig_rows import result
-from twowheel_ros.ros.faults.stepped_graph import _overrides
+from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
 
 ONSET_S = 1.0
@@ -63,7 +65,8 @@ def controller_restarted():
         graph.detach_controller(destroy=True)
         graph.run(1.5)
         restart = graph.t_s
-        ctrl = BalanceControllerNode(parameter_overrides=_overrides(graph.controller_params))
+        ctrl = BalanceControllerNode(namespace=graph.namespace, parameter_overrides=(
+            parameter_overrides(graph.controller_params)))
         graph.attach_controller(ctrl)
         graph.run(1.5)
         trace = graph.trace
@@ -109,10 +112,9 @@ RATE_SHARE = 0.9
 def cpu_starvation(duration_s=5.0):
     """Run the real-time graph while one busy process per core competes for the CPU."""
     cores = os.cpu_count() or 1
-    with SteppedGraph(sim_params={'real_time_factor': 1.0},
-                      controller_params={'diagnostics_period': 0.5}) as graph:
-        graph.sim._wall_start_s = time.monotonic()
-        graph.sim._sim_start_s = graph.t_s
+    with SteppedGraph(controller_params={'diagnostics_period': 0.5}) as graph:
+        # The sim paces itself in real time from now on (a change re-anchors its pacing).
+        graph.sim.set_parameters([Parameter('real_time_factor', value=1.0)])
         burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s + 0.5)])
                    for _ in range(cores)]
         wall0, sim0, steps0 = time.monotonic(), graph.t_s, graph.controller.steps

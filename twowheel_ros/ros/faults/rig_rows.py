@@ -28,7 +28,7 @@ def run_rig_row(row):
     plan = FaultPlan(row.entries)
     with SteppedGraph() as graph:
         if row.payload_setpoint_m is not None:
-            pub = graph.probe.publisher(Float64, 'payload/setpoint')
+            pub = graph.publisher(Float64, 'payload/setpoint')
             graph.spin(0.01)
             pub.publish(Float64(data=float(row.payload_setpoint_m)))
         graph.run(ONSET_S)

@@ -14,7 +14,9 @@ applies the newest wheel_cmd: a controller that stops answering leaves the motor
 side to its own command timeout, as on the robot.
 """
 
+import itertools
 import math
+import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -39,24 +41,28 @@ _IDLE_REAL_TIME_FACTOR = 0.01
 # A message of the sample still missing after this wall time is lost (never, in-process).
 _DELIVERY_TIMEOUT_S = 10.0
 _SENSOR_TOPICS = ('joint_states', 'imu/data')
+_DISCOVERY_TIMEOUT_S = 60.0
+_GRAPH_NUMBERS = itertools.count(1)
 # The controller's diagnostics timer is wall-clock: fast enough to see in a short run.
 _CONTROLLER_DIAG_PERIOD_S = 0.05
 ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _overrides(values):
+def parameter_overrides(values):
+    """Return rclpy Parameters for a {name: value} dict (node parameter_overrides)."""
     return [Parameter(name, value=value) for name, value in values.items()]
 
 
 class ProbeNode(GraphNode):
     """Records diagnostics and log lines into a `Trace`, stamped with `now_s()`."""
 
-    def __init__(self, trace, now_s):
-        """Subscribe to `diagnostics` and `/rosout`."""
-        super().__init__('fault_probe', start_parameter_services=False)
+    def __init__(self, trace, now_s, namespace):
+        """Subscribe to `diagnostics` and `/rosout` (the lines of `namespace`'s nodes)."""
+        super().__init__('fault_probe', namespace=namespace, start_parameter_services=False)
         self.trace = trace
         self._now_s = now_s
+        self._logger_prefix = namespace.strip('/').replace('/', '.') + '.'
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
                                  qos_for('diagnostics'))
         self.create_subscription(Log, '/rosout', self._on_log, ROSOUT_QOS)
@@ -71,7 +77,7 @@ class ProbeNode(GraphNode):
                 Event(t_s, level, status.name, status.message, values))
 
     def _on_log(self, msg):
-        if msg.name == self.get_name():
+        if not msg.name.startswith(self._logger_prefix) or msg.name.endswith('.fault_probe'):
             return
         self.trace.logs.append(Event(self._now_s(), msg.level, msg.name, msg.msg))
 
@@ -97,8 +103,11 @@ class SteppedGraph:
         self.controller_params = ctrl_values
         self.trace = Trace()
         self.executor = LeanExecutor()
-        self.sim = SimNode(parameter_overrides=_overrides(sim_values))
-        self.probe = ProbeNode(self.trace, self.sim.sim_time_s)
+        # A namespace of its own: no other graph on this DDS domain can reach this one.
+        self.namespace = f'/fault_graph_{os.getpid()}_{next(_GRAPH_NUMBERS)}'
+        self.sim = SimNode(namespace=self.namespace,
+                           parameter_overrides=parameter_overrides(sim_values))
+        self.probe = ProbeNode(self.trace, self.sim.sim_time_s, self.namespace)
         self._nodes = [self.sim, self.probe]
         for node in self._nodes:
             self.executor.add_node(node)
@@ -107,11 +116,43 @@ class SteppedGraph:
         # drop(topic) -> True loses that sensor message before the controller sees it.
         self.drop = None
         self.attach_controller(
-            BalanceControllerNode(parameter_overrides=_overrides(ctrl_values)))
+            BalanceControllerNode(namespace=self.namespace,
+                                  parameter_overrides=parameter_overrides(ctrl_values)))
         self.rig = self.sim.rig
         self.unanswered = 0
         self.lost = 0
-        self.spin(0.05)
+        # The sim's own pacing counts from now (a change re-anchors it): the wall time
+        # discovery took must not let it step on its own before the harness does.
+        self.sim.set_parameters([Parameter('real_time_factor', value=_IDLE_REAL_TIME_FACTOR)])
+
+    def wait_matched(self):
+        """
+        Spin until every publisher of the graph reaches each subscription of its topic.
+
+        DDS discovery takes wall time, and a message published before its reader is
+        matched is lost: without this wait the first samples would be lost or not
+        depending on the machine's load.
+        """
+        readers = {}
+        for node in self._nodes:
+            for sub in node.subscriptions:
+                readers[sub.topic_name] = readers.get(sub.topic_name, 0) + 1
+        pubs = [(pub, readers[pub.topic_name]) for node in self._nodes
+                for pub in node.publishers if pub.topic_name in readers]
+        deadline = time.monotonic() + _DISCOVERY_TIMEOUT_S
+        while any(pub.get_subscription_count() < count for pub, count in pubs):
+            if time.monotonic() > deadline:
+                missing = sorted({pub.topic_name for pub, count in pubs
+                                  if pub.get_subscription_count() < count})
+                raise RuntimeError(f'DDS discovery incomplete after {_DISCOVERY_TIMEOUT_S} s: '
+                                   f'{", ".join(missing)}')
+            self.spin(0.01)
+
+    def publisher(self, msg_type, topic):
+        """Return a probe publisher on `topic`, matched to the graph's readers of it."""
+        pub = self.probe.publisher(msg_type, topic)
+        self.wait_matched()
+        return pub
 
     def attach_controller(self, controller):
         """Add `controller` to the graph, noting the stamp of every sensor message it takes."""
@@ -123,13 +164,16 @@ class SteppedGraph:
         self.controller = controller
         self._nodes.append(controller)
         self.executor.add_node(controller)
+        self.wait_matched()
 
     def _noting(self, callback, topic):
         def noted(msg):
             # A message `drop` loses never reaches the controller (lost in transport).
             if self.drop is None or not self.drop(topic):
                 callback(msg)
-            self._seen_ns[topic] = conversions.stamp_to_ns(msg.header.stamp)
+            # The actuator's joint_states (payload only) shares the sample's stamp.
+            if topic != 'joint_states' or conversions.LEFT_WHEEL_JOINT in msg.name:
+                self._seen_ns[topic] = conversions.stamp_to_ns(msg.header.stamp)
         return noted
 
     def detach_controller(self, destroy):
