@@ -5,26 +5,36 @@ The first rows run on the stepped graph: a frozen controller is taken out of the
 executor (it runs no more callbacks; its node lives on), a killed one is destroyed
 without its shutdown hook (as after SIGKILL), a restarted one is a new
 `BalanceControllerNode`; message loss drops a seeded fraction of the sensor messages
-the controller receives. The CPU row runs the same two nodes paced by the sim's own
-real-time timer while one busy process per core competes for the CPU.
+the controller receives. The CPU row runs `twowheel_bringup --sim` (separate processes, real
+time) while one busy process per core competes for the CPU.
 """
 
 import math
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
 
-from rclpy.parameter import Parameter
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
 
 from twowheel_ros.faults.verdicts import DIAG_WARN
 from twowheel_ros.faults.verdicts import judge_ride_through
 from twowheel_ros.faults.verdicts import judge_safe_stop
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
+from twowheel_ros.ros.balance_controller_node import state_fields
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.graph_node import GraphNode
+from twowheel_ros.ros.infra.lean_executor import LeanExecutor
+from twowheel_ros.ros.infra.qos import qos_for
 
 ONSET_S = 1.0
 # The MD25 side's command timeout (config/sim.yaml) plus its output ramp to 0 V.
@@ -109,45 +119,125 @@ _BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end
 RATE_SHARE = 0.9
 
 
-def cpu_starvation(duration_s=5.0):
-    """Run the real-time graph while one busy process per core competes for the CPU."""
+def cpu_starvation(duration_s=5.0, startup_timeout_s=60.0):
+    """
+    Run `twowheel_bringup --sim` (real time, separate processes) with a busy process per core.
+
+    The graph runs in a namespace of its own; a probe in this process counts the
+    controller's state messages (one per step), watches the true tilt and roller contact
+    on sim/state and sim/totals, and looks for deadline-miss counts on diagnostics.
+    """
     cores = os.cpu_count() or 1
-    with SteppedGraph(controller_params={'diagnostics_period': 0.5}) as graph:
-        # The sim paces itself in real time from now on (a change re-anchors its pacing).
-        graph.sim.set_parameters([Parameter('real_time_factor', value=1.0)])
-        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s + 0.5)])
+    namespace = f'/fault_cpu_{os.getpid()}'
+    probe = _RealTimeProbe(namespace)
+    bringup = subprocess.Popen(
+        [sys.executable, '-m', 'twowheel_ros.ros.bringup', '--sim', '--no-trajectory',
+         '--namespace', namespace, '--grace', '3'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    burners = []
+    try:
+        if not probe.spin_until(lambda: probe.steps >= 200, startup_timeout_s):
+            return result('processes', CPU_FAULT, CPU_EXPECTED, False,
+                          f'the real-time graph did not start within {startup_timeout_s:g} s',
+                          None, None)
+        probe.reset()
+        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)])
                    for _ in range(cores)]
-        wall0, sim0, steps0 = time.monotonic(), graph.t_s, graph.controller.steps
-        samples = []
-        while time.monotonic() - wall0 < duration_s:
-            graph.spin(0.01)
-            truth = graph.rig.true_state()
-            samples.append((truth.t_s, truth.q[2], truth.on_roller))
+        wall0 = time.monotonic()
+        probe.spin_until(lambda: False, duration_s)
         wall = time.monotonic() - wall0
         load = os.getloadavg()[0]
-        sim_s = graph.t_s - sim0
-        steps = graph.controller.steps - steps0
+    finally:
         for proc in burners:
             proc.wait()
-        nominal_hz = 1.0 / graph.sim.period_s
-        tripped = bool(getattr(graph.controller, 'last_output', None)
-                       and graph.controller.last_output.status.get('tripped'))
-        idle = all(abs(v) < 1e-9 for v in graph.rig.md25.motor_volts())
-        diag_keys = {k for e in graph.trace.diagnostics for k in (e.values or {})}
-    fell = any(s[2] for s in samples)
-    worst = max((abs(s[1]) for s in samples), default=0.0)
-    misses_reported = any('miss' in k or 'deadline' in k for k in diag_keys)
-    rate_hz = steps / wall if wall else 0.0
-    observed = (f'{cores} busy processes for {duration_s:g} s: sim ran {sim_s / wall:.2f}x real '
-                f'time, controller {rate_hz:.0f} Hz, {"FELL" if fell else "upright"} (worst tilt '
-                f'{math.degrees(worst):.1f} deg), deadline misses on diagnostics: '
-                f'{"yes" if misses_reported else "no such value"}, load average '
-                f'{load:.1f} (1 min) at the end')
-    held = not fell and rate_hz >= RATE_SHARE * nominal_hz
-    stopped = tripped and idle
-    return result('processes', 'CPU starvation: one busy process per core, real-time graph',
-                  'upright at the control rate or a safe stop; deadline misses counted on '
-                  'diagnostics', (held or stopped) and misses_reported, observed, None, None)
+        bringup.send_signal(signal.SIGINT)
+        try:
+            bringup.wait(timeout=20.0)
+        except subprocess.TimeoutExpired:
+            bringup.kill()
+            bringup.wait()
+        probe.close()
+    rate_hz = probe.steps / wall
+    misses = sorted(k for k in probe.diag_keys if 'miss' in k or 'deadline' in k)
+    held = not probe.fell and rate_hz >= RATE_SHARE * probe.nominal_hz
+    # A stop counts as degrading safely only if it came before the fall.
+    stopped = probe.tripped and not probe.fell
+    observed = (f'{cores} busy processes for {duration_s:g} s (load average {load:.1f}, 1 min): '
+                f'controller {rate_hz:.0f} Hz of {probe.nominal_hz:.0f}, '
+                f'{"FELL" if probe.fell else "upright"} (worst tilt '
+                f'{math.degrees(probe.worst_rad):.1f} deg), '
+                f'{"tripped" if probe.tripped else "not tripped"}, control-loop deadline misses '
+                f'on diagnostics: {", ".join(misses) or "no such value"}')
+    return result('processes', CPU_FAULT, CPU_EXPECTED, (held or stopped) and bool(misses),
+                  observed, None, None)
+
+
+CPU_FAULT = 'CPU starvation: one busy process per core, twowheel_bringup --sim in real time'
+CPU_EXPECTED = ('upright at 90 % of the control rate or more, or a safe stop before a fall; '
+                "the control loop's deadline misses counted on diagnostics")
+
+
+class _RealTimeProbe:
+    """A node in `namespace` that watches the real-time sim graph."""
+
+    def __init__(self, namespace):
+        self.node = GraphNode('fault_cpu_probe', namespace=namespace,
+                              start_parameter_services=False)
+        self.executor = LeanExecutor()
+        self.executor.add_node(self.node)
+        self.nominal_hz = 1.0 / CONTROL_PERIOD_S
+        self.diag_keys = set()
+        self.reset()
+        node = self.node
+        node.create_subscription(Float64MultiArray, 'balance_controller/state', self._on_state,
+                                 qos_for('balance_controller/state'))
+        node.create_subscription(JointState, 'sim/state', self._on_sim_state,
+                                 qos_for('sim/state'))
+        node.create_subscription(Float64MultiArray, 'sim/totals', self._on_totals,
+                                 qos_for('sim/totals'))
+        node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag,
+                                 qos_for('diagnostics'))
+
+    def reset(self):
+        """Start counting afresh."""
+        self.steps = 0
+        self.worst_rad = 0.0
+        self.fell = False
+        self.tripped = False
+
+    def _on_state(self, msg):
+        self.steps += 1
+        fields = state_fields(msg)
+        self.tripped = self.tripped or fields.get('tripped', 0.0) > 0.5
+
+    def _on_sim_state(self, msg):
+        if conversions.BODY_PITCH_JOINT in msg.name:
+            pitch = msg.position[list(msg.name).index(conversions.BODY_PITCH_JOINT)]
+            self.worst_rad = max(self.worst_rad, abs(pitch))
+
+    def _on_totals(self, msg):
+        names = msg.layout.dim[0].label.split(',') if msg.layout.dim else []
+        if 'on_roller' in names and msg.data[names.index('on_roller')] > 0.5:
+            self.fell = True
+
+    def _on_diag(self, msg):
+        # The control loop's own deadline counts (not a device's bus deadline).
+        for status in msg.status:
+            if 'control loop' in status.name:
+                self.diag_keys.update(kv.key for kv in status.values)
+
+    def spin_until(self, done, timeout_s):
+        """Spin until done() or timeout_s wall seconds; return done()."""
+        deadline = time.monotonic() + timeout_s
+        while not done() and time.monotonic() < deadline:
+            self.executor.spin_once(0.01)
+        return done()
+
+    def close(self):
+        """Destroy the probe node."""
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
 
 
 def process_rows():
