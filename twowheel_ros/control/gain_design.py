@@ -27,6 +27,7 @@ import scipy.linalg
 import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
+from twowheel_ros.control.loop_params import schedules_to_params
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25.output import RAMP_TICK_S as MD25_TICK_S
 from twowheel_ros.model import linear_model
@@ -84,7 +85,6 @@ class DesignWeights:
 # blends to it at a large tilt (doc/decisions/recovery-mode.md).
 RECOVERY_WEIGHTS = {'common_rate_v_per_s': 5.0, 'tilt_rate': 0.2}
 BLEND_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
-RECOVERY_PREFIX = 'lqr_recovery_'
 
 
 def _dlqr(phi, gam, qmat, rmat):
@@ -404,14 +404,6 @@ def weight_loop_params(params, items, period_s=CONTROL_PERIOD_S):
     return schedules_to_params(
         design_schedule(params, weights=weights, period_s=period_s),
         design_recovery_schedule(params, weights=weights, period_s=period_s))
-
-
-def schedules_to_params(schedule, recovery=None):
-    """Return the loop's gain parameters: the lqr_* lists (and the lqr_recovery_* ones)."""
-    out = schedule.to_param_dict()
-    if recovery is not None:
-        out.update(recovery.to_param_dict(RECOVERY_PREFIX))
-    return out
 
 
 def schedule_params(schedule, recovery=None):
