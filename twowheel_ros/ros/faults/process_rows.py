@@ -106,7 +106,7 @@ def sensor_loss(fraction, seed=1):
         graph.drop = drop
         graph.run(ONSET_S + 3.0)
         trace = graph.trace
-        mismatches = graph.controller.sample_mismatches
+        mismatches = graph.controller.pairing.mismatches
     passed, observed = judge_ride_through(trace, 0.0)
     observed += f'; {dropped[0]} messages dropped, {mismatches} incomplete samples'
     return result('processes', f'DDS loses {fraction:.0%} of joint_states and imu/data '
