@@ -82,7 +82,7 @@ RIG_ROWS = (
     RigRow('actuators', 'battery sags from 12 V to 9 V', RIDE,
            (_at(inj.BatterySag(9.0)),), fast=True),
     RigRow('actuators', 'MD25 reset (power-on state at full battery)', RIDE,
-           (_at(inj.Md25PowerCycle()),)),
+           (_at(inj.Md25PowerCycle()),), fast=True),
     RigRow('actuators', 'MD25 brown-out to 4 V for 20 ms (logic resets)', RIDE,
            (_at(inj.Md25Brownout(4.0), 0.02),)),
     RigRow('actuators', 'stepper stall during a payload move', RIDE,

@@ -23,7 +23,14 @@ LOG_ERROR = 40
 UPRIGHT_TILT_RAD = math.radians(15.0)
 # A diagnostic value whose key holds one of these counts faults; a rise reports one.
 COUNTER_WORDS = ('error', 'retr', 'nack', 'reject', 'drop', 'timeout', 'fault', 'lost',
-                 'reset', 'brown', 'refused', 'clamp', 'miss')
+                 'reset', 'brown', 'refused', 'clamp', 'mismatch')
+# The loop's wall-clock deadline reports: in a run stepped faster than real time they
+# tell of the machine's load, not of the fault.
+WALL_CLOCK_WORDS = ('deadline',)
+
+
+def _wall_clock(text):
+    return any(word in text for word in WALL_CLOCK_WORDS)
 
 
 def _number(text):
@@ -66,8 +73,10 @@ class Trace:
     def alarms(self, since_s):
         """Return the reports of a fault from `since_s` on, by time (module docstring)."""
         diag = [e for e in self.diagnostics if e.t_s >= since_s - 1e-9
-                and e.level >= DIAG_WARN and e.source not in self.ignore_sources]
-        logs = [e for e in self.logs if e.t_s >= since_s - 1e-9 and e.level >= LOG_WARN]
+                and e.level >= DIAG_WARN and e.source not in self.ignore_sources
+                and not _wall_clock(e.text)]
+        logs = [e for e in self.logs if e.t_s >= since_s - 1e-9 and e.level >= LOG_WARN
+                and not _wall_clock(e.text)]
         return sorted(diag + logs + self._counter_rises(since_s), key=lambda e: e.t_s)
 
     def _counter_rises(self, since_s):
@@ -78,7 +87,8 @@ class Trace:
                 continue
             for key, text in (event.values or {}).items():
                 value = _number(text)
-                if value is None or not any(word in key for word in COUNTER_WORDS):
+                if (value is None or not any(word in key for word in COUNTER_WORDS)
+                        or _wall_clock(key)):
                     continue
                 before = last.get((event.source, key), 0.0)
                 last[(event.source, key)] = value

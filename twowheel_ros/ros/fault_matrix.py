@@ -29,8 +29,8 @@ from twowheel_ros.ros.faults.process_rows import process_rows
 from twowheel_ros.ros.faults.rig_rows import run_rig_row
 
 # The graph rows of the fast subset (the rig rows mark theirs in the catalogue).
-FAST_ROWS = ('cmd_vel: NaN/inf/huge speeds (hypothesis)', 'parameters of sim',
-             'controller frozen')
+FAST_ROWS = ('cmd_vel: NaN/inf/huge speeds (hypothesis)', 'wheel_trajectory: 100 000 points',
+             'parameters of balance_controller', 'parameters of sim', 'controller frozen')
 
 
 def all_rows(fast=False):
