@@ -105,3 +105,23 @@ def test_fast_fault_matrix_row_passes(name, ros_domain_id):
         rclpy.try_shutdown()
     assert set(ROW_KEYS) <= set(row)
     assert row['passed'], row['observed']
+
+
+def test_stepped_graph_advances_one_period_per_step_and_repeats_bit_for_bit(ros_domain_id):
+    from twowheel_ros.ros import fault_matrix
+    from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
+    import rclpy
+    fault_matrix.init_ros(domain_id=ros_domain_id)
+    runs = []
+    try:
+        for _ in range(2):
+            with SteppedGraph() as graph:
+                t0 = graph.t_s
+                graph.run(0.5)
+                assert graph.t_s == pytest.approx(t0 + 0.5, abs=1e-9)
+                assert graph.unanswered == 0 and graph.lost == 0
+                runs.append([(s.t_s, s.pitch_rad, s.motor_volts) for s in graph.trace.samples])
+    finally:
+        rclpy.try_shutdown()
+    assert len(runs[0]) == 100
+    assert runs[0] == runs[1]
