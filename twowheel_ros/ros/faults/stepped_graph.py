@@ -79,7 +79,9 @@ class ProbeNode(GraphNode):
     def _on_log(self, msg):
         if not msg.name.startswith(self._logger_prefix) or msg.name.endswith('.fault_probe'):
             return
-        self.trace.logs.append(Event(self._now_s(), msg.level, msg.name, msg.msg))
+        # The node's own name: the graph's namespace differs from run to run.
+        name = msg.name[len(self._logger_prefix):]
+        self.trace.logs.append(Event(self._now_s(), msg.level, name, msg.msg))
 
     def publisher(self, msg_type, topic, qos=None):
         """Return (creating once) a publisher of `msg_type` on `topic`."""
