@@ -34,6 +34,8 @@
   <exec_depend>python3-spidev</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the fault matrix (twowheel_ros.ros.fault_matrix) generates its bad input with it -->
+  <exec_depend>python3-hypothesis</exec_depend>
   <!-- PyPI-only (mcap==1.6.0): a '-pip' rosdep key; see README if rosdep lacks it -->
   <exec_depend>python3-mcap-pip</exec_depend>
 

@@ -22,6 +22,7 @@ ROSDEP_KEYS = {
     'builtin_interfaces': 'builtin_interfaces',
     'diagnostic_msgs': 'diagnostic_msgs',
     'geometry_msgs': 'geometry_msgs',
+    'hypothesis': 'python3-hypothesis',
     'launch': 'launch',
     'launch_ros': 'launch_ros',
     'matplotlib': 'python3-matplotlib',
