@@ -13,7 +13,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 # What `make test` runs (pytest options, including the per-test timeout, are in setup.cfg).
 TESTS ?= test
 
-.PHONY: venv test demo faults lint bench clean
+.PHONY: venv test demo faults lint bench tables clean
 
 venv: $(STAMP)
 
@@ -47,9 +47,15 @@ faults: venv
 lint: venv
 	$(VPY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_package_xml.py
 
+# The speed benches (bench/perf/, each with --quick; FULL=1 for their own longer defaults)
+# into bench/results/perf.json, then the table.
 bench: venv
-	@benches="$(wildcard bench/bench_*.py)"; if [ -z "$$benches" ]; then echo 'no bench/bench_*.py scripts'; exit 1; fi; \
-	for b in $$benches; do echo "== $$b"; $(VPY) $$b || exit 1; done
+	$(VPY) bench/perf/run_perf.py $(if $(FULL),--full,)
+
+# The result tables of doc/results.md and doc/performance.md, from the fresh JSON of
+# `make demo` (report/summary.json) and the benches (bench/results/), copied to doc/data/.
+tables: venv
+	$(VPY) tools/results_tables.py --collect
 
 clean:
 	rm -rf $(VENV) build install log report

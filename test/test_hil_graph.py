@@ -397,7 +397,7 @@ def _check_against_headless(probe, controller, problems):
     check(problems, not head.tripped,
           f'headless runner fell too ({head.trip_reason}): the core does not balance')
     # Settling within the band is a control target of doc/control.md (scored by
-    # bench/bench_scenarios.py); the graph must reproduce the headless verdict.
+    # bench/experiments/bench_scenarios.py); the graph must reproduce the headless verdict.
     check(problems, (graph_m['settling_time_s'] is None) == (head_m['settling_time_s'] is None),
           f'graph settling {graph_m["settling_time_s"]}, headless {head_m["settling_time_s"]}')
     for key, (absolute, relative) in MARGINS.items():

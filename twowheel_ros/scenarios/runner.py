@@ -279,7 +279,7 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     the simulator's true tilt and tilt rate instead of its estimate: a diagnosis
     that separates estimator errors from controller errors, never a score.
     `sim_config` (direct path only) replaces the simulator settings, for diagnoses
-    that switch single realisms off (bench/bench_realism.py); `initial_tilt_rad`
+    that switch single realisms off (bench/experiments/bench_realism.py); `initial_tilt_rad`
     starts the body tilted, at rest. `plant_io`, a sensor path built by the caller
     (the methods of `RigIo`), replaces `io`: a robot whose physics differ from
     `params`, which the loop is designed from.
