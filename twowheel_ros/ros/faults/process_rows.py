@@ -1,0 +1,252 @@
+"""
+Process rows of the fault matrix: controller lost or restarted, messages lost, CPU starved.
+
+The first rows run on the stepped graph: a frozen controller is taken out of the
+executor (it runs no more callbacks; its node lives on), a killed one is destroyed
+without its shutdown hook (as after SIGKILL), a restarted one is a new
+`BalanceControllerNode`; message loss drops a seeded fraction of the sensor messages
+the controller receives. The CPU row runs `twowheel_bringup --sim` (separate processes, real
+time) while one busy process per core competes for the CPU.
+"""
+
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
+
+from twowheel_ros.faults.verdicts import DIAG_WARN
+from twowheel_ros.faults.verdicts import judge_ride_through
+from twowheel_ros.faults.verdicts import judge_safe_stop
+from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
+from twowheel_ros.ros.balance_controller_node import state_fields
+from twowheel_ros.ros.faults.rig_rows import result
+from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
+from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.graph_node import GraphNode
+from twowheel_ros.ros.infra.lean_executor import LeanExecutor
+from twowheel_ros.ros.infra.qos import qos_for
+
+ONSET_S = 1.0
+# The MD25 side's command timeout (config/sim.yaml) plus its output ramp to 0 V.
+COMMAND_LOSS_STOP_S = 0.35
+
+
+def _controller_lost(fault, kill):
+    with SteppedGraph() as graph:
+        graph.run(ONSET_S)
+        onset = graph.t_s
+        frozen = graph.detach_controller(destroy=kill)
+        graph.run(2.0)
+        if not kill:
+            frozen.destroy_node()
+        trace = graph.trace
+    # A lost command stream is the motor side's WARN (command timeout), by its contract.
+    passed, observed = judge_safe_stop(trace, onset, COMMAND_LOSS_STOP_S, DIAG_WARN)
+    return result('processes', fault,
+                  f'the motor side stops at 0 V within {COMMAND_LOSS_STOP_S:g} s (its command '
+                  'timeout), latched, reported on diagnostics and in the log', passed,
+                  observed, trace.detect_s(onset), trace.safe_stop_s(onset))
+
+
+def controller_frozen():
+    """Freeze the controller (no more callbacks) while balancing."""
+    return _controller_lost('controller frozen (no callbacks run) while balancing', False)
+
+
+def controller_killed():
+    """Kill the controller (no shutdown hook) while balancing."""
+    return _controller_lost('controller killed (no shutdown hook) while balancing', True)
+
+
+def controller_restarted():
+    """Kill the controller, let the robot fall, start a new controller."""
+    with SteppedGraph() as graph:
+        graph.run(ONSET_S)
+        graph.detach_controller(destroy=True)
+        graph.run(1.5)
+        restart = graph.t_s
+        ctrl = BalanceControllerNode(namespace=graph.namespace, parameter_overrides=(
+            parameter_overrides(graph.controller_params)))
+        graph.attach_controller(ctrl)
+        graph.run(1.5)
+        trace = graph.trace
+        status = ctrl.last_output.status if hasattr(ctrl, 'last_output') else {}
+    after = [s for s in trace.samples if s.t_s > restart]
+    worst_v = max((abs(v) for s in after for v in s.motor_volts), default=0.0)
+    tripped = bool(status.get('tripped'))
+    state = f'tripped: {status.get("trip_reason")}' if tripped else 'not tripped'
+    observed = (f'after the restart (robot on its roller): worst board output {worst_v:.2f} V, '
+                f'controller {state}')
+    return result('processes', 'controller restarted after a kill (the robot has fallen)',
+                  'the new controller starts safe: 0 V at the motors, no jump',
+                  worst_v < 1e-9, observed, None, None)
+
+
+def sensor_loss(fraction, seed=1):
+    """Drop `fraction` of the joint_states and imu/data messages the controller gets."""
+    rng = random.Random(seed)
+    dropped = [0]
+
+    def drop(_topic):
+        lost = rng.random() < fraction
+        dropped[0] += lost
+        return lost
+
+    with SteppedGraph() as graph:
+        graph.drop = drop
+        graph.run(ONSET_S + 3.0)
+        trace = graph.trace
+        mismatches = graph.controller.pairing.mismatches
+    passed, observed = judge_ride_through(trace, 0.0)
+    observed += f'; {dropped[0]} messages dropped, {mismatches} incomplete samples'
+    return result('processes', f'DDS loses {fraction:.0%} of joint_states and imu/data '
+                  'at the controller', 'rides through upright; the loss counted on diagnostics',
+                  passed, observed, trace.detect_s(0.0), trace.safe_stop_s(0.0))
+
+
+_BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n'
+# Held by the graph under starvation: this share of its nominal control rate.
+RATE_SHARE = 0.9
+
+
+def cpu_starvation(duration_s=5.0, startup_timeout_s=60.0):
+    """
+    Run `twowheel_bringup --sim` (real time, separate processes) with a busy process per core.
+
+    The graph runs in a namespace of its own; a probe in this process counts the
+    controller's state messages (one per step), watches the true tilt and roller contact
+    on sim/state and sim/totals, and looks for deadline-miss counts on diagnostics.
+    """
+    cores = os.cpu_count() or 1
+    namespace = f'/fault_cpu_{os.getpid()}'
+    probe = _RealTimeProbe(namespace)
+    bringup = subprocess.Popen(
+        [sys.executable, '-m', 'twowheel_ros.ros.bringup', '--sim', '--no-trajectory',
+         '--namespace', namespace, '--grace', '3'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    burners = []
+    try:
+        if not probe.spin_until(lambda: probe.steps >= 200, startup_timeout_s):
+            return result('processes', CPU_FAULT, CPU_EXPECTED, False,
+                          f'the real-time graph did not start within {startup_timeout_s:g} s',
+                          None, None)
+        probe.reset()
+        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)])
+                   for _ in range(cores)]
+        wall0 = time.monotonic()
+        probe.spin_until(lambda: False, duration_s)
+        wall = time.monotonic() - wall0
+        load = os.getloadavg()[0]
+    finally:
+        for proc in burners:
+            proc.wait()
+        bringup.send_signal(signal.SIGINT)
+        try:
+            bringup.wait(timeout=20.0)
+        except subprocess.TimeoutExpired:
+            bringup.kill()
+            bringup.wait()
+        probe.close()
+    rate_hz = probe.steps / wall
+    misses = sorted(k for k in probe.diag_keys if 'miss' in k or 'deadline' in k)
+    held = not probe.fell and rate_hz >= RATE_SHARE * probe.nominal_hz
+    # A stop counts as degrading safely only if it came before the fall.
+    stopped = probe.tripped and not probe.fell
+    observed = (f'{cores} busy processes for {duration_s:g} s (load average {load:.1f}, 1 min): '
+                f'controller {rate_hz:.0f} Hz of {probe.nominal_hz:.0f}, '
+                f'{"FELL" if probe.fell else "upright"} (worst tilt '
+                f'{math.degrees(probe.worst_rad):.1f} deg), '
+                f'{"tripped" if probe.tripped else "not tripped"}, control-loop deadline misses '
+                f'on diagnostics: {", ".join(misses) or "no such value"}')
+    return result('processes', CPU_FAULT, CPU_EXPECTED, (held or stopped) and bool(misses),
+                  observed, None, None)
+
+
+CPU_FAULT = 'CPU starvation: one busy process per core, twowheel_bringup --sim in real time'
+CPU_EXPECTED = ('upright at 90 % of the control rate or more, or a safe stop before a fall; '
+                "the control loop's deadline misses counted on diagnostics")
+
+
+class _RealTimeProbe:
+    """A node in `namespace` that watches the real-time sim graph."""
+
+    def __init__(self, namespace):
+        self.node = GraphNode('fault_cpu_probe', namespace=namespace,
+                              start_parameter_services=False)
+        self.executor = LeanExecutor()
+        self.executor.add_node(self.node)
+        self.nominal_hz = 1.0 / CONTROL_PERIOD_S
+        self.diag_keys = set()
+        self.reset()
+        node = self.node
+        node.create_subscription(Float64MultiArray, 'balance_controller/state', self._on_state,
+                                 qos_for('balance_controller/state'))
+        node.create_subscription(JointState, 'sim/state', self._on_sim_state,
+                                 qos_for('sim/state'))
+        node.create_subscription(Float64MultiArray, 'sim/totals', self._on_totals,
+                                 qos_for('sim/totals'))
+        node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag,
+                                 qos_for('diagnostics'))
+
+    def reset(self):
+        """Start counting afresh."""
+        self.steps = 0
+        self.worst_rad = 0.0
+        self.fell = False
+        self.tripped = False
+
+    def _on_state(self, msg):
+        self.steps += 1
+        fields = state_fields(msg)
+        self.tripped = self.tripped or fields.get('tripped', 0.0) > 0.5
+
+    def _on_sim_state(self, msg):
+        if conversions.BODY_PITCH_JOINT in msg.name:
+            pitch = msg.position[list(msg.name).index(conversions.BODY_PITCH_JOINT)]
+            self.worst_rad = max(self.worst_rad, abs(pitch))
+
+    def _on_totals(self, msg):
+        names = msg.layout.dim[0].label.split(',') if msg.layout.dim else []
+        if 'on_roller' in names and msg.data[names.index('on_roller')] > 0.5:
+            self.fell = True
+
+    def _on_diag(self, msg):
+        # The control loop's own deadline counts (not a device's bus deadline).
+        for status in msg.status:
+            if 'control loop' in status.name:
+                self.diag_keys.update(kv.key for kv in status.values)
+
+    def spin_until(self, done, timeout_s):
+        """Spin until done() or timeout_s wall seconds; return done()."""
+        deadline = time.monotonic() + timeout_s
+        while not done() and time.monotonic() < deadline:
+            self.executor.spin_once(0.01)
+        return done()
+
+    def close(self):
+        """Destroy the probe node."""
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+
+
+def process_rows():
+    """Return the process rows as (fault, runner) pairs."""
+    return (
+        ('controller frozen', controller_frozen),
+        ('controller killed', controller_killed),
+        ('controller restarted', controller_restarted),
+        ('DDS loss 10 %', lambda: sensor_loss(0.1)),
+        ('DDS loss 30 %', lambda: sensor_loss(0.3)),
+        ('CPU starvation', cpu_starvation),
+    )
