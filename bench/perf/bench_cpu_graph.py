@@ -1,0 +1,374 @@
+"""
+Benchmark: CPU per node of the robot graph (emulators) and of the sim graph.
+
+    .venv/bin/python bench/perf/bench_cpu_graph.py [--seconds S] [--warmup S]
+        [--configs robot-200hz,robot,robot-composed,sim-200hz,sim,sim-composed]
+        [--no-split] [--json PATH]
+
+Each configuration is one `twowheel_bringup` run without wheel_trajectory: `robot`
+with the three hardware nodes on their in-process emulators (`transport: emulator`),
+`sim` with the simulator. `-200hz` runs the same code with the graph's former
+settings (every node at 200 Hz, every stream published on every step, the lean
+executor), so that the figures of the change stand side by side in one run;
+`-composed` runs `twowheel_bringup --composed` (every node in one process).
+
+CPU of a process = utime + stime of /proc/<pid>/stat (all its threads) over the
+window that starts `--warmup` s after start-up; it is the process's own CPU time,
+which other load on the machine changes little. Reported per node (per process, or
+per node inside the composed process) as % of one core and as ms per control period
+(the controller's period).
+
+The split (off with `--no-split`): a `sitecustomize` put first on PYTHONPATH wraps,
+in every process of the graph, each timer and subscription callback the nodes create
+and `Publisher.publish`, and adds up their thread CPU time (time.thread_time, about
+1 us a call) per node. `own` = the callbacks' CPU less their publishes: the project's
+code. `ros` = the rest of the process: the executor's waits, takes and dispatch,
+publishing, serialisation, DDS threads and the parameter services.
+
+Writes bench/results/cpu_graph.json (or --json) and prints a Markdown table. DDS
+stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '71')
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'cpu_graph.json')
+CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
+
+EMULATOR_PARAMS = """
+/**/md25_driver:
+  ros__parameters:
+    transport: emulator
+/**/sca3000_imu:
+  ros__parameters:
+    transport: emulator
+/**/linear_actuator:
+  ros__parameters:
+    transport: emulator
+"""
+
+# The graph's settings before the publish rates were decoupled from a 200 Hz loop.
+FORMER_ROBOT_PARAMS = """
+/**/md25_driver:
+  ros__parameters:
+    rate: 200.0
+    joint_states_rate: 200.0
+/**/sca3000_imu:
+  ros__parameters:
+    rate: 200.0
+    imu_raw_rate: 200.0
+/**/balance_controller:
+  ros__parameters:
+    rate: 200.0
+    odom_rate: 50.0
+    state_rate: 200.0
+"""
+
+FORMER_SIM_PARAMS = """
+/**/sim:
+  ros__parameters:
+    control_period: 0.005
+    rate: 200.0
+/**/balance_controller:
+  ros__parameters:
+    rate: 200.0
+    odom_rate: 50.0
+    state_rate: 200.0
+"""
+
+CONFIGS = {
+    'robot-200hz': ('robot', False, True),
+    'robot': ('robot', False, False),
+    'robot-composed': ('robot', True, False),
+    'sim-200hz': ('sim', False, True),
+    'sim': ('sim', False, False),
+    'sim-composed': ('sim', True, False),
+}
+DEFAULT_CONFIGS = tuple(CONFIGS)
+
+SITECUSTOMIZE = """
+import json
+import os
+import threading
+import time
+
+import rclpy.node
+import rclpy.publisher
+
+_SUMS = {}
+_PUBLISH = {}
+_NODE = threading.local()
+
+
+def _sums(name):
+    return _SUMS.setdefault(name, [0, 0.0])
+
+
+def _timed(node_name, callback):
+    sums = _sums(node_name)
+
+    def timed(*args):
+        _NODE.name = node_name
+        cpu0 = time.thread_time()
+        try:
+            return callback(*args)
+        finally:
+            sums[0] += 1
+            sums[1] += time.thread_time() - cpu0
+            _NODE.name = None
+    return timed
+
+
+_create_timer = rclpy.node.Node.create_timer
+_create_subscription = rclpy.node.Node.create_subscription
+_publish = rclpy.publisher.Publisher.publish
+
+
+def create_timer(self, period, callback, *args, **kwargs):
+    return _create_timer(self, period, _timed(self.get_name(), callback), *args, **kwargs)
+
+
+def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
+    return _create_subscription(self, msg_type, topic, _timed(self.get_name(), callback),
+                                *args, **kwargs)
+
+
+def publish(self, msg):
+    cpu0 = time.thread_time()
+    try:
+        return _publish(self, msg)
+    finally:
+        name = getattr(_NODE, 'name', None)
+        if name is not None:
+            _PUBLISH[name] = _PUBLISH.get(name, 0.0) + time.thread_time() - cpu0
+
+
+rclpy.node.Node.create_timer = create_timer
+rclpy.node.Node.create_subscription = create_subscription
+rclpy.publisher.Publisher.publish = publish
+
+
+def _proc_cpu_s():
+    with open('/proc/self/stat') as src:
+        fields = src.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / @TICKS@
+
+
+def _snapshots():
+    out = []
+    for when in (@T0@, @T1@):
+        time.sleep(max(0.0, when - time.monotonic()))
+        out.append({'t': time.monotonic(), 'process_cpu_s': _proc_cpu_s(),
+                     'callbacks': {k: list(v) for k, v in _SUMS.items()},
+                     'publish_s': dict(_PUBLISH)})
+    with open(os.path.join(@FOLDER@, '%d.json' % os.getpid()), 'w') as dst:
+        json.dump(out, dst)
+
+
+threading.Thread(target=_snapshots, daemon=True).start()
+"""
+
+
+def _proc_cpu_s(pid):
+    with open(f'/proc/{pid}/stat') as src:
+        fields = src.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_S
+
+
+def _children(pid):
+    kids = []
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as src:
+                ppid = int(src.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid:
+            kids.append(int(entry))
+    return kids
+
+
+def _node_name(pid):
+    with open(f'/proc/{pid}/cmdline', 'rb') as src:
+        args = src.read().decode(errors='replace').split('\0')
+    for arg in args:
+        if arg.startswith('__node:='):
+            return arg.split(':=', 1)[1]
+    return None
+
+
+def _control_rate_hz(variant, former):
+    """The controller's rate in a configuration (the period the costs are divided by)."""
+    if former:
+        return 200.0
+    sys.path.insert(0, ROOT)
+    from twowheel_ros.ros import graph
+    import yaml
+    with open(graph.default_params_file(variant)) as src:
+        params = yaml.safe_load(src)
+    return float(params['/**/balance_controller']['ros__parameters']['rate'])
+
+
+def run_config(name, seconds_s, warmup_s, split):
+    """Run one configuration; return its result dict."""
+    variant, composed, former = CONFIGS[name]
+    bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
+    with tempfile.TemporaryDirectory() as folder:
+        argv = [bringup, '--no-trajectory']
+        if variant == 'sim':
+            argv.append('--sim')
+        else:
+            path = os.path.join(folder, 'emulators.yaml')
+            with open(path, 'w') as out:
+                out.write(EMULATOR_PARAMS)
+            argv += ['--params', path]
+        if former:
+            path = os.path.join(folder, 'former.yaml')
+            with open(path, 'w') as out:
+                out.write(FORMER_ROBOT_PARAMS if variant == 'robot' else FORMER_SIM_PARAMS)
+            argv += ['--params', path]
+        if composed:
+            argv.append('--composed')
+        env = dict(os.environ)
+        env['TWOWHEEL_EXECUTOR'] = 'lean' if former else env.get('TWOWHEEL_EXECUTOR', '')
+        if not env['TWOWHEEL_EXECUTOR']:
+            del env['TWOWHEEL_EXECUTOR']
+        t0 = time.monotonic() + warmup_s
+        t1 = t0 + seconds_s
+        if split:
+            with open(os.path.join(folder, 'sitecustomize.py'), 'w') as out:
+                out.write(SITECUSTOMIZE.replace('@T0@', repr(t0)).replace('@T1@', repr(t1))
+                          .replace('@FOLDER@', repr(folder))
+                          .replace('@TICKS@', repr(CLOCK_TICKS_S)))
+            env['PYTHONPATH'] = os.pathsep.join(
+                [folder] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+        proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            time.sleep(max(0.0, t0 - time.monotonic()))
+            pids = _children(proc.pid) or [proc.pid]
+            names = {pid: (_node_name(pid) or 'composed') for pid in pids}
+            cpu0 = {pid: _proc_cpu_s(pid) for pid in pids}
+            time.sleep(max(0.0, t1 - time.monotonic()))
+            cpu1 = {pid: _proc_cpu_s(pid) for pid in pids}
+            wall_s = seconds_s
+            time.sleep(1.0)
+        finally:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=20.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        rate_hz = _control_rate_hz(variant, former)
+        result = {'variant': variant, 'composed': composed, 'former_settings': former,
+                  'control_rate_hz': rate_hz, 'window_s': wall_s, 'processes': {},
+                  'nodes': {}}
+        for pid in pids:
+            cpu_s = cpu1[pid] - cpu0[pid]
+            result['processes'][names[pid]] = {'cpu_pct': 100.0 * cpu_s / wall_s}
+            path = os.path.join(folder, f'{pid}.json')
+            if not split or not os.path.exists(path):
+                continue
+            with open(path) as src:
+                snap0, snap1 = json.load(src)
+            own_total = 0.0
+            for node, (calls1, cb1) in snap1['callbacks'].items():
+                calls0, cb0 = snap0['callbacks'].get(node, (0, 0.0))
+                pub_s = (snap1['publish_s'].get(node, 0.0)
+                         - snap0['publish_s'].get(node, 0.0))
+                own_s = (cb1 - cb0) - pub_s
+                own_total += own_s
+                result['nodes'][node] = {
+                    'process': names[pid], 'callbacks_per_s': (calls1 - calls0) / wall_s,
+                    'own_pct': 100.0 * own_s / wall_s,
+                    'own_ms_per_period': 1e3 * own_s / wall_s / rate_hz,
+                    'publish_pct': 100.0 * pub_s / wall_s}
+            proc_s = snap1['process_cpu_s'] - snap0['process_cpu_s']
+            result['processes'][names[pid]].update({
+                'own_pct': 100.0 * own_total / wall_s,
+                'ros_pct': 100.0 * (proc_s - own_total) / wall_s})
+        for entry in result['processes'].values():
+            entry['ms_per_period'] = 10.0 * entry['cpu_pct'] / rate_hz
+        result['total_cpu_pct'] = sum(p['cpu_pct'] for p in result['processes'].values())
+        result['total_ms_per_period'] = 10.0 * result['total_cpu_pct'] / rate_hz
+        return result
+
+
+def table(results):
+    """Return the Markdown table of the results."""
+    lines = ['| configuration | process | CPU % of one core | ms per control period '
+             '| own % | ROS layer % |', '|---|---|---|---|---|---|']
+    for name, res in results.items():
+        for proc, entry in sorted(res['processes'].items()):
+            own = entry.get('own_pct')
+            ros = entry.get('ros_pct')
+            lines.append(
+                f'| {name} ({res["control_rate_hz"]:.0f} Hz) | {proc} | {entry["cpu_pct"]:.1f} '
+                f'| {entry["ms_per_period"]:.3f} | '
+                f'{"" if own is None else f"{own:.1f}"} | '
+                f'{"" if ros is None else f"{ros:.1f}"} |')
+        lines.append(f'| {name} | **graph** | **{res["total_cpu_pct"]:.1f}** '
+                     f'| {res["total_ms_per_period"]:.3f} | | |')
+    return '\n'.join(lines)
+
+
+def _commit():
+    try:
+        return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+
+
+def main(argv=None):
+    """Run the configurations, print the table, write the JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seconds', type=float, default=20.0,
+                        help='measurement window in s (default 20)')
+    parser.add_argument('--warmup', type=float, default=8.0,
+                        help='s after start-up before the window (default 8)')
+    parser.add_argument('--configs', default=','.join(DEFAULT_CONFIGS),
+                        help='comma-separated, of ' + ', '.join(CONFIGS))
+    parser.add_argument('--no-split', action='store_true',
+                        help='process totals only (no callback wrappers)')
+    parser.add_argument('--json', default=DEFAULT_JSON, help='output JSON path')
+    args = parser.parse_args(argv)
+    names = [n.strip() for n in args.configs.split(',') if n.strip()]
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        parser.error(f'unknown configuration(s) {unknown}; known: {", ".join(CONFIGS)}')
+    load0 = os.getloadavg()[0]
+    print(f'bench_cpu_graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
+          f'{load0:.2f} on {os.cpu_count()} cores, window {args.seconds} s')
+    results = {}
+    for name in names:
+        results[name] = run_config(name, args.seconds, args.warmup, not args.no_split)
+        print(f'  {name}: graph {results[name]["total_cpu_pct"]:.1f} % of one core')
+    print(table(results))
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, 'w') as out:
+        json.dump({'bench': 'cpu_graph', 'commit': _commit(),
+                   'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),
+                   'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
+                   'cpu_count': os.cpu_count(), 'results': results}, out, indent=2)
+        out.write('\n')
+    print(f'wrote {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
