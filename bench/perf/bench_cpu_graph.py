@@ -211,7 +211,7 @@ def _node_name(pid):
 
 
 def _control_rate_hz(variant, former):
-    """The controller's rate in a configuration (the period the costs are divided by)."""
+    """Return the controller's rate in a configuration (costs are given per its period)."""
     if former:
         return 200.0
     sys.path.insert(0, ROOT)

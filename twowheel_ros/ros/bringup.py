@@ -1,5 +1,5 @@
 """
-The `twowheel_bringup` command: start the node graph as separate processes.
+The `twowheel_bringup` command: start the node graph, as separate processes or composed.
 
 The graph comes from `twowheel_ros.ros.graph` (the same description the launch files
 read). Each node runs as its own process with
@@ -12,6 +12,11 @@ the grace period gets SIGKILL. Every child also gets SIGTERM from the kernel if
 bringup itself dies (Linux parent-death signal), so no child is left orphaned.
 If a child exits while the graph should be running, bringup stops the others and
 exits with status 1.
+
+`--composed` runs every node of the graph in this one process instead, under one
+executor (`twowheel_ros.ros.composition`: the same node names, topics, parameters
+and remaps as the separate processes); SIGINT or SIGTERM stops it the way it stops
+a single node.
 
 Parameter files: the variant's default (`config/robot.yaml` or `config/sim.yaml`)
 first, then every `--params FILE` in order (later files override earlier ones);
@@ -212,7 +217,8 @@ def parse_args(argv=None):
     """Parse the bringup command line."""
     parser = argparse.ArgumentParser(
         prog='twowheel_bringup',
-        description='Start the twowheel_ros node graph as separate processes.')
+        description='Start the twowheel_ros node graph as separate processes (or, with '
+                    '--composed, in this one process).')
     parser.add_argument('--sim', action='store_true',
                         help='run the simulator in place of the three hardware nodes')
     parser.add_argument('--params', action='append', default=[], metavar='FILE',
@@ -228,6 +234,8 @@ def parse_args(argv=None):
                              'reference file (.csv, .yaml)')
     parser.add_argument('--no-trajectory', action='store_true',
                         help='do not start wheel_trajectory')
+    parser.add_argument('--composed', action='store_true',
+                        help='run every node in this process under one executor')
     parser.add_argument('--grace', type=float, default=DEFAULT_GRACE_S, metavar='S',
                         help='seconds a child gets to stop before SIGKILL (default 5)')
     parser.add_argument('--print-commands', action='store_true',
@@ -261,9 +269,12 @@ def main(argv=None):
         if not os.path.isfile(path):
             print(f'twowheel_bringup: parameter file {path} missing', file=sys.stderr)
             return 2
+    lockstep = True if args.lockstep else None
+    if args.composed:
+        return _run_composed(args, variant, files, lockstep)
     commands = build_commands(variant, files, namespace=args.namespace,
-                              lockstep=True if args.lockstep else None,
-                              scenario=args.scenario, trajectory=not args.no_trajectory)
+                              lockstep=lockstep, scenario=args.scenario,
+                              trajectory=not args.no_trajectory)
     if args.print_commands:
         for name, argv_ in commands:
             print(f'{name}: {" ".join(argv_)}')
@@ -274,6 +285,22 @@ def main(argv=None):
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     return run(commands, env=env, grace_s=args.grace)
+
+
+def _run_composed(args, variant, files, lockstep):
+    # Imported here: the separate-process path never loads rclpy in bringup itself.
+    from twowheel_ros.ros import composition
+    if args.print_commands:
+        for spec in graph.nodes(variant, trajectory=not args.no_trajectory):
+            argv_ = graph.ros_args(spec, files, namespace=args.namespace,
+                                   lockstep=lockstep, scenario=args.scenario)
+            print(f'{spec.name} (composed, {spec.module}.{spec.node_class}): '
+                  f'{" ".join(argv_)}')
+        return 0
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return composition.run_composed(variant, files, namespace=args.namespace,
+                                    lockstep=lockstep, scenario=args.scenario,
+                                    trajectory=not args.no_trajectory)
 
 
 if __name__ == '__main__':

@@ -33,8 +33,9 @@ class NodeSpec:
     `executable` is the installed executable (`ros2 run twowheel_ros <executable>`),
     `module` the Python module whose `main()` it runs, `name` the ROS node name,
     `remaps` (from, to) topic remaps applied on top of the namespace, `role` a short
-    description for logs and docs, and `optional` true for nodes that bringup can
-    leave out (`--no-trajectory`).
+    description for logs and docs, `optional` true for nodes that bringup can
+    leave out (`--no-trajectory`), and `node_class` the Node class in `module` (what
+    `twowheel_bringup --composed` builds in its own process).
     """
 
     executable: str
@@ -43,27 +44,33 @@ class NodeSpec:
     role: str
     remaps: tuple = ()
     optional: bool = False
+    node_class: str = ''
 
 
 _HARDWARE_NODES = (
     NodeSpec('md25_driver', 'twowheel_ros.ros.md25_driver_node', 'md25_driver',
-             'MD25 motor driver: encoders out, motor volts in'),
+             'MD25 motor driver: encoders out, motor volts in',
+             node_class='Md25DriverNode'),
     NodeSpec('sca3000_imu', 'twowheel_ros.ros.sca3000_imu_node', 'sca3000_imu',
-             'SCA3000 accelerometer: raw acceleration and tilt estimate'),
+             'SCA3000 accelerometer: raw acceleration and tilt estimate',
+             node_class='Sca3000ImuNode'),
     NodeSpec('linear_actuator', 'twowheel_ros.ros.linear_actuator_node', 'linear_actuator',
-             'stepper screw actuator: payload target in, payload position out'),
+             'stepper screw actuator: payload target in, payload position out',
+             node_class='LinearActuatorNode'),
 )
 
 _SIM_NODES = (
     NodeSpec('sim', 'twowheel_ros.ros.sim_node', 'sim',
-             'simulator on the topics of the three hardware nodes'),
+             'simulator on the topics of the three hardware nodes', node_class='SimNode'),
 )
 
 _COMMON_NODES = (
     NodeSpec('balance_controller', 'twowheel_ros.ros.balance_controller_node',
-             'balance_controller', 'balance, steer and payload control'),
+             'balance_controller', 'balance, steer and payload control',
+             node_class='BalanceControllerNode'),
     NodeSpec('wheel_trajectory', 'twowheel_ros.ros.wheel_trajectory_node',
-             'wheel_trajectory', 'scenario and reference-file publisher', optional=True),
+             'wheel_trajectory', 'scenario and reference-file publisher', optional=True,
+             node_class='WheelTrajectoryNode'),
 )
 
 _NODES = {

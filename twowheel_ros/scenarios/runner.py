@@ -268,7 +268,8 @@ def _status_text(status):
 
 
 def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_config=None,
-                 stop_on_fall=False, true_tilt=False, sim_config=None, initial_tilt_rad=0.0):
+                 stop_on_fall=False, true_tilt=False, sim_config=None, initial_tilt_rad=0.0,
+                 period_s=CONTROL_PERIOD_S):
     """
     Run one scenario closed loop and score it; return a `RunResult`.
 
@@ -279,12 +280,13 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     that separates estimator errors from controller errors, never a score.
     `sim_config` (direct path only) replaces the simulator settings, for diagnoses
     that switch single realisms off (bench/bench_realism.py); `initial_tilt_rad`
-    starts the body tilted, at rest.
+    starts the body tilted, at rest. `period_s` is the control period (the loop
+    designs its gains for it; a whole number of the simulator's physics steps).
     """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {controller!r} (known: '
                          f'{", ".join(CONTROLLER_NAMES)})')
-    period = CONTROL_PERIOD_S
+    period = float(period_s)
     config = {'controller': controller}
     config.update(loop_config or {})
     loop = BalanceLoop(params, config, period_s=period)

@@ -89,18 +89,34 @@ def run_node(node_factory, args=None, executor=None):
     SIGTERM), 1 if the node could not be built or a callback raised, 2 if rclpy
     refused the command line (a bad --ros-args or parameter file).
     """
+    return run_nodes([node_factory], args=args, executor=executor)
+
+
+def run_nodes(node_factories, args=None, executor=None, profile_name=None):
+    """
+    Create every node (in order), spin them all under one executor, shut down cleanly.
+
+    The composed form of `run_node` (the ROS 2 component pattern: separate nodes, one
+    process, one executor); the exit codes are run_node's. If a node cannot be built,
+    the ones built before it are shut down (on_shutdown, destroy) before returning 1.
+    `profile_name` names the profile file (default: the first node's name).
+    """
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
     except Exception as exc:  # noqa: B902 - rclpy raises RCLError for a bad command line
         sys.stderr.write(f'cannot start: {exc}\n')
         return 2
-    node = None
+    nodes = []
+    built = False
     code = 0
     try:
-        node = node_factory()
+        for factory in node_factories:
+            nodes.append(factory())
+        built = True
         spinner = make_executor(executor)
-        spinner.add_node(node)
-        _spin(spinner, node)
+        for node in nodes:
+            spinner.add_node(node)
+        _spin(spinner, profile_name or nodes[0].get_name())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: B902 - report any failure, then still stop safely
@@ -108,9 +124,11 @@ def run_node(node_factory, args=None, executor=None):
             pass
         else:
             code = 1
-            _report(node, exc)
+            # A constructor's failure has no node of its own to log it.
+            _report(nodes[-1] if built else None, exc)
     finally:
-        if node is not None:
+        # The last built first: the controller stops commanding before the drivers stop.
+        for node in reversed(nodes):
             _call_on_shutdown(node)
             try:
                 node.destroy_node()
@@ -120,7 +138,7 @@ def run_node(node_factory, args=None, executor=None):
     return code
 
 
-def _spin(spinner, node):
+def _spin(spinner, name):
     """Spin; under cProfile when TWOWHEEL_PROFILE_DIR names a folder."""
     folder = os.environ.get(PROFILE_ENV)
     if not folder:
@@ -131,7 +149,7 @@ def _spin(spinner, node):
     try:
         profile.runcall(spinner.spin)
     finally:
-        profile.dump_stats(os.path.join(folder, f'{node.get_name()}.prof'))
+        profile.dump_stats(os.path.join(folder, f'{name}.prof'))
 
 
 def _stopped_by_signal(exc):

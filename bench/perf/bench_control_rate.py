@@ -1,0 +1,173 @@
+"""
+Benchmark: the control rate chosen by design, from closed-loop figures at each rate.
+
+    .venv/bin/python bench/perf/bench_control_rate.py [--rates 50,100,200]
+        [--scenarios step,staged,sine,payload,drive,combined] [--duration S]
+        [--jobs N] [--json PATH]
+
+For each rate the headless runner (`scenarios.runner.run_scenario`, lqr, gains
+designed by the loop for that period) runs every scenario twice: on the realistic
+rig (the drivers on the emulators, sensor noise, the MD25 output stage) and on
+ideal sensors, the floor of what any estimator could give the same law at that
+rate. A rate meets the targets when no realistic run falls and each of its figures
+is within 10 % of the best rate's (plus a small absolute slack per figure, so that
+a figure near zero is not judged on its noise); the default is the lowest such
+rate. Where the period divides the MD25's 25 ms output tick it also prints the
+design's worst closed-loop spectral radius (`gain_design.worst_radius`, below 1 is
+stable with margin).
+
+Writes bench/results/control_rate.json (or --json).
+"""
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import subprocess
+
+from twowheel_ros.control import gain_design
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import run_scenario
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'control_rate.json')
+SCENARIOS = ('step', 'staged', 'sine', 'payload', 'drive', 'combined')
+# Figure: absolute slack beside the 10 % (lower is better for every one).
+FIGURES = {
+    'max_tilt_deg': 0.05,
+    'rms_tilt_deg': 0.05,
+    'tracking_rms_deg': 0.05,
+    'estimator_rms_deg': 0.02,
+    'settling_time_s': 0.05,
+    'overshoot_pct': 0.5,
+    'payload_max_error_mm': 0.1,
+}
+RELATIVE_TOLERANCE = 0.10
+
+
+def _run_one(job):
+    name, rate_hz, io, duration_s = job
+    params = default_vehicle_params()
+    scenario = build_scenario(name, params, duration_s=duration_s)
+    result = run_scenario(scenario, params, 'lqr', io, 0, period_s=1.0 / rate_hz)
+    metrics = {key: result.metrics.get(key) for key in FIGURES}
+    metrics['fell'] = bool(result.metrics.get('fell'))
+    return job, metrics
+
+
+def _radius(rate_hz):
+    params = default_vehicle_params()
+    period_s = 1.0 / rate_hz
+    try:
+        schedule = gain_design.design_schedule(params, period_s=period_s)
+        radius, mode, what, _, _ = gain_design.worst_radius(params, schedule,
+                                                            period_s=period_s)
+    except ValueError as err:
+        return {'radius': None, 'why': str(err)}
+    return {'radius': radius, 'mode': mode, 'case': str(what)}
+
+
+def _finite(value):
+    return value is not None and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def judge(realistic, rates):
+    """Return {rate: (meets, [reasons])} of the 10 % rule over the realistic runs."""
+    verdicts = {}
+    for rate in rates:
+        reasons = []
+        for name, runs in realistic.items():
+            mine = runs[rate]
+            if mine['fell']:
+                reasons.append(f'{name}: fell')
+                continue
+            for key, slack in FIGURES.items():
+                values = [runs[r][key] for r in rates if not runs[r]['fell']
+                          and _finite(runs[r][key])]
+                if not values:
+                    continue
+                if not _finite(mine[key]):
+                    reasons.append(f'{name} {key}: none at this rate')
+                    continue
+                best = min(values)
+                if mine[key] > best * (1.0 + RELATIVE_TOLERANCE) + slack:
+                    reasons.append(f'{name} {key} {mine[key]:.3g} vs best {best:.3g}')
+        verdicts[rate] = (not reasons, reasons)
+    return verdicts
+
+
+def _commit():
+    try:
+        return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+
+
+def main(argv=None):
+    """Run every scenario at every rate, print the figures and the chosen rate."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--rates', default='50,100,200', help='Hz, comma-separated')
+    parser.add_argument('--scenarios', default=','.join(SCENARIOS))
+    parser.add_argument('--duration', type=float, default=None,
+                        help='s per run (default: each scenario its own)')
+    parser.add_argument('--jobs', type=int, default=1, help='parallel runs (default 1)')
+    parser.add_argument('--json', default=DEFAULT_JSON)
+    args = parser.parse_args(argv)
+    rates = sorted(float(r) for r in args.rates.split(','))
+    names = [n for n in args.scenarios.split(',') if n]
+    jobs = [(name, rate, io, args.duration) for name in names for rate in rates
+            for io in ('rig', 'ideal')]
+    if args.jobs > 1:
+        with multiprocessing.Pool(args.jobs) as pool:
+            done = pool.map(_run_one, jobs)
+    else:
+        done = [_run_one(job) for job in jobs]
+    runs = {'rig': {}, 'ideal': {}}
+    for (name, rate, io, _), metrics in done:
+        runs[io].setdefault(name, {})[rate] = metrics
+    verdicts = judge(runs['rig'], rates)
+    radii = {rate: _radius(rate) for rate in rates}
+    keys = list(FIGURES) + ['fell']
+    print('| scenario | rate Hz | ' + ' | '.join(keys) + ' | floor (ideal) tracking_rms_deg |')
+    print('|---|---|' + '---|' * (len(keys) + 1))
+    for name in names:
+        for rate in rates:
+            m = runs['rig'][name][rate]
+            cells = [('-' if not _finite(m[k]) else f'{m[k]:.3f}') if k != 'fell'
+                     else str(m[k]) for k in keys]
+            floor = runs['ideal'][name][rate]['tracking_rms_deg']
+            floor_text = f'{floor:.3f}' if _finite(floor) else '-'
+            print(f'| {name} | {rate:.0f} | ' + ' | '.join(cells) + f' | {floor_text} |')
+    chosen = None
+    for rate in rates:
+        meets, reasons = verdicts[rate]
+        radius = radii[rate]
+        text = (f'worst radius {radius["radius"]:.4f} ({radius["mode"]}, {radius["case"]})'
+                if radius['radius'] is not None else f'radius n/a: {radius["why"]}')
+        print(f'{rate:.0f} Hz: {"meets" if meets else "misses"} the targets; {text}')
+        for reason in reasons[:8]:
+            print(f'    {reason}')
+        if meets and chosen is None:
+            chosen = rate
+    print(f'chosen: {chosen:.0f} Hz' if chosen else 'chosen: none meets the rule')
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, 'w') as out:
+        json.dump({'bench': 'control_rate', 'commit': _commit(),
+                   'rates_hz': rates, 'chosen_hz': chosen,
+                   'relative_tolerance': RELATIVE_TOLERANCE, 'slack': FIGURES,
+                   'runs': {io: {n: {str(r): m for r, m in per.items()}
+                                 for n, per in by.items()} for io, by in runs.items()},
+                   'verdicts': {str(r): {'meets': v[0], 'reasons': v[1]}
+                                for r, v in verdicts.items()},
+                   'radii': {str(r): v for r, v in radii.items()}}, out, indent=2)
+        out.write('\n')
+    print(f'wrote {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
