@@ -195,3 +195,22 @@ def test_lean_spin_stops_on_context_shutdown(ros_context, lean_echo):
     assert not thread.is_alive()
     assert outcome.get('end') in ('returned', 'external shutdown')
     assert node.ticks > 0
+
+
+def test_lean_serves_entities_made_and_destroyed_while_spinning(lean_echo):
+    node, executor = lean_echo()
+    assert _spin_until(executor, lambda: heard(node.pub))
+    late = []
+    # Made after the executor has its entity lists: it must be waited on from now on.
+    sub = node.create_subscription(Float64, 'lean_late', late.append, RELIABLE_QOS)
+    pub = node.create_publisher(Float64, 'lean_late', RELIABLE_QOS)
+    assert _spin_until(executor, lambda: heard(pub))
+    pub.publish(Float64(data=7.0))
+    assert _spin_until(executor, lambda: [m.data for m in late] == [7.0])
+    node.destroy_subscription(sub)
+    ticks = node.ticks
+    assert _spin_until(executor, lambda: node.ticks >= ticks + 3)
+    pub.publish(Float64(data=8.0))
+    node.pub.publish(Float64(data=9.0))
+    assert _spin_until(executor, lambda: 9.0 in node.received)
+    assert [m.data for m in late] == [7.0]

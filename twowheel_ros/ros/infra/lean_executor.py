@@ -15,7 +15,8 @@ services cost about 180 us here.
 raising ExternalShutdownException out of `spin`; callback exceptions propagate) and
 runs every ready callback of one wait directly, in rclpy's order (timers, then
 subscriptions, then services), with one wait set that is reused while the number of
-entities stays the same. Anything else (a node with clients, guard conditions or
+entities stays the same, and the nodes' entity lists kept between waits until a node
+creates or destroys an entity (rclpy wakes the executor's guard condition then). Anything else (a node with clients, guard conditions or
 waitables, such as QoS event handlers, or pending tasks and coroutine callbacks)
 is handed to SingleThreadedExecutor's own `spin_once`, so nothing is silently
 dropped.
@@ -47,22 +48,36 @@ class LeanExecutor(SingleThreadedExecutor):
         super().__init__(context=context)
         self._wait_set = None
         self._wait_set_size = None
+        # The entity lists of the last wait and the nodes they came from: rebuilt
+        # when the node set changes or the executor's guard fired (rclpy triggers it
+        # whenever a node creates or destroys an entity, and on add/remove_node).
+        self._entities = None
+        self._entities_nodes = None
 
-    def spin_once(self, timeout_sec=None):
-        """Wait (at most `timeout_sec`, None = forever) and run every ready callback."""
-        nodes = self.get_nodes()
+    def _collect(self, nodes):
+        """Return (timers, subscriptions, services), or None if rclpy's path is needed."""
         timers = []
         subscriptions = []
         services = []
         for node in nodes:
             if (any(True for _ in node.clients) or any(True for _ in node.guards)
                     or any(True for _ in node.waitables)):
-                return super().spin_once(timeout_sec)
+                return None
             timers.extend(node.timers)
             subscriptions.extend(node.subscriptions)
             services.extend(node.services)
-        if self._tasks:
+        return timers, subscriptions, services
+
+    def spin_once(self, timeout_sec=None):
+        """Wait (at most `timeout_sec`, None = forever) and run every ready callback."""
+        nodes = self.get_nodes()
+        if self._entities is None or nodes != self._entities_nodes:
+            self._entities = self._collect(nodes)
+            self._entities_nodes = nodes
+        if self._entities is None or self._tasks:
+            self._entities = None
             return super().spin_once(timeout_sec)
+        timers, subscriptions, services = self._entities
         guards = [gc for gc in (self._guard, self._sigint_gc) if gc is not None]
         size = (len(subscriptions), len(guards), len(timers), len(services))
         if self._wait_set is None or size != self._wait_set_size:
@@ -83,12 +98,16 @@ class LeanExecutor(SingleThreadedExecutor):
                 wait_set.add_service(srv.handle)
         except InvalidHandle:
             # An entity was destroyed since the lists were read: rclpy's own path copes.
+            self._entities = None
             return super().spin_once(timeout_sec)
         wait_set.wait(timeout_sec_to_nsec(timeout_sec))
         if self._is_shutdown:
             return None
         if not self._context.ok():
             raise ExternalShutdownException()
+        if self._guard is not None and self._guard.handle.pointer in \
+                wait_set.get_ready_entities('guard_condition'):
+            self._entities = None
         ready = wait_set.get_ready_entities('timer')
         if ready:
             for tmr in timers:
