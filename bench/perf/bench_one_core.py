@@ -150,7 +150,7 @@ def main(argv=None):
             out.write(EMULATOR_PARAMS)
         fifo = ['chrt', '-f', str(args.fifo)] if args.fifo else []
         argv_ = fifo + ['taskset', '-c', str(args.core), bringup, '--no-trajectory',
-                 '--params', params] + (['--composed'] if args.composed else [])
+                        '--params', params] + (['--composed'] if args.composed else [])
         proc = subprocess.Popen(argv_, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
         try:
