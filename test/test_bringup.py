@@ -363,3 +363,27 @@ def test_bad_trajectories_are_refused(names, points, reason):
     msg.points = points
     with pytest.raises(ValueError, match=reason):
         trajectory_from_msg(msg)
+
+
+@pytest.mark.parametrize('variant', graph.VARIANTS)
+def test_composed_builds_the_same_nodes_with_their_own_arguments(variant, tmp_path):
+    from twowheel_ros.ros import composition
+    extra = str(tmp_path / 'extra.yaml')
+    factories = composition.node_factories(variant, [extra], namespace='/r1', lockstep=True)
+    specs = graph.nodes(variant)
+    assert [name for name, _ in factories] == [spec.name for spec in specs]
+    for (name, factory), spec in zip(factories, specs):
+        cls = factory.func
+        assert cls.__module__ == spec.module and cls.__name__ == spec.node_class
+        # Each node gets exactly the command line of its separate process, and not
+        # the process's own arguments.
+        assert factory.keywords['cli_args'] == graph.ros_args(spec, [extra], namespace='/r1',
+                                                             lockstep=True)
+        assert factory.keywords['use_global_arguments'] is False
+
+
+def test_print_commands_composed(capsys):
+    assert bringup.main(['--sim', '--composed', '--print-commands']) == 0
+    out = capsys.readouterr().out
+    for spec in graph.nodes('sim'):
+        assert f'{spec.name} (composed, {spec.module}.{spec.node_class}):' in out

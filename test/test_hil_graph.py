@@ -17,6 +17,9 @@ collected and reported together, so one failing check does not hide the others.
   command timeout.
 - two namespaced robots: each runs on its own topics and clock; an estop of one
   leaves the other balancing.
+- composed (`twowheel_bringup --composed`): the lockstep step graph and the robot
+  graph on emulators again with every node in one process: the same node names,
+  topics and parameters, and the same balance against the headless runner.
 """
 
 import io
@@ -527,12 +530,14 @@ def _send_step(probe, problems):
     pub.publish(trajectory_msg(stamp_from_ns(0), times, pos, rates))
 
 
-def test_lockstep_step_graph(ros_env, ros_context, tmp_path):
+@pytest.mark.parametrize('composed', [False, True], ids=['processes', 'composed'])
+def test_lockstep_step_graph(ros_env, ros_context, tmp_path, composed):
     files = overlay(tmp_path, {
         'balance_controller': {'wait_for_trajectory': True},
         'wheel_trajectory': {'scenario': ''},
     })
-    graph_proc = Bringup(['--sim', '--lockstep', '--params', files], ros_env)
+    graph_proc = Bringup(['--sim', '--lockstep', '--params', files]
+                         + (['--composed'] if composed else []), ros_env)
     probe = Probe(ros_context)
     problems = []
     try:
@@ -870,10 +875,12 @@ ROBOT_PUBLISHERS = {
 }
 
 
-def test_robot_variant_wiring_on_emulators(ros_env, ros_context, tmp_path):
+@pytest.mark.parametrize('composed', [False, True], ids=['processes', 'composed'])
+def test_robot_variant_wiring_on_emulators(ros_env, ros_context, tmp_path, composed):
     files = overlay(tmp_path, {name: {'transport': 'emulator'}
                                for name in ('md25_driver', 'sca3000_imu', 'linear_actuator')})
-    graph_proc = Bringup(['--params', files, '--no-trajectory'], ros_env)
+    graph_proc = Bringup(['--params', files, '--no-trajectory']
+                         + (['--composed'] if composed else []), ros_env)
     probe = Probe(ros_context)
     problems = []
 
