@@ -161,7 +161,7 @@ def _controller_argv(lockstep):
     spec = next(s for s in bringup.graph.nodes('sim') if s.name == 'balance_controller')
     return bringup.resolve_command(spec) + [
         '--ros-args', '-p', f'lockstep:={"true" if lockstep else "false"}',
-        '-p', 'use_sim_time:=false', '-p', 'odom_every:=4']
+        '-p', 'use_sim_time:=false', '-p', 'state_rate:=200.0']
 
 
 def measure_controller(context, executor, seconds, lockstep):

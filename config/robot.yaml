@@ -10,6 +10,7 @@
   ros__parameters:
     vehicle_params_file: ''
     rate: 200.0                 # Hz, encoder sample and command rate
+    joint_states_rate: 200.0    # Hz, joint_states and md25/encoder_ticks (the controller takes every sample)
     transport: i2c              # i2c, serial or emulator
     i2c_bus: /dev/i2c-1         # a number or a /dev/i2c-N path
     i2c_address: 88             # 0x58, 7-bit
@@ -33,6 +34,7 @@
   ros__parameters:
     vehicle_params_file: ''
     rate: 200.0                 # Hz, sample and estimate rate
+    imu_raw_rate: 50.0          # Hz, imu/data_raw (tools; the filter uses every sample)
     transport: spidev           # spidev or emulator
     spi_bus: 0
     spi_device: 0
@@ -73,8 +75,8 @@
     enable_on_start: true       # balance as soon as joint_states and imu/data arrive
     enable_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped
     tilt_source: auto           # imu, loop, or auto (imu/data; loop only when stepping per sample without lockstep)
-    odom_every: 4               # odom at rate / 4
-    state_every: 1              # balance_controller/state every step
+    odom_rate: 50.0             # Hz, odom (navigation and robot_state_publisher)
+    state_rate: 50.0            # Hz, balance_controller/state (plots, recorders)
     diagnostics_period: 1.0     # s
     # BalanceLoop tunables (all of them are parameters; `ros2 param list` shows the
     # rest: pd_* gains, lqr_* schedule, estimator_*, cmd_vel_*, payload_*). Unlisted

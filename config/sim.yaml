@@ -47,6 +47,7 @@
     accel: 10
     bus_retries: 3
     frame_id: imu_link
+    imu_raw_rate: 200.0         # Hz (sim time): every sample, the report plots its naive tilt
     move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
     move_accel: 2000.0
     homing_rate: 200.0
@@ -63,8 +64,8 @@
     enable_on_start: true
     enable_stamped_cmd_vel: false
     tilt_source: auto           # imu, loop, or auto (imu/data; loop only when stepping per sample without lockstep)
-    odom_every: 4
-    state_every: 1
+    odom_rate: 50.0             # Hz (sim time)
+    state_rate: 200.0           # Hz (sim time): every step, the report scores it
     diagnostics_period: 1.0     # s (wall)
     # BalanceLoop tunables: see config/robot.yaml; unlisted ones keep the loop defaults.
     # lqr (the default: the model-designed gains, which kept the six tracking scenarios in

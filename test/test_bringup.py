@@ -377,8 +377,8 @@ def test_composed_builds_the_same_nodes_with_their_own_arguments(variant, tmp_pa
         assert cls.__module__ == spec.module and cls.__name__ == spec.node_class
         # Each node gets exactly the command line of its separate process, and not
         # the process's own arguments.
-        assert factory.keywords['cli_args'] == graph.ros_args(spec, [extra], namespace='/r1',
-                                                             lockstep=True)
+        assert factory.keywords['cli_args'] == graph.ros_args(
+            spec, [extra], namespace='/r1', lockstep=True)
         assert factory.keywords['use_global_arguments'] is False
 
 

@@ -8,8 +8,8 @@ Runs `twowheel_bringup --no-trajectory` with the three hardware nodes on their
 in-process emulators (`transport: emulator`), every process pinned to one core by
 `taskset -c N` (default core 0; the children inherit it), for S seconds (default
 60) after 8 s of start-up. This process observes from the other cores: it takes
-`balance_controller/state`, whose `step_period_wall_s` is the controller's own
-wall-clock time between two steps (its timer), and reports the period jitter
+`balance_controller/state` (here at the loop's rate), whose `step_period_wall_s` is
+the controller's own wall-clock time between two steps (its timer), and reports the period jitter
 |period - nominal| at p50, p99 and max, and the missed deadlines: the periods in
 which no step ran (a gap of k nominal periods misses k - 1). It also reads the
 pinned processes' CPU time (/proc/<pid>/stat) over the window.
@@ -59,6 +59,9 @@ EMULATOR_PARAMS = """
 /**/linear_actuator:
   ros__parameters:
     transport: emulator
+/**/balance_controller:
+  ros__parameters:
+    state_rate: @RATE@
 """
 
 
@@ -147,7 +150,8 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as folder:
         params = os.path.join(folder, 'emulators.yaml')
         with open(params, 'w') as out:
-            out.write(EMULATOR_PARAMS)
+            # Every step's period goes out on balance_controller/state.
+            out.write(EMULATOR_PARAMS.replace('@RATE@', repr(1.0 / nominal_s)))
         fifo = ['chrt', '-f', str(args.fifo)] if args.fifo else []
         argv_ = fifo + ['taskset', '-c', str(args.core), bringup, '--no-trajectory',
                         '--params', params] + (['--composed'] if args.composed else [])

@@ -82,6 +82,8 @@ from twowheel_ros.ros.infra.params_decl import declare_params
 from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
+from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 from twowheel_ros.ros.infra.qos import qos_for
 from twowheel_ros.ros.wheel_trajectory_node import trajectory_from_msg
 
@@ -111,9 +113,8 @@ NODE_PARAMS = (
               choices=TILT_SOURCES, read_only=True),
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
-    ParamSpec('odom_every', 4, 'publish odom every N control steps', '', low=1, high=1000),
-    ParamSpec('state_every', 1, 'publish balance_controller/state every N steps', '',
-              low=1, high=1000),
+    publish_rate_spec('odom_rate', 50.0, 'odom'),
+    publish_rate_spec('state_rate', 50.0, 'balance_controller/state'),
     ParamSpec('diagnostics_period', 1.0, 'time between diagnostics', 's', low=0.01,
               high=60.0),
 )
@@ -265,6 +266,8 @@ class BalanceControllerNode(GraphNode):
         self._active_trajectory = None
         self.duplicate_trajectories = 0
         self._last_cmd = None
+        self._odom_schedule = PublishSchedule()
+        self._state_schedule = PublishSchedule()
         self.steps = 0
         self.resends = 0
         self.sample_mismatches = 0
@@ -532,14 +535,15 @@ class BalanceControllerNode(GraphNode):
         tilt = output.status.get('tilt_rad', self._tilt[0].theta_rad)
         wheels = self._wheels[0]
         self._odometry.update(t_s, wheels[0], wheels[1], tilt)
-        if self.steps % self.settings['odom_every'] == 0 and heard(self._odom_pub):
+        if self._odom_schedule.due(t_s, self.settings['odom_rate']) and heard(self._odom_pub):
             odo = self._odometry
             x_m, y_m, yaw_rad = odo.pose
             self._odom_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw_rad, pitch_rad=tilt, v_m_s=odo.v_m_s,
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
                 pitch_rate_rad_s=output.status.get('tilt_rate_rad_s', 0.0)))
-        if self.steps % self.settings['state_every'] == 0 and heard(self._state_pub):
+        if (self._state_schedule.due(t_s, self.settings['state_rate'])
+                and heard(self._state_pub)):
             # The gains in force (lqr blends toward its recovery gains at large tilt).
             gains = output.status.get('gains')
             if gains is None:

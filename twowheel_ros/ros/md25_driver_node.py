@@ -33,6 +33,8 @@ from twowheel_ros.ros.infra.params_decl import declare_params
 from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
+from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 
 MD25_NODE_PARAMS = (
     vehicle_params_file_spec(),
@@ -50,6 +52,8 @@ MD25_NODE_PARAMS = (
               read_only=True),
     ParamSpec('emulator_revision', 4, 'firmware revision of the in-process emulator',
               '', 0, 255, read_only=True),
+    # The controller and the tilt filter take every sample at the default rates.
+    publish_rate_spec('joint_states_rate', 200.0, 'joint_states and md25/encoder_ticks'),
 ) + MD25_IO_PARAMS
 
 
@@ -73,9 +77,10 @@ class Md25DriverNode(GraphNode):
         self.io = Md25Io(self, make_connect(values, emulator),
                          {spec.name: values[spec.name] for spec in MD25_IO_PARAMS},
                          hardware_id(values), self._now_s)
-        self._validator = ParamValidator(self, MD25_NODE_PARAMS, self.io.set_setting)
+        self._validator = ParamValidator(self, MD25_NODE_PARAMS, self._set_param)
         self._period_s = 1.0 / values['rate']
         self._last_tick_s = None
+        self._joint_schedule = PublishSchedule()
         self.io.start(self._now_s())
         self._timer = self.create_timer(self._period_s, self._tick)
         self.get_logger().info(
@@ -84,6 +89,10 @@ class Md25DriverNode(GraphNode):
 
     def _now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _set_param(self, name, value):
+        self.values[name] = value
+        self.io.set_setting(name, value)
 
     def _tick(self):
         now = self.get_clock().now()
@@ -94,7 +103,8 @@ class Md25DriverNode(GraphNode):
             if self._last_tick_s is not None and now_s > self._last_tick_s:
                 self.emulator.advance(now_s - self._last_tick_s)
             self._last_tick_s = now_s
-        self.io.cycle(now.to_msg(), now_s)
+        self.io.cycle(now.to_msg(), now_s, publish=self._joint_schedule.due(
+            now_s, self.values['joint_states_rate']))
 
     def on_shutdown(self):
         """Set the motors to 0 V (called by run_node on every exit path)."""

@@ -17,6 +17,8 @@ from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.params_decl import ParamSpec
+from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
+from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 from twowheel_ros.ros.infra.qos import qos_for
 
 TRANSPORTS = ('spidev', 'emulator')
@@ -35,6 +37,8 @@ IMU_IO_PARAMS = (
     ParamSpec('reconnect_period', 1.0, 'time between re-initialisations in a fault', 's',
               0.05, 60.0),
     ParamSpec('diagnostics_period', 0.5, 'time between diagnostics', 's', 0.01, 60.0),
+    # The raw specific force is for tools and recorders; the filter uses every sample.
+    publish_rate_spec('imu_raw_rate', 50.0, 'imu/data_raw'),
 )
 
 
@@ -64,6 +68,7 @@ class ImuIo(DeviceLink):
         accel_var = estimator.config.accel_noise_mps2 ** 2
         self.accel_variance = accel_var
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
+        self._raw_schedule = PublishSchedule()
         self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
@@ -102,7 +107,8 @@ class ImuIo(DeviceLink):
         frame = self.settings['frame_id']
         if accel is not None:
             self.accel_mps2 = accel
-        if accel is not None and heard(self._raw_pub):
+        if (accel is not None and self._raw_schedule.due(now_s, self.settings['imu_raw_rate'])
+                and heard(self._raw_pub)):
             self._raw_pub.publish(
                 conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
         if wheel_rel_rad is None:

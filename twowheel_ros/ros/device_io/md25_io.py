@@ -179,9 +179,17 @@ class Md25Io(DeviceLink):
 
     # -- the cycle -------------------------------------------------------------------
 
-    def cycle(self, stamp, now_s):
-        """Run one sample period: read and publish, write the command, diagnostics."""
-        self.read_and_publish(stamp, now_s)
+    def cycle(self, stamp, now_s, publish=True):
+        """
+        Run one sample period: read and publish, write the command, diagnostics.
+
+        With `publish` False the sample is read (rates, fault handling) but not
+        published: the node's joint_states rate is below its sample rate.
+        """
+        if publish:
+            self.read_and_publish(stamp, now_s)
+        else:
+            self.read(now_s)
         self.write_command(now_s)
         self.maybe_publish_diagnostics(stamp, now_s)
 

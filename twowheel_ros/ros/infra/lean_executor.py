@@ -16,10 +16,10 @@ raising ExternalShutdownException out of `spin`; callback exceptions propagate) 
 runs every ready callback of one wait directly, in rclpy's order (timers, then
 subscriptions, then services), with one wait set that is reused while the number of
 entities stays the same, and the nodes' entity lists kept between waits until a node
-creates or destroys an entity (rclpy wakes the executor's guard condition then). Anything else (a node with clients, guard conditions or
-waitables, such as QoS event handlers, or pending tasks and coroutine callbacks)
-is handed to SingleThreadedExecutor's own `spin_once`, so nothing is silently
-dropped.
+creates or destroys an entity (rclpy wakes the executor's guard condition then).
+Anything else (a node with clients, guard conditions or waitables, such as QoS event
+handlers, or pending tasks and coroutine callbacks) is handed to
+SingleThreadedExecutor's own `spin_once`, so nothing is silently dropped.
 
 Caution: Jazzy's rclpy has no public wait-set API, so this uses rclpy internals:
 `rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`, the executor's
