@@ -168,3 +168,22 @@ def test_param_spec_validation_reasons():
     desc = spec.descriptor()
     assert desc.floating_point_range[0].to_value == 10.0
     assert '[s]' in desc.description
+
+
+def test_reused_messages_equal_fresh_ones():
+    from builtin_interfaces.msg import Time
+    est = raw = joints = cmd = None
+    cases = [(0.1, (1.0, 0.0, 9.0), 1e-3), (-0.2, None, None), (0.3, (0.5, 0.1, 9.7), 2e-3)]
+    for k, (theta, accel, var) in enumerate(cases):
+        stamp = Time(sec=k, nanosec=5 * k)
+        est = conversions.imu_estimate_msg(stamp, 'imu_link', theta, 2 * theta, 1e-6, 1e-4,
+                                           accel, var, msg=est)
+        assert est == conversions.imu_estimate_msg(stamp, 'imu_link', theta, 2 * theta,
+                                                   1e-6, 1e-4, accel, var)
+        if accel is not None:
+            raw = conversions.imu_raw_msg(stamp, 'imu_link', accel, var, msg=raw)
+            assert raw == conversions.imu_raw_msg(stamp, 'imu_link', accel, var)
+        joints = conversions.wheel_joint_state(stamp, (theta, -theta), (1.0, k), msg=joints)
+        assert joints == conversions.wheel_joint_state(stamp, (theta, -theta), (1.0, k))
+        cmd = conversions.wheel_cmd_msg(theta, k, stamp if k != 1 else None, msg=cmd)
+        assert cmd == conversions.wheel_cmd_msg(theta, k, stamp if k != 1 else None)

@@ -522,8 +522,9 @@ class BalanceControllerNode(GraphNode):
         output = self.loop.step(t_s, measurement)
         # payload/target first: the sim applies the latest one when the command arrives.
         self._publish_payload_target(output.payload_target_m, t_s)
+        # One message, filled again every step (re-sent as is in lockstep).
         self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
-                                                   sample_stamp)
+                                                   sample_stamp, msg=self._last_cmd)
         self._cmd_pub.publish(self._last_cmd)
         self._last_computed_ns = conversions.stamp_to_ns(sample_stamp)
         compute_s = time.perf_counter() - wall0

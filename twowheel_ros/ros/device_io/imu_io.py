@@ -69,6 +69,9 @@ class ImuIo(DeviceLink):
         self.accel_variance = accel_var
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
         self._raw_schedule = PublishSchedule()
+        # One message per stream, filled again for every sample (no allocation per sample).
+        self._raw_msg = None
+        self._est_msg = None
         self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
@@ -109,8 +112,9 @@ class ImuIo(DeviceLink):
             self.accel_mps2 = accel
         if (accel is not None and self._raw_schedule.due(now_s, self.settings['imu_raw_rate'])
                 and heard(self._raw_pub)):
-            self._raw_pub.publish(
-                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+            self._raw_msg = conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance,
+                                                    msg=self._raw_msg)
+            self._raw_pub.publish(self._raw_msg)
         if wheel_rel_rad is None:
             self.dropped_wheel_samples += 1
         accel_xz = None if accel is None else (accel[0], accel[2])
@@ -131,9 +135,10 @@ class ImuIo(DeviceLink):
         self.estimate = est
         if (math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s)
                 and heard(self._est_pub)):
-            self._est_pub.publish(conversions.imu_estimate_msg(
+            self._est_msg = conversions.imu_estimate_msg(
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
-                accel, self.accel_variance if accel is not None else None))
+                accel, self.accel_variance if accel is not None else None, msg=self._est_msg)
+            self._est_pub.publish(self._est_msg)
         return est
 
     def publish_last(self, stamp):
@@ -141,13 +146,15 @@ class ImuIo(DeviceLink):
         frame = self.settings['frame_id']
         accel = self.accel_mps2
         if accel is not None and heard(self._raw_pub):
-            self._raw_pub.publish(
-                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+            self._raw_msg = conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance,
+                                                    msg=self._raw_msg)
+            self._raw_pub.publish(self._raw_msg)
         est = self.estimate
         if est is not None and heard(self._est_pub):
-            self._est_pub.publish(conversions.imu_estimate_msg(
+            self._est_msg = conversions.imu_estimate_msg(
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
-                accel, self.accel_variance if accel is not None else None))
+                accel, self.accel_variance if accel is not None else None, msg=self._est_msg)
+            self._est_pub.publish(self._est_msg)
 
     def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the sensor and the estimate."""

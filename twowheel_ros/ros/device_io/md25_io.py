@@ -114,6 +114,8 @@ class Md25Io(DeviceLink):
         self._write_ok = False
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
+        # One message, filled again for every sample (no allocation per sample).
+        self._joint_msg = None
         self._ticks_pub = node.create_publisher(
             Int32MultiArray, 'md25/encoder_ticks', qos_for('md25/encoder_ticks'))
         self._diag_pub = node.create_publisher(
@@ -237,8 +239,9 @@ class Md25Io(DeviceLink):
 
     def _publish(self, stamp):
         if heard(self._joint_pub):
-            self._joint_pub.publish(
-                conversions.wheel_joint_state(stamp, self.angles_rad, self.rates_rad_s))
+            self._joint_msg = conversions.wheel_joint_state(
+                stamp, self.angles_rad, self.rates_rad_s, msg=self._joint_msg)
+            self._joint_pub.publish(self._joint_msg)
         if heard(self._ticks_pub):
             self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
 

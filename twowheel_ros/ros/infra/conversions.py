@@ -104,9 +104,19 @@ def joint_state_msg(stamp, names, positions, velocities, efforts=None):
     return msg
 
 
-def wheel_joint_state(stamp, angles_rad, rates_rad_s):
-    """Return the wheels' JointState: encoder angles relative to the body (l, r)."""
-    return joint_state_msg(stamp, WHEEL_JOINTS, angles_rad, rates_rad_s)
+def wheel_joint_state(stamp, angles_rad, rates_rad_s, msg=None):
+    """
+    Return the wheels' JointState: encoder angles relative to the body (l, r).
+
+    `msg`, a message this function returned before, is filled again instead of a
+    new one being built (a publisher at the sample rate reuses one message).
+    """
+    if msg is None:
+        return joint_state_msg(stamp, WHEEL_JOINTS, angles_rad, rates_rad_s)
+    msg.header.stamp = stamp
+    msg.position = [float(angles_rad[0]), float(angles_rad[1])]
+    msg.velocity = [float(rates_rad_s[0]), float(rates_rad_s[1])]
+    return msg
 
 
 def payload_joint_state(stamp, position_m, rate_m_s):
@@ -179,19 +189,23 @@ def _int32(value, what):
 
 # --- wheel_cmd ------------------------------------------------------------------
 
-def wheel_cmd_msg(left_v, right_v, sample_stamp=None):
+def wheel_cmd_msg(left_v, right_v, sample_stamp=None, msg=None):
     """
     Return wheel_cmd: Float64MultiArray [left_v, right_v] in volts.
 
     `sample_stamp` is the stamp of the sensor sample the command was computed
     from (the lockstep correlation, see the module docstring); None leaves the
-    label plain.
+    label plain. `msg`, a message this function returned before, is filled again
+    instead of a new one being built.
     """
-    msg = Float64MultiArray()
     label = WHEEL_CMD_LABEL
     if sample_stamp is not None:
         label = f'{WHEEL_CMD_LABEL}@{int(sample_stamp.sec)}.{int(sample_stamp.nanosec):09d}'
-    msg.layout.dim = [MultiArrayDimension(label=label, size=2, stride=2)]
+    if msg is None:
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=label, size=2, stride=2)]
+    else:
+        msg.layout.dim[0].label = label
     msg.data = [float(left_v), float(right_v)]
     return msg
 
@@ -259,57 +273,61 @@ def pitch_from_quaternion(q):
     return math.asin(max(-1.0, min(1.0, sin_p)))
 
 
-def imu_raw_msg(stamp, frame_id, specific_force_mps2, accel_variance):
+def _set_diagonal(covariance, x, y, z):
+    covariance[0] = x
+    covariance[4] = y
+    covariance[8] = z
+
+
+def imu_raw_msg(stamp, frame_id, specific_force_mps2, accel_variance, msg=None):
     """
     Return imu/data_raw: specific force (m/s^2) only.
 
     REP 145: orientation and angular velocity are not reported
-    (covariance[0] = -1); the acceleration covariance is diagonal.
+    (covariance[0] = -1); the acceleration covariance is diagonal. `msg`, a
+    message this function returned before, is filled again instead of a new one.
     """
-    msg = Imu()
+    if msg is None:
+        msg = Imu()
+        msg.orientation_covariance[0] = -1.0
+        msg.angular_velocity_covariance[0] = -1.0
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    fx, fy, fz = (float(v) for v in specific_force_mps2)
-    msg.linear_acceleration.x = fx
-    msg.linear_acceleration.y = fy
-    msg.linear_acceleration.z = fz
-    msg.orientation_covariance[0] = -1.0
-    msg.angular_velocity_covariance[0] = -1.0
+    acc = msg.linear_acceleration
+    acc.x, acc.y, acc.z = (float(v) for v in specific_force_mps2)
     var = float(accel_variance)
-    msg.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
+    _set_diagonal(msg.linear_acceleration_covariance, var, var, var)
     return msg
 
 
 def imu_estimate_msg(stamp, frame_id, theta_rad, rate_rad_s, theta_var, rate_var,
-                     specific_force_mps2=None, accel_variance=None):
+                     specific_force_mps2=None, accel_variance=None, msg=None):
     """
     Return imu/data: the tilt estimate.
 
     orientation = rotation by the pitch theta about +y, angular_velocity.y = the
     tilt rate; roll and yaw are unobserved (variance UNOBSERVED_VARIANCE). The
-    specific force is copied in when given, else marked not reported (-1).
+    specific force is copied in when given, else marked not reported (-1). `msg`,
+    a message this function returned before, is filled again instead of a new one.
     """
-    msg = Imu()
+    if msg is None:
+        msg = Imu()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    x, y, z, w = pitch_quaternion(theta_rad)
-    msg.orientation.x = x
-    msg.orientation.y = y
-    msg.orientation.z = z
-    msg.orientation.w = w
+    orientation = msg.orientation
+    orientation.x, orientation.y, orientation.z, orientation.w = pitch_quaternion(theta_rad)
     big = UNOBSERVED_VARIANCE
-    msg.orientation_covariance = [big, 0.0, 0.0, 0.0, float(theta_var), 0.0, 0.0, 0.0, big]
+    _set_diagonal(msg.orientation_covariance, big, float(theta_var), big)
     msg.angular_velocity.y = float(rate_rad_s)
-    msg.angular_velocity_covariance = [big, 0.0, 0.0, 0.0, float(rate_var), 0.0, 0.0, 0.0, big]
+    _set_diagonal(msg.angular_velocity_covariance, big, float(rate_var), big)
+    acc = msg.linear_acceleration
     if specific_force_mps2 is None:
-        msg.linear_acceleration_covariance[0] = -1.0
+        acc.x = acc.y = acc.z = 0.0
+        _set_diagonal(msg.linear_acceleration_covariance, -1.0, 0.0, 0.0)
     else:
-        fx, fy, fz = (float(v) for v in specific_force_mps2)
-        msg.linear_acceleration.x = fx
-        msg.linear_acceleration.y = fy
-        msg.linear_acceleration.z = fz
+        acc.x, acc.y, acc.z = (float(v) for v in specific_force_mps2)
         var = float(accel_variance if accel_variance is not None else 0.0)
-        msg.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
+        _set_diagonal(msg.linear_acceleration_covariance, var, var, var)
     return msg
 
 
