@@ -2,15 +2,18 @@
 Benchmark: CPU per node of the robot graph (emulators) and of the sim graph.
 
     .venv/bin/python bench/perf/bench_cpu_graph.py [--seconds S] [--warmup S]
-        [--configs robot-200hz,robot,robot-composed,sim-200hz,sim,sim-composed]
-        [--no-split] [--json PATH]
+        [--configs robot,robot-composed,sim,sim-composed] [--baseline REV]
+        [--repeat N] [--no-split] [--json PATH]
 
 Each configuration is one `twowheel_bringup` run without wheel_trajectory: `robot`
 with the three hardware nodes on their in-process emulators (`transport: emulator`),
-`sim` with the simulator. `-200hz` runs the same code with the graph's former
-settings (every node at 200 Hz, every stream published on every step, the lean
-executor), so that the figures of the change stand side by side in one run;
-`-composed` runs `twowheel_bringup --composed` (every node in one process).
+`sim` with the simulator; `-composed` runs `twowheel_bringup --composed` (every node
+in one process). `--baseline REV` also runs `baseline-robot` and `baseline-sim`: the
+same command on the package as it was at git revision REV (exported with `git
+archive` to a temporary folder put first on PYTHONPATH, with its own config files),
+interleaved with the others, so that before and after stand side by side in one
+run. `--repeat N` runs every configuration N times, in turn, and reports each
+process's median.
 
 CPU of a process = utime + stime of /proc/<pid>/stat (all its threads) over the
 window that starts `--warmup` s after start-up; it is the process's own CPU time,
@@ -58,44 +61,15 @@ EMULATOR_PARAMS = """
     transport: emulator
 """
 
-# The graph's settings before the publish rates were decoupled from a 200 Hz loop.
-FORMER_ROBOT_PARAMS = """
-/**/md25_driver:
-  ros__parameters:
-    rate: 200.0
-    joint_states_rate: 200.0
-/**/sca3000_imu:
-  ros__parameters:
-    rate: 200.0
-    imu_raw_rate: 200.0
-/**/balance_controller:
-  ros__parameters:
-    rate: 200.0
-    odom_rate: 50.0
-    state_rate: 200.0
-"""
-
-FORMER_SIM_PARAMS = """
-/**/sim:
-  ros__parameters:
-    control_period: 0.005
-    rate: 200.0
-/**/balance_controller:
-  ros__parameters:
-    rate: 200.0
-    odom_rate: 50.0
-    state_rate: 200.0
-"""
-
 CONFIGS = {
-    'robot-200hz': ('robot', False, True),
-    'robot': ('robot', False, False),
-    'robot-composed': ('robot', True, False),
-    'sim-200hz': ('sim', False, True),
-    'sim': ('sim', False, False),
-    'sim-composed': ('sim', True, False),
+    'robot': ('robot', False),
+    'robot-composed': ('robot', True),
+    'sim': ('sim', False),
+    'sim-composed': ('sim', True),
 }
 DEFAULT_CONFIGS = tuple(CONFIGS)
+BASELINE_CONFIGS = {'baseline-robot': 'robot', 'baseline-sim': 'sim'}
+
 
 SITECUSTOMIZE = """
 import json
@@ -210,21 +184,28 @@ def _node_name(pid):
     return None
 
 
-def _control_rate_hz(variant, former):
+def _control_rate_hz(variant, tree):
     """Return the controller's rate in a configuration (costs are given per its period)."""
-    if former:
-        return 200.0
-    sys.path.insert(0, ROOT)
-    from twowheel_ros.ros import graph
     import yaml
-    with open(graph.default_params_file(variant)) as src:
+    with open(os.path.join(tree, 'config', f'{variant}.yaml')) as src:
         params = yaml.safe_load(src)
     return float(params['/**/balance_controller']['ros__parameters']['rate'])
 
 
-def run_config(name, seconds_s, warmup_s, split):
+def export_revision(rev, folder):
+    """Write the package as it was at git revision `rev` into `folder`; return the folder."""
+    archive = subprocess.run(['git', 'archive', '--format=tar', rev, 'twowheel_ros', 'config'],
+                             cwd=ROOT, check=True, capture_output=True).stdout
+    subprocess.run(['tar', '-x', '-C', folder], input=archive, check=True)
+    return folder
+
+
+def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
     """Run one configuration; return its result dict."""
-    variant, composed, former = CONFIGS[name]
+    if name in BASELINE_CONFIGS:
+        variant, composed, tree = BASELINE_CONFIGS[name], False, baseline_tree
+    else:
+        (variant, composed), tree = CONFIGS[name], ROOT
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
     with tempfile.TemporaryDirectory() as folder:
         argv = [bringup, '--no-trajectory']
@@ -235,26 +216,23 @@ def run_config(name, seconds_s, warmup_s, split):
             with open(path, 'w') as out:
                 out.write(EMULATOR_PARAMS)
             argv += ['--params', path]
-        if former:
-            path = os.path.join(folder, 'former.yaml')
-            with open(path, 'w') as out:
-                out.write(FORMER_ROBOT_PARAMS if variant == 'robot' else FORMER_SIM_PARAMS)
-            argv += ['--params', path]
         if composed:
             argv.append('--composed')
         env = dict(os.environ)
-        env['TWOWHEEL_EXECUTOR'] = 'lean' if former else env.get('TWOWHEEL_EXECUTOR', '')
-        if not env['TWOWHEEL_EXECUTOR']:
-            del env['TWOWHEEL_EXECUTOR']
         t0 = time.monotonic() + warmup_s
         t1 = t0 + seconds_s
+        paths = [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
+        if tree != ROOT:
+            # The exported revision's package shadows the installed one in every child.
+            paths.insert(0, tree)
         if split:
             with open(os.path.join(folder, 'sitecustomize.py'), 'w') as out:
                 out.write(SITECUSTOMIZE.replace('@T0@', repr(t0)).replace('@T1@', repr(t1))
                           .replace('@FOLDER@', repr(folder))
                           .replace('@TICKS@', repr(CLOCK_TICKS_S)))
-            env['PYTHONPATH'] = os.pathsep.join(
-                [folder] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+            paths.insert(0, folder)
+        if paths:
+            env['PYTHONPATH'] = os.pathsep.join(paths)
         proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, start_new_session=True)
         try:
@@ -273,8 +251,8 @@ def run_config(name, seconds_s, warmup_s, split):
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-        rate_hz = _control_rate_hz(variant, former)
-        result = {'variant': variant, 'composed': composed, 'former_settings': former,
+        rate_hz = _control_rate_hz(variant, tree)
+        result = {'variant': variant, 'composed': composed, 'tree': tree,
                   'control_rate_hz': rate_hz, 'window_s': wall_s, 'processes': {},
                   'nodes': {}}
         for pid in pids:
@@ -343,6 +321,10 @@ def main(argv=None):
                         help='s after start-up before the window (default 8)')
     parser.add_argument('--configs', default=','.join(DEFAULT_CONFIGS),
                         help='comma-separated, of ' + ', '.join(CONFIGS))
+    parser.add_argument('--baseline', default=None, metavar='REV',
+                        help='also run the package as it was at this git revision')
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='runs of every configuration, in turn (default 1)')
     parser.add_argument('--no-split', action='store_true',
                         help='process totals only (no callback wrappers)')
     parser.add_argument('--json', default=DEFAULT_JSON, help='output JSON path')
@@ -351,17 +333,38 @@ def main(argv=None):
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         parser.error(f'unknown configuration(s) {unknown}; known: {", ".join(CONFIGS)}')
+    if args.repeat < 1:
+        parser.error('--repeat must be >= 1')
+    order = []
+    for name in names:
+        baseline = f'baseline-{CONFIGS[name][0]}'
+        if args.baseline and baseline not in order:
+            order.append(baseline)
+        order.append(name)
     load0 = os.getloadavg()[0]
     print(f'bench_cpu_graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
-          f'{load0:.2f} on {os.cpu_count()} cores, window {args.seconds} s')
+          f'{load0:.2f} on {os.cpu_count()} cores, window {args.seconds} s'
+          + (f', baseline {args.baseline}' if args.baseline else ''))
+    runs = {name: [] for name in order}
+    with tempfile.TemporaryDirectory() as tree:
+        if args.baseline:
+            export_revision(args.baseline, tree)
+        for _ in range(args.repeat):
+            for name in order:
+                res = run_config(name, args.seconds, args.warmup, not args.no_split, tree)
+                runs[name].append(res)
+                print(f'  {name}: graph {res["total_cpu_pct"]:.1f} % of one core')
     results = {}
-    for name in names:
-        results[name] = run_config(name, args.seconds, args.warmup, not args.no_split)
-        print(f'  {name}: graph {results[name]["total_cpu_pct"]:.1f} % of one core')
+    for name, done in runs.items():
+        # The run with the median graph total stands for the configuration.
+        done = sorted(done, key=lambda res: res['total_cpu_pct'])
+        results[name] = dict(done[(len(done) - 1) // 2])
+        results[name]['runs_total_cpu_pct'] = [res['total_cpu_pct'] for res in done]
+        results[name].pop('tree')
     print(table(results))
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
-        json.dump({'bench': 'cpu_graph', 'commit': _commit(),
+        json.dump({'bench': 'cpu_graph', 'commit': _commit(), 'baseline': args.baseline,
                    'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
                    'cpu_count': os.cpu_count(), 'results': results}, out, indent=2)
