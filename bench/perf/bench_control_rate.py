@@ -3,7 +3,7 @@ Benchmark: the control rate chosen by design, from closed-loop figures at each r
 
     .venv/bin/python bench/perf/bench_control_rate.py [--rates 50,100,200]
         [--scenarios step,staged,sine,payload,drive,combined] [--duration S]
-        [--jobs N] [--json PATH]
+        [--jobs N] [--true-tilt] [--json PATH]
 
 For each rate the headless runner (`scenarios.runner.run_scenario`, lqr, gains
 designed by the loop for that period) runs every scenario twice: on the realistic
@@ -15,6 +15,10 @@ a figure near zero is not judged on its noise); the default is the lowest such
 rate. Where the period divides the MD25's 25 ms output tick it also prints the
 design's worst closed-loop spectral radius (`gain_design.worst_radius`, below 1 is
 stable with margin).
+
+`--true-tilt` adds a third run per scenario and rate: the rig with the loop handed
+the simulator's true tilt and tilt rate instead of its estimate (a diagnosis that
+separates the estimator from the law; never a score).
 
 Writes bench/results/control_rate.json (or --json).
 """
@@ -52,7 +56,9 @@ def _run_one(job):
     name, rate_hz, io, duration_s = job
     params = default_vehicle_params()
     scenario = build_scenario(name, params, duration_s=duration_s)
-    result = run_scenario(scenario, params, 'lqr', io, 0, period_s=1.0 / rate_hz)
+    true_tilt = io == 'true_tilt'
+    result = run_scenario(scenario, params, 'lqr', 'rig' if true_tilt else io, 0,
+                          period_s=1.0 / rate_hz, true_tilt=true_tilt)
     metrics = {key: result.metrics.get(key) for key in FIGURES}
     metrics['fell'] = bool(result.metrics.get('fell'))
     return job, metrics
@@ -115,25 +121,30 @@ def main(argv=None):
     parser.add_argument('--duration', type=float, default=None,
                         help='s per run (default: each scenario its own)')
     parser.add_argument('--jobs', type=int, default=1, help='parallel runs (default 1)')
+    parser.add_argument('--true-tilt', action='store_true',
+                        help='also run the rig with the true tilt (diagnosis)')
     parser.add_argument('--json', default=DEFAULT_JSON)
     args = parser.parse_args(argv)
     rates = sorted(float(r) for r in args.rates.split(','))
     names = [n for n in args.scenarios.split(',') if n]
+    paths = ('rig', 'ideal') + (('true_tilt',) if args.true_tilt else ())
     jobs = [(name, rate, io, args.duration) for name in names for rate in rates
-            for io in ('rig', 'ideal')]
+            for io in paths]
     if args.jobs > 1:
         with multiprocessing.Pool(args.jobs) as pool:
             done = pool.map(_run_one, jobs)
     else:
         done = [_run_one(job) for job in jobs]
-    runs = {'rig': {}, 'ideal': {}}
+    runs = {io: {} for io in paths}
     for (name, rate, io, _), metrics in done:
         runs[io].setdefault(name, {})[rate] = metrics
     verdicts = judge(runs['rig'], rates)
     radii = {rate: _radius(rate) for rate in rates}
     keys = list(FIGURES) + ['fell']
-    print('| scenario | rate Hz | ' + ' | '.join(keys) + ' | floor (ideal) tracking_rms_deg |')
-    print('|---|---|' + '---|' * (len(keys) + 1))
+    extra = ' | true tilt: fell, max_tilt_deg' if args.true_tilt else ''
+    print('| scenario | rate Hz | ' + ' | '.join(keys) + ' | floor (ideal) tracking_rms_deg'
+          + extra + ' |')
+    print('|---|---|' + '---|' * (len(keys) + 1 + bool(args.true_tilt)))
     for name in names:
         for rate in rates:
             m = runs['rig'][name][rate]
@@ -141,6 +152,9 @@ def main(argv=None):
                      else str(m[k]) for k in keys]
             floor = runs['ideal'][name][rate]['tracking_rms_deg']
             floor_text = f'{floor:.3f}' if _finite(floor) else '-'
+            if args.true_tilt:
+                oracle = runs['true_tilt'][name][rate]
+                floor_text += f' | {oracle["fell"]}, {oracle["max_tilt_deg"]:.2f}'
             print(f'| {name} | {rate:.0f} | ' + ' | '.join(cells) + f' | {floor_text} |')
     chosen = None
     for rate in rates:

@@ -17,9 +17,10 @@ process's median.
 
 CPU of a process = utime + stime of /proc/<pid>/stat (all its threads) over the
 window that starts `--warmup` s after start-up; it is the process's own CPU time,
-which other load on the machine changes little. Reported per node (per process, or
-per node inside the composed process) as % of one core and as ms per control period
-(the controller's period).
+which other load on the machine changes little. Reported per process as % of one
+core and as ms per control step: divided by the steps the controller made in the
+window (its wheel_cmd publishes, counted by the split's wrappers; without the split,
+by the nominal rate), since a loaded machine can make a timer skip periods.
 
 The split (off with `--no-split`): a `sitecustomize` put first on PYTHONPATH wraps,
 in every process of the graph, each timer and subscription callback the nodes create
@@ -118,6 +119,9 @@ def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
                                 *args, **kwargs)
 
 
+_TOPICS = {}
+
+
 def publish(self, msg):
     cpu0 = time.thread_time()
     try:
@@ -126,6 +130,8 @@ def publish(self, msg):
         name = getattr(_NODE, 'name', None)
         if name is not None:
             _PUBLISH[name] = _PUBLISH.get(name, 0.0) + time.thread_time() - cpu0
+        topic = self.topic_name
+        _TOPICS[topic] = _TOPICS.get(topic, 0) + 1
 
 
 rclpy.node.Node.create_timer = create_timer
@@ -145,7 +151,7 @@ def _snapshots():
         time.sleep(max(0.0, when - time.monotonic()))
         out.append({'t': time.monotonic(), 'process_cpu_s': _proc_cpu_s(),
                      'callbacks': {k: list(v) for k, v in _SUMS.items()},
-                     'publish_s': dict(_PUBLISH)})
+                     'publish_s': dict(_PUBLISH), 'topics': dict(_TOPICS)})
     with open(os.path.join(@FOLDER@, '%d.json' % os.getpid()), 'w') as dst:
         json.dump(out, dst)
 
@@ -255,6 +261,7 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
         result = {'variant': variant, 'composed': composed, 'tree': tree,
                   'control_rate_hz': rate_hz, 'window_s': wall_s, 'processes': {},
                   'nodes': {}}
+        steps = 0
         for pid in pids:
             cpu_s = cpu1[pid] - cpu0[pid]
             result['processes'][names[pid]] = {'cpu_pct': 100.0 * cpu_s / wall_s}
@@ -275,14 +282,21 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
                     'own_pct': 100.0 * own_s / wall_s,
                     'own_ms_per_period': 1e3 * own_s / wall_s / rate_hz,
                     'publish_pct': 100.0 * pub_s / wall_s}
+            for topic, count in snap1['topics'].items():
+                if topic.endswith('/wheel_cmd'):
+                    steps += count - snap0['topics'].get(topic, 0)
             proc_s = snap1['process_cpu_s'] - snap0['process_cpu_s']
             result['processes'][names[pid]].update({
                 'own_pct': 100.0 * own_total / wall_s,
                 'ros_pct': 100.0 * (proc_s - own_total) / wall_s})
+        # The steps the loop made (wheel_cmd published) in the window: under load a
+        # timer may skip periods, and the cost per period is per step taken.
+        result['control_steps_per_s'] = steps / wall_s if split else None
+        per_s = result['control_steps_per_s'] or rate_hz
         for entry in result['processes'].values():
-            entry['ms_per_period'] = 10.0 * entry['cpu_pct'] / rate_hz
+            entry['ms_per_period'] = 10.0 * entry['cpu_pct'] / per_s
         result['total_cpu_pct'] = sum(p['cpu_pct'] for p in result['processes'].values())
-        result['total_ms_per_period'] = 10.0 * result['total_cpu_pct'] / rate_hz
+        result['total_ms_per_period'] = 10.0 * result['total_cpu_pct'] / per_s
         return result
 
 
@@ -299,7 +313,9 @@ def table(results):
                 f'| {entry["ms_per_period"]:.3f} | '
                 f'{"" if own is None else f"{own:.1f}"} | '
                 f'{"" if ros is None else f"{ros:.1f}"} |')
-        lines.append(f'| {name} | **graph** | **{res["total_cpu_pct"]:.1f}** '
+        steps = res.get('control_steps_per_s')
+        held = '' if steps is None else f' ({steps:.0f} steps/s)'
+        lines.append(f'| {name}{held} | **graph** | **{res["total_cpu_pct"]:.1f}** '
                      f'| {res["total_ms_per_period"]:.3f} | | |')
     return '\n'.join(lines)
 
