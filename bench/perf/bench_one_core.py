@@ -2,10 +2,11 @@
 Benchmark: the whole robot graph on one core: the control loop's period jitter.
 
     .venv/bin/python bench/perf/bench_one_core.py [--seconds S] [--core N]
-        [--composed] [--fifo PRIORITY] [--json PATH]
+        [--configs separate,composed,separate-fifo,composed-fifo] [--fifo PRIORITY]
+        [--json PATH]
 
-Runs `twowheel_bringup --no-trajectory` with the three hardware nodes on their
-in-process emulators (`transport: emulator`), every process pinned to one core by
+Runs `twowheel_bringup --no-trajectory` (or `--composed`) with the three hardware
+nodes on their in-process emulators (`transport: emulator`), every process pinned to one core by
 `taskset -c N` (default core 0; the children inherit it), for S seconds (default
 60) after 8 s of start-up. This process observes from the other cores: it takes
 `balance_controller/state` (here at the loop's rate), whose `step_period_wall_s` is
@@ -15,10 +16,12 @@ which no step ran (a gap of k nominal periods misses k - 1). It also reads the
 pinned processes' CPU time (/proc/<pid>/stat) over the window.
 
 Jitter is a wall-clock figure: other work on the same core disturbs it. The load
-average is printed and written with the figures. `--fifo P` starts the graph with
-`chrt -f P` (SCHED_FIFO, as a robot's control processes run; needs the privilege),
-so that ordinary processes on the core no longer delay it. Writes bench/results/one_core.json
-(or --json). DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
+average is printed and written with the figures. Each configuration runs in turn:
+the graph as separate processes or `--composed`, and each again with `chrt -f P`
+(`-fifo`: SCHED_FIFO at `--fifo P`, default 20, as a robot's control processes run;
+needs the privilege), so that ordinary processes on the core no longer delay it.
+Writes bench/results/one_core.json (or --json). DDS stays on this machine
+(LOCALHOST) on ROS_DOMAIN_ID (default 71).
 """
 
 import argparse
@@ -109,35 +112,17 @@ def summarise(periods_s, nominal_s):
             'missed_deadlines': missed}
 
 
-def main(argv=None):
-    """Run the pinned graph, observe its loop, print and write the figures."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=60.0,
-                        help='measurement window in s (default 60)')
-    parser.add_argument('--core', type=int, default=0, help='the core (default 0)')
-    parser.add_argument('--composed', action='store_true',
-                        help='twowheel_bringup --composed (one process)')
-    parser.add_argument('--fifo', type=int, default=0, metavar='PRIORITY',
-                        help='run the graph SCHED_FIFO at this priority (1-99; 0 = no)')
-    parser.add_argument('--json', default=DEFAULT_JSON)
-    args = parser.parse_args(argv)
-    if not 0 <= args.fifo <= 99:
-        parser.error(f'--fifo must be 0..99, got {args.fifo}')
-    nominal_s = _nominal_period_s()
-    load0 = os.getloadavg()[0]
-    print(f'bench_one_core: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
-          f'{load0:.2f} on {os.cpu_count()} cores; graph on core {args.core}, '
-          f'{"composed" if args.composed else "separate processes"}, {args.seconds} s'
-          + (f', SCHED_FIFO {args.fifo}' if args.fifo else ''))
-    others = sorted(os.sched_getaffinity(0) - {args.core})
-    if others:
-        # The observer stays off the graph's core.
-        os.sched_setaffinity(0, others)
+CONFIGS = {
+    'separate': (False, False),
+    'composed': (True, False),
+    'separate-fifo': (False, True),
+    'composed-fifo': (True, True),
+}
+
+
+def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_s):
+    """Run the pinned graph once; return its figures."""
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
-    rclpy.init()
-    node = rclpy.create_node('bench_one_core')
-    spinner = SingleThreadedExecutor()
-    spinner.add_node(node)
     periods = []
     window = {'open': False}
 
@@ -145,16 +130,16 @@ def main(argv=None):
         if window['open']:
             periods.append(state_fields(msg)['step_period_wall_s'])
 
-    node.create_subscription(Float64MultiArray, 'balance_controller/state', on_state,
-                             qos_for('balance_controller/state'))
+    sub = node.create_subscription(Float64MultiArray, 'balance_controller/state', on_state,
+                                   qos_for('balance_controller/state'))
     with tempfile.TemporaryDirectory() as folder:
         params = os.path.join(folder, 'emulators.yaml')
         with open(params, 'w') as out:
             # Every step's period goes out on balance_controller/state.
             out.write(EMULATOR_PARAMS.replace('@RATE@', repr(1.0 / nominal_s)))
-        fifo = ['chrt', '-f', str(args.fifo)] if args.fifo else []
-        argv_ = fifo + ['taskset', '-c', str(args.core), bringup, '--no-trajectory',
-                        '--params', params] + (['--composed'] if args.composed else [])
+        fifo = ['chrt', '-f', str(fifo_priority)] if fifo_priority else []
+        argv_ = fifo + ['taskset', '-c', str(core), bringup, '--no-trajectory',
+                        '--params', params] + (['--composed'] if composed else [])
         proc = subprocess.Popen(argv_, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
         try:
@@ -164,7 +149,8 @@ def main(argv=None):
             pids = _graph_pids(proc.pid)
             cpu0 = {pid: _proc_cpu_s(pid) for pid in pids}
             window['open'] = True
-            end = time.monotonic() + args.seconds
+            load0 = os.getloadavg()[0]
+            end = time.monotonic() + seconds_s
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
             window['open'] = False
@@ -176,31 +162,82 @@ def main(argv=None):
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-            spinner.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown()
+            node.destroy_subscription(sub)
     result = summarise(periods, nominal_s)
-    result['graph_cpu_pct'] = 100.0 * sum(cpu1[p] - cpu0[p] for p in pids) / args.seconds
-    result['expected_steps'] = int(round(args.seconds / nominal_s))
-    print(f'  steps {result["steps"]} of {result["expected_steps"]} expected; graph CPU '
-          f'{result["graph_cpu_pct"]:.1f} % of the core')
-    if result['steps']:
-        print(f'  period jitter p50 {1e3 * result["jitter_p50_s"]:.3f} ms, p99 '
-              f'{1e3 * result["jitter_p99_s"]:.3f} ms, max {1e3 * result["jitter_max_s"]:.3f} '
-              f'ms; missed deadlines {result["missed_deadlines"]}')
-    load1 = os.getloadavg()[0]
-    print(f'  load average at the end {load1:.2f}')
+    result.update({'composed': composed, 'sched_fifo_priority': fifo_priority,
+                   'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
+                   'graph_cpu_pct': 100.0 * sum(cpu1[p] - cpu0[p] for p in pids) / seconds_s,
+                   'expected_steps': int(round(seconds_s / nominal_s))})
+    return result
+
+
+def main(argv=None):
+    """Run the pinned graph in each configuration, print and write the figures."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seconds', type=float, default=60.0,
+                        help='measurement window in s (default 60)')
+    parser.add_argument('--core', type=int, default=0, help='the core (default 0)')
+    parser.add_argument('--configs', default=','.join(CONFIGS),
+                        help='comma-separated, of ' + ', '.join(CONFIGS))
+    parser.add_argument('--fifo', type=int, default=20, metavar='PRIORITY',
+                        help='SCHED_FIFO priority of the -fifo configurations (default 20)')
+    parser.add_argument('--json', default=DEFAULT_JSON)
+    args = parser.parse_args(argv)
+    if not 1 <= args.fifo <= 99:
+        parser.error(f'--fifo must be 1..99, got {args.fifo}')
+    names = [n.strip() for n in args.configs.split(',') if n.strip()]
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        parser.error(f'unknown configuration(s) {unknown}; known: {", ".join(CONFIGS)}')
+    nominal_s = _nominal_period_s()
+    print(f'bench_one_core: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
+          f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; graph on core {args.core}, '
+          f'{args.seconds} s per configuration')
+    others = sorted(os.sched_getaffinity(0) - {args.core})
+    if others:
+        # The observer stays off the graph's core.
+        os.sched_setaffinity(0, others)
+    rclpy.init()
+    node = rclpy.create_node('bench_one_core')
+    spinner = SingleThreadedExecutor()
+    spinner.add_node(node)
+    results = {}
+    try:
+        for name in names:
+            composed, fifo = CONFIGS[name]
+            res = run_config(node, spinner, composed, args.fifo if fifo else 0, args.core,
+                             args.seconds, nominal_s)
+            results[name] = res
+            line = (f'  {name}: steps {res["steps"]} of {res["expected_steps"]}, graph CPU '
+                    f'{res["graph_cpu_pct"]:.1f} % of the core, load '
+                    f'{res["load_average_start"]:.1f}')
+            if res['steps']:
+                line += (f'; jitter p50 {1e3 * res["jitter_p50_s"]:.3f} ms, p99 '
+                         f'{1e3 * res["jitter_p99_s"]:.3f} ms, max '
+                         f'{1e3 * res["jitter_max_s"]:.3f} ms; missed deadlines '
+                         f'{res["missed_deadlines"]}')
+            print(line)
+    finally:
+        spinner.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
-        json.dump({'bench': 'one_core', 'composed': args.composed, 'core': args.core,
-                   'sched_fifo_priority': args.fifo,
-                   'window_s': args.seconds, 'load_average_start': load0,
-                   'load_average_end': load1, 'cpu_count': os.cpu_count(),
+        json.dump({'bench': 'one_core', 'core': args.core, 'window_s': args.seconds,
+                   'cpu_count': os.cpu_count(), 'commit': _commit(),
                    'command': 'bench/perf/bench_one_core.py ' + ' '.join(argv or sys.argv[1:]),
-                   'result': result}, out, indent=2)
+                   'results': results}, out, indent=2)
         out.write('\n')
     print(f'wrote {args.json}')
     return 0
+
+
+def _commit():
+    try:
+        return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
 
 
 if __name__ == '__main__':
