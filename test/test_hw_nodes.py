@@ -859,3 +859,51 @@ def test_controller_keeps_a_running_trajectory_when_it_is_sent_again(ros_context
         assert node.duplicate_trajectories == 1
     finally:
         node.destroy_node()
+
+
+_RUN_NODES_SCRIPT = r"""
+import sys
+import rclpy.node
+from twowheel_ros.ros.infra.node_main import run_nodes
+
+
+class Probe(rclpy.node.Node):
+    def __init__(self, name):
+        super().__init__(name)
+        self.log_name = name
+        if name == sys.argv[2]:
+            raise RuntimeError(f'{name} cannot start')
+        if name == 'third':
+            sys.stdout.write('ready\n')
+            sys.stdout.flush()
+
+    def on_shutdown(self):
+        with open(sys.argv[1], 'a') as out:
+            out.write(self.log_name + '\n')
+
+
+sys.exit(run_nodes([lambda n=n: Probe(n) for n in ('first', 'second', 'third')], args=[]))
+"""
+
+
+@pytest.mark.parametrize('failing, code, stopped', [
+    ('none', 0, 'third\nsecond\nfirst\n'), ('second', 1, 'first\n')])
+def test_run_nodes_stops_every_built_node_last_first(tmp_path, ros_env, failing, code,
+                                                     stopped):
+    marker = tmp_path / 'marker'
+    proc = subprocess.Popen([sys.executable, '-c', _RUN_NODES_SCRIPT, str(marker), failing],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        if failing == 'none':
+            assert proc.stdout.readline().strip() == 'ready', proc.stderr.read()
+            time.sleep(0.2)
+            proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == code
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert marker.read_text() == stopped
+    if failing != 'none':
+        assert 'second cannot start' in proc.stderr.read()
