@@ -2,7 +2,8 @@
 The one main() pattern of every twowheel_ros node (rclpy, Jazzy).
 
 `run_node(node_factory)` initialises rclpy, builds the node, spins it and shuts
-down cleanly on every path: a normal return, Ctrl-C (SIGINT), SIGTERM (from a
+down cleanly on every path (`run_nodes(factories)` does the same for several nodes
+under one executor, the composed graph): a normal return, Ctrl-C (SIGINT), SIGTERM (from a
 launcher or `kill`), an external `rclpy.shutdown()`, or an exception in a
 callback. On each path the node's `on_shutdown()` runs first (the hardware nodes
 put the motors to 0 V there), then the node is destroyed and the context is shut
