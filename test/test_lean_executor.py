@@ -214,3 +214,19 @@ def test_lean_serves_entities_made_and_destroyed_while_spinning(lean_echo):
     node.pub.publish(Float64(data=9.0))
     assert _spin_until(executor, lambda: 9.0 in node.received)
     assert [m.data for m in late] == [7.0]
+
+
+def test_lean_survives_an_entity_destroyed_by_a_callback(lean_echo):
+    node, executor = lean_echo()
+    doomed = node.create_subscription(Float64, 'lean_doomed', lambda msg: None, RELIABLE_QOS)
+    assert _spin_until(executor, lambda: node.ticks >= 2)
+    fired = []
+
+    def destroy_once():
+        if not fired:
+            fired.append(node.destroy_subscription(doomed))
+    node.create_timer(0.001, destroy_once)
+    ticks = node.ticks
+    # The next waits must not hand the destroyed subscription to rcl.
+    assert _spin_until(executor, lambda: fired and node.ticks >= ticks + 5)
+    assert fired == [True]

@@ -114,7 +114,7 @@ NODE_PARAMS = (
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
     publish_rate_spec('odom_rate', 50.0, 'odom'),
-    publish_rate_spec('state_rate', 50.0, 'balance_controller/state'),
+    publish_rate_spec('state_rate', 200.0, 'balance_controller/state'),
     ParamSpec('diagnostics_period', 1.0, 'time between diagnostics', 's', low=0.01,
               high=60.0),
 )

@@ -37,8 +37,9 @@ IMU_IO_PARAMS = (
     ParamSpec('reconnect_period', 1.0, 'time between re-initialisations in a fault', 's',
               0.05, 60.0),
     ParamSpec('diagnostics_period', 0.5, 'time between diagnostics', 's', 0.01, 60.0),
-    # The raw specific force is for tools and recorders; the filter uses every sample.
-    publish_rate_spec('imu_raw_rate', 50.0, 'imu/data_raw'),
+    # The raw specific force is for tools and recorders (config/robot.yaml: 50 Hz); the
+    # filter uses every sample.
+    publish_rate_spec('imu_raw_rate', 200.0, 'imu/data_raw'),
 )
 
 

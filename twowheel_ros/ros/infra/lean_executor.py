@@ -16,7 +16,7 @@ raising ExternalShutdownException out of `spin`; callback exceptions propagate) 
 runs every ready callback of one wait directly, in rclpy's order (timers, then
 subscriptions, then services), with one wait set that is reused while the number of
 entities stays the same, and the nodes' entity lists kept between waits until a node
-creates or destroys an entity (rclpy wakes the executor's guard condition then).
+creates or destroys an entity (rclpy's nodes call the executor's `wake()` then).
 Anything else (a node with clients, guard conditions or waitables, such as QoS event
 handlers, or pending tasks and coroutine callbacks) is handed to
 SingleThreadedExecutor's own `spin_once`, so nothing is silently dropped.
@@ -48,11 +48,18 @@ class LeanExecutor(SingleThreadedExecutor):
         super().__init__(context=context)
         self._wait_set = None
         self._wait_set_size = None
-        # The entity lists of the last wait and the nodes they came from: rebuilt
-        # when the node set changes or the executor's guard fired (rclpy triggers it
-        # whenever a node creates or destroys an entity, and on add/remove_node).
+        # The entity lists of the last wait, the nodes they came from and the wake
+        # count they were read at: rebuilt when the node set changes or a node has
+        # woken the executor since (rclpy's nodes call wake() whenever they create or
+        # destroy an entity, from any thread).
         self._entities = None
-        self._entities_nodes = None
+        self._entities_key = None
+        self._wakes = 0
+
+    def wake(self):
+        """Wake the executor because a node made or destroyed an entity."""
+        self._wakes += 1
+        super().wake()
 
     def _collect(self, nodes):
         """Return (timers, subscriptions, services), or None if rclpy's path is needed."""
@@ -71,9 +78,10 @@ class LeanExecutor(SingleThreadedExecutor):
     def spin_once(self, timeout_sec=None):
         """Wait (at most `timeout_sec`, None = forever) and run every ready callback."""
         nodes = self.get_nodes()
-        if self._entities is None or nodes != self._entities_nodes:
+        key = (self._wakes, nodes)
+        if self._entities is None or key != self._entities_key:
             self._entities = self._collect(nodes)
-            self._entities_nodes = nodes
+            self._entities_key = key
         if self._entities is None or self._tasks:
             self._entities = None
             return super().spin_once(timeout_sec)
@@ -105,9 +113,6 @@ class LeanExecutor(SingleThreadedExecutor):
             return None
         if not self._context.ok():
             raise ExternalShutdownException()
-        if self._guard is not None and self._guard.handle.pointer in \
-                wait_set.get_ready_entities('guard_condition'):
-            self._entities = None
         ready = wait_set.get_ready_entities('timer')
         if ready:
             for tmr in timers:
