@@ -104,8 +104,9 @@ class LeanExecutor(SingleThreadedExecutor):
                 wait_set.add_timer(tmr.handle)
             for srv in services:
                 wait_set.add_service(srv.handle)
-        except InvalidHandle:
-            # An entity was destroyed since the lists were read: rclpy's own path copes.
+        except (InvalidHandle, _rclpy.RCLError):
+            # An entity was destroyed since the lists were read (a null handle is an
+            # RCLError from rcl): rclpy's own path copes, and the lists are read again.
             self._entities = None
             return super().spin_once(timeout_sec)
         wait_set.wait(timeout_sec_to_nsec(timeout_sec))
