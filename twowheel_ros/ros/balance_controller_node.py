@@ -101,6 +101,8 @@ from twowheel_ros.ros.infra.params_decl import declare_params
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
+from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 from twowheel_ros.ros.infra.qos import qos_for
 from twowheel_ros.ros.infra.trajectory_wire import CdrTrajectorySource
 
@@ -130,9 +132,8 @@ NODE_PARAMS = (
               choices=TILT_SOURCES, read_only=True),
     ParamSpec('enable_stamped_cmd_vel', False, 'cmd_vel is TwistStamped (else Twist)',
               read_only=True),
-    ParamSpec('odom_every', 4, 'publish odom every N control steps', '', low=1, high=1000),
-    ParamSpec('state_every', 1, 'publish balance_controller/state every N steps', '',
-              low=1, high=1000),
+    publish_rate_spec('odom_rate', 50.0, 'odom'),
+    publish_rate_spec('state_rate', 200.0, 'balance_controller/state'),
     ParamSpec('diagnostics_period', 1.0, 'time between diagnostics', 's', low=0.01,
               high=60.0),
     ParamSpec('cmd_vel_max_rate_hz', 200.0, 'cmd_vel messages accepted per second (the '
@@ -245,6 +246,8 @@ class BalanceControllerNode(GraphNode):
         self._last_payload_pub_ns = None
         self._have_trajectory = False
         self._last_cmd = None
+        self._odom_schedule = PublishSchedule()
+        self._state_schedule = PublishSchedule()
         self.steps = 0
         self._enable_pending = s['enable_on_start']
         self._reported_input_counts = (0, 0)
@@ -503,8 +506,10 @@ class BalanceControllerNode(GraphNode):
         output = self.loop.step(t_s, measurement)
         # payload/target first: the sim applies the latest one when the command arrives.
         self._publish_payload_target(output.payload_target_m, t_s)
+        # One message, filled again every step (re-sent as is in lockstep).
         self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
-                                                   conversions.stamp_from_ns(sample_ns))
+                                                   conversions.stamp_from_ns(sample_ns),
+                                                   msg=self._last_cmd)
         self._cmd_pub.publish(self._last_cmd)
         self.pairing.computed(sample_ns)
         wall1 = self._wall_clock()
@@ -518,14 +523,15 @@ class BalanceControllerNode(GraphNode):
         tilt = output.status.get('tilt_rad', self.pairing.tilt[0].theta_rad)
         wheels = self.pairing.wheels[0]
         self._odometry.update(t_s, wheels[0], wheels[1], tilt)
-        if self.steps % self.settings['odom_every'] == 0 and heard(self._odom_pub):
+        if self._odom_schedule.due(t_s, self.settings['odom_rate']) and heard(self._odom_pub):
             odo = self._odometry
             x_m, y_m, yaw_rad = odo.pose
             self._odom_pub.publish(conversions.odometry_msg(
                 stamp, x_m, y_m, yaw_rad, pitch_rad=tilt, v_m_s=odo.v_m_s,
                 yaw_rate_rad_s=odo.yaw_rate_rad_s,
                 pitch_rate_rad_s=output.status.get('tilt_rate_rad_s', 0.0)))
-        if self.steps % self.settings['state_every'] == 0 and heard(self._state_pub):
+        if (self._state_schedule.due(t_s, self.settings['state_rate'])
+                and heard(self._state_pub)):
             # The gains in force (lqr blends toward its recovery gains at large tilt).
             gains = output.status.get('gains')
             if gains is None:

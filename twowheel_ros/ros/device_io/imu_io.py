@@ -23,6 +23,8 @@ from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.params_decl import ParamSpec
+from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
+from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 from twowheel_ros.ros.infra.qos import qos_for
 
 TRANSPORTS = ('spidev', 'emulator')
@@ -56,6 +58,9 @@ IMU_IO_PARAMS = (
     ParamSpec('at_rest_tolerance', DEFAULT_AT_REST_TOLERANCE_G,
               'at start |f| must be 1 g within this (names the variant otherwise; 0 = off)',
               'g', 0.0, 0.5, read_only=True),
+    # The raw specific force is for tools and recorders (config/robot.yaml: 50 Hz); the
+    # filter uses every sample.
+    publish_rate_spec('imu_raw_rate', 200.0, 'imu/data_raw'),
 )
 
 
@@ -85,6 +90,10 @@ class ImuIo(DeviceLink):
         accel_var = estimator.config.accel_noise_mps2 ** 2
         self.accel_variance = accel_var
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
+        self._raw_schedule = PublishSchedule()
+        # One message per stream, filled again for every sample (no allocation per sample).
+        self._raw_msg = None
+        self._est_msg = None
         self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
@@ -123,9 +132,11 @@ class ImuIo(DeviceLink):
         frame = self.settings['frame_id']
         if accel is not None:
             self.accel_mps2 = accel
-        if accel is not None and heard(self._raw_pub):
-            self._raw_pub.publish(
-                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+        if (accel is not None and self._raw_schedule.due(now_s, self.settings['imu_raw_rate'])
+                and heard(self._raw_pub)):
+            self._raw_msg = conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance,
+                                                    msg=self._raw_msg)
+            self._raw_pub.publish(self._raw_msg)
         if wheel_rel_rad is None:
             self.dropped_wheel_samples += 1
         accel_xz = None if accel is None else (accel[0], accel[2])
@@ -146,9 +157,10 @@ class ImuIo(DeviceLink):
         self.estimate = est
         if (math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s)
                 and heard(self._est_pub)):
-            self._est_pub.publish(conversions.imu_estimate_msg(
+            self._est_msg = conversions.imu_estimate_msg(
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
-                accel, self.accel_variance if accel is not None else None))
+                accel, self.accel_variance if accel is not None else None, msg=self._est_msg)
+            self._est_pub.publish(self._est_msg)
         return est
 
     def publish_last(self, stamp):
@@ -156,13 +168,15 @@ class ImuIo(DeviceLink):
         frame = self.settings['frame_id']
         accel = self.accel_mps2
         if accel is not None and heard(self._raw_pub):
-            self._raw_pub.publish(
-                conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance))
+            self._raw_msg = conversions.imu_raw_msg(stamp, frame, accel, self.accel_variance,
+                                                    msg=self._raw_msg)
+            self._raw_pub.publish(self._raw_msg)
         est = self.estimate
         if est is not None and heard(self._est_pub):
-            self._est_pub.publish(conversions.imu_estimate_msg(
+            self._est_msg = conversions.imu_estimate_msg(
                 stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
-                accel, self.accel_variance if accel is not None else None))
+                accel, self.accel_variance if accel is not None else None, msg=self._est_msg)
+            self._est_pub.publish(self._est_msg)
 
     def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the sensor and the estimate."""

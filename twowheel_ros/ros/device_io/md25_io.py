@@ -148,6 +148,8 @@ class Md25Io(DeviceLink):
         self._reset_seen_s = None
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
+        # One message, filled again for every sample (no allocation per sample).
+        self._joint_msg = None
         self._ticks_pub = node.create_publisher(
             Int32MultiArray, 'md25/encoder_ticks', qos_for('md25/encoder_ticks'))
         self._diag_pub = node.create_publisher(
@@ -213,9 +215,17 @@ class Md25Io(DeviceLink):
 
     # -- the cycle -------------------------------------------------------------------
 
-    def cycle(self, stamp, now_s):
-        """Run one sample period: read and publish, write the command, diagnostics."""
-        self.read_and_publish(stamp, now_s)
+    def cycle(self, stamp, now_s, publish=True):
+        """
+        Run one sample period: read and publish, write the command, diagnostics.
+
+        With `publish` False the sample is read (rates, fault handling) but not
+        published: the node's joint_states rate is below its sample rate.
+        """
+        if publish:
+            self.read_and_publish(stamp, now_s)
+        else:
+            self.read(now_s)
         self.write_command(now_s)
         self.maybe_publish_diagnostics(stamp, now_s)
 
@@ -275,8 +285,9 @@ class Md25Io(DeviceLink):
 
     def _publish(self, stamp):
         if heard(self._joint_pub):
-            self._joint_pub.publish(
-                conversions.wheel_joint_state(stamp, self.angles_rad, self.rates_rad_s))
+            self._joint_msg = conversions.wheel_joint_state(
+                stamp, self.angles_rad, self.rates_rad_s, msg=self._joint_msg)
+            self._joint_pub.publish(self._joint_msg)
         if heard(self._ticks_pub):
             self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
 

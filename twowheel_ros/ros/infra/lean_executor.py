@@ -12,10 +12,11 @@ at once for that guard alone (doc/decisions/lean-executor.md).
 raising ExternalShutdownException out of `spin`; callback exceptions propagate) and
 runs every ready callback of one wait directly, in rclpy's order (timers, then
 subscriptions, then services), with one wait set that is reused while the number of
-entities stays the same. Anything else (a node with clients, guard conditions or
-waitables, such as QoS event handlers, or pending tasks and coroutine callbacks)
-is handed to SingleThreadedExecutor's own `spin_once`, so nothing is silently
-dropped.
+entities stays the same, and the nodes' entity lists kept between waits until a node
+creates or destroys an entity (rclpy's nodes call the executor's `wake()` then).
+Anything else (a node with clients, guard conditions or waitables, such as QoS event
+handlers, or pending tasks and coroutine callbacks) is handed to
+SingleThreadedExecutor's own `spin_once`, so nothing is silently dropped.
 
 Caution: Jazzy's rclpy has no public wait-set API, so this uses rclpy internals:
 `rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`, the executor's
@@ -44,22 +45,44 @@ class LeanExecutor(SingleThreadedExecutor):
         super().__init__(context=context)
         self._wait_set = None
         self._wait_set_size = None
+        # The entity lists of the last wait, the nodes they came from and the wake
+        # count they were read at: rebuilt when the node set changes or a node has
+        # woken the executor since (rclpy's nodes call wake() whenever they create or
+        # destroy an entity, from any thread).
+        self._entities = None
+        self._entities_key = None
+        self._wakes = 0
 
-    def spin_once(self, timeout_sec=None):
-        """Wait (at most `timeout_sec`, None = forever) and run every ready callback."""
-        nodes = self.get_nodes()
+    def wake(self):
+        """Wake the executor because a node made or destroyed an entity."""
+        self._wakes += 1
+        super().wake()
+
+    def _collect(self, nodes):
+        """Return (timers, subscriptions, services), or None if rclpy's path is needed."""
         timers = []
         subscriptions = []
         services = []
         for node in nodes:
             if (any(True for _ in node.clients) or any(True for _ in node.guards)
                     or any(True for _ in node.waitables)):
-                return super().spin_once(timeout_sec)
+                return None
             timers.extend(node.timers)
             subscriptions.extend(node.subscriptions)
             services.extend(node.services)
-        if self._tasks:
+        return timers, subscriptions, services
+
+    def spin_once(self, timeout_sec=None):
+        """Wait (at most `timeout_sec`, None = forever) and run every ready callback."""
+        nodes = self.get_nodes()
+        key = (self._wakes, nodes)
+        if self._entities is None or key != self._entities_key:
+            self._entities = self._collect(nodes)
+            self._entities_key = key
+        if self._entities is None or self._tasks:
+            self._entities = None
             return super().spin_once(timeout_sec)
+        timers, subscriptions, services = self._entities
         guards = [gc for gc in (self._guard, self._sigint_gc) if gc is not None]
         size = (len(subscriptions), len(guards), len(timers), len(services))
         if self._wait_set is None or size != self._wait_set_size:
@@ -78,8 +101,10 @@ class LeanExecutor(SingleThreadedExecutor):
                 wait_set.add_timer(tmr.handle)
             for srv in services:
                 wait_set.add_service(srv.handle)
-        except InvalidHandle:
-            # An entity was destroyed since the lists were read: rclpy's own path copes.
+        except (InvalidHandle, _rclpy.RCLError):
+            # An entity was destroyed since the lists were read (a null handle is an
+            # RCLError from rcl): rclpy's own path copes, and the lists are read again.
+            self._entities = None
             return super().spin_once(timeout_sec)
         wait_set.wait(timeout_sec_to_nsec(timeout_sec))
         if self._is_shutdown:
