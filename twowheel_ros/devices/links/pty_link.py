@@ -66,11 +66,16 @@ class PtyLink:
         """Send bytes to the host side (thread-safe)."""
         data = bytes(data)
         with self._write_lock:
-            view = memoryview(data)
-            while view:
-                written = os.write(self._master_fd, view)
-                view = view[written:]
+            # Counted before the write: the host may read the bytes (and a test the
+            # counter) before this thread runs again.
             self.bytes_out += len(data)
+            view = memoryview(data)
+            try:
+                while view:
+                    written = os.write(self._master_fd, view)
+                    view = view[written:]
+            finally:
+                self.bytes_out -= len(view)
 
     def close(self):
         """Stop the serving thread and close both ends of the pty."""
