@@ -49,6 +49,19 @@ def test_each_trigger_trips_and_latches(kwargs, reason):
     assert sup.check(1.02, _est(), {'encoders': 1.02, 'accelerometer': 1.02})
 
 
+def test_a_trip_is_reported_once_and_again_after_a_reset():
+    sup = Supervisor()
+    assert sup.new_trip() is None
+    sup.check(1.0, _est(theta=math.radians(20.0)), FRESH)
+    assert 'tilt' in sup.new_trip()
+    sup.check(1.1, _est(theta=math.radians(20.0)), FRESH)
+    assert sup.new_trip() is None
+    sup.reset()
+    sup.trip(2.0, 'stale sensor data')
+    assert sup.new_trip() == 'stale sensor data'
+    assert sup.new_trip() is None
+
+
 def test_innovation_trips_only_when_persistent():
     sup = Supervisor(SupervisorConfig(innovation_trip_samples=5))
     for i in range(4):

@@ -52,6 +52,14 @@ class Supervisor:
         self.reason = ''
         self.trip_time_s = None
         self._bad_innovations = 0
+        self._reported = True
+
+    def new_trip(self):
+        """Return the reason of a trip not yet reported, once; else None."""
+        if not self.tripped or self._reported:
+            return None
+        self._reported = True
+        return self.reason
 
     def trip(self, t_s, reason):
         """Trip now for `reason` (the first reason is kept)."""
@@ -59,6 +67,7 @@ class Supervisor:
             self.tripped = True
             self.reason = reason
             self.trip_time_s = t_s
+            self._reported = False
 
     def check(self, t_s, estimate=None, stamps=None, values=None):
         """

@@ -501,6 +501,11 @@ class BalanceControllerNode(GraphNode):
         self._apply_pending_inputs()
         measurement = self.pairing.measurement(self._tilt_source == 'imu')
         output = self.loop.step(t_s, measurement)
+        reason = self.loop.supervisor.new_trip()
+        if reason is not None:
+            # Once per trip: the latch holds 0 V until re-enabled, so later samples add nothing.
+            self.get_logger().error(f'supervisor tripped at t={t_s:.3f} s, motors 0 V until '
+                                    f're-enabled: {reason}')
         # payload/target first: the sim applies the latest one when the command arrives.
         self._publish_payload_target(output.payload_target_m, t_s)
         self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
