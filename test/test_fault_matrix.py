@@ -6,15 +6,20 @@ simulated time), so they give the same verdicts however loaded the machine is. T
 verdict helpers and the fault plan are checked on their own first.
 """
 
+import json
 import math
 
 import pytest
 
+from twowheel_ros.faults.catalogue import LIMITS
+from twowheel_ros.faults.catalogue import NO_LIMIT_KNOWN
+from twowheel_ros.faults.catalogue import RIG_ROWS
 from twowheel_ros.faults.injectors import FaultPlan
 from twowheel_ros.faults.injectors import Injector
 from twowheel_ros.faults.injectors import Timed
 from twowheel_ros.faults.report import markdown
 from twowheel_ros.faults.report import ROW_KEYS
+from twowheel_ros.faults.report import write_report
 from twowheel_ros.faults.verdicts import Event
 from twowheel_ros.faults.verdicts import judge_ride_through
 from twowheel_ros.faults.verdicts import judge_safe_stop
@@ -86,6 +91,35 @@ def test_markdown_has_a_row_per_result_and_marks_failures():
     text = markdown(rows, 'make faults', 'abc123')
     assert '1 of 2 rows pass' in text and 'abc123' in text
     assert '**FAIL**' in text and 'd\\|e' in text and '0.250' in text
+
+
+def test_a_failing_row_carries_the_note_of_its_limit_and_a_passing_row_none(tmp_path):
+    rows = [dict(zip(ROW_KEYS, ('payload mass +50% against the design', 'b', 'c', False,
+                                None, None))),
+            dict(zip(ROW_KEYS, ('accelerometer dropout 50 ms (MISO reads 0xFF)', 'b', 'c',
+                                True, 0.1, None))),
+            dict(zip(ROW_KEYS, ('a fault nobody listed', 'b', 'c', False, None, None)))]
+    json_path, md_path = write_report(rows, str(tmp_path), 'make faults')
+    with open(json_path, encoding='utf-8') as stream:
+        written = json.load(stream)
+    assert [set(ROW_KEYS) <= set(row) for row in written] == [True] * 3
+    assert 'payload mass' in written[0]['note'] and 'roller' in written[0]['note']
+    assert written[1]['note'] == ''
+    assert written[2]['note'] == NO_LIMIT_KNOWN
+    with open(md_path, encoding='utf-8') as stream:
+        text = stream.read()
+    assert written[0]['note'] in text and NO_LIMIT_KNOWN in text
+    assert 'accelerometer dropout 50 ms' not in text.split('## Why')[1]
+
+
+def test_every_rig_limit_names_a_row_of_the_catalogue():
+    faults = [row.fault.lower() for row in RIG_ROWS]
+    rig_words = [word for word, _ in LIMITS if word.startswith(('accelerometer', 'data ',
+                                                                'spikes', 'saturated',
+                                                                'encoder', 'NACK', 'motor'))]
+    assert rig_words
+    for word in rig_words:
+        assert any(word.lower() in fault for fault in faults), word
 
 
 def _fast_rows():

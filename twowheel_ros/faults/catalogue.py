@@ -91,3 +91,70 @@ RIG_ROWS = (
     RigRow('actuators', 'stepper loses 40 steps during a payload move', RIDE,
            (_at(inj.StepperLostSteps(40), delay_s=0.3),), payload_setpoint_m=0.03),
 )
+
+# Why a row can fail today and what the hardware, or a future change, must do instead.
+# A failing row's verdict still comes from its run; this text only explains the limit.
+LIMITS = (
+    ('accelerometer dropout 50 ms',
+     'With no accelerometer the tilt estimate runs on the motor model alone and its '
+     'variance grows past the supervisor limit within the dropout, so the loop trips '
+     'on a fault it could ride through. Needs a gyro (or a variance limit scaled to the '
+     'dropout the loop must ride) before a short dropout can be ridden safely.'),
+    ('accelerometer dropout 200 ms',
+     'Without a gyro the tilt is unobservable for 200 ms: the estimate drifts and the '
+     'supervisor trips on its variance. Riding this needs a rate sensor on the body; '
+     'with the accelerometer alone a stop is the safe outcome.'),
+    ('data registers stuck',
+     'Frozen data registers still give valid frames of a plausible vector: nothing in '
+     'the driver flags a reading that stops changing. The driver needs a stuck-value '
+     'check (identical samples beyond what the noise allows) that raises a sensor fault.'),
+    ('spikes',
+     'Isolated spikes are rejected by the estimator without any report. The estimator '
+     'needs a counted outlier rejection shown on diagnostics.'),
+    ('saturated at full scale, 100 ms',
+     'A short saturation is ridden through but not reported. The driver should flag a '
+     'reading at full scale and count it on diagnostics.'),
+    ('encoder jumps',
+     'The driver refuses the jumped reading, and every reading after it, since the '
+     'offset stays and the counts never come back within reach of the last good one: '
+     'the wheels go stale and the robot falls. The driver must take a persistent offset '
+     'as a new base after a few consistent readings, and report it.'),
+    ('encoder stuck',
+     'A stuck encoder reads as a wheel at rest, which is a valid state. A stop needs '
+     'an innovation check between the motor model and the encoder (volts applied, no '
+     'motion) held for a set time.'),
+    ('NACK burst: 30',
+     'Thirty failed transactions leave the loop without wheels and the motors at the '
+     'last speed for longer than the body can stay up. Riding through needs retries '
+     'inside each cycle deadline and the motor side holding a safe command.'),
+    ('motor disconnected',
+     'The lead off is seen only when the tilt passes the limit, 1.65 s after the fault. '
+     'A faster stop needs motor current sensing (the MD25 reports it) compared with the '
+     'command.'),
+    ('payload/target from a second publisher',
+     'A huge finite value reaches an integer conversion in the sim payload target '
+     'callback. The callback must refuse values beyond the stroke before converting.'),
+    ('DDS loses',
+     'The controller steps only on a complete sample: a lost message leaves the motor '
+     'side on the previous command and the stale-sample timeout trips the loop, so '
+     'modest loss throws the robot onto its roller. Holding the last measurement for a '
+     'period or two, or a transport without loss on the sensor topics, is needed.'),
+    ('payload mass -50%',
+     'The controller is designed for the nominal payload: with half the mass the loop '
+     'overshoots past the tilt limit during the payload move and trips. Needs gains '
+     'scheduled on the measured payload mass, or a payload mass estimate.'),
+    ('payload mass +50%',
+     'With 50 % more payload the design cannot hold the body: it comes to rest on its '
+     'roller at about 18 deg while the estimate stays under the 15 deg limit. Needs '
+     'gains scheduled on the payload mass; a trip on sustained output saturation '
+     'limits what happens once it has fallen.'),
+)
+NO_LIMIT_KNOWN = 'no known limit explains this failure: a defect to find and fix'
+
+
+def limit_note(fault):
+    """Return why the row `fault` can fail and what must change (the LIMITS table)."""
+    for word, note in LIMITS:
+        if word.lower() in fault.lower():
+            return note
+    return NO_LIMIT_KNOWN

@@ -3,13 +3,23 @@ The fault matrix written out: `faults.json` (the rows) and `faults.md` (a table)
 
 Each row is a dict with `group`, `fault`, `expected`, `observed`, `passed`, `detect_s`
 (from the fault's onset to its first report) and `safe_stop_s` (from onset until the
-motors stay at 0 V), both in seconds of simulated time or None.
+motors stay at 0 V), both in seconds of simulated time or None, and `note`: for a
+failing row, why it fails and what the hardware or a future change must do instead
+(`twowheel_ros.faults.catalogue.LIMITS`), empty for a passing row.
 """
 
 import json
 import os
 
+from twowheel_ros.faults.catalogue import limit_note
+
 ROW_KEYS = ('fault', 'expected', 'observed', 'passed', 'detect_s', 'safe_stop_s')
+
+
+def with_notes(rows):
+    """Return copies of `rows`, each with its `note` (empty for a passing row)."""
+    return [dict(row, note='' if row['passed'] else limit_note(row['fault']))
+            for row in rows]
 
 
 def write_json(rows, path):
@@ -46,12 +56,18 @@ def markdown(rows, command, commit=''):
             _cell(row.get('group', '')), _cell(row['fault']), _cell(row['expected']),
             _cell(row['observed']), 'pass' if row['passed'] else '**FAIL**',
             _seconds(row['detect_s']), _seconds(row['safe_stop_s']))) + ' |')
+    failing = [row for row in rows if not row['passed']]
+    if failing:
+        lines += ['', '## Why the failing rows fail, and what must change', '']
+        lines += [f'- **{_cell(row["fault"])}**: {_cell(row.get("note") or "")}'
+                  for row in failing]
     return '\n'.join(lines) + '\n'
 
 
 def write_report(rows, out_dir, command, commit=''):
     """Write faults.json and faults.md into `out_dir`; return their paths."""
     os.makedirs(out_dir, exist_ok=True)
+    rows = with_notes(rows)
     json_path = os.path.join(out_dir, 'faults.json')
     md_path = os.path.join(out_dir, 'faults.md')
     write_json(rows, json_path)
