@@ -96,10 +96,11 @@ RIG_ROWS = (
 # A failing row's verdict still comes from its run; this text only explains the limit.
 LIMITS = (
     ('accelerometer dropout 50 ms',
-     'With no accelerometer the tilt estimate runs on the motor model alone and its '
-     'variance grows past the supervisor limit within the dropout, so the loop trips '
-     'on a fault it could ride through. Needs a gyro (or a variance limit scaled to the '
-     'dropout the loop must ride) before a short dropout can be ridden safely.'),
+     'The tilt variance is still rising well after the 50 ms, so the accelerometer is '
+     'not back in the estimate when the part answers again (the driver recovery or the '
+     'estimator gate keeps it out), and the supervisor trips on the variance. Riding '
+     'through needs the accelerometer back in the estimate within a few periods of its '
+     'return; a gyro on the body would make a dropout observable.'),
     ('accelerometer dropout 200 ms',
      'Without a gyro the tilt is unobservable for 200 ms: the estimate drifts and the '
      'supervisor trips on its variance. Riding this needs a rate sensor on the body; '
@@ -115,39 +116,40 @@ LIMITS = (
      'A short saturation is ridden through but not reported. The driver should flag a '
      'reading at full scale and count it on diagnostics.'),
     ('encoder jumps',
-     'The driver refuses the jumped reading, and every reading after it, since the '
-     'offset stays and the counts never come back within reach of the last good one: '
-     'the wheels go stale and the robot falls. The driver must take a persistent offset '
-     'as a new base after a few consistent readings, and report it.'),
+     'The jump reaches the tilt estimate within a few periods although the driver '
+     'reports refusing the reading, and the supervisor trips on an absurd tilt. The '
+     'path from the refused reading to the estimator must be traced so that a refused '
+     'count is never fused, and the driver must take a persistent offset as a new base.'),
     ('encoder stuck',
      'A stuck encoder reads as a wheel at rest, which is a valid state. A stop needs '
      'an innovation check between the motor model and the encoder (volts applied, no '
      'motion) held for a set time.'),
     ('NACK burst: 30',
-     'Thirty failed transactions leave the loop without wheels and the motors at the '
-     'last speed for longer than the body can stay up. Riding through needs retries '
-     'inside each cycle deadline and the motor side holding a safe command.'),
+     'Thirty failed transactions in a row outlast what the body tolerates without '
+     'fresh wheel data and commands: it falls past the tilt limit. Riding through needs '
+     'retries inside each cycle deadline and fewer cycles lost per burst.'),
     ('motor disconnected',
-     'The lead off is seen only when the tilt passes the limit, 1.65 s after the fault. '
+     'The lead off is seen only when the tilt passes the limit, long after the fault. '
      'A faster stop needs motor current sensing (the MD25 reports it) compared with the '
      'command.'),
     ('payload/target from a second publisher',
      'A huge finite value reaches an integer conversion in the sim payload target '
      'callback. The callback must refuse values beyond the stroke before converting.'),
     ('DDS loses',
-     'The controller steps only on a complete sample: a lost message leaves the motor '
-     'side on the previous command and the stale-sample timeout trips the loop, so '
-     'modest loss throws the robot onto its roller. Holding the last measurement for a '
-     'period or two, or a transport without loss on the sensor topics, is needed.'),
+     'The controller steps only on a complete sample (wheels and tilt of one stamp): a '
+     'sample with a lost half gets no command, the motor side keeps the previous one, '
+     'and a few such periods in a row throw the robot past the tilt limit. Stepping on '
+     'the half in hand with the other held for a period or two, or a transport without '
+     'loss on the sensor topics, is needed.'),
     ('payload mass -50%',
      'The controller is designed for the nominal payload: with half the mass the loop '
      'overshoots past the tilt limit during the payload move and trips. Needs gains '
      'scheduled on the measured payload mass, or a payload mass estimate.'),
     ('payload mass +50%',
-     'With 50 % more payload the design cannot hold the body: it comes to rest on its '
-     'roller at about 18 deg while the estimate stays under the 15 deg limit. Needs '
-     'gains scheduled on the payload mass; a trip on sustained output saturation '
-     'limits what happens once it has fallen.'),
+     'With 50 % more payload the nominal design is unstable: the body oscillates with '
+     'a growing amplitude until it reaches its roller, and the output saturates only '
+     'at the very end, so neither the tilt limit nor a trip on sustained saturation can '
+     'act before the fall. Needs gains scheduled on the payload mass.'),
 )
 NO_LIMIT_KNOWN = 'no known limit explains this failure: a defect to find and fix'
 
