@@ -62,7 +62,8 @@ RIG_ROWS = (
     RigRow('sensors', 'accelerometer X saturated at full scale, 100 ms', RIDE,
            (_at(inj.AccelSaturated(), 0.1),)),
     RigRow('sensors', 'accelerometer X saturated at full scale, permanent',
-           _stop(SENSOR_STOP_S), (_at(inj.AccelSaturated()),), 'stop', SENSOR_STOP_S),
+           _stop(SENSOR_STOP_S), (_at(inj.AccelSaturated()),), 'stop', SENSOR_STOP_S,
+           fast=True),
     RigRow('sensors', 'SPI frame errors: 3 corrupted frames', RIDE,
            (_at(inj.SpiFrameErrors(3)),), fast=True),
     RigRow('sensors', 'SPI frame errors: 40 corrupted frames', RIDE,
@@ -90,3 +91,72 @@ RIG_ROWS = (
     RigRow('actuators', 'stepper loses 40 steps during a payload move', RIDE,
            (_at(inj.StepperLostSteps(40), delay_s=0.3),), payload_setpoint_m=0.03),
 )
+
+# Why a row can fail today and what the hardware, or a future change, must do instead.
+# A failing row's verdict still comes from its run; this text only explains the limit.
+LIMITS = (
+    ('accelerometer dropout 50 ms',
+     'The tilt variance is still rising well after the 50 ms, so the accelerometer is '
+     'not back in the estimate when the part answers again (the driver recovery or the '
+     'estimator gate keeps it out), and the supervisor trips on the variance. Riding '
+     'through needs the accelerometer back in the estimate within a few periods of its '
+     'return; a gyro on the body would make a dropout observable.'),
+    ('accelerometer dropout 200 ms',
+     'Without a gyro the tilt is unobservable for 200 ms: the estimate drifts and the '
+     'supervisor trips on its variance. Riding this needs a rate sensor on the body; '
+     'with the accelerometer alone a stop is the safe outcome.'),
+    ('data registers stuck',
+     'Frozen data registers still give valid frames of a plausible vector: nothing in '
+     'the driver flags a reading that stops changing. The driver needs a stuck-value '
+     'check (identical samples beyond what the noise allows) that raises a sensor fault.'),
+    ('spikes',
+     'Isolated spikes are rejected by the estimator without any report. The estimator '
+     'needs a counted outlier rejection shown on diagnostics.'),
+    ('saturated at full scale, 100 ms',
+     'A short saturation is ridden through but not reported. The driver should flag a '
+     'reading at full scale and count it on diagnostics.'),
+    ('encoder jumps',
+     'The jump reaches the tilt estimate within a few periods although the driver '
+     'reports refusing the reading, and the supervisor trips on an absurd tilt. The '
+     'path from the refused reading to the estimator must be traced so that a refused '
+     'count is never fused, and the driver must take a persistent offset as a new base.'),
+    ('encoder stuck',
+     'A stuck encoder reads as a wheel at rest, which is a valid state. A stop needs '
+     'an innovation check between the motor model and the encoder (volts applied, no '
+     'motion) held for a set time.'),
+    ('NACK burst: 30',
+     'Thirty failed transactions in a row outlast what the body tolerates without '
+     'fresh wheel data and commands: it falls past the tilt limit. Riding through needs '
+     'retries inside each cycle deadline and fewer cycles lost per burst.'),
+    ('motor disconnected',
+     'The lead off is seen only when the tilt passes the limit, long after the fault. '
+     'A faster stop needs motor current sensing (the MD25 reports it) compared with the '
+     'command.'),
+    ('payload/target from a second publisher',
+     'A huge finite value reaches an integer conversion in the sim payload target '
+     'callback. The callback must refuse values beyond the stroke before converting.'),
+    ('DDS loses',
+     'The controller steps only on a complete sample (wheels and tilt of one stamp): a '
+     'sample with a lost half gets no command, the motor side keeps the previous one, '
+     'and a few such periods in a row throw the robot past the tilt limit. Stepping on '
+     'the half in hand with the other held for a period or two, or a transport without '
+     'loss on the sensor topics, is needed.'),
+    ('payload mass -50%',
+     'The controller is designed for the nominal payload: with half the mass the loop '
+     'overshoots past the tilt limit during the payload move and trips. Needs gains '
+     'scheduled on the measured payload mass, or a payload mass estimate.'),
+    ('payload mass +50%',
+     'With 50 % more payload the nominal design is unstable: the body oscillates with '
+     'a growing amplitude until it reaches its roller, and the output saturates only '
+     'at the very end, so neither the tilt limit nor a trip on sustained saturation can '
+     'act before the fall. Needs gains scheduled on the payload mass.'),
+)
+NO_LIMIT_KNOWN = 'no known limit explains this failure: a defect to find and fix'
+
+
+def limit_note(fault):
+    """Return why the row `fault` can fail and what must change (the LIMITS table)."""
+    for word, note in LIMITS:
+        if word.lower() in fault.lower():
+            return note
+    return NO_LIMIT_KNOWN
