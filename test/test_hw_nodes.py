@@ -375,6 +375,10 @@ def test_actuator_homes_moves_to_target_and_clamps(ros_context):
         assert h.spin_until(lambda: any('clamped' in m for m in _diag_messages(h)))
         pub.publish(Float64(data=math.nan))
         assert h.spin_until(lambda: h.node.io.rejected_targets == 1)
+        pub.publish(Float64(data=1e308))
+        assert h.spin_until(lambda: h.node.io.rejected_targets == 2)
+        assert h.spin_until(lambda: any('2 targets rejected' in m for m in _diag_messages(h)))
+        assert h.node.io.target_m == 1.0, 'a refused target leaves the last good one'
     finally:
         h.close()
 

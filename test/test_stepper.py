@@ -100,6 +100,11 @@ def test_limits_and_scale_from_params():
     assert scale.to_m(1000) == pytest.approx(0.0254)
     assert scale.to_steps(0.0254) == 1000
     assert scale.to_steps(0.1, clamp=True) == 1889
+    # Finite positions whose step count overflows a float still clamp, or raise cleanly.
+    assert scale.to_steps(1e308, clamp=True) == 1889
+    assert scale.to_steps(-1e308, clamp=True) == 0
+    with pytest.raises(ValueError, match='outside the stroke'):
+        scale.to_steps(1e308)
     with pytest.raises(ValueError, match='outside the stroke'):
         scale.to_steps(0.05)
     with pytest.raises(ValueError, match='soft limits'):

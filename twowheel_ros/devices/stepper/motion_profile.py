@@ -230,9 +230,15 @@ class StepScale:
         q_m = float(q_m)
         if not math.isfinite(q_m):
             raise ValueError(f'payload position must be finite, got {q_m}')
-        steps = int(math.floor(q_m / self.step_length_m + 0.5))
+        steps_f = q_m / self.step_length_m
         if clamp:
-            return min(max(steps, 0), self.stroke_steps)
+            # Clamp before rounding: a huge finite position overflows int(floor(inf)).
+            steps_f = min(max(steps_f, 0.0), float(self.stroke_steps))
+            return int(math.floor(steps_f + 0.5))
+        if not math.isfinite(steps_f):
+            raise ValueError(f'payload position {q_m} m is outside the stroke '
+                             f'0..{self.stroke_m:.6f} m')
+        steps = int(math.floor(steps_f + 0.5))
         if not 0 <= steps <= self.stroke_steps:
             raise ValueError(f'payload position {q_m} m is outside the stroke '
                              f'0..{self.stroke_m:.6f} m')

@@ -30,6 +30,9 @@ TRANSPORTS = ('serial', 'emulator')
 
 HOME_SERVICE = 'linear_actuator/home'
 
+# A target this far outside the stroke is a broken publisher, not an overshoot: refused.
+TARGET_REJECT_M = 10.0
+
 
 ACTUATOR_IO_PARAMS = (
     ParamSpec('move_rate', 0.0,
@@ -134,9 +137,12 @@ class ActuatorIo(DeviceLink):
         """Take a payload/target (m): clamp into the stroke, reject non-finite values."""
         q_m = float(msg.data)
         if not math.isfinite(q_m):
-            self.rejected_targets += 1
-            self._log.warning(f'payload/target {q_m} rejected: not finite',
-                              throttle_duration_sec=1.0)
+            self._reject_target(f'payload/target {q_m} rejected: not finite')
+            return
+        if not -TARGET_REJECT_M <= q_m <= self.scale.stroke_m + TARGET_REJECT_M:
+            self._reject_target(
+                f'payload/target {q_m:.6g} m rejected: more than {TARGET_REJECT_M:g} m '
+                f'outside the stroke 0..{self.scale.stroke_m:.4f} m')
             return
         steps = self.scale.to_steps(q_m, clamp=True)
         unclamped = q_m / self.scale.step_length_m
@@ -148,6 +154,11 @@ class ActuatorIo(DeviceLink):
                 f'{self.scale.stroke_m:.4f} m: clamped', throttle_duration_sec=1.0)
         self.target_m = q_m
         self._target_steps = self.limits.clamp_target(steps)
+
+    def _reject_target(self, reason):
+        self.rejected_targets += 1
+        self._diag_now = True
+        self._log.warning(reason, throttle_duration_sec=1.0)
 
     def take_pending_targets(self):
         """
@@ -251,9 +262,10 @@ class ActuatorIo(DeviceLink):
                 f'device fault: {", ".join(st.fault_names)} (call {HOME_SERVICE})')
         elif st is not None and not st.homed:
             level, message = conversions.DIAG_WARN, f'not homed (call {HOME_SERVICE})'
-        elif self.clamped_targets:
+        elif self.rejected_targets or self.clamped_targets:
             level, message = conversions.DIAG_WARN, (
-                f'{self.clamped_targets} targets clamped to the stroke')
+                f'{self.rejected_targets} targets rejected, '
+                f'{self.clamped_targets} clamped to the stroke')
         else:
             level, message = conversions.DIAG_OK, 'running'
         values = {
