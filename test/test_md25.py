@@ -194,6 +194,44 @@ def test_impossible_encoder_jump_is_flagged_and_not_used():
         drv.read_encoders()
 
 
+def test_encoder_jump_that_stays_becomes_the_new_baseline_without_an_angle_jump():
+    emu, drv = make(max_wheel_rate_counts_s=2000.0, encoder_jump_margin_counts=10,
+                    encoder_rebase_after=3)
+    emu.set_encoders(100, 50)
+    assert drv.read_encoders() == (100, 50)
+    # The left counter glitches by 2000 and keeps the offset while both wheels turn on.
+    for n in range(1, 4):
+        emu.advance(0.005)
+        emu.set_encoders(2100 + 5 * n, 50 + 5 * n)
+        with pytest.raises(Md25DataError, match='encoder 1 jumped'):
+            drv.read_encoders()
+    assert drv.stats.encoder_rebases == 0
+    emu.advance(0.005)
+    emu.set_encoders(2120, 70)
+    # The fourth consistent reading is taken, offset onto the last accepted count.
+    assert drv.read_encoders() == (100, 70)
+    assert drv.stats.encoder_rebases == 1
+    assert 'new baseline' in drv.last_rebase_reason
+    emu.advance(0.005)
+    emu.set_encoders(2130, 80)
+    assert drv.read_encoders() == (110, 80)
+    assert drv.stats.data_errors == 3
+
+
+def test_encoder_readings_that_keep_jumping_are_never_rebased():
+    emu, drv = make(max_wheel_rate_counts_s=2000.0, encoder_jump_margin_counts=10)
+    emu.set_encoders(0, 0)
+    assert drv.read_encoders() == (0, 0)
+    for n in range(1, 10):
+        emu.advance(0.005)
+        emu.set_encoders(1000 * n * (-1) ** n, 0)  # garbage, not one consistent jump
+        with pytest.raises(Md25DataError):
+            drv.read_encoders()
+    assert drv.stats.encoder_rebases == 0
+    with pytest.raises(ValueError, match='encoder_rebase_after'):
+        make(encoder_rebase_after=0)
+
+
 # -- battery, currents, identity registers -------------------------------------------------
 
 def test_battery_currents_revision_mode_accel_reads():

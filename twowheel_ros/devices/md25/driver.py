@@ -59,6 +59,9 @@ ADDRESS_CHANGE_GAP_S = 0.006
 # a charged battery and a back-driven wheel while still catching a corrupted byte.
 DEFAULT_MAX_WHEEL_RATE_COUNTS_S = 2500.0
 DEFAULT_ENCODER_JUMP_MARGIN_COUNTS = 20
+# A jump refused this many cycles in a row, the readings consistent among themselves,
+# is a counter glitch: the counts are offset so the angle carries on from the last one.
+DEFAULT_ENCODER_REBASE_AFTER = 3
 DEFAULT_MIN_BATTERY_V = 5.0
 DEFAULT_MAX_BATTERY_V = 16.0
 # PX4 and the Arduino libraries clock the MD25 at 100 kHz; no faster rate is documented.
@@ -131,7 +134,9 @@ class Md25Stats:
     (raised as Md25DataError); deadline_misses: operations given up because the next
     attempt would not fit in the cycle's deadline; resets_detected: board resets or
     brown-outs seen (mode or acceleration read back changed, battery below the
-    minimum); reinitialisations: full initialisations run after one.
+    minimum); reinitialisations: full initialisations run after one; encoder_rebases:
+    encoder jumps taken as a new baseline after being refused `encoder_rebase_after`
+    cycles in a row (the counts offset so the angle does not jump).
     """
 
     operations: int = 0
@@ -142,6 +147,7 @@ class Md25Stats:
     deadline_misses: int = 0
     resets_detected: int = 0
     reinitialisations: int = 0
+    encoder_rebases: int = 0
 
     def as_dict(self):
         """Return the counters as a plain dict."""
@@ -439,7 +445,7 @@ class Md25Driver:
                  encoder_jump_margin_counts=DEFAULT_ENCODER_JUMP_MARGIN_COUNTS,
                  min_battery_v=DEFAULT_MIN_BATTERY_V, max_battery_v=DEFAULT_MAX_BATTERY_V,
                  clock=time.monotonic, sleep=time.sleep, cycle_rate_hz=None,
-                 cycle_deadline_s=None):
+                 cycle_deadline_s=None, encoder_rebase_after=DEFAULT_ENCODER_REBASE_AFTER):
         """
         Wrap transport; retries = extra attempts after a failed transaction.
 
@@ -456,6 +462,10 @@ class Md25Driver:
         if not 0 < min_battery_v < max_battery_v:
             raise ValueError(f'need 0 < min_battery_v < max_battery_v, got {min_battery_v}, '
                              f'{max_battery_v}')
+        if int(encoder_rebase_after) < 1:
+            raise ValueError(f'encoder_rebase_after must be >= 1, got {encoder_rebase_after}')
+        self.encoder_rebase_after = int(encoder_rebase_after)
+        self.last_rebase_reason = ''
         if cycle_deadline_s is not None and not cycle_deadline_s > 0:
             raise ValueError(f'cycle_deadline_s must be positive, got {cycle_deadline_s}')
         self.transport = transport
@@ -485,6 +495,8 @@ class Md25Driver:
         self._last_counts = None
         self._last_raw = None
         self._rebase_counts = False
+        # (counts, time, cycles in a row) of the refused readings since the last accepted.
+        self._jump_run = None
         self._deadline_s = None
         # What initialise() set up; a read-back that differs means the board reset.
         self.configured = None
@@ -657,16 +669,39 @@ class Md25Driver:
         counts = tuple(_wrap32(c + o) for c, o in zip(raw, self._count_offset))
         ref = self._encoder_ref
         if ref is not None and not self._within_reach(counts, ref[0], now - ref[1]):
-            dt_s = max(0.0, now - ref[1])
-            jumps = [_wrap32(counts[i] - ref[0][i]) for i in (0, 1)]
-            index = 0 if abs(jumps[0]) >= abs(jumps[1]) else 1
-            raise self._data_error(
-                f'MD25 encoder {index + 1} jumped {jumps[index]} counts in {dt_s:.4f} s (at '
-                f'most {self._reach(dt_s):.0f} possible): reading not used')
+            counts = self._refuse_or_rebase(counts, ref, now)
+        self._jump_run = None
         self._encoder_ref = (counts, now)
         self._last_counts = counts
         self._last_raw = (raw, now)
         return counts
+
+    def _refuse_or_rebase(self, counts, ref, now):
+        # Refuse an implausible jump; once the same jumped counts have come back
+        # consistently `encoder_rebase_after` times, offset them onto the last accepted.
+        dt_s = max(0.0, now - ref[1])
+        jumps = [_wrap32(counts[i] - ref[0][i]) for i in (0, 1)]
+        run = self._jump_run
+        if run is not None and self._within_reach(counts, run[0], now - run[1]):
+            in_row = run[2] + 1
+        else:
+            in_row = 1
+        self._jump_run = (counts, now, in_row)
+        index = 0 if abs(jumps[0]) >= abs(jumps[1]) else 1
+        if in_row <= self.encoder_rebase_after:
+            raise self._data_error(
+                f'MD25 encoder {index + 1} jumped {jumps[index]} counts in {dt_s:.4f} s (at '
+                f'most {self._reach(dt_s):.0f} possible): reading not used')
+        limit = self._reach(dt_s)
+        shift = tuple(-j if abs(j) > limit else 0 for j in jumps)
+        self._count_offset = tuple(
+            _wrap32(o + d) for o, d in zip(self._count_offset, shift))
+        self.stats.encoder_rebases += 1
+        self.last_rebase_reason = (
+            f'encoder {index + 1} jumped {jumps[index]} counts and stayed there for '
+            f'{self.encoder_rebase_after} readings: taken as the new baseline, offset by '
+            f'{shift[index]} counts')
+        return tuple(_wrap32(c + d) for c, d in zip(counts, shift))
 
     def _reach(self, dt_s):
         return self.max_wheel_rate_counts_s * max(0.0, dt_s) + self.encoder_jump_margin_counts
@@ -839,6 +874,7 @@ class Md25Driver:
         self._count_offset = (0, 0)
         self._last_counts = None
         self._last_raw = None
+        self._jump_run = None
         self._encoder_ref = ((0, 0), self._clock())
 
     def set_regulation(self, enabled):

@@ -36,7 +36,7 @@ TRANSPORTS = ('i2c', 'serial', 'emulator')
 RESET_SERVICE = 'md25_driver/reset_encoders'
 
 
-# A board reset or brown-out keeps the diagnostics at WARN this long after it was seen.
+# A board reset, brown-out or encoder re-base keeps the diagnostics at WARN this long.
 RESET_WARN_S = 10.0
 # Without a set deadline a cycle's bus time may use this share of the period.
 DEFAULT_DEADLINE_FRACTION = 0.8
@@ -146,6 +146,8 @@ class Md25Io(DeviceLink):
         self._write_ok = False
         self._resets_seen = 0
         self._reset_seen_s = None
+        self._rebases_seen = 0
+        self._rebase_seen_s = None
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
         self._ticks_pub = node.create_publisher(
@@ -259,6 +261,12 @@ class Md25Io(DeviceLink):
         return True
 
     def _note_resets(self, now_s):
+        rebases = self.driver.stats.encoder_rebases
+        if rebases != self._rebases_seen:
+            self._rebases_seen = rebases
+            self._rebase_seen_s = now_s
+            self._diag_now = True
+            self._log.warning(f'MD25 {self.driver.last_rebase_reason}')
         resets = self.driver.stats.resets_detected
         if resets != self._resets_seen:
             self._resets_seen = resets
@@ -393,6 +401,9 @@ class Md25Io(DeviceLink):
         elif self._reset_seen_s is not None and now_s - self._reset_seen_s < RESET_WARN_S:
             level, message = conversions.DIAG_WARN, (
                 f'board reset detected and re-initialised: {self.driver.last_reset_reason}')
+        elif self._rebase_seen_s is not None and now_s - self._rebase_seen_s < RESET_WARN_S:
+            level, message = conversions.DIAG_WARN, (
+                f'encoder re-based: {self.driver.last_rebase_reason}')
         elif self.battery_v is not None and self.battery_v < self.settings['battery_warn_v']:
             level, message = conversions.DIAG_WARN, f'battery low: {self.battery_v:.1f} V'
         elif self._cmd is None:
@@ -414,6 +425,8 @@ class Md25Io(DeviceLink):
             'hardware_timeout': (
                 '' if self.driver is None else self.driver.hardware_timeout_report()),
             'last_reset_reason': '' if self.driver is None else self.driver.last_reset_reason,
+            'last_rebase_reason': (
+                '' if self.driver is None else self.driver.last_rebase_reason),
             'firmware_revision': '' if self.driver is None else self.driver.revision,
         }
         for key, value in stats.items():
