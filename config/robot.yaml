@@ -29,6 +29,10 @@
     cycle_deadline: 0.0         # s, bus time of one MD25 cycle, retries included; 0 = 80 % of the period
     invert_left: false
     invert_right: false
+    stuck_encoder_volts: 2.0    # V, a wheel driven at least this whose count holds: safe stop
+    stuck_encoder_time: 0.2     # s, how long it must hold (the other wheel turning)
+    lead_off_volts: 2.0         # V, a motor driven at least this that reads 0 A: safe stop
+    lead_off_time: 0.1          # s, how long it must read 0 A
     calibration_file: ''        # twowheel_commission's calibration.yaml (wheel map, senses)
 
 /**/sca3000_imu:

@@ -47,6 +47,10 @@
     battery_warn_v: 10.5
     accel: 10
     bus_retries: 3
+    stuck_encoder_volts: 2.0    # V, a wheel driven at least this whose count holds: safe stop
+    stuck_encoder_time: 0.2     # s (sim), how long it must hold (the other wheel turning)
+    lead_off_volts: 2.0         # V, a motor driven at least this that reads 0 A: safe stop
+    lead_off_time: 0.1          # s (sim), how long it must read 0 A
     frame_id: imu_link
     burst_read: false           # one frame per axis (the 6-byte burst is unverified on the part)
     revision_check: true        # STATUS and REVID read after every transaction

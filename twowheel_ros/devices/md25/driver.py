@@ -259,6 +259,7 @@ class Md25I2c:
                                  f'bytes')
         return {'encoders': data[REG_ENC1:REG_ENC1 + 8], 'mode': data[REG_MODE],
                 'accel': data[REG_ACCEL], 'battery': data[REG_BATTERY],
+                'currents': (data[REG_CURRENT1], data[REG_CURRENT2]),
                 'revision': data[REG_REVISION]}
 
     @property
@@ -358,7 +359,8 @@ class Md25Serial:
     def read_cycle(self):
         """Query encoders, mode and acceleration (no burst exists over serial)."""
         return {'encoders': self.read_encoders_raw(), 'mode': self.read_value('mode'),
-                'accel': self.read_value('accel'), 'battery': None, 'revision': None}
+                'accel': self.read_value('accel'), 'battery': None, 'currents': None,
+                'revision': None}
 
     @property
     def name(self):
@@ -716,6 +718,14 @@ class Md25Driver:
         self._reinit_needed = True
         self._rebase_counts = True
         self.forget_state()
+
+    @property
+    def cycle_currents_a(self):
+        """Return the motor currents (A) the last cycle's burst read, or None (serial)."""
+        state = self.board_state
+        if state is None or state.get('currents') is None:
+            return None
+        return state['currents'][0] / 10.0, state['currents'][1] / 10.0
 
     def read_encoders(self):
         """Read both encoders in one latched transaction: (left, right) counts, + forward."""

@@ -23,6 +23,9 @@ from twowheel_ros.devices.md25.driver import Md25Serial
 from twowheel_ros.devices.md25.driver import SERIAL_DEFAULT_STOPBITS
 from twowheel_ros.devices.md25.output import ACCEL_MAX
 from twowheel_ros.devices.md25.output import speed_to_volts
+from twowheel_ros.devices.md25.wheel_checks import LeadOffCheck
+from twowheel_ros.devices.md25.wheel_checks import StuckEncoderCheck
+from twowheel_ros.devices.md25.wheel_checks import WHEEL_NAMES
 from twowheel_ros.model import kinematics
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
@@ -72,6 +75,20 @@ MD25_IO_PARAMS = (
     ParamSpec('invert_left', False, 'mirror the left motor (volts and counts)',
               read_only=True),
     ParamSpec('invert_right', False, 'mirror the right motor (volts and counts)',
+              read_only=True),
+    ParamSpec('stuck_encoder_volts', 2.0,
+              'applied |V| at or above which a wheel must turn (the EMG30 breaks away at '
+              'about 1.1 V); its count held meanwhile, the other wheel turning: safe stop '
+              '(0 = off)', 'V', 0.0, 24.0, read_only=True),
+    ParamSpec('stuck_encoder_time', 0.2,
+              'how long the count of a driven wheel must hold to be a stuck encoder', 's',
+              0.01, 10.0, read_only=True),
+    ParamSpec('lead_off_volts', 2.0,
+              'applied |V| at or above which a connected motor draws current; 0 A for '
+              'lead_off_time meanwhile: safe stop (0 = off)', 'V', 0.0, 24.0, read_only=True),
+    ParamSpec('lead_off_time', 0.1,
+              'how long a driven motor must read 0 A to have a lead off (I2C reads the '
+              'currents every cycle, serial once per diagnostics_period)', 's', 0.01, 10.0,
               read_only=True),
 )
 
@@ -148,6 +165,10 @@ class Md25Io(DeviceLink):
         self._reset_seen_s = None
         self._rebases_seen = 0
         self._rebase_seen_s = None
+        self.stuck_check = StuckEncoderCheck(self.settings['stuck_encoder_volts'],
+                                             self.settings['stuck_encoder_time'])
+        self.lead_check = LeadOffCheck(self.settings['lead_off_volts'],
+                                       self.settings['lead_off_time'])
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
         self._ticks_pub = node.create_publisher(
@@ -179,6 +200,8 @@ class Md25Io(DeviceLink):
         self._read_ok = self._write_ok = False
         self._last_sample = None
         self.battery_v = driver.battery_v
+        self.stuck_check.reset()
+        self.lead_check.reset()
 
     def _on_fault(self):
         self._safe_zero()
@@ -258,7 +281,25 @@ class Md25Io(DeviceLink):
         self._update_rates(angles, now_s)
         self.counts = (left, right)
         self.angles_rad = angles
+        currents = self.driver.cycle_currents_a
+        if currents is not None:
+            self.currents_a = currents
+            self._check_leads(now_s)
+        if self.faulted:
+            return True
+        for i in self.stuck_check.update(now_s, self.counts, self.applied_volts):
+            self._enter_fault(
+                f'{WHEEL_NAMES[i]} encoder stuck (or its wheel blocked): count '
+                f'{self.counts[i]} held {self.settings["stuck_encoder_time"]:.3f} s at |V| >= '
+                f'{self.settings["stuck_encoder_volts"]:.1f} V while the other wheel turned')
         return True
+
+    def _check_leads(self, now_s):
+        for i in self.lead_check.update(now_s, self.currents_a, self.applied_volts):
+            self._enter_fault(
+                f'{WHEEL_NAMES[i]} motor lead off: 0 A for '
+                f'{self.settings["lead_off_time"]:.3f} s at |V| >= '
+                f'{self.settings["lead_off_volts"]:.1f} V')
 
     def _note_resets(self, now_s):
         rebases = self.driver.stats.encoder_rebases
@@ -380,9 +421,9 @@ class Md25Io(DeviceLink):
     # -- diagnostics -----------------------------------------------------------------
 
     def _on_diagnostics_due(self, now_s):
-        self._read_power()
+        self._read_power(now_s)
 
-    def _read_power(self):
+    def _read_power(self, now_s):
         if not self.connected:
             return
         try:
@@ -391,6 +432,7 @@ class Md25Io(DeviceLink):
             self._error(exc)
             return
         self.currents_a = (left_a, right_a)
+        self._check_leads(now_s)
 
     def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the MD25 now."""
@@ -421,6 +463,8 @@ class Md25Io(DeviceLink):
             'command_age_s': age,
             'command_timeouts': self.command_timeouts,
             'rejected_commands': self.rejected_commands,
+            'stuck_encoder_events': self.stuck_check.events,
+            'lead_off_events': self.lead_check.events,
             **self.link_diagnostics(),
             'hardware_timeout': (
                 '' if self.driver is None else self.driver.hardware_timeout_report()),
