@@ -258,7 +258,8 @@ class SimNode(GraphNode):
                                check_revid=values['revision_check'],
                                unlock_check=values['unlock_check'],
                                startup_delay_s=values['startup_delay'],
-                               at_rest_tolerance_g=values['at_rest_tolerance'])
+                               at_rest_tolerance_g=values['at_rest_tolerance'],
+                               stuck_limit=values['stuck_limit'] or None)
         driver.initialise(check_at_rest=self.imu.reconnects == 0 and not self.imu.faulted)
         if values['calibration_file']:
             calibration = load_calibration(values['calibration_file'])

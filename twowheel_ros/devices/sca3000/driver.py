@@ -92,6 +92,9 @@ _AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
 # it at 4 MHz); the datasheet's own figure could not be retrieved. Faster is refused.
 SPI_MAX_HZ = 4_000_000
 # Wait after RST is released before the first frame (openmag waits about 20 ms).
+# Identical X, Y, Z samples in a row that mean a stuck data path: with a few counts of
+# noise per axis even two in a row are rare; 40 are 0.2 s at 200 Hz.
+DEFAULT_STUCK_LIMIT = 40
 DEFAULT_STARTUP_DELAY_S = 0.02
 # At rest |f| must be within this of 1 g. The closest two sensitivities (D01 1333 and
 # E02 1000 counts/g) differ by a third, so a wrong variant cannot pass.
@@ -248,7 +251,7 @@ class Sca3000Driver:
 
     def __init__(self, spi, variant='d01', spi_mode=0, max_speed_hz=1_000_000,
                  retries=3, burst_read=False, check_revid=True, axis_map=None,
-                 expected_revid_major=None, stuck_limit=None,
+                 expected_revid_major=None, stuck_limit=DEFAULT_STUCK_LIMIT,
                  gravity_mps2=STANDARD_GRAVITY_MPS2, unlock_check=True,
                  startup_delay_s=DEFAULT_STARTUP_DELAY_S,
                  at_rest_tolerance_g=DEFAULT_AT_REST_TOLERANCE_G, sleep=time.sleep):

@@ -15,9 +15,11 @@ from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.devices.sca3000.driver import check_spi_speed
 from twowheel_ros.devices.sca3000.driver import DEFAULT_AT_REST_TOLERANCE_G
 from twowheel_ros.devices.sca3000.driver import DEFAULT_STARTUP_DELAY_S
+from twowheel_ros.devices.sca3000.driver import DEFAULT_STUCK_LIMIT
 from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.sca3000.driver import Sca3000Error
+from twowheel_ros.devices.sca3000.plausibility import AccelOutlierCheck
 from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
@@ -27,6 +29,9 @@ from twowheel_ros.ros.infra.qos import qos_for
 
 TRANSPORTS = ('spidev', 'emulator')
 
+
+# Accelerometer outliers keep the diagnostics at WARN this long after the last one.
+OUTLIER_WARN_S = 10.0
 
 # '' takes the variant of the vehicle file.
 VARIANTS = ('',) + VARIANT_NAMES
@@ -56,6 +61,16 @@ IMU_IO_PARAMS = (
     ParamSpec('at_rest_tolerance', DEFAULT_AT_REST_TOLERANCE_G,
               'at start |f| must be 1 g within this (names the variant otherwise; 0 = off)',
               'g', 0.0, 0.5, read_only=True),
+    ParamSpec('stuck_limit', DEFAULT_STUCK_LIMIT,
+              'identical X, Y, Z samples in a row that mean stuck data registers, a read '
+              'error each (0 = off; the in-process emulator holds one sample: off there)',
+              'samples', 0, 100000, read_only=True),
+    ParamSpec('outlier_magnitude', 1.0,
+              'a sample whose |f| is farther than this from 1 g is counted as an outlier '
+              '(0 = off)', 'g', 0.0, 10.0, read_only=True),
+    ParamSpec('outlier_jump', 1.0,
+              'a sample that differs from the one before by more than this on an axis is '
+              'counted as an outlier (0 = off)', 'g', 0.0, 10.0, read_only=True),
 )
 
 
@@ -84,6 +99,10 @@ class ImuIo(DeviceLink):
         self._initialised = False
         accel_var = estimator.config.accel_noise_mps2 ** 2
         self.accel_variance = accel_var
+        self.outlier_check = AccelOutlierCheck(
+            self.settings['outlier_magnitude'], self.settings['outlier_jump'],
+            estimator.params.gravity)
+        self._outlier_seen_s = None
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
         self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
         self._diag_pub = node.create_publisher(
@@ -110,6 +129,13 @@ class ImuIo(DeviceLink):
             self._count_error(exc, 'reads')
             return None
         self.consecutive_errors = 0
+        if self.outlier_check.update(accel):
+            if self._outlier_seen_s is None:
+                self._diag_now = True
+            self._outlier_seen_s = now_s
+            self._log.warning(f'SCA3000 outlier: {self.outlier_check.last_outlier} '
+                              f'({self.outlier_check.outliers} so far)',
+                              throttle_duration_sec=1.0)
         return accel
 
     def sample(self, stamp, now_s, wheel_rel_rad, applied_volts, payload_q_m):
@@ -171,6 +197,10 @@ class ImuIo(DeviceLink):
             level, message = conversions.DIAG_ERROR, f'sensor fault: {self.fault_reason}'
         elif est is not None and not est.ok:
             level, message = conversions.DIAG_WARN, 'estimate not ok (no encoder data yet?)'
+        elif self._outlier_seen_s is not None and now_s - self._outlier_seen_s < OUTLIER_WARN_S:
+            level, message = conversions.DIAG_WARN, (
+                f'{self.outlier_check.outliers} accelerometer outliers, last: '
+                f'{self.outlier_check.last_outlier}')
         else:
             level, message = conversions.DIAG_OK, 'running'
         values = {
@@ -180,6 +210,7 @@ class ImuIo(DeviceLink):
             'accel_used': '' if est is None else est.accel_used,
             'innovation_sigma': '' if est is None else est.innovation_sigma,
             'dropped_wheel_samples': self.dropped_wheel_samples,
+            'accel_outliers': self.outlier_check.outliers,
             **self.link_diagnostics(),
         }
         if self.driver is not None:
@@ -198,12 +229,18 @@ def make_connect(values, variant, emulator=None):
     the robot moves.
     """
     check_spi_speed(values['spi_speed_hz'])
+    if values['stuck_limit'] == 1:
+        raise ValueError('stuck_limit must be 0 (off) or >= 2: one sample is always '
+                         'the same as itself')
     kwargs = {'variant': variant, 'spi_mode': values['spi_mode'],
               'max_speed_hz': values['spi_speed_hz'], 'axis_map': list(values['axis_map']),
               'burst_read': values['burst_read'], 'check_revid': values['revision_check'],
               'unlock_check': values['unlock_check'],
               'startup_delay_s': values['startup_delay'],
-              'at_rest_tolerance_g': values['at_rest_tolerance']}
+              'at_rest_tolerance_g': values['at_rest_tolerance'],
+              'stuck_limit': values['stuck_limit'] or None}
+    if values['transport'] == 'emulator':
+        kwargs['stuck_limit'] = None
     first = [True]
     # twowheel_commission's record (sca3000_imu's calibration_file): the corrected reading.
     calibration_file = values.get('calibration_file', '')
