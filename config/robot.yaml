@@ -30,6 +30,10 @@
     cycle_deadline: 0.0         # s, bus time of one MD25 cycle, retries included; 0 = 80 % of the period
     invert_left: false
     invert_right: false
+    stuck_encoder_volts: 2.0    # V, a wheel driven at least this whose count holds: safe stop
+    stuck_encoder_time: 0.2     # s, how long it must hold (the other wheel turning)
+    lead_off_volts: 2.0         # V, a motor driven at least this that reads 0 A: safe stop
+    lead_off_time: 0.1          # s, how long it must read 0 A
     calibration_file: ''        # twowheel_commission's calibration.yaml (wheel map, senses)
 
 /**/sca3000_imu:
@@ -49,6 +53,9 @@
     unlock_check: true          # STATUS read after the unlock sequence
     startup_delay: 0.02         # s before the first frame
     at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
+    stuck_limit: 40             # identical samples in a row: stuck data registers (0 = off)
+    outlier_magnitude: 1.0      # g, |f| farther than this from 1 g: counted outlier (0 = off)
+    outlier_jump: 1.0           # g, a one-sample jump beyond this on an axis: outlier (0 = off)
     calibration_file: ''        # twowheel_commission's calibration.yaml (replaces axis_map)
     frame_id: imu_link
     sensor_timeout: 0.05        # s, older wheel angles are dropped

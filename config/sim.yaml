@@ -47,6 +47,10 @@
     battery_warn_v: 10.5
     accel: 10
     bus_retries: 3
+    stuck_encoder_volts: 2.0    # V, a wheel driven at least this whose count holds: safe stop
+    stuck_encoder_time: 0.2     # s (sim), how long it must hold (the other wheel turning)
+    lead_off_volts: 2.0         # V, a motor driven at least this that reads 0 A: safe stop
+    lead_off_time: 0.1          # s (sim), how long it must read 0 A
     frame_id: imu_link
     burst_read: false           # one frame per axis (the 6-byte burst is unverified on the part)
     revision_check: true        # STATUS and REVID read after every transaction
@@ -54,6 +58,9 @@
     startup_delay: 0.02         # s before the first frame
     at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
     imu_raw_rate: 200.0         # Hz (sim time): every sample, the report plots its naive tilt
+    stuck_limit: 40             # identical samples in a row: stuck data registers (0 = off)
+    outlier_magnitude: 1.0      # g, |f| farther than this from 1 g: counted outlier (0 = off)
+    outlier_jump: 1.0           # g, a one-sample jump beyond this on an axis: outlier (0 = off)
     move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
     move_accel: 2000.0
     homing_rate: 200.0
