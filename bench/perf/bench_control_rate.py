@@ -28,10 +28,10 @@ import json
 import math
 import multiprocessing
 import os
-import subprocess
 
 from twowheel_ros.control import gain_design
 from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.scenarios import provenance
 from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.runner import run_scenario
 
@@ -105,14 +105,6 @@ def judge(realistic, rates):
     return verdicts
 
 
-def _commit():
-    try:
-        return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
-                              capture_output=True, text=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return 'unknown'
-
-
 def main(argv=None):
     """Run every scenario at every rate, print the figures and the chosen rate."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -170,7 +162,7 @@ def main(argv=None):
     print(f'chosen: {chosen:.0f} Hz' if chosen else 'chosen: none meets the rule')
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
-        json.dump({'bench': 'control_rate', 'commit': _commit(),
+        json.dump({'bench': 'control_rate', 'commit': provenance.commit(ROOT) or 'unknown',
                    'rates_hz': rates, 'chosen_hz': chosen,
                    'relative_tolerance': RELATIVE_TOLERANCE, 'slack': FIGURES,
                    'runs': {io: {n: {str(r): m for r, m in per.items()}

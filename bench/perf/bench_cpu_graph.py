@@ -42,25 +42,16 @@ import sys
 import tempfile
 import time
 
+import graph_process  # bench/perf/graph_process.py, next to this script
+
+from twowheel_ros.scenarios import provenance
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '71')
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'cpu_graph.json')
-CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
-
-EMULATOR_PARAMS = """
-/**/md25_driver:
-  ros__parameters:
-    transport: emulator
-/**/sca3000_imu:
-  ros__parameters:
-    transport: emulator
-/**/linear_actuator:
-  ros__parameters:
-    transport: emulator
-"""
 
 CONFIGS = {
     'robot': ('robot', False),
@@ -160,12 +151,6 @@ threading.Thread(target=_snapshots, daemon=True).start()
 """
 
 
-def _proc_cpu_s(pid):
-    with open(f'/proc/{pid}/stat') as src:
-        fields = src.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_S
-
-
 def _children(pid):
     kids = []
     for entry in os.listdir('/proc'):
@@ -220,7 +205,7 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
         else:
             path = os.path.join(folder, 'emulators.yaml')
             with open(path, 'w') as out:
-                out.write(EMULATOR_PARAMS)
+                out.write(graph_process.EMULATOR_PARAMS)
             argv += ['--params', path]
         if composed:
             argv.append('--composed')
@@ -235,7 +220,7 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
             with open(os.path.join(folder, 'sitecustomize.py'), 'w') as out:
                 out.write(SITECUSTOMIZE.replace('@T0@', repr(t0)).replace('@T1@', repr(t1))
                           .replace('@FOLDER@', repr(folder))
-                          .replace('@TICKS@', repr(CLOCK_TICKS_S)))
+                          .replace('@TICKS@', repr(graph_process.CLOCK_TICKS_S)))
             paths.insert(0, folder)
         if paths:
             env['PYTHONPATH'] = os.pathsep.join(paths)
@@ -245,9 +230,9 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
             time.sleep(max(0.0, t0 - time.monotonic()))
             pids = _children(proc.pid) or [proc.pid]
             names = {pid: (_node_name(pid) or 'composed') for pid in pids}
-            cpu0 = {pid: _proc_cpu_s(pid) for pid in pids}
+            cpu0 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
             time.sleep(max(0.0, t1 - time.monotonic()))
-            cpu1 = {pid: _proc_cpu_s(pid) for pid in pids}
+            cpu1 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
             wall_s = seconds_s
             time.sleep(1.0)
         finally:
@@ -320,14 +305,6 @@ def table(results):
     return '\n'.join(lines)
 
 
-def _commit():
-    try:
-        return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
-                              capture_output=True, text=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return 'unknown'
-
-
 def main(argv=None):
     """Run the configurations, print the table, write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -380,7 +357,8 @@ def main(argv=None):
     print(table(results))
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
-        json.dump({'bench': 'cpu_graph', 'commit': _commit(), 'baseline': args.baseline,
+        json.dump({'bench': 'cpu_graph', 'commit': provenance.commit(ROOT) or 'unknown',
+                   'baseline': args.baseline,
                    'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
                    'cpu_count': os.cpu_count(), 'results': results}, out, indent=2)

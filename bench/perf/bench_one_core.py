@@ -34,6 +34,7 @@ import sys
 import tempfile
 import time
 
+import graph_process  # bench/perf/graph_process.py, next to this script
 import numpy as np
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -46,32 +47,16 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from twowheel_ros.ros import graph  # noqa: E402
 from twowheel_ros.ros.balance_controller_node import state_fields  # noqa: E402
 from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
+from twowheel_ros.scenarios import provenance  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'one_core.json')
 WARMUP_S = 8.0
-CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
-EMULATOR_PARAMS = """
-/**/md25_driver:
-  ros__parameters:
-    transport: emulator
-/**/sca3000_imu:
-  ros__parameters:
-    transport: emulator
-/**/linear_actuator:
-  ros__parameters:
-    transport: emulator
-/**/balance_controller:
+EMULATOR_PARAMS = graph_process.EMULATOR_PARAMS + """/**/balance_controller:
   ros__parameters:
     state_rate: @RATE@
 """
-
-
-def _proc_cpu_s(pid):
-    with open(f'/proc/{pid}/stat') as src:
-        fields = src.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_S
 
 
 def _graph_pids(root_pid):
@@ -147,14 +132,14 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
             pids = _graph_pids(proc.pid)
-            cpu0 = {pid: _proc_cpu_s(pid) for pid in pids}
+            cpu0 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
             window['open'] = True
             load0 = os.getloadavg()[0]
             end = time.monotonic() + seconds_s
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
             window['open'] = False
-            cpu1 = {pid: _proc_cpu_s(pid) for pid in pids}
+            cpu1 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
         finally:
             os.killpg(proc.pid, signal.SIGINT)
             try:
@@ -224,20 +209,12 @@ def main(argv=None):
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'one_core', 'core': args.core, 'window_s': args.seconds,
-                   'cpu_count': os.cpu_count(), 'commit': _commit(),
+                   'cpu_count': os.cpu_count(), 'commit': provenance.commit(ROOT) or 'unknown',
                    'command': 'bench/perf/bench_one_core.py ' + ' '.join(argv or sys.argv[1:]),
                    'results': results}, out, indent=2)
         out.write('\n')
     print(f'wrote {args.json}')
     return 0
-
-
-def _commit():
-    try:
-        return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
-                              capture_output=True, text=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return 'unknown'
 
 
 if __name__ == '__main__':
