@@ -51,11 +51,14 @@ class PaperClaim:
 
 
 PAPER_CLAIMS = {
-    # The wheels turn in opposite directions: the orientation settles with the wheels.
+    # The wheels turn in opposite directions: the orientation is the differential mode,
+    # scored by the heading metrics (the per-wheel ones include the common-mode wander).
     'step': PaperClaim('reaches the target orientation in less than 10 s and keeps the '
-                       'body upright', 'settling_time_s', 'settling time (s)', 10.0),
+                       'body upright', 'heading_settling_time_s',
+                       'heading settling time (s)', 10.0),
     'staged': PaperClaim('follows each stage within about 10 s, after a big overshoot in '
-                         'the transient', 'settling_time_s', 'settling time (s)', 10.0),
+                         'the transient', 'heading_settling_time_s',
+                         'heading settling time (s)', 10.0),
     'sine': PaperClaim('tracks the sine "efficiently"; the paper gives no number',
                        'tracking_rms_deg', 'tracking RMS (deg)'),
 }
@@ -95,7 +98,12 @@ def paper_claim_verdict(scenario, result):
     elif claim.limit is None:
         verdict = 'no number to compare'
     else:
-        settled = result.get('settled') if claim.key == 'settling_time_s' else None
+        settled = None
+        if claim.key == 'settling_time_s':
+            settled = result.get('settled')
+        elif claim.key == 'heading_settling_time_s':
+            # Scored for every step and staged run: null means it never settled.
+            settled = value is not None
         verdict = judge(value, claim.limit, settled=settled)
         verdict = {'met': 'as the paper', 'MISSED': 'not as the paper',
                    'MISSED (never settled)': 'not as the paper (never settled)'}.get(
