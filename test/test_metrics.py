@@ -175,6 +175,23 @@ def test_sine_tracking_tilt_estimator_energy_known_values():
     assert m['settling_time_s'] is None and m['overshoot_pct'] is None
 
 
+def test_estimator_score_leaves_out_the_estimates_a_recording_lost():
+    # A graph recording can lose best-effort imu/data samples: they are nan in the log
+    # and must not count as estimator error (a held-over estimate would).
+    sc = build_scenario('sine', PARAMS, duration_s=21.0)
+
+    def left(t):
+        return sc.wheel_reference.sample_many(t)[0][:, 0]
+
+    cols = _with_reference(_log(sc.duration_s, left,
+                                theta=lambda t: math.radians(2.0) * np.sin(np.pi * t)), sc)
+    est = np.asarray(cols['true_theta_rad'], dtype=float) + math.radians(0.25)
+    est[::3] = math.nan
+    cols['est_theta_rad'] = est
+    m = compute_metrics(cols, sc, 'lqr', 'realistic', 1)
+    assert m['estimator_rms_deg'] == pytest.approx(0.25, rel=1e-9)
+
+
 def test_mode_split_separates_driving_from_turning_and_scores_heading():
     sc = build_scenario('sine', PARAMS, duration_s=21.0)
     common = math.radians(3.0)

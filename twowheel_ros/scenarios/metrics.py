@@ -29,8 +29,9 @@ Definitions (angles reported in deg, lengths in mm, as metrics.json names them):
 - tilt: max |theta| and RMS theta over the run; roller contact: time spent on an
   auxiliary roller after start-up; `fell` if there was any, or if the supervisor
   tripped, or if the state stopped being finite.
-- estimator: RMS of (estimated - true) tilt over the run (and the same for the
-  naive atan2 tilt, `naive_tilt_rms_deg`, for comparison).
+- estimator: RMS of (estimated - true) tilt over the run's recorded estimates (and
+  the same for the naive atan2 tilt, `naive_tilt_rms_deg`, for comparison); a
+  sample whose estimate a graph recording lost (nan) is left out.
 - payload: max |Q_target - Q| over the run, and the steps lost in it.
 - energy: electrical energy drawn by both motors over the run.
 - push: the largest impulse survived (from the runner's search; for a single run,
@@ -139,6 +140,13 @@ def rms(values):
     return float(np.sqrt(np.mean(values * values)))
 
 
+def _rms_of_recorded(estimate_rad, truth_rad):
+    # A graph recording can lose a best-effort estimate (nan there); the score is over
+    # the samples it has, so that lost messages are not counted as estimator error.
+    err = np.asarray(estimate_rad, dtype=float) - truth_rad
+    return rms(err[np.isfinite(err)])
+
+
 def recovery_time_s(t_s, theta_rad, wheel_rate_rad_s, t_push_s,
                     tilt_band_rad=RECOVERY_TILT_BAND_RAD,
                     rate_band_rad_s=RECOVERY_RATE_BAND_RAD_S):
@@ -225,8 +233,8 @@ def compute_metrics(log, scenario, controller, sensors, seed, supervisor_tripped
         out['heading_rms_deg'] = math.degrees(scenario.heading_per_diff * diff_rms)
     out['max_tilt_deg'] = math.degrees(float(np.max(np.abs(theta))))
     out['rms_tilt_deg'] = math.degrees(rms(theta))
-    out['estimator_rms_deg'] = math.degrees(rms(np.asarray(cols['est_theta_rad']) - theta))
-    out['naive_tilt_rms_deg'] = math.degrees(rms(np.asarray(cols['naive_theta_rad']) - theta))
+    out['estimator_rms_deg'] = math.degrees(_rms_of_recorded(cols['est_theta_rad'], theta))
+    out['naive_tilt_rms_deg'] = math.degrees(_rms_of_recorded(cols['naive_theta_rad'], theta))
     q_err = np.abs(np.asarray(cols['payload_target_m']) - np.asarray(cols['true_payload_m']))
     out['payload_max_error_mm'] = 1e3 * float(np.max(q_err))
     lost = _delta_from(t, np.asarray(cols['lost_steps'], dtype=float), t[0])

@@ -64,9 +64,10 @@ _TOTALS_COLUMNS = {
     'disturbance_force_n': 'disturbance_force_n',
 }
 # Columns held over from the previous sample when a sample's message was not received
-# (best-effort streams may drop one); the count of such gaps is reported.
-_HELD_COLUMNS = ('est_theta_rad', 'est_theta_rate_rad_s', 'naive_theta_rad',
-                 'enc_left_counts', 'enc_right_counts') + tuple(_STATE_COLUMNS.values()) \
+# (best-effort streams may drop one); the count of such gaps is reported. The tilt
+# estimates are not: a lost one stays nan and the estimator score leaves it out, where
+# a held-over one would score the recorder's losses as estimator error.
+_HELD_COLUMNS = ('enc_left_counts', 'enc_right_counts') + tuple(_STATE_COLUMNS.values()) \
     + tuple(_TOTALS_COLUMNS.values())
 
 
