@@ -151,21 +151,6 @@ threading.Thread(target=_snapshots, daemon=True).start()
 """
 
 
-def _children(pid):
-    kids = []
-    for entry in os.listdir('/proc'):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f'/proc/{entry}/stat') as src:
-                ppid = int(src.read().rsplit(')', 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == pid:
-            kids.append(int(entry))
-    return kids
-
-
 def _node_name(pid):
     with open(f'/proc/{pid}/cmdline', 'rb') as src:
         args = src.read().decode(errors='replace').split('\0')
@@ -228,7 +213,7 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
                                 stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             time.sleep(max(0.0, t0 - time.monotonic()))
-            pids = _children(proc.pid) or [proc.pid]
+            pids = graph_process.children(proc.pid) or [proc.pid]
             names = {pid: (_node_name(pid) or 'composed') for pid in pids}
             cpu0 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
             time.sleep(max(0.0, t1 - time.monotonic()))

@@ -61,18 +61,7 @@ EMULATOR_PARAMS = graph_process.EMULATOR_PARAMS + """/**/balance_controller:
 
 def _graph_pids(root_pid):
     """Return the pid of bringup and of every child it started."""
-    pids = [root_pid]
-    for entry in os.listdir('/proc'):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f'/proc/{entry}/stat') as src:
-                ppid = int(src.read().rsplit(')', 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == root_pid:
-            pids.append(int(entry))
-    return pids
+    return [root_pid] + graph_process.children(root_pid)
 
 
 def _nominal_period_s():

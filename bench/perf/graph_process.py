@@ -23,3 +23,19 @@ def proc_cpu_s(pid):
     with open(f'/proc/{pid}/stat') as src:
         fields = src.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_S
+
+
+def children(pid):
+    """Return the pids of the processes whose parent is `pid` (/proc/<pid>/stat)."""
+    kids = []
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as src:
+                ppid = int(src.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid:
+            kids.append(int(entry))
+    return kids
