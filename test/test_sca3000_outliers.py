@@ -76,3 +76,34 @@ def test_stuck_limit_one_is_refused_at_configuration():
     values.update(stuck_limit=1, spi_speed_hz=500_000)
     with pytest.raises(ValueError, match='stuck_limit'):
         make_connect(values, 'd01')
+
+
+def test_a_short_miso_dropout_is_back_in_the_estimate_on_the_first_sample_after_it(fake_node):
+    emulator = Sca3000Emulator('d01')
+    emulator.set_sample(3, -2, round(emulator.counts_per_g))
+    delays = []
+
+    def connect(startup_delay_s=None):
+        delays.append(startup_delay_s)
+        driver = Sca3000Driver(emulator.spi_device(), variant='d01', sleep=lambda s: None)
+        driver.initialise(startup_delay_s=startup_delay_s, check_at_rest=False)
+        return driver
+
+    params = default_vehicle_params()
+    settings = {spec.name: spec.default for spec in IMU_IO_PARAMS}
+    io = ImuIo(fake_node, connect, TiltEstimator(params, 0.005), settings, 'test')
+    io.start(0.0)
+    emulator.set_miso(0xFF)
+    for k in range(1, 41):
+        assert io.read_accel(0.005 * k) is None
+    assert io.faulted
+    emulator.set_miso(None)
+    assert io.read_accel(0.205) is not None and not io.faulted
+    # Every try in the fault skipped the start-up delay; 1 s reconnects would miss it.
+    assert len(delays) > 30 and set(delays[1:]) == {0.0}
+    # Past quick_reconnect_time only every reconnect_period.
+    delays.clear()
+    emulator.set_miso(0xFF)
+    for k in range(1, 401):
+        io.read_accel(0.205 + 0.005 * k)
+    assert 100 < len(delays) < 103

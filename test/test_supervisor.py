@@ -131,3 +131,23 @@ def test_loop_trips_on_large_tilt(params):
             k * 0.005, accel_mps2=(-9.81 * math.sin(th), 0.0, 9.81 * math.cos(th))))
     assert out.status['tripped'] and 'tilt' in out.status['trip_reason']
     assert (out.volts_l, out.volts_r) == (0.0, 0.0)
+
+
+def test_the_default_variance_limit_is_what_the_filter_reaches_after_the_hold_gap():
+    from twowheel_ros.control import supervisor
+    from twowheel_ros.control.control_loop import default_params
+    from twowheel_ros.control.estimator import TiltEstimator
+    vehicle = default_vehicle_params()
+    limit = default_params(vehicle)['max_tilt_var_rad2']
+    assert limit == supervisor.tilt_var_after_accel_gap(vehicle, 0.005)
+    # A filter that loses the accelerometer stays under the limit for a 200 ms gap
+    # and passes it before 1.5 times the hold time, at either end of the stroke.
+    for q_m in (0.0, vehicle.actuator_stroke):
+        est = TiltEstimator(vehicle, 0.005)
+        est.reset(0.0, (0.0, 0.0))
+        for _ in range(400):
+            est.update((0.0, vehicle.gravity), (0.0, 0.0), (0.0, 0.0), q_m)
+        vars_by_ms = {}
+        for k in range(1, 91):
+            vars_by_ms[5 * k] = est.update(None, (0.0, 0.0), (0.0, 0.0), q_m).theta_var
+        assert vars_by_ms[200] < limit < vars_by_ms[450]

@@ -18,8 +18,10 @@ parses them; nothing else does either.
 import math
 
 from twowheel_ros.control import controllers
+from twowheel_ros.control import supervisor
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.param_schema import ParamSpec
+from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25 import output as md25_output
 
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
@@ -141,8 +143,11 @@ def loop_param_specs(vehicle, schedules):
                   'stops the motors and latches', 'rad', 0.01, 1.5),
         ParamSpec('sensor_timeout_s', 0.1, 'age of encoder or tilt data that trips the '
                   'supervisor', 's', 0.001, 10.0),
-        ParamSpec('max_tilt_var_rad2', math.radians(5.0) ** 2, 'tilt variance of the '
-                  'estimate that trips the supervisor', 'rad^2', 1e-9, 1.0),
+        ParamSpec('max_tilt_var_rad2',
+                  supervisor.tilt_var_after_accel_gap(vehicle, CONTROL_PERIOD_S),
+                  'tilt variance of the estimate that trips the supervisor (default: what '
+                  f'the filter reaches after {supervisor.ACCEL_GAP_HOLD_S:g} s without the '
+                  'accelerometer)', 'rad^2', 1e-9, 1.0),
         ParamSpec('max_innovation_sigma', 6.0, 'accelerometer innovation (in sigmas) that '
                   'counts as implausible', 'sigma', 0.5, 1000.0),
         ParamSpec('reference_timeout_s', 0.5, 'age of a cmd_vel after which the robot brakes '

@@ -6,10 +6,46 @@ timeout (stale data, judged by the samples' own timestamps); a NaN or infinity i
 any value it is shown; an estimator that diverged (tilt variance above a limit, or
 the accelerometer innovation beyond a number of sigmas for many samples in a row,
 or the estimator reporting not ok).
+
+Without a gyro the model alone carries the tilt while the accelerometer is out, and
+the filter's tilt variance says how well: `tilt_var_after_accel_gap` gives the
+variance it reaches after a given gap, the default variance limit of the loop.
 """
 
 import dataclasses
+import functools
 import math
+
+from twowheel_ros.control.estimator import EstimatorConfig
+from twowheel_ros.control.estimator import TiltEstimator
+
+# How long the model is trusted to carry the tilt without the accelerometer, s.
+ACCEL_GAP_HOLD_S = 0.3
+# Samples that bring the filter to its steady variance before the gap (2 s at 200 Hz).
+_SETTLE_SAMPLES = 400
+
+
+@functools.lru_cache(maxsize=8)
+def tilt_var_after_accel_gap(vehicle, period_s, gap_s=ACCEL_GAP_HOLD_S):
+    """
+    Return the tilt variance (rad^2) after `gap_s` s without the accelerometer.
+
+    The filter (default tuning) settles at rest on both sensors, then predicts on
+    the encoders and the volts alone; the variance recursion does not depend on the
+    values fused, nor on the friction feed-forward (left out: it costs time). The
+    smallest over the stroke is returned, so the limit is reached within `gap_s` at
+    any payload height.
+    """
+    smallest = math.inf
+    est = TiltEstimator(vehicle, period_s, EstimatorConfig(friction_feedforward=False))
+    for q_m in (0.0, vehicle.actuator_stroke):
+        est.reset(0.0, (0.0, 0.0))
+        for _ in range(_SETTLE_SAMPLES):
+            est.update((0.0, vehicle.gravity), (0.0, 0.0), (0.0, 0.0), q_m)
+        for _ in range(max(1, round(gap_s / period_s))):
+            last = est.update(None, (0.0, 0.0), (0.0, 0.0), q_m)
+        smallest = min(smallest, last.theta_var)
+    return smallest
 
 
 @dataclasses.dataclass

@@ -52,7 +52,7 @@ RIG_ROWS = (
     RigRow('sensors', 'accelerometer dropout 50 ms (MISO reads 0xFF)', RIDE,
            (_at(inj.AccelMiso(), 0.05),)),
     RigRow('sensors', 'accelerometer dropout 200 ms (MISO reads 0xFF)', RIDE,
-           (_at(inj.AccelMiso(), 0.2),)),
+           (_at(inj.AccelMiso(), 0.2),), fast=True),
     RigRow('sensors', 'accelerometer dropout, permanent (MISO reads 0xFF)',
            _stop(SENSOR_STOP_S), (_at(inj.AccelMiso()),), 'stop', SENSOR_STOP_S),
     RigRow('sensors', 'accelerometer data registers stuck, permanent',

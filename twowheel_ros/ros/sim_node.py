@@ -251,7 +251,7 @@ class SimNode(GraphNode):
         driver.initialise(accel=self.values['accel'])
         return driver
 
-    def _connect_imu(self):
+    def _connect_imu(self, startup_delay_s=None):
         values = self.values
         driver = Sca3000Driver(_Unclosable(self.rig.sca3000_spi), variant=self.params.imu_variant,
                                burst_read=values['burst_read'],
@@ -260,7 +260,8 @@ class SimNode(GraphNode):
                                startup_delay_s=values['startup_delay'],
                                at_rest_tolerance_g=values['at_rest_tolerance'],
                                stuck_limit=values['stuck_limit'] or None)
-        driver.initialise(check_at_rest=self.imu.reconnects == 0 and not self.imu.faulted)
+        driver.initialise(startup_delay_s=startup_delay_s,
+                          check_at_rest=self.imu.reconnects == 0 and not self.imu.faulted)
         if values['calibration_file']:
             calibration = load_calibration(values['calibration_file'])
             return CalibratedSca3000(driver, calibration.replace(axis_map=('x', 'y', 'z')))

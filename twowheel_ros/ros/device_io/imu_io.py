@@ -49,6 +49,10 @@ IMU_IO_PARAMS = (
     ParamSpec('reconnect_period', 1.0, 'time between re-initialisations in a fault', 's',
               0.05, 60.0),
     ParamSpec('diagnostics_period', 0.5, 'time between diagnostics', 's', 0.01, 60.0),
+    ParamSpec('quick_reconnect_time', 0.5,
+              'for this long after a fault starts a reconnect is tried every sample, '
+              'without the start-up delay (a short dropout back in the estimate at once); '
+              'then every reconnect_period (0 = off)', 's', 0.0, 10.0),
     ParamSpec('burst_read', False,
               'X, Y, Z in one 6-byte frame (unverified on the part; off = a frame per axis)',
               read_only=True),
@@ -108,6 +112,7 @@ class ImuIo(DeviceLink):
             self.settings['outlier_magnitude'], self.settings['outlier_jump'],
             estimator.params.gravity)
         self._outlier_seen_s = None
+        self._fault_since_s = None
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
         self._raw_schedule = PublishSchedule()
         # One message per stream, filled again for every sample (no allocation per sample).
@@ -128,10 +133,17 @@ class ImuIo(DeviceLink):
     def read_accel(self, now_s):
         """Read the specific force (body frame, m/s^2); None on an error or in a fault."""
         if self.faulted or self.driver is None:
-            if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
+            if self._fault_since_s is None:
+                self._fault_since_s = now_s
+            if now_s - self._fault_since_s < self.settings['quick_reconnect_time']:
+                # The part did not lose power if MISO only dropped out: its set-up
+                # needs no start-up delay, and a failed try costs two frames.
+                self._try_connect(now_s, startup_delay_s=0.0)
+            elif self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
             if self.faulted or self.driver is None:
                 return None
+            self._fault_since_s = None
         try:
             accel = self.driver.read_accel_body_mps2()
         except Sca3000Error as exc:
@@ -260,16 +272,17 @@ def make_connect(values, variant, emulator=None):
     calibration_file = values.get('calibration_file', '')
     calibration = load_calibration(calibration_file)
 
-    def initialised(driver):
-        driver.initialise(check_at_rest=first[0])
+    def initialised(driver, startup_delay_s):
+        driver.initialise(startup_delay_s=startup_delay_s, check_at_rest=first[0])
         first[0] = False
         return CalibratedSca3000(driver, calibration) if calibration_file else driver
 
     if values['transport'] == 'spidev':
-        def connect():
+        def connect(startup_delay_s=None):
             return initialised(
-                Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs))
+                Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs),
+                startup_delay_s)
     else:
-        def connect():
-            return initialised(Sca3000Driver(emulator.spi_device(), **kwargs))
+        def connect(startup_delay_s=None):
+            return initialised(Sca3000Driver(emulator.spi_device(), **kwargs), startup_delay_s)
     return connect

@@ -55,12 +55,12 @@ class DeviceLink:
     def _on_fault(self):
         """Put the device in its safe state on entering a fault (default: nothing)."""
 
-    def _try_connect(self, now_s, first=False):
-        """Open the device; on failure enter (or stay in) the fault. Return success."""
+    def _try_connect(self, now_s, first=False, **connect_kwargs):
+        """Open the device (`connect(**connect_kwargs)`); on failure enter or stay in the fault."""
         self._next_reconnect_s = now_s + self.settings['reconnect_period']
         self._before_connect()
         try:
-            device = self._connect()
+            device = self._connect(**connect_kwargs)
         except self.CONNECT_ERRORS as exc:
             self.last_error = str(exc)
             if first or not self.faulted:
