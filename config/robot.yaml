@@ -53,7 +53,7 @@
     unlock_check: true          # STATUS read after the unlock sequence
     startup_delay: 0.02         # s before the first frame
     at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
-    stuck_limit: 40             # identical samples in a row: stuck data registers (0 = off)
+    stuck_limit: 10             # identical samples in a row: stuck data registers (0 = off)
     outlier_magnitude: 1.0      # g, |f| farther than this from 1 g: counted outlier (0 = off)
     outlier_jump: 1.0           # g, a one-sample jump beyond this on an axis: outlier (0 = off)
     calibration_file: ''        # twowheel_commission's calibration.yaml (replaces axis_map)

@@ -107,3 +107,25 @@ def test_a_short_miso_dropout_is_back_in_the_estimate_on_the_first_sample_after_
     for k in range(1, 401):
         io.read_accel(0.205 + 0.005 * k)
     assert 100 < len(delays) < 103
+
+
+def test_stuck_registers_get_no_quick_reconnect_that_would_fuse_them_again(fake_node):
+    emulator, _ = _rig()
+    connects = []
+
+    def connect(startup_delay_s=None):
+        connects.append(startup_delay_s)
+        driver = Sca3000Driver(emulator.spi_device(), variant='d01', sleep=lambda s: None)
+        driver.initialise(startup_delay_s=startup_delay_s, check_at_rest=False)
+        return driver
+
+    settings = {spec.name: spec.default for spec in IMU_IO_PARAMS}
+    io = ImuIo(fake_node, connect, TiltEstimator(default_vehicle_params(), 0.005), settings,
+               'test')
+    io.start(0.0)
+    emulator.set_stuck(True)
+    used = [io.read_accel(0.005 * k) is not None for k in range(1, 101)]
+    # The stuck samples before the check fires, then nothing until reconnect_period.
+    assert used[:sca3000.DEFAULT_STUCK_LIMIT - 1] == [True] * (sca3000.DEFAULT_STUCK_LIMIT - 1)
+    assert not any(used[sca3000.DEFAULT_STUCK_LIMIT:]) and io.faulted
+    assert len(connects) == 1

@@ -19,6 +19,7 @@ from twowheel_ros.devices.sca3000.driver import DEFAULT_STUCK_LIMIT
 from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.sca3000.driver import Sca3000Error
+from twowheel_ros.devices.sca3000.driver import Sca3000StuckError
 from twowheel_ros.devices.sca3000.plausibility import AccelOutlierCheck
 from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
 from twowheel_ros.ros.infra import conversions
@@ -113,6 +114,7 @@ class ImuIo(DeviceLink):
             estimator.params.gravity)
         self._outlier_seen_s = None
         self._fault_since_s = None
+        self._stuck = False
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
         self._raw_schedule = PublishSchedule()
         # One message per stream, filled again for every sample (no allocation per sample).
@@ -135,9 +137,11 @@ class ImuIo(DeviceLink):
         if self.faulted or self.driver is None:
             if self._fault_since_s is None:
                 self._fault_since_s = now_s
-            if now_s - self._fault_since_s < self.settings['quick_reconnect_time']:
+            quick = now_s - self._fault_since_s < self.settings['quick_reconnect_time']
+            if quick and not self._stuck:
                 # The part did not lose power if MISO only dropped out: its set-up
-                # needs no start-up delay, and a failed try costs two frames.
+                # needs no start-up delay, and a failed try costs two frames. Stuck
+                # registers would pass a new set-up and be fused again: no quick try.
                 self._try_connect(now_s, startup_delay_s=0.0)
             elif self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
@@ -147,8 +151,10 @@ class ImuIo(DeviceLink):
         try:
             accel = self.driver.read_accel_body_mps2()
         except Sca3000Error as exc:
+            self._stuck = isinstance(exc, Sca3000StuckError)
             self._count_error(exc, 'reads')
             return None
+        self._stuck = False
         self.consecutive_errors = 0
         if self.outlier_check.update(accel):
             if self._outlier_seen_s is None:
