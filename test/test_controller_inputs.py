@@ -15,6 +15,8 @@ from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.estimator import TiltEstimate
 from twowheel_ros.control.input_rate import InputRateLimit
 from twowheel_ros.control.loop_timing import LoopTiming
+from twowheel_ros.control.sample_pairing import MAX_HELD_SAMPLES
+from twowheel_ros.control.sample_pairing import SampleDecision
 from twowheel_ros.control.sample_pairing import SamplePairing
 from twowheel_ros.control.trajectory_intake import check_bounds
 from twowheel_ros.control.trajectory_intake import convert_all
@@ -93,6 +95,73 @@ def test_a_sample_is_handed_to_the_loop_once():
     pairing.put_tilt(TILT, None, 2_000_000_000)
     no_force = pairing.measurement(use_imu_tilt=False)
     assert no_force.tilt is TILT and no_force.wheel_rel_rad is None
+
+
+def _tilt(theta):
+    return TiltEstimate(theta, 0.0, 1e-4, 1e-4, True)
+
+
+def _complete(pairing, stamp_ns, theta=0.0):
+    pairing.put_tilt(_tilt(theta), (0.0, 0.0, 9.81), stamp_ns)
+    assert pairing.decide().action == 'wait'
+    pairing.put_wheels((0.001 * stamp_ns / 5e6, 0.0), stamp_ns)
+    decision = pairing.decide()
+    assert decision == SampleDecision('step', stamp_ns)
+    measurement = pairing.measurement(use_imu_tilt=True)
+    pairing.computed(stamp_ns)
+    return measurement
+
+
+def test_a_sample_with_a_lost_half_is_stepped_on_the_half_in_hand_when_the_next_begins():
+    pairing = SamplePairing()
+    _complete(pairing, 5_000_000, 0.01)
+    _complete(pairing, 10_000_000, 0.02)
+    # Sample 3 loses its joint_states: stepped when sample 4's first half arrives,
+    # on its tilt, with the wheels marked not new (the filter predicts over them).
+    pairing.put_tilt(_tilt(0.03), (0.0, 0.0, 9.81), 15_000_000)
+    assert pairing.decide().action == 'wait'
+    pairing.put_tilt(_tilt(0.04), (0.0, 0.0, 9.81), 20_000_000)
+    assert pairing.decide() == SampleDecision('step', 15_000_000)
+    third = pairing.measurement(use_imu_tilt=True)
+    pairing.computed(15_000_000)
+    assert third.tilt.theta_rad == 0.03 and third.wheel_rel_rad is None
+    assert third.wheel_stamp_s == 0.010 and third.accel_mps2 is not None
+    pairing.put_wheels((0.004, 0.0), 20_000_000)
+    assert pairing.decide() == SampleDecision('step', 20_000_000)
+    assert pairing.measurement(use_imu_tilt=True).wheel_rel_rad == (0.004, 0.0)
+    pairing.computed(20_000_000)
+    # Sample 5 loses its imu/data: its wheels with the tilt of sample 4 held.
+    pairing.put_wheels((0.005, 0.0), 25_000_000)
+    assert pairing.decide().action == 'wait'
+    pairing.put_tilt(_tilt(0.06), (0.0, 0.0, 9.81), 30_000_000)
+    assert pairing.decide() == SampleDecision('step', 25_000_000)
+    fifth = pairing.measurement(use_imu_tilt=True)
+    assert fifth.wheel_rel_rad == (0.005, 0.0) and fifth.tilt.theta_rad == 0.04
+    assert fifth.accel_mps2 is None
+    assert pairing.partial_steps == 2
+
+
+def test_a_sample_lost_whole_is_stepped_on_both_halves_held_and_holding_is_bounded():
+    pairing = SamplePairing()
+    _complete(pairing, 5_000_000)
+    _complete(pairing, 10_000_000, 0.02)
+    # Nothing of sample 3 arrives: sample 4's first half shows the gap.
+    pairing.put_tilt(_tilt(0.04), (0.0, 0.0, 9.81), 20_000_000)
+    assert pairing.decide() == SampleDecision('step', 15_000_000)
+    held = pairing.measurement(use_imu_tilt=True)
+    assert held.wheel_rel_rad is None and held.accel_mps2 is None
+    assert held.tilt.theta_rad == 0.02
+    pairing.computed(15_000_000)
+    # imu/data keeps coming, joint_states never: held for MAX_HELD_SAMPLES, then wait.
+    steps = []
+    for k in range(5, 10):
+        pairing.put_tilt(_tilt(0.0), (0.0, 0.0, 9.81), k * 5_000_000)
+        decision = pairing.decide()
+        if decision.action == 'step':
+            pairing.measurement(use_imu_tilt=True)
+            pairing.computed(decision.stamp_ns)
+            steps.append(decision.stamp_ns)
+    assert len(steps) == MAX_HELD_SAMPLES - 1
 
 
 # -- trajectory conversion and intake --------------------------------------------------
