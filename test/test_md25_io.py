@@ -73,3 +73,24 @@ def test_a_rate_the_line_cannot_carry_is_refused_at_configuration():
         make_connect(values)
     values.update(rate=200.0)
     make_connect(values)
+
+
+def test_a_nack_burst_counts_failed_cycles_not_operations_and_the_board_holds(fake_node):
+    emulator, io, _ = _io(fake_node)
+    io.on_wheel_cmd(conversions.wheel_cmd_msg(3.0, 3.0))
+    io.cycle(None, 0.0)
+    held = io.applied_volts
+    assert held[0] > 2.0
+    # Four cycles whose read and write both fail (4 attempts each): 4 failed cycles,
+    # below error_limit 5, where counting the operations made 8 and a safe stop.
+    emulator.inject_nack(32)
+    for k in range(1, 5):
+        emulator.advance(0.005)
+        io.cycle(None, 0.005 * k)
+        assert io.consecutive_errors == k and not io.faulted
+        # The NACKed writes never reached the board: it still drives the last speeds.
+        assert io.applied_volts == held and emulator.motor_targets()[0] > 2.0
+    emulator.advance(0.005)
+    io.on_wheel_cmd(conversions.wheel_cmd_msg(3.0, 3.0))
+    io.cycle(None, 0.025)
+    assert io.consecutive_errors == 0 and not io.faulted

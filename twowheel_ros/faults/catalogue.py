@@ -76,7 +76,7 @@ RIG_ROWS = (
     RigRow('sensors', 'I2C NACK burst: 3 transactions', RIDE,
            (_at(inj.I2cNackBurst(3)),), fast=True),
     RigRow('sensors', 'I2C NACK burst: 30 transactions', RIDE,
-           (_at(inj.I2cNackBurst(30)),)),
+           (_at(inj.I2cNackBurst(30)),), fast=True),
     RigRow('sensors', 'I2C bus stuck, permanent', _stop(BUS_GONE_STOP_S),
            (_at(inj.I2cStuck()),), 'stop', BUS_GONE_STOP_S, after_s=4.0),
     RigRow('actuators', 'left motor disconnected, permanent', _stop(SENSOR_STOP_S * 2),

@@ -161,6 +161,7 @@ class Md25Io(DeviceLink):
         self.currents_a = None
         self._read_ok = False
         self._write_ok = False
+        self._cycle_failed = False
         self._resets_seen = 0
         self._reset_seen_s = None
         self._rebases_seen = 0
@@ -236,6 +237,12 @@ class Md25Io(DeviceLink):
 
     def _error(self, exc):
         self._read_ok = self._write_ok = False
+        # One failed cycle counts once toward error_limit, its read and write together.
+        if self._cycle_failed:
+            self.total_errors += 1
+            self.last_error = str(exc)
+            return
+        self._cycle_failed = True
         self._count_error(exc, 'cycles')
 
     # -- the cycle -------------------------------------------------------------------
@@ -277,6 +284,7 @@ class Md25Io(DeviceLink):
             if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
             return False
+        self._cycle_failed = False
         self.driver.begin_cycle()
         try:
             left, right = self.driver.read_encoders()
@@ -381,7 +389,8 @@ class Md25Io(DeviceLink):
         try:
             speeds = driver.set_voltages(volts[0], volts[1])
         except Md25Error as exc:
-            self.applied_volts = (0.0, 0.0)
+            # A write that failed did not reach the board (a NACK) or may not have: the
+            # board keeps its last speeds until its own timeout, so they stay applied.
             self._error(exc)
             return
         finally:
