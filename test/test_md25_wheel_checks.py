@@ -93,3 +93,24 @@ def test_md25_io_safe_stops_on_a_motor_lead_off(fake_node):
     assert emulator.t_s <= 0.1 + 3 * PERIOD_S
     assert io.lead_check.events == 1 and io.stuck_check.events == 0
     assert emulator.motor_targets() == (0.0, 0.0)
+
+
+def test_a_lead_off_stop_latches_past_the_reconnect_period(fake_node):
+    emulator, io = _io(fake_node)
+    io.on_wheel_cmd(conversions.wheel_cmd_msg(6.0, 6.0))
+    for k in range(200):
+        emulator.set_currents(0.0, 0.5)
+        emulator.set_encoders(2 * k, 2 * k)
+        emulator.advance(PERIOD_S)
+        io.cycle(None, emulator.t_s)
+        if io.faulted:
+            break
+    assert io.faulted and 'latched' in io.fault_reason
+    # A bus fault would reconnect after reconnect_period and drive the command again.
+    for _ in range(round(3.0 * io.settings['reconnect_period'] / PERIOD_S)):
+        io.on_wheel_cmd(conversions.wheel_cmd_msg(6.0, 6.0))
+        emulator.advance(PERIOD_S)
+        io.cycle(None, emulator.t_s)
+        assert io.faulted and emulator.motor_targets() == (0.0, 0.0)
+    assert io.reconnects == 0
+    assert any('no reconnect' in line for line in fake_node.logger.lines)

@@ -80,7 +80,7 @@ RIG_ROWS = (
     RigRow('sensors', 'I2C bus stuck, permanent', _stop(BUS_GONE_STOP_S),
            (_at(inj.I2cStuck()),), 'stop', BUS_GONE_STOP_S, after_s=4.0),
     RigRow('actuators', 'left motor disconnected, permanent', _stop(SENSOR_STOP_S * 2),
-           (_at(inj.MotorDisconnected()),), 'stop', SENSOR_STOP_S * 2),
+           (_at(inj.MotorDisconnected()),), 'stop', SENSOR_STOP_S * 2, fast=True),
     RigRow('actuators', 'battery sags from 12 V to 9 V', RIDE,
            (_at(inj.BatterySag(9.0)),), fast=True),
     RigRow('actuators', 'MD25 reset (power-on state at full battery)', RIDE,

@@ -162,6 +162,7 @@ class Md25Io(DeviceLink):
         self._read_ok = False
         self._write_ok = False
         self._cycle_failed = False
+        self.latched = False
         self._resets_seen = 0
         self._reset_seen_s = None
         self._rebases_seen = 0
@@ -281,7 +282,10 @@ class Md25Io(DeviceLink):
         the fault state this instead tries to reconnect when a retry is due.
         """
         if self.faulted or self.driver is None:
-            if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
+            # A lead off or a stuck encoder is in the wiring, not on the bus: a new
+            # connection would drive it again, so that stop holds until a restart.
+            if not self.latched and (self._next_reconnect_s is None
+                                     or now_s >= self._next_reconnect_s):
                 self._try_connect(now_s)
             return False
         self._cycle_failed = False
@@ -306,15 +310,19 @@ class Md25Io(DeviceLink):
         if self.faulted:
             return True
         for i in self.stuck_check.update(now_s, self.counts, self.applied_volts):
-            self._enter_fault(
+            self._latch(
                 f'{WHEEL_NAMES[i]} encoder stuck (or its wheel blocked): count '
                 f'{self.counts[i]} held {self.settings["stuck_encoder_time"]:.3f} s at |V| >= '
                 f'{self.settings["stuck_encoder_volts"]:.1f} V while the other wheel turned')
         return True
 
+    def _latch(self, reason):
+        self.latched = True
+        self._enter_fault(f'{reason}, latched until the driver restarts', retry=False)
+
     def _check_leads(self, now_s):
         for i in self.lead_check.update(now_s, self.currents_a, self.applied_volts):
-            self._enter_fault(
+            self._latch(
                 f'{WHEEL_NAMES[i]} motor lead off: 0 A for '
                 f'{self.settings["lead_off_time"]:.3f} s at |V| >= '
                 f'{self.settings["lead_off_volts"]:.1f} V')

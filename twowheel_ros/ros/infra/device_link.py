@@ -79,12 +79,13 @@ class DeviceLink:
         self._attach(device)
         return True
 
-    def _enter_fault(self, reason):
+    def _enter_fault(self, reason, retry=True):
         self.faulted = True
         self.fault_reason = reason
         self._diag_now = True
-        self._log.error(f'{self.DEVICE} fault: {reason}; {self.FAULT_ACTION}retrying every '
-                        f'{self.settings["reconnect_period"]:.2f} s')
+        then = (f'retrying every {self.settings["reconnect_period"]:.2f} s' if retry
+                else 'no reconnect')
+        self._log.error(f'{self.DEVICE} fault: {reason}; {self.FAULT_ACTION}{then}')
         self._on_fault()
 
     def _on_diagnostics_due(self, now_s):
