@@ -52,12 +52,12 @@ RIG_ROWS = (
     RigRow('sensors', 'accelerometer dropout 50 ms (MISO reads 0xFF)', RIDE,
            (_at(inj.AccelMiso(), 0.05),)),
     RigRow('sensors', 'accelerometer dropout 200 ms (MISO reads 0xFF)', RIDE,
-           (_at(inj.AccelMiso(), 0.2),), fast=True),
+           (_at(inj.AccelMiso(), 0.2),), after_s=1.5, fast=True),
     RigRow('sensors', 'accelerometer dropout, permanent (MISO reads 0xFF)',
            _stop(SENSOR_STOP_S), (_at(inj.AccelMiso()),), 'stop', SENSOR_STOP_S),
     RigRow('sensors', 'accelerometer data registers stuck, permanent',
            _stop(SENSOR_STOP_S), (_at(inj.AccelStuck()),), 'stop', SENSOR_STOP_S,
-           fast=True),
+           after_s=1.5, fast=True),
     RigRow('sensors', 'accelerometer spikes: 1 sample in 10 off by 3000 counts on X, 1 s',
            RIDE, (_at(inj.AccelSpikes(10, 3000), 1.0),)),
     RigRow('sensors', 'accelerometer X saturated at full scale, 100 ms', RIDE,
@@ -74,13 +74,14 @@ RIG_ROWS = (
     RigRow('sensors', 'left encoder stuck, permanent', _stop(SENSOR_STOP_S),
            (_at(inj.EncoderStuck()),), 'stop', SENSOR_STOP_S),
     RigRow('sensors', 'I2C NACK burst: 3 transactions', RIDE,
-           (_at(inj.I2cNackBurst(3)),), fast=True),
+           (_at(inj.I2cNackBurst(3)),)),
     RigRow('sensors', 'I2C NACK burst: 30 transactions', RIDE,
-           (_at(inj.I2cNackBurst(30)),), fast=True),
+           (_at(inj.I2cNackBurst(30)),), after_s=1.5, fast=True),
     RigRow('sensors', 'I2C bus stuck, permanent', _stop(BUS_GONE_STOP_S),
            (_at(inj.I2cStuck()),), 'stop', BUS_GONE_STOP_S, after_s=4.0),
     RigRow('actuators', 'left motor disconnected, permanent', _stop(SENSOR_STOP_S * 2),
-           (_at(inj.MotorDisconnected()),), 'stop', SENSOR_STOP_S * 2, fast=True),
+           (_at(inj.MotorDisconnected()),), 'stop', SENSOR_STOP_S * 2, after_s=2.0,
+           fast=True),
     RigRow('actuators', 'battery sags from 12 V to 9 V', RIDE,
            (_at(inj.BatterySag(9.0)),), fast=True),
     RigRow('actuators', 'MD25 reset (power-on state at full battery)', RIDE,
@@ -96,61 +97,35 @@ RIG_ROWS = (
 # Why a row can fail today and what the hardware, or a future change, must do instead.
 # A failing row's verdict still comes from its run; this text only explains the limit.
 LIMITS = (
-    ('accelerometer dropout 50 ms',
-     'The tilt variance is still rising well after the 50 ms, so the accelerometer is '
-     'not back in the estimate when the part answers again (the driver recovery or the '
-     'estimator gate keeps it out), and the supervisor trips on the variance. Riding '
-     'through needs the accelerometer back in the estimate within a few periods of its '
-     'return; a gyro on the body would make a dropout observable.'),
-    ('accelerometer dropout 200 ms',
-     'Without a gyro the tilt is unobservable for 200 ms: the estimate drifts and the '
-     'supervisor trips on its variance. Riding this needs a rate sensor on the body; '
-     'with the accelerometer alone a stop is the safe outcome.'),
-    ('data registers stuck',
-     'Frozen data registers still give valid frames of a plausible vector: nothing in '
-     'the driver flags a reading that stops changing. The driver needs a stuck-value '
-     'check (identical samples beyond what the noise allows) that raises a sensor fault.'),
-    ('spikes',
-     'Isolated spikes are rejected by the estimator without any report. The estimator '
-     'needs a counted outlier rejection shown on diagnostics.'),
-    ('saturated at full scale, 100 ms',
-     'A short saturation is ridden through but not reported. The driver should flag a '
-     'reading at full scale and count it on diagnostics.'),
-    ('encoder jumps',
-     'The jump reaches the tilt estimate within a few periods although the driver '
-     'reports refusing the reading, and the supervisor trips on an absurd tilt. The '
-     'path from the refused reading to the estimator must be traced so that a refused '
-     'count is never fused, and the driver must take a persistent offset as a new base.'),
     ('encoder stuck',
-     'A stuck encoder reads as a wheel at rest, which is a valid state. A stop needs '
-     'an innovation check between the motor model and the encoder (volts applied, no '
-     'motion) held for a set time.'),
-    ('NACK burst: 30',
-     'Thirty failed transactions in a row outlast what the body tolerates without '
-     'fresh wheel data and commands: it falls past the tilt limit. Riding through needs '
-     'retries inside each cycle deadline and fewer cycles lost per burst.'),
-    ('motor disconnected',
-     'The lead off is seen only when the tilt passes the limit, long after the fault. '
-     'A faster stop needs motor current sensing (the MD25 reports it) compared with the '
-     'command.'),
-    ('payload/target from a second publisher',
-     'A huge finite value reaches an integer conversion in the sim payload target '
-     'callback. The callback must refuse values beyond the stroke before converting.'),
+     'Balancing in place, the left wheel under the frozen count turns by about 4 counts '
+     '(0.07 rad) in the first 0.5 s, driven at about 1.3 V, just above the EMG30 '
+     'breakaway (1.1 V), while the right wheel barely moves: no check on the counts, '
+     'the volts and the 0.1 A current steps the MD25 reports can tell that from a '
+     'wheel at rest within 0.5 s (the stuck-encoder check needs 2 V for 0.2 s). The '
+     'robot then yaws slowly. A stop within 0.5 s needs a sensor that sees the motion '
+     'the count misses: a yaw-rate gyro on the body, or an encoder interface that '
+     'counts quadrature errors.'),
     ('DDS loses',
-     'The controller steps only on a complete sample (wheels and tilt of one stamp): a '
-     'sample with a lost half gets no command, the motor side keeps the previous one, '
-     'and a few such periods in a row throw the robot past the tilt limit. Stepping on '
-     'the half in hand with the other held for a period or two, or a transport without '
-     'loss on the sensor topics, is needed.'),
+     'A sample with a lost half is stepped on the half in hand with the other held, '
+     'but only when the next sample begins (the lost half cannot be told from a late '
+     'one before): its command comes a period late and the motor side keeps the one '
+     'before. At 10 % that is ridden; at 30 % more than half the samples are incomplete, '
+     'the tilt filter of the controller falls 2 to 3 deg behind in the swing and a '
+     'growing oscillation throws the body over. Riding this needs a deadline inside the '
+     'period on the robot (step on the half in hand a fraction of a period after the '
+     'first), or a transport without loss on the sensor topics.'),
     ('payload mass -50%',
-     'The controller is designed for the nominal payload: with half the mass the loop '
-     'overshoots past the tilt limit during the payload move and trips. Needs gains '
-     'scheduled on the measured payload mass, or a payload mass estimate.'),
+     'The controller and its tilt filter are designed for the nominal payload: with half '
+     'the mass the body already stands about 3.5 deg off upright before the move and '
+     'falls within 0.3 s of its start, faster than any trip could help. Needs gains and '
+     'a filter model scheduled on the measured payload mass, or a payload mass estimate.'),
     ('payload mass +50%',
      'With 50 % more payload the nominal design is unstable: the body oscillates with '
-     'a growing amplitude until it reaches its roller, and the output saturates only '
-     'at the very end, so neither the tilt limit nor a trip on sustained saturation can '
-     'act before the fall. Needs gains scheduled on the payload mass.'),
+     'a growing amplitude until it reaches its roller, and the tilt filter of the '
+     'controller, built on the design mass, reads about 12 deg when the body is at 15.5 deg, '
+     'so the tilt limit acts only at the roller. Needs gains scheduled on the payload '
+     'mass.'),
 )
 NO_LIMIT_KNOWN = 'no known limit explains this failure: a defect to find and fix'
 
