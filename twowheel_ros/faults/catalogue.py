@@ -111,9 +111,9 @@ LIMITS = (
      'but only when the next sample begins (the lost half cannot be told from a late '
      'one before): its command comes a period late and the motor side keeps the one '
      'before. At 10 % that is ridden; at 30 % more than half the samples are incomplete, '
-     'the tilt filter of the controller falls 2 to 3 deg behind in the swing and a '
-     'growing oscillation throws the body over. Riding this needs a deadline inside the '
-     'period on the robot (step on the half in hand a fraction of a period after the '
+     'and the delay they add makes an oscillation grow until the body falls, whether the '
+     'loop controls on its own tilt filter or on imu/data. Riding this needs a deadline '
+     'inside the period on the robot (step on the half in hand a fraction of a period after the '
      'first), or a transport without loss on the sensor topics.'),
     ('payload mass -50%',
      'The controller and its tilt filter are designed for the nominal payload: with half '
