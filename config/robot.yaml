@@ -62,6 +62,7 @@
     command_timeout: 0.25       # s, an older wheel_cmd counts as 0 V
     error_limit: 5
     reconnect_period: 1.0
+    quick_reconnect_time: 0.5   # s after a fault with a reconnect every sample (no start-up delay)
     diagnostics_period: 0.5
 
 /**/linear_actuator:

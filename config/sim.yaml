@@ -59,6 +59,7 @@
     at_rest_tolerance: 0.15     # g, at start |f| must be 1 g within this (0 = off)
     imu_raw_rate: 200.0         # Hz (sim time): every sample, the report plots its naive tilt
     stuck_limit: 10             # identical samples in a row: stuck data registers (0 = off)
+    quick_reconnect_time: 0.5   # s (sim) after an SCA3000 fault with a reconnect every sample
     outlier_magnitude: 1.0      # g, |f| farther than this from 1 g: counted outlier (0 = off)
     outlier_jump: 1.0           # g, a one-sample jump beyond this on an axis: outlier (0 = off)
     move_rate: 0.0              # steps/s, 0 = actuator.max_step_rate of the vehicle file
