@@ -99,6 +99,7 @@ def test_a_short_miso_dropout_is_back_in_the_estimate_on_the_first_sample_after_
     assert io.faulted
     emulator.set_miso(None)
     assert io.read_accel(0.205) is not None and not io.faulted
+    assert any('retrying every sample for 0.5 s' in line for line in fake_node.logger.lines)
     # Every try in the fault skipped the start-up delay; 1 s reconnects would miss it.
     assert len(delays) > 30 and set(delays[1:]) == {0.0}
     # Past quick_reconnect_time only every reconnect_period.
@@ -129,3 +130,4 @@ def test_stuck_registers_get_no_quick_reconnect_that_would_fuse_them_again(fake_
     assert used[:sca3000.DEFAULT_STUCK_LIMIT - 1] == [True] * (sca3000.DEFAULT_STUCK_LIMIT - 1)
     assert not any(used[sca3000.DEFAULT_STUCK_LIMIT:]) and io.faulted
     assert len(connects) == 1
+    assert any('retrying every 1.00 s' in line for line in fake_node.logger.lines)

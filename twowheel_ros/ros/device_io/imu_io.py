@@ -132,6 +132,13 @@ class ImuIo(DeviceLink):
     def _attach(self, driver):
         self.driver = driver
 
+    def _retry_plan(self):
+        quick = self.settings['quick_reconnect_time']
+        then = f'every {self.settings["reconnect_period"]:.2f} s'
+        if quick and not self._stuck:
+            return f'retrying every sample for {quick:g} s, then {then}'
+        return f'retrying {then}'
+
     def read_accel(self, now_s):
         """Read the specific force (body frame, m/s^2); None on an error or in a fault."""
         if self.faulted or self.driver is None:

@@ -83,10 +83,13 @@ class DeviceLink:
         self.faulted = True
         self.fault_reason = reason
         self._diag_now = True
-        then = (f'retrying every {self.settings["reconnect_period"]:.2f} s' if retry
-                else 'no reconnect')
+        then = self._retry_plan() if retry else 'no reconnect'
         self._log.error(f'{self.DEVICE} fault: {reason}; {self.FAULT_ACTION}{then}')
         self._on_fault()
+
+    def _retry_plan(self):
+        """Return how a fault is retried, for the log line that reports it."""
+        return f'retrying every {self.settings["reconnect_period"]:.2f} s'
 
     def _on_diagnostics_due(self, now_s):
         """Refresh slow readings before a periodic diagnostic (default: nothing)."""
