@@ -191,6 +191,9 @@ def test_md25_rejects_malformed_commands_and_keeps_running(ros_context):
 
 def test_md25_command_timeout_zeroes_and_reports(ros_context):
     emulator = Md25Emulator()
+    # Motors on the board: driven, they draw current (0 A at 4 V is a lead off, which
+    # latches its own safe stop).
+    emulator.set_currents(0.5, 0.5)
     h = _md25_harness(ros_context, emulator, command_timeout=0.1)
     pub = h.tester.create_publisher(Float64MultiArray, 'wheel_cmd', qos_for('wheel_cmd'))
     try:

@@ -28,8 +28,9 @@ OPERATIONS = st.one_of(
        operations=st.lists(OPERATIONS, max_size=25))
 def test_driver_and_emulator_agree(variant, burst, operations):
     emulator = Sca3000Emulator(variant)
+    # The emulator holds one sample until set again: the stuck check is not under test.
     driver = Sca3000Driver(emulator.spi_device(), variant=variant, retries=3,
-                           burst_read=burst)
+                           burst_read=burst, stuck_limit=None)
     driver.initialise()
     for op in operations:
         kind = op[0]
