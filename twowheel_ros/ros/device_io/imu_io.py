@@ -19,6 +19,7 @@ from twowheel_ros.devices.sca3000.driver import DEFAULT_STUCK_LIMIT
 from twowheel_ros.devices.sca3000.driver import parse_axis_map
 from twowheel_ros.devices.sca3000.driver import Sca3000Driver
 from twowheel_ros.devices.sca3000.driver import Sca3000Error
+from twowheel_ros.devices.sca3000.driver import Sca3000StuckError
 from twowheel_ros.devices.sca3000.plausibility import AccelOutlierCheck
 from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
 from twowheel_ros.ros.infra import conversions
@@ -49,6 +50,10 @@ IMU_IO_PARAMS = (
     ParamSpec('reconnect_period', 1.0, 'time between re-initialisations in a fault', 's',
               0.05, 60.0),
     ParamSpec('diagnostics_period', 0.5, 'time between diagnostics', 's', 0.01, 60.0),
+    ParamSpec('quick_reconnect_time', 0.5,
+              'for this long after a fault starts a reconnect is tried every sample, '
+              'without the start-up delay (a short dropout back in the estimate at once); '
+              'then every reconnect_period (0 = off)', 's', 0.0, 10.0),
     ParamSpec('burst_read', False,
               'X, Y, Z in one 6-byte frame (unverified on the part; off = a frame per axis)',
               read_only=True),
@@ -108,6 +113,8 @@ class ImuIo(DeviceLink):
             self.settings['outlier_magnitude'], self.settings['outlier_jump'],
             estimator.params.gravity)
         self._outlier_seen_s = None
+        self._fault_since_s = None
+        self._stuck = False
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
         self._raw_schedule = PublishSchedule()
         # One message per stream, filled again for every sample (no allocation per sample).
@@ -125,18 +132,36 @@ class ImuIo(DeviceLink):
     def _attach(self, driver):
         self.driver = driver
 
+    def _retry_plan(self):
+        quick = self.settings['quick_reconnect_time']
+        then = f'every {self.settings["reconnect_period"]:.2f} s'
+        if quick and not self._stuck:
+            return f'retrying every sample for {quick:g} s, then {then}'
+        return f'retrying {then}'
+
     def read_accel(self, now_s):
         """Read the specific force (body frame, m/s^2); None on an error or in a fault."""
         if self.faulted or self.driver is None:
-            if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
+            if self._fault_since_s is None:
+                self._fault_since_s = now_s
+            quick = now_s - self._fault_since_s < self.settings['quick_reconnect_time']
+            if quick and not self._stuck:
+                # The part did not lose power if MISO only dropped out: its set-up
+                # needs no start-up delay, and a failed try costs two frames. Stuck
+                # registers would pass a new set-up and be fused again: no quick try.
+                self._try_connect(now_s, startup_delay_s=0.0)
+            elif self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
                 self._try_connect(now_s)
             if self.faulted or self.driver is None:
                 return None
+            self._fault_since_s = None
         try:
             accel = self.driver.read_accel_body_mps2()
         except Sca3000Error as exc:
+            self._stuck = isinstance(exc, Sca3000StuckError)
             self._count_error(exc, 'reads')
             return None
+        self._stuck = False
         self.consecutive_errors = 0
         if self.outlier_check.update(accel):
             if self._outlier_seen_s is None:
@@ -260,16 +285,17 @@ def make_connect(values, variant, emulator=None):
     calibration_file = values.get('calibration_file', '')
     calibration = load_calibration(calibration_file)
 
-    def initialised(driver):
-        driver.initialise(check_at_rest=first[0])
+    def initialised(driver, startup_delay_s):
+        driver.initialise(startup_delay_s=startup_delay_s, check_at_rest=first[0])
         first[0] = False
         return CalibratedSca3000(driver, calibration) if calibration_file else driver
 
     if values['transport'] == 'spidev':
-        def connect():
+        def connect(startup_delay_s=None):
             return initialised(
-                Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs))
+                Sca3000Driver.open(values['spi_bus'], values['spi_device'], **kwargs),
+                startup_delay_s)
     else:
-        def connect():
-            return initialised(Sca3000Driver(emulator.spi_device(), **kwargs))
+        def connect(startup_delay_s=None):
+            return initialised(Sca3000Driver(emulator.spi_device(), **kwargs), startup_delay_s)
     return connect

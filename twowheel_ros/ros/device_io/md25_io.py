@@ -161,6 +161,8 @@ class Md25Io(DeviceLink):
         self.currents_a = None
         self._read_ok = False
         self._write_ok = False
+        self._cycle_failed = False
+        self.latched = False
         self._resets_seen = 0
         self._reset_seen_s = None
         self._rebases_seen = 0
@@ -236,6 +238,12 @@ class Md25Io(DeviceLink):
 
     def _error(self, exc):
         self._read_ok = self._write_ok = False
+        # One failed cycle counts once toward error_limit, its read and write together.
+        if self._cycle_failed:
+            self.total_errors += 1
+            self.last_error = str(exc)
+            return
+        self._cycle_failed = True
         self._count_error(exc, 'cycles')
 
     # -- the cycle -------------------------------------------------------------------
@@ -274,9 +282,13 @@ class Md25Io(DeviceLink):
         the fault state this instead tries to reconnect when a retry is due.
         """
         if self.faulted or self.driver is None:
-            if self._next_reconnect_s is None or now_s >= self._next_reconnect_s:
+            # A lead off or a stuck encoder is in the wiring, not on the bus: a new
+            # connection would drive it again, so that stop holds until a restart.
+            if not self.latched and (self._next_reconnect_s is None
+                                     or now_s >= self._next_reconnect_s):
                 self._try_connect(now_s)
             return False
+        self._cycle_failed = False
         self.driver.begin_cycle()
         try:
             left, right = self.driver.read_encoders()
@@ -298,15 +310,19 @@ class Md25Io(DeviceLink):
         if self.faulted:
             return True
         for i in self.stuck_check.update(now_s, self.counts, self.applied_volts):
-            self._enter_fault(
+            self._latch(
                 f'{WHEEL_NAMES[i]} encoder stuck (or its wheel blocked): count '
                 f'{self.counts[i]} held {self.settings["stuck_encoder_time"]:.3f} s at |V| >= '
                 f'{self.settings["stuck_encoder_volts"]:.1f} V while the other wheel turned')
         return True
 
+    def _latch(self, reason):
+        self.latched = True
+        self._enter_fault(f'{reason}, latched until the driver restarts', retry=False)
+
     def _check_leads(self, now_s):
         for i in self.lead_check.update(now_s, self.currents_a, self.applied_volts):
-            self._enter_fault(
+            self._latch(
                 f'{WHEEL_NAMES[i]} motor lead off: 0 A for '
                 f'{self.settings["lead_off_time"]:.3f} s at |V| >= '
                 f'{self.settings["lead_off_volts"]:.1f} V')
@@ -381,7 +397,8 @@ class Md25Io(DeviceLink):
         try:
             speeds = driver.set_voltages(volts[0], volts[1])
         except Md25Error as exc:
-            self.applied_volts = (0.0, 0.0)
+            # A write that failed did not reach the board (a NACK) or may not have: the
+            # board keeps its last speeds until its own timeout, so they stay applied.
             self._error(exc)
             return
         finally:

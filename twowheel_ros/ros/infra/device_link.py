@@ -55,12 +55,12 @@ class DeviceLink:
     def _on_fault(self):
         """Put the device in its safe state on entering a fault (default: nothing)."""
 
-    def _try_connect(self, now_s, first=False):
-        """Open the device; on failure enter (or stay in) the fault. Return success."""
+    def _try_connect(self, now_s, first=False, **connect_kwargs):
+        """Open the device (`connect(**connect_kwargs)`); on failure enter or stay in the fault."""
         self._next_reconnect_s = now_s + self.settings['reconnect_period']
         self._before_connect()
         try:
-            device = self._connect()
+            device = self._connect(**connect_kwargs)
         except self.CONNECT_ERRORS as exc:
             self.last_error = str(exc)
             if first or not self.faulted:
@@ -79,13 +79,17 @@ class DeviceLink:
         self._attach(device)
         return True
 
-    def _enter_fault(self, reason):
+    def _enter_fault(self, reason, retry=True):
         self.faulted = True
         self.fault_reason = reason
         self._diag_now = True
-        self._log.error(f'{self.DEVICE} fault: {reason}; {self.FAULT_ACTION}retrying every '
-                        f'{self.settings["reconnect_period"]:.2f} s')
+        then = self._retry_plan() if retry else 'no reconnect'
+        self._log.error(f'{self.DEVICE} fault: {reason}; {self.FAULT_ACTION}{then}')
         self._on_fault()
+
+    def _retry_plan(self):
+        """Return how a fault is retried, for the log line that reports it."""
+        return f'retrying every {self.settings["reconnect_period"]:.2f} s'
 
     def _on_diagnostics_due(self, now_s):
         """Refresh slow readings before a periodic diagnostic (default: nothing)."""
