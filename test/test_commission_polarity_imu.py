@@ -78,3 +78,39 @@ def test_imu_recovers_offset_pitch_and_axis_flip():
     fx, fy, fz = calibration.correct_accel(robot.imu.read_accel_body_mps2())
     assert abs(math.atan2(-fx, fz)) < math.radians(0.3)
     assert abs(fy) < 0.05
+
+
+@pytest.mark.parametrize('extra, fitted', [
+    (('lying_front', 'lying_back', 'inverted'), (0, 2)),
+    (('lying_front', 'lying_back'), (0,)),
+])
+def test_imu_recovers_scales_from_extra_poses(extra, fitted):
+    scales = {'imu_scale_x': 1.04, 'imu_scale_z': 0.97}
+    offsets = {'imu_offset_x': 0.25, 'imu_offset_y': -0.12, 'imu_offset_z': -0.3}
+    pitch = math.radians(1.5)
+    robot = _robot(Wiring(accel_axes=('-x', '-y', 'z')), imu_mounting_pitch=pitch,
+                   **scales, **offsets)
+    calibration, _ = run_polarity(robot, PRIOR, Calibration())
+    calibration, fit, lines = run_imu(robot, PRIOR, calibration, extra_poses=extra)
+    assert fit['scale_fitted'] == fitted
+    assert abs(calibration.scale[0] - 1.04) < 0.002
+    assert abs(calibration.offset_mps2[0] - 0.25) < 0.02
+    assert abs(calibration.mounting_pitch_rad - pitch) < math.radians(0.2)
+    if 2 in fitted:
+        assert abs(calibration.scale[2] - 0.97) < 0.002
+        assert abs(calibration.offset_mps2[2] + 0.3) < 0.02
+        assert fit['residual_mps2'] < 0.01
+    else:
+        # The z scale is kept at the prior's 1: its 3 % error lands in the z offset.
+        assert calibration.scale[2] == 1.0
+        assert abs(calibration.offset_mps2[2] + 0.3) > 0.2
+    assert any('scales (reading per g)' in line for line in lines)
+
+
+def test_imu_without_extra_poses_keeps_the_prior_scales():
+    robot = _robot(Wiring(), imu_scale_x=1.04)
+    calibration, fit, lines = run_imu(robot, PRIOR.replace(imu_scale_x=1.04), Calibration())
+    assert fit['scale_fitted'] == ()
+    assert calibration.scale == (1.04, 1.0, 1.0)
+    assert max(abs(v) for v in calibration.offset_mps2) < 0.02
+    assert any('kept: needs the poses lying_front and lying_back' in line for line in lines)

@@ -24,8 +24,8 @@ PRIOR = default_vehicle_params()
 
 def test_calibration_round_trip(tmp_path):
     cal = Calibration(left_channel=2, invert_encoder_right=True, axis_map=('-x', '-y', 'z'),
-                      offset_mps2=(0.1, -0.2, 0.3), mounting_pitch_rad=0.01,
-                      tilt_trim_rad=-0.02)
+                      offset_mps2=(0.1, -0.2, 0.3), scale=(1.02, 1.0, 0.97),
+                      mounting_pitch_rad=0.01, tilt_trim_rad=-0.02)
     path = tmp_path / 'calibration.yaml'
     write_calibration(cal, path, header='test')
     assert load_calibration(path) == cal
@@ -37,6 +37,7 @@ def test_calibration_round_trip(tmp_path):
     ({'imu': {'axis_map': ['x', 'x', 'z']}}, 'each sensor axis once'),
     ({'md25': {'left_channel': 3}}, 'left_channel must be 1 or 2'),
     ({'balance': {'tilt_trim_rad': 2.0}}, 'within 45 deg'),
+    ({'imu': {'scale': [1.0, 0.0, 1.0]}}, 'scale must be three numbers within 0.5..2'),
     ({'gains': {}}, "unknown section 'gains'"),
 ])
 def test_calibration_refuses_bad_files(data, message):
@@ -46,11 +47,12 @@ def test_calibration_refuses_bad_files(data, message):
 
 def test_calibration_maps_wheels_and_corrects_the_accelerometer():
     cal = Calibration(left_channel=2, invert_motor_left=True, invert_encoder_right=True,
-                      offset_mps2=(0.2, 0.0, -0.1), mounting_pitch_rad=0.05)
+                      offset_mps2=(0.2, 0.0, -0.1), scale=(1.03, 1.0, 0.98),
+                      mounting_pitch_rad=0.05)
     assert cal.channel_volts(1.0, 2.0) == (2.0, -1.0)
     assert cal.wheel_counts(10, 20) == (20, -10)
     g = 9.81
-    sensor = (-g * math.sin(0.05) + 0.2, 0.0, g * math.cos(0.05) - 0.1)
+    sensor = (-1.03 * g * math.sin(0.05) + 0.2, 0.0, 0.98 * g * math.cos(0.05) - 0.1)
     fx, fy, fz = cal.correct_accel(sensor)
     assert abs(fx) < 1e-12 and abs(fz - g) < 1e-12
 
@@ -109,6 +111,23 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert cli.main(['check', '--sim', '--vehicle', str(tmp_path / 'none.yaml'),
                      '--out', str(tmp_path)]) == 2
     assert 'cannot read vehicle file' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['imu', '--sim', '--imu-poses', 'lying_front,upside'])
+    assert exc.value.code == 2
+    assert "unknown pose 'upside'" in capsys.readouterr().err
+
+
+def test_cli_imu_with_extra_poses_writes_the_scales(tmp_path):
+    status = cli.main(['imu', '--sim', '--yes', '--out', str(tmp_path),
+                       '--imu-poses', 'lying_front,lying_back,inverted',
+                       '--sim-set', 'imu.scale_z=0.97', '--sim-set', 'imu.offset_z=0.2'])
+    assert status == 0
+    calibration = load_calibration(tmp_path / 'calibration.yaml')
+    assert abs(calibration.scale[2] - 0.97) < 0.002
+    assert abs(calibration.offset_mps2[2] - 0.2) < 0.02
+    proposed = load_vehicle_params(tmp_path / 'vehicle.yaml')
+    assert abs(proposed.imu_scale_z - 0.97) < 0.002
+    assert 'scales (reading per g)' in (tmp_path / 'report.md').read_text()
 
 
 def test_cli_failed_step_is_reported(tmp_path):

@@ -56,3 +56,14 @@ def test_mounting_pitch_and_offsets_reach_the_accelerometer():
     scale = sim.accelerometer.counts_per_g / PRIOR.gravity
     assert abs(counts[0] / scale - (-PRIOR.gravity * math.sin(0.1) + 0.2)) < 1e-9
     assert Simulator(PRIOR, ideal).accel_counts()[0] == 0.0
+
+
+def test_axis_scales_reach_the_accelerometer():
+    f = mounted_specific_force((1.0, 2.0, 9.81), 0.0, (0.2, 0.0, -0.1), (1.04, 0.9, 0.97))
+    assert f == (1.04 * 1.0 + 0.2, 0.9 * 2.0, 0.97 * 9.81 - 0.1)
+    ideal = SimConfig(ideal=True)
+    scale = PRIOR.gravity / Simulator(PRIOR, ideal).accelerometer.counts_per_g
+    upright = Simulator(PRIOR, ideal).accel_counts()[2] * scale
+    scaled = Simulator(PRIOR.replace(imu_scale_z=0.97), ideal).accel_counts()[2] * scale
+    assert abs(upright - PRIOR.gravity) < 1e-9
+    assert abs(scaled - 0.97 * PRIOR.gravity) < 1e-9

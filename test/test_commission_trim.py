@@ -26,9 +26,14 @@ def test_trim_recovers_com_offset_and_mounting_pitch():
     calibration, changes, result, lines = run_trim(robot, PRIOR, calibration, duration_s=5.0)
     moment = sum(m * r for m, r, _, _, _ in PRIOR.body_parts(0.0))
     balance_rad = -math.atan(PRIOR.chassis_mass * offset_m / moment)
-    assert abs(calibration.tilt_trim_rad - balance_rad) < math.radians(0.3), lines
-    assert abs(changes['chassis_com_forward_offset'] - offset_m) < 0.0015, lines
-    assert result['trim_sigma_rad'] > 0.0
+    # What the controller sees is the sensor turned by pitch and trim together: that
+    # rotation must put upright at the balance point to a few hundredths of a degree
+    # (a 0.03 deg error already shifts the sine tracking by a few percent).
+    balance_frame_error = calibration.total_pitch_rad - (balance_rad + pitch)
+    assert abs(balance_frame_error) < math.radians(0.02), lines
+    assert abs(calibration.tilt_trim_rad - balance_rad) < math.radians(0.1), lines
+    assert abs(changes['chassis_com_forward_offset'] - offset_m) < 0.0005, lines
+    assert 0.0 < result['trim_sigma_rad'] < math.radians(0.01)
     # The trim is what balancing settles at, not the mounting pitch: without the
     # pitch correction the trim would carry the pitch too.
     assert abs(calibration.tilt_trim_rad - pitch) > math.radians(2.0)

@@ -9,7 +9,9 @@ goes to the vehicle file), and what the nodes load at start (`calibration_file`)
                 wheel backward), invert_encoder_left/right (it counts down forward)
     imu:        axis_map (the driver's: for body x, y, z the chip axis along it),
                 offset_mps2 [x, y, z] (bias of each axis, sensor frame, after the
-                axis map), mounting_pitch_rad (the sensor's pitch on the body)
+                axis map), scale [x, y, z] (each sensor axis's reading per unit of
+                the specific force along it, 1 = the part's nominal counts per g),
+                mounting_pitch_rad (the sensor's pitch on the body)
     balance:    tilt_trim_rad (the tilt, as the corrected sensor sees it, at which the
                 body balances: the controller's upright)
 
@@ -36,6 +38,7 @@ class Calibration:
     invert_encoder_right: bool = False
     axis_map: tuple = ('x', 'y', 'z')
     offset_mps2: tuple = (0.0, 0.0, 0.0)
+    scale: tuple = (1.0, 1.0, 1.0)
     mounting_pitch_rad: float = 0.0
     tilt_trim_rad: float = 0.0
 
@@ -54,6 +57,10 @@ class Calibration:
         if len(offsets) != 3 or not all(_finite(v) for v in offsets):
             raise ValueError(f'imu.offset_mps2 must be three finite numbers, got {offsets!r}')
         object.__setattr__(self, 'offset_mps2', tuple(float(v) for v in offsets))
+        scale = tuple(self.scale)
+        if len(scale) != 3 or not all(_finite(v) and 0.5 <= v <= 2.0 for v in scale):
+            raise ValueError(f'imu.scale must be three numbers within 0.5..2, got {scale!r}')
+        object.__setattr__(self, 'scale', tuple(float(v) for v in scale))
         for name in ('mounting_pitch_rad', 'tilt_trim_rad'):
             value = getattr(self, name)
             if not _finite(value) or abs(value) > math.radians(45.0):
@@ -91,10 +98,11 @@ class Calibration:
         """
         Return the body-frame specific force from the axis-mapped sensor reading.
 
-        Subtracts the offsets and turns the reading back by the mounting pitch (and the
-        trim, with `trim`), so that the balance point reads as upright.
+        Subtracts the offsets, divides by the scales and turns the reading back by the
+        mounting pitch (and the trim, with `trim`), so that the balance point reads as
+        upright.
         """
-        x, y, z = (v - o for v, o in zip(sensor_mps2, self.offset_mps2))
+        x, y, z = ((v - o) / k for v, o, k in zip(sensor_mps2, self.offset_mps2, self.scale))
         pitch = self.total_pitch_rad if trim else self.mounting_pitch_rad
         s = math.sin(pitch)
         c = math.cos(pitch)
@@ -111,6 +119,7 @@ class Calibration:
                      'invert_encoder_right': self.invert_encoder_right},
             'imu': {'axis_map': list(self.axis_map),
                     'offset_mps2': [round(v, 6) for v in self.offset_mps2],
+                    'scale': [round(v, 6) for v in self.scale],
                     'mounting_pitch_rad': round(self.mounting_pitch_rad, 7)},
             'balance': {'tilt_trim_rad': round(self.tilt_trim_rad, 7)},
         }
@@ -124,7 +133,7 @@ def _finite(value):
 _KEYS = {
     'md25': ('left_channel', 'invert_motor_left', 'invert_motor_right',
              'invert_encoder_left', 'invert_encoder_right'),
-    'imu': ('axis_map', 'offset_mps2', 'mounting_pitch_rad'),
+    'imu': ('axis_map', 'offset_mps2', 'scale', 'mounting_pitch_rad'),
     'balance': ('tilt_trim_rad',),
 }
 

@@ -2,7 +2,8 @@
 twowheel_commission: from a wired robot to a balancing one.
 
     twowheel_commission [all|check|polarity|imu|trim|identify] [--vehicle FILE]
-        [--out DIR] [--yes] [--calibration FILE]
+        [--out DIR] [--yes] [--calibration FILE] [--balance-s S]
+        [--imu-poses POSE,...]
         [--sim [--sim-vehicle FILE] [--sim-set KEY=VALUE ...] [--seed N]]
         [--i2c-bus DEV] [--md25-address ADDR] [--spi-bus N] [--spi-device N]
         [--stepper-port DEV]
@@ -32,6 +33,7 @@ from twowheel_ros.commission.identify import prior_constants
 from twowheel_ros.commission.identify import proposed_motor
 from twowheel_ros.commission.identify import run_identify
 from twowheel_ros.commission.identify import UNITS
+from twowheel_ros.commission.imu_calibration import EXTRA_POSES
 from twowheel_ros.commission.imu_calibration import ImuCalibrationFailed
 from twowheel_ros.commission.imu_calibration import run_imu
 from twowheel_ros.commission.operators import ConsoleOperator
@@ -87,11 +89,14 @@ def step_polarity(robot, findings, args):
 def step_imu(robot, findings, args):
     """Run `imu`; update the calibration and the vehicle file's imu keys."""
     bring_up(robot)
-    findings.calibration, fit, lines = run_imu(robot, findings.prior, findings.calibration)
+    findings.calibration, fit, lines = run_imu(robot, findings.prior, findings.calibration,
+                                               args.imu_poses)
     ox, oy, oz = fit['offset_mps2']
     findings.vehicle_changes.update(imu_offset_x=ox, imu_offset_y=oy, imu_offset_z=oz,
                                     imu_mounting_pitch=fit['mounting_pitch_rad'])
-    return Section('IMU: offsets and mounting pitch', lines)
+    for axis in fit['scale_fitted']:
+        findings.vehicle_changes[f'imu_scale_{"xyz"[axis]}'] = fit['scale'][axis]
+    return Section('IMU: offsets, scales and mounting pitch', lines)
 
 
 def step_identify(robot, findings, args):
@@ -140,6 +145,17 @@ RUNNERS = {'check': step_check, 'polarity': step_polarity, 'imu': step_imu,
            'identify': step_identify, 'trim': step_trim}
 
 
+def _extra_poses(text):
+    poses = tuple(p.strip() for p in text.split(',') if p.strip())
+    for pose in poses:
+        if pose not in EXTRA_POSES:
+            raise argparse.ArgumentTypeError(f'unknown pose {pose!r} (known: '
+                                             f'{", ".join(EXTRA_POSES)})')
+    if len(set(poses)) != len(poses):
+        raise argparse.ArgumentTypeError(f'a pose is repeated in {text!r}')
+    return poses
+
+
 def _parse_args(argv):
     parser = argparse.ArgumentParser(
         prog='twowheel_commission',
@@ -156,6 +172,9 @@ def _parse_args(argv):
                         help='start from this calibration.yaml (an earlier session)')
     parser.add_argument('--balance-s', type=float, default=8.0,
                         help='length of the trim balancing run, s (default 8)')
+    parser.add_argument('--imu-poses', type=_extra_poses, default=(), metavar='POSE,...',
+                        help='extra still poses for imu, to fit the accelerometer scales: '
+                             + ', '.join(EXTRA_POSES) + ' (default none)')
     parser.add_argument('--sim', action='store_true',
                         help='commission the simulated robot through the same drivers')
     parser.add_argument('--sim-vehicle', default=None,

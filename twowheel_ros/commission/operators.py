@@ -4,10 +4,11 @@ Who places the robot and reports what it did: a person at a console, or the simu
 Poses (`POSES`): `stand` (the body held upright on a stand, both wheels off the
 ground), `blocked` (on the stand with both wheels wedged), `front_roller` /
 `rear_roller` (tipped forward / back onto that roller), `ground` (upright on its
-wheels, held, ready to balance). `ConsoleOperator` prints the
-instruction and waits for Enter (with `yes`, it prints and goes on: the robot must
-already be placed); `SimOperator` puts the simulated robot there itself and answers
-questions from the simulator's ground truth.
+wheels, held, ready to balance), and for the accelerometer's scales `lying_front` /
+`lying_back` (the body lying on its front / back) and `inverted` (held upside
+down). `ConsoleOperator` prints the instruction and waits for Enter (with `yes`, it
+prints and goes on: the robot must already be placed); `SimOperator` puts the
+simulated robot there itself and answers questions from the simulator's ground truth.
 """
 
 import math
@@ -26,6 +27,12 @@ POSES = {
                '(a block against each tyre); the motors will push against them for 3 s.',
     'ground': 'Stand the robot upright on its wheels on a flat floor with 1 m of room '
               'ahead and behind; hold it lightly until it balances, then let go.',
+    'lying_front': 'Lay the robot on its front on a flat surface, body horizontal and '
+                   'wheels free; keep it still.',
+    'lying_back': 'Lay the robot on its back on a flat surface, body horizontal and wheels '
+                  'free; keep it still.',
+    'inverted': 'Hold or clamp the robot upside down, body axis vertical and wheels free; '
+                'keep it still.',
 }
 WHEEL_ANSWERS = {'lf': ('left', 1), 'lb': ('left', -1), 'rf': ('right', 1),
                  'rb': ('right', -1), 'n': (None, 0)}
@@ -104,7 +111,8 @@ class SimOperator:
             sim.set_state((q[0], q[1], 0.0, q[3]), (0.0, 0.0, 0.0, 0.0))
         else:
             tilt = {'stand': 0.0, 'blocked': 0.0, 'front_roller': theta_o,
-                    'rear_roller': -theta_o}[pose]
+                    'rear_roller': -theta_o, 'lying_front': 0.5 * math.pi,
+                    'lying_back': -0.5 * math.pi, 'inverted': math.pi}[pose]
             sim.hold_body(tilt, wheels_blocked=pose == 'blocked')
         self.rig.refresh_sensors()
         self.say(f'[sim] robot placed: {pose}')

@@ -1,13 +1,17 @@
 """
 `trim`: the tilt at which the body really balances, from a short balancing run.
 
-With the accelerometer corrected (axis map, offsets, mounting pitch), the robot
-balances in place for a few seconds; a body whose centre of mass sits off its axis
-settles leaning so that the centre of mass is over the axle, and the controller's
-upright must be that tilt. The trim is the mean accelerometer tilt over the second
-half of the run (its uncertainty the standard error over that half, taking the samples
-within one rocking period as one); the chassis centre-of-mass offset that explains
-it is tan(-trim) * sum(m r) / Mc.
+With the accelerometer corrected (axis map, offsets, scales, mounting pitch), the
+robot balances in place for a few seconds; a body whose centre of mass sits off its
+axis settles leaning so that the centre of mass is over the axle, and the
+controller's upright must be that tilt. The trim is the mean accelerometer tilt after
+the release has settled, weighted by a Hann window: the body rocks slowly in the
+motors' friction band, and a window that falls to zero at both ends leaves a far
+smaller part of that rocking (and of the acceleration it reads) in the mean than a
+plain average would. Its uncertainty is the sensor noise's share of the weighted
+mean (the vehicle file's `imu.noise_counts` per sample, at the part's counts per g):
+the rocking's share is not in it. The chassis centre-of-mass offset that explains
+the trim is tan(-trim) * sum(m r) / Mc.
 """
 
 import math
@@ -17,10 +21,10 @@ import numpy as np
 from twowheel_ros.commission.balance_run import balance_for
 
 BALANCE_S = 8.0
+# The release from the hand is left out of the mean.
+SETTLE_S = 1.0
 # A trim above this is refused: the body would be visibly leaning.
 MAX_TRIM_RAD = math.radians(8.0)
-# Samples within this window are treated as one when estimating the mean's error.
-CORRELATION_S = 0.5
 
 
 class TrimFailed(Exception):
@@ -34,6 +38,23 @@ def com_offset_m(vehicle, trim_rad, payload_q_m=0.0):
     return -math.tan(trim_rad) * moment / vehicle.chassis_mass
 
 
+def weighted_tilt(times_s, tilts_rad, noise_rad):
+    """
+    Return (mean, sigma) of the tilts after SETTLE_S, Hann-weighted, rad.
+
+    sigma is the share of a white sensor noise of `noise_rad` per sample.
+    """
+    times = np.asarray(times_s, dtype=float)
+    tilts = np.asarray(tilts_rad, dtype=float)
+    keep = np.isfinite(tilts) & (times >= times[0] + SETTLE_S)
+    if keep.sum() < 10:
+        raise TrimFailed(f'the balancing run is too short: {keep.sum()} samples after '
+                         f'{SETTLE_S:.1f} s of settling')
+    w = np.hanning(keep.sum() + 2)[1:-1]
+    mean = float(w @ tilts[keep] / w.sum())
+    return mean, noise_rad * math.sqrt(float(w @ w)) / float(w.sum())
+
+
 def run_trim(robot, vehicle, calibration, duration_s=BALANCE_S):
     """Balance, measure the trim; return (new Calibration, changes, result dict, lines)."""
     untrimmed = calibration.replace(tilt_trim_rad=0.0)
@@ -43,12 +64,10 @@ def run_trim(robot, vehicle, calibration, duration_s=BALANCE_S):
         raise TrimFailed(f'the robot did not balance ({tripped}) after '
                          f'{times[-1] if times else 0.0:.2f} s: run polarity and imu first, '
                          f'and identify if the motors differ from the vehicle file')
-    tilts = np.asarray([t for t in tilts if t is not None], dtype=float)
-    half = tilts[len(tilts) // 2:]
-    period = times[1] - times[0] if len(times) > 1 else 0.005
-    n_eff = max(1.0, len(half) * period / CORRELATION_S)
-    trim = float(half.mean())
-    sigma = float(half.std(ddof=1) / math.sqrt(n_eff))
+    tilts = np.asarray([math.nan if t is None else t for t in tilts], dtype=float)
+    noise_rad = vehicle.imu_noise_counts / robot.imu.counts_per_g
+    trim, sigma = weighted_tilt(times, tilts, noise_rad)
+    settled = tilts[np.asarray(times) >= times[0] + SETTLE_S]
     if abs(trim) > MAX_TRIM_RAD:
         raise TrimFailed(f'the robot balances at {math.degrees(trim):+.1f} deg: more than '
                          f'{math.degrees(MAX_TRIM_RAD):.0f} deg is not a trim; check the '
@@ -56,11 +75,11 @@ def run_trim(robot, vehicle, calibration, duration_s=BALANCE_S):
     offset = com_offset_m(vehicle, trim)
     offset_sigma = abs(com_offset_m(vehicle, trim + sigma) - offset)
     new = calibration.replace(tilt_trim_rad=trim)
-    lines = [f'balanced {duration_s:.1f} s; tilt over the last half: mean '
-             f'{math.degrees(trim):+.3f} +- {math.degrees(sigma):.3f} deg, rms rocking '
-             f'{math.degrees(float(half.std())):.3f} deg',
-             f'trim {math.degrees(trim):+.3f} deg; it implies a chassis centre of mass '
-             f'{1000 * offset:+.2f} +- {1000 * offset_sigma:.2f} mm ahead of the body axis']
+    lines = [f'balanced {duration_s:.1f} s; tilt after {SETTLE_S:.1f} s (Hann-weighted mean): '
+             f'{math.degrees(trim):+.4f} +- {math.degrees(sigma):.4f} deg (sensor noise), '
+             f'rms rocking {math.degrees(float(np.nanstd(settled))):.3f} deg',
+             f'trim {math.degrees(trim):+.4f} deg; it implies a chassis centre of mass '
+             f'{1000 * offset:+.3f} +- {1000 * offset_sigma:.3f} mm ahead of the body axis']
     result = {'trim_rad': trim, 'trim_sigma_rad': sigma, 'com_offset_m': offset,
               'com_offset_sigma_m': offset_sigma, 'times_s': times,
               'tilts_rad': tilts.tolist()}

@@ -91,6 +91,9 @@ _OPTIONAL = (
     ('imu', 'offset_x', 'imu_offset_x', 'real', 0.0),
     ('imu', 'offset_y', 'imu_offset_y', 'real', 0.0),
     ('imu', 'offset_z', 'imu_offset_z', 'real', 0.0),
+    ('imu', 'scale_x', 'imu_scale_x', 'pos', 1.0),
+    ('imu', 'scale_y', 'imu_scale_y', 'pos', 1.0),
+    ('imu', 'scale_z', 'imu_scale_z', 'pos', 1.0),
     ('chassis', 'com_forward_offset', 'chassis_com_forward_offset', 'real', 0.0),
 )
 
@@ -108,7 +111,9 @@ class VehicleParams:
     Optional imperfections, zero on an ideal build: `imu_mounting_pitch` (rad) is the
     accelerometer's pitch on the body about +y, positive in the sense of the tilt (the
     sensor reads the tilt plus this angle); `imu_offset_x/y/z` (m/s^2) are the biases
-    each sensor axis adds to its reading; `chassis_com_forward_offset` (m) is how far
+    each sensor axis adds to its reading; `imu_scale_x/y/z` (1 = the part's nominal
+    counts per g) are each sensor axis's reading per unit of the specific force along
+    it; `chassis_com_forward_offset` (m) is how far
     the chassis centre of mass sits ahead of the body axis (+x), which makes the body
     balance leaning back.
     """
@@ -162,6 +167,9 @@ class VehicleParams:
     imu_offset_x: float = 0.0
     imu_offset_y: float = 0.0
     imu_offset_z: float = 0.0
+    imu_scale_x: float = 1.0
+    imu_scale_y: float = 1.0
+    imu_scale_z: float = 1.0
     chassis_com_forward_offset: float = 0.0
     source: str = '<defaults>'
 

@@ -33,19 +33,21 @@ def specific_force_xz(sdd_m_s2, theta_rad, theta_rate, theta_acc, height_m, grav
     return ax * c - az * s, ax * s + az * c
 
 
-def mounted_specific_force(f_xyz, pitch_rad, offsets_mps2):
+def mounted_specific_force(f_xyz, pitch_rad, offsets_mps2, scales=(1.0, 1.0, 1.0)):
     """
     Return what an accelerometer pitched by pitch_rad on the body reads, m/s^2.
 
     The sensor frame is the body frame turned by pitch_rad about +y (the sense of the
     tilt), so it reads the body-frame specific force f_xyz as a body tilted that much
-    further would, plus a bias per sensor axis (`offsets_mps2`, x, y, z).
+    further would, times a scale per sensor axis (`scales`, x, y, z: 1 is the part's
+    nominal sensitivity), plus a bias per sensor axis (`offsets_mps2`, x, y, z).
     """
     fx, fy, fz = f_xyz
     s = math.sin(pitch_rad)
     c = math.cos(pitch_rad)
-    return (fx * c - fz * s + offsets_mps2[0], fy + offsets_mps2[1],
-            fx * s + fz * c + offsets_mps2[2])
+    return (scales[0] * (fx * c - fz * s) + offsets_mps2[0],
+            scales[1] * fy + offsets_mps2[1],
+            scales[2] * (fx * s + fz * c) + offsets_mps2[2])
 
 
 class EncoderModel:

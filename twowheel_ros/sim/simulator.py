@@ -121,8 +121,9 @@ class Simulator:
         self.plant.sensor_height_m = self.imu_height_m
         # The accelerometer's mounting on the body (vehicle file), None when ideal.
         mount = (params.imu_mounting_pitch,
-                 (params.imu_offset_x, params.imu_offset_y, params.imu_offset_z))
-        self._mount = None if mount == (0.0, (0.0, 0.0, 0.0)) else mount
+                 (params.imu_offset_x, params.imu_offset_y, params.imu_offset_z),
+                 (params.imu_scale_x, params.imu_scale_y, params.imu_scale_z))
+        self._mount = None if mount == (0.0, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)) else mount
         self.accelerometer.reset(self._sensor_force(self.plant.specific_force_body(
             self.imu_height_m)))
         self._speed_mode = False
