@@ -4,13 +4,17 @@ End to end: commission a miswired robot with moved constants, then balance it on
 `twowheel_commission all --sim --yes` on a simulated robot whose motor constants differ
 from the vehicle file and whose motor channels are swapped; then the headless runner
 balances the same robot with the written vehicle.yaml and calibration.yaml, and with
-its true vehicle file (and the true wiring correction), over the same seeds. The
-sine tracking of single runs varies by about 15 % with the seed (the friction band's
-rocking), so the means over two seeds are compared with that allowance, and the
-written files must beat the prior vehicle file by far.
+its true vehicle file (and the true wiring correction), over the same seeds. One
+run's sine tracking scatters by about 0.4 to 0.8 deg rms with the seed (the rocking
+in the motors' friction band, which any change of the files reshuffles), so the
+medians over six seeds are compared, the files' allowed to exceed the truth's by
+twice the standard error of that difference, computed from the runs' own scatter
+and printed on failure; the written files must also beat the prior vehicle file by far.
 """
 
+import math
 import os
+import statistics
 
 import pytest
 
@@ -28,9 +32,10 @@ from twowheel_ros.scenarios.runner import run_scenario
 SIM_SET = ('motor.resistance=8.5', 'motor.torque_constant=0.41',
            'motor.back_emf_constant=0.41', 'motor.coulomb_friction=0.09',
            'motor.rotor_inertia=4.5e-4', 'wiring.swap_channels=true')
-SEEDS = (1, 2)
+SEEDS = tuple(range(6))
 SINE_S = 10.0
-SEED_SPREAD = 1.15
+# The standard error of a median of n normal samples is this factor times s / sqrt(n).
+MEDIAN_SE_FACTOR = math.sqrt(math.pi / 2.0)
 
 
 def _sine_tracking(sim_params, wiring, vehicle, calibration, seeds=SEEDS):
@@ -44,13 +49,17 @@ def _sine_tracking(sim_params, wiring, vehicle, calibration, seeds=SEEDS):
         robot.close()
         assert not result.metrics['fell']
         values.append(result.metrics['tracking_rms_deg'])
-    return sum(values) / len(values)
+    return values
+
+
+def _median_se(values):
+    return MEDIAN_SE_FACTOR * statistics.stdev(values) / math.sqrt(len(values))
 
 
 @pytest.fixture(scope='module')
 def commissioned(tmp_path_factory):
     out = tmp_path_factory.mktemp('commission')
-    argv = ['all', '--sim', '--yes', '--out', str(out), '--balance-s', '4']
+    argv = ['all', '--sim', '--yes', '--out', str(out)]
     for item in SIM_SET:
         argv += ['--sim-set', item]
     assert cli.main(argv) == 0
@@ -79,5 +88,11 @@ def test_balances_sine_as_well_as_with_the_true_vehicle_file(commissioned):
     with_truth = _sine_tracking(sim_params, wiring, sim_params, true_wiring)
     # The prior is about twice as far off: one seed shows it.
     with_prior = _sine_tracking(sim_params, wiring, prior, true_wiring, seeds=SEEDS[:1])
-    assert with_files <= SEED_SPREAD * with_truth, (with_files, with_truth, with_prior)
-    assert with_files < 0.8 * with_prior, (with_files, with_truth, with_prior)
+    allowance = 2.0 * math.hypot(_median_se(with_files), _median_se(with_truth))
+    files = statistics.median(with_files)
+    truth = statistics.median(with_truth)
+    detail = (f'median over seeds {SEEDS}: files {files:.3f}, truth {truth:.3f} deg, '
+              f'allowance {allowance:.3f} deg; runs: files {with_files}, truth '
+              f'{with_truth}, prior {with_prior}')
+    assert files <= truth + allowance, detail
+    assert max(with_files) < 0.8 * with_prior[0], detail
