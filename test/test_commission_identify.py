@@ -8,6 +8,7 @@ from twowheel_ros.commission.identify import IdentifyFailed
 from twowheel_ros.commission.identify import prior_constants
 from twowheel_ros.commission.identify import proposed_motor
 from twowheel_ros.commission.identify import run_identify
+from twowheel_ros.commission.identify import viscous_from_currents
 from twowheel_ros.commission.motor_fit import Estimate
 from twowheel_ros.commission.robot import open_sim_robot
 from twowheel_ros.devices.md25.output import ACCEL_MAX
@@ -49,6 +50,18 @@ def test_recovers_the_moved_constants(identified, name, tolerance):
         assert abs(value / truth - 1.0) < tolerance, (side, name, value, truth)
     # The prior is far off: the test would fail if the prior came back.
     assert abs(prior_constants(PRIOR)[name] / truth - 1.0) > 2 * tolerance or name == 'inertia'
+
+
+def test_running_currents_give_ke_but_do_not_resolve_b(identified):
+    sim, ident = identified
+    truth = prior_constants(sim)
+    for side, ke in ident.ke_from_currents.items():
+        assert abs(ke.value - truth['back_emf']) < 3.0 * ke.sigma, (side, ke)
+        assert ke.relative < 0.1
+        b = viscous_from_currents(ident)[side]
+        assert abs(b.value - truth['viscous']) < 3.0 * b.sigma, (side, b)
+        # The 0.1 A steps leave b undetermined to a good part of itself.
+        assert b.sigma > 0.25 * truth['viscous'], (side, b)
 
 
 def test_uncertainties_cover_the_error(identified):

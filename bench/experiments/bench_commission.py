@@ -1,18 +1,24 @@
 """
 Benchmark: how close `twowheel_commission` gets on simulated robots with known errors.
 
-    .venv/bin/python bench/experiments/bench_commission.py [--sine-s S]
+    .venv/bin/python bench/experiments/bench_commission.py [--part identify|e2e|swaps|trim]
+        [--seeds 0-7] [--sine-s S]
 
-Prints, for three robots whose motor constants are moved by up to 30 % from the
-default vehicle file (the prior), the relative error of each identified constant
-(mean of both wheels) and its stated one-sigma; then commissions a robot with moved
-constants and swapped motor channels (`all --sim --yes`, as the end-to-end test) and
-prints the `sine` tracking (rms wheel error, deg, mean of seeds 1 and 2) with the
-written files, with the robot's true vehicle file, and with the prior. No ROS.
+`identify` prints, for three robots whose motor constants are moved by up to 30 % from
+the default vehicle file (the prior), the relative error of each identified constant
+(mean of both wheels) and its stated one-sigma, and what the MD25's running currents
+give for Ke and b. `e2e` commissions a robot with moved constants and swapped motor
+channels (`all --sim --yes`, as the end-to-end test) and prints the `sine` tracking
+(rms wheel error, deg) per seed with the written files, the robot's true vehicle file
+and the prior, with the median, mean and spread. `swaps` runs the true vehicle file
+with each commissioned quantity put in, one at a time. `trim` runs the true vehicle
+file with the balance trim off by a few hundredths of a degree. No ROS.
 """
 
 import argparse
+import math
 import os
+import statistics
 import sys
 import tempfile
 
@@ -22,6 +28,7 @@ from twowheel_ros.commission.calibration import Calibration
 from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.commission.identify import prior_constants
 from twowheel_ros.commission.identify import run_identify
+from twowheel_ros.commission.identify import viscous_from_currents
 from twowheel_ros.commission.robot import open_sim_robot
 from twowheel_ros.commission.sim_settings import parse_sim_settings
 from twowheel_ros.model.vehicle import default_vehicle_params
@@ -35,10 +42,14 @@ CASES = {'prior': (1.0, 1.0, 1.0, 1.0, 1.0), 'weak': (1.3, 0.75, 1.3, 1.3, 0.7),
 E2E_SET = ('motor.resistance=8.5', 'motor.torque_constant=0.41',
            'motor.back_emf_constant=0.41', 'motor.coulomb_friction=0.09',
            'motor.rotor_inertia=4.5e-4', 'wiring.swap_channels=true')
+MOTOR_KEYS = ('motor_resistance', 'motor_torque_constant', 'motor_back_emf_constant',
+              'motor_rotor_inertia', 'motor_viscous_friction', 'motor_coulomb_friction',
+              'chassis_com_forward_offset')
+TRIM_ERRORS_DEG = (-0.05, -0.02, 0.02, 0.05)
 
 
 def identify_errors(prior):
-    """Print each case's identification errors and sigmas (percent)."""
+    """Print each case's identification errors and sigmas (percent), and Ke, b from currents."""
     for name, (ra, kt, jm, b, tc) in CASES.items():
         sim = prior.replace(motor_resistance=prior.motor_resistance * ra,
                             motor_torque_constant=prior.motor_torque_constant * kt,
@@ -58,32 +69,46 @@ def identify_errors(prior):
             cells.append(f'{key} {100 * (est.value / truth[key] - 1):+.2f} % '
                          f'(sigma {100 * est.relative:.2f} %)')
         print(f'{name:7s}', '; '.join(cells))
+        # What the running currents give: Ke = (V - Ra i) / w, then b = c - Ke^2 / Ra.
+        b_values = viscous_from_currents(ident)
+        for side, ke in ident.ke_from_currents.items():
+            b_cur = b_values[side]
+            ke_error = 100 * (ke.value / truth['back_emf'] - 1)
+            print(f'        {side}: Ke from currents {ke_error:+.2f} % (sigma '
+                  f'{100 * ke.relative:.2f} %); b from them {b_cur.value:.3g} +- '
+                  f'{b_cur.sigma:.2g} N m s/rad (truth {truth["viscous"]:.3g}); b Ra/Ke is '
+                  f'{100 * truth["viscous"] * truth["resistance"] / truth["back_emf"] ** 2:.1f}'
+                  f' % of c/k')
 
 
-def sine(sim_params, wiring, vehicle, calibration, duration_s):
-    """Return the sine tracking rms (deg) of seeds 1 and 2 for one vehicle file."""
+def sine(sim_params, wiring, vehicle, calibration, seeds, duration_s):
+    """Return the sine tracking rms (deg) of each seed for one vehicle file."""
     values = []
-    for seed in (1, 2):
+    for seed in seeds:
         robot = open_sim_robot(sim_params, wiring, seed=seed)
         robot.operator.place('ground')
         io = CalibratedIo(robot, calibration, vehicle)
         result = run_scenario(build_scenario('sine', vehicle, duration_s=duration_s),
                               vehicle, plant_io=io)
         robot.close()
-        values.append(result.metrics['tracking_rms_deg'])
+        values.append(math.inf if result.metrics['fell'] else
+                      result.metrics['tracking_rms_deg'])
     return values
 
 
-def main():
-    """Run both parts and print them."""
-    parser = argparse.ArgumentParser()
-    parser.add_argument('--sine-s', type=float, default=10.0)
-    args = parser.parse_args()
-    prior = default_vehicle_params()
-    print('identify: error against the simulated truth, mean of both wheels')
-    identify_errors(prior)
+def print_row(label, values):
+    """Print one row: per-seed values, median, mean, spread, standard error of the median."""
+    spread = statistics.stdev(values) if len(values) > 1 else 0.0
+    se = math.sqrt(math.pi / 2.0) * spread / math.sqrt(len(values))
+    print(f'{label:34s} median {statistics.median(values):6.3f} mean '
+          f'{statistics.mean(values):6.3f} sd {spread:5.3f} se(median) {se:5.3f} | '
+          + ' '.join(f'{v:.3f}' for v in values), flush=True)
+
+
+def commission(prior):
+    """Run `all --sim --yes` on the end-to-end robot; return (vehicle, calibration)."""
     out = tempfile.mkdtemp(prefix='bench_commission_')
-    argv = ['all', '--sim', '--yes', '--out', out, '--balance-s', '4']
+    argv = ['all', '--sim', '--yes', '--out', out]
     for item in E2E_SET:
         argv += ['--sim-set', item]
     with open(os.devnull, 'w') as quiet:
@@ -93,16 +118,60 @@ def main():
         finally:
             sys.stdout = stdout
     print(f'commissioned ({" ".join(E2E_SET)}): exit {status}, files in {out}')
+    calibration = load_calibration(os.path.join(out, 'calibration.yaml'))
+    print(f'  trim {math.degrees(calibration.tilt_trim_rad):+.4f} deg, mounting pitch '
+          f'{math.degrees(calibration.mounting_pitch_rad):+.4f} deg, offsets '
+          f'{calibration.offset_mps2} m/s^2')
+    return load_vehicle_params(os.path.join(out, 'vehicle.yaml')), calibration
+
+
+def _seeds(text):
+    if '-' in text:
+        first, last = text.split('-')
+        return tuple(range(int(first), int(last) + 1))
+    return tuple(int(s) for s in text.split(','))
+
+
+def main():
+    """Run the chosen parts and print them."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument('--part', action='append', choices=('identify', 'e2e', 'swaps', 'trim'))
+    parser.add_argument('--seeds', type=_seeds, default=tuple(range(8)))
+    parser.add_argument('--sine-s', type=float, default=10.0)
+    args = parser.parse_args()
+    parts = args.part or ['identify', 'e2e']
+    prior = default_vehicle_params()
+    if 'identify' in parts:
+        print('identify: error against the simulated truth, mean of both wheels')
+        identify_errors(prior)
     sim_params, wiring, _ = parse_sim_settings(E2E_SET, prior)
-    rows = (('written files', load_vehicle_params(os.path.join(out, 'vehicle.yaml')),
-             load_calibration(os.path.join(out, 'calibration.yaml'))),
-            ('true vehicle', sim_params, Calibration(left_channel=2)),
-            ('prior vehicle', prior, Calibration(left_channel=2)))
-    for label, vehicle, calibration in rows:
-        values = sine(sim_params, wiring, vehicle, calibration, args.sine_s)
-        print(f'sine {args.sine_s:g} s, {label:13s}: tracking rms '
-              f'{", ".join(f"{v:.3f}" for v in values)} deg (mean '
-              f'{sum(values) / len(values):.3f})')
+    true_wiring = Calibration(left_channel=2)
+    seeds, sine_s = args.seeds, args.sine_s
+    print(f'sine {sine_s:g} s, tracking rms (deg), seeds {seeds[0]}..{seeds[-1]}')
+    if 'e2e' in parts or 'swaps' in parts:
+        proposed, calibration = commission(prior)
+    if 'e2e' in parts:
+        for label, vehicle, cal in (('written files', proposed, calibration),
+                                    ('true vehicle', sim_params, true_wiring),
+                                    ('prior vehicle', prior, true_wiring)):
+            print_row(label, sine(sim_params, wiring, vehicle, cal, seeds, sine_s))
+    if 'swaps' in parts:
+        rows = [('true + calibration (all)', sim_params, calibration),
+                ('true + trim only', sim_params,
+                 true_wiring.replace(tilt_trim_rad=calibration.tilt_trim_rad)),
+                ('true + imu correction only', sim_params,
+                 calibration.replace(tilt_trim_rad=0.0)),
+                ('written vehicle, true calibration', proposed, true_wiring)]
+        for key in MOTOR_KEYS:
+            rows.append((f'true + {key}', sim_params.replace(**{key: getattr(proposed, key)}),
+                         true_wiring))
+        for label, vehicle, cal in rows:
+            print_row(label, sine(sim_params, wiring, vehicle, cal, seeds, sine_s))
+    if 'trim' in parts:
+        for error in (0.0,) + TRIM_ERRORS_DEG:
+            cal = true_wiring.replace(tilt_trim_rad=math.radians(error))
+            print_row(f'true vehicle, trim {error:+.2f} deg',
+                      sine(sim_params, wiring, sim_params, cal, seeds, sine_s))
 
 
 if __name__ == '__main__':

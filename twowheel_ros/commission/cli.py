@@ -33,6 +33,7 @@ from twowheel_ros.commission.identify import prior_constants
 from twowheel_ros.commission.identify import proposed_motor
 from twowheel_ros.commission.identify import run_identify
 from twowheel_ros.commission.identify import UNITS
+from twowheel_ros.commission.identify import viscous_from_currents
 from twowheel_ros.commission.imu_calibration import EXTRA_POSES
 from twowheel_ros.commission.imu_calibration import ImuCalibrationFailed
 from twowheel_ros.commission.imu_calibration import run_imu
@@ -113,11 +114,15 @@ def step_identify(robot, findings, args):
         mean = ident.mean[name]
         lines.append(f'| {LABELS[name]} ({UNITS[name]}) | {cells[0]} | {cells[1]} | '
                      f'{mean.value:.4g} +- {mean.sigma:.2g} | {before[name]:.4g} |')
-    ke = ', '.join(f'{s} {e.value:.4g}' for s, e in ident.ke_from_currents.items())
+    ke = ', '.join(f'{s} {e.value:.4g} +- {e.sigma:.2g}'
+                   for s, e in ident.ke_from_currents.items())
+    b_cur = ', '.join(f'{s} {b.value:.3g} +- {b.sigma:.2g}'
+                      for s, b in viscous_from_currents(ident).items())
     notes = [f'Ke from the running currents (cross-check, 0.1 A readings): {ke} V s/rad',
-             'b is not separable from Kt Ke/Ra with the MD25 current readings: the vehicle '
-             'file gets b = (Kt Ke/Ra + b) - Ke^2/Ra with Ke from the damping and the '
-             'prior b',
+             f'b from those currents would be {b_cur} N m s/rad against the prior '
+             f'{prior.motor_viscous_friction:.3g}: the 0.1 A steps do not resolve it, so the '
+             f'vehicle file gets b = (Kt Ke/Ra + b) - Ke^2/Ra with Ke from the damping and '
+             f'the prior b; Kt = Ke (one machine, SI units)',
              'ramp tick phase found: ' + ', '.join(
                  f'{s} {1000 * f.ramp_phase_s:.0f} ms' for s, f in ident.ratio_fits.items()),
              'rms rate residual: ' + ', '.join(

@@ -135,6 +135,19 @@ def run_identify(robot, vehicle, calibration, scale=1.0):
     return ident
 
 
+def viscous_from_currents(identification):
+    """Return per wheel the b Estimate the running currents give: c - Ke^2 / Ra."""
+    out = {}
+    for side, ke in identification.ke_from_currents.items():
+        est = identification.wheels[side]
+        ra, damping = est['resistance'], est['damping']
+        electrical = ke.value ** 2 / ra.value
+        sigma = math.hypot(damping.sigma, electrical * math.hypot(2.0 * ke.relative,
+                                                                  ra.relative))
+        out[side] = motor_fit.Estimate(damping.value - electrical, sigma)
+    return out
+
+
 def proposed_motor(vehicle, identification):
     """Return the vehicle-file changes (attribute -> value) the identification gives."""
     m = identification.mean

@@ -27,6 +27,8 @@ from twowheel_ros.devices.md25.output import speed_to_volts
 # Samples slower than this (rad/s) are left out: at rest the Coulomb friction sticks.
 MIN_RATE_RAD_S = 1.5
 SMOOTH_S = 0.02
+# The MD25's current registers count 0.1 A.
+CURRENT_STEP_A = 0.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,7 +206,9 @@ def fit_back_emf(volts, rate_rad_s, currents_a, resistance_ohm, valid):
     Return the Ke Estimate from running samples: Ke w = V - Ra i (i with w's sign).
 
     Only samples in `valid` (a mask: where the smoothed rate is defined) at a steady
-    voltage and over 3 rad/s are used.
+    voltage and over 3 rad/s are used. The running currents span few register steps,
+    so their rounding acts as a shared bias, not as noise: its uniform spread
+    (CURRENT_STEP_A / sqrt(12)) goes into the sigma as one error on every sample.
     """
     volts = np.asarray(volts, dtype=float)
     rate = np.asarray(rate_rad_s, dtype=float)
@@ -214,7 +218,9 @@ def fit_back_emf(volts, rate_rad_s, currents_a, resistance_ohm, valid):
     y = (volts - resistance_ohm * currents)[use]
     x = rate[use][:, None]
     theta, sig, _ = _lstsq(x, y, 1.0)
-    return Estimate(float(theta[0]), float(sig[0]))
+    w = np.abs(rate[use])
+    rounding = resistance_ohm * CURRENT_STEP_A / math.sqrt(12.0) * w.mean() / (w @ w / len(w))
+    return Estimate(float(theta[0]), math.hypot(float(sig[0]), rounding))
 
 
 def back_emf_from_damping(ratio_fit, resistance, viscous_prior, viscous_sigma):
