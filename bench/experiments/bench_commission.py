@@ -2,7 +2,7 @@
 Benchmark: how close `twowheel_commission` gets on simulated robots with known errors.
 
     .venv/bin/python bench/experiments/bench_commission.py [--part identify|e2e|swaps|trim]
-        [--seeds 0-7] [--sine-s S]
+        [--part trim-estimate] [--seeds 0-7] [--sine-s S]
 
 `identify` prints, for three robots whose motor constants are moved by up to 30 % from
 the default vehicle file (the prior), the relative error of each identified constant
@@ -12,7 +12,11 @@ channels (`all --sim --yes`, as the end-to-end test) and prints the `sine` track
 (rms wheel error, deg) per seed with the written files, the robot's true vehicle file
 and the prior, with the median, mean and spread. `swaps` runs the true vehicle file
 with each commissioned quantity put in, one at a time. `trim` runs the true vehicle
-file with the balance trim off by a few hundredths of a degree. No ROS.
+file with the balance trim off by a few hundredths of a degree. `trim-estimate` runs
+the trim step on the end-to-end robot (true vehicle file and wiring) per seed, with
+no centre-of-mass offset and with 3 mm, and prints the error of its Hann-weighted
+mean, its stated sigma, and the error a plain mean of the run's second half would
+have had on the same run. No ROS.
 """
 
 import argparse
@@ -31,6 +35,8 @@ from twowheel_ros.commission.identify import run_identify
 from twowheel_ros.commission.identify import viscous_from_currents
 from twowheel_ros.commission.robot import open_sim_robot
 from twowheel_ros.commission.sim_settings import parse_sim_settings
+from twowheel_ros.commission.trim import run_trim
+from twowheel_ros.commission.trim import TrimFailed
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
@@ -79,6 +85,34 @@ def identify_errors(prior):
                   f'{b_cur.sigma:.2g} N m s/rad (truth {truth["viscous"]:.3g}); b Ra/Ke is '
                   f'{100 * truth["viscous"] * truth["resistance"] / truth["back_emf"] ** 2:.1f}'
                   f' % of c/k')
+
+
+def trim_estimates(sim_params, wiring, seeds):
+    """Print the trim step's error per seed: Hann-weighted (used) and plain half mean."""
+    print('trim step, 8 s in place, error against the static balance tilt (deg)')
+    for offset_m in (0.0, 0.003):
+        robot_params = sim_params.replace(chassis_com_forward_offset=offset_m)
+        moment = sum(m * r for m, r, _, _, _ in robot_params.body_parts(0.0))
+        balance_rad = -math.atan(robot_params.chassis_mass * offset_m / moment)
+        used, plain, sigmas = [], [], []
+        for seed in seeds:
+            robot = open_sim_robot(robot_params, wiring, seed=seed)
+            try:
+                _, _, result, _ = run_trim(robot, robot_params, Calibration(left_channel=2))
+            except TrimFailed as err:
+                print(f'  offset {1000 * offset_m:.0f} mm seed {seed}: {err}')
+                continue
+            finally:
+                robot.close()
+            tilts = result['tilts_rad']
+            used.append(math.degrees(result['trim_rad'] - balance_rad))
+            plain.append(math.degrees(statistics.fmean(tilts[len(tilts) // 2:]) - balance_rad))
+            sigmas.append(math.degrees(result['trim_sigma_rad']))
+        for label, values in (('Hann after 1 s', used), ('plain second half', plain)):
+            rms = math.sqrt(statistics.fmean(v * v for v in values))
+            print(f'  offset {1000 * offset_m:.0f} mm, {label:17s}: rms {rms:.4f} | '
+                  + ' '.join(f'{v:+.4f}' for v in values))
+        print(f'  offset {1000 * offset_m:.0f} mm, stated sigma {statistics.fmean(sigmas):.4f}')
 
 
 def sine(sim_params, wiring, vehicle, calibration, seeds, duration_s):
@@ -135,7 +169,8 @@ def _seeds(text):
 def main():
     """Run the chosen parts and print them."""
     parser = argparse.ArgumentParser()
-    parser.add_argument('--part', action='append', choices=('identify', 'e2e', 'swaps', 'trim'))
+    parser.add_argument('--part', action='append',
+                        choices=('identify', 'e2e', 'swaps', 'trim', 'trim-estimate'))
     parser.add_argument('--seeds', type=_seeds, default=tuple(range(8)))
     parser.add_argument('--sine-s', type=float, default=10.0)
     args = parser.parse_args()
@@ -167,6 +202,8 @@ def main():
                          true_wiring))
         for label, vehicle, cal in rows:
             print_row(label, sine(sim_params, wiring, vehicle, cal, seeds, sine_s))
+    if 'trim-estimate' in parts:
+        trim_estimates(sim_params, wiring, seeds)
     if 'trim' in parts:
         for error in (0.0,) + TRIM_ERRORS_DEG:
             cal = true_wiring.replace(tilt_trim_rad=math.radians(error))
