@@ -5,11 +5,12 @@ End to end: commission a miswired robot with moved constants, then balance it on
 from the vehicle file and whose motor channels are swapped; then the headless runner
 balances the same robot with the written vehicle.yaml and calibration.yaml, and with
 its true vehicle file (and the true wiring correction), over the same seeds. One
-run's sine tracking scatters by about 0.4 to 0.8 deg rms with the seed (the rocking
-in the motors' friction band, which any change of the files reshuffles), so the
-medians over six seeds are compared, the files' allowed to exceed the truth's by
-twice the standard error of that difference, computed from the runs' own scatter
-and printed on failure; the written files must also beat the prior vehicle file by far.
+run's sine tracking scatters with the seed (the rocking in the motors' friction
+band, which any change of the files reshuffles): about 0.2 deg rms over 30 s, 0.4
+to 0.8 deg over 10 s. So the medians of 30 s runs over five seeds are compared, the
+files' allowed to exceed the truth's by twice the standard error of that
+difference, computed from the runs' own scatter and printed on failure; the written
+files must also beat the prior vehicle file by far.
 """
 
 import math
@@ -32,24 +33,37 @@ from twowheel_ros.scenarios.runner import run_scenario
 SIM_SET = ('motor.resistance=8.5', 'motor.torque_constant=0.41',
            'motor.back_emf_constant=0.41', 'motor.coulomb_friction=0.09',
            'motor.rotor_inertia=4.5e-4', 'wiring.swap_channels=true')
-SEEDS = tuple(range(6))
-SINE_S = 10.0
+SEEDS = tuple(range(5))
+SINE_S = 30.0
 # The standard error of a median of n normal samples is this factor times s / sqrt(n).
 MEDIAN_SE_FACTOR = math.sqrt(math.pi / 2.0)
 
 
-def _sine_tracking(sim_params, wiring, vehicle, calibration, seeds=SEEDS):
-    values = []
-    for seed in seeds:
+# (kind, seed) -> tracking rms: each run is its own test item, so that no item runs
+# long on a loaded machine; the comparison reuses them.
+_RUNS = {}
+
+
+def _sine_tracking(out, kind, seed):
+    key = (kind, seed)
+    if key not in _RUNS:
+        prior = default_vehicle_params()
+        sim_params, wiring, _ = parse_sim_settings(SIM_SET, prior)
+        true_wiring = Calibration(left_channel=2)
+        vehicle, calibration = {
+            'files': (load_vehicle_params(out / 'vehicle.yaml'),
+                      load_calibration(out / 'calibration.yaml')),
+            'truth': (sim_params, true_wiring),
+            'prior': (prior, true_wiring)}[kind]
         robot = open_sim_robot(sim_params, wiring, seed=seed)
         robot.operator.place('ground')
         io = CalibratedIo(robot, calibration, vehicle)
         result = run_scenario(build_scenario('sine', vehicle, duration_s=SINE_S), vehicle,
                               plant_io=io)
         robot.close()
-        assert not result.metrics['fell']
-        values.append(result.metrics['tracking_rms_deg'])
-    return values
+        assert not result.metrics['fell'], key
+        _RUNS[key] = result.metrics['tracking_rms_deg']
+    return _RUNS[key]
 
 
 def _median_se(values):
@@ -78,16 +92,17 @@ def test_writes_every_output(commissioned):
     assert load_calibration(commissioned / 'calibration.yaml').left_channel == 2
 
 
+@pytest.mark.parametrize('seed', SEEDS)
+@pytest.mark.parametrize('kind', ('files', 'truth'))
+def test_balances_sine(commissioned, kind, seed):
+    assert 0.0 < _sine_tracking(commissioned, kind, seed) < 10.0
+
+
 def test_balances_sine_as_well_as_with_the_true_vehicle_file(commissioned):
-    prior = default_vehicle_params()
-    sim_params, wiring, _ = parse_sim_settings(SIM_SET, prior)
-    true_wiring = Calibration(left_channel=2)
-    proposed = load_vehicle_params(commissioned / 'vehicle.yaml')
-    calibration = load_calibration(commissioned / 'calibration.yaml')
-    with_files = _sine_tracking(sim_params, wiring, proposed, calibration)
-    with_truth = _sine_tracking(sim_params, wiring, sim_params, true_wiring)
+    with_files = [_sine_tracking(commissioned, 'files', seed) for seed in SEEDS]
+    with_truth = [_sine_tracking(commissioned, 'truth', seed) for seed in SEEDS]
     # The prior is about twice as far off: one seed shows it.
-    with_prior = _sine_tracking(sim_params, wiring, prior, true_wiring, seeds=SEEDS[:1])
+    with_prior = _sine_tracking(commissioned, 'prior', SEEDS[0])
     allowance = 2.0 * math.hypot(_median_se(with_files), _median_se(with_truth))
     files = statistics.median(with_files)
     truth = statistics.median(with_truth)
@@ -95,4 +110,4 @@ def test_balances_sine_as_well_as_with_the_true_vehicle_file(commissioned):
               f'allowance {allowance:.3f} deg; runs: files {with_files}, truth '
               f'{with_truth}, prior {with_prior}')
     assert files <= truth + allowance, detail
-    assert max(with_files) < 0.8 * with_prior[0], detail
+    assert max(with_files) < 0.8 * with_prior, detail
