@@ -2,8 +2,8 @@
 #
 # The one source of truth for the simulator, the tilt estimator and the gain design.
 # The schema is in doc/model.md, and doc/hardware.md lists what to measure. Every key is
-# required except imu.variant, imu.noise_counts, imu.mounting_pitch, imu.offset_* and
-# chassis.com_forward_offset; an unknown key is an error.
+# required except imu.variant, imu.noise_counts, imu.mounting_pitch, imu.offset_*,
+# imu.scale_* and chassis.com_forward_offset; an unknown key is an error.
 #
 # Values marked ASSUMED are plausible for the described rig but were not measured:
 # replace them with measured ones before trusting the gains on a real robot.
@@ -77,3 +77,6 @@ imu:
   offset_x: 0.0              # m/s^2, optional: sensor x-axis bias (commission imu).
   offset_y: 0.0              # m/s^2, optional: sensor y-axis bias.
   offset_z: 0.0              # m/s^2, optional: sensor z-axis bias.
+  scale_x: 1.0               # optional: sensor x-axis reading per g (commission imu).
+  scale_y: 1.0               # optional: sensor y-axis reading per g.
+  scale_z: 1.0               # optional: sensor z-axis reading per g.
