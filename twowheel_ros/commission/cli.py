@@ -2,7 +2,8 @@
 twowheel_commission: from a wired robot to a balancing one.
 
     twowheel_commission [all|check|polarity|imu|trim|identify] [--vehicle FILE]
-        [--out DIR] [--yes] [--calibration FILE]
+        [--out DIR] [--yes] [--calibration FILE] [--balance-s S]
+        [--imu-poses POSE,...]
         [--sim [--sim-vehicle FILE] [--sim-set KEY=VALUE ...] [--seed N]]
         [--i2c-bus DEV] [--md25-address ADDR] [--spi-bus N] [--spi-device N]
         [--stepper-port DEV]
@@ -32,6 +33,8 @@ from twowheel_ros.commission.identify import prior_constants
 from twowheel_ros.commission.identify import proposed_motor
 from twowheel_ros.commission.identify import run_identify
 from twowheel_ros.commission.identify import UNITS
+from twowheel_ros.commission.identify import viscous_from_currents
+from twowheel_ros.commission.imu_calibration import EXTRA_POSES
 from twowheel_ros.commission.imu_calibration import ImuCalibrationFailed
 from twowheel_ros.commission.imu_calibration import run_imu
 from twowheel_ros.commission.operators import ConsoleOperator
@@ -87,11 +90,14 @@ def step_polarity(robot, findings, args):
 def step_imu(robot, findings, args):
     """Run `imu`; update the calibration and the vehicle file's imu keys."""
     bring_up(robot)
-    findings.calibration, fit, lines = run_imu(robot, findings.prior, findings.calibration)
+    findings.calibration, fit, lines = run_imu(robot, findings.prior, findings.calibration,
+                                               args.imu_poses)
     ox, oy, oz = fit['offset_mps2']
     findings.vehicle_changes.update(imu_offset_x=ox, imu_offset_y=oy, imu_offset_z=oz,
                                     imu_mounting_pitch=fit['mounting_pitch_rad'])
-    return Section('IMU: offsets and mounting pitch', lines)
+    for axis in fit['scale_fitted']:
+        findings.vehicle_changes[f'imu_scale_{"xyz"[axis]}'] = fit['scale'][axis]
+    return Section('IMU: offsets, scales and mounting pitch', lines)
 
 
 def step_identify(robot, findings, args):
@@ -108,11 +114,15 @@ def step_identify(robot, findings, args):
         mean = ident.mean[name]
         lines.append(f'| {LABELS[name]} ({UNITS[name]}) | {cells[0]} | {cells[1]} | '
                      f'{mean.value:.4g} +- {mean.sigma:.2g} | {before[name]:.4g} |')
-    ke = ', '.join(f'{s} {e.value:.4g}' for s, e in ident.ke_from_currents.items())
+    ke = ', '.join(f'{s} {e.value:.4g} +- {e.sigma:.2g}'
+                   for s, e in ident.ke_from_currents.items())
+    b_cur = ', '.join(f'{s} {b.value:.3g} +- {b.sigma:.2g}'
+                      for s, b in viscous_from_currents(ident).items())
     notes = [f'Ke from the running currents (cross-check, 0.1 A readings): {ke} V s/rad',
-             'b is not separable from Kt Ke/Ra with the MD25 current readings: the vehicle '
-             'file gets b = (Kt Ke/Ra + b) - Ke^2/Ra with Ke from the damping and the '
-             'prior b',
+             f'b from those currents would be {b_cur} N m s/rad against the prior '
+             f'{prior.motor_viscous_friction:.3g}: the 0.1 A steps do not resolve it, so the '
+             f'vehicle file gets b = (Kt Ke/Ra + b) - Ke^2/Ra with Ke from the damping and '
+             f'the prior b; Kt = Ke (one machine, SI units)',
              'ramp tick phase found: ' + ', '.join(
                  f'{s} {1000 * f.ramp_phase_s:.0f} ms' for s, f in ident.ratio_fits.items()),
              'rms rate residual: ' + ', '.join(
@@ -140,6 +150,17 @@ RUNNERS = {'check': step_check, 'polarity': step_polarity, 'imu': step_imu,
            'identify': step_identify, 'trim': step_trim}
 
 
+def _extra_poses(text):
+    poses = tuple(p.strip() for p in text.split(',') if p.strip())
+    for pose in poses:
+        if pose not in EXTRA_POSES:
+            raise argparse.ArgumentTypeError(f'unknown pose {pose!r} (known: '
+                                             f'{", ".join(EXTRA_POSES)})')
+    if len(set(poses)) != len(poses):
+        raise argparse.ArgumentTypeError(f'a pose is repeated in {text!r}')
+    return poses
+
+
 def _parse_args(argv):
     parser = argparse.ArgumentParser(
         prog='twowheel_commission',
@@ -156,6 +177,9 @@ def _parse_args(argv):
                         help='start from this calibration.yaml (an earlier session)')
     parser.add_argument('--balance-s', type=float, default=8.0,
                         help='length of the trim balancing run, s (default 8)')
+    parser.add_argument('--imu-poses', type=_extra_poses, default=(), metavar='POSE,...',
+                        help='extra still poses for imu, to fit the accelerometer scales: '
+                             + ', '.join(EXTRA_POSES) + ' (default none)')
     parser.add_argument('--sim', action='store_true',
                         help='commission the simulated robot through the same drivers')
     parser.add_argument('--sim-vehicle', default=None,
