@@ -28,6 +28,7 @@ from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.loop_params import loop_param_specs
+from twowheel_ros.control.md25_input_model import Md25InputModel
 from twowheel_ros.control.param_schema import spec_table
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25 import output as md25_output
@@ -130,6 +131,7 @@ class BalanceLoop:
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
         self.supervisor = supervisor.Supervisor()
         self._last_volts = (0.0, 0.0)
+        self._input_model = Md25InputModel(self.period_s)
         self._build_all()
         if config:
             self.set_params(config)
@@ -340,6 +342,11 @@ class BalanceLoop:
         if m.applied_volts is not None:
             return tuple(float(v) for v in m.applied_volts)
         battery = m.battery_v if m.battery_v is not None else self.vehicle.motor_battery_voltage
+        # The board's expected output is kept up to date whichever model the filter uses,
+        # so that switching to it mid-run starts from the right state.
+        expected = self._input_model.period(*self._last_volts, battery)
+        if self._params['estimator_input_model'] == 'md25_ticks':
+            return expected
         # The MD25 applies whole speed bytes: feed the estimator what it really gets.
         return tuple(md25_output.quantised_volts(v, battery) for v in self._last_volts)
 

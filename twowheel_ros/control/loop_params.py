@@ -23,6 +23,7 @@ from twowheel_ros.control.param_schema import ParamSpec
 from twowheel_ros.devices.md25 import output as md25_output
 
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
+INPUT_MODELS = ('command', 'md25_ticks')
 LQR_PREFIX = 'lqr_'
 RECOVERY_PREFIX = 'lqr_recovery_'
 
@@ -171,6 +172,12 @@ def loop_param_specs(vehicle, schedules):
                   'tilt filter: input offset random walk', 'V/sqrt(s)', 1e-6, 1e6),
         ParamSpec('estimator_friction_feedforward', EstimatorConfig.friction_feedforward,
                   'tilt filter: predict with the Coulomb friction'),
+        # The board applies a byte only at its next 25 ms tick, at a phase the loop
+        # does not know (control/md25_input_model.py).
+        ParamSpec('estimator_input_model', 'command', 'tilt filter: the volts it predicts '
+                  "with: 'command' the byte of the last command, 'md25_ticks' the MD25's "
+                  'expected output (bytes, ramp and 25 ms ticks at an unknown phase)',
+                  choices=INPUT_MODELS),
         ParamSpec('gain_schedule_q_m', list(schedule.q_points_m), 'lqr: payload stroke '
                   'points of the gain schedules (increasing)', 'm', 0.0, stroke_m),
         *_gain_list_specs(LQR_PREFIX, schedule, 'lqr tracking'),
