@@ -78,3 +78,65 @@ def test_gains_limit_prints_the_floor_table(capsys):
     assert 'all of them' in out and 'MD25 stage alone' in out
     with pytest.raises(SystemExit):
         gains_main(['--payload', '0.048'])
+
+
+def test_tick_covariance_matches_a_simulation_of_the_same_loop(params):
+    phi, gam, c_meas, counts_per_g = sensing_limit._filtered_plant(params, 0.024, 5e-3)
+    setting = sensing_limit.vehicle_setting(params)
+    rv, input_var = sensing_limit._noises(params, setting, counts_per_g)
+    ticks = 5
+    qmat = ticks * np.diag([1 / 0.03 ** 2, 1 / 0.05 ** 2, 4.0, 4.0, 0.0, 1 / 36.0])
+    rmat = np.array([[1 / (38.0 * 0.025) ** 2]])
+    cov, step_var = sensing_limit.tick_lqg_covariance(phi, gam, c_meas, rv, input_var,
+                                                      ticks, qmat, rmat)
+    # The same filter (every period) and law (the volts step of each tick), stepped.
+    n = phi.shape[0]
+    qw = gam @ gam.T * input_var + 1e-14 * np.eye(n)
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    g_tick = sum(np.linalg.matrix_power(phi, i) @ gam for i in range(ticks))
+    a_lift = np.block([[np.linalg.matrix_power(phi, ticks), g_tick],
+                       [np.zeros((1, n)), np.ones((1, 1))]])
+    b_lift = np.vstack([g_tick, np.ones((1, 1))])
+    s = scipy.linalg.solve_discrete_are(a_lift, b_lift, qmat, rmat)
+    gain_k = np.linalg.solve(rmat + b_lift.T @ s @ b_lift, b_lift.T @ s @ a_lift)[0]
+    rng = np.random.default_rng(3)
+    steps = 60000
+    w = rng.normal(0.0, math.sqrt(input_var), steps)
+    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    x = np.zeros(n)
+    x_prior = np.zeros(n)
+    volts = 0.0
+    pending = 0.0
+    c_sq = tilt_sq = step_sq = 0.0
+    count = step_count = 0
+    for k in range(steps):
+        if k % ticks == 0:
+            volts = pending
+        x_post = x_prior + gain_l @ (c_meas @ x + v[k] - c_meas @ x_prior)
+        if k % ticks == ticks - 1:
+            # The board takes this period's command at the tick that ends it.
+            at_tick = phi @ x_post + gam[:, 0] * volts
+            step = -(gain_k @ np.concatenate([at_tick, [volts]]))
+            pending = volts + step
+            if k >= 2000:
+                step_sq += step ** 2
+                step_count += 1
+        x_prior = phi @ x_post + gam[:, 0] * volts
+        x = phi @ x + gam[:, 0] * (volts + w[k])
+        if k >= 2000:
+            c_sq += x[0] ** 2
+            tilt_sq += x[1] ** 2
+            count += 1
+    assert math.sqrt(c_sq / count) == pytest.approx(math.sqrt(cov[0, 0]), rel=0.1)
+    assert math.sqrt(tilt_sq / count) == pytest.approx(math.sqrt(cov[1, 1]), rel=0.1)
+    assert math.sqrt(step_sq / step_count) == pytest.approx(math.sqrt(step_var), rel=0.1)
+
+
+def test_the_ticks_cost_little_in_a_design_that_knows_them(params):
+    base = sensing_limit.vehicle_setting(params)
+    ticks = sensing_limit.sensing_floor(params, 0.0, base)
+    every_period = sensing_limit.sensing_floor(params, 0.0,
+                                               dataclasses.replace(base, md25_ticks=False))
+    assert every_period.common_rms_deg < ticks.common_rms_deg < 1.2 * every_period.common_rms_deg
+    assert sensing_limit.RAMP_SIGMA * ticks.volts_rate_rms_v_s <= ticks.ramp_v_per_s

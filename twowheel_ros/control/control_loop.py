@@ -239,13 +239,17 @@ class BalanceLoop:
                                 p['cmd_vel_max_angular_acc_rad_s2'], p['reference_timeout_s'])
         self.payload.set_limits(p['payload_max_speed_m_s'], p['payload_max_accel_m_s2'],
                                 p['payload_kp_per_s'])
+        vehicle = self.vehicle
+        counts_per_g = variants.variant(vehicle.imu_variant).counts_per_g
         est_cfg = EstimatorConfig(
+            accel_noise_mps2=p['estimator_accel_noise_counts'] / counts_per_g * vehicle.gravity,
+            encoder_noise_rad=p['estimator_encoder_noise_counts'] * vehicle.encoder_count_rad,
             wheel_accel_noise=p['estimator_wheel_accel_noise'],
             tilt_accel_noise=p['estimator_tilt_accel_noise'],
             offset_walk_v=p['estimator_offset_walk_v'],
             friction_feedforward=p['estimator_friction_feedforward'])
-        key = (est_cfg.wheel_accel_noise, est_cfg.tilt_accel_noise, est_cfg.offset_walk_v,
-               est_cfg.friction_feedforward)
+        key = (est_cfg.accel_noise_mps2, est_cfg.encoder_noise_rad, est_cfg.wheel_accel_noise,
+               est_cfg.tilt_accel_noise, est_cfg.offset_walk_v, est_cfg.friction_feedforward)
         if getattr(self, '_estimator_key', None) != key:
             self.estimator = TiltEstimator(self.vehicle, self.period_s, est_cfg)
             self._estimator_key = key

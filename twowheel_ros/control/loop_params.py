@@ -18,6 +18,7 @@ parses them; nothing else does either.
 import math
 
 from twowheel_ros.control import controllers
+from twowheel_ros.control.estimator import ENCODER_NOISE_COUNTS
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.param_schema import ParamSpec
 from twowheel_ros.devices.md25 import output as md25_output
@@ -172,6 +173,13 @@ def loop_param_specs(vehicle, schedules):
                   'tilt filter: input offset random walk', 'V/sqrt(s)', 1e-6, 1e6),
         ParamSpec('estimator_friction_feedforward', EstimatorConfig.friction_feedforward,
                   'tilt filter: predict with the Coulomb friction'),
+        ParamSpec('estimator_accel_noise_counts',
+                  math.sqrt(vehicle.imu_noise_counts ** 2 + 1.0 / 12.0),
+                  'tilt filter: accelerometer noise it assumes per sample (default: '
+                  'imu.noise_counts and the code rounding)', 'counts rms', 1e-4, 1e3),
+        ParamSpec('estimator_encoder_noise_counts', ENCODER_NOISE_COUNTS,
+                  'tilt filter: encoder noise it assumes per sample', 'counts rms', 1e-4,
+                  100.0),
         # The board applies a byte only at its next 25 ms tick, at a phase the loop
         # does not know (control/md25_input_model.py).
         ParamSpec('estimator_input_model', 'command', 'tilt filter: the volts it predicts '

@@ -19,9 +19,15 @@ with the information its sensors give. The common (pitch) mode of `linear_model`
 The Kalman filter and the LQR are both steady state (`solve_discrete_are`); the closed
 loop's covariance (`solve_discrete_lyapunov`) gives the RMS of the common wheel angle,
 the tilt and the voltage rate. The LQR's wheel weight is scanned and the floor is the
-lowest common-mode RMS whose voltage rate keeps 3 sigma inside the MD25 ramp. What
-stays outside a time-invariant linear model: the MD25's 25 ms ticks, the floor (not
-rounding) of the encoder counts, and Coulomb friction.
+lowest common-mode RMS whose voltage rate keeps 3 sigma inside the MD25 ramp.
+
+With the MD25 stage the volts change only at the board's 25 ms ticks
+(`tick_lqg_covariance`): the filter still takes every sample, the law is designed on
+the tick interval and picks the volts one period before each tick, as the board takes
+the command written in that period. That floor knows the ticks' phase, which the loop
+does not. What stays outside a linear model: the floor (not rounding) of the encoder
+counts, a deterministic error that white noise of the same variance stands for, and
+Coulomb friction.
 """
 
 import dataclasses
@@ -55,7 +61,8 @@ class SensorSetting:
     `accel_noise_counts` rms per axis (counts of the vehicle's SCA3000 variant), with
     `accel_quantise` adding the code rounding; `encoder_counts_per_rev` with
     `encoder_quantise` (off: exact fractional counts); `md25` the speed-byte rounding
-    of the applied volts and the ramp as a limit on the voltage rate; `input_noise_v`
+    of the applied volts and the ramp as a limit on the voltage rate, with
+    `md25_ticks` the volts changing only at the board's 25 ms ticks; `input_noise_v`
     an unknown input noise, V rms.
     """
 
@@ -64,6 +71,7 @@ class SensorSetting:
     accel_quantise: bool = True
     encoder_quantise: bool = True
     md25: bool = True
+    md25_ticks: bool = True
     input_noise_v: float = 0.0
 
 
@@ -86,11 +94,11 @@ def vehicle_setting(params, **changes):
                                **changes)
 
 
-def _pitch_plant(params, payload_q_m, period_s):
+def _filtered_plant(params, payload_q_m, period_s):
     """
-    Return (phi, gamma, c_meas, names) of the delayed pitch mode with the accel filter.
+    Return (phi, gamma, c_meas, counts_per_g) of the pitch mode with the accel filter.
 
-    State [c, theta, c', theta', f_filtered, V_last]; input: the voltage rate (V/s).
+    State [c, theta, c', theta', f_filtered]; input: the volts, held over the period.
     Measurements: the common relative encoder angle c - theta (rad) and the filtered
     specific force (m/s^2).
     """
@@ -113,6 +121,21 @@ def _pitch_plant(params, payload_q_m, period_s):
     bc[:4] = b
     bc[4, 0] = omega * f_in
     phi5, gam5 = linear_model.discretise(ac, bc, period_s)
+    c_meas = np.zeros((2, 5))
+    c_meas[0, 0] = 1.0
+    c_meas[0, 1] = -1.0
+    c_meas[1, 4] = 1.0
+    return phi5, gam5, c_meas, counts_per_g
+
+
+def _pitch_plant(params, payload_q_m, period_s):
+    """
+    Return (phi, gamma, g_noise, c_meas, counts_per_g) of the delayed pitch mode.
+
+    `_filtered_plant` with one period of delay: state [c, theta, c', theta',
+    f_filtered, V_last]; input: the voltage rate (V/s).
+    """
+    phi5, gam5, c5, counts_per_g = _filtered_plant(params, payload_q_m, period_s)
     # Delay: V_last acts over the next period; the new V = V_last + T r is held a period.
     phi = np.zeros((6, 6))
     phi[:5, :5] = phi5
@@ -124,9 +147,7 @@ def _pitch_plant(params, payload_q_m, period_s):
     g_noise = np.zeros((6, 1))
     g_noise[:5] = gam5
     c_meas = np.zeros((2, 6))
-    c_meas[0, 0] = 1.0
-    c_meas[0, 1] = -1.0
-    c_meas[1, 4] = 1.0
+    c_meas[:, :5] = c5
     return phi, gam, g_noise, c_meas, counts_per_g
 
 
@@ -174,6 +195,87 @@ def lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat, rmat):
     return cov[:n, :n], rate_var
 
 
+def tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks, qmat, rmat):
+    """
+    Return (state covariance 5x5, volts-step variance V^2) of the LQG loop on MD25 ticks.
+
+    The board takes new volts only every `ticks` periods and holds them. The filter
+    runs every period in the prior form, the applied volts known; the law picks the
+    volts of the next interval from the estimate of the period before the tick,
+    predicted to the tick (the command written in that period is the one the board
+    takes). The law's design state is [x at the tick, the volts held over the last
+    interval] and its input the volts step. The covariance is the mean over the
+    periods of the interval: with the optimal filter the estimate and its error are
+    uncorrelated, so each period's covariance is the law's part, the innovations taken
+    since the tick and the filter's prior error.
+    """
+    n = phi.shape[0]
+    qw = gam @ gam.T * max(input_var, 1e-12) + 1e-14 * np.eye(n)
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    s_innov = c_meas @ p @ c_meas.T + rv
+    gain_l = p @ c_meas.T @ np.linalg.inv(s_innov)
+    step_drive = phi @ gain_l @ s_innov @ gain_l.T @ phi.T
+    powers, gams, drives = [np.eye(n)], [np.zeros((n, 1))], [np.zeros((n, n))]
+    for _ in range(ticks):
+        powers.append(phi @ powers[-1])
+        gams.append(phi @ gams[-1] + gam)
+        drives.append(phi @ drives[-1] @ phi.T + step_drive)
+    a_lift = np.block([[powers[ticks], gams[ticks]], [np.zeros((1, n)), np.ones((1, 1))]])
+    b_lift = np.vstack([gams[ticks], np.ones((1, 1))])
+    s = scipy.linalg.solve_discrete_are(a_lift, b_lift, qmat, rmat)
+    gain_k = np.linalg.solve(rmat + b_lift.T @ s @ b_lift, b_lift.T @ s @ a_lift)
+    w_lift = np.zeros((n + 1, n + 1))
+    w_lift[:n, :n] = drives[ticks]
+    xhat = scipy.linalg.solve_discrete_lyapunov(a_lift - b_lift @ gain_k, w_lift)
+    # The volts held over the interval: the last ones plus the step, -K z.
+    held = np.zeros((1, n + 1))
+    held[0, n] = 1.0
+    held = held - gain_k
+    mean = np.zeros((n, n))
+    for j in range(ticks):
+        m_j = np.hstack([powers[j], np.zeros((n, 1))]) + gams[j] @ held
+        mean += m_j @ xhat @ m_j.T + drives[j] + p
+    step_var = float((gain_k @ xhat @ gain_k.T)[0, 0])
+    return mean / ticks, step_var
+
+
+def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
+    """Return the `Floor` of a setting whose volts change only at the MD25's ticks."""
+    ticks = int(round(md25_output.RAMP_TICK_S / period_s))
+    if ticks < 1 or abs(ticks * period_s - md25_output.RAMP_TICK_S) > 1e-9:
+        raise ValueError(f'the MD25 tick {md25_output.RAMP_TICK_S} s must be a whole number '
+                         f'of control periods {period_s} s')
+    phi, gam, c_meas, counts_per_g = _filtered_plant(params, payload_q_m, period_s)
+    rv, input_var = _noises(params, setting, counts_per_g)
+    ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
+    tick_s = ticks * period_s
+    best = None
+    for weight in wheel_weights_rad:
+        # Per tick interval: the state costs of its periods, the step as the ramp's.
+        qmat = ticks * np.diag([1.0 / weight ** 2, 1.0 / TILT_WEIGHT_RAD ** 2,
+                                1.0 / RATE_WEIGHT_RAD_S ** 2, 1.0 / RATE_WEIGHT_RAD_S ** 2,
+                                0.0, 1.0 / VOLTS_WEIGHT_V ** 2])
+        rmat = np.array([[1.0 / (ramp * tick_s) ** 2]])
+        try:
+            cov, step_var = tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks,
+                                                qmat, rmat)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        rate_rms = math.sqrt(max(step_var, 0.0)) / tick_s
+        if RAMP_SIGMA * rate_rms > ramp:
+            continue
+        floor = Floor(common_rms_deg=math.degrees(math.sqrt(cov[0, 0])),
+                      tilt_rms_deg=math.degrees(math.sqrt(cov[1, 1])),
+                      volts_rate_rms_v_s=rate_rms, wheel_weight_rad=weight,
+                      ramp_v_per_s=ramp)
+        if best is None or floor.common_rms_deg < best.common_rms_deg:
+            best = floor
+    if best is None:
+        raise ValueError('no LQG design of the scan keeps the volts step inside the MD25 '
+                         'ramp for this vehicle')
+    return best
+
+
 def sensing_floor(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
                   wheel_weights_rad=WHEEL_WEIGHTS_RAD):
     """
@@ -181,8 +283,11 @@ def sensing_floor(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
 
     The lowest common-mode RMS over the scanned wheel weights whose voltage rate keeps
     RAMP_SIGMA sigma inside the MD25 ramp (without the MD25 stage, the fastest rate the
-    scan's designs ask for is accepted).
+    scan's designs ask for is accepted). With the MD25 stage and its ticks, the law acts
+    on the ticks (`tick_lqg_covariance`).
     """
+    if setting.md25 and setting.md25_ticks:
+        return _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad)
     phi, gam, g_noise, c_meas, counts_per_g = _pitch_plant(params, payload_q_m, period_s)
     rv, input_var = _noises(params, setting, counts_per_g)
     ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
@@ -218,8 +323,8 @@ def floor_table(params, payload_q_m, period_s=CONTROL_PERIOD_S):
 
     The vehicle file's sensors; the accelerometer at a third of its noise; encoders of
     four times the counts; both; the vehicle's sensors with an unknown input noise
-    (friction, slope, torque ripple) of UNKNOWN_INPUT_NOISE_V; and each noise source
-    alone.
+    (friction, slope, torque ripple) of UNKNOWN_INPUT_NOISE_V; without the MD25's
+    ticks (what they cost); and each noise source alone.
     """
     base = vehicle_setting(params)
     quiet = base.accel_noise_counts / 3.0
@@ -235,6 +340,8 @@ def floor_table(params, payload_q_m, period_s=CONTROL_PERIOD_S):
     ]
     rows.append((f'with {UNKNOWN_INPUT_NOISE_V:g} V rms unknown input', dataclasses.replace(
         base, input_noise_v=UNKNOWN_INPUT_NOISE_V)))
+    rows.append(('MD25 volts at every period, no ticks', dataclasses.replace(
+        base, md25_ticks=False)))
     rows += [(label, setting) for label, setting in realism_settings(params)]
     return [(label, setting, sensing_floor(params, payload_q_m, setting, period_s))
             for label, setting in rows]
@@ -263,7 +370,7 @@ def realism_settings(params):
 def format_floor_table(rows, payload_q_m):
     """Return the lines that `twowheel_gains --limit` prints."""
     lines = [f'# LQG floor of the pitch mode at Q = {payload_q_m * 1000:.1f} mm '
-             f'(one period of delay, accelerometer low-pass as a state)',
+             f'(one period of delay, accelerometer low-pass as a state, MD25 25 ms ticks)',
              f'# {"sensors":36s} {"common_deg":>10s} {"tilt_deg":>9s} '
              f'{"dV/dt_V_s":>10s} {"wheel_w_rad":>11s}']
     for label, _, floor in rows:
