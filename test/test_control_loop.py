@@ -383,3 +383,11 @@ def test_a_parameter_change_keeps_the_recovery_mode_engaged(params):
         assert loop.controller.recovery_fraction == 1.0
         stop()
         assert loop.controller.recovery_fraction == 0.0
+
+
+def test_estimator_input_model_is_a_checked_choice():
+    loop = BalanceLoop(default_vehicle_params())
+    loop.set_param('estimator_input_model', 'md25_ticks')
+    with pytest.raises(ValueError, match='estimator_input_model'):
+        loop.set_param('estimator_input_model', 'guess')
+    assert loop.params['estimator_input_model'] == 'md25_ticks'

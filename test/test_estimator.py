@@ -157,3 +157,19 @@ def test_bad_config_is_refused(params):
         TiltEstimator(params, PERIOD, EstimatorConfig(offset_walk_v=-1.0))
     with pytest.raises(ValueError, match='period_s'):
         TiltEstimator(params, 0.0)
+
+
+def test_input_noise_widens_the_filter_and_is_checked(params):
+    quiet = TiltEstimator(params, 0.005, EstimatorConfig(wheel_accel_noise=0.01,
+                                                         offset_walk_v=0.01))
+    unsure = TiltEstimator(params, 0.005, EstimatorConfig(wheel_accel_noise=0.01,
+                                                          offset_walk_v=0.01,
+                                                          input_noise_v=0.5))
+    for est in (quiet, unsure):
+        est.reset(0.0, (0.0, 0.0))
+        for _ in range(400):
+            last = est.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+        est.last = last
+    assert unsure.last.theta_var > 2.0 * quiet.last.theta_var
+    with pytest.raises(ValueError, match='input_noise_v'):
+        TiltEstimator(params, 0.005, EstimatorConfig(input_noise_v=-0.1))

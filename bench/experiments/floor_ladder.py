@@ -7,12 +7,15 @@ Experiment: the floor ladder, each realism's measured common-mode wander beside 
 For each realism of the simulator on its own (accelerometer noise, accelerometer code
 rounding, encoder counts, the MD25 stage: bytes, ramp and 25 ms ticks) and for all of
 them, without the motors' Coulomb friction, and then all of them with it, the scenario
-runs on the direct sensor path and its `common_rms_deg` and `rms_tilt_deg` (ground
-truth, after the first second) are printed beside the LQG floor that
-`twowheel_gains --limit` computes for the same noise sources
-(`sensing_limit.sensing_floor` at the scenario's payload, 0 mm), with their ratio and
-the target of a row: within 1.5x of its floor, or 0.3 deg of it where that is larger.
-One job at a time; `--set` changes a balance loop parameter in every row.
+runs on the direct sensor path twice: with the loop's settings (`loop`) and with the
+tilt filter told the row's own noise (`row`: `ROW_FILTERS`, the filter the floor
+assumes). Each `common_rms_deg` (ground truth, after the first second) is printed
+beside the LQG floor that `twowheel_gains --limit` computes for the same noise sources
+(`sensing_limit.sensing_floor` at the scenario's payload, 0 mm, with the MD25's ticks
+where the row has the MD25 stage) and beside the count floor: for rows with encoder
+counts, the floor and the count's own share in quadrature (`count_floor_deg`). The
+target of a row: within 1.5x of its count floor, or 0.3 deg of it where that is
+larger. One job at a time; `--set` changes a balance loop parameter in every run.
 """
 
 import argparse
@@ -22,6 +25,7 @@ import sys
 import time
 
 from twowheel_ros.control import sensing_limit
+from twowheel_ros.control.estimator import ENCODER_NOISE_COUNTS
 from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
@@ -49,6 +53,55 @@ NO_FRICTION_LOOP = {'friction_ff_fraction': 0.0, 'pd_friction_ff_fraction': 0.0,
                     'diff_friction_ff_fraction': 0.0, 'estimator_friction_feedforward': False}
 RATIO_TARGET = 1.5
 ABSOLUTE_TARGET_DEG = 0.3
+# An exact sensor, as the filter is told of it (the loop's parameters need a positive
+# noise), and the process noise of a row whose volts reach the motors exactly: only
+# the linearisation is left.
+EXACT_COUNTS = 0.01
+EXACT_PROCESS = {'estimator_wheel_accel_noise': 0.001, 'estimator_tilt_accel_noise': 0.001,
+                 'estimator_offset_walk_v': 0.001}
+# With encoder counts the error of a count is no white noise: a filter as sure of its
+# model as EXACT_PROCESS reads a count's step as motion and the robot falls.
+COUNT_PROCESS = {'estimator_wheel_accel_noise': 0.01, 'estimator_tilt_accel_noise': 0.01,
+                 'estimator_offset_walk_v': 0.01}
+# With the MD25 stage the filter predicts with the board's expected output; what it
+# cannot know, the ticks' phase, goes in as wheel acceleration noise.
+MD25_PROCESS = {'estimator_input_model': 'md25_ticks', 'estimator_wheel_accel_noise': 0.5,
+                'estimator_tilt_accel_noise': 0.01, 'estimator_offset_walk_v': 0.01}
+
+
+def row_filter(params, changes):
+    """
+    Return the loop settings that tell the tilt filter a row's own noise.
+
+    The accelerometer's rms counts (noise and code rounding, as the row has them), the
+    encoders' (the filter's model of a count, or exact), and the process noise.
+    """
+    setting = floor_setting(params, changes)
+    accel_var = setting.accel_noise_counts ** 2 + (1.0 / 12.0 if setting.accel_quantise
+                                                   else 0.0)
+    if setting.md25:
+        out = dict(MD25_PROCESS)
+    else:
+        out = dict(COUNT_PROCESS if setting.encoder_quantise else EXACT_PROCESS)
+    out['estimator_accel_noise_counts'] = max(math.sqrt(accel_var), EXACT_COUNTS)
+    out['estimator_encoder_noise_counts'] = (ENCODER_NOISE_COUNTS if setting.encoder_quantise
+                                             else EXACT_COUNTS)
+    return out
+
+
+def count_floor_deg(params, floor_deg, encoder_quantise):
+    """
+    Return the floor with the encoder count's own share, deg of common wheel angle.
+
+    A wheel at rest is known to its count only: whatever the filter, its place in the
+    count stays unknown, uniform over it, count / sqrt(12) per wheel and count /
+    sqrt(24) for the mean of two. The white count noise of the LQG floor averages away
+    instead, so it leaves this out.
+    """
+    if not encoder_quantise:
+        return floor_deg
+    count_deg = math.degrees(params.encoder_count_rad) / math.sqrt(24.0)
+    return math.hypot(floor_deg, count_deg)
 
 
 def floor_setting(params, changes):
@@ -95,25 +148,30 @@ def main(argv=None):
     print(f'{args.scenario}, {args.controller}, {args.duration:g} s, seeds {seeds}, direct '
           f'path{", with " + ", ".join(args.set) if args.set else ""}; '
           f'measured per seed, floor at Q = 0 mm (deg)')
-    print(f'{"realism on":24s} {"Coulomb":>7s} {"seed":>4s} {"fell":>5s} {"common":>7s} '
-          f'{"floor":>6s} {"ratio":>6s} {"target":>6s} {"tilt":>6s} {"floor":>6s} '
-          f'{"diff":>6s}')
+    print(f'{"realism on":24s} {"Coulomb":>7s} {"seed":>4s} {"filter":>6s} {"fell":>5s} '
+          f'{"common":>7s} {"floor":>6s} {"count":>6s} {"ratio":>6s} {"target":>6s} '
+          f'{"tilt":>6s} {"floor":>6s} {"diff":>6s}')
     rows = [(name, switches, changes, False) for name, switches, changes in LADDER]
     rows.append(('all', LADDER[-1][1], LADDER[-1][2], True))
     for name, switches, changes, friction in rows:
-        floor = sensing_limit.sensing_floor(params, 0.0, floor_setting(params, changes))
+        setting = floor_setting(params, changes)
+        floor = sensing_limit.sensing_floor(params, 0.0, setting)
+        floor_deg = count_floor_deg(params, floor.common_rms_deg, setting.encoder_quantise)
+        filters = [('loop', extra)]
+        if not friction:
+            filters.append(('row', {**extra, **row_filter(params, changes)}))
         for seed in seeds:
-            m = measure(params, args.scenario, args.controller, args.duration, seed,
-                        switches, friction, extra)
-            common = m['common_rms_deg']
-            ratio = common / floor.common_rms_deg if floor.common_rms_deg > 0 else math.inf
-            met = common <= max(RATIO_TARGET * floor.common_rms_deg,
-                                floor.common_rms_deg + ABSOLUTE_TARGET_DEG)
-            target = ('met' if met else 'missed') if not friction else '-'
-            print(f'{name:24s} {"on" if friction else "off":>7s} {seed:4d} '
-                  f'{str(m["fell"]):>5s} {common:7.3f} {floor.common_rms_deg:6.3f} '
-                  f'{ratio:6.1f} {target:>6s} {m["rms_tilt_deg"]:6.3f} '
-                  f'{floor.tilt_rms_deg:6.3f} {m["diff_rms_deg"]:6.3f}')
+            for label, loop_settings in filters:
+                m = measure(params, args.scenario, args.controller, args.duration, seed,
+                            switches, friction, loop_settings)
+                common = m['common_rms_deg']
+                ratio = common / floor_deg if floor_deg > 0 else math.inf
+                met = common <= max(RATIO_TARGET * floor_deg, floor_deg + ABSOLUTE_TARGET_DEG)
+                target = ('met' if met else 'missed') if not friction else '-'
+                print(f'{name:24s} {"on" if friction else "off":>7s} {seed:4d} {label:>6s} '
+                      f'{str(m["fell"]):>5s} {common:7.3f} {floor.common_rms_deg:6.3f} '
+                      f'{floor_deg:6.3f} {ratio:6.1f} {target:>6s} {m["rms_tilt_deg"]:6.3f} '
+                      f'{floor.tilt_rms_deg:6.3f} {m["diff_rms_deg"]:6.3f}', flush=True)
     print(f'wall {time.perf_counter() - wall0:.0f} s')
     return 0
 

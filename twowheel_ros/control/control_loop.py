@@ -247,9 +247,11 @@ class BalanceLoop:
             wheel_accel_noise=p['estimator_wheel_accel_noise'],
             tilt_accel_noise=p['estimator_tilt_accel_noise'],
             offset_walk_v=p['estimator_offset_walk_v'],
+            input_noise_v=p['estimator_input_noise_v'],
             friction_feedforward=p['estimator_friction_feedforward'])
         key = (est_cfg.accel_noise_mps2, est_cfg.encoder_noise_rad, est_cfg.wheel_accel_noise,
-               est_cfg.tilt_accel_noise, est_cfg.offset_walk_v, est_cfg.friction_feedforward)
+               est_cfg.tilt_accel_noise, est_cfg.offset_walk_v, est_cfg.input_noise_v,
+               est_cfg.friction_feedforward)
         if getattr(self, '_estimator_key', None) != key:
             self.estimator = TiltEstimator(self.vehicle, self.period_s, est_cfg)
             self._estimator_key = key

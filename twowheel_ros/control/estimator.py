@@ -60,6 +60,9 @@ class EstimatorConfig:
     wheel_accel_noise: float = 5.0
     tilt_accel_noise: float = 0.2
     offset_walk_v: float = 8.0
+    # White noise on the volts the filter predicts with (V rms per period): what it
+    # does not know of the applied volts (the MD25's tick phase); 0: none.
+    input_noise_v: float = 0.0
     friction_feedforward: bool = True
     # Relative wheel rate (rad/s) below which a wheel counts as at rest.
     friction_smoothing_rad_s: float = 0.02
@@ -161,6 +164,8 @@ class TiltEstimator:
             value = getattr(cfg, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator {name} must be positive, got {value}')
+        if not (math.isfinite(cfg.input_noise_v) and cfg.input_noise_v >= 0.0):
+            raise ValueError(f'estimator input_noise_v must be >= 0, got {cfg.input_noise_v}')
         if not (math.isfinite(cfg.accel_bandwidth_hz) and cfg.accel_bandwidth_hz >= 0.0):
             raise ValueError(f'estimator accel_bandwidth_hz must be >= 0, got '
                              f'{cfg.accel_bandwidth_hz}')
@@ -222,7 +227,7 @@ class TiltEstimator:
         g_noise[2, 0] = cfg.wheel_accel_noise
         g_noise[3, 1] = cfg.tilt_accel_noise
         g_noise[4, 2] = cfg.offset_walk_v
-        qd = g_noise @ g_noise.T * self.period_s
+        qd = g_noise @ g_noise.T * self.period_s + gam @ gam.T * cfg.input_noise_v ** 2
         if filtered:
             h_acc = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
             d_meas = 0.0
@@ -243,7 +248,8 @@ class TiltEstimator:
         g_noise = np.zeros((3, 2))
         g_noise[1, 0] = cfg.wheel_accel_noise
         g_noise[2, 1] = cfg.offset_walk_v
-        return phi, gam, g_noise @ g_noise.T * self.period_s
+        return phi, gam, (g_noise @ g_noise.T * self.period_s
+                          + gam @ gam.T * cfg.input_noise_v ** 2)
 
     def _at_q(self, table, q):
         q = min(max(float(q), 0.0), self.params.actuator_stroke)

@@ -173,6 +173,9 @@ def loop_param_specs(vehicle, schedules):
                   'tilt filter: input offset random walk', 'V/sqrt(s)', 1e-6, 1e6),
         ParamSpec('estimator_friction_feedforward', EstimatorConfig.friction_feedforward,
                   'tilt filter: predict with the Coulomb friction'),
+        ParamSpec('estimator_input_noise_v', EstimatorConfig.input_noise_v,
+                  'tilt filter: noise on the volts it predicts with (what it does not know '
+                  'of the applied volts)', 'V rms', 0.0, 12.0),
         ParamSpec('estimator_accel_noise_counts',
                   math.sqrt(vehicle.imu_noise_counts ** 2 + 1.0 / 12.0),
                   'tilt filter: accelerometer noise it assumes per sample (default: '
