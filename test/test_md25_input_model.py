@@ -43,6 +43,12 @@ def test_reset_stops_the_board():
     assert model.period(0.0, 0.0, BATTERY_V) == (0.0, 0.0)
 
 
-def test_tick_must_be_whole_periods():
-    with pytest.raises(ValueError, match='whole number of control periods'):
-        Md25InputModel(0.004)
+def test_a_slower_loop_gets_the_same_settled_volts():
+    # At 100 Hz a tick does not fall on a whole period; a step still arrives in full
+    # and never overshoots.
+    model = Md25InputModel(0.01)
+    step_v = _byte_volts(0.5)
+    volts = [model.period(0.5, 0.5, BATTERY_V)[0] for _ in range(6)]
+    assert volts[-1] == pytest.approx(step_v)
+    assert all(0.0 < v <= step_v + 1e-12 for v in volts)
+    assert volts[0] == pytest.approx(0.2 * step_v)
