@@ -28,7 +28,6 @@ from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import naive_tilt
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.loop_params import loop_param_specs
-from twowheel_ros.control.md25_input_model import Md25InputModel
 from twowheel_ros.control.param_schema import spec_table
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25 import output as md25_output
@@ -131,7 +130,6 @@ class BalanceLoop:
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
         self.supervisor = supervisor.Supervisor()
         self._last_volts = (0.0, 0.0)
-        self._input_model = Md25InputModel(self.period_s)
         self._build_all()
         if config:
             self.set_params(config)
@@ -248,10 +246,11 @@ class BalanceLoop:
             tilt_accel_noise=p['estimator_tilt_accel_noise'],
             offset_walk_v=p['estimator_offset_walk_v'],
             input_noise_v=p['estimator_input_noise_v'],
+            input_model=p['estimator_input_model'],
             friction_feedforward=p['estimator_friction_feedforward'])
         key = (est_cfg.accel_noise_mps2, est_cfg.encoder_noise_rad, est_cfg.wheel_accel_noise,
                est_cfg.tilt_accel_noise, est_cfg.offset_walk_v, est_cfg.input_noise_v,
-               est_cfg.friction_feedforward)
+               est_cfg.input_model, est_cfg.friction_feedforward)
         if getattr(self, '_estimator_key', None) != key:
             self.estimator = TiltEstimator(self.vehicle, self.period_s, est_cfg)
             self._estimator_key = key
@@ -348,11 +347,6 @@ class BalanceLoop:
         if m.applied_volts is not None:
             return tuple(float(v) for v in m.applied_volts)
         battery = m.battery_v if m.battery_v is not None else self.vehicle.motor_battery_voltage
-        # The board's expected output is kept up to date whichever model the filter uses,
-        # so that switching to it mid-run starts from the right state.
-        expected = self._input_model.period(*self._last_volts, battery)
-        if self._params['estimator_input_model'] == 'md25_ticks':
-            return expected
         # The MD25 applies whole speed bytes: feed the estimator what it really gets.
         return tuple(md25_output.quantised_volts(v, battery) for v in self._last_volts)
 
@@ -382,7 +376,8 @@ class BalanceLoop:
         accel_ok = accel_xz is not None and all(math.isfinite(v) for v in accel_xz)
         est = self.estimator.update(accel_xz if accel_ok else None,
                                     m.wheel_rel_rad if wheel_ok else None,
-                                    applied, finite_q)
+                                    applied, finite_q,
+                                    exact_volts=m.applied_volts is not None)
         if m.tilt is not None:
             est = dataclasses.replace(est, theta_rad=m.tilt.theta_rad,
                                       rate_rad_s=m.tilt.rate_rad_s,

@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from twowheel_ros.control.md25_input_model import Md25InputModel
 from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.devices.sca3000.variants import COUNT_MAX
 from twowheel_ros.model import linear_model
@@ -35,6 +36,7 @@ from twowheel_ros.model import linear_model
 # the wheel-rate estimate chatter and, through the law's rate gains, the output ride
 # the MD25 slew limit (doc/decisions/encoder-noise.md).
 ENCODER_NOISE_COUNTS = 2.0 / math.sqrt(12.0)
+INPUT_MODELS = ('command', 'md25_ticks')
 
 
 def naive_tilt(fx, fz):
@@ -63,6 +65,9 @@ class EstimatorConfig:
     # White noise on the volts the filter predicts with (V rms per period): what it
     # does not know of the applied volts (the MD25's tick phase); 0: none.
     input_noise_v: float = 0.0
+    # The volts it predicts with: 'command' the volts of the bytes written, 'md25_ticks'
+    # the MD25's expected output for them (bytes, ramp, ticks; md25_input_model.py).
+    input_model: str = 'command'
     friction_feedforward: bool = True
     # Relative wheel rate (rad/s) below which a wheel counts as at rest.
     friction_smoothing_rad_s: float = 0.02
@@ -164,6 +169,9 @@ class TiltEstimator:
             value = getattr(cfg, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator {name} must be positive, got {value}')
+        if cfg.input_model not in INPUT_MODELS:
+            raise ValueError(f'estimator input_model must be one of {", ".join(INPUT_MODELS)}, '
+                             f'got {cfg.input_model!r}')
         if not (math.isfinite(cfg.input_noise_v) and cfg.input_noise_v >= 0.0):
             raise ValueError(f'estimator input_noise_v must be >= 0, got {cfg.input_noise_v}')
         if not (math.isfinite(cfg.accel_bandwidth_hz) and cfg.accel_bandwidth_hz >= 0.0):
@@ -172,6 +180,9 @@ class TiltEstimator:
         if int(cfg.q_grid_points) < 2:
             raise ValueError(f'estimator q_grid_points must be >= 2, got {cfg.q_grid_points}')
         self.config = cfg
+        # The board keeps its output across a filter restart: the model is not reset.
+        self._board = (Md25InputModel(self.period_s, params.motor_battery_voltage)
+                       if cfg.input_model == 'md25_ticks' else None)
         self._friction_v = linear_model.friction_volts(params)
         self._q_grid = np.linspace(0.0, params.actuator_stroke, int(cfg.q_grid_points))
         self._common = [self._common_matrices(q) for q in self._q_grid]
@@ -344,19 +355,24 @@ class TiltEstimator:
                     f[k] = -fv * math.copysign(1.0, -f_stick[j])
         return 0.5 * (f[0] + f[1]), 0.5 * (f[1] - f[0])
 
-    def update(self, accel_xz, wheel_rel_rad, applied_volts, payload_q_m):
+    def update(self, accel_xz, wheel_rel_rad, applied_volts, payload_q_m, exact_volts=False):
         """
         Advance one period and fuse one sample; return a TiltEstimate.
 
         accel_xz: (f_x, f_z) specific force in the body frame (m/s^2) or None;
         wheel_rel_rad: (left, right) encoder angles relative to the body (rad) or None;
-        applied_volts: (left, right) volts applied during the period that just ended;
+        applied_volts: (left, right) volts of the bytes written for the period that just
+        ended (with input_model 'md25_ticks' the filter predicts with the MD25's
+        expected output for them), or with `exact_volts` the volts really applied
+        over it (a simulator without the MD25 stage);
         payload_q_m: the payload stroke (m), which selects the model.
         """
         cfg = self.config
         v_l, v_r = (float(v) for v in applied_volts)
         if not (math.isfinite(v_l) and math.isfinite(v_r)):
             raise ValueError(f'applied_volts must be finite, got {applied_volts}')
+        if self._board is not None and not exact_volts:
+            v_l, v_r = self._board.period(v_l, v_r)
         q = float(payload_q_m) if payload_q_m is not None else 0.0
         if not math.isfinite(q):
             q = 0.0

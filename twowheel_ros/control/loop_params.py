@@ -20,11 +20,11 @@ import math
 from twowheel_ros.control import controllers
 from twowheel_ros.control.estimator import ENCODER_NOISE_COUNTS
 from twowheel_ros.control.estimator import EstimatorConfig
+from twowheel_ros.control.estimator import INPUT_MODELS
 from twowheel_ros.control.param_schema import ParamSpec
 from twowheel_ros.devices.md25 import output as md25_output
 
 CONTROLLER_NAMES = ('paper_pd', 'lqr')
-INPUT_MODELS = ('command', 'md25_ticks')
 LQR_PREFIX = 'lqr_'
 RECOVERY_PREFIX = 'lqr_recovery_'
 
@@ -185,7 +185,7 @@ def loop_param_specs(vehicle, schedules):
                   100.0),
         # The board applies a byte only at its next 25 ms tick, at a phase the loop
         # does not know (control/md25_input_model.py).
-        ParamSpec('estimator_input_model', 'command', 'tilt filter: the volts it predicts '
+        ParamSpec('estimator_input_model', EstimatorConfig.input_model, 'tilt filter: the volts it predicts '
                   "with: 'command' the byte of the last command, 'md25_ticks' the MD25's "
                   'expected output (bytes, ramp and 25 ms ticks at an unknown phase)',
                   choices=INPUT_MODELS),
