@@ -185,10 +185,10 @@ def loop_param_specs(vehicle, schedules):
                   100.0),
         # The board applies a byte only at its next 25 ms tick, at a phase the loop
         # does not know (control/md25_input_model.py).
-        ParamSpec('estimator_input_model', EstimatorConfig.input_model, 'tilt filter: the volts it predicts '
-                  "with: 'command' the byte of the last command, 'md25_ticks' the MD25's "
-                  'expected output (bytes, ramp and 25 ms ticks at an unknown phase)',
-                  choices=INPUT_MODELS),
+        ParamSpec('estimator_input_model', EstimatorConfig.input_model,
+                  "tilt filter: the volts it predicts with: 'command' the byte of the last "
+                  "command, 'md25_ticks' the MD25's expected output (bytes, ramp and 25 ms "
+                  'ticks at an unknown phase)', choices=INPUT_MODELS),
         ParamSpec('gain_schedule_q_m', list(schedule.q_points_m), 'lqr: payload stroke '
                   'points of the gain schedules (increasing)', 'm', 0.0, stroke_m),
         *_gain_list_specs(LQR_PREFIX, schedule, 'lqr tracking'),
