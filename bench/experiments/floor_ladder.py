@@ -2,13 +2,14 @@
 Experiment: the floor ladder, each realism's measured common-mode wander beside its floor.
 
     .venv/bin/python bench/experiments/floor_ladder.py [--scenario sine] [--duration S]
-        [--seeds 0] [--controller lqr] [--set NAME=VALUE ...]
+        [--seeds 0] [--controller lqr] [--set NAME=VALUE ...] [--rows NAME,...]
+        [--loop-only]
 
 For each realism of the simulator on its own (accelerometer noise, accelerometer code
 rounding, encoder counts, the MD25 stage: bytes, ramp and 25 ms ticks) and for all of
 them, without the motors' Coulomb friction, and then all of them with it, the scenario
 runs on the direct sensor path twice: with the loop's settings (`loop`) and with the
-tilt filter told the row's own noise (`row`: `ROW_FILTERS`, the filter the floor
+tilt filter told the row's own noise (`row`: `row_filter`, the filter the floor
 assumes). Each `common_rms_deg` (ground truth, after the first second) is printed
 beside the LQG floor that `twowheel_gains --limit` computes for the same noise sources
 (`sensing_limit.sensing_floor` at the scenario's payload, 0 mm, with the MD25's ticks
@@ -137,6 +138,11 @@ def main(argv=None):
     parser.add_argument('--seeds', default='0', help='comma-separated simulator seeds')
     parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                         help='override a balance loop parameter in every row; repeatable')
+    parser.add_argument('--rows', default=None,
+                        help='comma-separated row names to run (default: all); "all" and '
+                             '"all+Coulomb" name the last two')
+    parser.add_argument('--loop-only', action='store_true',
+                        help='run the loop settings only, not the row filter')
     args = parser.parse_args(argv)
     params = default_vehicle_params()
     try:
@@ -153,12 +159,19 @@ def main(argv=None):
           f'{"tilt":>6s} {"floor":>6s} {"diff":>6s}')
     rows = [(name, switches, changes, False) for name, switches, changes in LADDER]
     rows.append(('all', LADDER[-1][1], LADDER[-1][2], True))
+    if args.rows is not None:
+        wanted = {r.strip() for r in args.rows.split(',')}
+        known = {name for name, _, _ in LADDER} | {'all+Coulomb'}
+        if wanted - known:
+            parser.error(f'unknown rows: {", ".join(sorted(wanted - known))}')
+        rows = [row for row in rows
+                if (row[0] + ('+Coulomb' if row[3] else '')) in wanted]
     for name, switches, changes, friction in rows:
         setting = floor_setting(params, changes)
         floor = sensing_limit.sensing_floor(params, 0.0, setting)
         floor_deg = count_floor_deg(params, floor.common_rms_deg, setting.encoder_quantise)
         filters = [('loop', extra)]
-        if not friction:
+        if not friction and not args.loop_only:
             filters.append(('row', {**extra, **row_filter(params, changes)}))
         for seed in seeds:
             for label, loop_settings in filters:

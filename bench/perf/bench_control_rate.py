@@ -3,7 +3,7 @@ Benchmark: the control rate chosen by design, from closed-loop figures at each r
 
     .venv/bin/python bench/perf/bench_control_rate.py [--rates 50,100,200]
         [--scenarios step,staged,sine,payload,drive,combined] [--duration S]
-        [--jobs N] [--true-tilt] [--json PATH]
+        [--jobs N] [--true-tilt] [--json PATH] [--set NAME=VALUE ...]
 
 For each rate the headless runner (`scenarios.runner.run_scenario`, lqr, gains
 designed by the loop for that period) runs every scenario twice: on the realistic
@@ -33,6 +33,7 @@ from twowheel_ros.control import gain_design
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios import provenance
 from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.runner import parse_loop_settings
 from twowheel_ros.scenarios.runner import run_scenario
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -53,12 +54,13 @@ RELATIVE_TOLERANCE = 0.10
 
 
 def _run_one(job):
-    name, rate_hz, io, duration_s = job
+    name, rate_hz, io, duration_s, loop_config = job
     params = default_vehicle_params()
     scenario = build_scenario(name, params, duration_s=duration_s)
     true_tilt = io == 'true_tilt'
     result = run_scenario(scenario, params, 'lqr', 'rig' if true_tilt else io, 0,
-                          period_s=1.0 / rate_hz, true_tilt=true_tilt)
+                          loop_config=loop_config, period_s=1.0 / rate_hz,
+                          true_tilt=true_tilt)
     metrics = {key: result.metrics.get(key) for key in FIGURES}
     metrics['fell'] = bool(result.metrics.get('fell'))
     return job, metrics
@@ -116,19 +118,25 @@ def main(argv=None):
     parser.add_argument('--true-tilt', action='store_true',
                         help='also run the rig with the true tilt (diagnosis)')
     parser.add_argument('--json', default=DEFAULT_JSON)
+    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                        help='override a balance loop parameter in every run; repeatable')
     args = parser.parse_args(argv)
+    try:
+        loop_config = parse_loop_settings(args.set)
+    except ValueError as err:
+        parser.error(str(err))
     rates = sorted(float(r) for r in args.rates.split(','))
     names = [n for n in args.scenarios.split(',') if n]
     paths = ('rig', 'ideal') + (('true_tilt',) if args.true_tilt else ())
-    jobs = [(name, rate, io, args.duration) for name in names for rate in rates
-            for io in paths]
+    jobs = [(name, rate, io, args.duration, loop_config) for name in names
+            for rate in rates for io in paths]
     if args.jobs > 1:
         with multiprocessing.Pool(args.jobs) as pool:
             done = pool.map(_run_one, jobs)
     else:
         done = [_run_one(job) for job in jobs]
     runs = {io: {} for io in paths}
-    for (name, rate, io, _), metrics in done:
+    for (name, rate, io, _, _), metrics in done:
         runs[io].setdefault(name, {})[rate] = metrics
     verdicts = judge(runs['rig'], rates)
     radii = {rate: _radius(rate) for rate in rates}
@@ -163,7 +171,7 @@ def main(argv=None):
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'control_rate', 'commit': provenance.commit(ROOT) or 'unknown',
-                   'rates_hz': rates, 'chosen_hz': chosen,
+                   'rates_hz': rates, 'chosen_hz': chosen, 'settings': list(args.set),
                    'relative_tolerance': RELATIVE_TOLERANCE, 'slack': FIGURES,
                    'runs': {io: {n: {str(r): m for r, m in per.items()}
                                  for n, per in by.items()} for io, by in runs.items()},
