@@ -27,12 +27,13 @@ class Md25InputModel:
 
     def __init__(self, period_s, battery_v, accel=md25_output.ACCEL_MAX,
                  tick_s=md25_output.RAMP_TICK_S):
-        """Create for the control period (s), the battery (V, the ramp's scale), the tick."""
+        """Create for the control period (s), the battery (V, the bytes' scale), the tick."""
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f'period_s must be positive, got {period_s}')
-        self._step_v = md25_output.speed_to_volts(accel, battery_v)
-        if not (math.isfinite(self._step_v) and self._step_v > 0.0):
+        if not (math.isfinite(battery_v) and battery_v > 0.0):
             raise ValueError(f'battery_v must be positive, got {battery_v}')
+        self._accel = accel
+        self._battery_v = float(battery_v)
         self._phases_s = [(i + 0.5) * tick_s / PHASES for i in range(PHASES)]
         self._period_s = float(period_s)
         self._tick_s = float(tick_s)
@@ -40,7 +41,9 @@ class Md25InputModel:
 
     def reset(self):
         """Start from a stopped board (both outputs 0)."""
-        self._outputs = [[0.0, 0.0] for _ in range(PHASES)]
+        # The volts given are whole bytes already: the replicas do not round again.
+        self._stages = [[md25_output.Md25OutputStage(self._accel, quantise=False)
+                         for _ in range(2)] for _ in range(PHASES)]
         self._count = 0
 
     def period(self, volts_l, volts_r):
@@ -49,25 +52,29 @@ class Md25InputModel:
 
         Call once per control period with the volts of the bytes written at its start.
         """
+        battery = self._battery_v
+        targets = (md25_output.volts_to_speed(volts_l, battery, quantise=False),
+                   md25_output.volts_to_speed(volts_r, battery, quantise=False))
         period = self._period_s
         tick = self._tick_s
-        step = self._step_v
         t0 = self._count * period
         t1 = t0 + period
         self._count += 1
         sums = [0.0, 0.0]
-        for out, phase in zip(self._outputs, self._phases_s):
-            t = t0
-            at = phase + math.ceil((t0 - phase) / tick - 1e-9) * tick
-            while at < t1 - 1e-12:
-                # Each tick of this phase within the period: the output before it counts
-                # for the time up to it, then it ramps toward the command.
-                for k, target in ((0, volts_l), (1, volts_r)):
-                    sums[k] += out[k] * (at - t)
-                    out[k] = min(max(target, out[k] - step), out[k] + step)
-                t = at
-                at += tick
-            sums[0] += out[0] * (t1 - t)
-            sums[1] += out[1] * (t1 - t)
+        for stages, phase in zip(self._stages, self._phases_s):
+            first = phase + math.ceil((t0 - phase) / tick - 1e-9) * tick
+            for k, stage in enumerate(stages):
+                stage.set_target(targets[k])
+                t = t0
+                at = first
+                while at < t1 - 1e-12:
+                    # Each tick of this phase within the period: the output before it
+                    # counts for the time up to it, then the board ramps toward the byte.
+                    sums[k] += stage.output * (at - t)
+                    stage.advance(tick)
+                    t = at
+                    at += tick
+                sums[k] += stage.output * (t1 - t)
         scale = 1.0 / (PHASES * period)
-        return sums[0] * scale, sums[1] * scale
+        return (md25_output.speed_to_volts(sums[0] * scale, battery),
+                md25_output.speed_to_volts(sums[1] * scale, battery))
