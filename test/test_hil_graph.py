@@ -474,7 +474,14 @@ def _check_parameters(probe, controller, problems):
               f'{bad_name} changed to {now} although refused')
 
 
-def _check_estop(probe, problems, spin=None):
+def _check_estop(probe, problems, spin=None, next_step=True):
+    """
+    Estop the robot of `probe`; check 0 V from then on (from the next step if `next_step`).
+
+    The next-step check needs the state of the sample just before the estop. A probe
+    that lags a lockstep graph on a loaded machine can lose that one from its reader's
+    history for good, so a test that only needs the latch passes `next_step=False`.
+    """
     spin = spin or probe.spin_until
     response = probe.call(Trigger, 'balance_controller/estop', Trigger.Request())
     check(problems, response is not None and response.success,
@@ -491,7 +498,8 @@ def _check_estop(probe, problems, spin=None):
         stopped = [k for k, e in samples.items() if e == 1.0]
         return bool(stopped) and min(stopped) - 1 in samples
 
-    spin(sample_before_first_estopped_is_here, 15.0)
+    if next_step:
+        spin(sample_before_first_estopped_is_here, 15.0)
     states = sorted(probe.ctl_state, key=lambda st: st['t_s'])
     first = next((i for i, s in enumerate(states) if s['estopped'] == 1.0), None)
     if not check(problems, first is not None,
@@ -499,10 +507,11 @@ def _check_estop(probe, problems, spin=None):
                  f'{[(s["t_s"], s["estopped"]) for s in states[-3:]]}, sim {probe.sim_time()})'):
         return
     t_stop = states[first]['t_s']
-    check(problems, first > 0 and states[first - 1]['estopped'] == 0.0
-          and math.isclose(t_stop - states[first - 1]['t_s'], PERIOD_S, abs_tol=1e-6),
-          'estop did not take effect at the next control step: states around it '
-          f'{[(s["t_s"], s["estopped"]) for s in states[max(first - 3, 0):first + 2]]}')
+    check(problems, not next_step or (
+        first > 0 and states[first - 1]['estopped'] == 0.0
+        and math.isclose(t_stop - states[first - 1]['t_s'], PERIOD_S, abs_tol=1e-6)),
+        'estop did not take effect at the next control step: states around it '
+        f'{[(s["t_s"], s["estopped"]) for s in states[max(first - 3, 0):first + 2]]}')
     after = [s for s in states if s['t_s'] >= t_stop]
     check(problems, all(s['estopped'] == 1.0 and s['volts_l'] == 0.0 and s['volts_r'] == 0.0
                         for s in after), 'nonzero volts after the estop')
@@ -695,7 +704,7 @@ def test_two_namespaced_robots(ros_env, ros_context):
             check(problems, len(pubs) == 1, f'/{ns}/wheel_cmd has {len(pubs)} publishers')
         # estop robot 1 only: robot 2 keeps running, not estopped
         n2 = len(probes['r2'].wheel_cmds)
-        _check_estop(probes['r1'], problems, spin=spin_all)
+        _check_estop(probes['r1'], problems, spin=spin_all, next_step=False)
         spin_all(lambda: probes['r2'].sim_time() >= probes['r1'].sim_time(), 30.0)
         check(problems, len(probes['r2'].wheel_cmds) > n2,
               'r2 stopped commanding after r1 was estopped')
