@@ -69,6 +69,26 @@ def test_pairing_steps_once_per_matching_sample_and_answers_a_resend():
     assert pairing.decide().action == 'wait'
 
 
+def test_pairing_tells_a_restarted_sensor_side_from_a_stray_sample():
+    pairing = SamplePairing()
+    for stamp_ns in (10_000, 15_000):
+        pairing.put_wheels((0.0, 0.0), stamp_ns)
+        pairing.put_tilt(TILT, None, stamp_ns)
+        assert pairing.decide().action == 'step'
+        pairing.computed(stamp_ns)
+    # Its clock began again: samples from 0 on, older than the last one computed.
+    actions = []
+    for stamp_ns in (0, 5, 10):
+        pairing.put_wheels((0.0, 0.0), stamp_ns)
+        pairing.put_tilt(TILT, None, stamp_ns)
+        actions.append(pairing.decide().action)
+    assert actions == ['wait', 'wait', 'restart'] and pairing.restarts == 1
+    pairing.computed(10)
+    pairing.put_wheels((0.0, 0.0), 15)
+    pairing.put_tilt(TILT, None, 15)
+    assert pairing.decide().action == 'step'
+
+
 def test_pairing_keeps_the_newer_half_of_a_mismatch():
     pairing = SamplePairing()
     pairing.put_wheels((0.0, 0.0), 10)

@@ -336,6 +336,25 @@ class BalanceLoop:
         return (ref[0], ref[1], min(max(ref[2], -limit), limit),
                 min(max(ref[3], -limit), limit))
 
+    def predict_missed(self, periods, battery_v=None):
+        """
+        Advance the estimator over `periods` control periods whose samples never came.
+
+        The filter predicts one period per step; stepping on sample stamps, a lost sample
+        is a period without a step, and the motor board held the last command through it.
+        """
+        if not self._initialised:
+            return
+        battery = battery_v if battery_v is not None else self.vehicle.motor_battery_voltage
+        held = tuple(md25_output.quantised_volts(v, battery) for v in self._last_volts)
+        q = self.payload.target_m if math.isfinite(self.payload.target_m) else 0.0
+        for _ in range(int(periods)):
+            self.estimate = self.estimator.update(None, None, held, q)
+
+    def restart_estimate(self):
+        """Start the estimator afresh on the next sample, as on the first (after a long gap)."""
+        self._initialised = False
+
     def _applied_volts(self, m):
         if m.applied_volts is not None:
             return tuple(float(v) for v in m.applied_volts)

@@ -16,11 +16,18 @@ import dataclasses
 from twowheel_ros.control.control_loop import Measurement
 
 NS_PER_S = 1_000_000_000
+# Complete samples in a row older than the last one computed: the sensor side restarted
+# (its clock began again). One alone is a stray, ignored.
+RESTART_SAMPLES = 3
 
 
 @dataclasses.dataclass(frozen=True)
 class SampleDecision:
-    """What to do with the messages in: `step` at stamp_ns, `resend` the last command, or wait."""
+    """
+    What to do with the messages in: `step` at stamp_ns, `resend` the last command, or wait.
+
+    `restart`: the sensor side's time began again at stamp_ns (a restarted driver or sim).
+    """
 
     action: str
     stamp_ns: int = None
@@ -43,6 +50,8 @@ class SamplePairing:
         self.last_computed_ns = None
         self.mismatches = 0
         self.resends = 0
+        self.restarts = 0
+        self._older_in_a_row = 0
 
     @property
     def ready(self):
@@ -88,7 +97,13 @@ class SamplePairing:
             if wheel_ns == last:
                 self.resends += 1
                 return SampleDecision('resend', wheel_ns)
-            return WAIT
+            self._older_in_a_row += 1
+            if self._older_in_a_row < RESTART_SAMPLES:
+                return WAIT
+            self._older_in_a_row = 0
+            self.restarts += 1
+            return SampleDecision('restart', wheel_ns)
+        self._older_in_a_row = 0
         return SampleDecision('step', wheel_ns)
 
     def computed(self, stamp_ns):

@@ -107,6 +107,9 @@ from twowheel_ros.ros.infra.qos import qos_for
 from twowheel_ros.ros.infra.trajectory_wire import CdrTrajectorySource
 
 NS_PER_S = 1_000_000_000
+# Lost samples the estimator is predicted over before a step; after a longer gap it
+# starts again from the sample.
+MAX_MISSED_PERIODS = 20
 TILT_SOURCES = ('auto', 'imu', 'loop')
 
 NODE_PARAMS = (
@@ -249,6 +252,7 @@ class BalanceControllerNode(GraphNode):
         self._odom_schedule = PublishSchedule()
         self._state_schedule = PublishSchedule()
         self.steps = 0
+        self.gaps = 0
         self._enable_pending = s['enable_on_start']
         self._reported_input_counts = (0, 0)
         self._cmd_vel_type = TwistStamped if s['enable_stamped_cmd_vel'] else Twist
@@ -493,8 +497,33 @@ class BalanceControllerNode(GraphNode):
         if decision.action == 'resend' and self._last_cmd is not None:
             self._payload_pub.publish(Float64(data=float(self._last_payload_target)))
             self._cmd_pub.publish(self._last_cmd)
+        elif decision.action == 'restart':
+            # A restarted sensor side must find the motors at 0 V, never the old command.
+            t_s = decision.stamp_ns / NS_PER_S
+            last_s = self.pairing.last_computed_ns / NS_PER_S
+            self.loop.supervisor.trip(t_s, f'sample time went back from {last_s:.3f} s to '
+                                           f'{t_s:.3f} s: the sensor side restarted')
+            self._step(t_s, decision.stamp_ns)
         elif decision.action == 'step':
+            self._bridge_gap(decision.stamp_ns)
             self._step(decision.stamp_ns / NS_PER_S, decision.stamp_ns)
+
+    def _bridge_gap(self, stamp_ns):
+        """Predict the estimator over the samples lost before `stamp_ns`, or restart it."""
+        last_ns = self.pairing.last_computed_ns
+        if last_ns is None:
+            return
+        missed = round((stamp_ns - last_ns) / (self.loop.period_s * NS_PER_S))
+        if 1 < missed <= MAX_MISSED_PERIODS:
+            self.loop.predict_missed(missed - 1)
+        elif missed > MAX_MISSED_PERIODS:
+            # A frozen controller or a long loss: a prediction that long knows nothing of a
+            # fall, so the estimate starts again from this sample (the tilt limit judges it).
+            self.loop.restart_estimate()
+            self.gaps += 1
+            self.get_logger().warning(
+                f'{(stamp_ns - last_ns) / NS_PER_S:.3f} s without a complete sample (more '
+                f'than {MAX_MISSED_PERIODS} periods): tilt estimate started again')
 
     def _step(self, t_s, sample_ns):
         wall0 = self._wall_clock()
@@ -587,6 +616,7 @@ class BalanceControllerNode(GraphNode):
         values = {'controller': loop.params['controller'], 'source': status.get('source', ''),
                   'lockstep': self.settings['lockstep'], 'resends': self.pairing.resends,
                   'sample_mismatches': self.pairing.mismatches,
+                  'sensor_restarts': self.pairing.restarts, 'sample_gaps': self.gaps,
                   'nominal_period_ms': 1e3 * self.timing.period_s, **timing}
         stamp = conversions.stamp_from_ns(round(self._now_s() * NS_PER_S))
         diags = [conversions.diagnostic_status(

@@ -23,11 +23,14 @@ from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
 
+from twowheel_ros.faults.verdicts import DIAG_ERROR
 from twowheel_ros.faults.verdicts import DIAG_WARN
 from twowheel_ros.faults.verdicts import judge_ride_through
 from twowheel_ros.faults.verdicts import judge_safe_stop
+from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
 from twowheel_ros.ros.balance_controller_node import state_fields
+from twowheel_ros.ros.faults.process_graph import ProcessGraph
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
@@ -112,6 +115,222 @@ def sensor_loss(fraction, seed=1):
     return result('processes', f'DDS loses {fraction:.0%} of joint_states and imu/data '
                   'at the controller', 'rides through upright; the loss counted on diagnostics',
                   passed, observed, trace.detect_s(0.0), trace.safe_stop_s(0.0))
+
+
+# Separate processes in real time: start-up takes wall seconds on a loaded machine.
+STARTUP_TIMEOUT_S = 60.0
+# Steady seconds of the graph after a fault, and after a restarted node reports.
+WATCH_S = 1.5
+# Diagnostics every 50 ms: the reports sample the board's output this often.
+_FAST_DIAG = {'diagnostics_period': 0.05}
+_EMULATED = {node: dict(_FAST_DIAG, transport='emulator')
+             for node in ('md25_driver', 'sca3000_imu', 'linear_actuator')}
+# The controller's stale-data trip (supervisor sensor_timeout 0.1 s) plus a few periods.
+DRIVER_LOSS_DETECT_S = 0.2
+
+
+def _balancing(graph):
+    """Wait until the controller has commanded 200 steps untripped; return a failure text."""
+    probe = graph.probe
+    if not graph.spin_until(lambda: len(probe.wheel_cmds) >= 200 and probe.states,
+                            STARTUP_TIMEOUT_S):
+        return (f'the graph did not start within {STARTUP_TIMEOUT_S:g} s '
+                f'({len(probe.wheel_cmds)} wheel_cmds); its output: {graph.tail(5)}')
+    if probe.states[-1][1].get('tripped', 0.0) > 0.5:
+        return 'the controller was tripped before the fault'
+    return None
+
+
+def _reported(probe, node, since_s):
+    """Wait for a diagnostics status of `node` from `since_s` on (a restarted node is up)."""
+    return probe.spin_until(lambda: probe.statuses(f'{node}:', since_s), STARTUP_TIMEOUT_S)
+
+
+def _first_trip(probe, since_s):
+    """Return (t_s, reason) of the first ERROR of the control loop or error log from since_s."""
+    events = [e for e in probe.statuses('control loop', since_s) if e.level >= DIAG_ERROR]
+    events += [e for e in probe.logs if e.t_s >= since_s and e.level >= 40
+               and e.source == 'balance_controller']
+    first = min(events, key=lambda e: e.t_s, default=None)
+    return (None, '') if first is None else (first.t_s, first.text)
+
+
+def _board_volts(probe, since_s):
+    """Return [(t_s, worst |V|)] of the MD25 statuses (real board output) from `since_s`."""
+    rows = []
+    for e in probe.statuses('md25_driver: MD25', since_s):
+        try:
+            rows.append((e.t_s, max(abs(float(e.values.get('volts_left', 'nan'))),
+                                    abs(float(e.values.get('volts_right', 'nan'))))))
+        except ValueError:
+            continue
+    return rows
+
+
+def _zero_from(rows):
+    """Return the first time from which every (t, |V|) row is 0 V, else None."""
+    t_zero = None
+    for t_s, volts in rows:
+        if volts > 0.0 or math.isnan(volts):
+            t_zero = None
+        elif t_zero is None:
+            t_zero = t_s
+    return t_zero
+
+
+def driver_killed_and_restarted():
+    """SIGKILL md25_driver in the robot graph (emulated parts), then start it again."""
+    fault = ('md25_driver killed (SIGKILL) and restarted: robot graph on the emulators, '
+             'separate processes, real time')
+    expected = (f'the controller trips on the stale encoders within {DRIVER_LOSS_DETECT_S:g} s '
+                'and latches at 0 V (reason on diagnostics and in the log); the restarted '
+                'driver comes up at 0 V and stays there')
+    with ProcessGraph('robot', dict(_EMULATED, balance_controller=_FAST_DIAG)) as graph:
+        failure = _balancing(graph)
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        graph.kill('md25_driver')
+        graph.spin_for(WATCH_S)
+        restart = probe.now_s()
+        graph.restart('md25_driver')
+        up = _reported(probe, 'md25_driver', restart)
+        graph.spin_for(WATCH_S)
+        end = probe.now_s()
+    t_trip, reason = _first_trip(probe, onset)
+    cmds = [(t, max(abs(left), abs(right))) for t, left, right in probe.wheel_cmds
+            if t >= onset]
+    t_zero = _zero_from(cmds)
+    board = _board_volts(probe, restart)
+    latched = bool(probe.states) and probe.states[-1][1].get('tripped', 0.0) > 0.5
+    detect = None if t_trip is None else t_trip - onset
+    worst_board = max((v for _, v in board), default=math.nan)
+    passed = (up and detect is not None and detect <= DRIVER_LOSS_DETECT_S and latched
+              and t_zero is not None and t_zero <= t_trip + 0.05 and board
+              and worst_board == 0.0)
+    observed = (f'trip after {"none" if detect is None else f"{detect:.3f} s"} ({reason}); '
+                f'controller commands 0 V from {_since(t_zero, onset)} to the end '
+                f'({len(cmds)} commands), {"latched" if latched else "NOT latched"} at '
+                f'{end - onset:.1f} s; restarted driver '
+                f'{"reported" if up else "did not report"}: {len(board)} reports, worst '
+                f'board output {worst_board:.2f} V')
+    return result('processes', fault, expected, passed, observed, detect,
+                  None if t_zero is None else max(0.0, t_zero - onset))
+
+
+def _since(t_s, onset_s):
+    return 'never' if t_s is None else f'{t_s - onset_s:+.3f} s'
+
+
+def sim_killed_and_restarted():
+    """SIGKILL the sim in the real-time sim graph, then start it again."""
+    fault = 'sim killed (SIGKILL) and restarted: sim graph, separate processes, real time'
+    expected = ('the restarted sim finds the controller latched (reason on diagnostics and in '
+                'the log) answering 0 V; its motors stay at 0 V, no jump')
+    overrides = {'sim': _FAST_DIAG, 'balance_controller': _FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = _balancing(graph)
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        graph.kill('sim')
+        graph.spin_for(WATCH_S)
+        silent = probe.statuses('control loop', onset + 0.5)
+        restart = probe.now_s()
+        graph.restart('sim')
+        up = _reported(probe, 'md25_driver', restart)
+        graph.spin_for(WATCH_S)
+    t_trip, reason = _first_trip(probe, restart)
+    board = _board_volts(probe, restart)
+    worst_board = max((v for _, v in board), default=math.nan)
+    cmds = [max(abs(left), abs(right)) for t, left, right in probe.wheel_cmds if t >= restart]
+    while_dead = silent[-1].text if silent else 'no status'
+    passed = up and t_trip is not None and board and worst_board == 0.0 and not any(cmds)
+    observed = (f'while the sim was dead the control loop status said: {while_dead!r}; '
+                f'after the restart: {"trip: " + reason if t_trip else "no trip"}, '
+                f'{len(cmds)} commands (worst {max(cmds, default=0.0):.2f} V), '
+                f'{len(board)} board reports, worst board output {worst_board:.2f} V')
+    return result('processes', fault, expected, passed, observed,
+                  None if t_trip is None else t_trip - restart, None)
+
+
+# The motor side's command timeout (config/sim.yaml) plus its ramp and one report.
+COMMAND_LOSS_STOP_WALL_S = 0.4
+
+
+def controller_process_lost(frozen):
+    """SIGKILL or SIGSTOP balance_controller in the real-time sim graph (SIGCONT after)."""
+    how = 'frozen (SIGSTOP, SIGCONT after 1.5 s)' if frozen else 'killed (SIGKILL)'
+    fault = f'balance_controller {how}: sim graph, separate processes, real time'
+    expected = (f'the motor side stops at 0 V within {COMMAND_LOSS_STOP_WALL_S:g} s (its '
+                'command timeout, WARN); ' + (
+                    'the woken controller trips on the fallen robot, never drives it'
+                    if frozen else 'stays at 0 V'))
+    overrides = {'sim': _FAST_DIAG, 'balance_controller': _FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = _balancing(graph)
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        if frozen:
+            graph.signal('balance_controller', signal.SIGSTOP)
+        else:
+            graph.kill('balance_controller')
+        graph.spin_for(WATCH_S)
+        woken = probe.now_s()
+        if frozen:
+            graph.signal('balance_controller', signal.SIGCONT)
+        graph.spin_for(WATCH_S)
+    warn = [e for e in probe.statuses('md25_driver: MD25', onset) if e.level >= DIAG_WARN]
+    detect = None if not warn else warn[0].t_s - onset
+    board = _board_volts(probe, onset)
+    stopped = _zero_from([row for row in board if row[0] < woken])
+    after = [v for t, v in board if t >= woken]
+    cmds = [max(abs(left), abs(right)) for t, left, right in probe.wheel_cmds if t >= woken]
+    t_trip, reason = _first_trip(probe, woken) if frozen else (None, '')
+    stop_s = None if stopped is None else stopped - onset
+    passed = (stop_s is not None and stop_s <= COMMAND_LOSS_STOP_WALL_S
+              and max(after, default=0.0) == 0.0
+              and (not frozen or t_trip is not None and max(cmds, default=0.0) == 0.0))
+    observed = (f'board at 0 V after {"never" if stop_s is None else f"{stop_s:.3f} s"}'
+                f'{f" ({warn[0].text})" if warn else ""}; fell: '
+                f'{"yes" if probe.on_roller else "no"}')
+    if frozen:
+        observed += (f'; woken: {"trip: " + reason if t_trip else "no trip"}, {len(cmds)} '
+                     f'commands, worst {max(cmds, default=0.0):.2f} V, worst board output '
+                     f'{max(after, default=0.0):.2f} V')
+    return result('processes', fault, expected, passed, observed, detect, stop_s)
+
+
+def relay_loss(fraction, duration_s=5.0):
+    """Lose `fraction` of joint_states and imu/data on a DDS hop between sim and controller."""
+    fault = (f'DDS loses {fraction:.0%} of joint_states and imu/data between the sim and '
+             'balance_controller processes (a relay process drops them), real time')
+    expected = 'rides through upright; the incomplete samples counted on diagnostics'
+    overrides = {'sim': _FAST_DIAG, 'balance_controller': _FAST_DIAG}
+    with ProcessGraph('sim', overrides, relay_loss=fraction) as graph:
+        failure = _balancing(graph)
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        # The loss runs from the start; the row counts from the first balancing steps on.
+        graph.spin_for(duration_s)
+        states = [f for t, f in probe.states if t >= onset]
+    tripped = any(f.get('tripped', 0.0) > 0.5 for f in states)
+    worst = probe.worst_tilt_rad(onset)
+    diag = probe.statuses('control loop', onset)
+    mismatches = diag[-1].values.get('sample_mismatches', '?') if diag else '?'
+    fell = probe.on_roller or worst > UPRIGHT_TILT_RAD
+    passed = not fell and not tripped and diag
+    observed = (f'{"FELL" if fell else "upright"} (worst tilt {math.degrees(worst):.2f} deg), '
+                f'{"tripped" if tripped else "not tripped"}, {len(states) / duration_s:.0f} '
+                f'controller steps/s; relayed {sum(probe.relayed.values())}, lost '
+                f'{sum(probe.lost.values())}; sample_mismatches on diagnostics: {mismatches}')
+    return result('processes', fault, expected, passed, observed, None, None)
 
 
 _BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n'
@@ -248,5 +467,11 @@ def process_rows():
         ('controller restarted', controller_restarted),
         ('DDS loss 10 %', lambda: sensor_loss(0.1)),
         ('DDS loss 30 %', lambda: sensor_loss(0.3)),
+        ('balance_controller process killed', lambda: controller_process_lost(False)),
+        ('balance_controller process frozen', lambda: controller_process_lost(True)),
+        ('md25_driver killed and restarted', driver_killed_and_restarted),
+        ('sim killed and restarted', sim_killed_and_restarted),
+        ('DDS loss 10 % between processes', lambda: relay_loss(0.1)),
+        ('DDS loss 30 % between processes', lambda: relay_loss(0.3)),
         ('CPU starvation', cpu_starvation),
     )
