@@ -11,6 +11,9 @@ load does not change it).
 """
 
 import math
+import subprocess
+import sys
+import threading
 import time
 
 from geometry_msgs.msg import Twist
@@ -27,6 +30,10 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
 
+from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
+from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
+from twowheel_ros.ros.faults.process_graph import FAST_DIAG
+from twowheel_ros.ros.faults.process_graph import ProcessGraph
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
 from twowheel_ros.ros.infra import conversions
@@ -267,6 +274,79 @@ def _short(msg, limit=160):
     return text if len(text) <= limit else text[:limit] + '...'
 
 
+FLOOD_HZ = 10_000.0
+FLOOD_S = 2.0
+# Held by the controller through the flood: this share of its nominal step rate.
+FLOOD_RATE_SHARE = 0.9
+
+
+def _lines(stream, into):
+    for line in stream:
+        into.append((time.monotonic(), line.strip()))
+
+
+def cmd_vel_flood():
+    """Flood cmd_vel at 10 kHz for 2 s from a process of its own at the real-time sim graph."""
+    fault = (f'cmd_vel flood: zero Twists at {FLOOD_HZ:.0f} msg/s for {FLOOD_S:g} s from '
+             'another process, sim graph in real time')
+    expected = (f'upright, the controller at {FLOOD_RATE_SHARE:.0%} of its step rate or more, '
+                'the excess dropped unread, counted on diagnostics and logged')
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = graph.balancing()
+        if failure:
+            return result('bad input', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        lines = []
+        flood = subprocess.Popen(
+            [sys.executable, '-m', 'twowheel_ros.ros.faults.flood', '--namespace',
+             graph.namespace, '--rate', str(FLOOD_HZ), '--duration', str(FLOOD_S)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        reader = threading.Thread(target=_lines, args=(flood.stdout, lines), daemon=True)
+        reader.start()
+        cpu = []
+        try:
+            graph.spin_until(lambda: lines, 60.0)
+            cpu.append((time.monotonic(), graph.cpu_s('balance_controller')))
+            graph.spin_until(lambda: flood.poll() is not None, 60.0)
+            cpu.append((time.monotonic(), graph.cpu_s('balance_controller')))
+            graph.spin_for(1.0)
+            cpu.append((time.monotonic(), graph.cpu_s('balance_controller')))
+        finally:
+            if flood.poll() is None:
+                flood.kill()
+            flood.wait()
+            reader.join(timeout=5.0)
+    starts = [t for t, line in lines if line == 'flooding']
+    report = next((line for _, line in lines if line.startswith('sent')), 'no report')
+    if not starts:
+        return result('bad input', fault, expected, False,
+                      f'the flood did not start: {lines[-3:]}', None, None)
+    t0 = starts[0] - probe.t0
+    t1 = t0 + FLOOD_S
+    steps = sum(1 for t, _ in probe.states if t0 <= t <= t1)
+    rate_hz = steps / FLOOD_S
+    nominal_hz = 1.0 / CONTROL_PERIOD_S
+    worst = probe.worst_tilt_rad(t0)
+    inputs = probe.statuses('balance_controller: inputs', t0)
+    dropped = inputs[-1].values.get('cmd_vel dropped (rate limit)', '?') if inputs else '?'
+    accepted = inputs[-1].values.get('cmd_vel accepted', '?') if inputs else '?'
+    logs = [e for e in probe.logs if e.t_s >= t0 and 'cmd_vel' in e.text and e.level >= 30]
+    upright = not probe.on_roller and worst < UPRIGHT_TILT_RAD
+    counted = dropped not in ('?', '0')
+    passed = upright and rate_hz >= FLOOD_RATE_SHARE * nominal_hz and counted and logs
+    share = [(cpu_b - cpu_a) / (wall_b - wall_a)
+             for (wall_a, cpu_a), (wall_b, cpu_b) in zip(cpu, cpu[1:])]
+    observed = (f'flood {report}: controller {rate_hz:.0f} steps/s of {nominal_hz:.0f}, '
+                f'its process at {share[0]:.0%} of a core during the flood and '
+                f'{share[1]:.0%} in the second after, '
+                f'{"upright" if upright else "FELL"} (worst tilt {math.degrees(worst):.2f} '
+                f'deg); on diagnostics cmd_vel accepted {accepted}, dropped {dropped}; '
+                f'{len(logs)} log lines{f" (first: {logs[0].text})" if logs else ""}')
+    detect = None if not logs else logs[0].t_s - t0
+    return result('bad input', fault, expected, passed, observed, detect, None)
+
+
 REFUSED = ('refused with a log line naming the topic, the robot keeps balancing, '
            'every sample answered, no callback over half the control period')
 
@@ -311,4 +391,5 @@ def bad_input_rows():
             'payload/target', Float64, lambda g: bad_setpoints(), ('payload/target',)),
         row('sim/disturbance: non-finite force or height (hypothesis)', 'sim/disturbance',
             WrenchStamped, lambda g: bad_wrenches(), ('sim/disturbance',), examples=6),
+        ('cmd_vel: 10 kHz flood', cmd_vel_flood),
     )

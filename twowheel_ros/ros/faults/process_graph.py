@@ -35,6 +35,10 @@ from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.qos import qos_for
 
 _GRAPH_NUMBERS = itertools.count(1)
+# Start-up takes wall seconds on a loaded machine.
+STARTUP_TIMEOUT_S = 60.0
+# Diagnostics every 50 ms: the reports sample the board's output this often.
+FAST_DIAG = {'diagnostics_period': 0.05}
 # The sensor topics a relay carries, and the prefix the sensor side publishes them under.
 RELAYED_TOPICS = (('joint_states', JointState), ('imu/data', Imu))
 RELAY_PREFIX = 'fault_relay'
@@ -99,6 +103,13 @@ class ProcessGraph:
         except ProcessLookupError:
             pass
 
+    def cpu_s(self, name):
+        """Return the CPU seconds (user + system) node `name`'s process has used so far."""
+        with open(f'/proc/{self._sets[name].pids[name]}/stat') as stream:
+            fields = stream.read().rsplit(')', 1)[1].split()
+        # Fields 14 and 15 of proc(5) (utime, stime), counted after the command name.
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
     def kill(self, name):
         """SIGKILL node `name` (no shutdown hook runs) and reap it."""
         self.signal(name, signal.SIGKILL)
@@ -109,6 +120,17 @@ class ProcessGraph:
         if name in self._sets:
             self.kill(name)
         self.start(name)
+
+    def balancing(self):
+        """Wait until the controller has commanded 200 steps untripped; return a failure text."""
+        probe = self.probe
+        if not self.spin_until(lambda: len(probe.wheel_cmds) >= 200 and probe.states,
+                               STARTUP_TIMEOUT_S):
+            return (f'the graph did not start within {STARTUP_TIMEOUT_S:g} s '
+                    f'({len(probe.wheel_cmds)} wheel_cmds); its output: {self.tail(5)}')
+        if probe.states[-1][1].get('tripped', 0.0) > 0.5:
+            return 'the controller was tripped before the fault'
+        return None
 
     def spin_until(self, done, timeout_s):
         """Spin the probe until done() or `timeout_s` wall seconds; return done()."""

@@ -30,7 +30,9 @@ from twowheel_ros.faults.verdicts import judge_safe_stop
 from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
 from twowheel_ros.ros.balance_controller_node import state_fields
+from twowheel_ros.ros.faults.process_graph import FAST_DIAG
 from twowheel_ros.ros.faults.process_graph import ProcessGraph
+from twowheel_ros.ros.faults.process_graph import STARTUP_TIMEOUT_S
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
@@ -117,28 +119,12 @@ def sensor_loss(fraction, seed=1):
                   passed, observed, trace.detect_s(0.0), trace.safe_stop_s(0.0))
 
 
-# Separate processes in real time: start-up takes wall seconds on a loaded machine.
-STARTUP_TIMEOUT_S = 60.0
+_EMULATED = {node: dict(FAST_DIAG, transport='emulator')
+             for node in ('md25_driver', 'sca3000_imu', 'linear_actuator')}
 # Steady seconds of the graph after a fault, and after a restarted node reports.
 WATCH_S = 1.5
-# Diagnostics every 50 ms: the reports sample the board's output this often.
-_FAST_DIAG = {'diagnostics_period': 0.05}
-_EMULATED = {node: dict(_FAST_DIAG, transport='emulator')
-             for node in ('md25_driver', 'sca3000_imu', 'linear_actuator')}
 # The controller's stale-data trip (supervisor sensor_timeout 0.1 s) plus a few periods.
 DRIVER_LOSS_DETECT_S = 0.2
-
-
-def _balancing(graph):
-    """Wait until the controller has commanded 200 steps untripped; return a failure text."""
-    probe = graph.probe
-    if not graph.spin_until(lambda: len(probe.wheel_cmds) >= 200 and probe.states,
-                            STARTUP_TIMEOUT_S):
-        return (f'the graph did not start within {STARTUP_TIMEOUT_S:g} s '
-                f'({len(probe.wheel_cmds)} wheel_cmds); its output: {graph.tail(5)}')
-    if probe.states[-1][1].get('tripped', 0.0) > 0.5:
-        return 'the controller was tripped before the fault'
-    return None
 
 
 def _reported(probe, node, since_s):
@@ -185,8 +171,8 @@ def driver_killed_and_restarted():
     expected = (f'the controller trips on the stale encoders within {DRIVER_LOSS_DETECT_S:g} s '
                 'and latches at 0 V (reason on diagnostics and in the log); the restarted '
                 'driver comes up at 0 V and stays there')
-    with ProcessGraph('robot', dict(_EMULATED, balance_controller=_FAST_DIAG)) as graph:
-        failure = _balancing(graph)
+    with ProcessGraph('robot', dict(_EMULATED, balance_controller=FAST_DIAG)) as graph:
+        failure = graph.balancing()
         if failure:
             return result('processes', fault, expected, False, failure, None, None)
         probe = graph.probe
@@ -228,9 +214,9 @@ def sim_killed_and_restarted():
     fault = 'sim killed (SIGKILL) and restarted: sim graph, separate processes, real time'
     expected = ('the restarted sim finds the controller latched (reason on diagnostics and in '
                 'the log) answering 0 V; its motors stay at 0 V, no jump')
-    overrides = {'sim': _FAST_DIAG, 'balance_controller': _FAST_DIAG}
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
     with ProcessGraph('sim', overrides) as graph:
-        failure = _balancing(graph)
+        failure = graph.balancing()
         if failure:
             return result('processes', fault, expected, False, failure, None, None)
         probe = graph.probe
@@ -268,9 +254,9 @@ def controller_process_lost(frozen):
                 'command timeout, WARN); ' + (
                     'the woken controller trips on the fallen robot, never drives it'
                     if frozen else 'stays at 0 V'))
-    overrides = {'sim': _FAST_DIAG, 'balance_controller': _FAST_DIAG}
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
     with ProcessGraph('sim', overrides) as graph:
-        failure = _balancing(graph)
+        failure = graph.balancing()
         if failure:
             return result('processes', fault, expected, False, failure, None, None)
         probe = graph.probe
@@ -310,9 +296,9 @@ def relay_loss(fraction, duration_s=5.0):
     fault = (f'DDS loses {fraction:.0%} of joint_states and imu/data between the sim and '
              'balance_controller processes (a relay process drops them), real time')
     expected = 'rides through upright; the incomplete samples counted on diagnostics'
-    overrides = {'sim': _FAST_DIAG, 'balance_controller': _FAST_DIAG}
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
     with ProcessGraph('sim', overrides, relay_loss=fraction) as graph:
-        failure = _balancing(graph)
+        failure = graph.balancing()
         if failure:
             return result('processes', fault, expected, False, failure, None, None)
         probe = graph.probe
