@@ -4,7 +4,8 @@ The fault matrix: `make faults` (`python -m twowheel_ros.ros.fault_matrix`).
     python -m twowheel_ros.ros.fault_matrix [--out DIR] [--fast] [--only WORD]
 
 Runs every row (`twowheel_ros.faults.catalogue` on the simulated rig, and the graph
-rows of `twowheel_ros.ros.faults`: bad input, parameters, processes, disturbances)
+rows of `twowheel_ros.ros.faults`: bad input, services, parameters, processes,
+disturbances)
 and writes DIR/faults.json and DIR/faults.md (default report/faults). `--fast` runs
 the subset `make test` checks; `--only` the rows whose fault text holds WORD. The
 exit status is 0 when the matrix was written, whatever the rows show: failing rows
@@ -27,16 +28,18 @@ from twowheel_ros.ros.faults.disturbance_rows import disturbance_rows
 from twowheel_ros.ros.faults.parameter_rows import run_parameter_row
 from twowheel_ros.ros.faults.process_rows import process_rows
 from twowheel_ros.ros.faults.rig_rows import run_rig_row
+from twowheel_ros.ros.faults.service_rows import service_rows
 
 # The graph rows of the fast subset (the rig rows mark theirs in the catalogue).
 FAST_ROWS = ('cmd_vel: NaN/inf/huge speeds (hypothesis)', 'wheel_trajectory: 100 000 points',
-             'parameters of balance_controller', 'parameters of sim', 'controller frozen')
+             'parameters of balance_controller', 'parameters of sim', 'controller frozen',
+             'services: enable, estop', 'DDS loss 10 %')
 
 
 def all_rows(fast=False):
     """Return every row as (name, runner); with `fast`, the `make test` subset."""
     rows = [(row.fault, (lambda r=row: run_rig_row(r)), row.fast) for row in RIG_ROWS]
-    graph_rows = list(bad_input_rows())
+    graph_rows = list(bad_input_rows()) + list(service_rows())
     graph_rows += [(f'parameters of {node}', (lambda n=node: run_parameter_row(n)))
                    for node in ('balance_controller', 'sim')]
     graph_rows += list(process_rows()) + list(disturbance_rows())

@@ -37,6 +37,7 @@ from twowheel_ros.ros.faults.process_graph import ProcessGraph
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
 from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.qos import qos_for
 
 WHEELS = [conversions.LEFT_WHEEL_JOINT, conversions.RIGHT_WHEEL_JOINT]
 # A callback may take at most this share of the control period's CPU.
@@ -96,6 +97,14 @@ def absurd_trajectories(draw):
     size = draw(st.sampled_from([1e6, 1e12, 1e30, -1e30]))
     late = draw(st.sampled_from([0.0, 1e6]))
     return _trajectory(WHEELS, [(0.5 + late, [size, size]), (1.0 + late, [size, -size])])
+
+
+@st.composite
+def competing_trajectories(draw):
+    """Draw a valid, short wheel_trajectory near the start pose (one of two publishers')."""
+    n = draw(st.integers(2, 5))
+    small = st.floats(-0.5, 0.5)
+    return _trajectory(WHEELS, [(0.2 * (k + 1), (draw(small), draw(small))) for k in range(n)])
 
 
 def long_trajectory(points=100_000):
@@ -210,14 +219,18 @@ def _logs_naming(trace, since_s, words):
 
 
 def run_bad_input_row(fault, expected, topic, msg_type, messages, words, samples_between=2,
-                      examples=12, need_log=True):
+                      examples=12, need_log=True, publishers=1):
     """
     Run one bad-input row; `messages(graph)` returns a hypothesis strategy or a list.
 
-    `words`: what a refusal log line must contain (one of them).
+    `words`: what a refusal log line must contain (one of them). With `publishers` > 1
+    the messages go out from that many publishers in turn.
     """
     with SteppedGraph() as graph:
-        pub = graph.publisher(msg_type, topic)
+        pubs = [graph.publisher(msg_type, topic)]
+        for _ in range(publishers - 1):
+            pubs.append(graph.probe.create_publisher(msg_type, topic, qos_for(topic)))
+        graph.wait_matched()
         cost = CallbackCost([graph.sim, graph.controller], topic)
         graph.run(SETTLE_S)
         onset = graph.t_s
@@ -226,7 +239,7 @@ def run_bad_input_row(fault, expected, topic, msg_type, messages, words, samples
         sent = []
 
         def send(msg):
-            pub.publish(msg)
+            pubs[len(sent) % len(pubs)].publish(msg)
             sent.append(msg)
             for _ in range(samples_between):
                 graph.step()
@@ -391,5 +404,11 @@ def bad_input_rows():
             'payload/target', Float64, lambda g: bad_setpoints(), ('payload/target',)),
         row('sim/disturbance: non-finite force or height (hypothesis)', 'sim/disturbance',
             WrenchStamped, lambda g: bad_wrenches(), ('sim/disturbance',), examples=6),
+        row('wheel_trajectory from two publishers in turn, 40 messages/s (hypothesis)',
+            'wheel_trajectory', JointTrajectory, lambda g: competing_trajectories(),
+            ('wheel_trajectory',), samples_between=5, examples=40, publishers=2,
+            expected='the newest in force, the excess over wheel_trajectory_max_rate_hz '
+                     'dropped unread and logged; the robot keeps balancing, every sample '
+                     'answered, no callback over half the control period'),
         ('cmd_vel: 10 kHz flood', cmd_vel_flood),
     )
