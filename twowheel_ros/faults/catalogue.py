@@ -135,12 +135,20 @@ LIMITS = (
     ('payload/target from a second publisher',
      'A huge finite value reaches an integer conversion in the sim payload target '
      'callback. The callback must refuse values beyond the stroke before converting.'),
-    ('DDS loses',
-     'The controller steps only on a complete sample (wheels and tilt of one stamp): a '
-     'sample with a lost half gets no command, the motor side keeps the previous one, '
-     'and a few such periods in a row throw the robot past the tilt limit. Stepping on '
-     'the half in hand with the other held for a period or two, or a transport without '
-     'loss on the sensor topics, is needed.'),
+    ('DDS loses 30%',
+     'The controller steps only on a complete sample (wheels and tilt of one stamp) and '
+     'predicts its tilt filter over the lost ones; at 30 % per topic half the samples '
+     'lack a half, and the filter, which never fuses the half that did arrive, drifts '
+     'until the body falls (on the estimate the sim publishes, tilt_source imu, the '
+     'stepped row stays within 1 degree). Fusing the lone halves of lost samples, or a '
+     'transport '
+     'without loss on the sensor topics, is needed.'),
+    ('same priority',
+     'At the priority of the load the sim and controller processes get the CPU in turns: '
+     'samples and commands arrive in bursts tens of ms late and the body falls although '
+     'the controller keeps about 95 % of its steps. A robot must run its control '
+     'processes above other work (a negative niceness or SCHED_FIFO); the row with the '
+     'graph at niceness -10 shows the loop holding then.'),
     ('payload mass -50%',
      'The controller is designed for the nominal payload: with half the mass the loop '
      'overshoots past the tilt limit during the payload move and trips. Needs gains '

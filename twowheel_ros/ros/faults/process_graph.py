@@ -97,15 +97,18 @@ class ProcessGraph:
 
     def signal(self, name, signum):
         """Send `signum` to node `name`'s process group."""
-        pid = self._sets[name].pids[name]
         try:
-            os.killpg(pid, signum)
+            os.killpg(self.pid(name), signum)
         except ProcessLookupError:
             pass
 
+    def pid(self, name):
+        """Return the process id of node `name`."""
+        return self._sets[name].pids[name]
+
     def cpu_s(self, name):
         """Return the CPU seconds (user + system) node `name`'s process has used so far."""
-        with open(f'/proc/{self._sets[name].pids[name]}/stat') as stream:
+        with open(f'/proc/{self.pid(name)}/stat') as stream:
             fields = stream.read().rsplit(')', 1)[1].split()
         # Fields 14 and 15 of proc(5) (utime, stime), counted after the command name.
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')

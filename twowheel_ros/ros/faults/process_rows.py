@@ -1,12 +1,14 @@
 """
-Process rows of the fault matrix: controller lost or restarted, messages lost, CPU starved.
+Process rows of the fault matrix: controller, driver or sim lost, messages lost, CPU starved.
 
 The first rows run on the stepped graph: a frozen controller is taken out of the
 executor (it runs no more callbacks; its node lives on), a killed one is destroyed
 without its shutdown hook (as after SIGKILL), a restarted one is a new
 `BalanceControllerNode`; message loss drops a seeded fraction of the sensor messages
-the controller receives. The CPU row runs `twowheel_bringup --sim` (separate processes, real
-time) while one busy process per core competes for the CPU.
+the controller receives. The other rows run the graph as separate processes in real
+time (`process_graph.ProcessGraph`): a node killed (SIGKILL), frozen (SIGSTOP) or
+restarted, a relay that loses sensor messages between the sim's process and the
+controller's, and one busy process per core competing for the CPU.
 """
 
 import math
@@ -15,31 +17,20 @@ import random
 import signal
 import subprocess
 import sys
-import time
-
-from diagnostic_msgs.msg import DiagnosticArray
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
-
 from twowheel_ros.faults.verdicts import DIAG_ERROR
 from twowheel_ros.faults.verdicts import DIAG_WARN
 from twowheel_ros.faults.verdicts import judge_ride_through
 from twowheel_ros.faults.verdicts import judge_safe_stop
 from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
-from twowheel_ros.ros.balance_controller_node import state_fields
 from twowheel_ros.ros.faults.process_graph import FAST_DIAG
 from twowheel_ros.ros.faults.process_graph import ProcessGraph
 from twowheel_ros.ros.faults.process_graph import STARTUP_TIMEOUT_S
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
-from twowheel_ros.ros.infra import conversions
-from twowheel_ros.ros.infra.graph_node import GraphNode
-from twowheel_ros.ros.infra.lean_executor import LeanExecutor
-from twowheel_ros.ros.infra.qos import qos_for
 
 ONSET_S = 1.0
 # The MD25 side's command timeout (config/sim.yaml) plus its output ramp to 0 V.
@@ -322,127 +313,78 @@ def relay_loss(fraction, duration_s=5.0):
 _BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n'
 # Held by the graph under starvation: this share of its nominal control rate.
 RATE_SHARE = 0.9
+STARVE_S = 5.0
+# The niceness the graph's processes get in the row that gives them priority.
+GRAPH_NICENESS = -10
 
 
-def cpu_starvation(duration_s=5.0, startup_timeout_s=60.0):
+def _renice(graph, niceness):
+    """Set every process of `graph` to `niceness`; return why it cannot, or None."""
+    try:
+        for name in graph.commands:
+            os.setpriority(os.PRIO_PROCESS, graph.pid(name), niceness)
+    except OSError as exc:
+        return f'cannot set niceness {niceness} ({exc}: needs CAP_SYS_NICE)'
+    return None
+
+
+def cpu_starvation(niceness=None, duration_s=STARVE_S):
     """
-    Run `twowheel_bringup --sim` (real time, separate processes) with a busy process per core.
+    Run the sim graph (real time, separate processes) with a busy process per core.
 
-    The graph runs in a namespace of its own; a probe in this process counts the
-    controller's state messages (one per step), watches the true tilt and roller contact
-    on sim/state and sim/totals, and looks for deadline-miss counts on diagnostics.
+    With `niceness` the graph's processes run at that priority (below 0: above the
+    busy processes, as a robot's control processes would be set up).
     """
     cores = os.cpu_count() or 1
-    namespace = f'/fault_cpu_{os.getpid()}'
-    probe = _RealTimeProbe(namespace)
-    bringup = subprocess.Popen(
-        [sys.executable, '-m', 'twowheel_ros.ros.bringup', '--sim', '--no-trajectory',
-         '--namespace', namespace, '--grace', '3'],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    burners = []
-    try:
-        if not probe.spin_until(lambda: probe.steps >= 200, startup_timeout_s):
-            return result('processes', CPU_FAULT, CPU_EXPECTED, False,
-                          f'the real-time graph did not start within {startup_timeout_s:g} s',
-                          None, None)
-        probe.reset()
+    fault = (f'CPU starvation: one busy process per core ({cores}), sim graph in real time, '
+             + ('same priority' if niceness is None else f'graph at niceness {niceness}'))
+    expected = (f'upright at {RATE_SHARE:.0%} of the control rate or more, or a safe stop '
+                "before a fall; the control loop's deadline misses counted on diagnostics")
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = graph.balancing()
+        if failure is None and niceness is not None:
+            failure = _renice(graph, niceness)
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        graph.spin_for(0.5)
+        onset = probe.now_s()
         burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)])
                    for _ in range(cores)]
-        wall0 = time.monotonic()
-        probe.spin_until(lambda: False, duration_s)
-        wall = time.monotonic() - wall0
-        load = os.getloadavg()[0]
-    finally:
-        for proc in burners:
-            proc.wait()
-        bringup.send_signal(signal.SIGINT)
         try:
-            bringup.wait(timeout=20.0)
-        except subprocess.TimeoutExpired:
-            bringup.kill()
-            bringup.wait()
-        probe.close()
-    rate_hz = probe.steps / wall
-    misses = sorted(k for k in probe.diag_keys if 'miss' in k or 'deadline' in k)
-    held = not probe.fell and rate_hz >= RATE_SHARE * probe.nominal_hz
-    # A stop counts as degrading safely only if it came before the fall.
-    stopped = probe.tripped and not probe.fell
+            graph.spin_for(duration_s)
+            load = os.getloadavg()[0]
+        finally:
+            for proc in burners:
+                proc.wait()
+        end = probe.now_s()
+        graph.spin_for(0.5)
+    states = [f for t, f in probe.states if onset <= t <= end]
+    rate_hz = len(states) / (end - onset)
+    nominal_hz = 1.0 / CONTROL_PERIOD_S
+    worst = probe.worst_tilt_rad(onset)
+    fell = probe.on_roller or worst > UPRIGHT_TILT_RAD
+    tripped = any(f.get('tripped', 0.0) > 0.5 for f in states)
+    diag = probe.statuses('control loop', onset)
+    before = probe.statuses('control loop', 0.0)
+    before = [e for e in before if e.t_s < onset]
+
+    def misses(events):
+        return int(float(events[-1].values.get('deadline_misses', 'nan'))) if events else None
+
+    missed = None if misses(diag) is None else misses(diag) - (misses(before) or 0)
+    worst_period = max((float(e.values.get('period_max_ms', 'nan')) for e in diag
+                        if e.values.get('period_max_ms') not in (None, 'nan')), default=math.nan)
+    held = not fell and rate_hz >= RATE_SHARE * nominal_hz
+    passed = (held or (tripped and not fell)) and missed is not None
     observed = (f'{cores} busy processes for {duration_s:g} s (load average {load:.1f}, 1 min): '
-                f'controller {rate_hz:.0f} Hz of {probe.nominal_hz:.0f}, '
-                f'{"FELL" if probe.fell else "upright"} (worst tilt '
-                f'{math.degrees(probe.worst_rad):.1f} deg), '
-                f'{"tripped" if probe.tripped else "not tripped"}, control-loop deadline misses '
-                f'on diagnostics: {", ".join(misses) or "no such value"}')
-    return result('processes', CPU_FAULT, CPU_EXPECTED, (held or stopped) and bool(misses),
-                  observed, None, None)
-
-
-CPU_FAULT = 'CPU starvation: one busy process per core, twowheel_bringup --sim in real time'
-CPU_EXPECTED = ('upright at 90 % of the control rate or more, or a safe stop before a fall; '
-                "the control loop's deadline misses counted on diagnostics")
-
-
-class _RealTimeProbe:
-    """A node in `namespace` that watches the real-time sim graph."""
-
-    def __init__(self, namespace):
-        self.node = GraphNode('fault_cpu_probe', namespace=namespace,
-                              start_parameter_services=False)
-        self.executor = LeanExecutor()
-        self.executor.add_node(self.node)
-        self.nominal_hz = 1.0 / CONTROL_PERIOD_S
-        self.diag_keys = set()
-        self.reset()
-        node = self.node
-        node.create_subscription(Float64MultiArray, 'balance_controller/state', self._on_state,
-                                 qos_for('balance_controller/state'))
-        node.create_subscription(JointState, 'sim/state', self._on_sim_state,
-                                 qos_for('sim/state'))
-        node.create_subscription(Float64MultiArray, 'sim/totals', self._on_totals,
-                                 qos_for('sim/totals'))
-        node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag,
-                                 qos_for('diagnostics'))
-
-    def reset(self):
-        """Start counting afresh."""
-        self.steps = 0
-        self.worst_rad = 0.0
-        self.fell = False
-        self.tripped = False
-
-    def _on_state(self, msg):
-        self.steps += 1
-        fields = state_fields(msg)
-        self.tripped = self.tripped or fields.get('tripped', 0.0) > 0.5
-
-    def _on_sim_state(self, msg):
-        if conversions.BODY_PITCH_JOINT in msg.name:
-            pitch = msg.position[list(msg.name).index(conversions.BODY_PITCH_JOINT)]
-            self.worst_rad = max(self.worst_rad, abs(pitch))
-
-    def _on_totals(self, msg):
-        names = msg.layout.dim[0].label.split(',') if msg.layout.dim else []
-        if 'on_roller' in names and msg.data[names.index('on_roller')] > 0.5:
-            self.fell = True
-
-    def _on_diag(self, msg):
-        # The control loop's own deadline counts (not a device's bus deadline).
-        for status in msg.status:
-            if 'control loop' in status.name:
-                self.diag_keys.update(kv.key for kv in status.values)
-
-    def spin_until(self, done, timeout_s):
-        """Spin until done() or timeout_s wall seconds; return done()."""
-        deadline = time.monotonic() + timeout_s
-        while not done() and time.monotonic() < deadline:
-            self.executor.spin_once(0.01)
-        return done()
-
-    def close(self):
-        """Destroy the probe node."""
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        self.executor.shutdown()
+                f'controller {rate_hz:.0f} steps/s of {nominal_hz:.0f}, '
+                f'{"FELL" if fell else "upright"} (worst tilt {math.degrees(worst):.1f} deg), '
+                f'{"tripped" if tripped else "not tripped"}; on diagnostics '
+                f'{"no deadline count" if missed is None else f"{missed} deadline misses"}, '
+                f'longest period {worst_period:.1f} ms')
+    return result('processes', fault, expected, passed, observed, None, None)
 
 
 def process_rows():
@@ -460,4 +402,5 @@ def process_rows():
         ('DDS loss 10 % between processes', lambda: relay_loss(0.1)),
         ('DDS loss 30 % between processes', lambda: relay_loss(0.3)),
         ('CPU starvation', cpu_starvation),
+        ('CPU starvation, graph at a higher priority', lambda: cpu_starvation(GRAPH_NICENESS)),
     )
