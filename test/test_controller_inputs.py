@@ -89,6 +89,28 @@ def test_pairing_tells_a_restarted_sensor_side_from_a_stray_sample():
     assert pairing.decide().action == 'step'
 
 
+def test_pairing_keeps_the_lone_half_of_a_lost_sample_for_the_estimator():
+    pairing = SamplePairing(keep_lone=True)
+    pairing.put_wheels((0.0, 0.0), 10)
+    pairing.put_tilt(TILT, (0.1, 0.0, 9.8), 10)
+    assert pairing.decide().action == 'step'
+    pairing.computed(10)
+    pairing.put_wheels((0.1, 0.1), 15)          # its imu/data is lost
+    pairing.put_tilt(TILT, (0.2, 0.0, 9.8), 20)  # its joint_states is lost
+    pairing.decide()
+    pairing.put_wheels((0.3, 0.3), 25)
+    pairing.put_tilt(TILT, (0.3, 0.0, 9.8), 25)
+    assert pairing.decide().stamp_ns == 25
+    assert pairing.lone_halves(10, 25) == {15: {'wheels': (0.1, 0.1)},
+                                           20: {'accel': (0.2, 0.0, 9.8)}}
+    assert pairing.lone_halves(10, 25) == {}
+    # Without keep_lone (stepping on the timer) nothing is kept.
+    timer = SamplePairing()
+    timer.put_wheels((0.0, 0.0), 5)
+    timer.put_wheels((0.0, 0.0), 10)
+    assert timer.lone_halves(0, 20) == {}
+
+
 def test_pairing_keeps_the_newer_half_of_a_mismatch():
     pairing = SamplePairing()
     pairing.put_wheels((0.0, 0.0), 10)

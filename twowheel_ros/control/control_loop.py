@@ -336,20 +336,27 @@ class BalanceLoop:
         return (ref[0], ref[1], min(max(ref[2], -limit), limit),
                 min(max(ref[3], -limit), limit))
 
-    def predict_missed(self, periods, battery_v=None):
+    def predict_missed(self, halves, battery_v=None):
         """
-        Advance the estimator over `periods` control periods whose samples never came.
+        Advance the estimator over control periods whose samples never came complete.
 
-        The filter predicts one period per step; stepping on sample stamps, a lost sample
-        is a period without a step, and the motor board held the last command through it.
+        `halves`: one (wheel_rel_rad or None, specific force (fx, fy, fz) or None) per
+        lost period, in order, whatever of its sample did arrive. The filter advances
+        one period per step; stepping on sample stamps, a lost sample is a period
+        without a step, and the motor board held the last command through it.
         """
         if not self._initialised:
             return
         battery = battery_v if battery_v is not None else self.vehicle.motor_battery_voltage
         held = tuple(md25_output.quantised_volts(v, battery) for v in self._last_volts)
         q = self.payload.target_m if math.isfinite(self.payload.target_m) else 0.0
-        for _ in range(int(periods)):
-            self.estimate = self.estimator.update(None, None, held, q)
+        for wheels, accel in halves:
+            accel_xz = None if accel is None else (accel[0], accel[-1])
+            if accel_xz is not None and not all(math.isfinite(v) for v in accel_xz):
+                accel_xz = None
+            if wheels is not None and not all(math.isfinite(v) for v in wheels):
+                wheels = None
+            self.estimate = self.estimator.update(accel_xz, wheels, held, q)
 
     def restart_estimate(self):
         """Start the estimator afresh on the next sample, as on the first (after a long gap)."""

@@ -19,6 +19,8 @@ NS_PER_S = 1_000_000_000
 # Complete samples in a row older than the last one computed: the sensor side restarted
 # (its clock began again). One alone is a stray, ignored.
 RESTART_SAMPLES = 3
+# Lone halves kept at most (a longer gap restarts the estimate instead).
+LONE_LIMIT = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,8 +41,13 @@ WAIT = SampleDecision('wait')
 class SamplePairing:
     """The newest wheels, tilt and payload samples, and which of them the loop has used."""
 
-    def __init__(self):
-        """Create with no sample."""
+    def __init__(self, keep_lone=False):
+        """
+        Create with no sample.
+
+        With `keep_lone` (stepping on samples) the half of a sample whose other half
+        never came is kept for `lone_halves`, so that the estimator can fuse it.
+        """
         self.wheels = None    # ((left, right) rad, stamp ns)
         self.tilt = None      # (TiltEstimate, specific force (fx, fy, fz) or None, stamp ns)
         self.payload = None   # (Q m, stamp ns)
@@ -52,6 +59,8 @@ class SamplePairing:
         self.resends = 0
         self.restarts = 0
         self._older_in_a_row = 0
+        self._keep_lone = keep_lone
+        self._lone = {}       # stamp ns -> {'wheels': (l, r)} and/or {'accel': (fx, fy, fz)}
 
     @property
     def ready(self):
@@ -60,13 +69,31 @@ class SamplePairing:
 
     def put_wheels(self, angles_rad, stamp_ns):
         """Store the wheel encoder angles (rad, relative to the body) of a sample."""
+        if self._fresh_wheels:
+            self._keep('wheels', self.wheels[0], self.wheels[1])
         self.wheels = (tuple(angles_rad), stamp_ns)
         self._fresh_wheels = True
 
     def put_tilt(self, tilt, accel_mps2, stamp_ns):
         """Store a sample's TiltEstimate and its specific force (or None)."""
+        if self._fresh_tilt:
+            self._keep('accel', self.tilt[1], self.tilt[2])
         self.tilt = (tilt, accel_mps2, stamp_ns)
         self._fresh_tilt = True
+
+    def _keep(self, kind, value, stamp_ns):
+        last = self.last_computed_ns
+        if not self._keep_lone or value is None or (last is not None and stamp_ns <= last):
+            return
+        if len(self._lone) >= LONE_LIMIT:
+            del self._lone[min(self._lone)]
+        self._lone.setdefault(stamp_ns, {})[kind] = value
+
+    def lone_halves(self, after_ns, before_ns):
+        """Return {stamp ns: {'wheels' or 'accel': value}} kept between the two; forget all."""
+        lone = {k: v for k, v in self._lone.items() if after_ns < k < before_ns}
+        self._lone = {}
+        return lone
 
     def put_payload(self, q_m, stamp_ns):
         """Store the payload stroke Q (m) of a sample."""
@@ -87,8 +114,10 @@ class SamplePairing:
             self.mismatches += 1
             # Keep the newer one and wait for its partner.
             if wheel_ns > tilt_ns:
+                self._keep('accel', self.tilt[1], tilt_ns)
                 self._fresh_tilt = False
             else:
+                self._keep('wheels', self.wheels[0], wheel_ns)
                 self._fresh_wheels = False
             return WAIT
         self._fresh_wheels = self._fresh_tilt = False

@@ -136,13 +136,12 @@ LIMITS = (
      'A huge finite value reaches an integer conversion in the sim payload target '
      'callback. The callback must refuse values beyond the stroke before converting.'),
     ('DDS loses 30%',
-     'The controller steps only on a complete sample (wheels and tilt of one stamp) and '
-     'predicts its tilt filter over the lost ones; at 30 % per topic half the samples '
-     'lack a half, and the filter, which never fuses the half that did arrive, drifts '
-     'until the body falls (on the estimate the sim publishes, tilt_source imu, the '
-     'stepped row stays within 1 degree). Fusing the lone halves of lost samples, or a '
-     'transport '
-     'without loss on the sensor topics, is needed.'),
+     'The controller steps only on a complete sample (wheels and tilt of one stamp); '
+     'over the lost ones it predicts its tilt filter and fuses the half that did come. '
+     'At 30 % per topic half the samples get no command and the filter loses 30 % of '
+     'the accelerometer samples, and the body falls. Riding through needs a filter '
+     'that tolerates lost accelerometer samples (a rate sensor on the body), or a '
+     'transport without loss on the sensor topics.'),
     ('same priority',
      'At the priority of the load the sim and controller processes get the CPU in turns: '
      'samples and commands arrive in bursts tens of ms late and the body falls although '

@@ -233,7 +233,7 @@ class BalanceControllerNode(GraphNode):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall_clock = time.perf_counter
 
-        self.pairing = SamplePairing()
+        self.pairing = SamplePairing(keep_lone=self._on_sample)
         self.intake = TrajectoryIntake(open_source=CdrTrajectorySource)
         self.timing = LoopTiming(1.0 / s['rate'], s['deadline_tolerance'],
                                  paced_by_samples=self._on_sample)
@@ -515,7 +515,11 @@ class BalanceControllerNode(GraphNode):
             return
         missed = round((stamp_ns - last_ns) / (self.loop.period_s * NS_PER_S))
         if 1 < missed <= MAX_MISSED_PERIODS:
-            self.loop.predict_missed(missed - 1)
+            period_ns = (stamp_ns - last_ns) / missed
+            lone = {round((k - last_ns) / period_ns): v
+                    for k, v in self.pairing.lone_halves(last_ns, stamp_ns).items()}
+            self.loop.predict_missed([(lone.get(i, {}).get('wheels'), lone.get(i, {}).get('accel'))
+                                      for i in range(1, missed)])
         elif missed > MAX_MISSED_PERIODS:
             # A frozen controller or a long loss: a prediction that long knows nothing of a
             # fall, so the estimate starts again from this sample (the tilt limit judges it).

@@ -68,7 +68,8 @@ class ProcessGraph:
         Prepare the graph (nothing starts yet) and its probe.
 
         `relay_loss`: with a fraction, the sim publishes its sensor topics under
-        `fault_relay/` and the probe forwards them, losing that fraction.
+        `fault_relay/` and the probe forwards them, losing that fraction
+        (`probe.loss`, which may be changed while the graph runs).
         """
         self.namespace = f'/fault_proc_{os.getpid()}_{next(_GRAPH_NUMBERS)}'
         self._dir = tempfile.TemporaryDirectory(prefix='twowheel_faults_')
@@ -199,21 +200,22 @@ class ProcessProbe:
                                  qos_for('sim/state'))
         node.create_subscription(Float64MultiArray, 'sim/totals', self._on_totals,
                                  qos_for('sim/totals'))
+        # The fraction the relay loses; it may change while the graph runs.
+        self.loss = relay_loss
         if relay_loss is not None:
             rng = random.Random(seed)
             for topic, msg_type in RELAYED_TOPICS:
                 pub = node.create_publisher(msg_type, topic, qos_for(topic))
                 node.create_subscription(msg_type, f'{RELAY_PREFIX}/{topic}',
-                                         self._relay(topic, pub, relay_loss, rng),
-                                         qos_for(topic))
+                                         self._relay(topic, pub, rng), qos_for(topic))
 
     def now_s(self):
         """Return the steady time since the probe started, s."""
         return time.monotonic() - self.t0
 
-    def _relay(self, topic, pub, loss, rng):
+    def _relay(self, topic, pub, rng):
         def forward(msg):
-            if rng.random() < loss:
+            if rng.random() < self.loss:
                 self.lost[topic] += 1
                 return
             self.relayed[topic] += 1

@@ -285,16 +285,18 @@ def controller_process_lost(frozen):
 def relay_loss(fraction, duration_s=5.0):
     """Lose `fraction` of joint_states and imu/data on a DDS hop between sim and controller."""
     fault = (f'DDS loses {fraction:.0%} of joint_states and imu/data between the sim and '
-             'balance_controller processes (a relay process drops them), real time')
+             'balance_controller processes (a relay in a third process drops them), real time')
     expected = 'rides through upright; the incomplete samples counted on diagnostics'
     overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
-    with ProcessGraph('sim', overrides, relay_loss=fraction) as graph:
+    with ProcessGraph('sim', overrides, relay_loss=0.0) as graph:
         failure = graph.balancing()
         if failure:
             return result('processes', fault, expected, False, failure, None, None)
         probe = graph.probe
         onset = probe.now_s()
-        # The loss runs from the start; the row counts from the first balancing steps on.
+        probe.relayed = dict.fromkeys(probe.relayed, 0)
+        probe.lost = dict.fromkeys(probe.lost, 0)
+        probe.loss = fraction
         graph.spin_for(duration_s)
         states = [f for t, f in probe.states if t >= onset]
     tripped = any(f.get('tripped', 0.0) > 0.5 for f in states)
