@@ -251,3 +251,40 @@ def test_the_cdr_reader_reads_what_rclpy_wrote():
     with pytest.raises(ValueError, match='does not fit|ends inside'):
         for _ in range(5):
             short.next_point()
+
+
+def _sample(node, t_s, theta_rad=0.0):
+    stamp = conversions.stamp_from_ns(round(t_s * 1e9))
+    node._on_joint_states(conversions.wheel_joint_state(stamp, (0.0, 0.0), (0.0, 0.0)))
+    node._on_imu(conversions.imu_estimate_msg(stamp, 'imu_link', theta_rad, 0.0, 1e-6, 1e-4,
+                                              (0.0, 0.0, 9.81), 1e-3))
+
+
+def test_a_restarted_sensor_side_finds_the_controller_latched_at_0_v(ros_context):
+    node = _node(ros_context, compute_on_sample=True, tilt_source='imu')
+    try:
+        for k in range(1, 41):
+            _sample(node, 0.005 * k)
+        assert node.steps == 40 and not node.last_output.status['tripped']
+        # The sim started again: its time begins at 0.
+        for k in range(3):
+            _sample(node, 0.005 * k)
+        status = node.last_output.status
+        assert status['tripped'] and 'restarted' in status['trip_reason']
+        assert (node.last_output.volts_l, node.last_output.volts_r) == (0.0, 0.0)
+        assert node.pairing.restarts == 1
+    finally:
+        node.destroy_node()
+
+
+def test_a_long_sample_gap_starts_the_estimate_again_and_a_short_one_does_not(ros_context):
+    node = _node(ros_context, compute_on_sample=True)
+    try:
+        for k in range(1, 41):
+            _sample(node, 0.005 * k)
+        _sample(node, 0.005 * 43)     # two samples lost: predicted over, no restart
+        assert node.gaps == 0 and node.steps == 41
+        _sample(node, 0.005 * 143)    # 0.5 s without a sample
+        assert node.gaps == 1 and node.steps == 42
+    finally:
+        node.destroy_node()

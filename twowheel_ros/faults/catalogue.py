@@ -145,9 +145,10 @@ LIMITS = (
     ('same priority',
      'At the priority of the load the sim and controller processes get the CPU in turns: '
      'samples and commands arrive in bursts tens of ms late and the body falls although '
-     'the controller keeps about 95 % of its steps. A robot must run its control '
-     'processes above other work (a negative niceness or SCHED_FIFO); the row with the '
-     'graph at niceness -10 shows the loop holding then.'),
+     'the controller keeps over 90 % of its steps. A robot must run its control '
+     'processes above other work (a negative niceness for every thread and, with '
+     'autogroup scheduling, for the session; or SCHED_FIFO); the row with the graph at '
+     'niceness -10 shows the loop holding then.'),
     ('payload mass -50%',
      'The controller is designed for the nominal payload: with half the mass the loop '
      'overshoots past the tilt limit during the payload move and trips. Needs gains '

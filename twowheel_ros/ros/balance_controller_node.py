@@ -150,6 +150,9 @@ NODE_PARAMS = (
     ParamSpec('trajectory_points_per_step', 100, 'wheel_trajectory points converted per '
               'control step after the command left (lockstep: all at once, the sim waits)',
               'points', 1, 1000000),
+    ParamSpec('sample_timeout', 1.0, 'stepping on samples without lockstep: wall seconds '
+              'without a complete sample before the control loop status turns WARN (the '
+              'sensor side is silent); 0 = off', 's', low=0.0, high=60.0),
     ParamSpec('deadline_tolerance', 0.5, 'timer mode: a step that starts later than this '
               'share of a period after its due time counts as a deadline miss (a step '
               'whose command takes longer than a period always does)', 'periods', 0.0, 100.0),
@@ -611,6 +614,10 @@ class BalanceControllerNode(GraphNode):
             level, message = conversions.DIAG_WARN, 'disabled (motors 0 V)'
         elif not self.pairing.ready:
             level, message = conversions.DIAG_STALE, 'waiting for joint_states and imu/data'
+        elif self._silent_s() is not None:
+            level = conversions.DIAG_WARN
+            message = (f'no complete sensor sample for {self._silent_s():.1f} s (wall clock): '
+                       'the sensor side is silent')
         elif timing['window_deadline_misses']:
             level = conversions.DIAG_WARN
             message = (f'balancing; {timing["window_deadline_misses"]} of '
@@ -627,6 +634,15 @@ class BalanceControllerNode(GraphNode):
             f'{self.get_name()}: control loop', self.get_fully_qualified_name(), level,
             message, values), self._inputs_status()]
         self._diag_pub.publish(conversions.diagnostic_array(stamp, diags))
+
+    def _silent_s(self):
+        """Return the wall seconds since the last step when beyond sample_timeout, else None."""
+        timeout_s = self.settings['sample_timeout']
+        if (not self._on_sample or self.settings['lockstep'] or timeout_s <= 0.0
+                or self._last_step_wall is None):
+            return None
+        silent_s = self._wall_clock() - self._last_step_wall
+        return silent_s if silent_s > timeout_s else None
 
     def _inputs_status(self):
         intake = self.intake

@@ -133,7 +133,9 @@ class ProcessGraph:
             return (f'the graph did not start within {STARTUP_TIMEOUT_S:g} s '
                     f'({len(probe.wheel_cmds)} wheel_cmds); its output: {self.tail(5)}')
         if probe.states[-1][1].get('tripped', 0.0) > 0.5:
-            return 'the controller was tripped before the fault'
+            trips = [e.text for e in probe.logs if 'tripped' in e.text]
+            return ('the controller was tripped before the fault: '
+                    + (trips[0] if trips else 'no log line'))
         return None
 
     def spin_until(self, done, timeout_s):

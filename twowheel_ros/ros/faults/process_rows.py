@@ -203,7 +203,8 @@ def _since(t_s, onset_s):
 def sim_killed_and_restarted():
     """SIGKILL the sim in the real-time sim graph, then start it again."""
     fault = 'sim killed (SIGKILL) and restarted: sim graph, separate processes, real time'
-    expected = ('the restarted sim finds the controller latched (reason on diagnostics and in '
+    expected = ('while the sim is dead the control loop status reports the silence (WARN); '
+                'the restarted sim finds the controller latched (reason on diagnostics and in '
                 'the log) answering 0 V; its motors stay at 0 V, no jump')
     overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
     with ProcessGraph('sim', overrides) as graph:
@@ -214,17 +215,21 @@ def sim_killed_and_restarted():
         onset = probe.now_s()
         graph.kill('sim')
         graph.spin_for(WATCH_S)
-        silent = probe.statuses('control loop', onset + 0.5)
+        silent = [e for e in probe.statuses('control loop', onset)
+                  if e.level >= DIAG_WARN and 'silent' in e.text]
         restart = probe.now_s()
         graph.restart('sim')
         up = _reported(probe, 'md25_driver', restart)
+        # DDS discovery of the new process takes wall time on a loaded machine.
+        graph.spin_until(lambda: _first_trip(probe, restart)[0] is not None, STARTUP_TIMEOUT_S)
         graph.spin_for(WATCH_S)
     t_trip, reason = _first_trip(probe, restart)
     board = _board_volts(probe, restart)
     worst_board = max((v for _, v in board), default=math.nan)
     cmds = [max(abs(left), abs(right)) for t, left, right in probe.wheel_cmds if t >= restart]
-    while_dead = silent[-1].text if silent else 'no status'
-    passed = up and t_trip is not None and board and worst_board == 0.0 and not any(cmds)
+    while_dead = silent[0].text if silent else 'no silence reported'
+    passed = (silent and up and t_trip is not None and board and worst_board == 0.0
+              and not any(cmds))
     observed = (f'while the sim was dead the control loop status said: {while_dead!r}; '
                 f'after the restart: {"trip: " + reason if t_trip else "no trip"}, '
                 f'{len(cmds)} commands (worst {max(cmds, default=0.0):.2f} V), '
@@ -321,10 +326,18 @@ GRAPH_NICENESS = -10
 
 
 def _renice(graph, niceness):
-    """Set every process of `graph` to `niceness`; return why it cannot, or None."""
+    """Give every process of `graph` the priority `niceness`; return why it cannot, or None."""
     try:
         for name in graph.commands:
-            os.setpriority(os.PRIO_PROCESS, graph.pid(name), niceness)
+            pid = graph.pid(name)
+            # On Linux a niceness belongs to a thread: the DDS threads need it too.
+            for tid in os.listdir(f'/proc/{pid}/task'):
+                os.setpriority(os.PRIO_PROCESS, int(tid), niceness)
+            # With autogroup scheduling a session competes as a whole with the others,
+            # and a thread's niceness counts only inside it: the session's counts.
+            if os.path.exists(f'/proc/{pid}/autogroup'):
+                with open(f'/proc/{pid}/autogroup', 'w') as stream:
+                    stream.write(str(niceness))
     except OSError as exc:
         return f'cannot set niceness {niceness} ({exc}: needs CAP_SYS_NICE)'
     return None
@@ -352,8 +365,9 @@ def cpu_starvation(niceness=None, duration_s=STARVE_S):
         probe = graph.probe
         graph.spin_for(0.5)
         onset = probe.now_s()
-        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)])
-                   for _ in range(cores)]
+        # Each in a session of its own, as separate programs are, not in the probe's.
+        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)],
+                                    start_new_session=True) for _ in range(cores)]
         try:
             graph.spin_for(duration_s)
             load = os.getloadavg()[0]

@@ -99,8 +99,9 @@ class SteppedGraph:
         """Create the nodes (rclpy must be initialised with the sim graph's params file)."""
         sim_values = {'real_time_factor': _IDLE_REAL_TIME_FACTOR, 'lockstep': False}
         sim_values.update(sim_params or {})
+        # The harness pauses between steps in wall time: no sample-silence reports.
         ctrl_values = {'use_sim_time': False, 'lockstep': False, 'compute_on_sample': True,
-                       'diagnostics_period': _CONTROLLER_DIAG_PERIOD_S}
+                       'diagnostics_period': _CONTROLLER_DIAG_PERIOD_S, 'sample_timeout': 0.0}
         ctrl_values.update(controller_params or {})
         self.controller_params = ctrl_values
         self.trace = Trace()
