@@ -33,6 +33,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
 from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
 from twowheel_ros.ros.faults.process_graph import FAST_DIAG
+from twowheel_ros.ros.faults.process_graph import GRAPH_NICENESS
 from twowheel_ros.ros.faults.process_graph import ProcessGraph
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
@@ -299,14 +300,19 @@ def _lines(stream, into):
 
 
 def cmd_vel_flood():
-    """Flood cmd_vel at 10 kHz for 2 s from a process of its own at the real-time sim graph."""
+    """
+    Flood cmd_vel at 10 kHz for 2 s from a process of its own at the real-time sim graph.
+
+    The graph runs above the load's priority, as the CPU rows show a robot's control
+    processes must: what is measured is the flood's cost inside the graph.
+    """
     fault = (f'cmd_vel flood: zero Twists at {FLOOD_HZ:.0f} msg/s for {FLOOD_S:g} s from '
-             'another process, sim graph in real time')
+             f'another process, sim graph in real time at niceness {GRAPH_NICENESS}')
     expected = (f'upright, the controller at {FLOOD_RATE_SHARE:.0%} of its step rate or more, '
                 'the excess dropped unread, counted on diagnostics and logged')
     overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
     with ProcessGraph('sim', overrides) as graph:
-        failure = graph.balancing()
+        failure = graph.balancing() or graph.renice(GRAPH_NICENESS)
         if failure:
             return result('bad input', fault, expected, False, failure, None, None)
         probe = graph.probe

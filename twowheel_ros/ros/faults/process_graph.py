@@ -39,6 +39,8 @@ _GRAPH_NUMBERS = itertools.count(1)
 STARTUP_TIMEOUT_S = 60.0
 # Diagnostics every 50 ms: the reports sample the board's output this often.
 FAST_DIAG = {'diagnostics_period': 0.05}
+# The niceness of a graph given priority over other work, as a robot's control processes.
+GRAPH_NICENESS = -10
 # The sensor topics a relay carries, and the prefix the sensor side publishes them under.
 RELAYED_TOPICS = (('joint_states', JointState), ('imu/data', Imu))
 RELAY_PREFIX = 'fault_relay'
@@ -113,6 +115,23 @@ class ProcessGraph:
             fields = stream.read().rsplit(')', 1)[1].split()
         # Fields 14 and 15 of proc(5) (utime, stime), counted after the command name.
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+    def renice(self, niceness):
+        """Give every process of the graph the priority `niceness`; return why not, or None."""
+        try:
+            for name in self._sets:
+                pid = self.pid(name)
+                # On Linux a niceness belongs to a thread: the DDS threads need it too.
+                for tid in os.listdir(f'/proc/{pid}/task'):
+                    os.setpriority(os.PRIO_PROCESS, int(tid), niceness)
+                # With autogroup scheduling a session competes as a whole with the others
+                # and a thread's niceness counts only inside it: the session's counts.
+                if os.path.exists(f'/proc/{pid}/autogroup'):
+                    with open(f'/proc/{pid}/autogroup', 'w') as stream:
+                        stream.write(str(niceness))
+        except OSError as exc:
+            return f'cannot set niceness {niceness} ({exc}: needs CAP_SYS_NICE)'
+        return None
 
     def kill(self, name):
         """SIGKILL node `name` (no shutdown hook runs) and reap it."""

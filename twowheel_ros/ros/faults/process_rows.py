@@ -26,6 +26,7 @@ from twowheel_ros.faults.verdicts import judge_safe_stop
 from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
 from twowheel_ros.ros.faults.process_graph import FAST_DIAG
+from twowheel_ros.ros.faults.process_graph import GRAPH_NICENESS
 from twowheel_ros.ros.faults.process_graph import ProcessGraph
 from twowheel_ros.ros.faults.process_graph import STARTUP_TIMEOUT_S
 from twowheel_ros.ros.faults.rig_rows import result
@@ -321,26 +322,6 @@ _BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end
 # Held by the graph under starvation: this share of its nominal control rate.
 RATE_SHARE = 0.9
 STARVE_S = 5.0
-# The niceness the graph's processes get in the row that gives them priority.
-GRAPH_NICENESS = -10
-
-
-def _renice(graph, niceness):
-    """Give every process of `graph` the priority `niceness`; return why it cannot, or None."""
-    try:
-        for name in graph.commands:
-            pid = graph.pid(name)
-            # On Linux a niceness belongs to a thread: the DDS threads need it too.
-            for tid in os.listdir(f'/proc/{pid}/task'):
-                os.setpriority(os.PRIO_PROCESS, int(tid), niceness)
-            # With autogroup scheduling a session competes as a whole with the others,
-            # and a thread's niceness counts only inside it: the session's counts.
-            if os.path.exists(f'/proc/{pid}/autogroup'):
-                with open(f'/proc/{pid}/autogroup', 'w') as stream:
-                    stream.write(str(niceness))
-    except OSError as exc:
-        return f'cannot set niceness {niceness} ({exc}: needs CAP_SYS_NICE)'
-    return None
 
 
 def cpu_starvation(niceness=None, duration_s=STARVE_S):
@@ -359,7 +340,7 @@ def cpu_starvation(niceness=None, duration_s=STARVE_S):
     with ProcessGraph('sim', overrides) as graph:
         failure = graph.balancing()
         if failure is None and niceness is not None:
-            failure = _renice(graph, niceness)
+            failure = graph.renice(niceness)
         if failure:
             return result('processes', fault, expected, False, failure, None, None)
         probe = graph.probe
