@@ -245,7 +245,7 @@ class BalanceControllerNode(GraphNode):
         self._configure_rate_limits()
         self._pending_cmd_vel = None      # (serialized Twist, receipt time s)
         self._pending_setpoint = None     # serialized Float64
-        self.rejected = {'cmd_vel': 0, 'payload/setpoint': 0}
+        self.rejected = {'cmd_vel': 0, 'payload/setpoint': 0, 'joint_states': 0, 'imu/data': 0}
         self._last_rejection = ''
         self._last_step_wall = None
         self._last_payload_target = None
@@ -335,6 +335,7 @@ class BalanceControllerNode(GraphNode):
             wheels = conversions.wheel_angles_from_joint_state(msg)
             payload = conversions.payload_from_joint_state(msg)
         except ValueError as exc:
+            self.rejected['joint_states'] += 1
             self.get_logger().warning(f'joint_states ignored: {exc}',
                                       throttle_duration_sec=1.0)
             return
@@ -350,6 +351,7 @@ class BalanceControllerNode(GraphNode):
         try:
             theta, rate, theta_var, rate_var = conversions.tilt_from_imu(msg)
         except ValueError as exc:
+            self.rejected['imu/data'] += 1
             self.get_logger().warning(f'imu/data ignored: {exc}', throttle_duration_sec=1.0)
             return
         accel = None

@@ -213,6 +213,7 @@ class SimNode(GraphNode):
         self.create_subscription(WrenchStamped, 'sim/disturbance', self._on_disturbance,
                                  qos_for('sim/disturbance'))
         self._disturbance = None
+        self.refused_disturbances = 0
         self._disturbance_until_s = 0.0
         self.steps = 0
         self.unmatched_commands = 0
@@ -403,6 +404,7 @@ class SimNode(GraphNode):
             'unmatched_commands': self.unmatched_commands,
             'republished_samples': self.republished_samples,
             'disturbance_n': '' if self._disturbance is None else self._disturbance[0],
+            'refused_disturbances': self.refused_disturbances,
             'seed': self.values['seed'],
         }
         return conversions.diagnostic_status('sim: simulator', 'twowheel_ros sim rig', level,
@@ -440,6 +442,7 @@ class SimNode(GraphNode):
     def _on_disturbance(self, msg):
         force = float(msg.wrench.force.x)
         if not math.isfinite(force):
+            self.refused_disturbances += 1
             self.get_logger().warning('sim/disturbance ignored: force.x is not finite')
             return
         if msg.header.frame_id == conversions.BASE_FRAME and force != 0.0:
@@ -447,6 +450,7 @@ class SimNode(GraphNode):
         else:
             height = None
         if not (height is None or math.isfinite(height)):
+            self.refused_disturbances += 1
             self.get_logger().warning('sim/disturbance ignored: height is not finite')
             return
         if force == 0.0:

@@ -219,13 +219,14 @@ def _logs_naming(trace, since_s, words):
             and any(word in e.text for word in words)]
 
 
-def run_bad_input_row(fault, expected, topic, msg_type, messages, words, samples_between=2,
-                      examples=12, need_log=True, publishers=1):
+def run_bad_input_row(fault, expected, topic, msg_type, messages, words, counter,
+                      samples_between=2, examples=12, need_log=True, publishers=1):
     """
     Run one bad-input row; `messages(graph)` returns a hypothesis strategy or a list.
 
-    `words`: what a refusal log line must contain (one of them). With `publishers` > 1
-    the messages go out from that many publishers in turn.
+    `words`: what a refusal log line must contain (one of them); `counter`: the
+    diagnostics value that must count the refusals. With `publishers` > 1 the messages
+    go out from that many publishers in turn.
     """
     with SteppedGraph() as graph:
         pubs = [graph.publisher(msg_type, topic)]
@@ -269,18 +270,34 @@ def run_bad_input_row(fault, expected, topic, msg_type, messages, words, samples
         logs = _logs_naming(trace, onset, words)
         period_s = graph.sim.period_s
         upright = trace.upright(onset)
+    counted = _counted(trace, onset, counter)
     budget_ok = cost.worst_s <= CALLBACK_BUDGET * period_s
     observed = (f'{len(sent)} messages: {"upright" if upright else "FELL"} (worst tilt '
                 f'{math.degrees(trace.worst_tilt_rad(onset)):.2f} deg), {answered} of '
                 f'{samples} samples answered, {len(logs)} refusal log lines'
-                f'{f" (first: {logs[0].text})" if logs else ""}, worst callback CPU '
+                f'{f" (first: {logs[0].text})" if logs else ""}, {counter} on diagnostics: '
+                f'{counted:g}, worst callback CPU '
                 f'{cost.worst_s * 1e3:.2f} ms (budget {CALLBACK_BUDGET * period_s * 1e3:.1f})')
     if failure:
         observed = f'{failure}; {observed}'
     passed = (failure is None and upright and answered >= samples and budget_ok
-              and (logs or not need_log))
+              and (logs or not need_log) and counted > 0)
     detect = None if not logs else logs[0].t_s - onset
     return result('bad input', fault, expected, passed, observed, detect, None)
+
+
+def _counted(trace, since_s, counter):
+    """Return the largest value of a diagnostics key holding `counter` from `since_s` on."""
+    values = [0.0]
+    for event in trace.diagnostics:
+        if event.t_s >= since_s - 1e-9:
+            for key, value in (event.values or {}).items():
+                if counter in key:
+                    try:
+                        values.append(float(value))
+                    except ValueError:
+                        continue
+    return max(values)
 
 
 def _short(msg, limit=160):
@@ -366,16 +383,16 @@ def cmd_vel_flood():
     return result('bad input', fault, expected, passed, observed, detect, None)
 
 
-REFUSED = ('refused with a log line naming the topic, the robot keeps balancing, '
-           'every sample answered, no callback over half the control period')
+REFUSED = ('refused with a log line naming the topic and counted on diagnostics, the robot '
+           'keeps balancing, every sample answered, no callback over half the control period')
 
 
 def bad_input_rows():
     """Return the bad-input rows as (fault, runner) pairs, runner() -> result dict."""
-    def row(fault, topic, msg_type, messages, words, **kwargs):
+    def row(fault, topic, msg_type, messages, words, counter, **kwargs):
         expected = kwargs.pop('expected', REFUSED)
         return fault, lambda: run_bad_input_row(fault, expected, topic, msg_type, messages,
-                                                words, **kwargs)
+                                                words, counter, **kwargs)
 
     def now(graph):
         return graph.sim.sim_time_s
@@ -383,36 +400,40 @@ def bad_input_rows():
     return (
         row('wheel_trajectory: NaN/inf/huge values, wrong joint names and lengths, time '
             'going backwards, no points (hypothesis)', 'wheel_trajectory', JointTrajectory,
-            lambda g: bad_trajectories(), ('wheel_trajectory',)),
+            lambda g: bad_trajectories(), ('wheel_trajectory',),
+            'wheel_trajectory refused'),
         row('wheel_trajectory: finite but absurd positions (1e6..1e30 rad) or times '
             '(hypothesis)', 'wheel_trajectory', JointTrajectory,
             lambda g: absurd_trajectories(), ('wheel_trajectory', 'trajectory'),
-            samples_between=40, examples=6),
+            'wheel_trajectory refused', samples_between=40, examples=6),
         row('wheel_trajectory: 100 000 points', 'wheel_trajectory', JointTrajectory,
             lambda g: [long_trajectory()], ('wheel_trajectory', 'trajectory'),
-            samples_between=100, need_log=False,
+            'wheel_trajectory refused', samples_between=100, need_log=False,
             expected='bounded or refused; the robot keeps balancing, every sample answered, '
                      'no callback over half the control period'),
         row('cmd_vel: NaN/inf/huge speeds (hypothesis)', 'cmd_vel', Twist,
-            lambda g: bad_twists(), ('cmd_vel',)),
+            lambda g: bad_twists(), ('cmd_vel',), 'cmd_vel refused'),
         row('payload/setpoint: NaN/inf, outside the stroke (hypothesis)', 'payload/setpoint',
-            Float64, lambda g: bad_setpoints(), ('payload/setpoint',)),
+            Float64, lambda g: bad_setpoints(), ('payload/setpoint',), 'payload/setpoint refused'),
         row('joint_states from a second publisher: NaN, wrong names and lengths, stamps '
             'going backwards (hypothesis)', 'joint_states', JointState,
-            lambda g: bad_joint_states(now(g)), ('joint_states',)),
+            lambda g: bad_joint_states(now(g)), ('joint_states',), 'joint_states refused'),
         row('imu/data from a second publisher: NaN or zero quaternion, bad covariance, '
             'stamps going backwards (hypothesis)', 'imu/data', Imu,
-            lambda g: bad_imus(now(g)), ('imu/data',)),
+            lambda g: bad_imus(now(g)), ('imu/data',), 'imu/data refused'),
         row('wheel_cmd from a second publisher: NaN/inf/huge volts, wrong lengths '
             '(hypothesis)', 'wheel_cmd', Float64MultiArray, lambda g: bad_wheel_cmds(),
-            ('wheel_cmd',)),
+            ('wheel_cmd',), 'rejected_commands'),
         row('payload/target from a second publisher: NaN/inf/huge (hypothesis)',
-            'payload/target', Float64, lambda g: bad_setpoints(), ('payload/target',)),
+            'payload/target', Float64, lambda g: bad_setpoints(), ('payload/target',),
+            'rejected_targets'),
         row('sim/disturbance: non-finite force or height (hypothesis)', 'sim/disturbance',
-            WrenchStamped, lambda g: bad_wrenches(), ('sim/disturbance',), examples=6),
+            WrenchStamped, lambda g: bad_wrenches(), ('sim/disturbance',), 'refused_disturbances',
+            examples=6),
         row('wheel_trajectory from two publishers in turn, 40 messages/s (hypothesis)',
             'wheel_trajectory', JointTrajectory, lambda g: competing_trajectories(),
-            ('wheel_trajectory',), samples_between=5, examples=40, publishers=2,
+            ('wheel_trajectory',), 'wheel_trajectory dropped (rate limit)', samples_between=5,
+            examples=40, publishers=2,
             expected='the newest in force, the excess over wheel_trajectory_max_rate_hz '
                      'dropped unread and logged; the robot keeps balancing, every sample '
                      'answered, no callback over half the control period'),
