@@ -91,7 +91,9 @@ MARGINS = {
     'settling_time_s': (0.05, 0.02),
 }
 
-DEEP_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+# As deep as the writers of the recorded topics (qos.RECORDED_QOS): a probe that lags a
+# lockstep graph on a loaded machine loses a sample only when the writer drops it too.
+DEEP_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
 # doc/interfaces.md: topic -> (type, publishing node or None, best effort?)
 SIM_GRAPH_TOPICS = {

@@ -162,7 +162,8 @@ def driver_killed_and_restarted():
              'separate processes, real time')
     expected = (f'the controller trips on the stale encoders within {DRIVER_LOSS_DETECT_S:g} s '
                 'and latches at 0 V (reason on diagnostics and in the log); the restarted '
-                'driver comes up at 0 V and stays there')
+                'driver comes up at 0 V and stays there (while the driver is dead only the '
+                "MD25's own 2 s timeout stops a real board)")
     with ProcessGraph('robot', dict(_EMULATED, balance_controller=FAST_DIAG)) as graph:
         failure = graph.balancing()
         if failure:
