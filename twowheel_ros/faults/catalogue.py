@@ -106,15 +106,20 @@ LIMITS = (
      'robot then yaws slowly. A stop within 0.5 s needs a sensor that sees the motion '
      'the count misses: a yaw-rate gyro on the body, or an encoder interface that '
      'counts quadrature errors.'),
-    ('DDS loses',
-     'A sample with a lost half is stepped on the half in hand with the other held, '
-     'but only when the next sample begins (the lost half cannot be told from a late '
-     'one before): its command comes a period late and the motor side keeps the one '
-     'before. At 10 % that is ridden; at 30 % more than half the samples are incomplete, '
-     'and the delay they add makes an oscillation grow until the body falls, whether the '
-     'loop controls on its own tilt filter or on imu/data. Riding this needs a deadline '
-     'inside the period on the robot (step on the half in hand a fraction of a period after the '
-     'first), or a transport without loss on the sensor topics.'),
+    ('DDS loses 30%',
+     'The controller steps only on a complete sample (wheels and tilt of one stamp); '
+     'over the lost ones it predicts its tilt filter and fuses the half that did come. '
+     'At 30 % per topic half the samples get no command and the filter loses 30 % of '
+     'the accelerometer samples, and the body falls. Riding through needs a filter '
+     'that tolerates lost accelerometer samples (a rate sensor on the body), or a '
+     'transport without loss on the sensor topics.'),
+    ('same priority',
+     'At the priority of the load the sim and controller processes get the CPU in turns: '
+     'samples and commands arrive in bursts tens of ms late and the body falls although '
+     'the controller keeps over 90 % of its steps. A robot must run its control '
+     'processes above other work (a negative niceness for every thread and, with '
+     'autogroup scheduling, for the session; or SCHED_FIFO); the row with the graph at '
+     'niceness -10 shows the loop holding then.'),
     ('payload mass -50%',
      'The controller and its tilt filter are designed for the nominal payload: with half '
      'the mass the body already stands about 3.5 deg off upright before the move and '

@@ -107,6 +107,9 @@ from twowheel_ros.ros.infra.qos import qos_for
 from twowheel_ros.ros.infra.trajectory_wire import CdrTrajectorySource
 
 NS_PER_S = 1_000_000_000
+# Lost samples the estimator is predicted over before a step; after a longer gap it
+# starts again from the sample.
+MAX_MISSED_PERIODS = 20
 TILT_SOURCES = ('auto', 'imu', 'loop')
 
 NODE_PARAMS = (
@@ -147,6 +150,9 @@ NODE_PARAMS = (
     ParamSpec('trajectory_points_per_step', 100, 'wheel_trajectory points converted per '
               'control step after the command left (lockstep: all at once, the sim waits)',
               'points', 1, 1000000),
+    ParamSpec('sample_timeout', 1.0, 'stepping on samples without lockstep: wall seconds '
+              'without a complete sample before the control loop status turns WARN (the '
+              'sensor side is silent); 0 = off', 's', low=0.0, high=60.0),
     ParamSpec('deadline_tolerance', 0.5, 'timer mode: a step that starts later than this '
               'share of a period after its due time counts as a deadline miss (a step '
               'whose command takes longer than a period always does)', 'periods', 0.0, 100.0),
@@ -230,7 +236,7 @@ class BalanceControllerNode(GraphNode):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wall_clock = time.perf_counter
 
-        self.pairing = SamplePairing()
+        self.pairing = SamplePairing(keep_lone=self._on_sample)
         self.intake = TrajectoryIntake(open_source=CdrTrajectorySource)
         self.timing = LoopTiming(1.0 / s['rate'], s['deadline_tolerance'],
                                  paced_by_samples=self._on_sample)
@@ -239,7 +245,7 @@ class BalanceControllerNode(GraphNode):
         self._configure_rate_limits()
         self._pending_cmd_vel = None      # (serialized Twist, receipt time s)
         self._pending_setpoint = None     # serialized Float64
-        self.rejected = {'cmd_vel': 0, 'payload/setpoint': 0}
+        self.rejected = {'cmd_vel': 0, 'payload/setpoint': 0, 'joint_states': 0, 'imu/data': 0}
         self._last_rejection = ''
         self._last_step_wall = None
         self._last_payload_target = None
@@ -249,6 +255,7 @@ class BalanceControllerNode(GraphNode):
         self._odom_schedule = PublishSchedule()
         self._state_schedule = PublishSchedule()
         self.steps = 0
+        self.gaps = 0
         self._enable_pending = s['enable_on_start']
         self._reported_input_counts = (0, 0)
         self._cmd_vel_type = TwistStamped if s['enable_stamped_cmd_vel'] else Twist
@@ -328,6 +335,7 @@ class BalanceControllerNode(GraphNode):
             wheels = conversions.wheel_angles_from_joint_state(msg)
             payload = conversions.payload_from_joint_state(msg)
         except ValueError as exc:
+            self.rejected['joint_states'] += 1
             self.get_logger().warning(f'joint_states ignored: {exc}',
                                       throttle_duration_sec=1.0)
             return
@@ -343,6 +351,7 @@ class BalanceControllerNode(GraphNode):
         try:
             theta, rate, theta_var, rate_var = conversions.tilt_from_imu(msg)
         except ValueError as exc:
+            self.rejected['imu/data'] += 1
             self.get_logger().warning(f'imu/data ignored: {exc}', throttle_duration_sec=1.0)
             return
         accel = None
@@ -493,8 +502,37 @@ class BalanceControllerNode(GraphNode):
         if decision.action == 'resend' and self._last_cmd is not None:
             self._payload_pub.publish(Float64(data=float(self._last_payload_target)))
             self._cmd_pub.publish(self._last_cmd)
+        elif decision.action == 'restart':
+            # A restarted sensor side must find the motors at 0 V, never the old command.
+            t_s = decision.stamp_ns / NS_PER_S
+            last_s = self.pairing.last_computed_ns / NS_PER_S
+            self.loop.supervisor.trip(t_s, f'sample time went back from {last_s:.3f} s to '
+                                           f'{t_s:.3f} s: the sensor side restarted')
+            self._step(t_s, decision.stamp_ns)
         elif decision.action == 'step':
+            self._bridge_gap(decision.stamp_ns)
             self._step(decision.stamp_ns / NS_PER_S, decision.stamp_ns)
+
+    def _bridge_gap(self, stamp_ns):
+        """Predict the estimator over the samples lost before `stamp_ns`, or restart it."""
+        last_ns = self.pairing.last_computed_ns
+        if last_ns is None:
+            return
+        missed = round((stamp_ns - last_ns) / (self.loop.period_s * NS_PER_S))
+        if 1 < missed <= MAX_MISSED_PERIODS:
+            period_ns = (stamp_ns - last_ns) / missed
+            lone = {round((k - last_ns) / period_ns): v
+                    for k, v in self.pairing.lone_halves(last_ns, stamp_ns).items()}
+            self.loop.predict_missed([(lone.get(i, {}).get('wheels'), lone.get(i, {}).get('accel'))
+                                      for i in range(1, missed)])
+        elif missed > MAX_MISSED_PERIODS:
+            # A frozen controller or a long loss: a prediction that long knows nothing of a
+            # fall, so the estimate starts again from this sample (the tilt limit judges it).
+            self.loop.restart_estimate()
+            self.gaps += 1
+            self.get_logger().warning(
+                f'{(stamp_ns - last_ns) / NS_PER_S:.3f} s without a complete sample (more '
+                f'than {MAX_MISSED_PERIODS} periods): tilt estimate started again')
 
     def _step(self, t_s, sample_ns):
         wall0 = self._wall_clock()
@@ -578,6 +616,10 @@ class BalanceControllerNode(GraphNode):
             level, message = conversions.DIAG_WARN, 'disabled (motors 0 V)'
         elif not self.pairing.ready:
             level, message = conversions.DIAG_STALE, 'waiting for joint_states and imu/data'
+        elif self._silent_s() is not None:
+            level = conversions.DIAG_WARN
+            message = (f'no complete sensor sample for {self._silent_s():.1f} s (wall clock): '
+                       'the sensor side is silent')
         elif timing['window_deadline_misses']:
             level = conversions.DIAG_WARN
             message = (f'balancing; {timing["window_deadline_misses"]} of '
@@ -587,12 +629,22 @@ class BalanceControllerNode(GraphNode):
         values = {'controller': loop.params['controller'], 'source': status.get('source', ''),
                   'lockstep': self.settings['lockstep'], 'resends': self.pairing.resends,
                   'sample_mismatches': self.pairing.mismatches,
+                  'sensor_restarts': self.pairing.restarts, 'sample_gaps': self.gaps,
                   'nominal_period_ms': 1e3 * self.timing.period_s, **timing}
         stamp = conversions.stamp_from_ns(round(self._now_s() * NS_PER_S))
         diags = [conversions.diagnostic_status(
             f'{self.get_name()}: control loop', self.get_fully_qualified_name(), level,
             message, values), self._inputs_status()]
         self._diag_pub.publish(conversions.diagnostic_array(stamp, diags))
+
+    def _silent_s(self):
+        """Return the wall seconds since the last step when beyond sample_timeout, else None."""
+        timeout_s = self.settings['sample_timeout']
+        if (not self._on_sample or self.settings['lockstep'] or timeout_s <= 0.0
+                or self._last_step_wall is None):
+            return None
+        silent_s = self._wall_clock() - self._last_step_wall
+        return silent_s if silent_s > timeout_s else None
 
     def _inputs_status(self):
         intake = self.intake

@@ -1,12 +1,14 @@
 """
-Process rows of the fault matrix: controller lost or restarted, messages lost, CPU starved.
+Process rows of the fault matrix: controller, driver or sim lost, messages lost, CPU starved.
 
 The first rows run on the stepped graph: a frozen controller is taken out of the
 executor (it runs no more callbacks; its node lives on), a killed one is destroyed
 without its shutdown hook (as after SIGKILL), a restarted one is a new
 `BalanceControllerNode`; message loss drops a seeded fraction of the sensor messages
-the controller receives. The CPU row runs `twowheel_bringup --sim` (separate processes, real
-time) while one busy process per core competes for the CPU.
+the controller receives. The other rows run the graph as separate processes in real
+time (`process_graph.ProcessGraph`): a node killed (SIGKILL), frozen (SIGSTOP) or
+restarted, a relay that loses sensor messages between the sim's process and the
+controller's, and one busy process per core competing for the CPU.
 """
 
 import math
@@ -15,26 +17,21 @@ import random
 import signal
 import subprocess
 import sys
-import time
-
-from diagnostic_msgs.msg import DiagnosticArray
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.control.control_loop import CONTROL_PERIOD_S
-
+from twowheel_ros.faults.verdicts import DIAG_ERROR
 from twowheel_ros.faults.verdicts import DIAG_WARN
 from twowheel_ros.faults.verdicts import judge_ride_through
 from twowheel_ros.faults.verdicts import judge_safe_stop
+from twowheel_ros.faults.verdicts import UPRIGHT_TILT_RAD
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
-from twowheel_ros.ros.balance_controller_node import state_fields
+from twowheel_ros.ros.faults.process_graph import FAST_DIAG
+from twowheel_ros.ros.faults.process_graph import GRAPH_NICENESS
+from twowheel_ros.ros.faults.process_graph import ProcessGraph
+from twowheel_ros.ros.faults.process_graph import STARTUP_TIMEOUT_S
 from twowheel_ros.ros.faults.rig_rows import result
 from twowheel_ros.ros.faults.stepped_graph import parameter_overrides
 from twowheel_ros.ros.faults.stepped_graph import SteppedGraph
-from twowheel_ros.ros.infra import conversions
-from twowheel_ros.ros.infra.graph_node import GraphNode
-from twowheel_ros.ros.infra.lean_executor import LeanExecutor
-from twowheel_ros.ros.infra.qos import qos_for
 
 ONSET_S = 1.0
 # The MD25 side's command timeout (config/sim.yaml) plus its output ramp to 0 V.
@@ -114,130 +111,278 @@ def sensor_loss(fraction, seed=1):
                   passed, observed, trace.detect_s(0.0), trace.safe_stop_s(0.0))
 
 
+_EMULATED = {node: dict(FAST_DIAG, transport='emulator')
+             for node in ('md25_driver', 'sca3000_imu', 'linear_actuator')}
+# Steady seconds of the graph after a fault, and after a restarted node reports.
+WATCH_S = 1.5
+# The controller's stale-data trip (supervisor sensor_timeout 0.1 s) plus a few periods.
+DRIVER_LOSS_DETECT_S = 0.2
+
+
+def _reported(probe, node, since_s):
+    """Wait for a diagnostics status of `node` from `since_s` on (a restarted node is up)."""
+    return probe.spin_until(lambda: probe.statuses(f'{node}:', since_s), STARTUP_TIMEOUT_S)
+
+
+def _first_trip(probe, since_s):
+    """Return (t_s, reason) of the first ERROR of the control loop or error log from since_s."""
+    events = [e for e in probe.statuses('control loop', since_s) if e.level >= DIAG_ERROR]
+    events += [e for e in probe.logs if e.t_s >= since_s and e.level >= 40
+               and e.source == 'balance_controller']
+    first = min(events, key=lambda e: e.t_s, default=None)
+    return (None, '') if first is None else (first.t_s, first.text)
+
+
+def _board_volts(probe, since_s):
+    """Return [(t_s, worst |V|)] of the MD25 statuses (real board output) from `since_s`."""
+    rows = []
+    for e in probe.statuses('md25_driver: MD25', since_s):
+        try:
+            rows.append((e.t_s, max(abs(float(e.values.get('volts_left', 'nan'))),
+                                    abs(float(e.values.get('volts_right', 'nan'))))))
+        except ValueError:
+            continue
+    return rows
+
+
+def _zero_from(rows):
+    """Return the first time from which every (t, |V|) row is 0 V, else None."""
+    t_zero = None
+    for t_s, volts in rows:
+        if volts > 0.0 or math.isnan(volts):
+            t_zero = None
+        elif t_zero is None:
+            t_zero = t_s
+    return t_zero
+
+
+def driver_killed_and_restarted():
+    """SIGKILL md25_driver in the robot graph (emulated parts), then start it again."""
+    fault = ('md25_driver killed (SIGKILL) and restarted: robot graph on the emulators, '
+             'separate processes, real time')
+    expected = (f'the controller trips on the stale encoders within {DRIVER_LOSS_DETECT_S:g} s '
+                'and latches at 0 V (reason on diagnostics and in the log); the restarted '
+                'driver comes up at 0 V and stays there (while the driver is dead only the '
+                "MD25's own 2 s timeout stops a real board)")
+    with ProcessGraph('robot', dict(_EMULATED, balance_controller=FAST_DIAG)) as graph:
+        failure = graph.balancing()
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        graph.kill('md25_driver')
+        graph.spin_for(WATCH_S)
+        restart = probe.now_s()
+        graph.restart('md25_driver')
+        up = _reported(probe, 'md25_driver', restart)
+        graph.spin_for(WATCH_S)
+        end = probe.now_s()
+    t_trip, reason = _first_trip(probe, onset)
+    cmds = [(t, max(abs(left), abs(right))) for t, left, right in probe.wheel_cmds
+            if t >= onset]
+    t_zero = _zero_from(cmds)
+    board = _board_volts(probe, restart)
+    latched = bool(probe.states) and probe.states[-1][1].get('tripped', 0.0) > 0.5
+    detect = None if t_trip is None else t_trip - onset
+    worst_board = max((v for _, v in board), default=math.nan)
+    passed = (up and detect is not None and detect <= DRIVER_LOSS_DETECT_S and latched
+              and t_zero is not None and t_zero <= t_trip + 0.05 and board
+              and worst_board == 0.0)
+    observed = (f'trip after {"none" if detect is None else f"{detect:.3f} s"} ({reason}); '
+                f'controller commands 0 V from {_since(t_zero, onset)} to the end '
+                f'({len(cmds)} commands), {"latched" if latched else "NOT latched"} at '
+                f'{end - onset:.1f} s; restarted driver '
+                f'{"reported" if up else "did not report"}: {len(board)} reports, worst '
+                f'board output {worst_board:.2f} V')
+    return result('processes', fault, expected, passed, observed, detect,
+                  None if t_zero is None else max(0.0, t_zero - onset))
+
+
+def _since(t_s, onset_s):
+    return 'never' if t_s is None else f'{t_s - onset_s:+.3f} s'
+
+
+def sim_killed_and_restarted():
+    """SIGKILL the sim in the real-time sim graph, then start it again."""
+    fault = 'sim killed (SIGKILL) and restarted: sim graph, separate processes, real time'
+    expected = ('while the sim is dead the control loop status reports the silence (WARN); '
+                'the restarted sim finds the controller latched (reason on diagnostics and in '
+                'the log) answering 0 V; its motors stay at 0 V, no jump')
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = graph.balancing()
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        graph.kill('sim')
+        graph.spin_for(WATCH_S)
+        silent = [e for e in probe.statuses('control loop', onset)
+                  if e.level >= DIAG_WARN and 'silent' in e.text]
+        restart = probe.now_s()
+        graph.restart('sim')
+        up = _reported(probe, 'md25_driver', restart)
+        # DDS discovery of the new process takes wall time on a loaded machine.
+        graph.spin_until(lambda: _first_trip(probe, restart)[0] is not None, STARTUP_TIMEOUT_S)
+        graph.spin_for(WATCH_S)
+    t_trip, reason = _first_trip(probe, restart)
+    board = _board_volts(probe, restart)
+    worst_board = max((v for _, v in board), default=math.nan)
+    cmds = [max(abs(left), abs(right)) for t, left, right in probe.wheel_cmds if t >= restart]
+    while_dead = silent[0].text if silent else 'no silence reported'
+    passed = (silent and up and t_trip is not None and board and worst_board == 0.0
+              and not any(cmds))
+    observed = (f'while the sim was dead the control loop status said: {while_dead!r}; '
+                f'after the restart: {"trip: " + reason if t_trip else "no trip"}, '
+                f'{len(cmds)} commands (worst {max(cmds, default=0.0):.2f} V), '
+                f'{len(board)} board reports, worst board output {worst_board:.2f} V')
+    return result('processes', fault, expected, passed, observed,
+                  None if t_trip is None else t_trip - restart, None)
+
+
+# The motor side's command timeout (config/sim.yaml) plus its ramp and one report.
+COMMAND_LOSS_STOP_WALL_S = 0.4
+
+
+def controller_process_lost(frozen):
+    """SIGKILL or SIGSTOP balance_controller in the real-time sim graph (SIGCONT after)."""
+    how = 'frozen (SIGSTOP, SIGCONT after 1.5 s)' if frozen else 'killed (SIGKILL)'
+    fault = f'balance_controller {how}: sim graph, separate processes, real time'
+    expected = (f'the motor side stops at 0 V within {COMMAND_LOSS_STOP_WALL_S:g} s (its '
+                'command timeout, WARN); ' + (
+                    'the woken controller trips on the fallen robot, never drives it'
+                    if frozen else 'stays at 0 V'))
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = graph.balancing()
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        if frozen:
+            graph.signal('balance_controller', signal.SIGSTOP)
+        else:
+            graph.kill('balance_controller')
+        graph.spin_for(WATCH_S)
+        woken = probe.now_s()
+        if frozen:
+            graph.signal('balance_controller', signal.SIGCONT)
+        graph.spin_for(WATCH_S)
+    warn = [e for e in probe.statuses('md25_driver: MD25', onset) if e.level >= DIAG_WARN]
+    detect = None if not warn else warn[0].t_s - onset
+    board = _board_volts(probe, onset)
+    stopped = _zero_from([row for row in board if row[0] < woken])
+    after = [v for t, v in board if t >= woken]
+    cmds = [max(abs(left), abs(right)) for t, left, right in probe.wheel_cmds if t >= woken]
+    t_trip, reason = _first_trip(probe, woken) if frozen else (None, '')
+    stop_s = None if stopped is None else stopped - onset
+    passed = (stop_s is not None and stop_s <= COMMAND_LOSS_STOP_WALL_S
+              and max(after, default=0.0) == 0.0
+              and (not frozen or t_trip is not None and max(cmds, default=0.0) == 0.0))
+    observed = (f'board at 0 V after {"never" if stop_s is None else f"{stop_s:.3f} s"}'
+                f'{f" ({warn[0].text})" if warn else ""}; fell: '
+                f'{"yes" if probe.on_roller else "no"}')
+    if frozen:
+        observed += (f'; woken: {"trip: " + reason if t_trip else "no trip"}, {len(cmds)} '
+                     f'commands, worst {max(cmds, default=0.0):.2f} V, worst board output '
+                     f'{max(after, default=0.0):.2f} V')
+    return result('processes', fault, expected, passed, observed, detect, stop_s)
+
+
+def relay_loss(fraction, duration_s=5.0):
+    """Lose `fraction` of joint_states and imu/data on a DDS hop between sim and controller."""
+    fault = (f'DDS loses {fraction:.0%} of joint_states and imu/data between the sim and '
+             'balance_controller processes (a relay in a third process drops them), real time')
+    expected = 'rides through upright; the incomplete samples counted on diagnostics'
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
+    with ProcessGraph('sim', overrides, relay_loss=0.0) as graph:
+        failure = graph.balancing()
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        onset = probe.now_s()
+        probe.relayed = dict.fromkeys(probe.relayed, 0)
+        probe.lost = dict.fromkeys(probe.lost, 0)
+        probe.loss = fraction
+        graph.spin_for(duration_s)
+        states = [f for t, f in probe.states if t >= onset]
+    tripped = any(f.get('tripped', 0.0) > 0.5 for f in states)
+    worst = probe.worst_tilt_rad(onset)
+    diag = probe.statuses('control loop', onset)
+    mismatches = diag[-1].values.get('sample_mismatches', '?') if diag else '?'
+    fell = probe.on_roller or worst > UPRIGHT_TILT_RAD
+    passed = not fell and not tripped and diag
+    observed = (f'{"FELL" if fell else "upright"} (worst tilt {math.degrees(worst):.2f} deg), '
+                f'{"tripped" if tripped else "not tripped"}, {len(states) / duration_s:.0f} '
+                f'controller steps/s; relayed {sum(probe.relayed.values())}, lost '
+                f'{sum(probe.lost.values())}; sample_mismatches on diagnostics: {mismatches}')
+    return result('processes', fault, expected, passed, observed, None, None)
+
+
 _BURN = 'import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n'
 # Held by the graph under starvation: this share of its nominal control rate.
 RATE_SHARE = 0.9
+STARVE_S = 5.0
 
 
-def cpu_starvation(duration_s=5.0, startup_timeout_s=60.0):
+def cpu_starvation(niceness=None, duration_s=STARVE_S):
     """
-    Run `twowheel_bringup --sim` (real time, separate processes) with a busy process per core.
+    Run the sim graph (real time, separate processes) with a busy process per core.
 
-    The graph runs in a namespace of its own; a probe in this process counts the
-    controller's state messages (one per step), watches the true tilt and roller contact
-    on sim/state and sim/totals, and looks for deadline-miss counts on diagnostics.
+    With `niceness` the graph's processes run at that priority (below 0: above the
+    busy processes, as a robot's control processes would be set up).
     """
     cores = os.cpu_count() or 1
-    namespace = f'/fault_cpu_{os.getpid()}'
-    probe = _RealTimeProbe(namespace)
-    bringup = subprocess.Popen(
-        [sys.executable, '-m', 'twowheel_ros.ros.bringup', '--sim', '--no-trajectory',
-         '--namespace', namespace, '--grace', '3'],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    burners = []
-    try:
-        if not probe.spin_until(lambda: probe.steps >= 200, startup_timeout_s):
-            return result('processes', CPU_FAULT, CPU_EXPECTED, False,
-                          f'the real-time graph did not start within {startup_timeout_s:g} s',
-                          None, None)
-        probe.reset()
-        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)])
-                   for _ in range(cores)]
-        wall0 = time.monotonic()
-        probe.spin_until(lambda: False, duration_s)
-        wall = time.monotonic() - wall0
-        load = os.getloadavg()[0]
-    finally:
-        for proc in burners:
-            proc.wait()
-        bringup.send_signal(signal.SIGINT)
+    fault = (f'CPU starvation: one busy process per core ({cores}), sim graph in real time, '
+             + ('same priority' if niceness is None else f'graph at niceness {niceness}'))
+    expected = (f'upright at {RATE_SHARE:.0%} of the control rate or more, or a safe stop '
+                "before a fall; the control loop's deadline misses counted on diagnostics")
+    overrides = {'sim': FAST_DIAG, 'balance_controller': FAST_DIAG}
+    with ProcessGraph('sim', overrides) as graph:
+        failure = graph.balancing()
+        if failure is None and niceness is not None:
+            failure = graph.renice(niceness)
+        if failure:
+            return result('processes', fault, expected, False, failure, None, None)
+        probe = graph.probe
+        graph.spin_for(0.5)
+        onset = probe.now_s()
+        # Each in a session of its own, as separate programs are, not in the probe's.
+        burners = [subprocess.Popen([sys.executable, '-c', _BURN.format(s=duration_s)],
+                                    start_new_session=True) for _ in range(cores)]
         try:
-            bringup.wait(timeout=20.0)
-        except subprocess.TimeoutExpired:
-            bringup.kill()
-            bringup.wait()
-        probe.close()
-    rate_hz = probe.steps / wall
-    misses = sorted(k for k in probe.diag_keys if 'miss' in k or 'deadline' in k)
-    held = not probe.fell and rate_hz >= RATE_SHARE * probe.nominal_hz
-    # A stop counts as degrading safely only if it came before the fall.
-    stopped = probe.tripped and not probe.fell
+            graph.spin_for(duration_s)
+            load = os.getloadavg()[0]
+        finally:
+            for proc in burners:
+                proc.wait()
+        end = probe.now_s()
+        graph.spin_for(0.5)
+    states = [f for t, f in probe.states if onset <= t <= end]
+    rate_hz = len(states) / (end - onset)
+    nominal_hz = 1.0 / CONTROL_PERIOD_S
+    worst = probe.worst_tilt_rad(onset)
+    fell = probe.on_roller or worst > UPRIGHT_TILT_RAD
+    tripped = any(f.get('tripped', 0.0) > 0.5 for f in states)
+    diag = probe.statuses('control loop', onset)
+    before = probe.statuses('control loop', 0.0)
+    before = [e for e in before if e.t_s < onset]
+
+    def misses(events):
+        return int(float(events[-1].values.get('deadline_misses', 'nan'))) if events else None
+
+    missed = None if misses(diag) is None else misses(diag) - (misses(before) or 0)
+    worst_period = max((float(e.values.get('period_max_ms', 'nan')) for e in diag
+                        if e.values.get('period_max_ms') not in (None, 'nan')), default=math.nan)
+    held = not fell and rate_hz >= RATE_SHARE * nominal_hz
+    passed = (held or (tripped and not fell)) and missed is not None
     observed = (f'{cores} busy processes for {duration_s:g} s (load average {load:.1f}, 1 min): '
-                f'controller {rate_hz:.0f} Hz of {probe.nominal_hz:.0f}, '
-                f'{"FELL" if probe.fell else "upright"} (worst tilt '
-                f'{math.degrees(probe.worst_rad):.1f} deg), '
-                f'{"tripped" if probe.tripped else "not tripped"}, control-loop deadline misses '
-                f'on diagnostics: {", ".join(misses) or "no such value"}')
-    return result('processes', CPU_FAULT, CPU_EXPECTED, (held or stopped) and bool(misses),
-                  observed, None, None)
-
-
-CPU_FAULT = 'CPU starvation: one busy process per core, twowheel_bringup --sim in real time'
-CPU_EXPECTED = ('upright at 90 % of the control rate or more, or a safe stop before a fall; '
-                "the control loop's deadline misses counted on diagnostics")
-
-
-class _RealTimeProbe:
-    """A node in `namespace` that watches the real-time sim graph."""
-
-    def __init__(self, namespace):
-        self.node = GraphNode('fault_cpu_probe', namespace=namespace,
-                              start_parameter_services=False)
-        self.executor = LeanExecutor()
-        self.executor.add_node(self.node)
-        self.nominal_hz = 1.0 / CONTROL_PERIOD_S
-        self.diag_keys = set()
-        self.reset()
-        node = self.node
-        node.create_subscription(Float64MultiArray, 'balance_controller/state', self._on_state,
-                                 qos_for('balance_controller/state'))
-        node.create_subscription(JointState, 'sim/state', self._on_sim_state,
-                                 qos_for('sim/state'))
-        node.create_subscription(Float64MultiArray, 'sim/totals', self._on_totals,
-                                 qos_for('sim/totals'))
-        node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag,
-                                 qos_for('diagnostics'))
-
-    def reset(self):
-        """Start counting afresh."""
-        self.steps = 0
-        self.worst_rad = 0.0
-        self.fell = False
-        self.tripped = False
-
-    def _on_state(self, msg):
-        self.steps += 1
-        fields = state_fields(msg)
-        self.tripped = self.tripped or fields.get('tripped', 0.0) > 0.5
-
-    def _on_sim_state(self, msg):
-        if conversions.BODY_PITCH_JOINT in msg.name:
-            pitch = msg.position[list(msg.name).index(conversions.BODY_PITCH_JOINT)]
-            self.worst_rad = max(self.worst_rad, abs(pitch))
-
-    def _on_totals(self, msg):
-        names = msg.layout.dim[0].label.split(',') if msg.layout.dim else []
-        if 'on_roller' in names and msg.data[names.index('on_roller')] > 0.5:
-            self.fell = True
-
-    def _on_diag(self, msg):
-        # The control loop's own deadline counts (not a device's bus deadline).
-        for status in msg.status:
-            if 'control loop' in status.name:
-                self.diag_keys.update(kv.key for kv in status.values)
-
-    def spin_until(self, done, timeout_s):
-        """Spin until done() or timeout_s wall seconds; return done()."""
-        deadline = time.monotonic() + timeout_s
-        while not done() and time.monotonic() < deadline:
-            self.executor.spin_once(0.01)
-        return done()
-
-    def close(self):
-        """Destroy the probe node."""
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        self.executor.shutdown()
+                f'controller {rate_hz:.0f} steps/s of {nominal_hz:.0f}, '
+                f'{"FELL" if fell else "upright"} (worst tilt {math.degrees(worst):.1f} deg), '
+                f'{"tripped" if tripped else "not tripped"}; on diagnostics '
+                f'{"no deadline count" if missed is None else f"{missed} deadline misses"}, '
+                f'longest period {worst_period:.1f} ms')
+    return result('processes', fault, expected, passed, observed, None, None)
 
 
 def process_rows():
@@ -248,5 +393,12 @@ def process_rows():
         ('controller restarted', controller_restarted),
         ('DDS loss 10 %', lambda: sensor_loss(0.1)),
         ('DDS loss 30 %', lambda: sensor_loss(0.3)),
+        ('balance_controller process killed', lambda: controller_process_lost(False)),
+        ('balance_controller process frozen', lambda: controller_process_lost(True)),
+        ('md25_driver killed and restarted', driver_killed_and_restarted),
+        ('sim killed and restarted', sim_killed_and_restarted),
+        ('DDS loss 10 % between processes', lambda: relay_loss(0.1)),
+        ('DDS loss 30 % between processes', lambda: relay_loss(0.3)),
         ('CPU starvation', cpu_starvation),
+        ('CPU starvation, graph at a higher priority', lambda: cpu_starvation(GRAPH_NICENESS)),
     )
