@@ -18,7 +18,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
@@ -38,6 +37,7 @@ from twowheel_ros.devices.stepper.motion_profile import MotionLimits
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
 from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.node_main import make_executor
 from twowheel_ros.ros.infra.qos import qos_for
 from twowheel_ros.ros.linear_actuator_node import LinearActuatorNode
 from twowheel_ros.ros.md25_driver_node import Md25DriverNode
@@ -53,7 +53,8 @@ class Harness:
         """Attach a tester node on the same context."""
         self.node = node
         self.tester = Node('tester', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
+        # The nodes' own executor: their polled inputs are taken at their ticks.
+        self.executor = make_executor(context=context)
         self.executor.add_node(node)
         self.executor.add_node(self.tester)
         self.received = {}

@@ -4,8 +4,11 @@ LeanExecutor and GraphNode: same behaviour as rclpy's SingleThreadedExecutor, le
 LeanExecutor must run subscriptions, timers and services (parameter services too),
 propagate a callback's exception, stop with ExternalShutdownException when the
 context shuts down, and hand nodes it does not handle (QoS event handlers) to
-rclpy's own path. GraphNode must add no QoS event waitables unless asked to, and
-`heard` must follow the matched subscriptions.
+rclpy's own path. Polled inputs are left to their node's tick (and served on arrival
+by rclpy's executor); timers run in the order their nodes were added, and a timer
+that falls due while another one runs is run in the same wake-up. GraphNode must add
+no QoS event waitables unless asked to, and `heard` must follow the matched
+subscriptions.
 """
 
 import threading
@@ -23,8 +26,11 @@ from std_srvs.srv import Trigger
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.graph_node import QOS_EVENTS_ENV
+from twowheel_ros.ros.infra.lean_executor import align_timer_phases
 from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.node_main import make_executor
+from twowheel_ros.ros.infra.polled_input import is_polled
+from twowheel_ros.ros.infra.polled_input import PolledInputs
 from twowheel_ros.ros.infra.qos import RELIABLE_QOS
 
 
@@ -230,3 +236,92 @@ def test_lean_survives_an_entity_destroyed_by_a_callback(lean_echo):
     # The next waits must not hand the destroyed subscription to rcl.
     assert _spin_until(executor, lambda: fired and node.ticks >= ticks + 5)
     assert fired == [True]
+
+
+def _until_heard(node, pub, executor, timeout_s=10.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not heard(pub):
+        executor.spin_once(timeout_sec=0.05)
+    return heard(pub)
+
+
+def test_polled_input_is_taken_at_the_tick_not_on_arrival(ros_context):
+    node = GraphNode('lean_polled', context=ros_context)
+    got = []
+    inputs = PolledInputs(node)
+    sub = inputs.subscribe(Float64, 'lean_polled_in', lambda msg: got.append(msg.data),
+                           RELIABLE_QOS)
+    plain = node.create_subscription(Float64, 'lean_plain_in', lambda msg: None,
+                                     RELIABLE_QOS)
+    pub = node.create_publisher(Float64, 'lean_polled_in', RELIABLE_QOS)
+    executor = LeanExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        assert is_polled(sub) and not is_polled(plain)
+        assert _until_heard(node, pub, executor)
+        for value in (1.0, 2.0, 3.0):
+            pub.publish(Float64(data=value))
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.02)
+        # The executor never takes a polled input: it waits for the node's take().
+        assert got == []
+        end = time.monotonic() + 10.0
+        while len(got) < 3 and time.monotonic() < end:
+            inputs.take()
+            time.sleep(0.01)
+        assert got == [1.0, 2.0, 3.0]
+        assert inputs.take() == 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_polled_input_is_served_on_arrival_by_rclpy_executor(ros_context):
+    node = GraphNode('lean_polled_single', context=ros_context)
+    got = []
+    inputs = PolledInputs(node)
+    inputs.subscribe(Float64, 'lean_polled_single_in', lambda msg: got.append(msg.data),
+                     RELIABLE_QOS)
+    pub = node.create_publisher(Float64, 'lean_polled_single_in', RELIABLE_QOS)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        assert _until_heard(node, pub, executor)
+        pub.publish(Float64(data=5.0))
+        assert _spin_until(executor, lambda: got == [5.0])
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_timers_run_in_node_order_and_late_ones_in_the_same_wake(ros_context):
+    period_s = 0.05
+    runs = []
+    nodes = [GraphNode(f'lean_order_{i}', context=ros_context) for i in range(4)]
+    timers = []
+    for i, node in enumerate(nodes):
+        def tick(i=i):
+            runs.append(i)
+            if i == 0:
+                # Until every other timer is due: they must run in this wake-up too.
+                end = time.monotonic() + 5.0
+                while (time.monotonic() < end
+                       and any(t.time_until_next_call() > 0 for t in timers[1:])):
+                    time.sleep(0.0005)
+        timers.append(node.create_timer(period_s, tick))
+    executor = LeanExecutor(context=ros_context)
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        align_timer_phases(nodes)
+        wakes = []
+        while len(wakes) < 5:
+            runs.clear()
+            executor.spin_once(timeout_sec=1.0)
+            if runs:
+                wakes.append(list(runs))
+        assert wakes == [[0, 1, 2, 3]] * 5
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()

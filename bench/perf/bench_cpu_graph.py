@@ -85,6 +85,12 @@ def _timed(node_name, callback):
     sums = _sums(node_name)
 
     def timed(*args):
+        outer = getattr(_NODE, 'name', None)
+        if outer is not None:
+            # A callback run from another one (an input taken at a tick): counted once,
+            # by the outer callback.
+            sums[0] += 1
+            return callback(*args)
         _NODE.name = node_name
         cpu0 = time.thread_time()
         try:

@@ -101,6 +101,7 @@ from twowheel_ros.ros.infra.params_decl import declare_params
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.polled_input import PolledInputs
 from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
 from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 from twowheel_ros.ros.infra.qos import qos_for
@@ -262,9 +263,12 @@ class BalanceControllerNode(GraphNode):
                                                 qos_for('balance_controller/state'))
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                qos_for('diagnostics'))
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 qos_for('joint_states'))
-        self.create_subscription(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
+        # On the timer the step uses the newest samples: take them at the tick. Stepping
+        # per sample, their arrival is what starts a step.
+        self._inputs = PolledInputs(self)
+        subscribe = self.create_subscription if self._on_sample else self._inputs.subscribe
+        subscribe(JointState, 'joint_states', self._on_joint_states, qos_for('joint_states'))
+        subscribe(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
         # The command inputs are taken serialized: a dropped message costs no parsing,
         # and a trajectory is read point by point away from the callback.
         self.create_subscription(JointTrajectory, 'wheel_trajectory', self._on_trajectory,
@@ -480,6 +484,7 @@ class BalanceControllerNode(GraphNode):
         return self.get_clock().now().nanoseconds / NS_PER_S
 
     def _on_timer(self):
+        self._inputs.take()
         if self.pairing.ready:
             self._step(self._now_s(), self.pairing.wheels[1])
         else:

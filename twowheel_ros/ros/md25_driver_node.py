@@ -37,6 +37,7 @@ from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.polled_input import PolledInputs
 from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
 from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 
@@ -84,8 +85,10 @@ class Md25DriverNode(GraphNode):
         vehicle = load_vehicle_params(resolve_vehicle_params_file(values['vehicle_params_file']))
         settings = {spec.name: values[spec.name] for spec in MD25_IO_PARAMS}
         settings['counts_per_rev'] = check_counts_per_rev(values['counts_per_rev'], vehicle)
+        # wheel_cmd is written at the next cycle anyway: take it at the tick.
+        self._inputs = PolledInputs(self)
         self.io = Md25Io(self, make_connect(values, emulator), settings,
-                         hardware_id(values), self._now_s)
+                         hardware_id(values), self._now_s, inputs=self._inputs)
         self._validator = ParamValidator(self, MD25_NODE_PARAMS, self._set_param)
         self._period_s = 1.0 / values['rate']
         self._last_tick_s = None
@@ -104,6 +107,7 @@ class Md25DriverNode(GraphNode):
         self.io.set_setting(name, value)
 
     def _tick(self):
+        self._inputs.take()
         now = self.get_clock().now()
         now_s = now.nanoseconds * 1e-9
         if self.emulator is not None:

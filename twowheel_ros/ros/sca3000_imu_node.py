@@ -46,6 +46,7 @@ from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.polled_input import PolledInputs
 from twowheel_ros.ros.infra.qos import qos_for
 
 IMU_NODE_PARAMS = (
@@ -108,10 +109,12 @@ class Sca3000ImuNode(GraphNode):
         self._payload_q = None
         self._cmd = None
         self._cmd_s = None
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 qos_for('joint_states'))
-        self.create_subscription(Float64MultiArray, 'wheel_cmd', self._on_wheel_cmd,
-                                 qos_for('wheel_cmd'))
+        # The filter uses the newest of each at its tick: take them there.
+        self._inputs = PolledInputs(self)
+        self._inputs.subscribe(JointState, 'joint_states', self._on_joint_states,
+                               qos_for('joint_states'))
+        self._inputs.subscribe(Float64MultiArray, 'wheel_cmd', self._on_wheel_cmd,
+                               qos_for('wheel_cmd'))
         self.io.start(self._now_s())
         self._timer = self.create_timer(period_s, self._tick)
         self.get_logger().info(f'sca3000_imu on {hw_id} at {values["rate"]:.0f} Hz')
@@ -146,6 +149,7 @@ class Sca3000ImuNode(GraphNode):
         self._cmd_s = self._now_s()
 
     def _tick(self):
+        self._inputs.take()
         now = self.get_clock().now()
         now_s = now.nanoseconds * 1e-9
         wheels = self._wheels

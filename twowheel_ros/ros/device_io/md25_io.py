@@ -139,8 +139,14 @@ class Md25Io(DeviceLink):
     CONNECT_ERRORS = (Md25Error, OSError, ValueError)
     FAULT_ACTION = 'safe stop at 0 V, '
 
-    def __init__(self, node, connect, settings, hardware_id, now_s, on_command=None):
-        """Create the topics and service on `node`; do not touch the device yet."""
+    def __init__(self, node, connect, settings, hardware_id, now_s, on_command=None,
+                 inputs=None):
+        """
+        Create the topics and service on `node`; do not touch the device yet.
+
+        `inputs` (a `polled_input.PolledInputs`) takes wheel_cmd at the node's tick
+        instead of on arrival; None subscribes as usual.
+        """
         self._init_link(node, connect, settings, hardware_id)
         self._now_s = now_s
         self._on_command = on_command
@@ -177,7 +183,8 @@ class Md25Io(DeviceLink):
             Int32MultiArray, 'md25/encoder_ticks', qos_for('md25/encoder_ticks'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
-        self._cmd_sub = node.create_subscription(
+        subscribe = node.create_subscription if inputs is None else inputs.subscribe
+        self._cmd_sub = subscribe(
             Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'))
         self._reset_srv = node.create_service(Trigger, RESET_SERVICE, self.on_reset_encoders)
 

@@ -23,6 +23,13 @@ Caution: Jazzy's rclpy has no public wait-set API, so this uses rclpy internals:
 `_guard`, `_sigint_gc`, `_tasks` and `_is_shutdown`, and `Subscription._callback_type`
 (the same calls rclpy's executors make, checked against the pinned rclpy 7.1.6).
 It is node_main.make_executor's default; TWOWHEEL_EXECUTOR=single selects rclpy's own.
+
+Two more things for a graph of timer-driven nodes (doc/decisions/lean-executor.md):
+subscriptions marked polled (`polled_input.PolledInputs`) stay out of the wait set,
+their node takes them at its tick; and after a wake every timer due by the time it is
+reached runs, in the order the nodes were added, so that timers sharing a phase
+(`align_timer_phases`, the composed graph) run in one wake-up, the drivers' before the
+controller's.
 """
 
 import inspect
@@ -33,6 +40,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
+
+from twowheel_ros.ros.infra.polled_input import is_polled
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
 
@@ -52,6 +61,21 @@ class LeanExecutor(SingleThreadedExecutor):
         self._entities = None
         self._entities_key = None
         self._wakes = 0
+        # The nodes in the order they were added (rclpy keeps them in a set).
+        self._order = []
+
+    def add_node(self, node):
+        """Add a node, as SingleThreadedExecutor does; its callbacks run after earlier nodes'."""
+        added = super().add_node(node)
+        if node not in self._order:
+            self._order.append(node)
+        return added
+
+    def remove_node(self, node):
+        """Remove a node, as SingleThreadedExecutor does."""
+        super().remove_node(node)
+        if node in self._order:
+            self._order.remove(node)
 
     def wake(self):
         """Wake the executor because a node made or destroyed an entity."""
@@ -63,12 +87,13 @@ class LeanExecutor(SingleThreadedExecutor):
         timers = []
         subscriptions = []
         services = []
-        for node in nodes:
+        rank = {node: index for index, node in enumerate(self._order)}
+        for node in sorted(nodes, key=lambda node: rank.get(node, len(rank))):
             if (any(True for _ in node.clients) or any(True for _ in node.guards)
                     or any(True for _ in node.waitables)):
                 return None
             timers.extend(node.timers)
-            subscriptions.extend(node.subscriptions)
+            subscriptions.extend(sub for sub in node.subscriptions if not is_polled(sub))
             services.extend(node.services)
         return timers, subscriptions, services
 
@@ -111,11 +136,10 @@ class LeanExecutor(SingleThreadedExecutor):
             return None
         if not self._context.ok():
             raise ExternalShutdownException()
-        ready = wait_set.get_ready_entities('timer')
-        if ready:
-            for tmr in timers:
-                if tmr.handle.pointer in ready and tmr.handle.is_timer_ready():
-                    self._run_timer(tmr)
+        # Every timer due by the time it is reached, not only those the wait saw: a
+        # timer a few microseconds behind the first one runs in this wake-up.
+        for tmr in timers:
+            self._run_timer(tmr)
         ready = wait_set.get_ready_entities('subscription')
         if ready:
             for sub in subscriptions:
@@ -140,6 +164,8 @@ class LeanExecutor(SingleThreadedExecutor):
     def _run_timer(self, tmr):
         try:
             with tmr.handle:
+                if not tmr.handle.is_timer_ready():
+                    return
                 tmr.handle.call_timer()
         except InvalidHandle:
             return
@@ -171,3 +197,16 @@ class LeanExecutor(SingleThreadedExecutor):
             raise TypeError(f'service {srv.srv_name}: coroutine callbacks need '
                             'the SingleThreadedExecutor (TWOWHEEL_EXECUTOR=single)')
         srv.send_response(response, header)
+
+
+def align_timer_phases(nodes):
+    """
+    Restart every timer of `nodes`, in order, so that timers of one period share a phase.
+
+    Used when several nodes share one executor (the composed graph): their 200 Hz
+    timers then fall due within microseconds of each other, in node order, and
+    LeanExecutor runs them in one wake-up instead of one each.
+    """
+    for node in nodes:
+        for tmr in node.timers:
+            tmr.reset()

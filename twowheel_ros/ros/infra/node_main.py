@@ -37,6 +37,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from twowheel_ros.ros.infra.lean_executor import align_timer_phases
 from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
@@ -117,6 +118,9 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
         spinner = make_executor(executor)
         for node in nodes:
             spinner.add_node(node)
+        if len(nodes) > 1:
+            # The nodes' timers of one rate then run in one wake-up, drivers first.
+            align_timer_phases(nodes)
         _spin(spinner, profile_name or nodes[0].get_name())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

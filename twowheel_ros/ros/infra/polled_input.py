@@ -1,0 +1,72 @@
+"""
+Inputs a node reads at its own tick instead of on arrival: fewer executor wake-ups.
+
+A node that acts on a timer and uses the newest value of an input (the controller's
+joint_states and imu/data, the tilt filter's joint_states and wheel_cmd, the MD25's
+wheel_cmd) gains nothing from running the input's callback the moment a message
+lands: the value waits for the next tick anyway. Each arrival still costs the
+executor a wake-up (a wait, its ready lists, a take and a dispatch), and at 200 Hz on
+two or three inputs that is most of a node's executor time.
+
+`PolledInputs.subscribe` creates an ordinary subscription (the same topic, type, QoS
+and callback, so the ROS contract does not change) and marks it polled;
+`LeanExecutor` leaves polled subscriptions out of its wait set, and the node calls
+`take()` first thing in its tick. `take()` takes every message waiting on each
+input, in arrival order, and runs the input's callback on each: the same callbacks on
+the same messages as on arrival, at most one tick later. Under rclpy's own executors
+(`TWOWHEEL_EXECUTOR=single`) the subscriptions are served on arrival as before and
+`take()` finds nothing waiting.
+
+Caution: a message's callback runs at the tick, so a receipt time read inside it is
+the tick's time (the age of a command is counted from when the node saw it).
+"""
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.subscription import Subscription
+
+_MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
+# The attribute that marks a subscription as polled (read by LeanExecutor).
+_POLLED_ATTR = 'twowheel_polled'
+
+
+def is_polled(subscription):
+    """Return True if the node takes `subscription` at its tick (not on arrival)."""
+    return getattr(subscription, _POLLED_ATTR, False)
+
+
+class PolledInputs:
+    """A node's inputs that are taken at its tick, in the order they were subscribed."""
+
+    def __init__(self, node):
+        """Hold the polled inputs of `node` (a GraphNode or any rclpy Node)."""
+        self._node = node
+        self._subscriptions = []
+
+    def subscribe(self, msg_type, topic, callback, qos_profile, **kwargs):
+        """Create a subscription as Node.create_subscription does, polled; return it."""
+        sub = self._node.create_subscription(msg_type, topic, callback, qos_profile,
+                                             **kwargs)
+        setattr(sub, _POLLED_ATTR, True)
+        # The reader keeps at most `depth` messages; a few more may land while taking.
+        depth = getattr(qos_profile, 'depth', 0) or 1
+        self._subscriptions.append((sub, 2 * depth))
+        return sub
+
+    def take(self):
+        """Take every waiting message of each input and run its callback; return the count."""
+        taken = 0
+        for sub, most in self._subscriptions:
+            for _ in range(most):
+                try:
+                    with sub.handle:
+                        msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
+                except InvalidHandle:
+                    break
+                if msg_info is None:
+                    break
+                taken += 1
+                if sub._callback_type is _MESSAGE_ONLY:
+                    sub.callback(msg_info[0])
+                else:
+                    sub.callback(*msg_info)
+        return taken
