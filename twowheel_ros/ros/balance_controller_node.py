@@ -94,6 +94,7 @@ from twowheel_ros.control.trajectory_intake import TrajectoryIntake
 from twowheel_ros.model.odometry_tracker import OdometryTracker
 from twowheel_ros.model.vehicle import load_vehicle_params
 from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.cdr_writer import Float64ArrayWire
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.node_main import run_node
@@ -247,6 +248,7 @@ class BalanceControllerNode(GraphNode):
         self._last_payload_pub_ns = None
         self._have_trajectory = False
         self._last_cmd = None
+        self._cmd_wire = Float64ArrayWire(2)
         self._odom_schedule = PublishSchedule()
         self._state_schedule = PublishSchedule()
         self.steps = 0
@@ -516,10 +518,10 @@ class BalanceControllerNode(GraphNode):
                                     f're-enabled: {reason}')
         # payload/target first: the sim applies the latest one when the command arrives.
         self._publish_payload_target(output.payload_target_m, t_s)
-        # One message, filled again every step (re-sent as is in lockstep).
-        self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
-                                                   conversions.stamp_from_ns(sample_ns),
-                                                   msg=self._last_cmd)
+        # CDR bytes packed into one template (re-sent as they are in lockstep).
+        self._last_cmd = self._cmd_wire.pack(
+            conversions.wheel_cmd_label(conversions.stamp_from_ns(sample_ns)),
+            (output.volts_l, output.volts_r))
         self._cmd_pub.publish(self._last_cmd)
         self.pairing.computed(sample_ns)
         wall1 = self._wall_clock()

@@ -33,6 +33,7 @@ from twowheel_ros.ros.infra.params_decl import ParamSpec
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.polled_input import PolledInputs
 
 ACTUATOR_NODE_PARAMS = (
     vehicle_params_file_spec(),
@@ -78,9 +79,11 @@ class LinearActuatorNode(GraphNode):
         else:
             hw_id = f'stepper {values["serial_port"]} {values["serial_baud"]} baud'
         self.emulator = emulator
+        # payload/target is sent at the next cycle anyway: take it at the tick.
+        self._inputs = PolledInputs(self)
         self.io = ActuatorIo(self, make_connect(values, limits, port), limits, scale,
                              {spec.name: values[spec.name] for spec in ACTUATOR_IO_PARAMS},
-                             hw_id)
+                             hw_id, inputs=self._inputs)
         self._validator = ParamValidator(self, ACTUATOR_NODE_PARAMS, self.io.set_setting)
         self._last_tick_s = None
         self.io.start(self._now_s())
@@ -92,6 +95,7 @@ class LinearActuatorNode(GraphNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _tick(self):
+        self._inputs.take()
         now = self.get_clock().now()
         now_s = now.nanoseconds * 1e-9
         if self.emulator is not None:

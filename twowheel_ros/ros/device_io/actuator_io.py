@@ -65,8 +65,13 @@ class ActuatorIo(DeviceLink):
     DEVICE = 'stepper link'
     CONNECT_ERRORS = (StepperError, OSError, ValueError)
 
-    def __init__(self, node, connect, limits, scale, settings, hardware_id):
-        """Create the publishers, subscription and service on `node`."""
+    def __init__(self, node, connect, limits, scale, settings, hardware_id, inputs=None):
+        """
+        Create the publishers, subscription and service on `node`.
+
+        `inputs` (a `polled_input.PolledInputs`) takes payload/target at the node's
+        tick instead of on arrival (it is sent at the next cycle either way).
+        """
         self._init_link(node, connect, settings, hardware_id)
         self.limits = limits
         self.scale = scale
@@ -84,8 +89,9 @@ class ActuatorIo(DeviceLink):
             JointState, 'joint_states', qos_for('joint_states'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
-        self._target_sub = node.create_subscription(Float64, 'payload/target', self.on_target,
-                                                    qos_for('payload/target'))
+        subscribe = node.create_subscription if inputs is None else inputs.subscribe
+        self._target_sub = subscribe(Float64, 'payload/target', self.on_target,
+                                     qos_for('payload/target'))
         node.create_service(Trigger, HOME_SERVICE, self.on_home)
 
     @property

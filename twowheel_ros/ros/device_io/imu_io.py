@@ -22,6 +22,7 @@ from twowheel_ros.devices.sca3000.driver import Sca3000Error
 from twowheel_ros.devices.sca3000.plausibility import AccelOutlierCheck
 from twowheel_ros.devices.sca3000.variants import VARIANT_NAMES
 from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.cdr_writer import ImuWire
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.params_decl import ParamSpec
@@ -112,7 +113,8 @@ class ImuIo(DeviceLink):
         self._raw_schedule = PublishSchedule()
         # One message per stream, filled again for every sample (no allocation per sample).
         self._raw_msg = None
-        self._est_msg = None
+        # imu/data as CDR bytes packed into one template (no message object per sample).
+        self._est_wire = ImuWire(self.settings['frame_id'])
         self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
@@ -183,11 +185,14 @@ class ImuIo(DeviceLink):
         self.estimate = est
         if (math.isfinite(est.theta_rad) and math.isfinite(est.rate_rad_s)
                 and heard(self._est_pub)):
-            self._est_msg = conversions.imu_estimate_msg(
-                stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
-                accel, self.accel_variance if accel is not None else None, msg=self._est_msg)
-            self._est_pub.publish(self._est_msg)
+            self._publish_estimate(stamp, est, accel)
         return est
+
+    def _publish_estimate(self, stamp, est, accel):
+        values = conversions.imu_estimate_values(
+            est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var, accel,
+            self.accel_variance if accel is not None else None)
+        self._est_pub.publish(self._est_wire.pack(stamp, values))
 
     def publish_last(self, stamp):
         """Publish the last raw sample and estimate again with `stamp` (lockstep re-offer)."""
@@ -199,10 +204,7 @@ class ImuIo(DeviceLink):
             self._raw_pub.publish(self._raw_msg)
         est = self.estimate
         if est is not None and heard(self._est_pub):
-            self._est_msg = conversions.imu_estimate_msg(
-                stamp, frame, est.theta_rad, est.rate_rad_s, est.theta_var, est.rate_var,
-                accel, self.accel_variance if accel is not None else None, msg=self._est_msg)
-            self._est_pub.publish(self._est_msg)
+            self._publish_estimate(stamp, est, accel)
 
     def diagnostic(self, now_s):
         """Return the DiagnosticStatus of the sensor and the estimate."""

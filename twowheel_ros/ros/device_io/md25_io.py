@@ -177,8 +177,8 @@ class Md25Io(DeviceLink):
                                        self.settings['lead_off_time'])
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
-        # One message, filled again for every sample (no allocation per sample).
-        self._joint_msg = None
+        # Written as CDR bytes into one template (no message object per sample).
+        self._joint_wire = conversions.wheel_joint_state_wire()
         self._ticks_pub = node.create_publisher(
             Int32MultiArray, 'md25/encoder_ticks', qos_for('md25/encoder_ticks'))
         self._diag_pub = node.create_publisher(
@@ -341,9 +341,8 @@ class Md25Io(DeviceLink):
 
     def _publish(self, stamp):
         if heard(self._joint_pub):
-            self._joint_msg = conversions.wheel_joint_state(
-                stamp, self.angles_rad, self.rates_rad_s, msg=self._joint_msg)
-            self._joint_pub.publish(self._joint_msg)
+            self._joint_pub.publish(
+                self._joint_wire.pack(stamp, self.angles_rad, self.rates_rad_s))
         if heard(self._ticks_pub):
             self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
 

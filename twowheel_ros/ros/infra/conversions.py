@@ -27,6 +27,7 @@ from std_msgs.msg import Int32MultiArray
 from std_msgs.msg import MultiArrayDimension
 
 from twowheel_ros.model import joints
+from twowheel_ros.ros.infra.cdr_writer import JointStateWire
 
 LEFT_WHEEL_JOINT = joints.LEFT_WHEEL_JOINT
 RIGHT_WHEEL_JOINT = joints.RIGHT_WHEEL_JOINT
@@ -121,6 +122,11 @@ def wheel_joint_state(stamp, angles_rad, rates_rad_s, msg=None):
     return msg
 
 
+def wheel_joint_state_wire():
+    """Return the CDR writer of wheel_joint_state's message (`pack(stamp, angles, rates)`)."""
+    return JointStateWire('', WHEEL_JOINTS)
+
+
 def payload_joint_state(stamp, position_m, rate_m_s):
     """Return the payload's JointState: actuator position Q (m) and rate (m/s)."""
     return joint_state_msg(stamp, (PAYLOAD_JOINT,), (position_m,), (rate_m_s,))
@@ -200,9 +206,7 @@ def wheel_cmd_msg(left_v, right_v, sample_stamp=None, msg=None):
     label plain. `msg`, a message this function returned before, is filled again
     instead of a new one being built.
     """
-    label = WHEEL_CMD_LABEL
-    if sample_stamp is not None:
-        label = f'{WHEEL_CMD_LABEL}@{int(sample_stamp.sec)}.{int(sample_stamp.nanosec):09d}'
+    label = wheel_cmd_label(sample_stamp)
     if msg is None:
         msg = Float64MultiArray()
         msg.layout.dim = [MultiArrayDimension(label=label, size=2, stride=2)]
@@ -210,6 +214,13 @@ def wheel_cmd_msg(left_v, right_v, sample_stamp=None, msg=None):
         msg.layout.dim[0].label = label
     msg.data = [float(left_v), float(right_v)]
     return msg
+
+
+def wheel_cmd_label(sample_stamp=None):
+    """Return wheel_cmd's layout label for the sample stamp (None: the plain label)."""
+    if sample_stamp is None:
+        return WHEEL_CMD_LABEL
+    return f'{WHEEL_CMD_LABEL}@{int(sample_stamp.sec)}.{int(sample_stamp.nanosec):09d}'
 
 
 def wheel_cmd_volts(msg, max_abs_v):
@@ -316,21 +327,42 @@ def imu_estimate_msg(stamp, frame_id, theta_rad, rate_rad_s, theta_var, rate_var
         msg = Imu()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
+    values = imu_estimate_values(theta_rad, rate_rad_s, theta_var, rate_var,
+                                 specific_force_mps2, accel_variance)
     orientation = msg.orientation
-    orientation.x, orientation.y, orientation.z, orientation.w = pitch_quaternion(theta_rad)
-    big = UNOBSERVED_VARIANCE
-    _set_diagonal(msg.orientation_covariance, big, float(theta_var), big)
-    msg.angular_velocity.y = float(rate_rad_s)
-    _set_diagonal(msg.angular_velocity_covariance, big, float(rate_var), big)
+    orientation.x, orientation.y, orientation.z, orientation.w = values[0:4]
+    msg.orientation_covariance[:] = values[4:13]
+    rate = msg.angular_velocity
+    rate.x, rate.y, rate.z = values[13:16]
+    msg.angular_velocity_covariance[:] = values[16:25]
     acc = msg.linear_acceleration
-    if specific_force_mps2 is None:
-        acc.x = acc.y = acc.z = 0.0
-        _set_diagonal(msg.linear_acceleration_covariance, -1.0, 0.0, 0.0)
-    else:
-        acc.x, acc.y, acc.z = (float(v) for v in specific_force_mps2)
-        var = float(accel_variance if accel_variance is not None else 0.0)
-        _set_diagonal(msg.linear_acceleration_covariance, var, var, var)
+    acc.x, acc.y, acc.z = values[25:28]
+    msg.linear_acceleration_covariance[:] = values[28:37]
     return msg
+
+
+def imu_estimate_values(theta_rad, rate_rad_s, theta_var, rate_var,
+                        specific_force_mps2=None, accel_variance=None):
+    """
+    Return the 37 numbers of imu/data after its header, in message order.
+
+    orientation (x, y, z, w) and its covariance, angular velocity and its covariance,
+    linear acceleration and its covariance (row-major 3x3): what imu_estimate_msg
+    fills and cdr_writer.ImuWire packs.
+    """
+    big = UNOBSERVED_VARIANCE
+    if specific_force_mps2 is None:
+        acc = (0.0, 0.0, 0.0)
+        acc_cov = (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    else:
+        acc = tuple(float(v) for v in specific_force_mps2)
+        var = float(accel_variance if accel_variance is not None else 0.0)
+        acc_cov = (var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var)
+    return (pitch_quaternion(theta_rad)
+            + (big, 0.0, 0.0, 0.0, float(theta_var), 0.0, 0.0, 0.0, big)
+            + (0.0, float(rate_rad_s), 0.0)
+            + (big, 0.0, 0.0, 0.0, float(rate_var), 0.0, 0.0, 0.0, big)
+            + acc + acc_cov)
 
 
 def tilt_from_imu(msg):

@@ -24,7 +24,7 @@ Caution: Jazzy's rclpy has no public wait-set API, so this uses rclpy internals:
 (the same calls rclpy's executors make, checked against the pinned rclpy 7.1.6).
 It is node_main.make_executor's default; TWOWHEEL_EXECUTOR=single selects rclpy's own.
 
-Two more things for a graph of timer-driven nodes (doc/decisions/lean-executor.md):
+Two more things for a graph of timer-driven nodes (doc/decisions/control-rate-and-cpu.md):
 subscriptions marked polled (`polled_input.PolledInputs`) stay out of the wait set,
 their node takes them at its tick; and after a wake every timer due by the time it is
 reached runs, in the order the nodes were added, so that timers sharing a phase
