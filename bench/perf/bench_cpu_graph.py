@@ -8,7 +8,7 @@ Benchmark: CPU per node of the robot graph (emulators) and of the sim graph.
 Each configuration is one `twowheel_bringup` run without wheel_trajectory: `robot`
 with the three hardware nodes on their in-process emulators (`transport: emulator`),
 `sim` with the simulator; `-composed` runs `twowheel_bringup --composed` (every node
-in one process). `--baseline REV` also runs `baseline-robot` and `baseline-sim`: the
+in one process). `--baseline REV` also runs `baseline-<configuration>` for each one: the
 same command on the package as it was at git revision REV (exported with `git
 archive` to a temporary folder put first on PYTHONPATH, with its own config files),
 interleaved with the others, so that before and after stand side by side in one
@@ -20,7 +20,9 @@ window that starts `--warmup` s after start-up; it is the process's own CPU time
 which other load on the machine changes little. Reported per process as % of one
 core and as ms per control step: divided by the steps the controller made in the
 window (its wheel_cmd publishes, counted by the split's wrappers; without the split,
-by the nominal rate), since a loaded machine can make a timer skip periods.
+by the nominal rate), since a loaded machine can make a timer skip periods; and
+the graph's total at the nominal rate (ms per step times the rate), the figure to
+compare when a run skipped periods.
 
 The split (off with `--no-split`): a `sitecustomize` put first on PYTHONPATH wraps,
 in every process of the graph, each timer and subscription callback the nodes create
@@ -60,7 +62,7 @@ CONFIGS = {
     'sim-composed': ('sim', True),
 }
 DEFAULT_CONFIGS = tuple(CONFIGS)
-BASELINE_CONFIGS = {'baseline-robot': 'robot', 'baseline-sim': 'sim'}
+BASELINE_CONFIGS = {f'baseline-{name}': config for name, config in CONFIGS.items()}
 
 
 SITECUSTOMIZE = """
@@ -185,7 +187,7 @@ def export_revision(rev, folder):
 def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
     """Run one configuration; return its result dict."""
     if name in BASELINE_CONFIGS:
-        variant, composed, tree = BASELINE_CONFIGS[name], False, baseline_tree
+        (variant, composed), tree = BASELINE_CONFIGS[name], baseline_tree
     else:
         (variant, composed), tree = CONFIGS[name], ROOT
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
@@ -273,6 +275,8 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
             entry['ms_per_period'] = 10.0 * entry['cpu_pct'] / per_s
         result['total_cpu_pct'] = sum(p['cpu_pct'] for p in result['processes'].values())
         result['total_ms_per_period'] = 10.0 * result['total_cpu_pct'] / per_s
+        # What the graph would take holding the full rate (a loaded run skips periods).
+        result['total_cpu_pct_at_rate'] = result['total_ms_per_period'] * rate_hz / 10.0
         return result
 
 
@@ -293,6 +297,8 @@ def table(results):
         held = '' if steps is None else f' ({steps:.0f} steps/s)'
         lines.append(f'| {name}{held} | **graph** | **{res["total_cpu_pct"]:.1f}** '
                      f'| {res["total_ms_per_period"]:.3f} | | |')
+        lines.append(f'| {name} | graph at {res["control_rate_hz"]:.0f} steps/s '
+                     f'| {res["total_cpu_pct_at_rate"]:.1f} | | | |')
     return '\n'.join(lines)
 
 
@@ -321,9 +327,8 @@ def main(argv=None):
         parser.error('--repeat must be >= 1')
     order = []
     for name in names:
-        baseline = f'baseline-{CONFIGS[name][0]}'
-        if args.baseline and baseline not in order:
-            order.append(baseline)
+        if args.baseline:
+            order.append(f'baseline-{name}')
         order.append(name)
     load0 = os.getloadavg()[0]
     print(f'bench_cpu_graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
@@ -340,10 +345,13 @@ def main(argv=None):
                 print(f'  {name}: graph {res["total_cpu_pct"]:.1f} % of one core')
     results = {}
     for name, done in runs.items():
-        # The run with the median graph total stands for the configuration.
-        done = sorted(done, key=lambda res: res['total_cpu_pct'])
+        # The run with the median graph total at the nominal rate stands for the
+        # configuration.
+        done = sorted(done, key=lambda res: res['total_cpu_pct_at_rate'])
         results[name] = dict(done[(len(done) - 1) // 2])
         results[name]['runs_total_cpu_pct'] = [res['total_cpu_pct'] for res in done]
+        results[name]['runs_total_cpu_pct_at_rate'] = [res['total_cpu_pct_at_rate']
+                                                       for res in done]
         results[name].pop('tree')
     print(table(results))
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
