@@ -3,7 +3,8 @@ cdr_writer: the bytes of the per-sample messages are the messages rclpy would se
 
 Each writer's bytes must deserialize (rclpy's own typesupport) to the message the
 conversions build for the same values, and have the length of rclpy's serialization
-(padding bytes are not compared: rclpy leaves them uninitialised).
+(padding bytes are not compared: rclpy leaves them uninitialised). rclpy's length of
+a JointState without joints is its size estimate, longer than the data.
 """
 
 import math
@@ -22,8 +23,9 @@ from twowheel_ros.ros.infra.cdr_writer import JointStateWire
 STAMPS_NS = (0, 1, 999_999_999, 1_000_000_000, 12_345_678_901, 1_797_536_755_128_420_086)
 
 
-def _same(data, msg, msg_type):
-    assert len(data) == len(serialize_message(msg))
+def _same(data, msg, msg_type, same_length=True):
+    if same_length:
+        assert len(data) == len(serialize_message(msg))
     assert deserialize_message(data, msg_type) == msg
 
 
@@ -44,7 +46,8 @@ def test_joint_state_bytes_for_other_names_and_frames():
         values = tuple(float(k) for k in range(len(names)))
         msg = conversions.joint_state_msg(stamp, names, values, values)
         msg.header.frame_id = frame
-        _same(wire.pack(stamp, values, values), msg, JointState)
+        # rclpy's length is its size estimate, which counts padding empty arrays lack.
+        _same(wire.pack(stamp, values, values), msg, JointState, same_length=bool(names))
 
 
 def test_imu_estimate_bytes_are_the_message():

@@ -3,7 +3,7 @@ Benchmark: CPU per node of the robot graph (emulators) and of the sim graph.
 
     .venv/bin/python bench/perf/bench_cpu_graph.py [--seconds S] [--warmup S]
         [--configs robot,robot-composed,sim,sim-composed] [--baseline REV]
-        [--repeat N] [--no-split] [--json PATH]
+        [--repeat N] [--no-split] [--quick] [--json PATH]
 
 Each configuration is one `twowheel_bringup` run without wheel_trajectory: `robot`
 with the three hardware nodes on their in-process emulators (`transport: emulator`),
@@ -31,7 +31,8 @@ and `Publisher.publish`, and adds up their thread CPU time (time.thread_time, ab
 code. `ros` = the rest of the process: the executor's waits, takes and dispatch,
 publishing, serialisation, DDS threads and the parameter services.
 
-Writes bench/results/cpu_graph.json (or --json) and prints a Markdown table. DDS
+Writes bench/results/cpu_graph.json (or --json; with the `figures` that `make bench`
+gathers) and prints a Markdown table. `--quick` (make bench): 6 s windows after 6 s. DDS
 stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
 """
 
@@ -45,6 +46,7 @@ import tempfile
 import time
 
 import graph_process  # bench/perf/graph_process.py, next to this script
+import perf_output  # bench/perf/perf_output.py, next to this script
 
 from twowheel_ros.scenarios import provenance
 
@@ -305,10 +307,10 @@ def table(results):
 def main(argv=None):
     """Run the configurations, print the table, write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=20.0,
-                        help='measurement window in s (default 20)')
-    parser.add_argument('--warmup', type=float, default=8.0,
-                        help='s after start-up before the window (default 8)')
+    parser.add_argument('--seconds', type=float, default=None,
+                        help='measurement window in s (default 20, --quick 6)')
+    parser.add_argument('--warmup', type=float, default=None,
+                        help='s after start-up before the window (default 8, --quick 6)')
     parser.add_argument('--configs', default=','.join(DEFAULT_CONFIGS),
                         help='comma-separated, of ' + ', '.join(CONFIGS))
     parser.add_argument('--baseline', default=None, metavar='REV',
@@ -317,8 +319,12 @@ def main(argv=None):
                         help='runs of every configuration, in turn (default 1)')
     parser.add_argument('--no-split', action='store_true',
                         help='process totals only (no callback wrappers)')
+    parser.add_argument('--quick', action='store_true',
+                        help='the short run of make bench: 6 s windows after 6 s')
     parser.add_argument('--json', default=DEFAULT_JSON, help='output JSON path')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 6.0, 20.0)
+    args.warmup = perf_output.quick_default(args, 'warmup', 6.0, 8.0)
     names = [n.strip() for n in args.configs.split(',') if n.strip()]
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
@@ -354,9 +360,19 @@ def main(argv=None):
                                                        for res in done]
         results[name].pop('tree')
     print(table(results))
+    figures = perf_output.Figures('bench_cpu_graph', {
+        'seconds': args.seconds, 'repeat': args.repeat, 'baseline': args.baseline})
+    for name, res in results.items():
+        figures.add('graph CPU', res['total_cpu_pct'], '% of one core', name)
+        figures.add('graph CPU at the nominal rate', res['total_cpu_pct_at_rate'],
+                    '% of one core', name)
+        figures.add('graph CPU per control step', res['total_ms_per_period'], 'ms', name)
+        if res['control_steps_per_s'] is not None:
+            figures.add('control steps', res['control_steps_per_s'], 'per s', name)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'cpu_graph', 'commit': provenance.commit(ROOT) or 'unknown',
+                   'settings': figures.settings, 'figures': figures.rows,
                    'baseline': args.baseline,
                    'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],

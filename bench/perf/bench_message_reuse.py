@@ -1,18 +1,19 @@
 """
 Benchmark: building a hot-path message per sample versus filling one again.
 
-    .venv/bin/python bench/perf/bench_message_reuse.py [--calls N]
+    .venv/bin/python bench/perf/bench_message_reuse.py [--calls N] [--quick] [--json FILE]
 
 Times (timeit, best of 5 rounds of N calls) each message the graph publishes every
 control step, built new by its `conversions` function and filled again through the
 same function's `msg=` argument: imu/data, imu/data_raw, the wheels' joint_states
-and wheel_cmd. Prints microseconds per call.
+and wheel_cmd. Prints microseconds per call (`--quick`, make bench: 2000 calls).
 """
 
 import argparse
 import timeit
 
 from builtin_interfaces.msg import Time
+import perf_output  # bench/perf/perf_output.py, next to this script
 
 from twowheel_ros.ros.infra import conversions
 
@@ -31,8 +32,12 @@ CASES = {
 def main(argv=None):
     """Time every case both ways and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--calls', type=int, default=20000, help='calls per round')
+    parser.add_argument('--calls', type=int, default=None,
+                        help='calls per round (default 20000)')
+    perf_output.add_options(parser, '2000 calls per round')
     args = parser.parse_args(argv)
+    args.calls = perf_output.quick_default(args, 'calls', 2000, 20000)
+    figures = perf_output.Figures('bench_message_reuse', {'calls': args.calls})
     print('| message | built, us | filled again, us |')
     print('|---|---|---|')
     for name, make in CASES.items():
@@ -40,6 +45,9 @@ def main(argv=None):
         new_s = min(timeit.repeat(lambda: make(None), number=args.calls, repeat=5))
         again_s = min(timeit.repeat(lambda: make(msg), number=args.calls, repeat=5))
         print(f'| {name} | {1e6 * new_s / args.calls:.1f} | {1e6 * again_s / args.calls:.1f} |')
+        figures.add('built', 1e6 * new_s / args.calls, 'us', name)
+        figures.add('filled again', 1e6 * again_s / args.calls, 'us', name)
+    figures.write(args.json)
     return 0
 
 

@@ -3,7 +3,7 @@ Benchmark: the whole robot graph on one core: the control loop's period jitter.
 
     .venv/bin/python bench/perf/bench_one_core.py [--seconds S] [--core N]
         [--configs separate,composed,separate-fifo,composed-fifo] [--fifo PRIORITY]
-        [--json PATH]
+        [--quick] [--json PATH]
 
 Runs `twowheel_bringup --no-trajectory` (or `--composed`) with the three hardware
 nodes on their in-process emulators (`transport: emulator`), every process pinned to one core by
@@ -20,7 +20,8 @@ average is printed and written with the figures. Each configuration runs in turn
 the graph as separate processes or `--composed`, and each again with `chrt -f P`
 (`-fifo`: SCHED_FIFO at `--fifo P`, default 20, as a robot's control processes run;
 needs the privilege), so that ordinary processes on the core no longer delay it.
-Writes bench/results/one_core.json (or --json). DDS stays on this machine
+Writes bench/results/one_core.json (or --json; with the `figures` that `make bench`
+gathers). `--quick` (make bench): composed and composed-fifo, 10 s each. DDS stays on this machine
 (LOCALHOST) on ROS_DOMAIN_ID (default 71).
 """
 
@@ -36,6 +37,7 @@ import time
 
 import graph_process  # bench/perf/graph_process.py, next to this script
 import numpy as np
+import perf_output  # bench/perf/perf_output.py, next to this script
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '71')
@@ -148,15 +150,21 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
 def main(argv=None):
     """Run the pinned graph in each configuration, print and write the figures."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=60.0,
-                        help='measurement window in s (default 60)')
+    parser.add_argument('--seconds', type=float, default=None,
+                        help='measurement window in s (default 60, --quick 10)')
     parser.add_argument('--core', type=int, default=0, help='the core (default 0)')
-    parser.add_argument('--configs', default=','.join(CONFIGS),
-                        help='comma-separated, of ' + ', '.join(CONFIGS))
+    parser.add_argument('--configs', default=None,
+                        help='comma-separated, of ' + ', '.join(CONFIGS) + ' (default all; '
+                        '--quick composed,composed-fifo)')
     parser.add_argument('--fifo', type=int, default=20, metavar='PRIORITY',
                         help='SCHED_FIFO priority of the -fifo configurations (default 20)')
+    parser.add_argument('--quick', action='store_true',
+                        help='the short run of make bench: composed and composed-fifo, 10 s')
     parser.add_argument('--json', default=DEFAULT_JSON)
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 10.0, 60.0)
+    args.configs = perf_output.quick_default(args, 'configs', 'composed,composed-fifo',
+                                             ','.join(CONFIGS))
     if not 1 <= args.fifo <= 99:
         parser.error(f'--fifo must be 1..99, got {args.fifo}')
     names = [n.strip() for n in args.configs.split(',') if n.strip()]
@@ -195,9 +203,19 @@ def main(argv=None):
         spinner.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    figures = perf_output.Figures('bench_one_core', {'seconds': args.seconds,
+                                                     'core': args.core, 'fifo': args.fifo})
+    for name, res in results.items():
+        for cut in ('p50', 'p99', 'max'):
+            value = res.get(f'jitter_{cut}_s')
+            figures.add(f'loop period jitter {cut}', None if value is None else 1e3 * value,
+                        'ms', name)
+        figures.add('missed deadlines', res.get('missed_deadlines'), 'periods', name)
+        figures.add('graph CPU', res['graph_cpu_pct'], '% of one core', name)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'one_core', 'core': args.core, 'window_s': args.seconds,
+                   'settings': figures.settings, 'figures': figures.rows,
                    'cpu_count': os.cpu_count(), 'commit': provenance.commit(ROOT) or 'unknown',
                    'command': 'bench/perf/bench_one_core.py ' + ' '.join(argv or sys.argv[1:]),
                    'results': results}, out, indent=2)

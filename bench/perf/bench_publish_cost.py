@@ -1,7 +1,8 @@
 """
 Benchmark: CPU of one publish, as a message object and as CDR bytes.
 
-    .venv/bin/python bench/perf/bench_publish_cost.py [--count N] [--period S]
+    .venv/bin/python bench/perf/bench_publish_cost.py [--count N] [--period S] [--quick]
+        [--json FILE]
 
 For each message the graph publishes every sample (the wheels' joint_states,
 imu/data, wheel_cmd), publishes N of them on a topic nobody subscribes to, one every
@@ -11,7 +12,8 @@ per publish over 3 rounds, the two ways taking turns: the message object
 filled again by its `conversions` function and handed to `Publisher.publish` (rclpy
 converts it to C, the rmw serializes it), and the same message packed by
 `cdr_writer` into bytes (`publish` then hands them to the rmw as they are). Without a
-subscriber the rmw sends nothing, so the difference is the conversion alone. DDS
+subscriber the rmw sends nothing, so the difference is the conversion alone
+(`--quick`, make bench: 100 publishes per round). DDS
 stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
 """
 
@@ -19,6 +21,8 @@ import argparse
 import os
 import statistics
 import time
+
+import perf_output  # bench/perf/perf_output.py, next to this script
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '71')
@@ -76,10 +80,15 @@ def _cpu_us(publish, count, period_s):
 def main(argv=None):
     """Publish every case both ways and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--count', type=int, default=300, help='publishes per round')
+    parser.add_argument('--count', type=int, default=None,
+                        help='publishes per round (default 300)')
+    perf_output.add_options(parser, '100 publishes per round')
     parser.add_argument('--period', type=float, default=0.005,
                         help='s between publishes (default 0.005)')
     args = parser.parse_args(argv)
+    args.count = perf_output.quick_default(args, 'count', 100, 300)
+    figures = perf_output.Figures('bench_publish_cost', {'count': args.count,
+                                                         'period_s': args.period})
     rclpy.init()
     node = rclpy.create_node('bench_publish_cost')
     try:
@@ -99,9 +108,13 @@ def main(argv=None):
             bytes_us = statistics.median(r[1] for r in rounds)
             print(f'| {name} | {object_us:.1f} | {bytes_us:.1f} | '
                   f'{object_us / bytes_us:.2f} |')
+            figures.add('publish as a message object (CPU)', object_us, 'us', name)
+            figures.add('publish as CDR bytes (CPU)', bytes_us, 'us', name)
+            figures.add('message object / CDR bytes', object_us / bytes_us, 'ratio', name)
     finally:
         node.destroy_node()
         rclpy.shutdown()
+    figures.write(args.json)
     return 0
 
 

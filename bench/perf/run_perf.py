@@ -3,7 +3,8 @@ Run every speed bench of bench/perf/ and gather their figures (`make bench`).
 
     .venv/bin/python bench/perf/run_perf.py [--full] [--only NAME,...] [--out FILE]
 
-Each `bench_*.py` next to this script runs as its own process with `--quick` (unless
+Each `bench_*.py` next to this script (but the control-rate study, `ON_THEIR_OWN`)
+runs as its own process with `--quick` (unless
 `--full`) and `--json`, one after the other (they measure time: running them side by
 side would measure each other). The figures go into one JSON file (default
 `bench/results/perf.json`) with the command, the commit, the date and the machine,
@@ -29,10 +30,16 @@ RESULTS = os.path.join(os.path.dirname(HERE), 'results', 'perf.json')
 BENCH_TIMEOUT_S = 300.0
 
 
+# Run on their own: the control-rate study runs every tracking scenario at three rates
+# (tens of minutes), and its figures are the rate decision (doc/performance.md).
+ON_THEIR_OWN = ('bench_control_rate',)
+
+
 def bench_names():
     """Return the names of the benches (bench_*.py next to this script), sorted."""
-    return sorted(os.path.splitext(os.path.basename(p))[0]
-                  for p in glob.glob(os.path.join(HERE, 'bench_*.py')))
+    return sorted(name for name in (os.path.splitext(os.path.basename(p))[0]
+                                    for p in glob.glob(os.path.join(HERE, 'bench_*.py')))
+                  if name not in ON_THEIR_OWN)
 
 
 def run_bench(name, full, folder):

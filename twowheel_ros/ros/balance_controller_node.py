@@ -93,6 +93,7 @@ from twowheel_ros.control.sample_pairing import SamplePairing
 from twowheel_ros.control.trajectory_intake import TrajectoryIntake
 from twowheel_ros.model.odometry_tracker import OdometryTracker
 from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.ros.infra import cdr_reader
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.cdr_writer import Float64ArrayWire
 from twowheel_ros.ros.infra.graph_node import GraphNode
@@ -265,12 +266,18 @@ class BalanceControllerNode(GraphNode):
                                                 qos_for('balance_controller/state'))
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                qos_for('diagnostics'))
-        # On the timer the step uses the newest samples: take them at the tick. Stepping
-        # per sample, their arrival is what starts a step.
+        # On the timer the step uses the newest samples: take them at the tick, as bytes.
+        # Stepping per sample, their arrival is what starts a step.
         self._inputs = PolledInputs(self)
-        subscribe = self.create_subscription if self._on_sample else self._inputs.subscribe
-        subscribe(JointState, 'joint_states', self._on_joint_states, qos_for('joint_states'))
-        subscribe(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
+        if self._on_sample:
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                     qos_for('joint_states'))
+            self.create_subscription(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
+        else:
+            self._inputs.subscribe(JointState, 'joint_states', self._on_joint_states,
+                                   qos_for('joint_states'), reader=cdr_reader.joint_state)
+            self._inputs.subscribe(Imu, 'imu/data', self._on_imu, qos_for('imu/data'),
+                                   reader=cdr_reader.imu)
         # The command inputs are taken serialized: a dropped message costs no parsing,
         # and a trajectory is read point by point away from the callback.
         self.create_subscription(JointTrajectory, 'wheel_trajectory', self._on_trajectory,

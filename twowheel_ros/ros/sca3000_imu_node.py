@@ -38,6 +38,7 @@ from twowheel_ros.ros.device_io.imu_io import ImuIo
 from twowheel_ros.ros.device_io.imu_io import make_connect
 from twowheel_ros.ros.device_io.imu_io import TRANSPORTS
 from twowheel_ros.ros.device_io.imu_io import VARIANTS
+from twowheel_ros.ros.infra import cdr_reader
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.node_main import run_node
@@ -109,12 +110,12 @@ class Sca3000ImuNode(GraphNode):
         self._payload_q = None
         self._cmd = None
         self._cmd_s = None
-        # The filter uses the newest of each at its tick: take them there.
+        # The filter uses the newest of each at its tick: take them there, as bytes.
         self._inputs = PolledInputs(self)
         self._inputs.subscribe(JointState, 'joint_states', self._on_joint_states,
-                               qos_for('joint_states'))
+                               qos_for('joint_states'), reader=cdr_reader.joint_state)
         self._inputs.subscribe(Float64MultiArray, 'wheel_cmd', self._on_wheel_cmd,
-                               qos_for('wheel_cmd'))
+                               qos_for('wheel_cmd'), reader=cdr_reader.float64_multi_array)
         self.io.start(self._now_s())
         self._timer = self.create_timer(period_s, self._tick)
         self.get_logger().info(f'sca3000_imu on {hw_id} at {values["rate"]:.0f} Hz')

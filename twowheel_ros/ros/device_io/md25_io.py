@@ -27,6 +27,7 @@ from twowheel_ros.devices.md25.wheel_checks import LeadOffCheck
 from twowheel_ros.devices.md25.wheel_checks import StuckEncoderCheck
 from twowheel_ros.devices.md25.wheel_checks import WHEEL_NAMES
 from twowheel_ros.model import kinematics
+from twowheel_ros.ros.infra import cdr_reader
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -145,7 +146,8 @@ class Md25Io(DeviceLink):
         Create the topics and service on `node`; do not touch the device yet.
 
         `inputs` (a `polled_input.PolledInputs`) takes wheel_cmd at the node's tick
-        instead of on arrival; None subscribes as usual.
+        instead of on arrival, read from its bytes (`on_wheel_cmd` then gets the
+        message's fields, not an rclpy message); None subscribes as usual.
         """
         self._init_link(node, connect, settings, hardware_id)
         self._now_s = now_s
@@ -183,9 +185,13 @@ class Md25Io(DeviceLink):
             Int32MultiArray, 'md25/encoder_ticks', qos_for('md25/encoder_ticks'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
-        subscribe = node.create_subscription if inputs is None else inputs.subscribe
-        self._cmd_sub = subscribe(
-            Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'))
+        if inputs is None:
+            self._cmd_sub = node.create_subscription(
+                Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'))
+        else:
+            self._cmd_sub = inputs.subscribe(
+                Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'),
+                reader=cdr_reader.float64_multi_array)
         self._reset_srv = node.create_service(Trigger, RESET_SERVICE, self.on_reset_encoders)
 
     # -- connection and faults -------------------------------------------------------

@@ -27,6 +27,11 @@ class _CdrBuilder:
         self.buf = bytearray(_HEADER)
         self.offsets = {}
 
+    def done(self):
+        """Pad the end to 8 bytes from the header, as the rmw's serialization ends."""
+        self._align(8)
+        return self
+
     def _align(self, size):
         pad = -(len(self.buf) - len(_HEADER)) % size
         self.buf += bytes(pad)
@@ -47,8 +52,9 @@ class _CdrBuilder:
         self.buf += data
 
     def doubles(self, name, count):
-        # Aligned even when empty, as Fast CDR does (the lengths then match).
-        self._align(8)
+        # Fast CDR aligns an array only when it has elements.
+        if count:
+            self._align(8)
         self.offsets[name] = len(self.buf)
         self.buf += bytes(8 * count)
 
@@ -72,7 +78,7 @@ class JointStateWire:
         out.double_sequence('position', len(names))
         out.double_sequence('velocity', len(names))
         out.double_sequence('effort', 0)
-        self._buf = out.buf
+        self._buf = out.done().buf
         self._stamp_at = out.offsets['stamp']
         self._position = (out.offsets['position'], struct.Struct(f'<{len(names)}d'))
         self._velocity = (out.offsets['velocity'], struct.Struct(f'<{len(names)}d'))
@@ -101,7 +107,7 @@ class ImuWire:
         out.stamp('stamp')
         out.string(frame_id)
         out.doubles('values', self.VALUES)
-        self._buf = out.buf
+        self._buf = out.done().buf
         self._stamp_at = out.offsets['stamp']
         self._values_at = out.offsets['values']
         self._values = struct.Struct(f'<{self.VALUES}d')
@@ -131,7 +137,7 @@ class Float64ArrayWire:
         out.uint32(self._size)  # stride
         out.uint32(0)  # data_offset
         out.double_sequence('data', self._size)
-        self._buf = out.buf
+        self._buf = out.done().buf
         self._label_at = out.offsets['strings'][0]
         self._data_at = out.offsets['data']
         self._label_len = len(label)

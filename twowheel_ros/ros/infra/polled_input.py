@@ -17,12 +17,17 @@ the same messages as on arrival, at most one tick later. Under rclpy's own execu
 (`TWOWHEEL_EXECUTOR=single`) the subscriptions are served on arrival as before and
 `take()` finds nothing waiting.
 
+An input can also be taken as its CDR bytes and read by `cdr_reader` (`reader=`):
+the callback then gets the message's fields without an rclpy message object.
+
 Caution: a message's callback runs at the tick, so a receipt time read inside it is
 the tick's time (the age of a command is counted from when the node saw it).
 """
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.subscription import Subscription
+
+from twowheel_ros.ros.infra.cdr_reader import raw_reader
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
 # The attribute that marks a subscription as polled (read by LeanExecutor).
@@ -42,8 +47,16 @@ class PolledInputs:
         self._node = node
         self._subscriptions = []
 
-    def subscribe(self, msg_type, topic, callback, qos_profile, **kwargs):
-        """Create a subscription as Node.create_subscription does, polled; return it."""
+    def subscribe(self, msg_type, topic, callback, qos_profile, reader=None, **kwargs):
+        """
+        Create a subscription as Node.create_subscription does, polled; return it.
+
+        With `reader` (a `cdr_reader` function) the input is taken as bytes and
+        `callback` gets what `reader` reads from them instead of an rclpy message.
+        """
+        if reader is not None:
+            callback = raw_reader(callback, reader, self._node.get_logger())
+            kwargs['raw'] = True
         sub = self._node.create_subscription(msg_type, topic, callback, qos_profile,
                                              **kwargs)
         setattr(sub, _POLLED_ATTR, True)
