@@ -95,6 +95,7 @@ def test_raw_reader_hands_the_view_and_drops_bad_bytes():
     warnings = []
 
     class _Log:
+
         def warning(self, text, throttle_duration_sec=None):
             warnings.append(text)
 
