@@ -2,8 +2,7 @@
 The graph's per-sample inputs read from their CDR bytes, without rclpy message objects.
 
 A take that builds the rclpy message object costs several times a raw take of the
-same bytes (`bench/perf/bench_take_cost.py`; paced at 200 Hz the object take of an
-Imu here was 50 to 100 us). The inputs a node takes every sample (joint_states,
+same bytes (`bench/perf/bench_take_cost.py`). The inputs a node takes every sample (joint_states,
 imu/data, wheel_cmd) are therefore taken raw and read here into plain objects with
 the message's field names (`header.stamp.sec`, `name`, `position`,
 `orientation.w`, `layout.dim[0].label`, `data`, ...), which is all the conversions

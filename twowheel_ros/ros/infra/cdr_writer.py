@@ -1,10 +1,10 @@
 """
 The graph's per-sample messages written as CDR bytes, without rclpy message objects.
 
-rclpy converts a Python message into its C form on every `publish`: about 25 us of
-a JointState's 55 us publish here with no subscriber at all, more for an Imu with
-its covariance arrays (doc/decisions/control-rate-and-cpu.md). `Publisher.publish`
-also takes the serialized bytes, which skip that conversion. The three messages a
+rclpy converts a Python message into its C form on every `publish`, a large share
+of the publish for these small messages (`bench/perf/bench_publish_cost.py`,
+doc/decisions/control-rate-and-cpu.md). `Publisher.publish` also takes the
+serialized bytes, which skip that conversion. The three messages a
 node sends every sample (joint_states of the wheels, imu/data, wheel_cmd) have a
 layout that only changes with their strings (frame, joint names, the label), so
 each writer lays the message out once (`_CdrBuilder`: the encapsulation header, then
