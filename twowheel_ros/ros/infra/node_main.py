@@ -24,10 +24,15 @@ CPU per callback on a working build). Caution, measured here: with the pip rclpy
 7.1.6 of this venv the EventsExecutor fires a 10 ms timer once and then stalls, and
 does not stop on SIGINT/SIGTERM, so `events` is not usable in this environment.
 
+Once the nodes are built, everything allocated so far (rclpy, numpy, the nodes and
+their tables) is moved out of the garbage collector's reach (`gc.freeze()`): a full
+collection over it took tens of milliseconds here, many control periods.
+
 `TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
 writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
 """
 
+import gc
 import os
 import sys
 
@@ -121,6 +126,9 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
         if len(nodes) > 1:
             # The nodes' timers of one rate then run in one wake-up, drivers first.
             align_timer_phases(nodes)
+        # Everything built so far lives as long as the process: a full collection
+        # that walked it would stall the loop for tens of milliseconds.
+        gc.freeze()
         _spin(spinner, profile_name or nodes[0].get_name())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
