@@ -3,12 +3,12 @@ Benchmark: CPU per node of the robot graph (emulators) and of the sim graph.
 
     .venv/bin/python bench/perf/bench_cpu_graph.py [--seconds S] [--warmup S]
         [--configs robot,robot-composed,sim,sim-composed] [--baseline REV]
-        [--repeat N] [--no-split] [--json PATH]
+        [--repeat N] [--no-split] [--quick] [--json PATH]
 
 Each configuration is one `twowheel_bringup` run without wheel_trajectory: `robot`
 with the three hardware nodes on their in-process emulators (`transport: emulator`),
 `sim` with the simulator; `-composed` runs `twowheel_bringup --composed` (every node
-in one process). `--baseline REV` also runs `baseline-robot` and `baseline-sim`: the
+in one process). `--baseline REV` also runs `baseline-<configuration>` for each one: the
 same command on the package as it was at git revision REV (exported with `git
 archive` to a temporary folder put first on PYTHONPATH, with its own config files),
 interleaved with the others, so that before and after stand side by side in one
@@ -20,7 +20,9 @@ window that starts `--warmup` s after start-up; it is the process's own CPU time
 which other load on the machine changes little. Reported per process as % of one
 core and as ms per control step: divided by the steps the controller made in the
 window (its wheel_cmd publishes, counted by the split's wrappers; without the split,
-by the nominal rate), since a loaded machine can make a timer skip periods.
+by the nominal rate), since a loaded machine can make a timer skip periods; and
+the graph's total at the nominal rate (ms per step times the rate), the figure to
+compare when a run skipped periods.
 
 The split (off with `--no-split`): a `sitecustomize` put first on PYTHONPATH wraps,
 in every process of the graph, each timer and subscription callback the nodes create
@@ -29,7 +31,8 @@ and `Publisher.publish`, and adds up their thread CPU time (time.thread_time, ab
 code. `ros` = the rest of the process: the executor's waits, takes and dispatch,
 publishing, serialisation, DDS threads and the parameter services.
 
-Writes bench/results/cpu_graph.json (or --json) and prints a Markdown table. DDS
+Writes bench/results/cpu_graph.json (or --json; with the `figures` that `make bench`
+gathers) and prints a Markdown table. `--quick` (make bench): 6 s windows after 6 s. DDS
 stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
 """
 
@@ -43,6 +46,7 @@ import tempfile
 import time
 
 import graph_process  # bench/perf/graph_process.py, next to this script
+import perf_output  # bench/perf/perf_output.py, next to this script
 
 from twowheel_ros.scenarios import provenance
 
@@ -60,7 +64,7 @@ CONFIGS = {
     'sim-composed': ('sim', True),
 }
 DEFAULT_CONFIGS = tuple(CONFIGS)
-BASELINE_CONFIGS = {'baseline-robot': 'robot', 'baseline-sim': 'sim'}
+BASELINE_CONFIGS = {f'baseline-{name}': config for name, config in CONFIGS.items()}
 
 
 SITECUSTOMIZE = """
@@ -85,6 +89,12 @@ def _timed(node_name, callback):
     sums = _sums(node_name)
 
     def timed(*args):
+        outer = getattr(_NODE, 'name', None)
+        if outer is not None:
+            # A callback run from another one (an input taken at a tick): counted once,
+            # by the outer callback.
+            sums[0] += 1
+            return callback(*args)
         _NODE.name = node_name
         cpu0 = time.thread_time()
         try:
@@ -179,7 +189,7 @@ def export_revision(rev, folder):
 def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
     """Run one configuration; return its result dict."""
     if name in BASELINE_CONFIGS:
-        variant, composed, tree = BASELINE_CONFIGS[name], False, baseline_tree
+        (variant, composed), tree = BASELINE_CONFIGS[name], baseline_tree
     else:
         (variant, composed), tree = CONFIGS[name], ROOT
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
@@ -267,6 +277,8 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
             entry['ms_per_period'] = 10.0 * entry['cpu_pct'] / per_s
         result['total_cpu_pct'] = sum(p['cpu_pct'] for p in result['processes'].values())
         result['total_ms_per_period'] = 10.0 * result['total_cpu_pct'] / per_s
+        # What the graph would take holding the full rate (a loaded run skips periods).
+        result['total_cpu_pct_at_rate'] = result['total_ms_per_period'] * rate_hz / 10.0
         return result
 
 
@@ -287,16 +299,18 @@ def table(results):
         held = '' if steps is None else f' ({steps:.0f} steps/s)'
         lines.append(f'| {name}{held} | **graph** | **{res["total_cpu_pct"]:.1f}** '
                      f'| {res["total_ms_per_period"]:.3f} | | |')
+        lines.append(f'| {name} | graph at {res["control_rate_hz"]:.0f} steps/s '
+                     f'| {res["total_cpu_pct_at_rate"]:.1f} | | | |')
     return '\n'.join(lines)
 
 
 def main(argv=None):
     """Run the configurations, print the table, write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--seconds', type=float, default=20.0,
-                        help='measurement window in s (default 20)')
-    parser.add_argument('--warmup', type=float, default=8.0,
-                        help='s after start-up before the window (default 8)')
+    parser.add_argument('--seconds', type=float, default=None,
+                        help='measurement window in s (default 20, --quick 6)')
+    parser.add_argument('--warmup', type=float, default=None,
+                        help='s after start-up before the window (default 8, --quick 6)')
     parser.add_argument('--configs', default=','.join(DEFAULT_CONFIGS),
                         help='comma-separated, of ' + ', '.join(CONFIGS))
     parser.add_argument('--baseline', default=None, metavar='REV',
@@ -305,8 +319,12 @@ def main(argv=None):
                         help='runs of every configuration, in turn (default 1)')
     parser.add_argument('--no-split', action='store_true',
                         help='process totals only (no callback wrappers)')
+    parser.add_argument('--quick', action='store_true',
+                        help='the short run of make bench: 6 s windows after 6 s')
     parser.add_argument('--json', default=DEFAULT_JSON, help='output JSON path')
     args = parser.parse_args(argv)
+    args.seconds = perf_output.quick_default(args, 'seconds', 6.0, 20.0)
+    args.warmup = perf_output.quick_default(args, 'warmup', 6.0, 8.0)
     names = [n.strip() for n in args.configs.split(',') if n.strip()]
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
@@ -315,9 +333,8 @@ def main(argv=None):
         parser.error('--repeat must be >= 1')
     order = []
     for name in names:
-        baseline = f'baseline-{CONFIGS[name][0]}'
-        if args.baseline and baseline not in order:
-            order.append(baseline)
+        if args.baseline:
+            order.append(f'baseline-{name}')
         order.append(name)
     load0 = os.getloadavg()[0]
     print(f'bench_cpu_graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
@@ -334,15 +351,28 @@ def main(argv=None):
                 print(f'  {name}: graph {res["total_cpu_pct"]:.1f} % of one core')
     results = {}
     for name, done in runs.items():
-        # The run with the median graph total stands for the configuration.
-        done = sorted(done, key=lambda res: res['total_cpu_pct'])
+        # The run with the median graph total at the nominal rate stands for the
+        # configuration.
+        done = sorted(done, key=lambda res: res['total_cpu_pct_at_rate'])
         results[name] = dict(done[(len(done) - 1) // 2])
         results[name]['runs_total_cpu_pct'] = [res['total_cpu_pct'] for res in done]
+        results[name]['runs_total_cpu_pct_at_rate'] = [res['total_cpu_pct_at_rate']
+                                                       for res in done]
         results[name].pop('tree')
     print(table(results))
+    figures = perf_output.Figures('bench_cpu_graph', {
+        'seconds': args.seconds, 'repeat': args.repeat, 'baseline': args.baseline})
+    for name, res in results.items():
+        figures.add('graph CPU', res['total_cpu_pct'], '% of one core', name)
+        figures.add('graph CPU at the nominal rate', res['total_cpu_pct_at_rate'],
+                    '% of one core', name)
+        figures.add('graph CPU per control step', res['total_ms_per_period'], 'ms', name)
+        if res['control_steps_per_s'] is not None:
+            figures.add('control steps', res['control_steps_per_s'], 'per s', name)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'cpu_graph', 'commit': provenance.commit(ROOT) or 'unknown',
+                   'settings': figures.settings, 'figures': figures.rows,
                    'baseline': args.baseline,
                    'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],

@@ -93,7 +93,9 @@ from twowheel_ros.control.sample_pairing import SamplePairing
 from twowheel_ros.control.trajectory_intake import TrajectoryIntake
 from twowheel_ros.model.odometry_tracker import OdometryTracker
 from twowheel_ros.model.vehicle import load_vehicle_params
+from twowheel_ros.ros.infra import cdr_reader
 from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.cdr_writer import Float64ArrayWire
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.graph_node import heard
 from twowheel_ros.ros.infra.node_main import run_node
@@ -101,6 +103,7 @@ from twowheel_ros.ros.infra.params_decl import declare_params
 from twowheel_ros.ros.infra.params_decl import ParamValidator
 from twowheel_ros.ros.infra.params_decl import resolve_vehicle_params_file
 from twowheel_ros.ros.infra.params_decl import vehicle_params_file_spec
+from twowheel_ros.ros.infra.polled_input import PolledInputs
 from twowheel_ros.ros.infra.publish_rate import publish_rate_spec
 from twowheel_ros.ros.infra.publish_rate import PublishSchedule
 from twowheel_ros.ros.infra.qos import qos_for
@@ -252,6 +255,7 @@ class BalanceControllerNode(GraphNode):
         self._last_payload_pub_ns = None
         self._have_trajectory = False
         self._last_cmd = None
+        self._cmd_wire = Float64ArrayWire(2)
         self._odom_schedule = PublishSchedule()
         self._state_schedule = PublishSchedule()
         self.steps = 0
@@ -269,9 +273,18 @@ class BalanceControllerNode(GraphNode):
                                                 qos_for('balance_controller/state'))
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics',
                                                qos_for('diagnostics'))
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 qos_for('joint_states'))
-        self.create_subscription(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
+        # On the timer the step uses the newest samples: take them at the tick, as bytes.
+        # Stepping per sample, their arrival is what starts a step.
+        self._inputs = PolledInputs(self)
+        if self._on_sample:
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                     qos_for('joint_states'))
+            self.create_subscription(Imu, 'imu/data', self._on_imu, qos_for('imu/data'))
+        else:
+            self._inputs.subscribe(JointState, 'joint_states', self._on_joint_states,
+                                   qos_for('joint_states'), reader=cdr_reader.joint_state)
+            self._inputs.subscribe(Imu, 'imu/data', self._on_imu, qos_for('imu/data'),
+                                   reader=cdr_reader.imu)
         # The command inputs are taken serialized: a dropped message costs no parsing,
         # and a trajectory is read point by point away from the callback.
         self.create_subscription(JointTrajectory, 'wheel_trajectory', self._on_trajectory,
@@ -489,6 +502,7 @@ class BalanceControllerNode(GraphNode):
         return self.get_clock().now().nanoseconds / NS_PER_S
 
     def _on_timer(self):
+        self._inputs.take()
         if self.pairing.ready:
             self._step(self._now_s(), self.pairing.wheels[1])
         else:
@@ -549,10 +563,10 @@ class BalanceControllerNode(GraphNode):
                                     f're-enabled: {reason}')
         # payload/target first: the sim applies the latest one when the command arrives.
         self._publish_payload_target(output.payload_target_m, t_s)
-        # One message, filled again every step (re-sent as is in lockstep).
-        self._last_cmd = conversions.wheel_cmd_msg(output.volts_l, output.volts_r,
-                                                   conversions.stamp_from_ns(sample_ns),
-                                                   msg=self._last_cmd)
+        # CDR bytes packed into one template (re-sent as they are in lockstep).
+        self._last_cmd = self._cmd_wire.pack(
+            conversions.wheel_cmd_label(conversions.stamp_from_ns(sample_ns)),
+            (output.volts_l, output.volts_r))
         self._cmd_pub.publish(self._last_cmd)
         self.pairing.computed(sample_ns)
         wall1 = self._wall_clock()

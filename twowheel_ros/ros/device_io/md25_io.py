@@ -27,6 +27,7 @@ from twowheel_ros.devices.md25.wheel_checks import LeadOffCheck
 from twowheel_ros.devices.md25.wheel_checks import StuckEncoderCheck
 from twowheel_ros.devices.md25.wheel_checks import WHEEL_NAMES
 from twowheel_ros.model import kinematics
+from twowheel_ros.ros.infra import cdr_reader
 from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.device_link import DeviceLink
 from twowheel_ros.ros.infra.graph_node import heard
@@ -139,8 +140,15 @@ class Md25Io(DeviceLink):
     CONNECT_ERRORS = (Md25Error, OSError, ValueError)
     FAULT_ACTION = 'safe stop at 0 V, '
 
-    def __init__(self, node, connect, settings, hardware_id, now_s, on_command=None):
-        """Create the topics and service on `node`; do not touch the device yet."""
+    def __init__(self, node, connect, settings, hardware_id, now_s, on_command=None,
+                 inputs=None):
+        """
+        Create the topics and service on `node`; do not touch the device yet.
+
+        `inputs` (a `polled_input.PolledInputs`) takes wheel_cmd at the node's tick
+        instead of on arrival, read from its bytes (`on_wheel_cmd` then gets the
+        message's fields, not an rclpy message); None subscribes as usual.
+        """
         self._init_link(node, connect, settings, hardware_id)
         self._now_s = now_s
         self._on_command = on_command
@@ -173,14 +181,19 @@ class Md25Io(DeviceLink):
                                        self.settings['lead_off_time'])
         self._joint_pub = node.create_publisher(
             JointState, 'joint_states', qos_for('joint_states'))
-        # One message, filled again for every sample (no allocation per sample).
-        self._joint_msg = None
+        # Written as CDR bytes into one template (no message object per sample).
+        self._joint_wire = conversions.wheel_joint_state_wire()
         self._ticks_pub = node.create_publisher(
             Int32MultiArray, 'md25/encoder_ticks', qos_for('md25/encoder_ticks'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
-        self._cmd_sub = node.create_subscription(
-            Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'))
+        if inputs is None:
+            self._cmd_sub = node.create_subscription(
+                Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'))
+        else:
+            self._cmd_sub = inputs.subscribe(
+                Float64MultiArray, 'wheel_cmd', self.on_wheel_cmd, qos_for('wheel_cmd'),
+                reader=cdr_reader.float64_multi_array)
         self._reset_srv = node.create_service(Trigger, RESET_SERVICE, self.on_reset_encoders)
 
     # -- connection and faults -------------------------------------------------------
@@ -350,9 +363,8 @@ class Md25Io(DeviceLink):
 
     def _publish(self, stamp):
         if heard(self._joint_pub):
-            self._joint_msg = conversions.wheel_joint_state(
-                stamp, self.angles_rad, self.rates_rad_s, msg=self._joint_msg)
-            self._joint_pub.publish(self._joint_msg)
+            self._joint_pub.publish(
+                self._joint_wire.pack(stamp, self.angles_rad, self.rates_rad_s))
         if heard(self._ticks_pub):
             self._ticks_pub.publish(conversions.encoder_ticks_msg(*self.counts))
 
