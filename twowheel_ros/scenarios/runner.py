@@ -3,6 +3,7 @@ The headless closed loop: `twowheel_scenario` runs one scenario and scores it.
 
     twowheel_scenario --scenario NAME --controller {paper_pd,lqr} [--ideal-sensors]
                       [--seed N] [--out DIR] [--vehicle FILE] [--duration S]
+                      [--command-delay-periods N]
 
 One process, no ROS: the simulator, the sensor path, and the `BalanceLoop`
 (estimator, supervisor, references, controller) at the 200 Hz control rate. One
@@ -34,6 +35,7 @@ Everything is seeded: the same arguments give the same numbers bit for bit.
 """
 
 import argparse
+import collections
 import dataclasses
 import math
 import os
@@ -269,7 +271,7 @@ def _status_text(status):
 
 def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_config=None,
                  stop_on_fall=False, true_tilt=False, sim_config=None, initial_tilt_rad=0.0,
-                 plant_io=None, period_s=CONTROL_PERIOD_S):
+                 plant_io=None, period_s=CONTROL_PERIOD_S, command_delay_periods=0):
     """
     Run one scenario closed loop and score it; return a `RunResult`.
 
@@ -284,11 +286,18 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
     (the methods of `RigIo`), replaces `io`: a robot whose physics differ from
     `params`, which the loop is designed from. `period_s` is the control period (the
     loop designs its gains for it; a whole number of the simulator's physics steps).
+    `command_delay_periods` holds every command (volts and payload target) back that
+    many extra control periods before it reaches the sensor path, as a loaded computer
+    would; the loop is not told, so its estimator predicts with the undelayed volts.
     """
     if controller not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {controller!r} (known: '
                          f'{", ".join(CONTROLLER_NAMES)})')
     period = float(period_s)
+    delay = int(command_delay_periods)
+    if delay != command_delay_periods or delay < 0:
+        raise ValueError(f'command_delay_periods must be a whole number >= 0, '
+                         f'got {command_delay_periods!r}')
     config = {'controller': controller}
     config.update(loop_config or {})
     loop = BalanceLoop(params, config, period_s=period)
@@ -298,6 +307,8 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
         _load_trajectory(loop, scenario, period)
     cmd_start = scenario.cmd_vel_script[0].start_s if scenario.cmd_vel_script else None
     loop.enable(True)
+    # Commands in flight: the motors stand still until the first delayed one arrives.
+    pending = collections.deque([(0.0, 0.0, None)] * delay)
     log = RunLog()
     count = int(round(scenario.duration_s / period))
     wall0 = time.perf_counter()
@@ -355,7 +366,11 @@ def run_scenario(scenario, params, controller='lqr', io='rig', seed=0, loop_conf
         if stop_on_fall and fallen:
             break
         if k < count:
-            plant_io.command(out.volts_l, out.volts_r, out.payload_target_m)
+            pending.append((out.volts_l, out.volts_r, out.payload_target_m))
+            volts_l, volts_r, target_m = pending.popleft()
+            # Until the first command arrives the payload stays where the loop found it.
+            plant_io.command(volts_l, volts_r,
+                             out.payload_target_m if target_m is None else target_m)
             plant_io.advance(period)
     wall = time.perf_counter() - wall0
     sensors = 'ideal' if io == 'ideal' else 'realistic'
@@ -483,6 +498,9 @@ def _parse_args(argv):
     parser.add_argument('--initial-tilt', type=float, default=0.0, metavar='DEG',
                         help='start the body tilted by this many degrees, at rest '
                         '(default 0; not with the push search)')
+    parser.add_argument('--command-delay-periods', type=int, default=0, metavar='N',
+                        help='hold every command back N extra control periods (a loaded '
+                        'computer; the loop is not told; default 0)')
     parser.add_argument('--reference-file', default=None,
                         help='CSV or YAML wheel reference (with --scenario file)')
     args = parser.parse_args(argv)
@@ -497,6 +515,8 @@ def _parse_args(argv):
         parser.error(f'--duration must be positive, got {args.duration}')
     if not (math.isfinite(args.initial_tilt) and abs(args.initial_tilt) < 15.0):
         parser.error(f'--initial-tilt must be within +-15 deg, got {args.initial_tilt}')
+    if args.command_delay_periods < 0:
+        parser.error(f'--command-delay-periods must be >= 0, got {args.command_delay_periods}')
     if args.initial_tilt and args.scenario == 'push' and args.impulse is None:
         parser.error('--initial-tilt needs one run: give the push an --impulse')
     return args
@@ -534,7 +554,8 @@ def main(argv=None):
                 scenario = build_scenario(args.scenario, params, args.duration, **kwargs)
             result = run_scenario(scenario, params, args.controller, io, args.seed,
                                   loop_config=loop_config, true_tilt=args.true_tilt,
-                                  initial_tilt_rad=math.radians(args.initial_tilt))
+                                  initial_tilt_rad=math.radians(args.initial_tilt),
+                                  command_delay_periods=args.command_delay_periods)
     except ValueError as err:
         print(f'twowheel_scenario: {err}', file=sys.stderr)
         return 2
@@ -542,6 +563,7 @@ def main(argv=None):
     result.metrics['true_tilt_diagnosis'] = bool(args.true_tilt)
     result.metrics['initial_tilt_deg'] = float(args.initial_tilt)
     result.metrics['loop_overrides'] = loop_config
+    result.metrics['command_delay_periods'] = args.command_delay_periods
     if result.trip_reason:
         result.metrics['trip_reason'] = result.trip_reason
     write_metrics_json(os.path.join(out_dir, 'metrics.json'), result.metrics)
