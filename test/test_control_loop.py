@@ -177,7 +177,11 @@ def test_accel_feedforward_leans_for_the_reference_acceleration(params):
         outs[fraction] = out.status
     assert outs[0.0]['accel_ff_tilt_rad'] == 0.0 and outs[0.0]['accel_ff_v'] == 0.0
     assert outs[1.0]['accel_ff_tilt_rad'] == pytest.approx(0.5 * tilt_per, rel=1e-6)
-    assert outs[1.0]['accel_ff_v'] == pytest.approx(0.5 * volts_per, rel=1e-6)
+    # Beyond the acceleration's own volts: the lead of the rate's volts (positive while
+    # speeding up) and the friction share the law leaves, at 1 rad/s forward.
+    extra = outs[1.0]['accel_ff_v'] - 0.5 * volts_per
+    friction_left = 0.2 * loop.controller.limits.friction_volts
+    assert friction_left < extra < friction_left + 0.05
     # Forward acceleration needs a forward lean.
     assert tilt_per > 0.0
 

@@ -30,10 +30,15 @@ def test_slew_reaches_the_target_in_whole_steps():
 def test_cmd_vel_shaper_accelerates_at_its_limits():
     shaper = CmdVelShaper(default_vehicle_params(), max_linear_acc=0.4, max_angular_acc=1.0)
     shaper.set_command(0.5, -2.0, 0.0)
+    jerk = shaper.jerk_per_s * 0.4
     for k in range(1, 6):
         shaper.step(0.01 * k, 0.01)
-        assert shaper.linear == pytest.approx(0.004 * k)
+        # The forward acceleration itself ramps at the jerk limit; the yaw rate does not.
+        assert shaper.linear_acc == pytest.approx(min(jerk * 0.01 * k, 0.4))
         assert shaper.angular == pytest.approx(-0.01 * k)
+    for k in range(6, 100):
+        shaper.step(0.01 * k, 0.01)
+    assert shaper.linear_acc == pytest.approx(0.4)
 
 
 def test_payload_limiter_accelerates_at_its_limit():

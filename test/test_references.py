@@ -182,8 +182,31 @@ def test_cmd_vel_taking_over_starts_at_the_present_speed(params):
     shaper.reset(1.0, 2.0, rate, rate)
     assert shaper.linear == pytest.approx(0.1) and shaper.angular == pytest.approx(0.0)
     left, right, lr, rr = shaper.step(0.0, 0.01)
-    # No command yet: it brakes from 0.1 m/s at 0.5 m/s^2, not from a standstill.
-    assert lr == pytest.approx((0.1 - 0.005) / params.wheel_radius)
+    # No command yet: it brakes from 0.1 m/s, not from a standstill, its deceleration
+    # growing at the jerk limit.
+    jerk = shaper.jerk_per_s * 0.5
+    assert lr == pytest.approx((0.1 - jerk * 0.01 * 0.01) / params.wheel_radius)
     assert left == pytest.approx(1.0 + lr * 0.01)
     common, diff = shaper.wheel_acc_limits()
     assert common == pytest.approx(0.5 / params.wheel_radius)
+
+
+def test_cmd_vel_speed_is_jerk_limited_and_lands_on_the_command(params):
+    shaper = CmdVelShaper(params, max_linear_m_s=0.3, max_linear_acc=0.05, timeout_s=100.0)
+    dt = 0.005
+    speeds = []
+    for k in range(2600):
+        shaper.set_command(0.2 if k * dt < 6.0 else -0.1, 0.0, k * dt)
+        shaper.step(k * dt, dt)
+        speeds.append(shaper.linear)
+    speeds = np.array(speeds)
+    acc = np.diff(speeds) / dt
+    jerk = np.diff(acc) / dt
+    assert np.max(np.abs(acc)) <= 0.05 + 1e-9
+    # Within the limit but where the approach lands on the command (one period).
+    assert np.sum(np.abs(jerk) > shaper.jerk_per_s * 0.05 + 1e-6) <= 4
+    assert np.max(np.abs(jerk)) < 1.2 * shaper.jerk_per_s * 0.05
+    assert np.max(speeds) == 0.2 and np.min(speeds) == -0.1 and speeds[-1] == -0.1
+    # The jerk ramps cost about a sixth of a second over the bare acceleration limit.
+    reached = np.argmax(speeds >= 0.2) * dt
+    assert 4.0 < reached < 4.0 + 2.0 / shaper.jerk_per_s

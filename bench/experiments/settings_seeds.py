@@ -3,12 +3,14 @@ Experiment: balance-loop settings compared on the same seeds, median and worst.
 
     .venv/bin/python bench/experiments/settings_seeds.py [--scenario sine]
         [--seeds 0-7] [--duration S] [--keys common_rms_deg,rms_tilt_deg]
-        [--variant 'NAME=VALUE NAME=VALUE' ...]
+        [--variant 'NAME=VALUE NAME=VALUE' ...] [--command-delay-periods N]
 
 Runs the scenario on the rig path (realistic sensors, `lqr`) once per seed for the
 defaults and for each `--variant` (space-separated loop settings, as the runner's
 `--set`), one job at a time, and prints for each variant and key the value per seed,
-the median and the worst (largest), plus how many runs fell.
+the median and the worst (largest), plus how many runs fell. `--command-delay-periods`
+holds every command of every run back N extra control periods (the runner's delay
+stage).
 """
 
 import argparse
@@ -40,6 +42,8 @@ def main(argv=None):
                                           'estimator_rms_deg')
     parser.add_argument('--variant', action='append', default=[],
                         help='space-separated NAME=VALUE loop settings; repeatable')
+    parser.add_argument('--command-delay-periods', type=int, default=0, metavar='N',
+                        help='extra control periods every command is held back (default 0)')
     args = parser.parse_args(argv)
     params = default_vehicle_params()
     keys = [k for k in args.keys.split(',') if k]
@@ -50,10 +54,13 @@ def main(argv=None):
     except ValueError as err:
         parser.error(str(err))
     scenario = build_scenario(args.scenario, params, duration_s=args.duration)
-    print(f'{args.scenario}, {args.controller}, realistic, rig path, seeds {seeds}')
+    print(f'{args.scenario}, {args.controller}, realistic, rig path, seeds {seeds}, '
+          f'command delay {args.command_delay_periods} periods')
     for label, settings in variants:
         results = [run_scenario(scenario, params, controller=args.controller, io='rig',
-                                seed=seed, loop_config=settings).metrics for seed in seeds]
+                                seed=seed, loop_config=settings,
+                                command_delay_periods=args.command_delay_periods).metrics
+                   for seed in seeds]
         fell = sum(1 for m in results if m['fell'])
         print(f'{label}: fell {fell}/{len(seeds)}')
         for key in keys:

@@ -31,6 +31,7 @@ from twowheel_ros.control.loop_params import loop_param_specs
 from twowheel_ros.control.param_schema import spec_table
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25 import output as md25_output
+from twowheel_ros.devices.md25.output import RAMP_TICK_S as MD25_TICK_S
 from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.model import kinematics
 from twowheel_ros.model import linear_model
@@ -103,6 +104,11 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
     return {spec.name: spec.default for spec in loop_specs(params, period_s)}
 
 
+# Each derivative of the reference beyond the acceleration is bounded by the one before
+# times this (rad/s): about the pitch mode's real pole, beyond which the feedforward
+# series does not converge.
+FEEDFORWARD_BANDWIDTH_RAD_S = 6.0
+
 # The tunables the gain schedules and the recovery mode are built from.
 _SCHEDULE_INPUTS = frozenset(loop_params.schedule_param_names()) | {
     'recovery_gains', 'recovery_engage_tilt_rad', 'recovery_release_tilt_rad',
@@ -123,8 +129,8 @@ class BalanceLoop:
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
         self.blend = references.ReferenceBlend()
-        self._accel_ff_q, self._accel_ff_table = gain_design.accel_feedforward_table(params)
-        self._last_ref_c_rate = None
+        self._ff_q, self._ff_tilt, self._ff_volts = gain_design.motion_feedforward_table(params)
+        self._ff_derivs = None
         # The stepper reaches whole steps only: the last one inside the stroke.
         self._reachable_stroke_m = params.stroke_steps * params.step_length_m
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
@@ -407,7 +413,7 @@ class BalanceLoop:
             # Anchored at the present pose: whatever reference is set starts from there.
             self.blend.reset(0.0, 0.0)
             self.blend.restart()
-            self._last_ref_c_rate = None
+            self._ff_derivs = None
             self._need_origin = False
         if not safe:
             self._last_volts = (0.0, 0.0)
@@ -444,24 +450,54 @@ class BalanceLoop:
 
     def _accel_feedforward(self, ref, payload_q_m):
         """
-        Return (lean rad, volts) for the reference's common acceleration.
+        Return (lean rad, volts) that carry the pitch mode along the common reference.
 
-        The acceleration is the change of the common reference rate over a period,
-        limited to the cmd_vel common acceleration: a sharper reference (a corner of
-        a ramp) gets the feedforward of the limit, not a one-period spike.
+        The model's series (`gain_design.motion_feedforward_common`) on the reference's
+        acceleration, jerk and snap, taken as backward differences of its common rate
+        and each bounded (the acceleration by the cmd_vel common acceleration, each
+        further derivative by that times the series' bandwidth): a corner of a ramp gets
+        the feedforward of the bound, not a one-period spike. The law has no lean-rate
+        reference, so the lean's rate enters through its tilt-rate gain; and the volts
+        lead by what the output stage and the MD25 hold them back. The friction share
+        the law does not feed forward is added in the direction the reference moves
+        the wheels against the body.
         """
         rate_c = 0.5 * (ref[2] + ref[3])
-        last = self._last_ref_c_rate
-        self._last_ref_c_rate = rate_c
+        last = self._ff_derivs
+        limit = self.cmd_vel.wheel_acc_limits()[0]
+        if last is None:
+            derivs = [rate_c, 0.0, 0.0, 0.0]
+        else:
+            derivs = [rate_c]
+            bound = limit
+            for k in range(1, 4):
+                d = (derivs[k - 1] - last[k - 1]) / self.period_s
+                derivs.append(min(max(d, -bound), bound))
+                bound *= FEEDFORWARD_BANDWIDTH_RAD_S
+        self._ff_derivs = derivs
         fraction = self._params['accel_ff_fraction']
         if last is None or fraction == 0.0:
             return 0.0, 0.0
-        limit = self.cmd_vel.wheel_acc_limits()[0]
-        acc = min(max((rate_c - last) / self.period_s, -limit), limit)
-        q = self._accel_ff_q
-        tilt = float(np.interp(payload_q_m, q, self._accel_ff_table[:, 0]))
-        volts = float(np.interp(payload_q_m, q, self._accel_ff_table[:, 1]))
-        return fraction * tilt * acc, fraction * volts * acc
+        q = self._ff_q
+        tilt_per = [float(np.interp(payload_q_m, q, self._ff_tilt[:, k])) for k in range(3)]
+        volts_per = [float(np.interp(payload_q_m, q, self._ff_volts[:, k])) for k in range(3)]
+        acc, jerk, snap = derivs[1:]
+        tilt = tilt_per[0] * acc + tilt_per[1] * jerk + tilt_per[2] * snap
+        tilt_rate = tilt_per[0] * jerk + tilt_per[1] * snap
+        volts = volts_per[0] * acc + volts_per[1] * jerk + volts_per[2] * snap
+        g = self.controller.gains_at(payload_q_m)
+        volts_rate = (g.common_ff_v_per_rad_s * acc + volts_per[0] * jerk
+                      + volts_per[1] * snap)
+        # The output stage passes V_pd with a lag of (1/alpha - 1) periods; the volts of
+        # a period act, on average, half a period and half an MD25 tick later.
+        lead_s = (self.period_s * (1.0 / g.common_alpha - 0.5) + 0.5 * MD25_TICK_S)
+        volts += lead_s * volts_rate - g.tilt_kd * tilt_rate
+        # The Coulomb friction the moving reference meets: the law feeds its pitch
+        # share forward, the reference's motion the rest, in its own direction.
+        lim = self.controller.limits
+        volts += ((1.0 - lim.friction_ff_fraction) * lim.friction_volts
+                  * math.tanh((rate_c - tilt_rate) / lim.friction_smoothing_rad_s))
+        return fraction * tilt, fraction * volts
 
     @staticmethod
     def _status_estimate(est):

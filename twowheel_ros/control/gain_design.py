@@ -144,12 +144,59 @@ def accel_feedforward_common(mode):
     return float(tilt), float(volts)
 
 
-def accel_feedforward_table(params, n_points=9):
-    """Return (strokes (n,) m, [(tilt rad, volts) per rad/s^2] (n, 2)) over the stroke."""
+# Orders of the common wheel angle's derivatives the motion feedforward uses (from the
+# acceleration on); the series converges below the pitch mode's real pole (6 rad/s at
+# Q = 0), and at the 0.5 Hz a forward sweep reaches its fourth-order term is a quarter
+# of the second's.
+FEEDFORWARD_ORDERS = (2, 3, 4)
+
+
+def motion_feedforward_common(mode, orders=FEEDFORWARD_ORDERS):
+    """
+    Return (tilt rad, volts) per unit of each derivative of the common wheel angle.
+
+    The exact lean and voltage that carry the linear pitch mode along a common wheel
+    trajectory c(t), as the low-frequency series theta = sum t_n c^(n),
+    V = sum v_n c^(n) of the transfer functions c -> theta and c -> V that the mode's
+    two rows give. Returns two arrays over `orders`; order 1 (the steady rate) is
+    `steady_state_common`, order 2 `accel_feedforward_common`.
+    """
+    a = mode.a
+    b = mode.b[:, 0]
+    # Rows c'' and theta'' of the mode, in s, with theta and V unknown:
+    # (a21 + a23 s) th + b2 V = (s^2 - a22 s) c;  (a31 + a33 s - s^2) th + b3 V = -a32 s c.
+    poly = np.polynomial.polynomial
+    th_wheel, th_tilt = [a[2, 1], a[2, 3]], [a[3, 1], a[3, 3], -1.0]
+    rhs_wheel, rhs_tilt = [0.0, -a[2, 2], 1.0], [0.0, -a[3, 2]]
+    det = poly.polysub(poly.polymul(th_wheel, [b[3]]), poly.polymul([b[2]], th_tilt))
+    th_num = poly.polysub(poly.polymul(rhs_wheel, [b[3]]), poly.polymul([b[2]], rhs_tilt))
+    v_num = poly.polysub(poly.polymul(th_wheel, rhs_tilt), poly.polymul(rhs_wheel, th_tilt))
+    n = max(orders) + 1
+    tilt = _series(th_num, det, n)
+    volts = _series(v_num, det, n)
+    return (np.array([tilt[k] for k in orders]), np.array([volts[k] for k in orders]))
+
+
+def _series(num, den, n):
+    """Return the first n Taylor coefficients (in s) of num(s) / den(s)."""
+    num = list(num) + [0.0] * n
+    den = list(den) + [0.0] * n
+    out = []
+    for k in range(n):
+        out.append((num[k] - sum(out[j] * den[k - j] for j in range(k))) / den[0])
+    return out
+
+
+def motion_feedforward_table(params, n_points=9):
+    """
+    Return the motion feedforward over the stroke: (strokes (n,) m, tilt, volts).
+
+    tilt and volts are (n, len(FEEDFORWARD_ORDERS)): per unit of each derivative.
+    """
     q_points = np.linspace(0.0, params.actuator_stroke, int(n_points))
-    table = np.array([accel_feedforward_common(linear_model.upright_model(params, q).common)
-                      for q in q_points])
-    return q_points, table
+    rows = [motion_feedforward_common(linear_model.upright_model(params, q).common)
+            for q in q_points]
+    return (q_points, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]))
 
 
 def steady_state_diff(mode):

@@ -6,7 +6,9 @@ Wheel and payload references: trajectory following, cmd_vel shaping, payload lim
   returns (the controller's feedforward) is the trajectory's own where given, else the
   segment slope. A repeated knot time is a step (right-continuous).
 - `CmdVelShaper`: body speed and yaw rate commands turned into wheel-angle references,
-  with speed and acceleration limits and a command timeout (then it brakes to zero).
+  with speed and acceleration limits and a command timeout (then it brakes to zero);
+  the forward speed is also jerk-limited, since the body must lean into each change
+  of acceleration.
 - `ReferenceBlend`: carries the wheel reference across a change of source (a new
   trajectory, a second publisher, cmd_vel after a trajectory and back) without a step:
   the gap between where the reference was going and the new one is closed within the
@@ -142,12 +144,20 @@ def approach_speed(err, speed, max_accel, dt_s, max_speed=math.inf, kp_per_s=Non
 
 
 class CmdVelShaper:
-    """Integrates limited body speed and yaw rate into wheel-angle references."""
+    """
+    Integrates limited body speed and yaw rate into wheel-angle references.
+
+    The forward speed approaches its command time-optimally within the acceleration
+    limit and a jerk limit of `jerk_per_s` times it: the lean the body needs follows
+    the acceleration, so an acceleration step would ask for a lean step. The yaw rate
+    is only acceleration-limited (turning needs no lean).
+    """
 
     def __init__(self, params, max_linear_m_s=0.5, max_angular_rad_s=2.0,
-                 max_linear_acc=0.5, max_angular_acc=2.0, timeout_s=0.5):
+                 max_linear_acc=0.5, max_angular_acc=2.0, timeout_s=0.5, jerk_per_s=6.0):
         """Create for the vehicle geometry in `params` with the given limits (SI)."""
         self.params = params
+        self.jerk_per_s = _positive('cmd_vel jerk per acceleration', jerk_per_s)
         self.set_limits(max_linear_m_s, max_angular_rad_s, max_linear_acc, max_angular_acc,
                         timeout_s)
         self.reset(0.0, 0.0)
@@ -176,6 +186,7 @@ class CmdVelShaper:
         ang = kinematics.yaw(left_rate_rad_s, right_rate_rad_s, self.params)
         self.linear = min(max(lin, -self.max_linear), self.max_linear)
         self.angular = min(max(ang, -self.max_angular), self.max_angular)
+        self.linear_acc = 0.0
         self._cmd = (0.0, 0.0)
         self._cmd_time = -math.inf
 
@@ -207,7 +218,16 @@ class CmdVelShaper:
         lin_cmd, ang_cmd = self._cmd
         if self.command_age_s(t_s) > self.timeout_s:
             lin_cmd, ang_cmd = 0.0, 0.0
-        self.linear = slew(self.linear, lin_cmd, self.max_linear_acc * dt_s)
+        # The speed's approach to its command, one derivative up: the acceleration
+        # closes the speed gap within the jerk limit and stops on the command.
+        self.linear_acc = approach_speed(lin_cmd - self.linear, self.linear_acc,
+                                         self.jerk_per_s * self.max_linear_acc, dt_s,
+                                         self.max_linear_acc)
+        before = self.linear
+        self.linear += self.linear_acc * dt_s
+        # The last step of the approach lands on the command, never past it.
+        if (self.linear - lin_cmd) * (before - lin_cmd) <= 0.0:
+            self.linear, self.linear_acc = lin_cmd, 0.0
         self.angular = slew(self.angular, ang_cmd, self.max_angular_acc * dt_s)
         rate_l, rate_r = kinematics.wheel_rates(self.linear, self.angular, self.params)
         self.left_rad += rate_l * dt_s
