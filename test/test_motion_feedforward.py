@@ -54,3 +54,35 @@ def test_the_feedforward_carries_the_common_mode_along_a_forward_sweep():
     with_ff = _sweep_common_rms_deg(1.0)
     assert with_ff < 0.25 * without
     assert with_ff < 1.0
+
+
+def _step_references(shape):
+    from twowheel_ros.control.control_loop import BalanceLoop
+    from twowheel_ros.control.control_loop import Measurement
+    loop = BalanceLoop(PARAMS, {'shape_reference_steps': shape})
+    # A 5 deg turn as a repeated knot at 0.1 s.
+    a = np.radians(5.0)
+    loop.set_trajectory([0.0, 0.1, 0.1, 3.0], [[0, 0], [0, 0], [-a, a], [-a, a]],
+                        start_time_s=0.0)
+    loop.enable(True)
+    refs = []
+    for k in range(400):
+        still = Measurement(wheel_rel_rad=(0.0, 0.0), accel_mps2=(0.0, 0.0, 9.81),
+                            payload_q_m=0.0)
+        out = loop.step(k * 0.005, still)
+        refs.append((out.status['ref_l_rad'], out.status['ref_r_rad']))
+    return loop, np.array(refs)
+
+
+def test_a_shaped_step_is_closed_within_the_acceleration_limits_and_arrives():
+    loop, refs = _step_references(True)
+    _, d_lim = loop.cmd_vel.wheel_acc_limits()
+    diff = 0.5 * (refs[:, 1] - refs[:, 0])
+    acc = np.diff(diff, n=2) / 0.005 ** 2
+    assert np.max(np.abs(acc)) <= 1.001 * d_lim
+    assert diff[-1] == pytest.approx(np.radians(5.0))
+    # The blend's discrete approach may pass the goal by a hair, never by a count.
+    assert np.max(diff) <= np.radians(5.0) + np.radians(0.01)
+    _, raw = _step_references(False)
+    assert np.max(np.abs(np.diff(0.5 * (raw[:, 1] - raw[:, 0])))) == pytest.approx(
+        np.radians(5.0))

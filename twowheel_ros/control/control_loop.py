@@ -149,6 +149,7 @@ class BalanceLoop:
         self._stamps = {}
         self._initialised = False
         self._traj_start_pending = False
+        self._last_traj_ref = None
         self._setpoint_given = False
         self._last_t_s = None
         self.estimate = None
@@ -299,6 +300,7 @@ class BalanceLoop:
         self._source = 'trajectory'
         # A new trajectory starts where the reference is, at its rate (ReferenceBlend).
         self.blend.restart()
+        self._last_traj_ref = None
 
     def set_cmd_vel(self, linear_m_s, angular_rad_s, t_s):
         """Drive by body speed (m/s) and yaw rate (rad/s), received at time t_s."""
@@ -332,7 +334,12 @@ class BalanceLoop:
                 self._traj_start_pending = False
             ref = self.trajectory.sample(t_s)
             self._hold_ref = (ref[0], ref[1])
+            if self._jumped(ref):
+                # A jump is blended like a new source: from where the reference was.
+                self.blend.restart()
+            self._last_traj_ref = ref
         elif self._source == 'cmd_vel':
+            self._last_traj_ref = None
             ref = self.cmd_vel.step(t_s, self.period_s)
             self._hold_ref = (ref[0], ref[1])
         else:
@@ -341,6 +348,20 @@ class BalanceLoop:
         limit = self._params['max_wheel_rate_rad_s']
         return (ref[0], ref[1], min(max(ref[2], -limit), limit),
                 min(max(ref[3], -limit), limit))
+
+    def _jumped(self, ref):
+        """
+        Return True if the trajectory jumped since the last period and jumps are shaped.
+
+        A jump: a wheel moved farther than its rates over the period explain by more than
+        the reference rate bound allows in a period (a step, a repeated knot).
+        """
+        last = self._last_traj_ref
+        if last is None or not self._params['shape_reference_steps']:
+            return False
+        slack = self._params['max_wheel_rate_rad_s'] * self.period_s
+        return any(abs(ref[i] - last[i] - 0.5 * (ref[i + 2] + last[i + 2]) * self.period_s)
+                   > slack for i in (0, 1))
 
     def _applied_volts(self, m):
         if m.applied_volts is not None:
@@ -414,6 +435,7 @@ class BalanceLoop:
             self.blend.reset(0.0, 0.0)
             self.blend.restart()
             self._ff_derivs = None
+            self._last_traj_ref = None
             self._need_origin = False
         if not safe:
             self._last_volts = (0.0, 0.0)

@@ -137,6 +137,11 @@ def loop_param_specs(vehicle, schedules):
         # behind it (doc/decisions/control-to-the-sensing-limit.md).
         ParamSpec('accel_ff_fraction', 1.0, "share of the model's lean and voltage for the "
                   "reference's common acceleration that is fed forward", '1', 0.0, 1.0),
+        # Off: the scenarios' steps are then scored as the paper fed them, and a shaped
+        # step's heading still overshoots where the pitch rocking drags one wheel
+        # (doc/decisions/control-to-the-sensing-limit.md).
+        ParamSpec('shape_reference_steps', False, 'a jump of a trajectory is closed within '
+                  'the cmd_vel accelerations instead of stepped'),
         ParamSpec('max_tilt_rad', math.radians(15.0), 'tilt beyond which the supervisor '
                   'stops the motors and latches', 'rad', 0.01, 1.5),
         ParamSpec('sensor_timeout_s', 0.1, 'age of encoder or tilt data that trips the '
