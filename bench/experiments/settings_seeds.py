@@ -4,16 +4,20 @@ Experiment: balance-loop settings compared on the same seeds, median and worst.
     .venv/bin/python bench/experiments/settings_seeds.py [--scenario sine]
         [--seeds 0-7] [--duration S] [--keys common_rms_deg,rms_tilt_deg]
         [--variant 'NAME=VALUE NAME=VALUE' ...] [--command-delay-periods N]
+        [--motion-over sine]
 
 Runs the scenario on the rig path (realistic sensors, `lqr`) once per seed for the
 defaults and for each `--variant` (space-separated loop settings, as the runner's
 `--set`), one job at a time, and prints for each variant and key the value per seed,
 the median and the worst (largest), plus how many runs fell. `--command-delay-periods`
 holds every command of every run back N extra control periods (the runner's delay
-stage).
+stage). `--motion-over sine` also runs that scenario on the same seeds and prints what
+the motion adds to its common-mode wander, sqrt(max(0, common^2 - common_sine^2)) per
+seed.
 """
 
 import argparse
+import math
 import statistics
 import sys
 
@@ -44,6 +48,9 @@ def main(argv=None):
                         help='space-separated NAME=VALUE loop settings; repeatable')
     parser.add_argument('--command-delay-periods', type=int, default=0, metavar='N',
                         help='extra control periods every command is held back (default 0)')
+    parser.add_argument('--motion-over', default=None, metavar='SCENARIO',
+                        help='also print the common_rms_deg added over this scenario '
+                        '(in quadrature, same seed)')
     args = parser.parse_args(argv)
     params = default_vehicle_params()
     keys = [k for k in args.keys.split(',') if k]
@@ -56,15 +63,25 @@ def main(argv=None):
     scenario = build_scenario(args.scenario, params, duration_s=args.duration)
     print(f'{args.scenario}, {args.controller}, realistic, rig path, seeds {seeds}, '
           f'command delay {args.command_delay_periods} periods')
+
+    def run_all(scene, settings):
+        return [run_scenario(scene, params, controller=args.controller, io='rig',
+                             seed=seed, loop_config=settings,
+                             command_delay_periods=args.command_delay_periods).metrics
+                for seed in seeds]
+
     for label, settings in variants:
-        results = [run_scenario(scenario, params, controller=args.controller, io='rig',
-                                seed=seed, loop_config=settings,
-                                command_delay_periods=args.command_delay_periods).metrics
-                   for seed in seeds]
+        results = run_all(scenario, settings)
         fell = sum(1 for m in results if m['fell'])
         print(f'{label}: fell {fell}/{len(seeds)}')
-        for key in keys:
-            values = [m[key] for m in results]
+        rows = [(key, [m[key] for m in results]) for key in keys]
+        if args.motion_over:
+            base = run_all(build_scenario(args.motion_over, params), settings)
+            rows.append((f'added over {args.motion_over}',
+                         [math.sqrt(max(0.0, m['common_rms_deg'] ** 2
+                                        - b['common_rms_deg'] ** 2))
+                          for m, b in zip(results, base)]))
+        for key, values in rows:
             shown = ' '.join('   nan' if v is None else f'{v:6.3f}' for v in values)
             finite = [v for v in values if v is not None]
             median = statistics.median(finite) if finite else float('nan')
