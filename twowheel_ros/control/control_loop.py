@@ -480,9 +480,9 @@ class BalanceLoop:
         further derivative by that times the series' bandwidth): a corner of a ramp gets
         the feedforward of the bound, not a one-period spike. The law has no lean-rate
         reference, so the lean's rate enters through its tilt-rate gain; and the volts
-        lead by what the output stage and the MD25 hold them back. The friction share
-        the law does not feed forward is added in the direction the reference moves
-        the wheels against the body.
+        lead by what the output stage and the MD25 hold them back. In friction mode
+        'drive', the friction share the law does not feed forward is added in the
+        direction the reference moves the wheels against the body.
         """
         rate_c = 0.5 * (ref[2] + ref[3])
         last = self._ff_derivs
@@ -514,11 +514,13 @@ class BalanceLoop:
         # a period act, on average, half a period and half an MD25 tick later.
         lead_s = (self.period_s * (1.0 / g.common_alpha - 0.5) + 0.5 * MD25_TICK_S)
         volts += lead_s * volts_rate - g.tilt_kd * tilt_rate
-        # The Coulomb friction the moving reference meets: the law feeds its pitch
-        # share forward, the reference's motion the rest, in its own direction.
+        # The Coulomb friction the moving reference meets: in mode 'drive' the law feeds
+        # its pitch share forward, the reference's motion the rest, in its own direction
+        # (the other modes already follow the reference's sign while it moves).
         lim = self.controller.limits
-        volts += ((1.0 - lim.friction_ff_fraction) * lim.friction_volts
-                  * math.tanh((rate_c - tilt_rate) / lim.friction_smoothing_rad_s))
+        if lim.friction_ff_mode == 'drive':
+            volts += ((1.0 - lim.friction_ff_fraction) * lim.friction_volts
+                      * math.tanh((rate_c - tilt_rate) / lim.friction_smoothing_rad_s))
         return fraction * tilt, fraction * volts
 
     @staticmethod
