@@ -504,10 +504,11 @@ class BalanceLoop:
         tilt_per = [float(np.interp(payload_q_m, q, self._ff_tilt[:, k])) for k in range(3)]
         volts_per = [float(np.interp(payload_q_m, q, self._ff_volts[:, k])) for k in range(3)]
         acc, jerk, snap = derivs[1:]
-        tilt = tilt_per[0] * acc + tilt_per[1] * jerk + tilt_per[2] * snap
-        tilt_rate = tilt_per[0] * jerk + tilt_per[1] * snap
-        volts = volts_per[0] * acc + volts_per[1] * jerk + volts_per[2] * snap
         g = self.controller.gains_at(payload_q_m)
+        tilt = tilt_per[0] * acc + tilt_per[1] * jerk + tilt_per[2] * snap
+        tilt_rate = (g.tilt_ff_rad_per_rad_s * acc + tilt_per[0] * jerk
+                     + tilt_per[1] * snap)
+        volts = volts_per[0] * acc + volts_per[1] * jerk + volts_per[2] * snap
         volts_rate = (g.common_ff_v_per_rad_s * acc + volts_per[0] * jerk
                       + volts_per[1] * snap)
         # The output stage passes V_pd with a lag of (1/alpha - 1) periods; the volts of
