@@ -26,7 +26,7 @@ Outputs in DIR: `metrics.json` (the keys of doc/scenarios.md, then extras:
 `settled`, per-wheel tracking, `naive_tilt_rms_deg`, `real_time_factor`,
 `trip_reason`, the push search's tries) and `run.csv` (the `run_log` time series;
 its reference columns are the reference the loop followed, for `drive` the
-cmd_vel script after the loop's acceleration shaping). `--true-tilt` gives the
+cmd_vel script after the loop's acceleration and jerk shaping). `--true-tilt` gives the
 controller the simulator's true tilt instead of its estimate, to tell estimator
 errors from controller errors; such a run is marked `true_tilt_diagnosis` and is
 not a score. The `push` scenario searches the largest impulse survived
