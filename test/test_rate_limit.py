@@ -36,7 +36,9 @@ def test_cmd_vel_shaper_accelerates_at_its_limits():
         # The forward acceleration itself ramps at the jerk limit; the yaw rate does not.
         assert shaper.linear_acc == pytest.approx(min(jerk * 0.01 * k, 0.4))
         assert shaper.angular == pytest.approx(-0.01 * k)
-    for k in range(6, 100):
+    for k in range(6, 60):
+        # Commands keep arriving, so the shaper does not time out and brake.
+        shaper.set_command(0.5, -2.0, 0.01 * k)
         shaper.step(0.01 * k, 0.01)
     assert shaper.linear_acc == pytest.approx(0.4)
 
