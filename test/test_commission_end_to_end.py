@@ -6,8 +6,8 @@ from the vehicle file and whose motor channels are swapped; then the headless ru
 balances the same robot with the written vehicle.yaml and calibration.yaml, and with
 its true vehicle file (and the true wiring correction), over the same seeds. One
 run's sine tracking scatters with the seed (the rocking in the motors' friction
-band, which any change of the files reshuffles): about 0.2 deg rms over 30 s, 0.4
-to 0.8 deg over 10 s. So the medians of 30 s runs over five seeds are compared, the
+band, which any change of the files reshuffles; doc/decisions/commissioning.md), less
+over 30 s than over 10 s. So the medians of 30 s runs over five seeds are compared, the
 files' allowed to exceed the truth's by twice the standard error of that
 difference, computed from the runs' own scatter and printed on failure; the written
 files must also beat the prior vehicle file by far.

@@ -74,6 +74,26 @@ def test_cmd_vel_respects_acceleration_limit_and_kinematics(params):
     assert rate_r > rate_l
 
 
+def test_cmd_vel_jerk_bound_is_set_with_the_limits(params):
+    def second_differences(jerk_per_s):
+        shaper = CmdVelShaper(params, max_linear_acc=1.0, timeout_s=1.0)
+        shaper.set_limits(0.5, 2.0, 1.0, 2.0, 1.0, jerk_per_s=jerk_per_s)
+        shaper.set_command(0.3, 0.0, 0.0)
+        speeds = []
+        for k in range(30):
+            shaper.step(k * 0.005, 0.005)
+            speeds.append(shaper.linear)
+        return np.diff(speeds, 2)
+    # The acceleration changes by at most jerk * dt per period (0.15 s: before the
+    # speed lands on its command).
+    for jerk_per_s in (3.0, 12.0):
+        assert np.max(np.abs(second_differences(jerk_per_s))) <= (
+            jerk_per_s * 1.0 * 0.005 * 0.005 + 1e-12)
+    assert np.max(second_differences(12.0)) > 3.0 * 0.005 * 0.005
+    with pytest.raises(ValueError):
+        CmdVelShaper(params).set_limits(0.5, 2.0, 1.0, 2.0, 1.0, jerk_per_s=-1.0)
+
+
 def test_cmd_vel_times_out_to_a_stop(params):
     shaper = CmdVelShaper(params, max_linear_acc=1.0, timeout_s=0.2)
     for k in range(100):

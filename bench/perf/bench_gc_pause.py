@@ -9,7 +9,7 @@ times `gc.collect()` (a full collection, which Python runs now and then by itsel
 with everything start-up made still tracked, and again after `gc.freeze()`, which
 `node_main.run_nodes` calls once the nodes are built. Reports the tracked objects
 and both pauses (best of 3; `--quick` is the same, it takes a few seconds). DDS
-stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
+stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 73).
 """
 
 import argparse
@@ -22,7 +22,7 @@ import graph_process  # bench/perf/graph_process.py, next to this script
 import perf_output  # bench/perf/perf_output.py, next to this script
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', '71')
+os.environ.setdefault('ROS_DOMAIN_ID', '73')
 
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 

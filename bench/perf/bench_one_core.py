@@ -22,7 +22,7 @@ the graph as separate processes or `--composed`, and each again with `chrt -f P`
 needs the privilege), so that ordinary processes on the core no longer delay it.
 Writes bench/results/one_core.json (or --json; with the `figures` that `make bench`
 gathers). `--quick` (make bench): composed and composed-fifo, 10 s each. DDS stays on this machine
-(LOCALHOST) on ROS_DOMAIN_ID (default 71).
+(LOCALHOST) on ROS_DOMAIN_ID (default 72).
 """
 
 import argparse
@@ -40,7 +40,7 @@ import numpy as np
 import perf_output  # bench/perf/perf_output.py, next to this script
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', '71')
+os.environ.setdefault('ROS_DOMAIN_ID', '72')
 
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -14,7 +14,7 @@ converts it to C, the rmw serializes it), and the same message packed by
 `cdr_writer` into bytes (`publish` then hands them to the rmw as they are). Without a
 subscriber the rmw sends nothing, so the difference is the conversion alone
 (`--quick`, make bench: 100 publishes per round). DDS
-stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
+stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 74).
 """
 
 import argparse
@@ -25,7 +25,7 @@ import time
 import perf_output  # bench/perf/perf_output.py, next to this script
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', '71')
+os.environ.setdefault('ROS_DOMAIN_ID', '74')
 
 import rclpy  # noqa: E402 - the DDS environment must be set before rclpy loads
 from sensor_msgs.msg import Imu  # noqa: E402

@@ -241,7 +241,8 @@ class BalanceLoop:
         self.supervisor.config.validate()
         self.cmd_vel.set_limits(p['cmd_vel_max_linear_m_s'], p['cmd_vel_max_angular_rad_s'],
                                 p['cmd_vel_max_linear_acc_m_s2'],
-                                p['cmd_vel_max_angular_acc_rad_s2'], p['reference_timeout_s'])
+                                p['cmd_vel_max_angular_acc_rad_s2'], p['reference_timeout_s'],
+                                jerk_per_s=p['cmd_vel_linear_jerk_per_s'])
         self.payload.set_limits(p['payload_max_speed_m_s'], p['payload_max_accel_m_s2'],
                                 p['payload_kp_per_s'])
         vehicle = self.vehicle

@@ -173,6 +173,9 @@ def loop_param_specs(vehicle, schedules):
                   'm/s^2', 0.001, 50.0),
         ParamSpec('cmd_vel_max_angular_acc_rad_s2', 1.0, 'cmd_vel yaw acceleration bound',
                   'rad/s^2', 0.001, 100.0),
+        ParamSpec('cmd_vel_linear_jerk_per_s', 6.0,
+                  'cmd_vel jerk bound, as a multiple of the acceleration bound '
+                  '(about the pitch mode pole)', '1/s', 0.5, 100.0),
         ParamSpec('estimator_wheel_accel_noise', EstimatorConfig.wheel_accel_noise,
                   'tilt filter: wheel acceleration process noise', 'rad/s^2/sqrt(Hz)',
                   1e-6, 1e6),

@@ -163,8 +163,10 @@ class CmdVelShaper:
         self.reset(0.0, 0.0)
 
     def set_limits(self, max_linear_m_s, max_angular_rad_s, max_linear_acc, max_angular_acc,
-                   timeout_s):
-        """Set the speed (m/s, rad/s), acceleration (m/s^2, rad/s^2) and timeout (s)."""
+                   timeout_s, jerk_per_s=None):
+        """Set the speed (m/s, rad/s), acceleration (m/s^2, rad/s^2), timeout (s), jerk (1/s)."""
+        if jerk_per_s is not None:
+            self.jerk_per_s = _positive('cmd_vel jerk per acceleration', jerk_per_s)
         self.max_linear = _positive('cmd_vel max linear speed', max_linear_m_s)
         self.max_angular = _positive('cmd_vel max angular speed', max_angular_rad_s)
         self.max_linear_acc = _positive('cmd_vel max linear acceleration', max_linear_acc)

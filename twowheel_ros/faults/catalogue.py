@@ -114,6 +114,7 @@ LIMITS = (
      'that tolerates lost accelerometer samples (a rate sensor on the body), or a '
      'transport without loss on the sensor topics.'),
     ('same priority',
+     "The verdict depends on the machine's other load (it held at a load average near 6). "
      'At the priority of the load the sim and controller processes get the CPU in turns: '
      'samples and commands arrive in bursts tens of ms late and the body falls although '
      'the controller keeps over 90 % of its steps. A robot must run its control '

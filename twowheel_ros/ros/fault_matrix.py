@@ -96,6 +96,10 @@ def main(argv=None):
                          f'({wall_s:.0f} s)\n    {row["observed"]}\n')
         sys.stdout.flush()
 
+    # DDS stays on this machine, on a domain of its own unless one is set; the row
+    # processes inherit both.
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 1))
     init_ros()
     try:
         results = run_rows(rows, progress)

@@ -91,11 +91,11 @@ _AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
 # Fastest SPI clock the part is known to run at (an ATmega128 example for the D01 runs
 # it at 4 MHz); the datasheet's own figure could not be retrieved. Faster is refused.
 SPI_MAX_HZ = 4_000_000
-# Wait after RST is released before the first frame (openmag waits about 20 ms).
-# Identical X, Y, Z samples in a row that mean a stuck data path: with 3 counts rms of
-# noise per axis two in a row come about once in 1200 (ten: never), and the tilt filter
-# fuses a frozen reading as a body that does not move, so 10 (50 ms at 200 Hz) it is.
+# Identical X, Y, Z samples in a row that mean a stuck data path: with the part's noise
+# ten in a row do not happen, and the tilt filter fuses a frozen reading as a body that
+# does not move (doc/decisions/device-faults.md).
 DEFAULT_STUCK_LIMIT = 10
+# Wait after RST is released before the first frame (openmag waits about 20 ms).
 DEFAULT_STARTUP_DELAY_S = 0.02
 # At rest |f| must be within this of 1 g. The closest two sensitivities (D01 1333 and
 # E02 1000 counts/g) differ by a third, so a wrong variant cannot pass.

@@ -10,6 +10,7 @@ CPU it gets).
 """
 
 import argparse
+import os
 import sys
 import time
 
@@ -55,6 +56,8 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=10_000.0, help='messages/s (10000)')
     parser.add_argument('--duration', type=float, default=2.0, help='seconds (2)')
     args = parser.parse_args(argv)
+    # A flood never leaves this machine, whoever starts it.
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=['--ros-args', '--disable-stdout-logs'])
     node = rclpy.create_node('fault_flood', namespace=args.namespace)
     try:

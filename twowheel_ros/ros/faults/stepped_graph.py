@@ -220,8 +220,8 @@ class SteppedGraph:
                 sent.append('joint_states')
             self._wait_for(lambda: all(self._seen_ns[t] == sample_ns for t in sent))
             if ctrl.steps != steps:
-                # The command of the last sample it stepped: a sample with a lost half
-                # is stepped when the next one begins, so it may be the one before.
+                # The command of the last sample it stepped (a sample with a lost
+                # half gets none).
                 self._wait_for(lambda: self.sim.md25.last_cmd_sample_ns
                                == ctrl.pairing.last_computed_ns)
             else:

@@ -26,7 +26,8 @@ does not stop on SIGINT/SIGTERM, so `events` is not usable in this environment.
 
 Once the nodes are built, everything allocated so far (rclpy, numpy, the nodes and
 their tables) is moved out of the garbage collector's reach (`gc.freeze()`): a full
-collection over it took tens of milliseconds here, many control periods.
+collection over it stalls the loop for many control periods
+(`bench/perf/bench_gc_pause.py`).
 
 `TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
 writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
@@ -127,7 +128,7 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
             # The nodes' timers of one rate then run in one wake-up, drivers first.
             align_timer_phases(nodes)
         # Everything built so far lives as long as the process: a full collection
-        # that walked it would stall the loop for tens of milliseconds.
+        # that walked it would stall the loop (doc/decisions/control-rate-and-cpu.md).
         gc.freeze()
         _spin(spinner, profile_name or nodes[0].get_name())
     except (KeyboardInterrupt, ExternalShutdownException):
