@@ -177,6 +177,56 @@ def perf_tables(data, source):
     return out
 
 
+# The CPU benchmark's graphs, in table order, with the CPU target of each (% of a core).
+CPU_GRAPHS = (('robot', 'robot, separate processes', 30), ('robot-composed', 'robot, composed', 20),
+              ('sim', 'sim, separate processes', 40), ('sim-composed', 'sim, composed', None))
+
+
+def _bench_stamp(data, source):
+    load = ''
+    if data.get('load_average_start') is not None:
+        load = (f', load {fmt(data["load_average_start"])} to '
+                f'{fmt(data.get("load_average_end"))}')
+    return (f'_Measured by `{data.get("command")}` at commit `{data.get("commit")}` '
+            f'({data.get("cpu_count")} cores{load}); table by `{COMMAND}` from `{source}`._')
+
+
+def cpu_graph_tables(data, source):
+    """Return the table of `bench_cpu_graph.py`: each graph beside its baseline run."""
+    results = data['results']
+    rows = []
+    for key, label, target in CPU_GRAPHS:
+        now = results.get(key)
+        if now is None:
+            continue
+        base = results.get(f'baseline-{key}') or {}
+        rows.append((label, fmt(base.get('total_cpu_pct_at_rate')),
+                     fmt(now.get('total_cpu_pct_at_rate')), fmt(now['total_ms_per_period']),
+                     fmt(now['control_steps_per_s']), fmt(target)))
+    header = ('graph', f'baseline {data.get("baseline") or "-"}', 'now', 'ms per step now',
+              'steps/s', 'target')
+    lines = [_bench_stamp(data, source), '',
+             'CPU of the whole graph in % of one core at the nominal rate (ms of CPU per '
+             'control step times the rate), median of the runs.', ''] + table(header, rows)
+    return {'cpu-graph': ('`bench/perf/bench_cpu_graph.py`', lines)}
+
+
+def one_core_tables(data, source):
+    """Return the table of `bench_one_core.py`: period jitter and missed deadlines."""
+    rows = []
+    for key, run in sorted(data['results'].items()):
+        rows.append((key, fmt(1e3 * run['jitter_p50_s']), fmt(1e3 * run['jitter_p99_s']),
+                     fmt(1e3 * run['jitter_max_s']), fmt(run['missed_deadlines']),
+                     f'{run["steps"]} of {run["expected_steps"]}',
+                     fmt(run.get('graph_cpu_pct')),
+                     f'{fmt(run.get("load_average_start"))} to '
+                     f'{fmt(run.get("load_average_end"))}'))
+    lines = [_bench_stamp(data, source), ''] + table(
+        ('configuration', 'jitter p50 (ms)', 'p99 (ms)', 'max (ms)', 'missed deadlines',
+         'steps', 'graph CPU (% of the core)', 'load average'), rows)
+    return {'one-core': ('`bench/perf/bench_one_core.py`', lines)}
+
+
 def _load(path):
     with open(path, 'r', encoding='utf-8') as stream:
         return json.load(stream)
@@ -208,6 +258,11 @@ def all_tables(repo):
     perf = os.path.join(data_dir, 'perf.json')
     if os.path.exists(perf):
         performance.update(perf_tables(_load(perf), f'{DATA}/perf.json'))
+    for name, tables in (('cpu_graph.json', cpu_graph_tables),
+                         ('one_core.json', one_core_tables)):
+        path = os.path.join(data_dir, name)
+        if os.path.exists(path):
+            performance.update(tables(_load(path), f'{DATA}/{name}'))
     return results, performance
 
 
