@@ -178,8 +178,10 @@ def perf_tables(data, source):
 
 
 # The CPU benchmark's graphs, in table order, with the CPU target of each (% of a core).
-CPU_GRAPHS = (('robot', 'robot, separate processes', 30), ('robot-composed', 'robot, composed', 20),
-              ('sim', 'sim, separate processes', 40), ('sim-composed', 'sim, composed', None))
+CPU_GRAPHS = (('robot', 'robot, separate processes', 30),
+              ('robot-composed', 'robot, composed', 20),
+              ('sim', 'sim, separate processes', 40),
+              ('sim-composed', 'sim, composed', None))
 
 
 def _bench_stamp(data, source):
