@@ -101,6 +101,17 @@ class TiltEstimate:
     accel_used: bool = False
 
 
+def _solve_2x2(a, b):
+    """Return x with a x = b for a 2x2 list `a`: Gaussian elimination, partial pivoting."""
+    (a00, a01), (a10, a11) = a
+    b0, b1 = b
+    if abs(a10) > abs(a00):
+        a00, a01, a10, a11, b0, b1 = a10, a11, a00, a01, b1, b0
+    scale = a10 / a00
+    x1 = (b1 - scale * b0) / (a11 - scale * a01)
+    return [(b0 - a01 * x1) / a00, x1]
+
+
 class _Kalman:
     """
     Discrete linear Kalman filter with scalar updates.
@@ -194,12 +205,11 @@ class TiltEstimator:
             model = linear_model.upright_model(params, q)
             minv = np.linalg.inv(model.mass)
             gmat = e @ minv @ model.input_matrix
-            # The blocks of gmat for the wheels that stick: (0,), (1,) or both, as
-            # np.ix_ would cut them.
-            blocks = {(0,): gmat[0:1, 0:1], (1,): gmat[1:2, 1:2], (0, 1): gmat}
-            # -stiff @ pos is (-stiff) @ pos in Python, so the negation is kept ready.
-            self._full.append((minv, -model.stiffness, model.damping, model.input_matrix,
-                               blocks, gmat.tolist()))
+            # Plain lists: the friction model runs on 3-vectors every period, where
+            # float arithmetic costs a fraction of numpy's per-call overhead.
+            self._full.append((minv.tolist(), (-model.stiffness).tolist(),
+                               model.damping.tolist(), model.input_matrix.tolist(),
+                               gmat.tolist()))
         # The stroke changes only while the payload moves: the models interpolated at
         # the last stroke (and the nearest grid model for the friction) are kept.
         self._grid_list = self._q_grid.tolist()
@@ -313,19 +323,21 @@ class TiltEstimator:
         """
         if not self.config.friction_feedforward or self._friction_v <= 0.0:
             return 0.0, 0.0
-        minv, neg_stiff, damp, inp, blocks, g = self._full_model_at(q)
+        minv, neg_stiff, damp, inp, g = self._full_model_at(q)
         xc0, xc1, xc2, xc3, xc4 = self._kc.x.tolist()[:5]
         xd0, xd1, xd2 = self._kd.x.tolist()
         vel_l = xc2 - xd1
         vel_r = xc2 + xd1
-        pos = np.array([xc0 - xd0, xc0 + xd0, xc1])
-        vel = np.array([vel_l, vel_r, xc3])
-        # The volts plus the offsets, element by element as numpy adds them.
-        drive = np.array([volts[0] + (xc4 - xd2), volts[1] + (xc4 + xd2)])
-        # e @ v with e = [[1, 0, -1], [0, 1, -1]] is (v0 - v2, v1 - v2) exactly: its
-        # other products are exact (by one or zero), so one rounding either way.
+        pos_l, pos_r = xc0 - xd0, xc0 + xd0
+        drive_l, drive_r = volts[0] + (xc4 - xd2), volts[1] + (xc4 + xd2)
+        # The generalised force -K pos - D vel + B drive, then M^-1 of it.
+        force = [ks[0] * pos_l + ks[1] * pos_r + ks[2] * xc1
+                 - (ds[0] * vel_l + ds[1] * vel_r + ds[2] * xc3)
+                 + (bs[0] * drive_l + bs[1] * drive_r)
+                 for ks, ds, bs in zip(neg_stiff, damp, inp)]
+        acc = [ms[0] * force[0] + ms[1] * force[1] + ms[2] * force[2] for ms in minv]
+        # e @ v with e = [[1, 0, -1], [0, 1, -1]]: the wheels relative to the body.
         w_rel = (vel_l - xc3, vel_r - xc3)
-        acc = (minv @ (neg_stiff @ pos - damp @ vel + inp @ drive)).tolist()
         a0 = (acc[0] - acc[2], acc[1] - acc[2])
         fv = self._friction_v
         period = self.period_s
@@ -345,8 +357,9 @@ class TiltEstimator:
             if len(stuck) == 1:
                 # One wheel sticks; the other slips and drives it through gmat.
                 k = stuck[0]
-                rhs[0] = rhs[0] - g[k][1 - k] * f[1 - k]
-            f_stick = np.linalg.solve(blocks[tuple(stuck)], np.array(rhs)).tolist()
+                f_stick = [(rhs[0] - g[k][1 - k] * f[1 - k]) / g[k][k]]
+            else:
+                f_stick = _solve_2x2(g, rhs)
             for j, k in enumerate(stuck):
                 if abs(f_stick[j]) <= fv:
                     f[k] = f_stick[j]
