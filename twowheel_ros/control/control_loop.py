@@ -131,6 +131,8 @@ class BalanceLoop:
         self.blend = references.ReferenceBlend()
         self._ff_q, self._ff_tilt, self._ff_volts = gain_design.motion_feedforward_table(params)
         self._ff_derivs = None
+        self._ff_at_q = None
+        self._ff_at = None
         # The stepper reaches whole steps only: the last one inside the stroke.
         self._reachable_stroke_m = params.stroke_steps * params.step_length_m
         self.payload = references.PayloadLimiter(self._reachable_stroke_m, 0.01, 0.05)
@@ -504,6 +506,16 @@ class BalanceLoop:
         status.update(self.controller.last_terms)
         return LoopOutput(volts_l, volts_r, target, status)
 
+    def _feedforward_at(self, payload_q_m):
+        """Return the series' (tilt, volts) coefficients at the stroke, kept until it moves."""
+        if payload_q_m != self._ff_at_q:
+            q = self._ff_q
+            self._ff_at = (
+                [float(np.interp(payload_q_m, q, self._ff_tilt[:, k])) for k in range(3)],
+                [float(np.interp(payload_q_m, q, self._ff_volts[:, k])) for k in range(3)])
+            self._ff_at_q = payload_q_m
+        return self._ff_at
+
     def _accel_feedforward(self, ref, payload_q_m):
         """
         Return (lean rad, volts) that carry the pitch mode along the common reference.
@@ -534,9 +546,7 @@ class BalanceLoop:
         fraction = self._params['accel_ff_fraction']
         if last is None or fraction == 0.0:
             return 0.0, 0.0
-        q = self._ff_q
-        tilt_per = [float(np.interp(payload_q_m, q, self._ff_tilt[:, k])) for k in range(3)]
-        volts_per = [float(np.interp(payload_q_m, q, self._ff_volts[:, k])) for k in range(3)]
+        tilt_per, volts_per = self._feedforward_at(payload_q_m)
         acc, jerk, snap = derivs[1:]
         g = self.controller.gains_at(payload_q_m)
         tilt = tilt_per[0] * acc + tilt_per[1] * jerk + tilt_per[2] * snap

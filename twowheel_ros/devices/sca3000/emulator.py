@@ -77,6 +77,11 @@ class Sca3000SpiFrontend:
         return self.xfer2(data)
 
 
+# The data registers and the axis (0 x, 1 y, 2 z) whose count each holds a byte of.
+_DATA_AXIS = {regs.REG_X_LSB: 0, regs.REG_X_MSB: 0, regs.REG_Y_LSB: 1, regs.REG_Y_MSB: 1,
+              regs.REG_Z_LSB: 2, regs.REG_Z_MSB: 2}
+
+
 class Sca3000Emulator:
     """An SCA3000 register file with the part's SPI semantics and fault injection."""
 
@@ -263,8 +268,6 @@ class Sca3000Emulator:
 
     def _read_sequence(self, start, count, status):
         counts = self._data_counts()
-        pairs = {regs.REG_X_LSB: counts[0], regs.REG_Y_LSB: counts[1],
-                 regs.REG_Z_LSB: counts[2]}
         acknowledged = False
         out = []
         for i in range(count):
@@ -272,9 +275,9 @@ class Sca3000Emulator:
             if reg < 0:
                 out.append(0x00)
                 continue
-            if reg in (regs.REG_X_LSB, regs.REG_X_MSB, regs.REG_Y_LSB, regs.REG_Y_MSB,
-                       regs.REG_Z_LSB, regs.REG_Z_MSB):
-                msb, lsb = regs.encode_count(pairs[reg & ~0x01])
+            axis = _DATA_AXIS.get(reg)
+            if axis is not None:
+                msb, lsb = regs.encode_count(counts[axis])
                 out.append(msb if reg & 0x01 else lsb)
             elif reg == regs.REG_REVID:
                 out.append(self.revid)
