@@ -296,15 +296,14 @@ class Md25Emulator:
             self.address_change_aborts += 1
 
     def _read_register(self, reg):
-        if reg in (REG_ENC1, REG_ENC2):
-            index = 0 if reg == REG_ENC1 else 1
-            self._latched[index] = (self._counter(index) & 0xFFFFFFFF).to_bytes(4, 'big')
+        if REG_ENC1 <= reg < REG_ENC2 + 4:
+            index, byte = (0, reg - REG_ENC1) if reg < REG_ENC2 else (1, reg - REG_ENC2)
+            if not byte:
+                # Reading an encoder's first byte latches all four of it.
+                self._latched[index] = (self._counter(index) & 0xFFFFFFFF).to_bytes(4, 'big')
+            return self._latched[index][byte]
         if reg in (REG_SPEED1, REG_SPEED2):
             return self._speed_regs[reg]
-        if REG_ENC1 <= reg < REG_ENC1 + 4:
-            return self._latched[0][reg - REG_ENC1]
-        if REG_ENC2 <= reg < REG_ENC2 + 4:
-            return self._latched[1][reg - REG_ENC2]
         if reg == REG_BATTERY:
             return min(255, max(0, int(round(self.battery_v * 10.0))))
         if reg in (REG_CURRENT1, REG_CURRENT2):
