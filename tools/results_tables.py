@@ -202,11 +202,12 @@ def cpu_graph_tables(data, source):
         if now is None:
             continue
         base = results.get(f'baseline-{key}') or {}
+        own_pct = sum(proc['own_pct'] for proc in now['processes'].values())
         rows.append((label, fmt(base.get('total_cpu_pct_at_rate')),
                      fmt(now.get('total_cpu_pct_at_rate')), fmt(now['total_ms_per_period']),
-                     fmt(now['control_steps_per_s']), fmt(target)))
+                     fmt(own_pct), fmt(now['control_steps_per_s']), fmt(target)))
     header = ('graph', f'baseline {data.get("baseline") or "-"}', 'now', 'ms per step now',
-              'steps/s', 'target')
+              "nodes' own code now", 'steps/s', 'target')
     lines = [_bench_stamp(data, source), '',
              'CPU of the whole graph in % of one core at the nominal rate (ms of CPU per '
              'control step times the rate), median of the runs.', ''] + table(header, rows)
