@@ -239,6 +239,22 @@ def tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks, qmat, rmat):
     return mean / ticks, step_var
 
 
+def _state_weights(weight_rad):
+    """Return the LQR state weight of the floor's design for a wheel weight (rad)."""
+    return np.diag([1.0 / weight_rad ** 2, 1.0 / TILT_WEIGHT_RAD ** 2,
+                    1.0 / RATE_WEIGHT_RAD_S ** 2, 1.0 / RATE_WEIGHT_RAD_S ** 2, 0.0,
+                    1.0 / VOLTS_WEIGHT_V ** 2])
+
+
+def _lower_floor(best, cov, rate_rms, weight_rad, ramp_v_per_s):
+    """Return the lower in common RMS of `best` (or None) and the design of `cov`."""
+    floor = Floor(common_rms_deg=math.degrees(math.sqrt(cov[0, 0])),
+                  tilt_rms_deg=math.degrees(math.sqrt(cov[1, 1])),
+                  volts_rate_rms_v_s=rate_rms, wheel_weight_rad=weight_rad,
+                  ramp_v_per_s=ramp_v_per_s)
+    return floor if best is None or floor.common_rms_deg < best.common_rms_deg else best
+
+
 def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
     """Return the `Floor` of a setting whose volts change only at the MD25's ticks."""
     ticks = int(round(md25_output.RAMP_TICK_S / period_s))
@@ -252,9 +268,7 @@ def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
     best = None
     for weight in wheel_weights_rad:
         # Per tick interval: the state costs of its periods, the step as the ramp's.
-        qmat = ticks * np.diag([1.0 / weight ** 2, 1.0 / TILT_WEIGHT_RAD ** 2,
-                                1.0 / RATE_WEIGHT_RAD_S ** 2, 1.0 / RATE_WEIGHT_RAD_S ** 2,
-                                0.0, 1.0 / VOLTS_WEIGHT_V ** 2])
+        qmat = ticks * _state_weights(weight)
         rmat = np.array([[1.0 / (ramp * tick_s) ** 2]])
         try:
             cov, step_var = tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks,
@@ -264,12 +278,7 @@ def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
         rate_rms = math.sqrt(max(step_var, 0.0)) / tick_s
         if RAMP_SIGMA * rate_rms > ramp:
             continue
-        floor = Floor(common_rms_deg=math.degrees(math.sqrt(cov[0, 0])),
-                      tilt_rms_deg=math.degrees(math.sqrt(cov[1, 1])),
-                      volts_rate_rms_v_s=rate_rms, wheel_weight_rad=weight,
-                      ramp_v_per_s=ramp)
-        if best is None or floor.common_rms_deg < best.common_rms_deg:
-            best = floor
+        best = _lower_floor(best, cov, rate_rms, weight, ramp)
     if best is None:
         raise ValueError('no LQG design of the scan keeps the volts step inside the MD25 '
                          'ramp for this vehicle')
@@ -293,9 +302,7 @@ def sensing_floor(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
     ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
     best = None
     for weight in wheel_weights_rad:
-        qmat = np.diag([1.0 / weight ** 2, 1.0 / TILT_WEIGHT_RAD ** 2,
-                        1.0 / RATE_WEIGHT_RAD_S ** 2, 1.0 / RATE_WEIGHT_RAD_S ** 2, 0.0,
-                        1.0 / VOLTS_WEIGHT_V ** 2])
+        qmat = _state_weights(weight)
         rmat = np.array([[1.0 / ramp ** 2]])
         try:
             cov, rate_var = lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat,
@@ -305,12 +312,7 @@ def sensing_floor(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
         rate_rms = math.sqrt(max(rate_var, 0.0))
         if setting.md25 and RAMP_SIGMA * rate_rms > ramp:
             continue
-        floor = Floor(common_rms_deg=math.degrees(math.sqrt(cov[0, 0])),
-                      tilt_rms_deg=math.degrees(math.sqrt(cov[1, 1])),
-                      volts_rate_rms_v_s=rate_rms, wheel_weight_rad=weight,
-                      ramp_v_per_s=ramp)
-        if best is None or floor.common_rms_deg < best.common_rms_deg:
-            best = floor
+        best = _lower_floor(best, cov, rate_rms, weight, ramp)
     if best is None:
         raise ValueError('no LQG design of the scan keeps the voltage rate inside the MD25 '
                          'ramp for this vehicle')
