@@ -14,6 +14,7 @@ applies the newest wheel_cmd: a controller that stops answering leaves the motor
 side to its own command timeout, as on the robot.
 """
 
+import gc
 import itertools
 import math
 import os
@@ -127,6 +128,10 @@ class SteppedGraph:
         # The sim's own pacing counts from now (a change re-anchors it): the wall time
         # discovery took must not let it step on its own before the harness does.
         self.sim.set_parameters([Parameter('real_time_factor', value=_IDLE_REAL_TIME_FACTOR)])
+        # As the nodes' own main does after start-up: a collection over what start-up
+        # built must not land in a callback the row times (released on close).
+        gc.collect()
+        gc.freeze()
 
     def wait_matched(self):
         """
@@ -248,6 +253,7 @@ class SteppedGraph:
                 pass
             node.destroy_node()
         self.executor.shutdown()
+        gc.unfreeze()
 
     def __enter__(self):
         """Return the graph (closed on leaving the block)."""
