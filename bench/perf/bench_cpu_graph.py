@@ -39,7 +39,6 @@ stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 71).
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -231,12 +230,7 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
             wall_s = seconds_s
             time.sleep(1.0)
         finally:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=20.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+            graph_process.stop_group(proc, grace_s=20.0)
         rate_hz = _control_rate_hz(variant, tree)
         result = {'variant': variant, 'composed': composed, 'tree': tree,
                   'control_rate_hz': rate_hz, 'window_s': wall_s, 'processes': {},

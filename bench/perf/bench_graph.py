@@ -34,11 +34,11 @@ DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 27).
 import argparse
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
 
+import graph_process  # bench/perf/graph_process.py, next to this script
 import numpy as np
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -78,20 +78,6 @@ def _start(argv, executor):
     env['PYTHONUNBUFFERED'] = '1'
     return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-
-
-def _stop(proc, grace_s=5.0):
-    """SIGINT, then SIGKILL after the grace period; return how it ended."""
-    if proc.poll() is not None:
-        return f'exited {proc.returncode}'
-    os.killpg(proc.pid, signal.SIGINT)
-    try:
-        proc.wait(timeout=grace_s)
-        return f'exit {proc.returncode} on SIGINT'
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-        return 'ignored SIGINT: SIGKILL'
 
 
 class SensorFeed:
@@ -181,7 +167,7 @@ def measure_controller(context, executor, seconds, lockstep):
         feed.run(seconds)
         feed.drain(0.5)
     finally:
-        ended = _stop(proc)
+        ended = graph_process.stop_group(proc)
     return feed, ended
 
 
@@ -241,7 +227,7 @@ def measure_lockstep_rtf(context, executor, seconds):
         cpu1 = _children_cpu_s(proc.pid, CPU_NODES)
         window = stamps[first:]
     finally:
-        ended = _stop(proc, grace_s=10.0)
+        ended = graph_process.stop_group(proc, grace_s=10.0)
         spinner.shutdown()
         node.destroy_node()
     if len(window) < 2:

@@ -29,7 +29,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -132,12 +131,7 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             window['open'] = False
             cpu1 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
         finally:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=20.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+            graph_process.stop_group(proc, grace_s=20.0)
             node.destroy_subscription(sub)
     result = summarise(periods, nominal_s)
     result.update({'composed': composed, 'sched_fifo_priority': fifo_priority,

@@ -1,6 +1,8 @@
-"""What the graph benches share: the emulator transports and a process's CPU time."""
+"""What the graph benches share: the emulator transports, a process's CPU time, its stop."""
 
 import os
+import signal
+import subprocess
 
 CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
 
@@ -16,6 +18,20 @@ EMULATOR_PARAMS = """
   ros__parameters:
     transport: emulator
 """
+
+
+def stop_group(proc, grace_s=5.0):
+    """SIGINT the process group of `proc`, then SIGKILL after `grace_s`; return how it ended."""
+    if proc.poll() is not None:
+        return f'exited {proc.returncode}'
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=grace_s)
+        return f'exit {proc.returncode} on SIGINT'
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return 'ignored SIGINT: SIGKILL'
 
 
 def proc_cpu_s(pid):
