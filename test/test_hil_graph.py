@@ -701,9 +701,15 @@ def test_two_namespaced_robots(ros_env, ros_context):
             check(problems, f'/r1/{topic}' in names and f'/r2/{topic}' in names,
                   f'{topic} missing in a namespace')
             check(problems, f'/{topic}' not in names, f'/{topic} outside the namespaces')
-        for ns, p in probes.items():
-            pubs = p.node.get_publishers_info_by_topic(f'/{ns}/wheel_cmd')
-            check(problems, len(pubs) == 1, f'/{ns}/wheel_cmd has {len(pubs)} publishers')
+
+        # discovery is asynchronous: the probe may learn of the controller after the sim did
+        def wheel_cmd_publishers():
+            return {ns: len(p.node.get_publishers_info_by_topic(f'/{ns}/wheel_cmd'))
+                    for ns, p in probes.items()}
+
+        spin_all(lambda: set(wheel_cmd_publishers().values()) == {1}, 20.0)
+        for ns, count in wheel_cmd_publishers().items():
+            check(problems, count == 1, f'/{ns}/wheel_cmd has {count} publishers')
         # estop robot 1 only: robot 2 keeps running, not estopped
         n2 = len(probes['r2'].wheel_cmds)
         _check_estop(probes['r1'], problems, spin=spin_all, next_step=False)
