@@ -92,11 +92,21 @@ class LoopOutput:
     status: dict
 
 
+def _designed_schedules(params, period_s):
+    return (gain_design.design_schedule(params, period_s=period_s),
+            gain_design.design_recovery_schedule(params, period_s=period_s))
+
+
+def design_vehicle(params, payload_mass_kg):
+    """Return vehicle `params` with the payload mass the loop is designed for (kg)."""
+    if payload_mass_kg == params.payload_mass:
+        return params
+    return params.replace(payload_mass=float(payload_mass_kg))
+
+
 def loop_specs(params, period_s=CONTROL_PERIOD_S):
     """Return the ParamSpec of every BalanceLoop tunable for vehicle `params`."""
-    return loop_param_specs(params, (
-        gain_design.design_schedule(params, period_s=period_s),
-        gain_design.design_recovery_schedule(params, period_s=period_s)))
+    return loop_param_specs(params, _designed_schedules(params, period_s))
 
 
 def default_params(params, period_s=CONTROL_PERIOD_S):
@@ -109,8 +119,9 @@ def default_params(params, period_s=CONTROL_PERIOD_S):
 # series does not converge.
 FEEDFORWARD_BANDWIDTH_RAD_S = 6.0
 
+_GAIN_PARAMS = frozenset(loop_params.schedule_param_names())
 # The tunables the gain schedules and the recovery mode are built from.
-_SCHEDULE_INPUTS = frozenset(loop_params.schedule_param_names()) | {
+_SCHEDULE_INPUTS = _GAIN_PARAMS | {
     'recovery_gains', 'recovery_engage_tilt_rad', 'recovery_release_tilt_rad',
     'recovery_release_s', 'max_tilt_rad'}
 
@@ -129,6 +140,9 @@ class BalanceLoop:
         self.trajectory = references.TrajectoryFollower()
         self.cmd_vel = references.CmdVelShaper(params)
         self.blend = references.ReferenceBlend()
+        # The model the law and the filter are built on: the file's, but for the payload
+        # mass the loop is told (payload_mass_kg).
+        self.design = params
         self._ff_q, self._ff_tilt, self._ff_volts = gain_design.motion_feedforward_table(params)
         self._ff_derivs = None
         self._ff_at_q = None
@@ -177,6 +191,9 @@ class BalanceLoop:
         Set several tunables atomically (all validated before any is applied).
 
         Raises ValueError naming the parameter, the value and its range; nothing changes.
+        A new `payload_mass_kg` redesigns the lqr schedules for it (unless the same
+        change sets them) and the tilt filter's model: seconds of CPU, not for the
+        loop's own thread while it balances.
         """
         new = dict(self._params)
         for name, value in changes.items():
@@ -184,14 +201,27 @@ class BalanceLoop:
             if spec is None:
                 raise ValueError(f'unknown parameter {name!r}')
             new[name] = spec.validate(value)
+        design = self.design
+        changed = set(changes)
+        if new['payload_mass_kg'] != self._params['payload_mass_kg']:
+            design = design_vehicle(self.vehicle, new['payload_mass_kg'])
+            if not changed & _GAIN_PARAMS:
+                new.update(loop_params.schedules_to_params(
+                    *_designed_schedules(design, self.period_s)))
+                changed |= _GAIN_PARAMS
         # Cross-checks that need the whole set; the schedules are parsed only when a
         # parameter they depend on changed.
         schedules = self._schedules
-        if set(changes) & _SCHEDULE_INPUTS:
+        if changed & _SCHEDULE_INPUTS:
             schedules = loop_params.schedules_from_params(new)
         pd_gains = self._pd_gains_from(new)
         self._params = new
         self._schedules = schedules
+        if design is not self.design:
+            self.design = design
+            self._ff_q, self._ff_tilt, self._ff_volts = \
+                gain_design.motion_feedforward_table(design)
+            self._ff_at_q = None
         self._build_all(schedules, pd_gains)
 
     @staticmethod
@@ -260,9 +290,9 @@ class BalanceLoop:
             friction_feedforward=p['estimator_friction_feedforward'])
         key = (est_cfg.accel_noise_mps2, est_cfg.encoder_noise_rad, est_cfg.wheel_accel_noise,
                est_cfg.tilt_accel_noise, est_cfg.offset_walk_v, est_cfg.input_noise_v,
-               est_cfg.input_model, est_cfg.friction_feedforward)
+               est_cfg.input_model, est_cfg.friction_feedforward, self.design.payload_mass)
         if getattr(self, '_estimator_key', None) != key:
-            self.estimator = TiltEstimator(self.vehicle, self.period_s, est_cfg)
+            self.estimator = TiltEstimator(self.design, self.period_s, est_cfg)
             self._estimator_key = key
             self._initialised = False
 

@@ -45,7 +45,11 @@ Parameters: every tunable of `BalanceLoop.params` (gains, limits, timeouts,
 `controller`) is a ROS parameter of the same name, changeable at run time. Their
 schema (control/loop_params.py) and the node's own (`NODE_PARAMS`) give the
 descriptors (range, unit) and the validation; a change is applied through
-`BalanceLoop.set_params` and refused with its reason when that raises.
+`BalanceLoop.set_params` and refused with its reason when that raises. The payload
+mass, `payload_mass_kg`, is read at start only (its redesign of the lqr gains and of
+the loop's tilt filter takes seconds of CPU, far beyond a control period); the gains
+it designed are then the lqr_* parameters. With `tilt_source` imu the tilt comes from
+imu/data, whose filter is built on the vehicle file's payload.mass.
 
 Inputs keep off the loop's deadline: the command topics (`cmd_vel`,
 `payload/setpoint`, `wheel_trajectory`) are taken serialized and each passes a rate
@@ -316,6 +320,11 @@ class BalanceControllerNode(GraphNode):
         if given:
             # Raises ValueError naming the parameter: the node refuses to start with it.
             self.loop.set_params(given)
+        # A payload_mass_kg given at start redesigned the gains: the parameters show them.
+        designed = [Parameter(name, value=value) for name, value in self.loop.params.items()
+                    if value != values[name]]
+        if designed:
+            self.set_parameters(designed)
         self._validator = ParamValidator(self, NODE_PARAMS + specs,
                                          apply=self._apply_parameters)
 

@@ -7,7 +7,8 @@ largest impulse survived and the recovery time (until |tilt| stays below
 `RECOVERED_RAD`), and requires that the push that was too large ends in a latched
 safe stop, not a runaway. Mismatch: the simulated robot's vehicle file is scaled
 (payload mass, every mass and inertia, the motor constants) while the controller
-keeps the design's; each row requires balancing through a payload move.
+keeps the design's; each row requires balancing through a payload move. The told rows
+give the controller the true payload mass (`payload_mass_kg`).
 """
 
 import math
@@ -114,23 +115,44 @@ MASS_KEYS = tuple((section, key) for section in ('wheel', 'chassis', 'lower', 'a
 MOTOR_KEYS = (('motor', 'torque_constant'), ('motor', 'back_emf_constant'))
 
 
-def mismatch_row(label, keys, factor):
-    """Balance through a payload move with the sim's `keys` scaled by `factor`."""
+PAYLOAD_MASS = ('payload', 'mass')
+
+
+def _mismatch_run(keys, factor, told=False):
+    """Raise the payload 30 mm on a robot whose `keys` are scaled; return the trace."""
     with tempfile.TemporaryDirectory() as directory:
         with open(default_vehicle_params_path(), encoding='utf-8') as stream:
             data = yaml.safe_load(stream)
         scales = {k: factor for k in keys if k[1] in data.get(k[0], {})}
         path = _scaled_vehicle(directory, scales)
-        with SteppedGraph(sim_params={'vehicle_params_file': path}) as graph:
+        controller = {}
+        if told:
+            controller['payload_mass_kg'] = float(data['payload']['mass']) * factor
+        with SteppedGraph(sim_params={'vehicle_params_file': path},
+                          controller_params=controller) as graph:
             pub = graph.publisher(Float64, 'payload/setpoint')
             graph.run(ONSET_S)
             pub.publish(Float64(data=0.03))
             graph.run(4.0)
-            trace = graph.trace
-    passed, observed = judge_ride_through(trace, 0.0, need_alarm=False)
+            return graph.trace
+
+
+def mismatch_row(label, keys, factor):
+    """Balance through a payload move with the sim's `keys` scaled by `factor`."""
+    passed, observed = judge_ride_through(_mismatch_run(keys, factor), 0.0, need_alarm=False)
     return result('disturbances', f'{label} {factor - 1.0:+.0%} against the design '
                   '(simulated robot only), payload raised 30 mm',
                   'balances through the payload move', passed, observed, None, None)
+
+
+def told_payload_row(factor):
+    """Balance through a payload move with the controller told the true payload mass."""
+    trace = _mismatch_run((PAYLOAD_MASS,), factor, told=True)
+    passed, observed = judge_ride_through(trace, 0.0, need_alarm=False)
+    return result('disturbances', f'payload mass {factor - 1.0:+.0%}, told (payload_mass_kg '
+                  'the true mass), payload raised 30 mm',
+                  'balances through the payload move on gains and a tilt filter designed '
+                  'for the mass it is told', passed, observed, None, None)
 
 
 def disturbance_rows():
@@ -138,7 +160,8 @@ def disturbance_rows():
     rows = [('push', push_row)]
     for factor in (0.5, 1.5):
         rows.append((f'payload {factor}', lambda f=factor: mismatch_row(
-            'payload mass', (('payload', 'mass'),), f)))
+            'payload mass', (PAYLOAD_MASS,), f)))
+        rows.append((f'payload {factor} told', lambda f=factor: told_payload_row(f)))
     for factor in (0.8, 1.2):
         rows.append((f'masses {factor}', lambda f=factor: mismatch_row(
             'every mass and inertia', MASS_KEYS, f)))
