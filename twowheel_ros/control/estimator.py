@@ -257,6 +257,20 @@ class TiltEstimator:
             d_meas = d_acc
         return phi, gam, qd, h_acc, d_meas
 
+    def common_model(self, payload_q_m):
+        """
+        Return the pitch filter's model at stroke Q (m): (phi, gamma, qd, h, r, d).
+
+        h stacks its measurement rows (mean encoder angle, accelerometer x), r their
+        variances and d the accelerometer row's feed-through of the volts: what a
+        linear analysis of the filter in the loop needs (gain_design).
+        """
+        phi, gam, qd, h_acc, d_meas = self._common_matrices(
+            min(max(float(payload_q_m), 0.0), self.params.actuator_stroke))
+        cfg = self.config
+        return (phi, gam[:, 0], qd, np.vstack([self._h_enc_c, h_acc]),
+                np.array([0.5 * cfg.encoder_noise_rad ** 2, cfg.accel_noise_mps2 ** 2]), d_meas)
+
     def _diff_matrices(self, q):
         cfg = self.config
         mode = linear_model.upright_model(self.params, q).differential

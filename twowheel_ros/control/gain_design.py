@@ -28,9 +28,11 @@ import yaml
 
 from twowheel_ros.control import controllers  # noqa: I100
 from twowheel_ros.control import sensing_limit
+from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.loop_params import schedules_to_params
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25.output import RAMP_TICK_S as MD25_TICK_S
+from twowheel_ros.devices.sca3000 import variants
 from twowheel_ros.model import linear_model
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
@@ -40,7 +42,9 @@ from twowheel_ros.model.vehicle import load_vehicle_params
 # `md25_tick_radius` models that exactly; DELAY_MARGIN_STEPS is a pure output delay
 # (35 ms) beyond the board's worst case, as a robustness margin.
 DELAY_MARGIN_STEPS = 7
-# Payload masses (x the vehicle file's) over which the gains must keep that margin.
+# Payload masses (x the vehicle file's) over which the gains must keep that margin with
+# the true state; through a tilt filter built on the design mass the range is narrower
+# (`filter_mass_range`), which is why the loop is told its payload (payload_mass_kg).
 MASS_SCALES = (0.5, 1.0, 1.5)
 
 
@@ -53,7 +57,7 @@ class DesignWeights:
     model has neither the MD25's ticks nor the controller's slew limit. These weights
     ask for gentle voltage moves (common rate 15 V/s) and a loose tilt, and keep both
     modes stable with the ticks and with DELAY_MARGIN_STEPS of pure delay, over the
-    stroke and payload mass +-50 % (tested). Tighter weights track better on paper but
+    stroke and payload mass +-50 % with the true state (tested). Tighter weights track better on paper but
     ride the slew limit on the rig (doc/decisions/lqr-weights.md).
 
     yaw_integral_rad_s weighs the yaw integral state (rad s); a smaller value (a
@@ -431,6 +435,96 @@ def worst_radii(params, schedule, mass_scales=MASS_SCALES, q_points=9,
     return worst
 
 
+def _accel_plant(plant, payload_q_m, period_s):
+    """Return (phi, gamma, C) of the pitch mode with the accelerometer's low-pass.
+
+    State [c, theta, c', theta', f_x] (f_x the part's filtered x reading); C gives the
+    mean encoder angle c - theta and f_x.
+    """
+    mode = linear_model.upright_model(plant, payload_q_m).common
+    a4, b4 = mode.a, mode.b
+    c_acc = (plant.wheel_radius * a4[2] + plant.imu_height * a4[3]
+             + np.array([0.0, -plant.gravity, 0.0, 0.0]))
+    d_acc = float(plant.wheel_radius * b4[2, 0] + plant.imu_height * b4[3, 0])
+    w_f = 2.0 * math.pi * variants.variant(plant.imu_variant).bandwidth_hz
+    a = np.zeros((5, 5))
+    b = np.zeros((5, 1))
+    a[:4, :4] = a4
+    b[:4, 0] = b4[:, 0]
+    a[4, :4] = w_f * c_acc
+    a[4, 4] = -w_f
+    b[4, 0] = w_f * d_acc
+    phi, gam = linear_model.discretise(a, b, period_s)
+    c = np.array([[1.0, -1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 1.0]])
+    return phi, gam[:, 0], c
+
+
+def filter_loop_radius(estimator, plant, payload_q_m, gains, period_s=CONTROL_PERIOD_S):
+    """
+    Return the pitch mode's closed-loop spectral radius with the tilt filter in the loop.
+
+    The law with `gains` acts on the estimate of `estimator` (a TiltEstimator, its
+    steady-state gain at stroke Q), which is built on its own vehicle; the plant is
+    the upright model of `plant` (which may differ, say in its payload mass) with the
+    accelerometer's low-pass. No MD25 ticks, no friction, no offset compensation.
+    Unlike `worst_radii`, whose law sees the true state, this shows what a model the
+    filter gets wrong does to the loop.
+    """
+    phi_f, gam_f, qd, h, r, d_meas = estimator.common_model(payload_q_m)
+    if d_meas != 0.0:
+        raise ValueError('filter_loop_radius needs the filter with its accelerometer state')
+    p = scipy.linalg.solve_discrete_are(phi_f.T, h.T, qd, np.diag(r))
+    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + np.diag(r))
+    phi_t, gam_t, c = _accel_plant(plant, payload_q_m, period_s)
+    g = gains
+    law = np.zeros(phi_f.shape[0])
+    law[:4] = [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd]
+    nt, nf = phi_t.shape[0], phi_f.shape[0]
+    # z_k = [x_k, xhat_k, V_{k-1}]: the sample of t_k, the filter fed the volts of the
+    # period that ended, then the law's output stage.
+    a = np.zeros((nt + nf + 1, nt + nf + 1))
+    a[:nt, :nt] = phi_t
+    a[:nt, -1] = gam_t
+    ikh = np.eye(nf) - k @ h
+    a[nt:-1, nt:-1] = ikh @ phi_f
+    a[nt:-1, -1] = ikh @ gam_f
+    a[nt:-1, :] += k @ c @ a[:nt, :]
+    a[-1, :] = g.common_alpha * (law @ a[nt:-1, :])
+    a[-1, -1] += 1.0 - g.common_alpha
+    return spectral_radius(a)
+
+
+def filter_mass_range(params, schedule, estimator, q_points=3, bisections=12,
+                      period_s=CONTROL_PERIOD_S):
+    """
+    Return the payload mass scales (low, high) over which `filter_loop_radius` < 1.
+
+    The scale multiplies the payload mass of `params` in the plant only; the law
+    (`schedule`) and `estimator` stay as they are. Bisected on [0.05, 1] and [1, 4]
+    over `q_points` strokes; None for a side that is stable at its end.
+    """
+    strokes = np.linspace(0.0, params.actuator_stroke, int(q_points))
+
+    def stable(scale):
+        plant = params.replace(payload_mass=params.payload_mass * scale)
+        return all(filter_loop_radius(estimator, plant, q, schedule.at(q), period_s) < 1.0
+                   for q in strokes)
+
+    if not stable(1.0):
+        raise ValueError('the loop is unstable with the filter at the design mass')
+    bounds = []
+    for end in (0.05, 4.0):
+        if stable(end):
+            bounds.append(None)
+            continue
+        held, fell = 1.0, end
+        for _ in range(int(bisections)):
+            mid = 0.5 * (held + fell)
+            held, fell = (mid, fell) if stable(mid) else (held, mid)
+        bounds.append(held)
+    return tuple(bounds)
+
+
 def worst_radius(params, schedule, **kwargs):
     """Return (radius, mode, what, mass scale, Q m) of the worse mode of `worst_radii`."""
     mode, (radius, what, scale, q) = max(worst_radii(params, schedule, **kwargs).items(),
@@ -503,6 +597,10 @@ def _print_limit(args):
     return 0
 
 
+def _scale_text(scale, end):
+    return f'{scale:.3f}' if scale is not None else f'{end} (and beyond)'
+
+
 def main(argv=None):
     """Print the LQR gains and closed-loop poles over the stroke and write the YAML."""
     parser = argparse.ArgumentParser(
@@ -520,6 +618,9 @@ def main(argv=None):
     parser.add_argument('--weight', action='append', default=[], metavar='NAME=VALUE',
                         help='override an LQR design weight (gain_design.DesignWeights, '
                              'e.g. common_rate_v_per_s=30); repeatable')
+    parser.add_argument('--payload-mass', type=float, default=None, metavar='KG',
+                        help='design for this payload mass instead of the vehicle '
+                             "file's (written as payload_mass_kg with the gains)")
     parser.add_argument('--limit', action='store_true',
                         help='print the LQG floor of the common wheel RMS and the tilt RMS '
                              'under the sensor models of the vehicle file (and quieter ones) '
@@ -534,6 +635,8 @@ def main(argv=None):
         parser.error('--payload goes with --limit')
     try:
         params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
+        if args.payload_mass is not None:
+            params = params.replace(payload_mass=args.payload_mass)
         weights = parse_weight_settings(args.weight)
         schedule = design_schedule(params, args.points, weights, period_s=args.period)
         recovery = design_recovery_schedule(params, args.points, weights, args.period)
@@ -572,7 +675,16 @@ def main(argv=None):
                          f'Q = {q * 1000:.1f} mm){"" if radius < 1.0 else " NO MARGIN"}')
         label = {0.0: 'tracking gains', 1.0: 'recovery gains'}.get(f, f'blend {f:g}')
         print(f'#   {label}: {"; ".join(cases)}')
-    doc = {'balance_controller': {'ros__parameters': schedule_params(schedule, recovery)}}
+    low, high = filter_mass_range(params, schedule, TiltEstimator(params, args.period),
+                                  period_s=args.period)
+    print(f'# with the tilt filter in the loop (both designed for {params.payload_mass:g} kg '
+          f'of payload; no ticks, no delay), the tracking gains keep the pitch mode stable '
+          f'for a true payload mass x {_scale_text(low, "0.05")} to x '
+          f'{_scale_text(high, "4")}')
+    ros_params = schedule_params(schedule, recovery)
+    if args.payload_mass is not None:
+        ros_params['payload_mass_kg'] = float(args.payload_mass)
+    doc = {'balance_controller': {'ros__parameters': ros_params}}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
         with open(args.out, 'w', encoding='utf-8') as stream:

@@ -30,6 +30,8 @@ PUSH_BISECTIONS = 2
 RECOVERED_RAD = math.radians(2.0)
 ONSET_S = 1.0
 AFTER_S = 2.5
+# Halvings of the scale interval that a failing payload row bisects: 50 % / 2^4 = 3 %.
+MISMATCH_BISECTIONS = 4
 
 
 def _push(impulse_ns):
@@ -137,9 +139,38 @@ def _mismatch_run(keys, factor, told=False):
             return graph.trace
 
 
-def mismatch_row(label, keys, factor):
-    """Balance through a payload move with the sim's `keys` scaled by `factor`."""
-    passed, observed = judge_ride_through(_mismatch_run(keys, factor), 0.0, need_alarm=False)
+def _balances(keys, factor):
+    return judge_ride_through(_mismatch_run(keys, factor), 0.0, need_alarm=False)
+
+
+def balancing_range(keys, factor, bisections=MISMATCH_BISECTIONS):
+    """
+    Bisect the scale between the design (1) and `factor`, which fell; return the bounds.
+
+    Returns (the scale farthest from 1 that balanced, the nearest that fell), each run
+    the row's own payload move.
+    """
+    held, fell = 1.0, float(factor)
+    for _ in range(int(bisections)):
+        mid = 0.5 * (held + fell)
+        if _balances(keys, mid)[0]:
+            held = mid
+        else:
+            fell = mid
+    return held, fell
+
+
+def mismatch_row(label, keys, factor, bisect=False):
+    """
+    Balance through a payload move with the sim's `keys` scaled by `factor`.
+
+    With `bisect`, a row that fell also gives the mismatch that still balances.
+    """
+    passed, observed = _balances(keys, factor)
+    if bisect and not passed:
+        held, fell = balancing_range(keys, factor)
+        observed += (f'; the mismatch that still balances (bisected on this run): '
+                     f'{held - 1.0:+.1%} balanced, {fell - 1.0:+.1%} fell')
     return result('disturbances', f'{label} {factor - 1.0:+.0%} against the design '
                   '(simulated robot only), payload raised 30 mm',
                   'balances through the payload move', passed, observed, None, None)
@@ -160,7 +191,7 @@ def disturbance_rows():
     rows = [('push', push_row)]
     for factor in (0.5, 1.5):
         rows.append((f'payload {factor}', lambda f=factor: mismatch_row(
-            'payload mass', (PAYLOAD_MASS,), f)))
+            'payload mass', (PAYLOAD_MASS,), f, bisect=True)))
         rows.append((f'payload {factor} told', lambda f=factor: told_payload_row(f)))
     for factor in (0.8, 1.2):
         rows.append((f'masses {factor}', lambda f=factor: mismatch_row(
