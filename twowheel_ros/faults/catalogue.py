@@ -128,17 +128,26 @@ LIMITS = (
      'placed in time. Whether the sim process itself stalls (a reliable writer waiting '
      'on the dead reader) or only its diagnostics reach the probe late is not yet '
      "known; on the robot the MD25 board's own 2 s timeout is the last resort."),
-    ('payload mass -50%',
-     'The controller and its tilt filter are designed for the nominal payload: with half '
-     'the mass the body already stands about 3.5 deg off upright before the move and '
-     'falls within 0.3 s of its start, faster than any trip could help. Needs gains and '
-     'a filter model scheduled on the measured payload mass, or a payload mass estimate.'),
-    ('payload mass +50%',
-     'With 50 % more payload the nominal design is unstable: the body oscillates with '
-     'a growing amplitude until it reaches its roller, and the tilt filter of the '
-     'controller, built on the design mass, reads about 12 deg when the body is at 15.5 deg, '
-     'so the tilt limit acts only at the roller. Needs gains scheduled on the payload '
-     'mass.'),
+    ('payload mass -50% against',
+     'The lqr gains hold half the payload with the true state, but the tilt filter '
+     "predicts the body's accelerations from the payload mass the loop is told "
+     "(payload_mass_kg, default: the vehicle file's): with another mass it expects the "
+     'wrong accelerations for the volts and the tilt, reads a wrong tilt while the body '
+     'moves, and the pitch mode rocks with a growing amplitude '
+     'and falls. No filter tuning and no slow disturbance state restores it '
+     '(doc/decisions/payload-mass.md). twowheel_gains prints the mass range over which '
+     'the linear loop with the filter stays stable, the observed column the range the '
+     'rig balances (bisected). Beyond it the '
+     'robot must be told its payload (payload_mass_kg: the told row passes) or measure '
+     'it: a load cell under the payload, or a mass estimate from the motor currents '
+     'while the payload moves.'),
+    ('payload mass +50% against',
+     'With 50 % more payload mass the tilt filter, built on the design mass, errs the '
+     'other way: the body oscillates with a growing amplitude until it reaches its roller, '
+     'although the gains alone hold that mass with the true state. The range that '
+     'still balances is in the observed column; beyond it the robot must be told its payload '
+     '(payload_mass_kg: the told row passes) or measure it (a load cell, or a mass '
+     'estimate from the motor currents while the payload moves).'),
 )
 NO_LIMIT_KNOWN = 'no known limit explains this failure: a defect to find and fix'
 
