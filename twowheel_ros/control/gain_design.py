@@ -435,13 +435,14 @@ def worst_radii(params, schedule, mass_scales=MASS_SCALES, q_points=9,
     return worst
 
 
-def _accel_plant(plant, payload_q_m, period_s):
-    """Return (phi, gamma, C) of the pitch mode with the accelerometer's low-pass.
-
-    State [c, theta, c', theta', f_x] (f_x the part's filtered x reading); C gives the
-    mean encoder angle c - theta and f_x.
+def accel_plant(mode, plant, period_s=CONTROL_PERIOD_S):
     """
-    mode = linear_model.upright_model(plant, payload_q_m).common
+    Return (phi, gamma, C) of a pitch `mode` (ModeModel) with the accelerometer's low-pass.
+
+    State [c, theta, c', theta', f_x] (f_x the part's filtered x reading, its bandwidth
+    and lever arm those of vehicle `plant`); C gives the mean encoder angle c - theta
+    and f_x.
+    """
     a4, b4 = mode.a, mode.b
     c_acc = (plant.wheel_radius * a4[2] + plant.imu_height * a4[3]
              + np.array([0.0, -plant.gravity, 0.0, 0.0]))
@@ -459,6 +460,36 @@ def _accel_plant(plant, payload_q_m, period_s):
     return phi, gam[:, 0], c
 
 
+def filter_loop_matrix(filter_model, plant_model, gains):
+    """
+    Return the pitch mode's closed-loop matrix with a Kalman filter in the loop.
+
+    `filter_model` is (phi, gamma, qd, h, r) of the filter (its first four states c,
+    theta, c', theta'; its steady-state gain is used), `plant_model` the
+    (phi, gamma, C) of `accel_plant`, `gains` the law's ControllerGains. State
+    [x_k, xhat_k, V_{k-1}]: the sample of t_k, the filter fed the volts of the period
+    that ended, then the law and its output stage.
+    """
+    phi_f, gam_f, qd, h, r = filter_model
+    phi_t, gam_t, c = plant_model
+    p = scipy.linalg.solve_discrete_are(phi_f.T, h.T, qd, np.diag(r))
+    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + np.diag(r))
+    g = gains
+    law = np.zeros(phi_f.shape[0])
+    law[:4] = [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd]
+    nt, nf = phi_t.shape[0], phi_f.shape[0]
+    a = np.zeros((nt + nf + 1, nt + nf + 1))
+    a[:nt, :nt] = phi_t
+    a[:nt, -1] = gam_t
+    ikh = np.eye(nf) - k @ h
+    a[nt:-1, nt:-1] = ikh @ phi_f
+    a[nt:-1, -1] = ikh @ gam_f
+    a[nt:-1, :] += k @ c @ a[:nt, :]
+    a[-1, :] = g.common_alpha * (law @ a[nt:-1, :])
+    a[-1, -1] += 1.0 - g.common_alpha
+    return a
+
+
 def filter_loop_radius(estimator, plant, payload_q_m, gains, period_s=CONTROL_PERIOD_S):
     """
     Return the pitch mode's closed-loop spectral radius with the tilt filter in the loop.
@@ -470,28 +501,12 @@ def filter_loop_radius(estimator, plant, payload_q_m, gains, period_s=CONTROL_PE
     Unlike `worst_radii`, whose law sees the true state, this shows what a model the
     filter gets wrong does to the loop.
     """
-    phi_f, gam_f, qd, h, r, d_meas = estimator.common_model(payload_q_m)
+    *model, d_meas = estimator.common_model(payload_q_m)
     if d_meas != 0.0:
         raise ValueError('filter_loop_radius needs the filter with its accelerometer state')
-    p = scipy.linalg.solve_discrete_are(phi_f.T, h.T, qd, np.diag(r))
-    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + np.diag(r))
-    phi_t, gam_t, c = _accel_plant(plant, payload_q_m, period_s)
-    g = gains
-    law = np.zeros(phi_f.shape[0])
-    law[:4] = [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd]
-    nt, nf = phi_t.shape[0], phi_f.shape[0]
-    # z_k = [x_k, xhat_k, V_{k-1}]: the sample of t_k, the filter fed the volts of the
-    # period that ended, then the law's output stage.
-    a = np.zeros((nt + nf + 1, nt + nf + 1))
-    a[:nt, :nt] = phi_t
-    a[:nt, -1] = gam_t
-    ikh = np.eye(nf) - k @ h
-    a[nt:-1, nt:-1] = ikh @ phi_f
-    a[nt:-1, -1] = ikh @ gam_f
-    a[nt:-1, :] += k @ c @ a[:nt, :]
-    a[-1, :] = g.common_alpha * (law @ a[nt:-1, :])
-    a[-1, -1] += 1.0 - g.common_alpha
-    return spectral_radius(a)
+    mode = linear_model.upright_model(plant, payload_q_m).common
+    return spectral_radius(filter_loop_matrix(model, accel_plant(mode, plant, period_s),
+                                              gains))
 
 
 def filter_mass_range(params, schedule, estimator, q_points=3, bisections=12,
