@@ -47,7 +47,7 @@ def _filter_model(estimator, q):
 
 
 def _torque_state_model(estimator, q, walk):
-    """The filter's model with a random-walk pitch torque (N m) as a seventh state."""
+    """Return the filter's model with a random-walk pitch torque (N m) as a seventh state."""
     _, _, _, h6, r = _filter_model(estimator, q)
     vehicle, cfg = estimator.params, estimator.config
     model = linear_model.upright_model(vehicle, q)

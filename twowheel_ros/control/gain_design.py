@@ -57,8 +57,8 @@ class DesignWeights:
     model has neither the MD25's ticks nor the controller's slew limit. These weights
     ask for gentle voltage moves (common rate 15 V/s) and a loose tilt, and keep both
     modes stable with the ticks and with DELAY_MARGIN_STEPS of pure delay, over the
-    stroke and payload mass +-50 % with the true state (tested). Tighter weights track better on paper but
-    ride the slew limit on the rig (doc/decisions/lqr-weights.md).
+    stroke and payload mass +-50 % with the true state (tested). Tighter weights track
+    better on paper but ride the slew limit on the rig (doc/decisions/lqr-weights.md).
 
     yaw_integral_rad_s weighs the yaw integral state (rad s); a smaller value (a
     stronger integral) loses the delay margin (tested; doc/decisions/yaw-integral.md).
