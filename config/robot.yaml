@@ -104,7 +104,8 @@
     max_tilt_rad: 0.2617993877991494    # 15 deg: beyond it the supervisor trips (0 V)
     sensor_timeout_s: 0.1       # s, older encoder or tilt data trips
     reference_timeout_s: 0.5    # s, a cmd_vel older than this brakes to zero
-    # The payload the lqr gains and the tilt filter are designed for, kg, read at start
+    # The payload the lqr gains and the tilt filter are designed for, kg (a change at
+    # run time is designed off the loop and taken when ready)
     # (unset: payload.mass of the vehicle file). Weigh a new payload and set it here:
     # payload_mass_kg: 0.5
 

@@ -89,7 +89,8 @@
     max_tilt_rad: 0.2617993877991494    # 15 deg
     sensor_timeout_s: 0.1
     reference_timeout_s: 0.5
-    # The payload the lqr gains and the tilt filter are designed for, kg, read at start
+    # The payload the lqr gains and the tilt filter are designed for, kg (a change at
+    # run time is designed off the loop and taken when ready)
     # (unset: payload.mass of the vehicle file; another value designs for a payload the
     # simulated robot does not carry):
     # payload_mass_kg: 0.5

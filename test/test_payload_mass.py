@@ -7,6 +7,8 @@ import pytest
 
 from twowheel_ros.control import gain_design
 from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.control.control_loop import design_for_payload
+from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.loop_params import payload_mass_max_kg
 from twowheel_ros.model.vehicle import default_vehicle_params
@@ -24,10 +26,10 @@ def light_loop():
     return BalanceLoop(PARAMS, {'payload_mass_kg': 0.5 * PARAMS.payload_mass})
 
 
-def test_the_default_is_the_vehicle_files_mass_and_the_parameter_is_read_only():
+def test_the_default_is_the_vehicle_files_mass_within_what_the_actuator_holds():
     spec = {s.name: s for s in BalanceLoop(PARAMS).param_specs}['payload_mass_kg']
     assert spec.default == PARAMS.payload_mass
-    assert spec.unit == 'kg' and spec.read_only
+    assert spec.unit == 'kg'
     assert spec.high == pytest.approx(payload_mass_max_kg(PARAMS))
     for bad in (0.0, -0.5, math.nan, 10.0):
         with pytest.raises(ValueError, match='payload_mass_kg'):
@@ -52,6 +54,42 @@ def test_gains_given_with_the_mass_are_kept():
     loop = BalanceLoop(PARAMS, {'payload_mass_kg': 0.3, 'lqr_tilt_kp': own})
     assert loop.params['lqr_tilt_kp'] == pytest.approx(own)
     assert loop.estimator.params.payload_mass == 0.3
+
+
+def _stepped_loop(steps):
+    loop = BalanceLoop(PARAMS)
+    loop.enable(True)
+    for k in range(steps):
+        loop.step(k * loop.period_s, STILL)
+    return loop
+
+
+STILL = Measurement(wheel_rel_rad=(0.01, 0.01), accel_mps2=(-0.2, 0.0, 9.8), payload_q_m=0.0)
+
+
+def test_a_design_made_elsewhere_switches_a_running_loop_without_a_filter_restart():
+    loop = _stepped_loop(20)
+    design = design_for_payload(PARAMS, 0.3, loop.params, loop.period_s)
+    tuned = loop.params['estimator_tilt_accel_noise']
+    loop.set_param('estimator_tilt_accel_noise', 0.3)
+    with pytest.raises(ValueError, match='other tilt filter settings'):
+        loop.adopt_payload_design(design)
+    assert loop.design is PARAMS
+    loop = _stepped_loop(20)
+    twin = _stepped_loop(20)
+    before = loop.estimate
+    loop.adopt_payload_design(design)
+    assert loop.params == BalanceLoop(PARAMS, {'payload_mass_kg': 0.3}).params
+    assert loop.params['estimator_tilt_accel_noise'] == tuned
+    assert loop.estimator is design.estimator and loop.design.payload_mass == 0.3
+    assert loop.estimator.last == before
+    # The estimate goes on from where it was, near the unswitched loop's, not restarted
+    # from the accelerometer alone.
+    tilt = loop.step(20 * loop.period_s, STILL).status['tilt_rad']
+    unswitched = twin.step(20 * twin.period_s, STILL).status['tilt_rad']
+    twin.restart_estimate()
+    restarted = twin.step(21 * twin.period_s, STILL).status['tilt_rad']
+    assert abs(tilt - unswitched) < 0.2 * abs(unswitched - restarted)
 
 
 def test_through_the_filter_the_design_mass_decides_the_stability():
@@ -92,7 +130,9 @@ def test_the_rig_falls_with_half_the_payload_when_not_told():
     assert result.tripped or np.max(np.abs(theta)) > math.radians(15.0)
 
 
-def test_the_node_takes_the_mass_at_start_shows_its_gains_and_refuses_it_later(ros_context):
+def test_the_node_designs_at_start_and_a_run_time_change_off_the_loop(ros_context):
+    import time
+
     from rclpy.parameter import Parameter
 
     from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
@@ -105,8 +145,18 @@ def test_the_node_takes_the_mass_at_start_shows_its_gains_and_refuses_it_later(r
         shown = node.get_parameter('lqr_tilt_kp').value
         assert list(shown) == pytest.approx(node.loop.params['lqr_tilt_kp'])
         assert list(shown) != pytest.approx(BalanceLoop(PARAMS).params['lqr_tilt_kp'])
-        result = node.set_parameters([Parameter('payload_mass_kg', value=0.4)])[0]
-        assert not result.successful and 'read-only' in result.reason
+        # At run time the parameter is taken at once and the design made elsewhere: the
+        # old one holds until the node takes the new one between two steps.
+        assert node.set_parameters([Parameter('payload_mass_kg', value=0.75)])[0].successful
         assert node.loop.design.payload_mass == mass
+        deadline = time.monotonic() + 300.0
+        while node.loop.design.payload_mass != 0.75 and time.monotonic() < deadline:
+            time.sleep(0.05)
+            node._take_payload_design()
+        assert node.loop.design.payload_mass == 0.75
+        assert node.loop.estimator.params.payload_mass == 0.75
+        heavy = BalanceLoop(PARAMS, {'payload_mass_kg': 0.75}).params['lqr_tilt_kp']
+        assert list(node.get_parameter('lqr_tilt_kp').value) == pytest.approx(heavy)
+        assert node.loop.params['lqr_tilt_kp'] == pytest.approx(heavy)
     finally:
         node.destroy_node()

@@ -18,17 +18,23 @@ bottom, middle and top of the stroke for:
 then the frequency of the unstable pole, the filter tunings that might have helped
 (each process noise scaled) and a random-walk pitch-torque state added to the filter
 (walk rates in N m per sqrt(s)), and the mass range the nominal design keeps stable
-(`gain_design.filter_mass_range`). Prints one JSON object.
+(`gain_design.filter_mass_range`); last, what a run-time change costs: the design
+(`control_loop.design_for_payload`, made off the loop) and the switch the loop's
+thread makes (`BalanceLoop.adopt_payload_design`), best of 5 in this process, with
+the control period beside them. Prints one JSON object.
 """
 
 import argparse
 import dataclasses
 import json
 import math
+import time
 
 import numpy as np
 
 from twowheel_ros.control import gain_design
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.control.control_loop import design_for_payload
 from twowheel_ros.control.estimator import EstimatorConfig
 from twowheel_ros.control.estimator import TiltEstimator
 from twowheel_ros.control.period import CONTROL_PERIOD_S
@@ -105,6 +111,21 @@ def _unstable_pole_hz(model_at, plant, gains_at):
     return abs(float(np.angle(worst))) / (2.0 * math.pi * CONTROL_PERIOD_S)
 
 
+def _change_cost(vehicle, repeats=5):
+    loop = BalanceLoop(vehicle)
+    design_s, adopt_s = [], []
+    for k in range(repeats):
+        t0 = time.perf_counter()
+        design = design_for_payload(vehicle, vehicle.payload_mass * (0.5 + 0.1 * k),
+                                    loop.params, loop.period_s)
+        t1 = time.perf_counter()
+        loop.adopt_payload_design(design)
+        adopt_s.append(time.perf_counter() - t1)
+        design_s.append(t1 - t0)
+    return {'design_s': min(design_s), 'adopt_ms': 1e3 * min(adopt_s),
+            'control_period_ms': 1e3 * loop.period_s}
+
+
 def main(argv=None):
     """Print the study as one JSON object."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -157,6 +178,7 @@ def main(argv=None):
     out['pitch_torque_state'] = torque
     low, high = gain_design.filter_mass_range(nominal, law_nominal, est_nominal)
     out['stable_mass_scales'] = [low, high]
+    out['run_time_change'] = _change_cost(nominal)
     print(json.dumps(out, indent=1))
     return 0
 

@@ -104,6 +104,55 @@ def design_vehicle(params, payload_mass_kg):
     return params.replace(payload_mass=float(payload_mass_kg))
 
 
+def estimator_config(vehicle, p):
+    """Return the EstimatorConfig of loop tunables `p` for vehicle `vehicle`."""
+    counts_per_g = variants.variant(vehicle.imu_variant).counts_per_g
+    return EstimatorConfig(
+        accel_noise_mps2=p['estimator_accel_noise_counts'] / counts_per_g * vehicle.gravity,
+        encoder_noise_rad=p['estimator_encoder_noise_counts'] * vehicle.encoder_count_rad,
+        wheel_accel_noise=p['estimator_wheel_accel_noise'],
+        tilt_accel_noise=p['estimator_tilt_accel_noise'],
+        offset_walk_v=p['estimator_offset_walk_v'],
+        input_noise_v=p['estimator_input_noise_v'],
+        input_model=p['estimator_input_model'],
+        friction_feedforward=p['estimator_friction_feedforward'])
+
+
+def _estimator_key(cfg, design):
+    # The settings a built filter depends on (those the vehicle gives stay the same).
+    return (cfg.accel_noise_mps2, cfg.encoder_noise_rad, cfg.wheel_accel_noise,
+            cfg.tilt_accel_noise, cfg.offset_walk_v, cfg.input_noise_v, cfg.input_model,
+            cfg.friction_feedforward, design.payload_mass)
+
+
+@dataclasses.dataclass
+class PayloadDesign:
+    """What the loop is built on for one payload mass (`design_for_payload`)."""
+
+    payload_mass_kg: float
+    # The lqr_* and lqr_recovery_* parameters designed for it.
+    gain_params: dict
+    # A TiltEstimator on the design vehicle, with the loop's filter settings.
+    estimator: object
+    # gain_design.motion_feedforward_table of the design vehicle.
+    feedforward: tuple
+
+
+def design_for_payload(vehicle, payload_mass_kg, loop_values, period_s=CONTROL_PERIOD_S):
+    """
+    Return the PayloadDesign for a payload mass (kg) and loop tunables `loop_values`.
+
+    Seconds of CPU: made off the loop (it pickles, for a process of its own), then
+    handed to `BalanceLoop.adopt_payload_design`.
+    """
+    design = design_vehicle(vehicle, payload_mass_kg)
+    return PayloadDesign(
+        float(payload_mass_kg),
+        loop_params.schedules_to_params(*_designed_schedules(design, period_s)),
+        TiltEstimator(design, period_s, estimator_config(vehicle, loop_values)),
+        gain_design.motion_feedforward_table(design))
+
+
 def loop_specs(params, period_s=CONTROL_PERIOD_S):
     """Return the ParamSpec of every BalanceLoop tunable for vehicle `params`."""
     return loop_param_specs(params, _designed_schedules(params, period_s))
@@ -232,7 +281,30 @@ class BalanceLoop:
             tilt_kp=p['pd_tilt_kp'], tilt_kd=p['pd_tilt_kd'],
             common_alpha=p['pd_output_alpha'], diff_alpha=p['pd_output_alpha'])
 
-    def _build_all(self, schedules=None, pd_gains=None):
+    def adopt_payload_design(self, design):
+        """
+        Switch to a `PayloadDesign` made off the loop (`design_for_payload`).
+
+        The gains, the tilt filter's model and the motion feed-forward change for the
+        design's payload mass; the filter's estimate carries over. Costs a parse of the
+        schedules, not their design. Raises ValueError, changing nothing, when the
+        design was made for other filter settings than the loop has now.
+        """
+        if _estimator_key(design.estimator.config, design.estimator.params) != \
+                _estimator_key(estimator_config(self.vehicle, self._params),
+                               design.estimator.params):
+            raise ValueError('the payload design was made for other tilt filter settings '
+                             'than the loop has now')
+        new = dict(self._params, payload_mass_kg=design.payload_mass_kg, **design.gain_params)
+        schedules = loop_params.schedules_from_params(new)
+        self._params = new
+        self._schedules = schedules
+        self.design = design.estimator.params
+        self._ff_q, self._ff_tilt, self._ff_volts = design.feedforward
+        self._ff_at_q = None
+        self._build_all(schedules, estimator=design.estimator)
+
+    def _build_all(self, schedules=None, pd_gains=None, estimator=None):
         p = self._params
         schedules = schedules if schedules is not None else self._schedules
         pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
@@ -277,24 +349,19 @@ class BalanceLoop:
                                 jerk_per_s=p['cmd_vel_linear_jerk_per_s'])
         self.payload.set_limits(p['payload_max_speed_m_s'], p['payload_max_accel_m_s2'],
                                 p['payload_kp_per_s'])
-        vehicle = self.vehicle
-        counts_per_g = variants.variant(vehicle.imu_variant).counts_per_g
-        est_cfg = EstimatorConfig(
-            accel_noise_mps2=p['estimator_accel_noise_counts'] / counts_per_g * vehicle.gravity,
-            encoder_noise_rad=p['estimator_encoder_noise_counts'] * vehicle.encoder_count_rad,
-            wheel_accel_noise=p['estimator_wheel_accel_noise'],
-            tilt_accel_noise=p['estimator_tilt_accel_noise'],
-            offset_walk_v=p['estimator_offset_walk_v'],
-            input_noise_v=p['estimator_input_noise_v'],
-            input_model=p['estimator_input_model'],
-            friction_feedforward=p['estimator_friction_feedforward'])
-        key = (est_cfg.accel_noise_mps2, est_cfg.encoder_noise_rad, est_cfg.wheel_accel_noise,
-               est_cfg.tilt_accel_noise, est_cfg.offset_walk_v, est_cfg.input_noise_v,
-               est_cfg.input_model, est_cfg.friction_feedforward, self.design.payload_mass)
-        if getattr(self, '_estimator_key', None) != key:
+        est_cfg = estimator_config(self.vehicle, p)
+        key = _estimator_key(est_cfg, self.design)
+        if getattr(self, '_estimator_key', None) == key:
+            return
+        if estimator is not None:
+            if self._initialised:
+                # The same states on another model: the estimate goes on, no restart.
+                estimator.take_state(self.estimator)
+            self.estimator = estimator
+        else:
             self.estimator = TiltEstimator(self.design, self.period_s, est_cfg)
-            self._estimator_key = key
             self._initialised = False
+        self._estimator_key = key
 
     # -- commands ------------------------------------------------------------------------
 

@@ -327,6 +327,15 @@ class TiltEstimator:
         self._have_encoders = wheel_rel_rad is not None
         self.last = None
 
+    def take_state(self, other):
+        """Continue from the estimate of `other`, a filter of the same states on another model."""
+        self._kc = _Kalman(other._kc.x, other._kc.p)
+        self._kd = _Kalman(other._kd.x, other._kd.p)
+        self._have_encoders = other._have_encoders
+        if self._board is not None and other._board is not None:
+            self._board = other._board
+        self.last = other.last
+
     def _friction_inputs(self, volts, q):
         """
         Return the Coulomb friction as (common, differential) voltage equivalents.

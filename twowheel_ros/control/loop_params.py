@@ -101,11 +101,10 @@ def loop_param_specs(vehicle, schedules):
     specs = [
         ParamSpec('controller', 'lqr', 'balance law: lqr (model-designed, gain-scheduled) '
                   'or paper_pd (the three PD loops of the paper)', choices=CONTROLLER_NAMES),
-        # Read at start only: the redesign costs seconds of CPU, far beyond a period.
         ParamSpec('payload_mass_kg', vehicle.payload_mass, 'payload mass the lqr gains and '
                   'the tilt filter are designed for (default: payload.mass of the vehicle '
-                  'file; at most what the actuator holds up)', 'kg', PAYLOAD_MASS_MIN_KG,
-                  payload_mass_max_kg(vehicle), read_only=True),
+                  'file; at most what the actuator holds up); a change redesigns both, '
+                  'seconds of CPU', 'kg', PAYLOAD_MASS_MIN_KG, payload_mass_max_kg(vehicle)),
         ParamSpec('pd_wheel_kp', PAPER_PD_DEFAULTS['pd_wheel_kp'],
                   'paper_pd wheel angle gain (per wheel)', 'V/rad', -GAIN_BOUND, GAIN_BOUND),
         ParamSpec('pd_wheel_kd', PAPER_PD_DEFAULTS['pd_wheel_kd'],

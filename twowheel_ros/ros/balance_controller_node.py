@@ -46,10 +46,13 @@ Parameters: every tunable of `BalanceLoop.params` (gains, limits, timeouts,
 schema (control/loop_params.py) and the node's own (`NODE_PARAMS`) give the
 descriptors (range, unit) and the validation; a change is applied through
 `BalanceLoop.set_params` and refused with its reason when that raises. The payload
-mass, `payload_mass_kg`, is read at start only (its redesign of the lqr gains and of
-the loop's tilt filter takes seconds of CPU, far beyond a control period); the gains
-it designed are then the lqr_* parameters. With `tilt_source` imu the tilt comes from
-imu/data, whose filter is built on the vehicle file's payload.mass.
+mass, `payload_mass_kg`, redesigns the lqr gains and the loop's tilt filter: seconds
+of CPU, far beyond a control period. At start it is done before the loop runs; a
+change at run time is designed in a process of its own (control/payload_redesign.py)
+while the old design balances, and taken between two steps, the filter's estimate
+carried over. The lqr_* parameters then show the new gains, and `diagnostics` the
+mass in force. With `tilt_source` imu the tilt comes from imu/data, whose filter is
+built on the vehicle file's payload.mass.
 
 Inputs keep off the loop's deadline: the command topics (`cmd_vel`,
 `payload/setpoint`, `wheel_trajectory`) are taken serialized and each passes a rate
@@ -87,11 +90,13 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 
+from twowheel_ros.control import loop_params
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.estimator import TiltEstimate
 from twowheel_ros.control.input_rate import InputRateLimit
 from twowheel_ros.control.loop_timing import LoopTiming
 from twowheel_ros.control.param_schema import ParamSpec
+from twowheel_ros.control.payload_redesign import PayloadRedesign
 from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.control.sample_pairing import SamplePairing
 from twowheel_ros.control.trajectory_intake import TrajectoryIntake
@@ -238,6 +243,8 @@ class BalanceControllerNode(GraphNode):
             self._tilt_source = 'loop' if compute_only else 'imu'
         self.vehicle = load_vehicle_params(resolve_vehicle_params_file(s['vehicle_params_file']))
         self.loop = BalanceLoop(self.vehicle, period_s=1.0 / s['rate'])
+        self._redesign = PayloadRedesign()
+        self._payload_design_note = ''
         self._declare_loop_params()
         self._odometry = OdometryTracker(self.vehicle)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -321,24 +328,65 @@ class BalanceControllerNode(GraphNode):
             # Raises ValueError naming the parameter: the node refuses to start with it.
             self.loop.set_params(given)
         # A payload_mass_kg given at start redesigned the gains: the parameters show them.
-        designed = [Parameter(name, value=value) for name, value in self.loop.params.items()
-                    if value != values[name]]
-        if designed:
-            self.set_parameters(designed)
+        self._show_loop_params(values)
         self._validator = ParamValidator(self, NODE_PARAMS + specs,
                                          apply=self._apply_parameters)
 
+    def _show_loop_params(self, shown):
+        """Set the node's parameters that differ from the loop's (`shown`: name -> value)."""
+        loop = self.loop.params
+        changed = [Parameter(name, value=loop[name]) for name, value in shown.items()
+                   if value != loop[name]]
+        if changed:
+            self.set_parameters(changed)
+
     def _apply_parameters(self, changes):
         loop_changes = {k: v for k, v in changes.items() if k not in _NODE_PARAM_NAMES}
+        payload_mass_kg = loop_changes.pop('payload_mass_kg', None)
         if loop_changes:
             self.loop.set_params(loop_changes)
             self.get_logger().info(
                 'parameters changed: ' + ', '.join(f'{k}={v}' for k, v in loop_changes.items()))
+        if payload_mass_kg is not None:
+            # Seconds of design: made in a process of its own, taken between two steps.
+            self._redesign.submit(self.vehicle, payload_mass_kg, self.loop.params,
+                                  self.loop.period_s)
+            self._payload_design_note = f'designing for {payload_mass_kg:g} kg'
+            self.get_logger().info(
+                f'payload_mass_kg={payload_mass_kg}: designing the gains and the tilt filter '
+                f'for it off the loop; the design for {self.loop.params["payload_mass_kg"]:g} '
+                'kg holds until then')
         node_changes = {k: v for k, v in changes.items() if k in _NODE_PARAM_NAMES}
         if node_changes:
             self.settings.update(node_changes)
             self.timing.tolerance = self.settings['deadline_tolerance']
             self._configure_rate_limits()
+
+    def _take_payload_design(self):
+        """Switch the loop to a payload design made off the loop, once it is ready."""
+        if self._redesign.pending_kg is None:
+            return
+        try:
+            design = self._redesign.take()
+        except RuntimeError as err:
+            self._payload_design_note = str(err)
+            self.get_logger().error(f'{err}; the design for '
+                                    f'{self.loop.params["payload_mass_kg"]:g} kg holds')
+            return
+        if design is None:
+            return
+        try:
+            self.loop.adopt_payload_design(design)
+        except ValueError:
+            # The filter settings changed while it was made: make it again.
+            self._redesign.submit(self.vehicle, design.payload_mass_kg, self.loop.params,
+                                  self.loop.period_s)
+            return
+        self._payload_design_note = f'designed for {design.payload_mass_kg:g} kg'
+        self.get_logger().info(f'gains and tilt filter now designed for a payload of '
+                               f'{design.payload_mass_kg:g} kg')
+        names = loop_params.schedule_param_names()
+        self._show_loop_params({name: self.get_parameter(name).value for name in names})
 
     def _configure_rate_limits(self):
         s = self.settings
@@ -605,6 +653,8 @@ class BalanceControllerNode(GraphNode):
                 gains = self.loop.controller.gains_at(q_m).as_dict()
             self._state_pub.publish(state_msg(t_s, output, gains, period_s, compute_s))
         self.last_output = output
+        # After the command, constant time but for the one step that switches design.
+        self._take_payload_design()
         # After the command: a trajectory being read costs a bounded share of the period.
         if not self.settings['lockstep']:
             self._advance_intake(self.settings['trajectory_points_per_step'])
@@ -626,6 +676,7 @@ class BalanceControllerNode(GraphNode):
             self._cmd_pub.publish(conversions.wheel_cmd_msg(0.0, 0.0))
 
     def _publish_diagnostics(self):
+        self._take_payload_design()
         loop = self.loop
         status = getattr(self, 'last_output', None)
         status = status.status if status is not None else {}
@@ -653,7 +704,9 @@ class BalanceControllerNode(GraphNode):
                   'lockstep': self.settings['lockstep'], 'resends': self.pairing.resends,
                   'sample_mismatches': self.pairing.mismatches,
                   'sensor_restarts': self.pairing.restarts, 'sample_gaps': self.gaps,
-                  'nominal_period_ms': 1e3 * self.timing.period_s, **timing}
+                  'nominal_period_ms': 1e3 * self.timing.period_s,
+                  'payload_mass_kg': loop.params['payload_mass_kg'],
+                  'payload design': self._payload_design_note, **timing}
         stamp = conversions.stamp_from_ns(round(self._now_s() * NS_PER_S))
         diags = [conversions.diagnostic_status(
             f'{self.get_name()}: control loop', self.get_fully_qualified_name(), level,
@@ -695,6 +748,11 @@ class BalanceControllerNode(GraphNode):
         return conversions.diagnostic_status(
             f'{self.get_name()}: inputs', self.get_fully_qualified_name(), level, message,
             values)
+
+    def destroy_node(self):
+        """Stop a payload design in the making, then destroy the node."""
+        self._redesign.close()
+        return super().destroy_node()
 
     def on_shutdown(self):
         """Send 0 V once more so that the motor side does not wait for its timeout."""

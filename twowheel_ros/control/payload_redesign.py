@@ -1,0 +1,65 @@
+"""
+A payload redesign off the control loop: `design_for_payload` in a process of its own.
+
+A new payload mass needs both gain schedules and the tilt filter designed again:
+seconds of CPU, which the loop's thread cannot spend, and which a thread of the same
+process would take from it through the interpreter lock. A worker process (spawned,
+so that no thread of the parent, DDS's included, is copied into it) makes the
+design; the loop's owner asks for it between two steps (`take`, constant time) and
+hands it to `BalanceLoop.adopt_payload_design`.
+"""
+
+import concurrent.futures
+import multiprocessing
+
+from twowheel_ros.control.control_loop import design_for_payload
+
+
+class PayloadRedesign:
+    """At most one payload design in the making; a newer request replaces an older one."""
+
+    def __init__(self):
+        """Start without a worker: the first request spawns it."""
+        self._pool = None
+        self._job = None
+
+    @property
+    def pending_kg(self):
+        """Return the payload mass (kg) being designed, or None."""
+        return None if self._job is None else self._job[1]
+
+    def submit(self, vehicle, payload_mass_kg, loop_values, period_s):
+        """Start designing the loop with tunables `loop_values` for a payload mass (kg)."""
+        if self._pool is None:
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context('spawn'))
+        if self._job is not None:
+            # One already running finishes in the worker; its result is not used.
+            self._job[0].cancel()
+        mass = float(payload_mass_kg)
+        future = self._pool.submit(design_for_payload, vehicle, mass, dict(loop_values),
+                                   period_s)
+        self._job = (future, mass)
+
+    def take(self):
+        """
+        Return the finished PayloadDesign once, or None while none is ready.
+
+        Raises RuntimeError with the reason when the design failed (the request is
+        then dropped).
+        """
+        if self._job is None or not self._job[0].done():
+            return None
+        future, mass = self._job
+        self._job = None
+        error = future.exception()
+        if error is not None:
+            raise RuntimeError(f'the design for a payload of {mass:g} kg failed: {error}')
+        return future.result()
+
+    def close(self):
+        """Stop the worker without waiting for a design in the making."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+        self._job = None
