@@ -160,3 +160,27 @@ def test_the_node_designs_at_start_and_a_run_time_change_off_the_loop(ros_contex
         assert node.loop.params['lqr_tilt_kp'] == pytest.approx(heavy)
     finally:
         node.destroy_node()
+
+
+def test_switching_design_while_balancing_on_the_rig_keeps_the_body_up():
+    # 1.5x the payload: on the file's design the body rocks ever wider and falls within
+    # the run; told at 1 s, between two steps, it balances through the payload move.
+    heavy = PARAMS.replace(payload_mass=1.5 * PARAMS.payload_mass)
+    io = RigIo(heavy, 0)
+    loop = BalanceLoop(PARAMS)
+    design = design_for_payload(PARAMS, heavy.payload_mass, loop.params, loop.period_s)
+    loop.enable(True)
+    worst_rad = 0.0
+    for k in range(int(round(5.0 / loop.period_s))):
+        t_s = k * loop.period_s
+        if t_s >= RAISE_AT_S:
+            loop.set_payload_setpoint(0.03)
+        out = loop.step(t_s, io.read(t_s))
+        if k == int(round(1.0 / loop.period_s)):
+            loop.adopt_payload_design(design)
+        worst_rad = max(worst_rad, abs(io.true_state().q[2]))
+        io.command(out.volts_l, out.volts_r, out.payload_target_m)
+        io.advance(loop.period_s)
+    assert not loop.supervisor.tripped, loop.supervisor.reason
+    assert worst_rad < math.radians(5.0)
+    assert io.true_state().q[3] > 0.02
