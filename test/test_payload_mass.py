@@ -184,3 +184,23 @@ def test_switching_design_while_balancing_on_the_rig_keeps_the_body_up():
     assert not loop.supervisor.tripped, loop.supervisor.reason
     assert worst_rad < math.radians(5.0)
     assert io.true_state().q[3] > 0.02
+
+
+def test_a_design_that_fails_in_the_worker_is_reported_with_its_reason():
+    import time
+
+    from twowheel_ros.control.payload_redesign import PayloadRedesign
+
+    redesign = PayloadRedesign()
+    try:
+        # The vehicle file refuses a negative mass: the worker's error comes back.
+        redesign.submit(PARAMS, -1.0, BalanceLoop(PARAMS).params, 5e-3)
+        assert redesign.pending_kg == -1.0
+        deadline = time.monotonic() + 300.0
+        with pytest.raises(RuntimeError, match='payload of -1 kg failed: .*positive'):
+            while time.monotonic() < deadline:
+                redesign.take()
+                time.sleep(0.05)
+        assert redesign.pending_kg is None and redesign.take() is None
+    finally:
+        redesign.close()

@@ -6,7 +6,7 @@ seconds of CPU, which the loop's thread cannot spend, and which a thread of the 
 process would take from it through the interpreter lock. A worker process (spawned,
 so that no thread of the parent, DDS's included, is copied into it) makes the
 design; the loop's owner asks for it between two steps (`take`, constant time) and
-hands it to `BalanceLoop.adopt_payload_design`.
+hands it to `BalanceLoop.adopt_payload_design`. The worker ends with each design.
 """
 
 import concurrent.futures
@@ -51,7 +51,9 @@ class PayloadRedesign:
         if self._job is None or not self._job[0].done():
             return None
         future, mass = self._job
-        self._job = None
+        # The worker is not kept: an idle interpreter with numpy and scipy is memory a
+        # small robot computer needs, and a payload changes rarely.
+        self.close()
         error = future.exception()
         if error is not None:
             raise RuntimeError(f'the design for a payload of {mass:g} kg failed: {error}')
