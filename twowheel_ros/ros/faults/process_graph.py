@@ -44,6 +44,10 @@ GRAPH_NICENESS = -10
 # The sensor topics a relay carries, and the prefix the sensor side publishes them under.
 RELAYED_TOPICS = (('joint_states', JointState), ('imu/data', Imu))
 RELAY_PREFIX = 'fault_relay'
+# Commands the controller must have sent before a fault (1 s at 200 Hz).
+BALANCING_COMMANDS = 200
+# The status of the motor side (md25_driver, or the sim standing in for it).
+MOTOR_STATUS = 'md25_driver: MD25'
 
 
 def _yaml_value(value):
@@ -60,6 +64,18 @@ def write_overrides(path, overrides):
         lines += [f'    {key}: {_yaml_value(value)}' for key, value in values.items()]
     with open(path, 'w') as stream:
         stream.write('\n'.join(lines) + '\n')
+
+
+def waiting_for(probe):
+    """Return what `probe` has yet to hear before a fault may start ('' when nothing)."""
+    missing = []
+    if len(probe.wheel_cmds) < BALANCING_COMMANDS:
+        missing.append(f'{len(probe.wheel_cmds)} of {BALANCING_COMMANDS} wheel_cmds')
+    if not probe.states:
+        missing.append('no controller state')
+    if not probe.statuses(MOTOR_STATUS):
+        missing.append(f'no {MOTOR_STATUS!r} status')
+    return ', '.join(missing)
 
 
 class ProcessGraph:
@@ -145,12 +161,18 @@ class ProcessGraph:
         self.start(name)
 
     def balancing(self):
-        """Wait until the controller has commanded 200 steps untripped; return a failure text."""
+        """
+        Wait until the graph balances and the probe hears it all; return a failure text.
+
+        Ready is: the controller has commanded 200 steps untripped and a status of the
+        motor side has reached the probe. A node sends to a new reader only once DDS
+        discovery has matched the two, at times seconds after the controller runs: a
+        fault started before then would go unobserved, not unhandled.
+        """
         probe = self.probe
-        if not self.spin_until(lambda: len(probe.wheel_cmds) >= 200 and probe.states,
-                               STARTUP_TIMEOUT_S):
-            return (f'the graph did not start within {STARTUP_TIMEOUT_S:g} s '
-                    f'({len(probe.wheel_cmds)} wheel_cmds); its output: {self.tail(5)}')
+        if not self.spin_until(lambda: not waiting_for(probe), STARTUP_TIMEOUT_S):
+            return (f'the graph was not ready within {STARTUP_TIMEOUT_S:g} s '
+                    f'({waiting_for(probe)}); its output: {self.tail(5)}')
         if probe.states[-1][1].get('tripped', 0.0) > 0.5:
             trips = [e.text for e in probe.logs if 'tripped' in e.text]
             return ('the controller was tripped before the fault: '
