@@ -121,13 +121,6 @@ LIMITS = (
      'processes above other work (a negative niceness for every thread and, with '
      'autogroup scheduling, for the session; or SCHED_FIFO); the row with the graph at '
      'niceness -10 shows the loop holding then.'),
-    ('balance_controller killed (SIGKILL)',
-     'This row fails in some runs on a quiet machine as well: after the kill the probe '
-     'hears no status of the motor side for up to about 1.7 s (the first one already '
-     'says command timeout, 0 V, with the last command 1.7 s old), so the stop cannot be '
-     'placed in time. Whether the sim process itself stalls (a reliable writer waiting '
-     'on the dead reader) or only its diagnostics reach the probe late is not yet '
-     "known; on the robot the MD25 board's own 2 s timeout is the last resort."),
     ('payload mass -50%',
      'The controller and its tilt filter are designed for the nominal payload: with half '
      'the mass the body already stands about 3.5 deg off upright before the move and '
