@@ -29,13 +29,6 @@ their tables) is moved out of the garbage collector's reach (`gc.freeze()`): a f
 collection over it stalls the loop for many control periods
 (`bench/perf/bench_gc_pause.py`).
 
-Every node process publishes in Fast DDS's asynchronous mode
-(`RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`, unless the environment sets a mode):
-in the synchronous mode a publish to a subscriber whose process is stopped or dies
-can hold the publishing thread for about a second per topic, and rclpy keeps the
-GIL through it, so no timer of the node runs meanwhile, not even the motor side's
-command timeout (doc/decisions/process-faults.md). Other RMWs ignore the variable.
-
 `TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
 writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
 """
@@ -58,21 +51,6 @@ EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
 PROFILE_ENV = 'TWOWHEEL_PROFILE_DIR'
 EXECUTOR_NAMES = ('single', 'lean', 'multi', 'events')
 DEFAULT_EXECUTOR = 'lean'
-# rmw_fastrtps reads its publication mode from here when rclpy initialises.
-PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
-DEFAULT_PUBLICATION_MODE = 'ASYNCHRONOUS'
-
-
-def default_publication_mode(environ=os.environ):
-    """
-    Set the Fast DDS publication mode to asynchronous unless `environ` already sets one.
-
-    Return the mode in force. Called before rclpy.init: a publish then only queues the
-    sample, and a stopped or dead subscriber cannot hold the node's loop.
-    """
-    if not environ.get(PUBLICATION_MODE_ENV, '').strip():
-        environ[PUBLICATION_MODE_ENV] = DEFAULT_PUBLICATION_MODE
-    return environ[PUBLICATION_MODE_ENV]
 
 
 def make_executor(name=None, context=None):
@@ -131,7 +109,6 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
     the ones built before it are shut down (on_shutdown, destroy) before returning 1.
     `profile_name` names the profile file (default: the first node's name).
     """
-    default_publication_mode()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
     except Exception as exc:  # noqa: B902 - rclpy raises RCLError for a bad command line
