@@ -19,7 +19,8 @@ model (`gain_design`) and scheduled over the payload stroke Q, including the yaw
 integral ki_w (V per rad s; `PaperPd` has none): it removes the yaw error that the
 Coulomb friction left to the PD (doc/decisions/yaw-integral.md). The integral
 is kept in volts, frozen in the direction the output limits cut, bounded, cleared by
-`reset`, and has a dead band while a held heading's wheels stick (`_integrate_diff`).
+`reset`, has a dead band while a held heading's wheels stick (`_integrate_diff`), and is
+cleared when a held heading's wheels pass their target (`_clear_passed_diff_integral`).
 `Lqr` also has a recovery mode: slower pitch gains that take over at a large tilt,
 where the slew-limited tracking gains fall (`Lqr`, `RecoveryMode`).
 """
@@ -390,8 +391,10 @@ class ModalBalanceController:
         # (stick-slip hunting); a wheel that moves has no friction to hold, and an
         # integral frozen there would leave a steady error of up to the band.
         stuck = max(abs(w_l), abs(w_r)) < lim.friction_smoothing_rad_s
-        band = (lim.diff_integral_deadband_rad
-                if stuck and abs(ref_w_rate) < DIFF_HOLD_RATE_RAD_S else 0.0)
+        holding = abs(ref_w_rate) < DIFF_HOLD_RATE_RAD_S
+        band = lim.diff_integral_deadband_rad if stuck and holding else 0.0
+        if holding:
+            self._clear_passed_diff_integral(e_w)
         self._integrate_diff(g.wheel_diff_ki * self.period_s * (e_w - _clamp(e_w, -band, band)),
                              0.5 * (want_r - want_l) - self._v_diff)
         self.last_terms = {
@@ -404,6 +407,21 @@ class ModalBalanceController:
             'recovery_fraction': self.recovery_fraction,
         }
         return out_l, out_r
+
+    def _clear_passed_diff_integral(self, e_w):
+        """
+        Clear the yaw integral once a held heading's wheels have passed their target.
+
+        Called only while the heading is held. The integral grew on the way to the target
+        and pushes toward it; an error beyond the dead band on the other side means the
+        wheels went past, and a push the same way, amplified by the friction feedforward
+        that follows the law's direction, only drives them further while the pitch mode
+        moves them. The integral starts again from the error it now sees, on the side the
+        wheels must be held (doc/decisions/yaw-integral.md).
+        """
+        if (e_w * self.diff_integral_v < 0.0
+                and abs(e_w) > self.limits.diff_integral_deadband_rad):
+            self.diff_integral_v = 0.0
 
     def _integrate_diff(self, increment_v, clipped_v):
         """
