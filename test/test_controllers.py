@@ -235,6 +235,27 @@ def test_yaw_integrator_dead_band_only_while_the_heading_is_held():
         controllers.ControllerLimits(diff_integral_deadband_rad=-1.0).validate()
 
 
+def test_yaw_integral_is_cleared_once_a_held_heading_passes_its_target():
+    ctl = _yaw_integrator(ki=10.0, diff_integral_deadband_rad=0.01)
+    for _ in range(20):
+        ctl.compute(_turned(-0.05), 0.0)
+    grown = ctl.diff_integral_v
+    assert grown < 0.0
+    # Past the target but inside the dead band: kept (a count's wobble is no overshoot).
+    ctl.compute(_turned(0.008), 0.0)
+    assert ctl.diff_integral_v == pytest.approx(grown)
+    # While the reference turns, a sign change is tracking, not an overshoot: kept.
+    ctl.compute(_turned(0.02, rate_w=0.1), 0.0)
+    kept = ctl.diff_integral_v
+    assert kept == pytest.approx(grown + 10.0 * PERIOD * 0.02)
+    # Held and beyond the band on the other side: cleared, then it integrates afresh.
+    ctl.compute(_turned(0.02), 0.0)
+    assert ctl.diff_integral_v == pytest.approx(10.0 * PERIOD * (0.02 - 0.01))
+    # An error on the integral's own side never clears it.
+    ctl.compute(_turned(0.05), 0.0)
+    assert ctl.diff_integral_v > 10.0 * PERIOD * 0.01
+
+
 def test_paper_pd_has_no_yaw_integral():
     gains = controllers.ControllerGains(-5.0, -3.0, 0.0, 0.0, 80.0, 14.0)
     ctl = controllers.PaperPd(gains, PERIOD, _free_limits(), yaw_kp=90.0, yaw_kd=8.0)
