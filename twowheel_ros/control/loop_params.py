@@ -133,8 +133,8 @@ def loop_param_specs(vehicle, schedules):
         # through zero and the stuck wheels let the pitch mode rock
         # (doc/decisions/yaw-integral.md).
         ParamSpec('diff_integral_deadband_rad', math.radians(0.5),
-                  'yaw error the yaw integral ignores while the wheels of a held heading stick',
-                  'rad', 0.0, 0.1),
+                  'yaw error the yaw integral ignores while the wheels of a held heading '
+                  'stick; past a held target by more, the integral is cleared', 'rad', 0.0, 0.1),
         ParamSpec('offset_compensation', 0.0, 'share of the estimated input offset '
                   'cancelled (0 = none)', '1', 0.0, 1.0),
         # Fully: the common mode then follows forward motion instead of being dragged
