@@ -94,3 +94,21 @@ def test_a_nack_burst_counts_failed_cycles_not_operations_and_the_board_holds(fa
     io.on_wheel_cmd(conversions.wheel_cmd_msg(3.0, 3.0))
     io.cycle(None, 0.025)
     assert io.consecutive_errors == 0 and not io.faulted
+
+
+def test_a_command_that_answers_an_old_sample_is_refused_however_late_it_arrives(fake_node):
+    emulator, io, node = _io(fake_node)
+    emulator.advance(1.0)
+    timeout_s = io.settings['command_timeout']
+    fresh = conversions.stamp_from_ns(round((1.0 - 0.5 * timeout_s) * 1e9))
+    io.on_wheel_cmd(conversions.wheel_cmd_msg(2.0, 2.0, fresh))
+    assert io.command_volts(1.0) == (2.0, 2.0)
+    # A controller frozen after computing this one sends it when it wakes.
+    stale = conversions.stamp_from_ns(round((1.0 - 1.5 * timeout_s) * 1e9))
+    io.on_wheel_cmd(conversions.wheel_cmd_msg(3.0, -3.0, stale))
+    assert io.stale_commands == 1
+    assert io.command_volts(1.0) == (2.0, 2.0)
+    emulator.advance(timeout_s)
+    assert io.command_volts(1.0 + timeout_s + 0.01) == (0.0, 0.0)
+    assert any('answers the sample of t=0.625 s' in line for line in node.logger.lines)
+    assert _values(io.diagnostic(1.3))['stale_commands'] == '1'

@@ -48,7 +48,8 @@ DEFAULT_DEADLINE_FRACTION = 0.8
 
 # Parameters the MD25 part reads, shared by md25_driver and sim (which uses a subset).
 MD25_IO_PARAMS = (
-    ParamSpec('command_timeout', 0.25, 'no fresh wheel_cmd within this: 0 V and a WARN',
+    ParamSpec('command_timeout', 0.25, 'no fresh wheel_cmd within this: 0 V and a WARN; '
+              'a wheel_cmd that answers a sample older than this is refused',
               's', 0.01, 10.0),
     ParamSpec('max_voltage', 12.0, 'largest |wheel_cmd| accepted; larger is rejected',
               'V', 0.0, 24.0),
@@ -154,6 +155,7 @@ class Md25Io(DeviceLink):
         self._on_command = on_command
         self.driver = None
         self.rejected_commands = 0
+        self.stale_commands = 0
         self.command_timeouts = 0
         self._cmd = None
         self._cmd_time_s = None
@@ -428,8 +430,18 @@ class Md25Io(DeviceLink):
             self.rejected_commands += 1
             self._log.warning(f'wheel_cmd rejected: {exc}', throttle_duration_sec=1.0)
             return
+        now_s = self._now_s()
+        if sample_ns is not None and now_s - sample_ns * 1e-9 > self.settings['command_timeout']:
+            # Computed before a stall of its sender (a frozen controller woken up): it
+            # answers a body that is no longer there, however recently it arrived.
+            self.stale_commands += 1
+            self._log.warning(
+                f'wheel_cmd refused: it answers the sample of t={sample_ns * 1e-9:.3f} s, '
+                f'{now_s - sample_ns * 1e-9:.3f} s old (command_timeout '
+                f'{self.settings["command_timeout"]:.3f} s)', throttle_duration_sec=1.0)
+            return
         self._cmd = volts
-        self._cmd_time_s = self._now_s()
+        self._cmd_time_s = now_s
         self.last_cmd_sample_ns = sample_ns
         if self._timed_out:
             self._timed_out = False
@@ -503,6 +515,7 @@ class Md25Io(DeviceLink):
             'command_age_s': age,
             'command_timeouts': self.command_timeouts,
             'rejected_commands': self.rejected_commands,
+            'stale_commands': self.stale_commands,
             'stuck_encoder_events': self.stuck_check.events,
             'lead_off_events': self.lead_check.events,
             **self.link_diagnostics(),
