@@ -5,6 +5,15 @@
 # Doubles keep their decimal point: rclpy refuses an integer for a double parameter.
 # The physics (wheel radius, masses, motor constants) is not here: it is in the file
 # named by `vehicle_params_file` (empty = the installed config/vehicle.yaml).
+#
+# The payload the tilt filter (sca3000_imu's imu/data, which the controller balances
+# on) and the controller's lqr gains are designed for: unset, payload.mass of the
+# vehicle file. A robot carrying another payload is told its mass (kg, weighed) in one
+# `/**` section that reaches both nodes; a change at run time is designed off the loop
+# and taken when ready. Uncomment and set:
+# /**:
+#   ros__parameters:
+#     payload_mass_kg: 0.5
 
 /**/md25_driver:
   ros__parameters:
@@ -104,10 +113,9 @@
     max_tilt_rad: 0.2617993877991494    # 15 deg: beyond it the supervisor trips (0 V)
     sensor_timeout_s: 0.1       # s, older encoder or tilt data trips
     reference_timeout_s: 0.5    # s, a cmd_vel older than this brakes to zero
-    # The payload the lqr gains and the tilt filter are designed for, kg (a change at
-    # run time is designed off the loop and taken when ready)
-    # (unset: payload.mass of the vehicle file). Weigh a new payload and set it here:
-    # payload_mass_kg: 0.5
+    # payload_mass_kg: in the `/**` section at the top, so that sca3000_imu's tilt
+    # filter is built for the same payload (telling the controller alone does not
+    # make a robot with another payload balance).
 
 /**/wheel_trajectory:
   ros__parameters:

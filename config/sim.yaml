@@ -7,6 +7,15 @@
 # timer, so it runs with use_sim_time false; every other node of the sim graph runs
 # with use_sim_time true (in a namespace /ns also remap /clock:=/ns/clock).
 # Doubles keep their decimal point: rclpy refuses an integer for a double parameter.
+#
+# The payload the tilt filter (the sim's ImuIo, standing in for sca3000_imu's) and the
+# controller's lqr gains are designed for: unset, payload.mass of the vehicle file,
+# which is also the payload the simulated robot carries. Another value, in one `/**`
+# section that reaches both nodes, designs them for a payload the simulated robot does
+# not carry (a change at run time is designed off the loop and taken when ready):
+# /**:
+#   ros__parameters:
+#     payload_mass_kg: 0.5
 
 /**/sim:
   ros__parameters:
@@ -89,11 +98,7 @@
     max_tilt_rad: 0.2617993877991494    # 15 deg
     sensor_timeout_s: 0.1
     reference_timeout_s: 0.5
-    # The payload the lqr gains and the tilt filter are designed for, kg (a change at
-    # run time is designed off the loop and taken when ready)
-    # (unset: payload.mass of the vehicle file; another value designs for a payload the
-    # simulated robot does not carry):
-    # payload_mass_kg: 0.5
+    # payload_mass_kg: in the `/**` section at the top, with the sim's tilt filter.
 
 /**/wheel_trajectory:
   ros__parameters:

@@ -649,7 +649,11 @@ def test_config_files_cover_every_parameter_and_apply_in_a_namespace(
     import yaml
     path = os.path.join(_CONFIG_DIR, filename)
     with open(path) as stream:
-        section = yaml.safe_load(stream)[f'/**/{node_name}']['ros__parameters']
+        text = stream.read()
+    section = yaml.safe_load(text)[f'/**/{node_name}']['ros__parameters']
+    # The payload the tilt filter is built for defaults to the vehicle file's: the file
+    # shows it in a commented `/**` section, which tells the controller too.
+    assert '# /**:\n#   ros__parameters:\n#     payload_mass_kg: ' in text
     node_class = getattr(importlib.import_module(f'twowheel_ros.ros.{module}'), cls)
     # The robot file names real devices that do not exist here: the node must come up
     # in its safe fault state rather than crash.
@@ -658,7 +662,8 @@ def test_config_files_cover_every_parameter_and_apply_in_a_namespace(
     try:
         assert node.get_fully_qualified_name() == f'/robot7/{node_name}'
         declared = set(node._parameters) - {'use_sim_time', 'start_type_description_service'}
-        assert set(section) - {'use_sim_time'} == declared, 'file and node must agree'
+        assert set(section) - {'use_sim_time'} == declared - {'payload_mass_kg'}, \
+            'file and node must agree'
         for name, value in section.items():
             got = node.get_parameter(name).value
             assert (list(got) if isinstance(got, (list, tuple)) else got) == value, name

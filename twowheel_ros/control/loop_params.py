@@ -74,6 +74,21 @@ def payload_mass_max_kg(vehicle):
     return max(held, vehicle.payload_mass)
 
 
+def payload_mass_spec(vehicle):
+    """
+    Return the spec of `payload_mass_kg`, the payload the designs are made for.
+
+    The controller and both tilt filters of the graph (sca3000_imu's, the sim's) take
+    this one parameter, so that a `/**` section of a parameter file tells them all.
+    """
+    return ParamSpec(
+        'payload_mass_kg', vehicle.payload_mass,
+        'payload mass the tilt filter (and the lqr gains of balance_controller) are '
+        'designed for (default: payload.mass of the vehicle file; at most what the '
+        'actuator holds up); a change is designed off the loop, seconds of CPU',
+        'kg', PAYLOAD_MASS_MIN_KG, payload_mass_max_kg(vehicle))
+
+
 def _gain_list_specs(prefix, schedule, what):
     flat = schedule.to_param_dict(prefix)
     specs = []
@@ -101,10 +116,7 @@ def loop_param_specs(vehicle, schedules):
     specs = [
         ParamSpec('controller', 'lqr', 'balance law: lqr (model-designed, gain-scheduled) '
                   'or paper_pd (the three PD loops of the paper)', choices=CONTROLLER_NAMES),
-        ParamSpec('payload_mass_kg', vehicle.payload_mass, 'payload mass the lqr gains and '
-                  'the tilt filter are designed for (default: payload.mass of the vehicle '
-                  'file; at most what the actuator holds up); a change redesigns both, '
-                  'seconds of CPU', 'kg', PAYLOAD_MASS_MIN_KG, payload_mass_max_kg(vehicle)),
+        payload_mass_spec(vehicle),
         ParamSpec('pd_wheel_kp', PAPER_PD_DEFAULTS['pd_wheel_kp'],
                   'paper_pd wheel angle gain (per wheel)', 'V/rad', -GAIN_BOUND, GAIN_BOUND),
         ParamSpec('pd_wheel_kd', PAPER_PD_DEFAULTS['pd_wheel_kd'],

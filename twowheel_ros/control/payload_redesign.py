@@ -1,25 +1,41 @@
 """
-A payload redesign off the control loop: `design_for_payload` in a process of its own.
+A payload redesign off the control loop: a design in a process of its own.
 
-A new payload mass needs both gain schedules and the tilt filter designed again:
-seconds of CPU, which the loop's thread cannot spend, and which a thread of the same
-process would take from it through the interpreter lock. A worker process (spawned,
-so that no thread of the parent, DDS's included, is copied into it) makes the
-design; the loop's owner asks for it between two steps (`take`, constant time) and
-hands it to `BalanceLoop.adopt_payload_design`. The worker ends with each design.
+A new payload mass needs the controller's gain schedules and tilt filter designed
+again (`design_for_payload`), or the driver side's tilt filter alone
+(`tilt_filter_for_payload`, a fifth of a second or more): CPU that the loop's thread
+cannot spend, and which a thread of the same process would take from it through the
+interpreter lock. A worker process (spawned, so that no thread of the parent, DDS's
+included, is copied into it) makes the design; the loop's owner asks for it between
+two steps (`take`, constant time) and switches to it (the controller with
+`BalanceLoop.adopt_payload_design`, the SCA3000 side with `ImuIo.adopt_estimator`).
+The worker ends with each design.
 """
 
 import concurrent.futures
 import multiprocessing
 
 from twowheel_ros.control.control_loop import design_for_payload
+from twowheel_ros.control.control_loop import design_vehicle
+from twowheel_ros.control.estimator import TiltEstimator
+
+
+def tilt_filter_for_payload(vehicle, payload_mass_kg, period_s, config=None):
+    """Return a TiltEstimator (EstimatorConfig `config`) of `vehicle` for a payload (kg)."""
+    return TiltEstimator(design_vehicle(vehicle, payload_mass_kg), period_s, config)
 
 
 class PayloadRedesign:
     """At most one payload design in the making; a newer request replaces an older one."""
 
-    def __init__(self):
-        """Start without a worker: the first request spawns it."""
+    def __init__(self, design=design_for_payload):
+        """
+        Start without a worker: the first request spawns it.
+
+        `design(vehicle, payload_mass_kg, *args)` makes the design (a module-level
+        function, so that the worker can import it).
+        """
+        self._design = design
         self._pool = None
         self._job = None
 
@@ -28,8 +44,8 @@ class PayloadRedesign:
         """Return the payload mass (kg) being designed, or None."""
         return None if self._job is None else self._job[1]
 
-    def submit(self, vehicle, payload_mass_kg, loop_values, period_s):
-        """Start designing the loop with tunables `loop_values` for a payload mass (kg)."""
+    def submit(self, vehicle, payload_mass_kg, *args):
+        """Start the design for a payload mass (kg); `args` follow it to `design`."""
         if self._pool is None:
             self._pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=1, mp_context=multiprocessing.get_context('spawn'))
@@ -37,8 +53,7 @@ class PayloadRedesign:
             # One already running finishes in the worker; its result is not used.
             self._job[0].cancel()
         mass = float(payload_mass_kg)
-        future = self._pool.submit(design_for_payload, vehicle, mass, dict(loop_values),
-                                   period_s)
+        future = self._pool.submit(self._design, vehicle, mass, *args)
         self._job = (future, mass)
 
     def take(self):

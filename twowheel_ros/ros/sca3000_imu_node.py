@@ -19,6 +19,15 @@ its variances growing. `ImuIo` is shared with the `sim` node. It starts and feed
 the filter exactly as `control_loop.BalanceLoop` feeds its own (reset on the first
 encoder sample at the accelerometer's tilt, non-finite inputs dropped), so that the
 graph's imu/data equals the loop's estimate for the same samples and volts.
+
+The filter predicts the body's accelerations from the payload mass it is built for,
+and that mass decides whether the robot balances more than the controller's does:
+`payload_mass_kg` (the controller's parameter, same spec; config/robot.yaml sets it
+for both in its `/**` section) builds it for the payload carried. At start it is
+built before the first sample; a change at run time is designed in a process of its
+own while the old filter runs, and taken between two samples, the estimate carried
+over. `diagnostics` shows the mass in force (`payload_mass_kg`) and the design's
+progress.
 """
 
 import math
@@ -26,7 +35,8 @@ import math
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.loop_params import payload_mass_spec
+from twowheel_ros.control.payload_redesign import tilt_filter_for_payload
 from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.output import quantised_volts
 from twowheel_ros.devices.sca3000.driver import SPI_MAX_HZ
@@ -90,6 +100,9 @@ class Sca3000ImuNode(GraphNode):
         values = declare_params(self, IMU_NODE_PARAMS)
         self.values = values
         params = load_vehicle_params(resolve_vehicle_params_file(values['vehicle_params_file']))
+        # Its default and range come from the vehicle file: declared once that is read.
+        payload_spec = payload_mass_spec(params)
+        values.update(declare_params(self, (payload_spec,)))
         variant = values['variant'] or params.imu_variant
         if values['transport'] == 'emulator' and emulator is None:
             emulator = Sca3000Emulator(variant)
@@ -102,9 +115,10 @@ class Sca3000ImuNode(GraphNode):
         else:
             hw_id = f'SCA3000-{variant} in-process emulator'
         self.io = ImuIo(self, make_connect(values, variant, emulator),
-                        TiltEstimator(params, period_s),
+                        tilt_filter_for_payload(params, values['payload_mass_kg'], period_s),
                         {spec.name: values[spec.name] for spec in IMU_IO_PARAMS}, hw_id)
-        self._validator = ParamValidator(self, IMU_NODE_PARAMS, self._set_param)
+        self._validator = ParamValidator(self, IMU_NODE_PARAMS + (payload_spec,),
+                                         self._set_param)
         self._wheels = None
         self._wheels_s = None
         self._payload_q = None
@@ -118,7 +132,8 @@ class Sca3000ImuNode(GraphNode):
                                qos_for('wheel_cmd'), reader=cdr_reader.float64_multi_array)
         self.io.start(self._now_s())
         self._timer = self.create_timer(period_s, self._tick)
-        self.get_logger().info(f'sca3000_imu on {hw_id} at {values["rate"]:.0f} Hz')
+        self.get_logger().info(f'sca3000_imu on {hw_id} at {values["rate"]:.0f} Hz, tilt '
+                               f'filter for a payload of {values["payload_mass_kg"]:g} kg')
 
     def _now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
@@ -170,6 +185,12 @@ class Sca3000ImuNode(GraphNode):
     def on_shutdown(self):
         """Nothing to make safe: the sensor only reads (run_node calls this)."""
         self.get_logger().debug('sca3000_imu stopping')
+        self.io.close()
+
+    def destroy_node(self):
+        """Stop a filter design in the making, then destroy the node."""
+        self.io.close()
+        super().destroy_node()
 
 
 def main(args=None):

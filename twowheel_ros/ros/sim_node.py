@@ -44,7 +44,8 @@ from std_msgs.msg import Float64MultiArray
 
 from twowheel_ros.commission.calibrated_devices import CalibratedSca3000
 from twowheel_ros.commission.calibration import load_calibration
-from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.loop_params import payload_mass_spec
+from twowheel_ros.control.payload_redesign import tilt_filter_for_payload
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.control.period import CONTROL_RATE_HZ
 from twowheel_ros.devices.md25.driver import Md25Driver
@@ -192,7 +193,13 @@ class SimNode(GraphNode):
                            settings(MD25_IO_PARAMS, counts_per_rev=counts_per_rev),
                            'MD25 (sim rig emulator)', self.sim_time_s,
                            on_command=self._on_command)
-        self.imu = ImuIo(self, self._connect_imu, TiltEstimator(params, self.period_s),
+        # The filter of the robot's sca3000_imu, built for the payload it is told
+        # (payload_mass_kg; the simulated payload is the vehicle file's).
+        payload_spec = payload_mass_spec(params)
+        values.update(declare_params(self, (payload_spec,)))
+        self.imu = ImuIo(self, self._connect_imu,
+                         tilt_filter_for_payload(params, values['payload_mass_kg'],
+                                                 self.period_s),
                          settings(IMU_IO_PARAMS), f'SCA3000-{params.imu_variant} (sim rig)')
         limits = MotionLimits.from_params(params, values['move_accel'])
         self._limits = limits
@@ -200,7 +207,7 @@ class SimNode(GraphNode):
             self, self._connect_stepper, limits, scale,
             settings(ACTUATOR_IO_PARAMS, home_on_start=values['actuator_home_on_start']),
             'stepper (sim rig emulator)')
-        self._validator = ParamValidator(self, SIM_PARAMS, self._set_param)
+        self._validator = ParamValidator(self, SIM_PARAMS + (payload_spec,), self._set_param)
         self._clock_pub = self.create_publisher(Clock, 'clock', qos_for('clock'))
         self._truth_pub = self.create_publisher(Odometry, 'sim/ground_truth',
                                                 qos_for('sim/ground_truth'))
@@ -483,6 +490,8 @@ class SimNode(GraphNode):
 
     def _set_param(self, name, value):
         self.values[name] = value
+        if name == 'payload_mass_kg':
+            self.imu.set_setting(name, value)
         if name in _IO_NAMES or name in {spec.name for spec in _SHARED_IO_PARAMS}:
             for io in (self.md25, self.imu, self.actuator):
                 io.set_setting(name, value)
@@ -500,6 +509,7 @@ class SimNode(GraphNode):
         """Set the simulated motors to 0 V, like the real driver (run_node calls this)."""
         self.md25.shutdown()
         self.actuator.shutdown()
+        self.imu.close()
         self.rig.close()
 
 

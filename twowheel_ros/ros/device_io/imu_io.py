@@ -1,7 +1,10 @@
 """
 The SCA3000 side of the graph: accelerometer reads and the tilt filter to messages.
 
-`ImuIo` is shared by the sca3000_imu node and the sim node.
+`ImuIo` is shared by the sca3000_imu node and the sim node. Its tilt filter is built
+for the payload mass the node is told (`payload_mass_kg`, the controller's own spec);
+a new mass at run time is designed in a process of its own and taken between two
+samples, the estimate carried over.
 """
 
 import math
@@ -12,6 +15,8 @@ from sensor_msgs.msg import Imu
 from twowheel_ros.commission.calibrated_devices import CalibratedSca3000
 from twowheel_ros.commission.calibration import load_calibration
 from twowheel_ros.control.estimator import naive_tilt
+from twowheel_ros.control.payload_redesign import PayloadRedesign
+from twowheel_ros.control.payload_redesign import tilt_filter_for_payload
 from twowheel_ros.devices.sca3000.driver import check_spi_speed
 from twowheel_ros.devices.sca3000.driver import DEFAULT_AT_REST_TOLERANCE_G
 from twowheel_ros.devices.sca3000.driver import DEFAULT_STARTUP_DELAY_S
@@ -116,6 +121,8 @@ class ImuIo(DeviceLink):
         self._outlier_seen_s = None
         self._fault_since_s = None
         self._stuck = False
+        self._redesign = PayloadRedesign(tilt_filter_for_payload)
+        self.payload_design_note = ''
         self._raw_pub = node.create_publisher(Imu, 'imu/data_raw', qos_for('imu/data_raw'))
         self._raw_schedule = PublishSchedule()
         # One message per stream, filled again for every sample (no allocation per sample).
@@ -125,6 +132,63 @@ class ImuIo(DeviceLink):
         self._est_pub = node.create_publisher(Imu, 'imu/data', qos_for('imu/data'))
         self._diag_pub = node.create_publisher(
             DiagnosticArray, 'diagnostics', qos_for('diagnostics'))
+
+    def set_setting(self, name, value):
+        """Apply a run-time parameter change (already validated); a payload mass is designed."""
+        if name == 'payload_mass_kg':
+            self.request_payload_mass(value)
+        else:
+            super().set_setting(name, value)
+
+    @property
+    def payload_mass_kg(self):
+        """Return the payload mass (kg) the filter in force is built for."""
+        return self.estimator.params.payload_mass
+
+    def request_payload_mass(self, payload_mass_kg):
+        """
+        Build the filter for another payload mass (kg) off the loop; keep this one meanwhile.
+
+        `sample()` takes the new filter when it is ready. Asking for the mass in force
+        drops a design in the making.
+        """
+        mass = float(payload_mass_kg)
+        if mass == self.payload_mass_kg:
+            self._redesign.close()
+            self.payload_design_note = f'designed for {mass:g} kg'
+            return
+        est = self.estimator
+        self._redesign.submit(est.params, mass, est.period_s, est.config)
+        self.payload_design_note = f'designing for {mass:g} kg'
+        self._log.info(f'payload_mass_kg={mass:g}: designing the tilt filter for it off the '
+                       f'loop; the filter for {self.payload_mass_kg:g} kg holds until then')
+
+    def adopt_estimator(self, estimator):
+        """Switch to `estimator` (same states, another model); the estimate carries over."""
+        if self._initialised:
+            estimator.take_state(self.estimator)
+        self.estimator = estimator
+
+    def _take_payload_filter(self):
+        # Constant time but for the one sample that switches filter.
+        if self._redesign.pending_kg is None:
+            return
+        try:
+            estimator = self._redesign.take()
+        except RuntimeError as err:
+            self.payload_design_note = str(err)
+            self._log.error(f'{err}; the filter for {self.payload_mass_kg:g} kg holds')
+            return
+        if estimator is None:
+            return
+        self.adopt_estimator(estimator)
+        self.payload_design_note = f'designed for {self.payload_mass_kg:g} kg'
+        self._diag_now = True
+        self._log.info(f'tilt filter now designed for a payload of {self.payload_mass_kg:g} kg')
+
+    def close(self):
+        """Stop a filter design in the making (the node is going away)."""
+        self._redesign.close()
 
     def start(self, now_s):
         """Initialise the sensor; a failure starts in the fault state, retrying."""
@@ -181,6 +245,7 @@ class ImuIo(DeviceLink):
         `wheel_rel_rad` (left, right) or None when stale, `applied_volts` the
         volts applied during the period that just ended, `payload_q_m` Q or None.
         """
+        self._take_payload_filter()
         accel = self.read_accel(now_s)
         frame = self.settings['frame_id']
         if accel is not None:
@@ -252,6 +317,8 @@ class ImuIo(DeviceLink):
             'innovation_sigma': '' if est is None else est.innovation_sigma,
             'dropped_wheel_samples': self.dropped_wheel_samples,
             'accel_outliers': self.outlier_check.outliers,
+            'payload_mass_kg': self.payload_mass_kg,
+            'payload design': self.payload_design_note,
             **self.link_diagnostics(),
         }
         if self.driver is not None:
