@@ -1,0 +1,196 @@
+"""The driver side's tilt filter told its payload mass: sca3000_imu and the sim's ImuIo."""
+
+import math
+import time
+
+import pytest
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
+from twowheel_ros.control.control_loop import BalanceLoop
+from twowheel_ros.control.control_loop import Measurement
+from twowheel_ros.model.vehicle import default_vehicle_params
+from twowheel_ros.model.vehicle import default_vehicle_params_path
+from twowheel_ros.ros.infra import conversions
+from twowheel_ros.ros.infra.params_decl import descriptor
+import yaml
+
+PARAMS = default_vehicle_params()
+HEAVY_KG = 1.5 * PARAMS.payload_mass
+PERIOD_S = 0.005
+
+
+def _imu_node(context, **values):
+    from twowheel_ros.ros.sca3000_imu_node import Sca3000ImuNode
+    values.setdefault('transport', 'emulator')
+    return Sca3000ImuNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in values.items()])
+
+
+def _values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_the_imu_node_takes_the_controllers_payload_spec_and_builds_its_filter_for_it(
+        ros_context):
+    node = _imu_node(ros_context, payload_mass_kg=HEAVY_KG)
+    try:
+        assert node.io.estimator.params.payload_mass == HEAVY_KG
+        # The robot itself (battery, sensors, stroke) stays the vehicle file's.
+        assert node.io.estimator.params == PARAMS.replace(payload_mass=HEAVY_KG)
+        spec = {s.name: s for s in BalanceLoop(PARAMS).param_specs}['payload_mass_kg']
+        shown, want = node.describe_parameter('payload_mass_kg'), descriptor(spec)
+        assert (shown.description, shown.additional_constraints) == (
+            want.description, want.additional_constraints)
+        assert shown.floating_point_range == want.floating_point_range
+        for bad in (0.0, -1.0, math.nan, 10.0):
+            result = node.set_parameters([Parameter('payload_mass_kg', value=bad)])[0]
+            assert not result.successful and 'payload_mass_kg' in result.reason, bad
+        assert node.get_parameter('payload_mass_kg').value == HEAVY_KG
+        status = node.io.diagnostic(0.0)
+        assert float(_values(status)['payload_mass_kg']) == HEAVY_KG
+    finally:
+        node.destroy_node()
+    untold = _imu_node(ros_context)
+    try:
+        assert untold.io.estimator.params.payload_mass == PARAMS.payload_mass
+    finally:
+        untold.destroy_node()
+
+
+def test_a_run_time_change_builds_the_filter_off_the_loop_and_carries_the_estimate(
+        ros_context):
+    node = _imu_node(ros_context)
+    io = node.io
+    stamp = conversions.stamp_from_ns(0)
+    try:
+        for k in range(20):
+            io.sample(stamp, k * PERIOD_S, (0.01 * k, 0.01 * k), (1.0, 1.0), 0.0)
+        old = io.estimator
+        assert node.set_parameters([Parameter('payload_mass_kg', value=0.6)])[0].successful
+        # Taken at once, designed elsewhere: the filter in force holds until it is ready.
+        assert io.estimator is old and io.payload_mass_kg == PARAMS.payload_mass
+        assert _values(io.diagnostic(0.0))['payload design'] == 'designing for 0.6 kg'
+        before = io.estimate
+        deadline = time.monotonic() + 300.0
+        while io.payload_mass_kg != 0.6 and time.monotonic() < deadline:
+            time.sleep(0.05)
+            io._take_payload_filter()
+        assert io.payload_mass_kg == 0.6
+        assert io.estimator.period_s == old.period_s and io.estimator.config == old.config
+        # The estimate goes on from where it was, not from a restart.
+        assert io.estimator.last == before
+        after = io.sample(stamp, 20 * PERIOD_S, (0.2, 0.2), (1.0, 1.0), 0.0)
+        assert abs(after.theta_rad - before.theta_rad) < 0.01
+        values = _values(io.diagnostic(0.0))
+        assert float(values['payload_mass_kg']) == 0.6
+        assert values['payload design'] == 'designed for 0.6 kg'
+    finally:
+        node.destroy_node()
+
+
+def test_one_wildcard_section_tells_the_imu_node_and_the_controller(ros_context, tmp_path):
+    from twowheel_ros.ros.balance_controller_node import BalanceControllerNode
+    from twowheel_ros.ros.sca3000_imu_node import Sca3000ImuNode
+    path = tmp_path / 'payload.yaml'
+    path.write_text(yaml.safe_dump({
+        '/**': {'ros__parameters': {'payload_mass_kg': HEAVY_KG}},
+        '/**/sca3000_imu': {'ros__parameters': {'transport': 'emulator'}}}))
+    args = ['--ros-args', '--params-file', str(path), '-r', '__ns:=/robot5']
+    imu = Sca3000ImuNode(context=ros_context, use_global_arguments=False, cli_args=args)
+    controller = BalanceControllerNode(context=ros_context, use_global_arguments=False,
+                                       cli_args=args)
+    try:
+        assert imu.io.payload_mass_kg == HEAVY_KG
+        assert controller.loop.estimator.params.payload_mass == HEAVY_KG
+        assert controller.loop.params['payload_mass_kg'] == HEAVY_KG
+    finally:
+        imu.destroy_node()
+        controller.destroy_node()
+
+
+def _vehicle_file(tmp_path, payload_mass_kg):
+    with open(default_vehicle_params_path()) as stream:
+        data = yaml.safe_load(stream)
+    data['payload']['mass'] = payload_mass_kg
+    path = tmp_path / 'vehicle.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def _raise_payload_on_the_sim(context, vehicle_file, imu_kg, loop_kg, duration_s=5.0):
+    """
+    Balance the lockstep sim node on its imu/data estimate; raise the payload 30 mm at 0.5 s.
+
+    The sim's ImuIo is told `imu_kg`, the controller's loop `loop_kg` (None: untold);
+    the loop gets the sim's samples as balance_controller does with `tilt_source`
+    imu. Return (worst true pitch in rad, tripped, final payload stroke in m).
+    """
+    from twowheel_ros.ros.sim_node import SimNode
+    node = SimNode(context=context, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('vehicle_params_file', value=vehicle_file),
+        Parameter('payload_mass_kg', value=imu_kg)])
+    worst_rad = 0.0
+    try:
+        assert node.imu.payload_mass_kg == imu_kg
+        loop = BalanceLoop(PARAMS, None if loop_kg is None else {'payload_mass_kg': loop_kg},
+                           period_s=PERIOD_S)
+        loop.enable(True)
+        for k in range(round(duration_s / PERIOD_S) + 1):
+            assert node.steps == k
+            t_s = node.sim_time_s()
+            meas = Measurement(
+                wheel_rel_rad=node.md25.angles_rad if node._sample_had_wheels else None,
+                accel_mps2=node.imu.accel_mps2,
+                payload_q_m=node.actuator.scale.to_m(node.actuator.status.position_steps),
+                tilt=node.imu.estimate)
+            if t_s >= 0.5:
+                loop.set_payload_setpoint(0.03)
+            out = loop.step(t_s, meas)
+            worst_rad = max(worst_rad, abs(node.rig.true_state().q[2]))
+            node.actuator.on_target(Float64(data=float(out.payload_target_m)))
+            node.md25.on_wheel_cmd(conversions.wheel_cmd_msg(
+                out.volts_l, out.volts_r, conversions.stamp_from_ns(node._sample_ns)))
+        return worst_rad, loop.supervisor.tripped, node.rig.true_state().q[3]
+    finally:
+        node.on_shutdown()
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('imu_kg, loop_kg', [(HEAVY_KG, HEAVY_KG), (HEAVY_KG, None)])
+def test_the_sim_balances_a_heavier_payload_through_a_move_when_its_filter_is_told(
+        ros_context, tmp_path, imu_kg, loop_kg):
+    # The simulated robot carries 1.5x the file's payload; its filter told the mass, it
+    # balances with the controller told too, and with the controller untold (the
+    # filter's mass decides).
+    worst_rad, tripped, payload_m = _raise_payload_on_the_sim(
+        ros_context, _vehicle_file(tmp_path, HEAVY_KG), imu_kg, loop_kg)
+    assert not tripped
+    assert worst_rad < math.radians(5.0)
+    assert payload_m > 0.02
+
+
+def test_the_sim_rocks_when_only_the_controller_is_told(ros_context, tmp_path):
+    # The filter on the file's payload while the robot carries 1.5x: the told gains
+    # alone leave the body rocking ever wider.
+    worst_rad, tripped, _ = _raise_payload_on_the_sim(
+        ros_context, _vehicle_file(tmp_path, HEAVY_KG), PARAMS.payload_mass, HEAVY_KG)
+    assert tripped or worst_rad > math.radians(8.0)
+
+
+def test_the_sim_publishes_the_mass_in_force_on_diagnostics(ros_context):
+    from twowheel_ros.ros.sim_node import SimNode
+    node = SimNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('payload_mass_kg', value=HEAVY_KG)])
+    try:
+        status = node.imu.diagnostic(0.0)
+        assert float(_values(status)['payload_mass_kg']) == HEAVY_KG
+        assert node.set_parameters([Parameter('payload_mass_kg', value=0.6)])[0].successful
+        assert node.imu.payload_design_note == 'designing for 0.6 kg'
+        # Back to the mass in force: the design in the making is dropped.
+        assert node.set_parameters(
+            [Parameter('payload_mass_kg', value=HEAVY_KG)])[0].successful
+        assert node.imu._redesign.pending_kg is None
+        assert node.imu.payload_mass_kg == HEAVY_KG
+    finally:
+        node.on_shutdown()
+        node.destroy_node()
