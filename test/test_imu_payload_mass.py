@@ -1,13 +1,13 @@
 """The driver side's tilt filter told its payload mass: sca3000_imu and the sim's ImuIo."""
 
+import importlib.util
 import math
+import os
 import time
 
 import pytest
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64
 from twowheel_ros.control.control_loop import BalanceLoop
-from twowheel_ros.control.control_loop import Measurement
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.ros.infra import conversions
@@ -17,6 +17,8 @@ import yaml
 PARAMS = default_vehicle_params()
 HEAVY_KG = 1.5 * PARAMS.payload_mass
 PERIOD_S = 0.005
+_STUDY = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                      'bench', 'experiments', 'bench_imu_payload_mass.py')
 
 
 def _imu_node(context, **values):
@@ -117,46 +119,22 @@ def _vehicle_file(tmp_path, payload_mass_kg):
     return str(path)
 
 
-def _raise_payload_on_the_sim(context, vehicle_file, imu_kg, loop_kg, duration_s=5.0):
+def _raise_payload_on_the_sim(context, vehicle_file, imu_kg, loop_kg):
     """
     Balance the lockstep sim node on its imu/data estimate; raise the payload 30 mm at 0.5 s.
 
-    The sim's ImuIo is told `imu_kg`, the controller's loop `loop_kg` (None: untold);
-    the loop gets the sim's samples as balance_controller does with `tilt_source`
-    imu. Return (worst true pitch in rad, tripped, final payload stroke in m).
+    The study's own run (bench/experiments/bench_imu_payload_mass.py) for 5 s: the
+    sim's ImuIo told `imu_kg`, a BalanceLoop on the vehicle file told `loop_kg`.
+    Return (worst true pitch in rad, tripped, final payload stroke in m).
     """
-    from twowheel_ros.ros.sim_node import SimNode
-    node = SimNode(context=context, parameter_overrides=[
-        Parameter('lockstep', value=True), Parameter('vehicle_params_file', value=vehicle_file),
-        Parameter('payload_mass_kg', value=imu_kg)])
-    worst_rad = 0.0
-    try:
-        assert node.imu.payload_mass_kg == imu_kg
-        loop = BalanceLoop(PARAMS, None if loop_kg is None else {'payload_mass_kg': loop_kg},
-                           period_s=PERIOD_S)
-        loop.enable(True)
-        for k in range(round(duration_s / PERIOD_S) + 1):
-            assert node.steps == k
-            t_s = node.sim_time_s()
-            meas = Measurement(
-                wheel_rel_rad=node.md25.angles_rad if node._sample_had_wheels else None,
-                accel_mps2=node.imu.accel_mps2,
-                payload_q_m=node.actuator.scale.to_m(node.actuator.status.position_steps),
-                tilt=node.imu.estimate)
-            if t_s >= 0.5:
-                loop.set_payload_setpoint(0.03)
-            out = loop.step(t_s, meas)
-            worst_rad = max(worst_rad, abs(node.rig.true_state().q[2]))
-            node.actuator.on_target(Float64(data=float(out.payload_target_m)))
-            node.md25.on_wheel_cmd(conversions.wheel_cmd_msg(
-                out.volts_l, out.volts_r, conversions.stamp_from_ns(node._sample_ns)))
-        return worst_rad, loop.supervisor.tripped, node.rig.true_state().q[3]
-    finally:
-        node.on_shutdown()
-        node.destroy_node()
+    spec = importlib.util.spec_from_file_location('bench_imu_payload_mass', _STUDY)
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    return study.sim_run(vehicle_file, imu_kg, loop_kg, 5.0, context=context)
 
 
-@pytest.mark.parametrize('imu_kg, loop_kg', [(HEAVY_KG, HEAVY_KG), (HEAVY_KG, None)])
+@pytest.mark.parametrize('imu_kg, loop_kg',
+                         [(HEAVY_KG, HEAVY_KG), (HEAVY_KG, PARAMS.payload_mass)])
 def test_the_sim_balances_a_heavier_payload_through_a_move_when_its_filter_is_told(
         ros_context, tmp_path, imu_kg, loop_kg):
     # The simulated robot carries 1.5x the file's payload; its filter told the mass, it

@@ -3,9 +3,9 @@ A payload redesign off the control loop: a design in a process of its own.
 
 A new payload mass needs the controller's gain schedules and tilt filter designed
 again (`design_for_payload`), or the driver side's tilt filter alone
-(`tilt_filter_for_payload`, a fifth of a second or more): CPU that the loop's thread
-cannot spend, and which a thread of the same process would take from it through the
-interpreter lock. A worker process (spawned, so that no thread of the parent, DDS's
+(`tilt_filter_for_payload`): CPU that the loop's thread cannot spend, and which a
+thread of the same process would take from it through the interpreter lock. A
+worker process (spawned, so that no thread of the parent, DDS's
 included, is copied into it) makes the design; the loop's owner asks for it between
 two steps (`take`, constant time) and switches to it (the controller with
 `BalanceLoop.adopt_payload_design`, the SCA3000 side with `ImuIo.adopt_estimator`).

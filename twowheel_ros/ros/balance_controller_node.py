@@ -51,8 +51,11 @@ of CPU, far beyond a control period. At start it is done before the loop runs; a
 change at run time is designed in a process of its own (control/payload_redesign.py)
 while the old design balances, and taken between two steps, the filter's estimate
 carried over. The lqr_* parameters then show the new gains, and `diagnostics` the
-mass in force. With `tilt_source` imu the tilt comes from imu/data, whose filter is
-built on the vehicle file's payload.mass.
+mass in force. With `tilt_source` imu the tilt comes from imu/data, whose filter
+(sca3000_imu's, or the sim's) is built for its own `payload_mass_kg`, the same
+parameter: that filter's mass decides more than the gains do, so a `/**` section of
+the parameter file tells both (config/robot.yaml); each node's diagnostics show the
+mass it is built for.
 
 Inputs keep off the loop's deadline: the command topics (`cmd_vel`,
 `payload/setpoint`, `wheel_trajectory`) are taken serialized and each passes a rate
