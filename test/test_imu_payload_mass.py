@@ -155,7 +155,8 @@ def test_the_sim_rocks_when_only_the_controller_is_told(ros_context, tmp_path):
     assert tripped or worst_rad > math.radians(8.0)
 
 
-def test_the_sim_publishes_the_mass_in_force_on_diagnostics(ros_context):
+def test_the_sim_diagnostics_show_the_mass_in_force_and_a_return_drops_the_design(
+        ros_context):
     from twowheel_ros.ros.sim_node import SimNode
     node = SimNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('payload_mass_kg', value=HEAVY_KG)])
