@@ -82,8 +82,49 @@ def test_md25_tick_model_reduces_to_the_plain_loop_when_the_board_keeps_pace(par
     ticked = gain_design.md25_tick_radius(params, 0.0, gains, tick_s=0.005)
     assert ticked == pytest.approx(plain, abs=2e-3)
     assert ticked[0] >= plain[0] - 1e-9
-    with pytest.raises(ValueError, match='whole number'):
-        gain_design.md25_tick_radius(params, 0.0, gains, tick_s=0.012)
+    with pytest.raises(ValueError, match='nanoseconds'):
+        gain_design.md25_tick_radius(params, 0.0, gains, tick_s=0.0123456789012)
+
+
+def test_tick_lift_steps_divide_period_and_tick():
+    assert gain_design.tick_lift_steps(0.005) == pytest.approx((1e-3, 5, 25))
+    assert gain_design.tick_lift_steps(0.01) == pytest.approx((1e-3, 10, 25))
+    substep, steps, per_tick = gain_design.tick_lift_steps(0.0125)
+    assert (steps, per_tick) == (13, 26)
+    assert steps * substep == pytest.approx(0.0125) and per_tick * substep == pytest.approx(0.025)
+
+
+@pytest.mark.parametrize('period_s', [0.01, 0.0125])
+def test_tick_model_at_a_period_that_does_not_divide_the_tick(params, period_s):
+    # 10 ms: ticks land on a period boundary and mid-period in turn; the lift spans
+    # 50 ms. The radius converges with the substep and lies above the tick-free loop,
+    # whose command reaches the motors at once.
+    gains, _, _ = gain_design.design_gains(params, 0.0, period_s=period_s)
+    coarse = gain_design.md25_tick_radius(params, 0.0, gains, period_s=period_s)
+    fine = gain_design.md25_tick_radius(params, 0.0, gains, period_s=period_s,
+                                        max_substep_s=2.5e-4)
+    assert coarse == pytest.approx(fine, abs=5e-3)
+    plain = [gain_design.spectral_radius(m) for m in
+             gain_design.closed_loop_matrices(params, 0.0, gains, period_s)]
+    assert coarse[0] > plain[0]
+    assert max(coarse) < 1.0
+
+
+def test_tick_model_reduces_to_the_plain_loop_at_100_hz(params):
+    # A tick every period (at the worst phase up to a substep short of a period late).
+    period_s = 0.01
+    gains, _, _ = gain_design.design_gains(params, 0.0, period_s=period_s)
+    plain = [gain_design.spectral_radius(m) for m in
+             gain_design.closed_loop_matrices(params, 0.0, gains, period_s)]
+    ticked = gain_design.md25_tick_radius(params, 0.0, gains, period_s=period_s,
+                                          tick_s=period_s)
+    assert ticked == pytest.approx(plain, abs=5e-3)
+
+
+def test_delay_margin_is_a_time():
+    assert gain_design.delay_margin_steps(0.005) == 7
+    assert gain_design.delay_margin_steps(0.01) == 4
+    assert gain_design.delay_margin_steps(0.0125) == 3
 
 
 def test_paper_pd_defaults_stable_over_stroke_and_payload_mass(params):

@@ -36,12 +36,21 @@ from twowheel_ros.model.vehicle import default_vehicle_params_path
 from twowheel_ros.model.vehicle import load_vehicle_params
 
 # The MD25 applies, between two of its 25 ms ticks, the speed byte it took at the first:
-# the applied volts are 0-25 ms (0-5 control periods) older than the newest command.
-# `md25_tick_radius` models that exactly; DELAY_MARGIN_STEPS is a pure output delay
-# (35 ms) beyond the board's worst case, as a robustness margin.
-DELAY_MARGIN_STEPS = 7
+# the applied volts are 0-25 ms older than the newest command. `md25_tick_radius`
+# models that exactly; DELAY_MARGIN_S is a pure output delay beyond the board's worst
+# case, as a robustness margin, in whole control periods (`delay_margin_steps`).
+DELAY_MARGIN_S = 0.035
 # Payload masses (x the vehicle file's) over which the gains must keep that margin.
 MASS_SCALES = (0.5, 1.0, 1.5)
+
+
+def delay_margin_steps(period_s=CONTROL_PERIOD_S):
+    """Return DELAY_MARGIN_S in control periods of `period_s`, rounded up."""
+    return int(math.ceil(DELAY_MARGIN_S / period_s - 1e-9))
+
+
+# The margin at the default period.
+DELAY_MARGIN_STEPS = delay_margin_steps()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -350,23 +359,41 @@ def closed_loop_matrices(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
     return out[0], out[1]
 
 
+def tick_lift_steps(period_s, tick_s=MD25_TICK_S, max_substep_s=1e-3):
+    """
+    Return (substep s, substeps per period, substeps per tick) for lifting the ticks.
+
+    The substep divides both the control period and the tick (their common divisor,
+    split until it is at most `max_substep_s`), so that either may be any multiple of
+    it: 10 ms against 25 ms lifts at 1 ms, 12.5 ms at 12.5 / 13 ms.
+    """
+    # Whole nanoseconds: the periods in use are exact there, and gcd needs integers.
+    period_ns = round(period_s * 1e9)
+    tick_ns = round(tick_s * 1e9)
+    if (period_ns <= 0 or tick_ns <= 0 or abs(period_ns * 1e-9 - period_s) > 1e-12
+            or abs(tick_ns * 1e-9 - tick_s) > 1e-12):
+        raise ValueError(f'period {period_s} s and tick {tick_s} s must be positive whole '
+                         f'nanoseconds')
+    common_ns = math.gcd(period_ns, tick_ns)
+    split = max(1, math.ceil(common_ns * 1e-9 / max_substep_s - 1e-9))
+    return (common_ns * 1e-9 / split, period_ns // common_ns * split,
+            tick_ns // common_ns * split)
+
+
 def md25_tick_radius(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
-                     tick_s=MD25_TICK_S, substep_s=1e-3):
+                     tick_s=MD25_TICK_S, max_substep_s=1e-3):
     """
     Return the closed loop's spectral radius per control period with the MD25's ticks.
 
     The law updates its command every period; the MD25 latches the newest command
     at each tick and applies it until the next (a periodic sample-and-hold that no
-    whole-period delay describes). The loop over one tick is lifted at `substep_s`
-    resolution for every phase of the tick against the control period; the result
-    is the worst phase's radius, as (common, differential), per control period.
+    whole-period delay describes). The loop is lifted over the least common multiple
+    of the period and the tick (`tick_lift_steps` resolution) for every phase of the
+    ticks against the control periods; the result is the worst phase's radius, as
+    (common, differential), per control period.
     """
-    steps = int(round(period_s / substep_s))
-    per_tick = int(round(tick_s / substep_s))
-    if (abs(steps * substep_s - period_s) > 1e-12 or abs(per_tick * substep_s - tick_s) > 1e-12
-            or per_tick % steps):
-        raise ValueError(f'tick {tick_s} s must be a whole number of control periods '
-                         f'{period_s} s, each a whole number of substeps {substep_s} s')
+    substep_s, steps, per_tick = tick_lift_steps(period_s, tick_s, max_substep_s)
+    span = steps * per_tick // math.gcd(steps, per_tick)
     worst = []
     modes = _modal_law(params, payload_q_m, gains, period_s, substep_s)
     for phi, gam, pd_row, alpha, int_row in modes:
@@ -386,15 +413,16 @@ def md25_tick_radius(params, payload_q_m, gains, period_s=CONTROL_PERIOD_S,
         plant[:n, :n] = phi
         plant[:n, n + 1] = gam[:, 0]
         radius = 0.0
-        for phase in range(per_tick):
+        # Tick phases that differ by a period or a tick give the same loop, shifted.
+        for phase in range(math.gcd(steps, per_tick)):
             m = np.eye(n + 2)
-            for k in range(per_tick):
+            for k in range(span):
                 if k % steps == 0:
                     m = law @ m
-                if k == phase:
+                if k % per_tick == phase:
                     m = latch @ m
                 m = plant @ m
-            radius = max(radius, spectral_radius(m) ** (steps / per_tick))
+            radius = max(radius, spectral_radius(m) ** (steps / span))
         worst.append(radius)
     return worst[0], worst[1]
 
@@ -410,18 +438,19 @@ def worst_radii(params, schedule, mass_scales=MASS_SCALES, q_points=9,
     Return each mode's worst closed-loop spectral radius and where it occurs.
 
     Over `q_points` strokes and the payload masses `mass_scales` (x the vehicle's), each
-    with the MD25's ticks (`md25_tick_radius`) and with 0..DELAY_MARGIN_STEPS periods
+    with the MD25's ticks (`md25_tick_radius`) and with 0..`delay_margin_steps` periods
     of pure delay: {'common': (radius, what, mass scale, Q m), 'differential': ...},
     what 'ticks' or the delay in periods. Below 1 the law keeps the mode stable with
     that margin; `twowheel_gains` prints it.
     """
     worst = {'common': (0.0, None, None, None), 'differential': (0.0, None, None, None)}
+    margin = delay_margin_steps(period_s)
     for scale in mass_scales:
         plant = params.replace(payload_mass=params.payload_mass * float(scale))
         for q in np.linspace(0.0, params.actuator_stroke, int(q_points)):
             gains = schedule.at(q)
             cases = [('ticks', md25_tick_radius(plant, q, gains, period_s))]
-            for delay in range(DELAY_MARGIN_STEPS + 1):
+            for delay in range(margin + 1):
                 loops = closed_loop_matrices(plant, q, gains, period_s, delay_steps=delay)
                 cases.append((delay, [spectral_radius(m) for m in loops]))
             for what, radii in cases:
@@ -545,6 +574,7 @@ def main(argv=None):
                if v != getattr(DesignWeights, k)}
     if changed:
         print(f'# design weights changed from the defaults: {changed}')
+    margin = delay_margin_steps(args.period)
     for q, g in zip(schedule.q_points_m, schedule.gains):
         _, pc, pd = design_gains(params, q, weights, period_s=args.period)
         cc, cd = closed_loop_matrices(params, q, g, args.period)
@@ -553,15 +583,14 @@ def main(argv=None):
         print(f'#   common poles (1/s): {_format_poles(pc, args.period)}')
         print(f'#   differential poles (1/s): {_format_poles(pd, args.period)}')
         tc, td = md25_tick_radius(params, q, g, args.period)
-        dc, dd = closed_loop_matrices(params, q, g, args.period,
-                                      delay_steps=DELAY_MARGIN_STEPS)
+        dc, dd = closed_loop_matrices(params, q, g, args.period, delay_steps=margin)
         print(f'#   spectral radius common {spectral_radius(cc):.4f}, '
               f'differential {spectral_radius(cd):.4f}; with the MD25 25 ms ticks '
-              f'{tc:.4f}, {td:.4f}; with {DELAY_MARGIN_STEPS} periods of pure delay '
+              f'{tc:.4f}, {td:.4f}; with {margin} periods of pure delay '
               f'{spectral_radius(dc):.4f}, {spectral_radius(dd):.4f}')
     print(f'# worst spectral radius per mode over the stroke, payload mass x '
           f'{", ".join(f"{m:g}" for m in MASS_SCALES)}, the MD25 ticks and '
-          f'0-{DELAY_MARGIN_STEPS} periods of pure delay (>= 1: no margin):')
+          f'0-{margin} periods of pure delay (>= 1: no margin):')
     for f in BLEND_FRACTIONS:
         blend = blend_schedule(schedule, recovery, f)
         cases = []
