@@ -52,3 +52,56 @@ def test_a_slower_loop_gets_the_same_settled_volts():
     assert volts[-1] == pytest.approx(step_v)
     assert all(0.0 < v <= step_v + 1e-12 for v in volts)
     assert volts[0] == pytest.approx(0.2 * step_v)
+
+
+def _board_means(period_s, phase_s, commands):
+    """Mean volts per period of one board whose ticks fall at phase_s + k 25 ms."""
+    stage = md25_output.Md25OutputStage(md25_output.ACCEL_MAX, quantise=False)
+    dt_s = 1e-5
+    steps = round(period_s / dt_s)
+    tick_steps = round(md25_output.RAMP_TICK_S / dt_s)
+    phase_steps = round(phase_s / dt_s)
+    means = []
+    for k, volts in enumerate(commands):
+        stage.set_target(md25_output.volts_to_speed(volts, BATTERY_V, quantise=False))
+        total = 0.0
+        for i in range(k * steps, (k + 1) * steps):
+            if i % tick_steps == phase_steps:
+                stage.advance(md25_output.RAMP_TICK_S)
+            total += stage.volts(BATTERY_V)
+        means.append(total / steps)
+    return means
+
+
+@pytest.mark.parametrize('period_s', [0.005, 0.01, 0.0125, 0.02])
+def test_expected_volts_are_exact_over_a_uniform_tick_phase(period_s):
+    # Brute force: boards ticking at 100 phases over the interval, integrated at 10 us.
+    commands = [_byte_volts(v) for v in (0.5, 0.5, 3.0, -1.0, -1.0, 2.0, 2.0, 2.0, 0.0)]
+    boards = [_board_means(period_s, (i + 0.5) * md25_output.RAMP_TICK_S / 100, commands)
+              for i in range(100)]
+    expected = [sum(b[k] for b in boards) / len(boards) for k in range(len(commands))]
+    model = Md25InputModel(period_s, BATTERY_V)
+    got = [model.period(v, v)[0] for v in commands]
+    assert got == pytest.approx(expected, abs=1e-3)
+
+
+def test_phases_follow_the_common_step_of_period_and_tick():
+    assert Md25InputModel(0.005, BATTERY_V).phases == 5
+    assert Md25InputModel(0.01, BATTERY_V).phases == 5
+    assert Md25InputModel(0.0125, BATTERY_V).phases == 2
+    assert Md25InputModel(0.025, BATTERY_V).phases == 1
+    assert Md25InputModel(1.0 / 150.0, BATTERY_V).phases == 25
+
+
+def test_the_spread_over_the_phases_is_the_models_own_error():
+    model = Md25InputModel(0.01, BATTERY_V)
+    step_v = _byte_volts(0.5)
+    model.period(step_v, step_v)
+    # A common step: the phases disagree on how much of it arrived, the wheels agree.
+    assert model.common_var_v2 > 0.0 and model.diff_var_v2 == pytest.approx(0.0)
+    for _ in range(5):
+        model.period(step_v, step_v)
+    # Settled: every phase applies the same byte.
+    assert model.common_var_v2 == pytest.approx(0.0, abs=1e-20)
+    model.period(step_v, -step_v)
+    assert model.diff_var_v2 > 0.0

@@ -66,7 +66,8 @@ class EstimatorConfig:
     # does not know of the applied volts (the MD25's tick phase); 0: none.
     input_noise_v: float = 0.0
     # The volts it predicts with: 'command' the volts of the bytes written, 'md25_ticks'
-    # the MD25's expected output for them (bytes, ramp, ticks; md25_input_model.py).
+    # the MD25's expected output for them (bytes, ramp, ticks; md25_input_model.py),
+    # with the spread over the tick phases as further input noise.
     input_model: str = 'command'
     friction_feedforward: bool = True
     # Relative wheel rate (rad/s) below which a wheel counts as at rest.
@@ -384,8 +385,10 @@ class TiltEstimator:
         v_l, v_r = (float(v) for v in applied_volts)
         if not (math.isfinite(v_l) and math.isfinite(v_r)):
             raise ValueError(f'applied_volts must be finite, got {applied_volts}')
+        spread = None
         if self._board is not None and not exact_volts:
             v_l, v_r = self._board.period(v_l, v_r)
+            spread = (self._board.common_var_v2, self._board.diff_var_v2)
         q = float(payload_q_m) if payload_q_m is not None else 0.0
         if not math.isfinite(q):
             q = 0.0
@@ -399,6 +402,11 @@ class TiltEstimator:
             self._kc.x[0] = 0.5 * (rel_l + rel_r) + self._kc.x[1]
             self._kd.x[0] = 0.5 * (rel_r - rel_l)
             self._have_encoders = True
+        if spread is not None:
+            # What the model does not know of this period's volts (the tick phase)
+            # enters as noise through the input columns.
+            qd_c = qd_c + spread[0] * np.outer(gam_c, gam_c)
+            qd_d = qd_d + spread[1] * np.outer(gam_d, gam_d)
         self._kc.predict(phi_c, gam_c, u_c, qd_c)
         self._kd.predict(phi_d, gam_d, u_d, qd_d)
         enc_ok = False
