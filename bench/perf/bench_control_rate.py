@@ -1,20 +1,23 @@
 """
 Benchmark: the control rate chosen by design, from closed-loop figures at each rate.
 
-    .venv/bin/python bench/perf/bench_control_rate.py [--rates 50,100,200]
-        [--scenarios step,staged,sine,payload,drive,combined] [--duration S]
-        [--jobs N] [--true-tilt] [--json PATH] [--set NAME=VALUE ...]
+    .venv/bin/python bench/perf/bench_control_rate.py [--rates 80,100,200]
+        [--scenarios step,staged,sine,payload,drive,combined] [--seeds 0,1]
+        [--duration S] [--jobs N] [--true-tilt] [--json PATH] [--set NAME=VALUE ...]
 
-For each rate the headless runner (`scenarios.runner.run_scenario`, lqr, gains
-designed by the loop for that period) runs every scenario twice: on the realistic
-rig (the drivers on the emulators, sensor noise, the MD25 output stage) and on
-ideal sensors, the floor of what any estimator could give the same law at that
-rate. A rate meets the targets when no realistic run falls and each of its figures
-is within 10 % of the best rate's (plus a small absolute slack per figure, so that
-a figure near zero is not judged on its noise); the default is the lowest such
-rate. Where the period divides the MD25's 25 ms output tick it also prints the
-design's worst closed-loop spectral radius (`gain_design.worst_radius`, below 1 is
-stable with margin).
+For each rate and seed the headless runner (`scenarios.runner.run_scenario`, lqr,
+gains designed by the loop for that period) runs every scenario twice: on the
+realistic rig (the drivers on the emulators, sensor noise, the MD25 output stage)
+and on ideal sensors, the floor of what any estimator could give the same law at
+that rate. A rate meets the targets when no realistic run falls and each of its
+figures, the mean over the seeds, is within 10 % of the best rate's (plus a small
+absolute slack per figure, so that a figure near zero is not judged on its noise);
+the default is the lowest such rate. It also prints the design's worst closed-loop
+spectral radius at each rate (`gain_design.worst_radius`: the MD25's ticks and the
+delay margin, below 1 is stable with margin).
+
+A period that is not a whole number of the simulator's 1 ms physics steps (80 Hz)
+runs on the largest physics step below 1 ms that divides it.
 
 `--true-tilt` adds a third run per scenario and rate: the rig with the loop handed
 the simulator's true tilt and tilt rate instead of its estimate (a diagnosis that
@@ -30,11 +33,15 @@ import multiprocessing
 import os
 
 from twowheel_ros.control import gain_design
+from twowheel_ros.model.plant import PHYSICS_DT_S
+from twowheel_ros.model.plant import PlantConfig
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios import provenance
 from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.runner import parse_loop_settings
+from twowheel_ros.scenarios.runner import RigIo
 from twowheel_ros.scenarios.runner import run_scenario
+from twowheel_ros.scenarios.runner import SimulatorIo
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
@@ -53,17 +60,39 @@ FIGURES = {
 RELATIVE_TOLERANCE = 0.10
 
 
+def physics_dt_s(period_s):
+    """Return the largest physics step (s) up to PHYSICS_DT_S that divides the period."""
+    return period_s / math.ceil(period_s / PHYSICS_DT_S - 1e-9)
+
+
 def _run_one(job):
-    name, rate_hz, io, duration_s, loop_config = job
+    name, rate_hz, io, seed, duration_s, loop_config = job
     params = default_vehicle_params()
     scenario = build_scenario(name, params, duration_s=duration_s)
     true_tilt = io == 'true_tilt'
-    result = run_scenario(scenario, params, 'lqr', 'rig' if true_tilt else io, 0,
-                          loop_config=loop_config, period_s=1.0 / rate_hz,
-                          true_tilt=true_tilt)
+    period_s = 1.0 / rate_hz
+    dt_s = physics_dt_s(period_s)
+    plant_io = None
+    if abs(dt_s - PHYSICS_DT_S) > 1e-12:
+        plant = PlantConfig(dt_s=dt_s)
+        plant_io = (SimulatorIo(params, seed, ideal=True, plant=plant) if io == 'ideal'
+                    else RigIo(params, seed, plant=plant))
+    result = run_scenario(scenario, params, 'lqr', 'rig' if true_tilt else io, seed,
+                          loop_config=loop_config, period_s=period_s,
+                          true_tilt=true_tilt, plant_io=plant_io)
     metrics = {key: result.metrics.get(key) for key in FIGURES}
     metrics['fell'] = bool(result.metrics.get('fell'))
     return job, metrics
+
+
+def seed_mean(per_seed):
+    """Return one run's figures from the runs of several seeds: means, fell if any fell."""
+    out = {}
+    for key in FIGURES:
+        values = [m[key] for m in per_seed if _finite(m[key])]
+        out[key] = sum(values) / len(values) if len(values) == len(per_seed) else None
+    out['fell'] = any(m['fell'] for m in per_seed)
+    return out
 
 
 def _radius(rate_hz):
@@ -110,8 +139,9 @@ def judge(realistic, rates):
 def main(argv=None):
     """Run every scenario at every rate, print the figures and the chosen rate."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--rates', default='50,100,200', help='Hz, comma-separated')
+    parser.add_argument('--rates', default='80,100,200', help='Hz, comma-separated')
     parser.add_argument('--scenarios', default=','.join(SCENARIOS))
+    parser.add_argument('--seeds', default='0,1', help='comma-separated (default 0,1)')
     parser.add_argument('--duration', type=float, default=None,
                         help='s per run (default: each scenario its own)')
     parser.add_argument('--jobs', type=int, default=1, help='parallel runs (default 1)')
@@ -128,16 +158,20 @@ def main(argv=None):
     rates = sorted(float(r) for r in args.rates.split(','))
     names = [n for n in args.scenarios.split(',') if n]
     paths = ('rig', 'ideal') + (('true_tilt',) if args.true_tilt else ())
-    jobs = [(name, rate, io, args.duration, loop_config) for name in names
-            for rate in rates for io in paths]
+    seeds = [int(s) for s in args.seeds.split(',') if s]
+    jobs = [(name, rate, io, seed, args.duration, loop_config) for name in names
+            for rate in rates for io in paths for seed in seeds]
     if args.jobs > 1:
         with multiprocessing.Pool(args.jobs) as pool:
             done = pool.map(_run_one, jobs)
     else:
         done = [_run_one(job) for job in jobs]
-    runs = {io: {} for io in paths}
-    for (name, rate, io, _, _), metrics in done:
-        runs[io].setdefault(name, {})[rate] = metrics
+    per_seed = {io: {} for io in paths}
+    for (name, rate, io, seed, _, _), metrics in done:
+        per_seed[io].setdefault(name, {}).setdefault(rate, {})[seed] = metrics
+    runs = {io: {name: {rate: seed_mean(list(by_seed.values()))
+                        for rate, by_seed in per.items()}
+                 for name, per in by.items()} for io, by in per_seed.items()}
     verdicts = judge(runs['rig'], rates)
     radii = {rate: _radius(rate) for rate in rates}
     keys = list(FIGURES) + ['fell']
@@ -171,10 +205,15 @@ def main(argv=None):
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'control_rate', 'commit': provenance.commit(ROOT) or 'unknown',
-                   'rates_hz': rates, 'chosen_hz': chosen, 'settings': list(args.set),
+                   'rates_hz': rates, 'seeds': seeds, 'chosen_hz': chosen,
+                   'settings': list(args.set),
                    'relative_tolerance': RELATIVE_TOLERANCE, 'slack': FIGURES,
                    'runs': {io: {n: {str(r): m for r, m in per.items()}
                                  for n, per in by.items()} for io, by in runs.items()},
+                   'runs_per_seed': {io: {n: {str(r): {str(k): m for k, m in ms.items()}
+                                              for r, ms in per.items()}
+                                          for n, per in by.items()}
+                                     for io, by in per_seed.items()},
                    'verdicts': {str(r): {'meets': v[0], 'reasons': v[1]}
                                 for r, v in verdicts.items()},
                    'radii': {str(r): v for r, v in radii.items()}}, out, indent=2)
