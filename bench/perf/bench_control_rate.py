@@ -19,14 +19,17 @@ delay margin, below 1 is stable with margin).
 A period that is not a whole number of the simulator's 1 ms physics steps (80 Hz)
 runs on the largest physics step below 1 ms that divides it.
 
-`--true-tilt` adds a third run per scenario and rate: the rig with the loop handed
-the simulator's true tilt and tilt rate instead of its estimate (a diagnosis that
-separates the estimator from the law; never a score).
+`--true-tilt` adds a run per scenario and rate: the rig with the loop handed the
+simulator's true tilt and tilt rate instead of its estimate (a diagnosis that
+separates the estimator from the law; never a score). `--exact-volts` adds one with
+the tilt filter handed the mean volts the MD25 really applied over each period (a
+diagnosis that separates the filter's input model from the rest of the filter).
 
 Writes bench/results/control_rate.json (or --json).
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -65,6 +68,34 @@ def physics_dt_s(period_s):
     return period_s / math.ceil(period_s / PHYSICS_DT_S - 1e-9)
 
 
+class ExactVoltsRig(RigIo):
+    """The rig, whose measurements carry the mean volts the MD25 applied over the period."""
+
+    def __init__(self, params, seed, plant=None):
+        """Build the rig as RigIo does."""
+        super().__init__(params, seed, plant=plant)
+        self._mean_v = None
+
+    def advance(self, duration_s):
+        """Advance one control period, a physics step at a time, summing the volts."""
+        rig = self.rig
+        steps = round(duration_s / rig.dt_s)
+        sums = [0.0, 0.0]
+        for _ in range(steps):
+            rig.step()
+            volts = rig.simulator.applied_volts
+            sums[0] += volts[0]
+            sums[1] += volts[1]
+        self._mean_v = (sums[0] / steps, sums[1] / steps)
+
+    def read(self, t_s):
+        """Return the measurement of t_k with the volts of the period before it."""
+        meas = super().read(t_s)
+        if self._mean_v is None:
+            return meas
+        return dataclasses.replace(meas, applied_volts=self._mean_v)
+
+
 def _run_one(job):
     name, rate_hz, io, seed, duration_s, loop_config = job
     params = default_vehicle_params()
@@ -72,12 +103,14 @@ def _run_one(job):
     true_tilt = io == 'true_tilt'
     period_s = 1.0 / rate_hz
     dt_s = physics_dt_s(period_s)
+    plant = PlantConfig(dt_s=dt_s) if abs(dt_s - PHYSICS_DT_S) > 1e-12 else None
     plant_io = None
-    if abs(dt_s - PHYSICS_DT_S) > 1e-12:
-        plant = PlantConfig(dt_s=dt_s)
+    if io == 'exact_volts':
+        plant_io = ExactVoltsRig(params, seed, plant=plant)
+    elif plant is not None:
         plant_io = (SimulatorIo(params, seed, ideal=True, plant=plant) if io == 'ideal'
                     else RigIo(params, seed, plant=plant))
-    result = run_scenario(scenario, params, 'lqr', 'rig' if true_tilt else io, seed,
+    result = run_scenario(scenario, params, 'lqr', 'ideal' if io == 'ideal' else 'rig', seed,
                           loop_config=loop_config, period_s=period_s,
                           true_tilt=true_tilt, plant_io=plant_io)
     metrics = {key: result.metrics.get(key) for key in FIGURES}
@@ -147,6 +180,8 @@ def main(argv=None):
     parser.add_argument('--jobs', type=int, default=1, help='parallel runs (default 1)')
     parser.add_argument('--true-tilt', action='store_true',
                         help='also run the rig with the true tilt (diagnosis)')
+    parser.add_argument('--exact-volts', action='store_true',
+                        help='also run the rig with the volts really applied (diagnosis)')
     parser.add_argument('--json', default=DEFAULT_JSON)
     parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                         help='override a balance loop parameter in every run; repeatable')
@@ -157,7 +192,8 @@ def main(argv=None):
         parser.error(str(err))
     rates = sorted(float(r) for r in args.rates.split(','))
     names = [n for n in args.scenarios.split(',') if n]
-    paths = ('rig', 'ideal') + (('true_tilt',) if args.true_tilt else ())
+    paths = (('rig', 'ideal') + (('true_tilt',) if args.true_tilt else ())
+             + (('exact_volts',) if args.exact_volts else ()))
     seeds = [int(s) for s in args.seeds.split(',') if s]
     jobs = [(name, rate, io, seed, args.duration, loop_config) for name in names
             for rate in rates for io in paths for seed in seeds]
@@ -175,10 +211,12 @@ def main(argv=None):
     verdicts = judge(runs['rig'], rates)
     radii = {rate: _radius(rate) for rate in rates}
     keys = list(FIGURES) + ['fell']
-    extra = ' | true tilt: fell, max_tilt_deg' if args.true_tilt else ''
+    diagnoses = [io for io in ('true_tilt', 'exact_volts') if io in runs]
+    extra = ''.join(f' | {io.replace("_", " ")}: fell, max_tilt_deg, rms_tilt_deg'
+                    for io in diagnoses)
     print('| scenario | rate Hz | ' + ' | '.join(keys) + ' | floor (ideal) tracking_rms_deg'
           + extra + ' |')
-    print('|---|---|' + '---|' * (len(keys) + 1 + bool(args.true_tilt)))
+    print('|---|---|' + '---|' * (len(keys) + 1 + len(diagnoses)))
     for name in names:
         for rate in rates:
             m = runs['rig'][name][rate]
@@ -186,9 +224,10 @@ def main(argv=None):
                      else str(m[k]) for k in keys]
             floor = runs['ideal'][name][rate]['tracking_rms_deg']
             floor_text = f'{floor:.3f}' if _finite(floor) else '-'
-            if args.true_tilt:
-                oracle = runs['true_tilt'][name][rate]
-                floor_text += f' | {oracle["fell"]}, {oracle["max_tilt_deg"]:.2f}'
+            for io in diagnoses:
+                d = runs[io][name][rate]
+                floor_text += (f' | {d["fell"]}, {d["max_tilt_deg"]:.2f}, '
+                               f'{d["rms_tilt_deg"]:.3f}')
             print(f'| {name} | {rate:.0f} | ' + ' | '.join(cells) + f' | {floor_text} |')
     chosen = None
     for rate in rates:
