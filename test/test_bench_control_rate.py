@@ -13,7 +13,7 @@ SPEC.loader.exec_module(bench)
 
 
 def _figures(**values):
-    out = {key: None for key in bench.FIGURES}
+    out = dict.fromkeys(bench.FIGURES)
     out.update(values)
     out.setdefault('fell', False)
     return out
