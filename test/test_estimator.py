@@ -173,3 +173,31 @@ def test_input_noise_widens_the_filter_and_is_checked(params):
     assert unsure.last.theta_var > 2.0 * quiet.last.theta_var
     with pytest.raises(ValueError, match='input_noise_v'):
         TiltEstimator(params, 0.005, EstimatorConfig(input_noise_v=-0.1))
+
+
+@pytest.mark.parametrize('period_s', [0.005, 0.01])
+def test_md25_model_is_unsure_of_its_volts_only_while_they_move(params, period_s):
+    cfg = {'input_model': 'md25_ticks', 'wheel_accel_noise': 0.01, 'offset_walk_v': 0.01,
+           'friction_feedforward': False}
+    steady = TiltEstimator(params, period_s, EstimatorConfig(**cfg))
+    stepped = TiltEstimator(params, period_s, EstimatorConfig(**cfg))
+    for est in (steady, stepped):
+        est.reset(0.0, (0.0, 0.0))
+    for _ in range(200):
+        steady.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+        stepped.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+
+    def wheel_rate_var_ratio():
+        # The common filter's wheel rate variance, the state the volts drive first.
+        return stepped._kc.p[2, 2] / steady._kc.p[2, 2]
+
+    assert wheel_rate_var_ratio() == pytest.approx(1.0)
+    ratios = []
+    for _ in range(40):
+        steady.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+        stepped.update((0.0, 9.81), (0.0, 0.0), (0.5, 0.5), 0.0)
+        ratios.append(wheel_rate_var_ratio())
+    # While the tick phases disagree on how much of the step arrived, the filter is
+    # less sure; once every phase applies it, the spread is gone and so is the doubt.
+    assert max(ratios[:3]) > 1.5
+    assert ratios[-1] == pytest.approx(1.0, abs=0.05)
