@@ -300,7 +300,7 @@ def test_lqr_tracks_the_ideal_sine_and_settles_the_ideal_step(params):
 def test_lqr_step_heading_does_not_overshoot_while_the_pitch_mode_rocks(params, seed):
     # At these seeds the pitch mode's rocking breaks one wheel free before the other
     # right after the heading step; an integral left pushing toward the passed target
-    # drove the heading 10-12 % beyond its band (doc/decisions/yaw-integral.md).
+    # drove the heading beyond its band (doc/decisions/yaw-integral.md).
     step = run_scenario(build_scenario('step', params, duration_s=6.0), params,
                         controller='lqr', io='rig', seed=seed)
     assert step.metrics['heading_overshoot_pct'] < 5.0

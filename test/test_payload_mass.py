@@ -4,8 +4,9 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
-from twowheel_ros.control import gain_design
+from twowheel_ros.control import gain_design  # noqa: I100
 from twowheel_ros.control.control_loop import BalanceLoop
 from twowheel_ros.control.control_loop import design_for_payload
 from twowheel_ros.control.control_loop import Measurement
@@ -204,3 +205,15 @@ def test_a_design_that_fails_in_the_worker_is_reported_with_its_reason():
         assert redesign.pending_kg is None and redesign.take() is None
     finally:
         redesign.close()
+
+
+def test_twowheel_gains_tells_every_node_the_payload_mass_and_refuses_one_out_of_range(
+        tmp_path, capsys):
+    out = tmp_path / 'gains.yaml'
+    assert gain_design.main(['--payload-mass', '0.9', '--out', str(out)]) == 0
+    doc = yaml.safe_load(out.read_text())
+    # The imu's filter must be told as well as the controller: one section for all.
+    assert doc['/**']['ros__parameters'] == {'payload_mass_kg': 0.9}
+    assert 'payload_mass_kg' not in doc['balance_controller']['ros__parameters']
+    assert gain_design.main(['--payload-mass', '9']) == 2
+    assert 'payload_mass_kg' in capsys.readouterr().err

@@ -29,6 +29,7 @@ import yaml
 from twowheel_ros.control import controllers  # noqa: I100
 from twowheel_ros.control import sensing_limit
 from twowheel_ros.control.estimator import TiltEstimator
+from twowheel_ros.control.loop_params import payload_mass_spec
 from twowheel_ros.control.loop_params import schedules_to_params
 from twowheel_ros.control.period import CONTROL_PERIOD_S
 from twowheel_ros.devices.md25.output import RAMP_TICK_S as MD25_TICK_S
@@ -664,7 +665,7 @@ def main(argv=None):
                              'e.g. common_rate_v_per_s=30); repeatable')
     parser.add_argument('--payload-mass', type=float, default=None, metavar='KG',
                         help='design for this payload mass instead of the vehicle '
-                             "file's (written as payload_mass_kg with the gains)")
+                             "file's (written as payload_mass_kg for every node, /**)")
     parser.add_argument('--limit', action='store_true',
                         help='print the LQG floor of the common wheel RMS and the tilt RMS '
                              'under the sensor models of the vehicle file (and quieter ones) '
@@ -680,6 +681,7 @@ def main(argv=None):
     try:
         params = load_vehicle_params(args.vehicle or default_vehicle_params_path())
         if args.payload_mass is not None:
+            payload_mass_spec(params).validate(args.payload_mass)
             params = params.replace(payload_mass=args.payload_mass)
         weights = parse_weight_settings(args.weight)
         schedule = design_schedule(params, args.points, weights, period_s=args.period)
@@ -725,10 +727,11 @@ def main(argv=None):
           f'of payload; no ticks, no delay), the tracking gains keep the pitch mode stable '
           f'for a true payload mass x {_scale_text(low, "0.05")} to x '
           f'{_scale_text(high, "4")}')
-    ros_params = schedule_params(schedule, recovery)
+    doc = {'balance_controller': {'ros__parameters': schedule_params(schedule, recovery)}}
     if args.payload_mass is not None:
-        ros_params['payload_mass_kg'] = float(args.payload_mass)
-    doc = {'balance_controller': {'ros__parameters': ros_params}}
+        # Every node with a tilt filter must be told (the imu's filter matters most).
+        doc = {'/**': {'ros__parameters': {'payload_mass_kg': float(args.payload_mass)}},
+               **doc}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
     if args.out:
         with open(args.out, 'w', encoding='utf-8') as stream:

@@ -85,7 +85,7 @@ def payload_mass_spec(vehicle):
         'payload_mass_kg', vehicle.payload_mass,
         'payload mass the tilt filter (and the lqr gains of balance_controller) are '
         'designed for (default: payload.mass of the vehicle file; at most what the '
-        'actuator holds up); a change is designed off the loop, seconds of CPU',
+        'actuator holds up); a change is designed off the loop',
         'kg', PAYLOAD_MASS_MIN_KG, payload_mass_max_kg(vehicle))
 
 

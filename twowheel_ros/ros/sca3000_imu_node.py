@@ -22,8 +22,8 @@ graph's imu/data equals the loop's estimate for the same samples and volts.
 
 The filter predicts the body's accelerations from the payload mass it is built for,
 and that mass decides whether the robot balances more than the controller's does:
-`payload_mass_kg` (the controller's parameter, same spec; config/robot.yaml sets it
-for both in its `/**` section) builds it for the payload carried. At start it is
+`payload_mass_kg` (the controller's parameter, same spec; config/robot.yaml shows,
+commented, a `/**` section that sets it for both) builds it for the payload carried. At start it is
 built before the first sample; a change at run time is designed in a process of its
 own while the old filter runs, and taken between two samples, the estimate carried
 over. `diagnostics` shows the mass in force (`payload_mass_kg`) and the design's
