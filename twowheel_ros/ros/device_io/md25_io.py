@@ -48,9 +48,10 @@ DEFAULT_DEADLINE_FRACTION = 0.8
 
 # Parameters the MD25 part reads, shared by md25_driver and sim (which uses a subset).
 MD25_IO_PARAMS = (
+    # At least ten periods: a command's sample is already a period or two old on arrival.
     ParamSpec('command_timeout', 0.25, 'no fresh wheel_cmd within this: 0 V and a WARN; '
               'a wheel_cmd that answers a sample older than this is refused',
-              's', 0.01, 10.0),
+              's', 0.05, 10.0),
     ParamSpec('max_voltage', 12.0, 'largest |wheel_cmd| accepted; larger is rejected',
               'V', 0.0, 24.0),
     ParamSpec('counts_per_rev', 0, 'encoder counts per wheel revolution: 0 = '
