@@ -38,12 +38,11 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
 
+from twowheel_ros.ros.infra.polled_input import callback_args
 from twowheel_ros.ros.infra.polled_input import is_polled
-
-_MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
+from twowheel_ros.ros.infra.polled_input import take_message
 
 
 class LeanExecutor(SingleThreadedExecutor):
@@ -172,17 +171,9 @@ class LeanExecutor(SingleThreadedExecutor):
         self._run(tmr.callback)
 
     def _run_subscription(self, sub):
-        try:
-            with sub.handle:
-                msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
-        except InvalidHandle:
-            return
-        if msg_info is None:
-            return
-        if sub._callback_type is _MESSAGE_ONLY:
-            self._run(sub.callback, msg_info[0])
-        else:
-            self._run(sub.callback, *msg_info)
+        msg_info = take_message(sub)
+        if msg_info is not None:
+            self._run(sub.callback, *callback_args(sub, msg_info))
 
     def _run_service(self, srv):
         try:

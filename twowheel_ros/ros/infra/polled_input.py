@@ -39,6 +39,20 @@ def is_polled(subscription):
     return getattr(subscription, _POLLED_ATTR, False)
 
 
+def take_message(subscription):
+    """Return rclpy's (message, info) of the next waiting message, or None (none, or gone)."""
+    try:
+        with subscription.handle:
+            return subscription.handle.take_message(subscription.msg_type, subscription.raw)
+    except InvalidHandle:
+        return None
+
+
+def callback_args(subscription, msg_info):
+    """Return the arguments of `subscription`'s callback for a taken (message, info)."""
+    return (msg_info[0],) if subscription._callback_type is _MESSAGE_ONLY else msg_info
+
+
 class PolledInputs:
     """A node's inputs that are taken at its tick, in the order they were subscribed."""
 
@@ -70,16 +84,9 @@ class PolledInputs:
         taken = 0
         for sub, most in self._subscriptions:
             for _ in range(most):
-                try:
-                    with sub.handle:
-                        msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
-                except InvalidHandle:
-                    break
+                msg_info = take_message(sub)
                 if msg_info is None:
                     break
                 taken += 1
-                if sub._callback_type is _MESSAGE_ONLY:
-                    sub.callback(msg_info[0])
-                else:
-                    sub.callback(*msg_info)
+                sub.callback(*callback_args(sub, msg_info))
         return taken
