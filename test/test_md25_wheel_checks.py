@@ -78,7 +78,8 @@ def test_md25_io_safe_stops_on_a_stuck_left_encoder(fake_node):
     assert {v.key: v.value for v in status.values}['stuck_encoder_events'] == '1'
 
 
-def test_md25_io_safe_stops_on_a_motor_lead_off(fake_node):
+def _drive_with_the_left_lead_off(fake_node):
+    """Drive both wheels at 6 V with no current on the left; stop at the fault."""
     emulator, io = _io(fake_node)
     io.on_wheel_cmd(conversions.wheel_cmd_msg(6.0, 6.0))
     for k in range(200):
@@ -88,6 +89,11 @@ def test_md25_io_safe_stops_on_a_motor_lead_off(fake_node):
         io.cycle(None, emulator.t_s)
         if io.faulted:
             break
+    return emulator, io
+
+
+def test_md25_io_safe_stops_on_a_motor_lead_off(fake_node):
+    emulator, io = _drive_with_the_left_lead_off(fake_node)
     assert io.faulted and 'left motor lead off' in io.fault_reason
     # The I2C burst reads the currents every cycle: found 0.1 s after the first drive.
     assert emulator.t_s <= 0.1 + 3 * PERIOD_S
@@ -96,15 +102,7 @@ def test_md25_io_safe_stops_on_a_motor_lead_off(fake_node):
 
 
 def test_a_lead_off_stop_latches_past_the_reconnect_period(fake_node):
-    emulator, io = _io(fake_node)
-    io.on_wheel_cmd(conversions.wheel_cmd_msg(6.0, 6.0))
-    for k in range(200):
-        emulator.set_currents(0.0, 0.5)
-        emulator.set_encoders(2 * k, 2 * k)
-        emulator.advance(PERIOD_S)
-        io.cycle(None, emulator.t_s)
-        if io.faulted:
-            break
+    emulator, io = _drive_with_the_left_lead_off(fake_node)
     assert io.faulted and 'latched' in io.fault_reason
     # A bus fault would reconnect after reconnect_period and drive the command again.
     for _ in range(round(3.0 * io.settings['reconnect_period'] / PERIOD_S)):

@@ -78,16 +78,21 @@ def test_stuck_limit_one_is_refused_at_configuration():
         make_connect(values, 'd01')
 
 
-def test_a_short_miso_dropout_is_back_in_the_estimate_on_the_first_sample_after_it(fake_node):
-    emulator = Sca3000Emulator('d01')
-    emulator.set_sample(3, -2, round(emulator.counts_per_g))
-    delays = []
-
+def _recording_connect(emulator, delays):
+    """Return an ImuIo connect on `emulator` that appends each start-up delay it is given."""
     def connect(startup_delay_s=None):
         delays.append(startup_delay_s)
         driver = Sca3000Driver(emulator.spi_device(), variant='d01', sleep=lambda s: None)
         driver.initialise(startup_delay_s=startup_delay_s, check_at_rest=False)
         return driver
+    return connect
+
+
+def test_a_short_miso_dropout_is_back_in_the_estimate_on_the_first_sample_after_it(fake_node):
+    emulator = Sca3000Emulator('d01')
+    emulator.set_sample(3, -2, round(emulator.counts_per_g))
+    delays = []
+    connect = _recording_connect(emulator, delays)
 
     params = default_vehicle_params()
     settings = {spec.name: spec.default for spec in IMU_IO_PARAMS}
@@ -113,12 +118,7 @@ def test_a_short_miso_dropout_is_back_in_the_estimate_on_the_first_sample_after_
 def test_stuck_registers_get_no_quick_reconnect_that_would_fuse_them_again(fake_node):
     emulator, _ = _rig()
     connects = []
-
-    def connect(startup_delay_s=None):
-        connects.append(startup_delay_s)
-        driver = Sca3000Driver(emulator.spi_device(), variant='d01', sleep=lambda s: None)
-        driver.initialise(startup_delay_s=startup_delay_s, check_at_rest=False)
-        return driver
+    connect = _recording_connect(emulator, connects)
 
     settings = {spec.name: spec.default for spec in IMU_IO_PARAMS}
     io = ImuIo(fake_node, connect, TiltEstimator(default_vehicle_params(), 0.005), settings,
