@@ -20,8 +20,8 @@ import sys
 
 # The seed list is read as settings_seeds.py reads it (this folder is on the path).
 from settings_seeds import parse_seeds
+from settings_seeds import parse_variants
 from twowheel_ros.model.vehicle import default_vehicle_params
-from twowheel_ros.scenarios.runner import parse_loop_settings
 from twowheel_ros.scenarios.runner import search_push
 
 
@@ -42,8 +42,7 @@ def main(argv=None):
     params = default_vehicle_params()
     seeds = parse_seeds(args.seeds)
     try:
-        variants = [('defaults', {})] + [(text, parse_loop_settings(text.split()))
-                                         for text in args.variant]
+        variants = parse_variants(args.variant)
     except ValueError as err:
         parser.error(str(err))
     tilt = 'true tilt' if args.true_tilt else 'estimated tilt'

@@ -35,6 +35,15 @@ def parse_seeds(text):
     return [int(part) for part in text.split(',') if part.strip()]
 
 
+def parse_variants(texts):
+    """
+    Return [(label, loop overrides)]: the defaults, then each space-separated variant.
+
+    Raises ValueError with the reason for a setting the loop does not have.
+    """
+    return [('defaults', {})] + [(text, parse_loop_settings(text.split())) for text in texts]
+
+
 def main(argv=None):
     """Run every variant on every seed and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -56,8 +65,7 @@ def main(argv=None):
     keys = [k for k in args.keys.split(',') if k]
     seeds = parse_seeds(args.seeds)
     try:
-        variants = [('defaults', {})] + [(text, parse_loop_settings(text.split()))
-                                         for text in args.variant]
+        variants = parse_variants(args.variant)
     except ValueError as err:
         parser.error(str(err))
     scenario = build_scenario(args.scenario, params, duration_s=args.duration)
