@@ -104,3 +104,53 @@ def test_raw_reader_hands_the_view_and_drops_bad_bytes():
     callback(b'\x00\x01')
     assert [tuple(view.data) for view in got] == [(3.0, 4.0)]
     assert len(warnings) == 1 and 'not a CDR message' in warnings[0]
+
+
+def _joint_state_fields(view):
+    return ((view.header.stamp.sec, view.header.stamp.nanosec), view.header.frame_id,
+            tuple(view.name), tuple(view.position), tuple(view.velocity), tuple(view.effort))
+
+
+def test_messages_of_a_structure_read_before_give_their_own_values():
+    # The second message of each pair has the first one's structure (lengths, counts),
+    # other numbers and other text of the same length: it is read from the kept layout.
+    first = JointState(name=['wheel_l', 'wheel_r'], position=[1.0, 2.0], velocity=[3.0, 4.0])
+    first.header.frame_id = 'base'
+    second = JointState(name=['wheel_a', 'wheel_b'], position=[-1.5, 7.0],
+                        velocity=[0.25, -9.0])
+    second.header.frame_id = 'body'
+    second.header.stamp = STAMP
+    for msg in (first, second, first):
+        assert _joint_state_fields(cdr_reader.joint_state(serialize_message(msg))) == (
+            (msg.header.stamp.sec, msg.header.stamp.nanosec), msg.header.frame_id,
+            tuple(msg.name), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+    for sec in (1, 2):
+        stamp = conversions.stamp_from_ns(sec * 1_000_000_000 + 123)
+        msg = conversions.wheel_cmd_msg(sec * 1.5, -sec, stamp)
+        view = cdr_reader.float64_multi_array(serialize_message(msg))
+        assert view.layout.dim[0].label == msg.layout.dim[0].label
+        assert list(view.data) == list(msg.data)
+        assert conversions.wheel_cmd_sample_ns(view) == sec * 1_000_000_000 + 123
+    for theta in (0.05, -0.2):
+        msg = conversions.imu_estimate_msg(STAMP, 'imu_link', theta, 0.3, 1e-4, 2e-3)
+        view = cdr_reader.imu(serialize_message(msg))
+        assert conversions.tilt_from_imu(view) == conversions.tilt_from_imu(msg)
+
+
+def test_a_message_of_the_same_length_and_another_structure_is_read_in_full():
+    # Names 'ab', 'c' and 'a', 'bc': one length, other string lengths.
+    msgs = [JointState(name=names, position=[1.0, 2.0]) for names in (['ab', 'c'], ['a', 'bc'])]
+    data = [serialize_message(msg) for msg in msgs]
+    assert len(data[0]) == len(data[1])
+    for msg, raw in zip(msgs, data):
+        assert list(cdr_reader.joint_state(raw).name) == list(msg.name)
+
+
+def test_bad_text_in_a_structure_read_before_is_refused():
+    msg = JointState(name=['wheel_l'], position=[1.0])
+    data = serialize_message(msg)
+    cdr_reader.joint_state(data)
+    bad = bytearray(data)
+    bad[data.index(b'wheel_l')] = 0xff
+    with pytest.raises(ValueError, match='not UTF-8'):
+        cdr_reader.joint_state(bytes(bad))
