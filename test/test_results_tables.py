@@ -110,3 +110,25 @@ def test_prose_around_the_tables_stays_and_a_stale_table_is_found(tmp_path):
     assert 'A word of prose.' in text
     assert '| step | lqr | graph | no | 1.25 | 3.5 | 0.432 | 2.5 |' in text
     assert tool.main(['--check', '--repo', str(repo)]) == 0
+
+
+def test_the_cpu_table_puts_each_robot_graph_beside_its_ros_floor():
+    def run(pct, ms):
+        return {'total_cpu_pct_at_rate': pct, 'total_ms_per_period': ms,
+                'control_steps_per_s': 200.0,
+                'processes': {'composed': {'own_pct': pct / 2.0}}}
+
+    data = {'command': 'bench/perf/bench_cpu_graph.py', 'commit': 'abc123', 'cpu_count': 2,
+            'baseline': 'def456',
+            'results': {'robot-composed': run(20.0, 1.0),
+                        'baseline-robot-composed': run(24.0, 1.2),
+                        'sim-composed': run(25.0, 1.25)},
+            'floor_ratios': {'robot-composed': {'floor': 'floor-robot-composed',
+                                                'floor_cpu_pct_at_rate': 5.0,
+                                                'floor_ms_per_period': 0.25,
+                                                'ratio_at_rate': 4.0}}}
+    lines = _tool().cpu_graph_tables(data, 'doc/data/cpu_graph.json')['cpu-graph'][1]
+    rows = [line for line in lines if line.startswith('| robot, composed')
+            or line.startswith('| sim, composed')]
+    assert rows == ['| robot, composed | 24 | 20 | 1 | 10 | 5 | 0.25 | 4 | 200 | 20 |',
+                    '| sim, composed | - | 25 | 1.25 | 12.5 | - | - | - | 200 | - |']

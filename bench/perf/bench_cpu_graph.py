@@ -2,18 +2,21 @@
 Benchmark: CPU per node of the robot graph (emulators) and of the sim graph.
 
     .venv/bin/python bench/perf/bench_cpu_graph.py [--seconds S] [--warmup S]
-        [--configs robot,robot-composed,sim,sim-composed] [--baseline REV]
+        [--configs robot,robot-composed,sim,sim-composed,floor-robot,...] [--baseline REV]
         [--repeat N] [--no-split] [--quick] [--json PATH]
 
 Each configuration is one `twowheel_bringup` run without wheel_trajectory: `robot`
 with the three hardware nodes on their in-process emulators (`transport: emulator`),
 `sim` with the simulator; `-composed` runs `twowheel_bringup --composed` (every node
-in one process). `--baseline REV` also runs `baseline-<configuration>` for each one: the
-same command on the package as it was at git revision REV (exported with `git
-archive` to a temporary folder put first on PYTHONPATH, with its own config files),
-interleaved with the others, so that before and after stand side by side in one
-run. `--repeat N` runs every configuration N times, in turn, and reports each
-process's median.
+in one process). `floor-robot` and `floor-robot-composed` run the robot graph's ROS
+floor (`ros_floor_graph.py`, next to this script): the same nodes, topics, rates, QoS
+and message bytes with none of the nodes' own work; each robot configuration (and its
+baseline) is reported over its floor (the ratio of their CPU at the nominal rate).
+`--baseline REV` also runs `baseline-<configuration>` for each graph: the same command
+on the package as it was at git revision REV (exported with `git archive` to a
+temporary folder put first on PYTHONPATH, with its own config files), interleaved
+with the others, so that before and after stand side by side in one run. `--repeat N`
+runs every configuration N times, in turn, and reports each process's median.
 
 CPU of a process = utime + stime of /proc/<pid>/stat (all its threads) over the
 window that starts `--warmup` s after start-up; it is the process's own CPU time,
@@ -61,9 +64,15 @@ CONFIGS = {
     'robot-composed': ('robot', True),
     'sim': ('sim', False),
     'sim-composed': ('sim', True),
+    # The robot graph's ROS floor (ros_floor_graph.py): its nodes without their work.
+    'floor-robot': ('floor', False),
+    'floor-robot-composed': ('floor', True),
 }
 DEFAULT_CONFIGS = tuple(CONFIGS)
-BASELINE_CONFIGS = {f'baseline-{name}': config for name, config in CONFIGS.items()}
+# The floor runs no project code: it has no baseline of its own.
+BASELINE_CONFIGS = {f'baseline-{name}': config for name, config in CONFIGS.items()
+                    if config[0] != 'floor'}
+FLOOR_SCRIPT = os.path.join(HERE, 'ros_floor_graph.py')
 
 
 SITECUSTOMIZE = """
@@ -163,9 +172,12 @@ threading.Thread(target=_snapshots, daemon=True).start()
 def _node_name(pid):
     with open(f'/proc/{pid}/cmdline', 'rb') as src:
         args = src.read().decode(errors='replace').split('\0')
-    for arg in args:
+    for i, arg in enumerate(args):
         if arg.startswith('__node:='):
             return arg.split(':=', 1)[1]
+        if arg == '--node' and i + 1 < len(args):
+            # A separate process of the floor graph.
+            return args[i + 1]
     return None
 
 
@@ -194,6 +206,8 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
     with tempfile.TemporaryDirectory() as folder:
         argv = [bringup, '--no-trajectory']
+        if variant == 'floor':
+            argv = [sys.executable, FLOOR_SCRIPT]
         if variant == 'sim':
             argv.append('--sim')
         else:
@@ -231,7 +245,7 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
             time.sleep(1.0)
         finally:
             graph_process.stop_group(proc, grace_s=20.0)
-        rate_hz = _control_rate_hz(variant, tree)
+        rate_hz = _control_rate_hz('robot' if variant == 'floor' else variant, tree)
         result = {'variant': variant, 'composed': composed, 'tree': tree,
                   'control_rate_hz': rate_hz, 'window_s': wall_s, 'processes': {},
                   'nodes': {}}
@@ -256,13 +270,16 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
                     'own_pct': 100.0 * own_s / wall_s,
                     'own_ms_per_period': 1e3 * own_s / wall_s / rate_hz,
                     'publish_pct': 100.0 * pub_s / wall_s}
-            for topic, count in snap1['topics'].items():
+            published = {topic: (count - snap0['topics'].get(topic, 0)) / wall_s
+                         for topic, count in snap1['topics'].items()}
+            for topic, per_s in published.items():
                 if topic.endswith('/wheel_cmd'):
-                    steps += count - snap0['topics'].get(topic, 0)
+                    steps += per_s * wall_s
             proc_s = snap1['process_cpu_s'] - snap0['process_cpu_s']
             result['processes'][names[pid]].update({
                 'own_pct': 100.0 * own_total / wall_s,
-                'ros_pct': 100.0 * (proc_s - own_total) / wall_s})
+                'ros_pct': 100.0 * (proc_s - own_total) / wall_s,
+                'published_per_s': published})
         # The steps the loop made (wheel_cmd published) in the window: under load a
         # timer may skip periods, and the cost per period is per step taken.
         result['control_steps_per_s'] = steps / wall_s if split else None
@@ -274,6 +291,29 @@ def run_config(name, seconds_s, warmup_s, split, baseline_tree=None):
         # What the graph would take holding the full rate (a loaded run skips periods).
         result['total_cpu_pct_at_rate'] = result['total_ms_per_period'] * rate_hz / 10.0
         return result
+
+
+def floor_of(name):
+    """Return the floor configuration of a configuration (None for the sim graph)."""
+    base = name[len('baseline-'):] if name.startswith('baseline-') else name
+    if CONFIGS.get(base, ('',))[0] != 'robot':
+        return None
+    return 'floor-' + base
+
+
+def floor_ratios(results):
+    """Return {configuration: its CPU over its ROS floor's} for those run with their floor."""
+    out = {}
+    for name, res in results.items():
+        floor = results.get(floor_of(name) or '')
+        if floor is None:
+            continue
+        out[name] = {'floor': floor_of(name),
+                     'floor_cpu_pct_at_rate': floor['total_cpu_pct_at_rate'],
+                     'floor_ms_per_period': floor['total_ms_per_period'],
+                     'ratio_at_rate': (res['total_cpu_pct_at_rate']
+                                       / floor['total_cpu_pct_at_rate'])}
+    return out
 
 
 def table(results):
@@ -354,6 +394,9 @@ def main(argv=None):
                                                        for res in done]
         results[name].pop('tree')
     print(table(results))
+    floors = floor_ratios(results)
+    for name, entry in floors.items():
+        print(f'  {name}: {entry["ratio_at_rate"]:.2f} times its ROS floor ({entry["floor"]})')
     figures = perf_output.Figures('bench_cpu_graph', {
         'seconds': args.seconds, 'repeat': args.repeat, 'baseline': args.baseline})
     for name, res in results.items():
@@ -363,6 +406,9 @@ def main(argv=None):
         figures.add('graph CPU per control step', res['total_ms_per_period'], 'ms', name)
         if res['control_steps_per_s'] is not None:
             figures.add('control steps', res['control_steps_per_s'], 'per s', name)
+        if name in floors:
+            figures.add('graph CPU over its ROS floor', floors[name]['ratio_at_rate'], 'x',
+                        name)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'cpu_graph', 'commit': provenance.commit(ROOT) or 'unknown',
@@ -370,7 +416,8 @@ def main(argv=None):
                    'baseline': args.baseline,
                    'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
-                   'cpu_count': os.cpu_count(), 'results': results}, out, indent=2)
+                   'cpu_count': os.cpu_count(), 'results': results,
+                   'floor_ratios': floors}, out, indent=2)
         out.write('\n')
     print(f'wrote {args.json}')
     return 0
