@@ -405,7 +405,8 @@ class TiltEstimator:
         payload_q_m: the payload stroke (m), which selects the model.
         """
         cfg = self.config
-        v_l, v_r = (float(v) for v in applied_volts)
+        v_l, v_r = applied_volts
+        v_l, v_r = float(v_l), float(v_r)
         if not (math.isfinite(v_l) and math.isfinite(v_r)):
             raise ValueError(f'applied_volts must be finite, got {applied_volts}')
         spread = None
@@ -419,9 +420,11 @@ class TiltEstimator:
         f_c, f_d = self._friction_inputs((v_l, v_r), q)
         u_c = 0.5 * (v_l + v_r) + f_c
         u_d = 0.5 * (v_r - v_l) + f_d
+        if wheel_rel_rad is not None:
+            rel_l, rel_r = wheel_rel_rad
+            rel_l, rel_r = float(rel_l), float(rel_r)
         if wheel_rel_rad is not None and not self._have_encoders:
             # First encoder sample: anchor the wheel angles on it rather than on zero.
-            rel_l, rel_r = (float(v) for v in wheel_rel_rad)
             self._kc.x[0] = 0.5 * (rel_l + rel_r) + self._kc.x[1]
             self._kd.x[0] = 0.5 * (rel_r - rel_l)
             self._have_encoders = True
@@ -434,7 +437,6 @@ class TiltEstimator:
         self._kd.predict(phi_d, gam_d, u_d, qd_d)
         enc_ok = False
         if wheel_rel_rad is not None:
-            rel_l, rel_r = (float(v) for v in wheel_rel_rad)
             if math.isfinite(rel_l) and math.isfinite(rel_r):
                 r_enc = 0.5 * cfg.encoder_noise_rad ** 2
                 self._kc.update(self._h_enc_c, 0.0, 0.5 * (rel_l + rel_r), r_enc, None)
@@ -443,17 +445,18 @@ class TiltEstimator:
         accel_used = False
         sigma = float('nan')
         if accel_xz is not None:
-            fx, fz = (float(v) for v in accel_xz)
+            fx, fz = accel_xz
+            fx, fz = float(fx), float(fz)
             sat = cfg.accel_saturation_mps2
             if math.isfinite(fx) and math.isfinite(fz) and abs(fx) < sat and abs(fz) < sat:
                 sigma, accel_used = self._kc.update(h_acc, d_meas * u_c, fx,
                                                     cfg.accel_noise_mps2 ** 2,
                                                     cfg.innovation_gate_sigma)
         pc = self._kc.p
-        ok = bool(np.isfinite(self._kc.x).all() and np.isfinite(pc).all()
-                  and np.isfinite(self._kd.x).all())
         xc = self._kc.x.tolist()
         xd = self._kd.x.tolist()
+        ok = (all(map(math.isfinite, xc)) and bool(np.isfinite(pc).all())
+              and all(map(math.isfinite, xd)))
         est = TiltEstimate(
             theta_rad=xc[1], rate_rad_s=xc[3],
             theta_var=pc.item(1, 1), rate_var=pc.item(3, 3),
