@@ -149,6 +149,11 @@ def read_address(reg):
     return (reg << 2) | READ_FLAG
 
 
+# The read frames of the registers read every sample, built once (_xfer sends a copy).
+_READ_FRAMES = {}
+_READ_FRAME_BYTES_KEPT = 8
+
+
 def write_address(reg):
     """Return the address byte that starts a write of register `reg`."""
     _check_reg(reg)
@@ -336,7 +341,12 @@ class Sca3000Driver:
         return list(reply)
 
     def _raw_read(self, reg, count):
-        return self._xfer([read_address(reg)] + [0] * count)[1:]
+        frame = _READ_FRAMES.get((reg, count))
+        if frame is None:
+            frame = (read_address(reg),) + (0,) * count
+            if count <= _READ_FRAME_BYTES_KEPT:
+                _READ_FRAMES[(reg, count)] = frame
+        return self._xfer(frame)[1:]
 
     def _raw_write(self, reg, value):
         if not isinstance(value, int) or not 0 <= value <= 0xFF:

@@ -267,7 +267,7 @@ class Sca3000Emulator:
         return self._frozen
 
     def _read_sequence(self, start, count, status):
-        counts = self._data_counts()
+        counts = None
         acknowledged = False
         out = []
         for i in range(count):
@@ -277,6 +277,9 @@ class Sca3000Emulator:
                 continue
             axis = _DATA_AXIS.get(reg)
             if axis is not None:
+                if counts is None:
+                    # Read once per frame: the frame's bytes come from one sample.
+                    counts = self._data_counts()
                 msb, lsb = regs.encode_count(counts[axis])
                 out.append(msb if reg & 0x01 else lsb)
             elif reg == regs.REG_REVID:
