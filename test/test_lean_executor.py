@@ -325,3 +325,21 @@ def test_timers_run_in_node_order_and_late_ones_in_the_same_wake(ros_context):
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
+
+
+def test_graph_node_now_ns_is_the_node_clocks_time(ros_context):
+    from rclpy.time import Time
+
+    node = GraphNode('now_ns_probe', context=ros_context)
+    try:
+        before = node.get_clock().now().nanoseconds
+        now_ns = node.now_ns()
+        assert isinstance(now_ns, int)
+        assert before <= now_ns <= node.get_clock().now().nanoseconds
+        # Under ROS time (use_sim_time) it reads the /clock time, as now() does.
+        clock = node.get_clock()
+        clock._set_ros_time_is_active(True)
+        clock.set_ros_time_override(Time(nanoseconds=1_234_567_890))
+        assert node.now_ns() == clock.now().nanoseconds == 1_234_567_890
+    finally:
+        node.destroy_node()

@@ -559,7 +559,7 @@ class BalanceControllerNode(GraphNode):
             # Stepping on sample stamps: "now" is the newest sample's time.
             wheels = self.pairing.wheels
             return 0.0 if wheels is None else wheels[1] / NS_PER_S
-        return self.get_clock().now().nanoseconds / NS_PER_S
+        return self.now_ns() / NS_PER_S
 
     def _on_timer(self):
         self._inputs.take()

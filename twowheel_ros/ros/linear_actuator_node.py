@@ -26,6 +26,7 @@ from twowheel_ros.ros.device_io.actuator_io import ACTUATOR_IO_PARAMS
 from twowheel_ros.ros.device_io.actuator_io import ActuatorIo
 from twowheel_ros.ros.device_io.actuator_io import make_connect
 from twowheel_ros.ros.device_io.actuator_io import TRANSPORTS
+from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.node_main import run_node
 from twowheel_ros.ros.infra.params_decl import declare_params
@@ -92,18 +93,18 @@ class LinearActuatorNode(GraphNode):
                                f'stroke {scale.stroke_m * 1e3:.1f} mm')
 
     def _now_s(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.now_ns() * 1e-9
 
     def _tick(self):
         self._inputs.take()
-        now = self.get_clock().now()
-        now_s = now.nanoseconds * 1e-9
+        now_ns = self.now_ns()
+        now_s = now_ns * 1e-9
         if self.emulator is not None:
             # No physics here: the in-process board's step generator runs on node time.
             if self._last_tick_s is not None and now_s > self._last_tick_s:
                 self.emulator.advance(now_s - self._last_tick_s)
             self._last_tick_s = now_s
-        self.io.cycle(now.to_msg(), now_s)
+        self.io.cycle(conversions.stamp_from_ns(now_ns), now_s)
 
     def on_shutdown(self):
         """Brake the actuator to a stop (called by run_node on every exit path)."""

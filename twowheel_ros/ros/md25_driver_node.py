@@ -30,6 +30,7 @@ from twowheel_ros.ros.device_io.md25_io import make_connect
 from twowheel_ros.ros.device_io.md25_io import MD25_IO_PARAMS
 from twowheel_ros.ros.device_io.md25_io import Md25Io
 from twowheel_ros.ros.device_io.md25_io import TRANSPORTS
+from twowheel_ros.ros.infra import conversions
 from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.node_main import run_node
 from twowheel_ros.ros.infra.params_decl import declare_params
@@ -100,7 +101,7 @@ class Md25DriverNode(GraphNode):
             f'command_timeout {values["command_timeout"]:.3f} s')
 
     def _now_s(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.now_ns() * 1e-9
 
     def _set_param(self, name, value):
         self.values[name] = value
@@ -108,15 +109,15 @@ class Md25DriverNode(GraphNode):
 
     def _tick(self):
         self._inputs.take()
-        now = self.get_clock().now()
-        now_s = now.nanoseconds * 1e-9
+        now_ns = self.now_ns()
+        now_s = now_ns * 1e-9
         if self.emulator is not None:
             # The in-process board has no physics: advance its clock (ramp, 2 s
             # timeout) by the time that has passed.
             if self._last_tick_s is not None and now_s > self._last_tick_s:
                 self.emulator.advance(now_s - self._last_tick_s)
             self._last_tick_s = now_s
-        self.io.cycle(now.to_msg(), now_s, publish=self._joint_schedule.due(
+        self.io.cycle(conversions.stamp_from_ns(now_ns), now_s, publish=self._joint_schedule.due(
             now_s, self.values['joint_states_rate']))
 
     def on_shutdown(self):

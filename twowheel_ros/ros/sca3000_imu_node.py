@@ -136,7 +136,7 @@ class Sca3000ImuNode(GraphNode):
                                f'filter for a payload of {values["payload_mass_kg"]:g} kg')
 
     def _now_s(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.now_ns() * 1e-9
 
     def _set_param(self, name, value):
         self.values[name] = value
@@ -166,8 +166,8 @@ class Sca3000ImuNode(GraphNode):
 
     def _tick(self):
         self._inputs.take()
-        now = self.get_clock().now()
-        now_s = now.nanoseconds * 1e-9
+        now_ns = self.now_ns()
+        now_s = now_ns * 1e-9
         wheels = self._wheels
         if wheels is not None and now_s - self._wheels_s > self.values['sensor_timeout']:
             wheels = None
@@ -178,7 +178,7 @@ class Sca3000ImuNode(GraphNode):
         # voltage, as BalanceLoop assumes when it knows no battery reading.
         battery_v = self._battery_v
         volts = tuple(quantised_volts(v, battery_v) for v in volts)
-        stamp = now.to_msg()
+        stamp = conversions.stamp_from_ns(now_ns)
         self.io.sample(stamp, now_s, wheels, volts, self._payload_q)
         self.io.maybe_publish_diagnostics(stamp, now_s)
 

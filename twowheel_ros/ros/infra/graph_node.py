@@ -10,7 +10,9 @@ creates publishers and subscriptions (including rclpy's own `/parameter_events`
 publisher and the `/clock` subscription of `use_sim_time`) with
 `use_default_callbacks=False` unless the caller passes its own `event_callbacks`.
 Parameter services are untouched (parameters stay settable at run time) and so is the
-ROS contract (topics, types, QoS).
+ROS contract (topics, types, QoS). `now_ns()` reads the node's clock (ROS time under
+`use_sim_time`, as `get_clock().now()`) without building an rclpy `Time`, which the
+nodes would do several times a tick.
 
 What is lost: the log warning when a peer offers an incompatible QoS or type. Check
 a topic with `ros2 topic info --verbose <topic>`, or set the environment variable
@@ -50,6 +52,13 @@ class GraphNode(Node):
             event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
         return super().create_subscription(msg_type, topic, callback, qos_profile,
                                            event_callbacks=event_callbacks, **kwargs)
+
+    def now_ns(self):
+        """Return the node clock's time in ns: `get_clock().now().nanoseconds`, cheaper."""
+        # Clock.now() takes the same reading and wraps it in a Time object.
+        handle = self.get_clock().handle
+        with handle:
+            return handle.get_now().nanoseconds
 
 
 def heard(publisher):
