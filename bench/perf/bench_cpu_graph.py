@@ -367,7 +367,7 @@ def main(argv=None):
         parser.error('--repeat must be >= 1')
     order = []
     for name in names:
-        if args.baseline:
+        if args.baseline and f'baseline-{name}' in BASELINE_CONFIGS:
             order.append(f'baseline-{name}')
         order.append(name)
     load0 = os.getloadavg()[0]
