@@ -126,9 +126,10 @@ def test_the_cpu_table_puts_each_robot_graph_beside_its_ros_floor():
             'floor_ratios': {'robot-composed': {'floor': 'floor-robot-composed',
                                                 'floor_cpu_pct_at_rate': 5.0,
                                                 'floor_ms_per_period': 0.25,
-                                                'ratio_at_rate': 4.0}}}
+                                                'ratio_at_rate': 4.0},
+                             'baseline-robot-composed': {'ratio_at_rate': 4.8}}}
     lines = _tool().cpu_graph_tables(data, 'doc/data/cpu_graph.json')['cpu-graph'][1]
     rows = [line for line in lines if line.startswith('| robot, composed')
             or line.startswith('| sim, composed')]
-    assert rows == ['| robot, composed | 24 | 20 | 1 | 10 | 5 | 0.25 | 4 | 200 | 20 |',
-                    '| sim, composed | - | 25 | 1.25 | 12.5 | - | - | - | 200 | - |']
+    assert rows == ['| robot, composed | 24 | 20 | 1 | 10 | 5 | 0.25 | 4.8 | 4 | 200 | 20 |',
+                    '| sim, composed | - | 25 | 1.25 | 12.5 | - | - | - | - | 200 | - |']

@@ -203,15 +203,18 @@ def cpu_graph_tables(data, source):
             continue
         base = results.get(f'baseline-{key}') or {}
         own_pct = sum(proc['own_pct'] for proc in now['processes'].values())
-        floor = (data.get('floor_ratios') or {}).get(key) or {}
+        ratios = data.get('floor_ratios') or {}
+        floor = ratios.get(key) or {}
+        base_floor = ratios.get(f'baseline-{key}') or {}
         rows.append((label, fmt(base.get('total_cpu_pct_at_rate')),
                      fmt(now.get('total_cpu_pct_at_rate')), fmt(now['total_ms_per_period']),
                      fmt(own_pct), fmt(floor.get('floor_cpu_pct_at_rate')),
-                     fmt(floor.get('floor_ms_per_period')), fmt(floor.get('ratio_at_rate')),
+                     fmt(floor.get('floor_ms_per_period')),
+                     fmt(base_floor.get('ratio_at_rate')), fmt(floor.get('ratio_at_rate')),
                      fmt(now['control_steps_per_s']), fmt(target)))
     header = ('graph', f'baseline {data.get("baseline") or "-"}', 'now', 'ms per step now',
-              "nodes' own code now", 'ROS floor', 'floor ms per step', 'now / floor',
-              'steps/s', 'target')
+              "nodes' own code now", 'ROS floor', 'floor ms per step', 'baseline / floor',
+              'now / floor', 'steps/s', 'target')
     lines = [_bench_stamp(data, source), '',
              'CPU of the whole graph in % of one core at the nominal rate (ms of CPU per '
              'control step times the rate), median of the runs; the ROS floor is the same '

@@ -410,8 +410,11 @@ def main(argv=None):
             figures.add('graph CPU over its ROS floor', floors[name]['ratio_at_rate'], 'x',
                         name)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    # Before the output is opened: a committed output file being rewritten is no change
+    # to the code measured.
+    commit = provenance.commit(ROOT) or 'unknown'
     with open(args.json, 'w') as out:
-        json.dump({'bench': 'cpu_graph', 'commit': provenance.commit(ROOT) or 'unknown',
+        json.dump({'bench': 'cpu_graph', 'commit': commit,
                    'settings': figures.settings, 'figures': figures.rows,
                    'baseline': args.baseline,
                    'command': 'bench/perf/bench_cpu_graph.py ' + ' '.join(argv or sys.argv[1:]),

@@ -15,7 +15,8 @@ around its method (about 1 us of timing overhead per call):
   status) at t_k; `rig command`: the drivers writing the speeds and payload target;
 - `rig advance`: `SimRig.advance`, five 1 ms physics steps with the emulators.
 
-It prints the best of `--repeat` runs of each figure (ms per sample) and the best
+It prints the best of `--repeat` runs of each figure (ms per sample, wall and the
+thread's CPU time) and the best
 headless real-time factor of as many runs without the timing wrappers (`--quick`: 4 s
 runs). The lockstep target (>= 10x) leaves 0.5 ms per sample for all of it plus the
 two processes' ROS work. The machine is shared (2 cores): the load average is printed.
@@ -60,9 +61,11 @@ def measure(scenario_name, seconds, timed=True):
         for cls, name, original in originals:
             setattr(cls, name, original)
     samples = len(result.log)
-    # The wall time per sample (index 2 of the sums).
-    return {key: 1e3 * value[2] / samples for key, value in totals.items()}, \
-        result.real_time_factor
+    # The wall time per sample (index 2 of the sums), and the thread's CPU time (index 1),
+    # which other load on the machine changes less.
+    costs = {key: 1e3 * value[2] / samples for key, value in totals.items()}
+    costs.update({f'{key} CPU': 1e3 * value[1] / samples for key, value in totals.items()})
+    return costs, result.real_time_factor
 
 
 def main(argv=None):
@@ -88,7 +91,7 @@ def main(argv=None):
             best[key] = min(best.get(key, value), value)
         best_rtf = max(best_rtf, measure(args.scenario, args.seconds, timed=False)[1])
     for key, value in best.items():
-        print(f'  {key:12s} {value:.3f} ms per sample')
+        print(f'  {key:16s} {value:.3f} ms per sample')
         figures.add(f'{key} per sample (best)', value, 'ms')
     print(f'  real-time factor (best, untimed runs) {best_rtf:.2f}x, i.e. '
           f'{5.0 / best_rtf:.3f} ms per 5 ms sample')
