@@ -115,14 +115,15 @@ def estimator_config(vehicle, p):
         offset_walk_v=p['estimator_offset_walk_v'],
         input_noise_v=p['estimator_input_noise_v'],
         input_model=p['estimator_input_model'],
-        friction_feedforward=p['estimator_friction_feedforward'])
+        friction_feedforward=p['estimator_friction_feedforward'],
+        accel_corrects_rate_offset=p['estimator_accel_corrects_rate_offset'])
 
 
 def _estimator_key(cfg, design):
     # The settings a built filter depends on (those the vehicle gives stay the same).
     return (cfg.accel_noise_mps2, cfg.encoder_noise_rad, cfg.wheel_accel_noise,
             cfg.tilt_accel_noise, cfg.offset_walk_v, cfg.input_noise_v, cfg.input_model,
-            cfg.friction_feedforward, design.payload_mass)
+            cfg.friction_feedforward, cfg.accel_corrects_rate_offset, design.payload_mass)
 
 
 @dataclasses.dataclass

@@ -73,6 +73,10 @@ class EstimatorConfig:
     # Relative wheel rate (rad/s) below which a wheel counts as at rest.
     friction_smoothing_rad_s: float = 0.02
     innovation_gate_sigma: float = 6.0
+    # False: the accelerometer update leaves the tilt rate and the input offset to the
+    # model and the encoders (its gain on them is zeroed), so that a push's body
+    # acceleration cannot be read as an offset torque that tilts the body back.
+    accel_corrects_rate_offset: bool = True
     # Stroke grid of precomputed models (points over [0, stroke]).
     q_grid_points: int = 9
     initial_tilt_std_rad: float = 0.05
@@ -133,8 +137,13 @@ class _Kalman:
         self.x = phi @ self.x + gam_col * u
         self.p = phi @ self.p @ phi.T + qd
 
-    def update(self, h, y_pred_extra, y, r, gate_sigma):
-        """Update with y = h x + extra; return the innovation in sigmas or None if gated."""
+    def update(self, h, y_pred_extra, y, r, gate_sigma, gain_mask=None):
+        """
+        Update with y = h x + extra; return the innovation in sigmas and whether used.
+
+        `gain_mask` (0/1 per state) zeroes the gain on some states: a suboptimal gain,
+        whose covariance the Joseph form still gives exactly.
+        """
         p = self.p
         s = float(h @ p @ h + r)
         innov = y - (float(h @ self.x) + y_pred_extra)
@@ -142,6 +151,8 @@ class _Kalman:
         if gate_sigma is not None and abs(sigma) > gate_sigma:
             return sigma, False
         k = (p @ h) / s
+        if gain_mask is not None:
+            k = k * gain_mask
         self.x = self.x + k * innov
         # k[:, None] * v is np.outer(k, v), without its ravel and reshape calls.
         kcol = k[:, None]
@@ -220,6 +231,9 @@ class TiltEstimator:
         self._full_at_q = None
         self._h_enc_c = np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0])
         self._h_enc_d = np.array([1.0, 0.0, 0.0])
+        # The states the accelerometer update may correct: [c, theta, c', theta', u_off, f_x].
+        self._accel_mask = (None if cfg.accel_corrects_rate_offset
+                            else np.array([1.0, 1.0, 1.0, 0.0, 0.0, 1.0]))
         self.reset()
 
     # -- model matrices ---------------------------------------------------------------
@@ -448,7 +462,8 @@ class TiltEstimator:
             if math.isfinite(fx) and math.isfinite(fz) and abs(fx) < sat and abs(fz) < sat:
                 sigma, accel_used = self._kc.update(h_acc, d_meas * u_c, fx,
                                                     cfg.accel_noise_mps2 ** 2,
-                                                    cfg.innovation_gate_sigma)
+                                                    cfg.innovation_gate_sigma,
+                                                    self._accel_mask)
         pc = self._kc.p
         ok = bool(np.isfinite(self._kc.x).all() and np.isfinite(pc).all()
                   and np.isfinite(self._kd.x).all())

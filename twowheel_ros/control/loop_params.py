@@ -212,6 +212,10 @@ def loop_param_specs(vehicle, schedules):
                   'tilt filter: input offset random walk', 'V/sqrt(s)', 1e-6, 1e6),
         ParamSpec('estimator_friction_feedforward', EstimatorConfig.friction_feedforward,
                   'tilt filter: predict with the Coulomb friction'),
+        ParamSpec('estimator_accel_corrects_rate_offset',
+                  EstimatorConfig.accel_corrects_rate_offset,
+                  'tilt filter: the accelerometer update corrects the tilt rate and the '
+                  'input offset too (false: only the model and the encoders do)'),
         ParamSpec('estimator_input_noise_v', EstimatorConfig.input_noise_v,
                   'tilt filter: noise on the volts it predicts with (what it does not know '
                   'of the applied volts)', 'V rms', 0.0, 12.0),
