@@ -1,5 +1,6 @@
 """Tests of the tilt estimator against the simulator's ground truth and the naive tilt."""
 
+import copy
 import math
 
 import numpy as np
@@ -201,3 +202,33 @@ def test_md25_model_is_unsure_of_its_volts_only_while_they_move(params, period_s
     # less sure; once every phase applies it, the spread is gone and so is the doubt.
     assert max(ratios[:3]) > 1.5
     assert ratios[-1] == pytest.approx(1.0, abs=0.05)
+
+
+
+def _replay_estimator(params, rows, config):
+    est = TiltEstimator(params, PERIOD, config)
+    first = rows[0]
+    est.reset(naive_tilt(first['accel'][0], first['accel'][2]), first['wheel'])
+    for r in rows:
+        est.update((r['accel'][0], r['accel'][2]), r['wheel'], r['volts'], r['q'])
+    return est
+
+
+@pytest.mark.parametrize('corrects', [True, False])
+def test_accel_update_without_rate_offset_gain_leaves_them_to_the_model(params, rocking,
+                                                                        corrects):
+    est = _replay_estimator(params, rocking[:300],
+                            EstimatorConfig(accel_corrects_rate_offset=corrects))
+    row = rocking[300]
+    without = copy.deepcopy(est)
+    without.update(None, row['wheel'], row['volts'], row['q'])
+    # A sample 0.2 m/s^2 off what the filter predicts: an unexplained body acceleration.
+    est.update((row['accel'][0] + 0.2, row['accel'][2]), row['wheel'], row['volts'], row['q'])
+    moved = np.abs(est._kc.x - without._kc.x)
+    assert moved[1] > 1e-5
+    if corrects:
+        assert moved[3] > 1e-4 and moved[4] > 1e-3
+    else:
+        assert moved[3] == 0.0 and moved[4] == 0.0
+    p = est._kc.p
+    assert np.allclose(p, p.T) and np.linalg.eigvalsh(p).min() > 0.0
