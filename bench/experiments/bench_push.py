@@ -17,10 +17,11 @@ costs the estimate, not a score.
 
 `--trace` runs one push of `--impulse` N s (seed `--seed`, the last `--variant`) the
 way the runner does and writes, per control sample, the accelerometer's x reading, the
-true and estimated tilt and tilt rate, the filter's accelerometer innovation (in its
-predicted standard deviations), its input offset and the volts; it prints whether the
-body fell and the largest mean of `--window` successive innovations before the push
-and during it (what a detector on the innovation would have to tell apart).
+true and estimated tilt, tilt rate and common wheel rate, the filter's accelerometer
+innovation (in its predicted standard deviations), its input offset and the volts; it
+prints whether the body fell and the largest mean of `--window` successive innovations
+before the push and during it (what a detector on the innovation would have to tell
+apart).
 `--accel-ignored-s S` skips the accelerometer update over the first S seconds of the
 push: a diagnosis that is handed the push's timing, which the robot does not know.
 """
@@ -42,7 +43,8 @@ from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.runner import search_push
 
 TRACE_COLUMNS = ('t_s', 'force_n', 'accel_x_mps2', 'true_theta_deg', 'est_theta_deg',
-                 'true_rate_rad_s', 'est_rate_rad_s', 'innovation_sigma', 'accel_used',
+                 'true_rate_rad_s', 'est_rate_rad_s', 'true_common_rate_rad_s',
+                 'est_common_rate_rad_s', 'innovation_sigma', 'accel_used',
                  'input_offset_v', 'volts_left')
 
 
@@ -77,10 +79,11 @@ def trace_push(params, impulse_ns, seed, settings, accel_ignored_s=0.0):
         force = 0.0 if dist is None else dist.force_n
         plant_io.set_disturbance(force, runner._payload_height_m(params, truth.q[3]))
         est = loop.estimator.last
-        rows.append((t, force, meas.accel_mps2[0], math.degrees(truth.q[2]),
+        rows.append((round(t, 6), force, meas.accel_mps2[0], math.degrees(truth.q[2]),
                      math.degrees(est.theta_rad), truth.qd[2], est.rate_rad_s,
-                     est.innovation_sigma, int(est.accel_used), est.input_offset_v,
-                     out.volts_l))
+                     0.5 * (truth.qd[0] + truth.qd[1]),
+                     0.5 * (est.wheel_l_rate + est.wheel_r_rate), est.innovation_sigma,
+                     int(est.accel_used), est.input_offset_v, out.volts_l))
         fell = bool(loop.supervisor.tripped or (truth.on_roller and t >= scenario.startup_s))
         if fell:
             break
@@ -104,7 +107,7 @@ def _trace_main(args, params, variants):
         writer = csv.writer(stream, lineterminator='\n')
         writer.writerow(TRACE_COLUMNS)
         writer.writerows(rows)
-    sigma_at = [(row[0], row[7]) for row in rows if math.isfinite(row[7])]
+    sigma_at = [(row[0], row[9]) for row in rows if math.isfinite(row[9])]
     quiet = [s for t, s in sigma_at if scenario_quiet(t, push)]
     pushed = [s for t, s in sigma_at if push.start_s <= t < push.start_s + push.duration_s]
     print(f'push {args.impulse} N s, seed {args.seed}, {label}, accelerometer ignored over '
