@@ -410,8 +410,8 @@ def test_estimator_input_model_is_a_checked_choice():
 
 
 @pytest.mark.parametrize('corrects, falls', [(True, True), (False, False)])
-def test_push_survived_when_the_accelerometer_leaves_rate_and_offset_alone(params, corrects,
-                                                                          falls):
+def test_push_survived_when_the_accelerometer_leaves_rate_and_offset_alone(
+        params, corrects, falls):
     # 0.035 N s at the payload's height: read by the full update as an offset torque
     # that tilts the body back, so the law drives the wheels from under it.
     scenario = build_scenario('push', params, impulse_ns=0.035)

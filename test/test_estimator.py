@@ -204,7 +204,6 @@ def test_md25_model_is_unsure_of_its_volts_only_while_they_move(params, period_s
     assert ratios[-1] == pytest.approx(1.0, abs=0.05)
 
 
-
 def _replay_estimator(params, rows, config):
     est = TiltEstimator(params, PERIOD, config)
     first = rows[0]
