@@ -26,15 +26,18 @@ gathers). `--quick` (make bench): composed and composed-fifo, 10 s each. DDS sta
 """
 
 import argparse
+import glob
 import json
 import math
 import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import graph_process  # bench/perf/graph_process.py, next to this script
+import late_periods  # bench/perf/late_periods.py, next to this script
 import numpy as np
 import perf_output  # bench/perf/perf_output.py, next to this script
 
@@ -47,6 +50,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from twowheel_ros.ros import graph  # noqa: E402
 from twowheel_ros.ros.balance_controller_node import state_fields  # noqa: E402
+from twowheel_ros.ros.infra import loop_trace  # noqa: E402
 from twowheel_ros.ros.infra.qos import qos_for  # noqa: E402
 from twowheel_ros.scenarios import provenance  # noqa: E402
 
@@ -54,10 +58,105 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'one_core.json')
 WARMUP_S = 8.0
+CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
 EMULATOR_PARAMS = graph_process.EMULATOR_PARAMS + """/**/balance_controller:
   ros__parameters:
     state_rate: @RATE@
 """
+
+
+class CoreSampler:
+    """
+    From another core, every `interval_s`: each graph thread's CPU time and the core's steal.
+
+    Reads `/proc/<pid>/task/<tid>/schedstat` (CPU ns) of every thread of `pids` as they
+    were when it started, and the core's steal ticks in /proc/stat; every
+    `scan_every_s` it also lists the real-time threads outside the graph.
+    """
+
+    def __init__(self, pids, core, interval_s=0.002, scan_every_s=5.0, ignore=()):
+        """Open the graph's threads' counters; nothing is sampled until start()."""
+        self.core = core
+        self.interval_s = interval_s
+        self.scan_every_s = scan_every_s
+        self.tasks = []
+        self._fds = []
+        for pid in pids:
+            for path in glob.glob(f'/proc/{pid}/task/*'):
+                try:
+                    with open(f'{path}/comm') as src:
+                        comm = src.read().strip()
+                    fd = os.open(f'{path}/schedstat', os.O_RDONLY)
+                except OSError:
+                    continue
+                self.tasks.append(f'{pid}/{os.path.basename(path)}:{comm}')
+                self._fds.append(fd)
+        self._pids = set(pids) | set(ignore)
+        self.t_ns = []
+        self.rows = []
+        self.foreign_rt = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _steal_ticks(self):
+        with open('/proc/stat') as src:
+            for line in src:
+                if line.startswith(f'cpu{self.core} '):
+                    return int(line.split()[8])
+        return 0
+
+    def _cpu_ns(self):
+        values = []
+        for fd in self._fds:
+            try:
+                values.append(int(os.pread(fd, 64, 0).split()[0]))
+            except (OSError, ValueError, IndexError):
+                values.append(0)
+        return tuple(values)
+
+    def _scan_rt(self):
+        """Note every real-time thread outside the graph (name, policy, priority, core)."""
+        for path in glob.glob('/proc/[0-9]*/task/[0-9]*/stat'):
+            try:
+                with open(path) as src:
+                    head, tail = src.read().rsplit(')', 1)
+            except OSError:
+                continue
+            fields = tail.split()
+            pid = int(path.split('/')[2])
+            policy, rtprio, cpu = int(fields[38]), int(fields[37]), int(fields[36])
+            if policy in (1, 2) and pid not in self._pids:
+                name = head.split('(', 1)[1]
+                key = f'{name} (pid {pid}, {"FIFO" if policy == 1 else "RR"} {rtprio})'
+                self.foreign_rt.setdefault(key, set()).add(cpu)
+
+    def _run(self):
+        next_scan = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_scan:
+                self._scan_rt()
+                next_scan = now + self.scan_every_s
+            t_ns = time.perf_counter_ns()
+            self.t_ns.append(t_ns)
+            self.rows.append((t_ns, self._steal_ticks(), self._cpu_ns()))
+            time.sleep(self.interval_s)
+
+    def start(self):
+        """Start sampling on a thread of this (observer) process."""
+        self._thread.start()
+
+    def stop(self):
+        """Stop sampling and close the counters."""
+        self._stop.set()
+        self._thread.join()
+        for fd in self._fds:
+            os.close(fd)
+        self._fds = []
+
+    def series(self):
+        """Return the samples in the form late_periods.classify takes."""
+        return {'tasks': self.tasks, 't_ns': self.t_ns, 'rows': self.rows}
 
 
 def _graph_pids(root_pid):
@@ -95,8 +194,9 @@ CONFIGS = {
 }
 
 
-def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_s):
-    """Run the pinned graph once; return its figures."""
+def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_s,
+               probe_priority, extra_args=(), env=None):
+    """Run the pinned graph once; return its figures and its late periods' causes."""
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
     periods = []
     window = {'open': False}
@@ -112,33 +212,109 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
         with open(params, 'w') as out:
             # Every step's period goes out on balance_controller/state.
             out.write(EMULATOR_PARAMS.replace('@RATE@', repr(1.0 / nominal_s)))
+        traces = os.path.join(folder, 'traces')
+        os.makedirs(traces)
+        child_env = dict(os.environ if env is None else env)
+        child_env[loop_trace.TRACE_ENV] = traces
         fifo = ['chrt', '-f', str(fifo_priority)] if fifo_priority else []
         argv_ = fifo + ['taskset', '-c', str(core), bringup, '--no-trajectory',
                         '--params', params] + (['--composed'] if composed else [])
-        proc = subprocess.Popen(argv_, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(argv_ + list(extra_args), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True,
+                                env=child_env)
+        sampler = None
+        # Started with the graph: its own start-up, at a priority above the graph's,
+        # would otherwise fall in the window.
+        probe_file = os.path.join(folder, 'probe.json')
+        probe = subprocess.Popen(
+            ['chrt', '-f', str(probe_priority), 'taskset', '-c', str(core), sys.executable,
+             os.path.join(HERE, 'core_probe.py'), '--seconds', repr(WARMUP_S + seconds_s + 2.0),
+             '--out', probe_file], stdout=subprocess.DEVNULL, start_new_session=True)
         try:
             end = time.monotonic() + WARMUP_S
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
             pids = _graph_pids(proc.pid)
             cpu0 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
+            sampler = CoreSampler(pids, core, ignore=[probe.pid])
+            sampler.start()
             window['open'] = True
+            open_ns = time.perf_counter_ns()
             load0 = os.getloadavg()[0]
             end = time.monotonic() + seconds_s
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
             window['open'] = False
+            close_ns = time.perf_counter_ns()
             cpu1 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
+            probe.wait(timeout=30.0 + seconds_s)
+            with open(probe_file) as src:
+                probe_out = json.load(src)
         finally:
+            if sampler is not None:
+                sampler.stop()
+            if probe.poll() is None:
+                graph_process.stop_group(probe)
             graph_process.stop_group(proc, grace_s=20.0)
             node.destroy_subscription(sub)
+        loaded = [_load_trace(path) for path in sorted(glob.glob(f'{traces}/*.trace.json'))]
     result = summarise(periods, nominal_s)
     result.update({'composed': composed, 'sched_fifo_priority': fifo_priority,
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
                    'graph_cpu_pct': 100.0 * sum(cpu1[p] - cpu0[p] for p in pids) / seconds_s,
-                   'expected_steps': int(round(seconds_s / nominal_s))})
+                   'expected_steps': int(round(seconds_s / nominal_s)),
+                   'options': list(extra_args)})
+    probe_late = [(due, woken) for due, woken in probe_out['late']
+                  if open_ns <= woken and due <= close_ns]
+    rows = [row for row in sampler.rows if open_ns <= row[0] <= close_ns]
+    result['core_steal_s'] = (rows[-1][1] - rows[0][1]) / CLOCK_TICKS_S if rows else None
+    result['probe'] = {'priority': probe_priority, 'wakes': probe_out['wakes'],
+                       'interval_ms': probe_out['interval_ms'],
+                       'late_over_0_5_ms': len(probe_late),
+                       'late_over_2_5_ms': sum(1 for due, woken in probe_late
+                                               if woken - due > 2.5e6),
+                       'latest_ms': max((1e-6 * (woken - due) for due, woken in probe_late),
+                                        default=0.0)}
+    result.update(_late_periods(loaded, sampler, open_ns, close_ns, nominal_s, probe_late))
     return result
+
+
+def _load_trace(path):
+    with open(path) as src:
+        trace = json.load(src)
+    trace['file'] = os.path.basename(path)
+    return trace
+
+
+def _late_periods(traces, sampler, open_ns, close_ns, nominal_s, probe_late):
+    """Return the controller trace's late periods in the window, each with its cause."""
+    loop = [t for t in traces if late_periods.CONTROLLER_TIMER in t['timer_names']]
+    out = {'traces': [t['file'] for t in traces],
+           'foreign_realtime_threads': {name: sorted(cpus) for name, cpus
+                                        in sampler.foreign_rt.items()}}
+    if not loop:
+        out['late_periods'] = None
+        return out
+    trace = loop[0]
+    nominal_ns = round(nominal_s * 1e9)
+    steps = [(prev, row, missed) for prev, row, missed
+             in late_periods.late_steps(trace, nominal_ns)
+             if open_ns <= row['start_ns'] <= close_ns]
+    loop_task = next((task for task in sampler.tasks
+                      if task.startswith(f'{trace["pid"]}/{trace["thread"]}:')), None)
+    records = late_periods.classify(trace, steps, sampler.series(), loop_task=loop_task,
+                                    probe_late=probe_late)
+    in_window = late_periods.trace_periods_s(trace, open_ns, close_ns)
+    out.update({'late_periods': records,
+                'missed_by_cause': late_periods.count_causes(records),
+                'trace_missed_deadlines': sum(r['missed'] for r in records),
+                'trace_steps': len(in_window),
+                'trace_jitter': summarise(in_window, nominal_s),
+                'loop_trace': late_periods.trace_summary(trace, open_ns, close_ns),
+                'loop_sched_policy': trace['sched_policy'],
+                'loop_sched_priority': trace['sched_priority'],
+                'trace_dropped_rows': trace['wakes']['dropped'] + trace['timers']['dropped']})
+    return out
 
 
 def main(argv=None):
@@ -182,7 +358,7 @@ def main(argv=None):
         for name in names:
             composed, fifo = CONFIGS[name]
             res = run_config(node, spinner, composed, args.fifo if fifo else 0, args.core,
-                             args.seconds, nominal_s)
+                             args.seconds, nominal_s, min(99, args.fifo + 1))
             results[name] = res
             line = (f'  {name}: steps {res["steps"]} of {res["expected_steps"]}, graph CPU '
                     f'{res["graph_cpu_pct"]:.1f} % of the core, load '
@@ -193,6 +369,18 @@ def main(argv=None):
                          f'{1e3 * res["jitter_max_s"]:.3f} ms; missed deadlines '
                          f'{res["missed_deadlines"]}')
             print(line)
+            causes = {k: v for k, v in (res.get('missed_by_cause') or {}).items() if v}
+            if res.get('late_periods') is not None:
+                print(f'    trace: {res["trace_missed_deadlines"]} missed in '
+                      f'{res["trace_steps"]} periods; by cause: {causes or "none"}')
+            probe = res['probe']
+            print(f'    probe (FIFO {probe["priority"]}, every {probe["interval_ms"]} ms, '
+                  f'no work): {probe["late_over_0_5_ms"]} wake-ups > 0.5 ms late, '
+                  f'{probe["late_over_2_5_ms"]} > 2.5 ms, latest {probe["latest_ms"]:.2f} ms; '
+                  f'core steal time {res["core_steal_s"]} s')
+            if res.get('foreign_realtime_threads'):
+                print('    real-time threads outside the graph: '
+                      + ', '.join(sorted(res['foreign_realtime_threads'])))
     finally:
         spinner.shutdown()
         node.destroy_node()

@@ -33,6 +33,7 @@ controller's.
 """
 
 import inspect
+import time
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
@@ -62,6 +63,8 @@ class LeanExecutor(SingleThreadedExecutor):
         self._wakes = 0
         # The nodes in the order they were added (rclpy keeps them in a set).
         self._order = []
+        # A loop_trace.LoopTrace when the wake-ups are recorded (bench only).
+        self.trace = None
 
     def add_node(self, node):
         """Add a node, as SingleThreadedExecutor does; its callbacks run after earlier nodes'."""
@@ -130,7 +133,12 @@ class LeanExecutor(SingleThreadedExecutor):
             # RCLError from rcl): rclpy's own path copes, and the lists are read again.
             self._entities = None
             return super().spin_once(timeout_sec)
+        trace = self.trace
+        if trace is not None:
+            trace.before_wait()
         wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+        if trace is not None:
+            trace.after_wait()
         if self._is_shutdown:
             return None
         if not self._context.ok():
@@ -149,6 +157,8 @@ class LeanExecutor(SingleThreadedExecutor):
             for srv in services:
                 if srv.handle.pointer in ready:
                     self._run_service(srv)
+        if trace is not None:
+            trace.done()
         return None
 
     def _run(self, callback, *args):
@@ -161,14 +171,23 @@ class LeanExecutor(SingleThreadedExecutor):
         return result
 
     def _run_timer(self, tmr):
+        trace = self.trace
         try:
             with tmr.handle:
                 if not tmr.handle.is_timer_ready():
                     return
+                if trace is not None:
+                    # When it fell due on its own schedule (negative: the time past it).
+                    due_ns = time.perf_counter_ns() + tmr.handle.time_until_next_call()
                 tmr.handle.call_timer()
         except InvalidHandle:
             return
+        if trace is None:
+            self._run(tmr.callback)
+            return
+        start_ns = time.perf_counter_ns()
         self._run(tmr.callback)
+        trace.timer(tmr, due_ns, start_ns, time.perf_counter_ns())
 
     def _run_subscription(self, sub):
         msg_info = take_message(sub)

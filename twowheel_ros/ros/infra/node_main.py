@@ -31,6 +31,8 @@ collection over it stalls the loop for many control periods
 
 `TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
 writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
+`TWOWHEEL_LOOP_TRACE=<folder>` records every wake-up of the LeanExecutor
+(`loop_trace.LoopTrace`) and writes `<folder>/<node name>.trace.json` on exit.
 """
 
 import gc
@@ -45,6 +47,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from twowheel_ros.ros.infra.lean_executor import align_timer_phases
 from twowheel_ros.ros.infra.lean_executor import LeanExecutor
+from twowheel_ros.ros.infra.loop_trace import LoopTrace
+from twowheel_ros.ros.infra.loop_trace import trace_folder
 
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
 # A folder: each node writes a cProfile of its spin there, <node name>.prof.
@@ -153,7 +157,17 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
 
 
 def _spin(spinner, name):
-    """Spin; under cProfile when TWOWHEEL_PROFILE_DIR names a folder."""
+    """Spin; traced or under cProfile when TWOWHEEL_LOOP_TRACE or _PROFILE_DIR names a folder."""
+    traces = trace_folder()
+    if traces and isinstance(spinner, LeanExecutor):
+        spinner.trace = LoopTrace()
+        spinner.trace.start()
+        try:
+            spinner.spin()
+        finally:
+            spinner.trace.stop()
+            spinner.trace.write(os.path.join(traces, f'{name}.trace.json'))
+        return
     folder = os.environ.get(PROFILE_ENV)
     if not folder:
         spinner.spin()
