@@ -80,6 +80,7 @@ class CoreSampler:
         self.interval_s = interval_s
         self.scan_every_s = scan_every_s
         self.tasks = []
+        self.policies = []
         self._fds = []
         for pid in pids:
             for path in glob.glob(f'/proc/{pid}/task/*'):
@@ -91,19 +92,46 @@ class CoreSampler:
                     continue
                 self.tasks.append(f'{pid}/{os.path.basename(path)}:{comm}')
                 self._fds.append(fd)
+                try:
+                    self.policies.append(os.sched_getscheduler(int(os.path.basename(path))))
+                except OSError:
+                    self.policies.append(None)
         self._pids = set(pids) | set(ignore)
         self.t_ns = []
         self.rows = []
         self.foreign_rt = {}
+        self._scan_rt()
+        self.foreign_rt_cpu_start = self.foreign_rt_cpu_ns()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _steal_ticks(self):
+        return self.core_ticks()['steal']
+
+    def core_ticks(self):
+        """Return the core's irq, softirq and steal time so far, in clock ticks."""
         with open('/proc/stat') as src:
             for line in src:
                 if line.startswith(f'cpu{self.core} '):
-                    return int(line.split()[8])
-        return 0
+                    fields = line.split()
+                    return {'irq': int(fields[6]), 'softirq': int(fields[7]),
+                            'steal': int(fields[8])}
+        return {'irq': 0, 'softirq': 0, 'steal': 0}
+
+    def foreign_rt_cpu_ns(self):
+        """Return {thread: CPU ns so far} of the real-time threads outside the graph."""
+        out = {}
+        for key in self.foreign_rt:
+            pid = key.split('(pid ', 1)[1].split(',', 1)[0]
+            total = 0
+            for path in glob.glob(f'/proc/{pid}/task/*/schedstat'):
+                try:
+                    with open(path) as src:
+                        total += int(src.read().split()[0])
+                except (OSError, ValueError, IndexError):
+                    continue
+            out[key] = total
+        return out
 
     def _cpu_ns(self):
         values = []
@@ -186,11 +214,15 @@ def summarise(periods_s, nominal_s):
             'missed_deadlines': missed}
 
 
+# name: (composed, the whole process under chrt -f, the executor thread alone by
+# twowheel_bringup --realtime).
 CONFIGS = {
-    'separate': (False, False),
-    'composed': (True, False),
-    'separate-fifo': (False, True),
-    'composed-fifo': (True, True),
+    'separate': (False, False, False),
+    'composed': (True, False, False),
+    'separate-fifo': (False, True, False),
+    'composed-fifo': (True, True, False),
+    'separate-rt': (False, False, True),
+    'composed-rt': (True, False, True),
 }
 
 
@@ -238,6 +270,7 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             cpu0 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
             sampler = CoreSampler(pids, core, ignore=[probe.pid])
             sampler.start()
+            ticks0 = sampler.core_ticks()
             window['open'] = True
             open_ns = time.perf_counter_ns()
             load0 = os.getloadavg()[0]
@@ -247,6 +280,7 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             window['open'] = False
             close_ns = time.perf_counter_ns()
             cpu1 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
+            ticks1 = sampler.core_ticks()
             probe.wait(timeout=30.0 + seconds_s)
             with open(probe_file) as src:
                 probe_out = json.load(src)
@@ -266,13 +300,19 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
                    'options': list(extra_args)})
     probe_late = [(due, woken) for due, woken in probe_out['late']
                   if open_ns <= woken and due <= close_ns]
-    rows = [row for row in sampler.rows if open_ns <= row[0] <= close_ns]
-    result['core_steal_s'] = (rows[-1][1] - rows[0][1]) / CLOCK_TICKS_S if rows else None
+    result['core_steal_s'] = (ticks1['steal'] - ticks0['steal']) / CLOCK_TICKS_S
+    result['core_irq_s'] = (ticks1['irq'] - ticks0['irq']) / CLOCK_TICKS_S
+    result['core_softirq_s'] = (ticks1['softirq'] - ticks0['softirq']) / CLOCK_TICKS_S
+    foreign = sampler.foreign_rt_cpu_ns()
+    result['foreign_realtime_cpu_s'] = {
+        key: 1e-9 * (ns - sampler.foreign_rt_cpu_start.get(key, ns))
+        for key, ns in foreign.items()}
     result['probe'] = {'priority': probe_priority, 'wakes': probe_out['wakes'],
                        'interval_ms': probe_out['interval_ms'],
                        'late_over_0_5_ms': len(probe_late),
                        'late_over_2_5_ms': sum(1 for due, woken in probe_late
                                                if woken - due > 2.5e6),
+                       'late_total_s': 1e-9 * sum(woken - due for due, woken in probe_late),
                        'latest_ms': max((1e-6 * (woken - due) for due, woken in probe_late),
                                         default=0.0)}
     result.update(_late_periods(loaded, sampler, open_ns, close_ns, nominal_s, probe_late))
@@ -289,7 +329,10 @@ def _load_trace(path):
 def _late_periods(traces, sampler, open_ns, close_ns, nominal_s, probe_late):
     """Return the controller trace's late periods in the window, each with its cause."""
     loop = [t for t in traces if late_periods.CONTROLLER_TIMER in t['timer_names']]
+    fifo = [task for task, policy in zip(sampler.tasks, sampler.policies)
+            if policy == os.SCHED_FIFO]
     out = {'traces': [t['file'] for t in traces],
+           'graph_threads': len(sampler.tasks), 'graph_threads_fifo': fifo,
            'foreign_realtime_threads': {name: sorted(cpus) for name, cpus
                                         in sampler.foreign_rt.items()}}
     if not loop:
@@ -356,9 +399,10 @@ def main(argv=None):
     results = {}
     try:
         for name in names:
-            composed, fifo = CONFIGS[name]
+            composed, fifo, thread_rt = CONFIGS[name]
+            extra = ['--realtime', str(args.fifo)] if thread_rt else []
             res = run_config(node, spinner, composed, args.fifo if fifo else 0, args.core,
-                             args.seconds, nominal_s, min(99, args.fifo + 1))
+                             args.seconds, nominal_s, min(99, args.fifo + 1), extra_args=extra)
             results[name] = res
             line = (f'  {name}: steps {res["steps"]} of {res["expected_steps"]}, graph CPU '
                     f'{res["graph_cpu_pct"]:.1f} % of the core, load '
@@ -377,7 +421,9 @@ def main(argv=None):
             print(f'    probe (FIFO {probe["priority"]}, every {probe["interval_ms"]} ms, '
                   f'no work): {probe["late_over_0_5_ms"]} wake-ups > 0.5 ms late, '
                   f'{probe["late_over_2_5_ms"]} > 2.5 ms, latest {probe["latest_ms"]:.2f} ms; '
-                  f'core steal time {res["core_steal_s"]} s')
+                  f'{probe["late_total_s"]:.3f} s late in all; core steal '
+                  f'{res["core_steal_s"]} s, irq {res["core_irq_s"]} s, softirq '
+                  f'{res["core_softirq_s"]} s')
             if res.get('foreign_realtime_threads'):
                 print('    real-time threads outside the graph: '
                       + ', '.join(sorted(res['foreign_realtime_threads'])))

@@ -21,6 +21,10 @@ a single node.
 Parameter files: the variant's default (`config/robot.yaml` or `config/sim.yaml`)
 first, then every `--params FILE` in order (later files override earlier ones);
 `--no-default-params` leaves the default out.
+
+`--realtime PRIORITY` runs the thread that spins the nodes (one per process, or the
+one of the composed process) at SCHED_FIFO PRIORITY with the memory locked, leaving
+the DDS threads and bringup itself at their ordinary policy (`infra/realtime.py`).
 """
 
 import argparse
@@ -34,6 +38,7 @@ import threading
 import time
 
 from twowheel_ros.ros import graph
+from twowheel_ros.ros.infra import realtime
 
 # Seconds a child gets to exit after SIGINT before SIGKILL.
 DEFAULT_GRACE_S = 5.0
@@ -238,6 +243,10 @@ def parse_args(argv=None):
                         help='do not start wheel_trajectory')
     parser.add_argument('--composed', action='store_true',
                         help='run every node in this process under one executor')
+    parser.add_argument('--realtime', type=int, default=None, metavar='PRIORITY',
+                        help='run the executor thread of each node process at SCHED_FIFO '
+                             'PRIORITY (1-99) with its memory locked; its DDS threads keep '
+                             'their ordinary policy (needs CAP_SYS_NICE and CAP_IPC_LOCK)')
     parser.add_argument('--grace', type=float, default=DEFAULT_GRACE_S, metavar='S',
                         help='seconds a child gets to stop before SIGKILL (default 5)')
     parser.add_argument('--print-commands', action='store_true',
@@ -258,6 +267,11 @@ def parse_args(argv=None):
             parser.error(f'--scenario {args.scenario}: no such reference file')
     if args.grace <= 0:
         parser.error(f'--grace must be > 0, got {args.grace}')
+    if args.realtime is not None:
+        try:
+            realtime.parse_priority(args.realtime)
+        except ValueError as err:
+            parser.error(f'--realtime: {err}')
     return args
 
 
@@ -275,6 +289,9 @@ def main(argv=None):
     # wheel_trajectory runs only when a scenario is asked for: a user's references are
     # otherwise the only ones.
     args.trajectory = args.scenario is not None and not args.no_trajectory
+    if args.realtime is not None:
+        # Read by every node's main (node_main), composed or in its own process.
+        os.environ[realtime.REALTIME_ENV] = str(args.realtime)
     if args.composed:
         return _run_composed(args, variant, files, lockstep)
     commands = build_commands(variant, files, namespace=args.namespace,

@@ -31,6 +31,9 @@ collection over it stalls the loop for many control periods
 
 `TWOWHEEL_PROFILE_DIR=<folder>` profiles the spin of every node with cProfile and
 writes `<folder>/<node name>.prof` on exit (bench and diagnosis only).
+`TWOWHEEL_REALTIME=<priority>` puts the spinning thread alone at SCHED_FIFO and
+locks the memory once the nodes are built (`realtime.py`; `twowheel_bringup
+--realtime`).
 `TWOWHEEL_LOOP_TRACE=<folder>` records every wake-up of the LeanExecutor
 (`loop_trace.LoopTrace`) and writes `<folder>/<node name>.trace.json` on exit.
 """
@@ -49,6 +52,8 @@ from twowheel_ros.ros.infra.lean_executor import align_timer_phases
 from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.loop_trace import LoopTrace
 from twowheel_ros.ros.infra.loop_trace import trace_folder
+from twowheel_ros.ros.infra.realtime import make_realtime
+from twowheel_ros.ros.infra.realtime import priority_from_env
 
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
 # A folder: each node writes a cProfile of its spin there, <node name>.prof.
@@ -134,6 +139,11 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
         # Everything built so far lives as long as the process: a full collection
         # that walked it would stall the loop (doc/decisions/control-rate-and-cpu.md).
         gc.freeze()
+        priority = priority_from_env()
+        if priority is not None:
+            # This thread only: the DDS threads started with the nodes keep their policy.
+            for reason in make_realtime(priority):
+                nodes[0].get_logger().warning(f'real-time setting refused: {reason}')
         _spin(spinner, profile_name or nodes[0].get_name())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
