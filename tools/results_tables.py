@@ -227,7 +227,35 @@ def one_core_tables(data, source):
     lines = [_bench_stamp(data, source), ''] + table(
         ('configuration', 'jitter p50 (ms)', 'p99 (ms)', 'max (ms)', 'missed deadlines',
          'steps', 'graph CPU (% of the core)', 'load average'), rows)
-    return {'one-core': ('`bench/perf/bench_one_core.py`', lines)}
+    tables = {'one-core': ('`bench/perf/bench_one_core.py`', lines)}
+    causes = one_core_cause_lines(data, source)
+    if causes:
+        tables['one-core-causes'] = ('`bench/perf/bench_one_core.py`', causes)
+    return tables
+
+
+def one_core_cause_lines(data, source):
+    """Return the table of the missed deadlines by cause, with the probe's and the core's."""
+    runs = [(key, run) for key, run in sorted(data['results'].items())
+            if run.get('missed_by_cause') is not None]
+    if not runs:
+        return []
+    # Every cause that any run met, in the bench's order.
+    names = [name for name in runs[0][1]['missed_by_cause']
+             if any(run['missed_by_cause'].get(name) for _, run in runs)]
+    rows = []
+    for key, run in runs:
+        probe = run.get('probe') or {}
+        rows.append((key, fmt(run['trace_missed_deadlines']))
+                    + tuple(fmt(run['missed_by_cause'].get(name, 0)) for name in names)
+                    + (fmt(probe.get('late_over_2_5_ms')), fmt(probe.get('late_total_s')),
+                       fmt(run.get('core_steal_s'))))
+    header = (('configuration', 'missed (loop trace)') + tuple(names)
+              + ('probe late > 2.5 ms', 'probe late in all (s)', 'core steal (s)'))
+    return [_bench_stamp(data, source), '',
+            'Each missed deadline of the loop trace by its cause (`bench/perf/late_periods.py`), '
+            'beside the do-nothing probe one priority above the graph on the same core and '
+            "the core's steal time in /proc/stat over the same window.", ''] + table(header, rows)
 
 
 def _load(path):

@@ -2,27 +2,38 @@
 Benchmark: the whole robot graph on one core: the control loop's period jitter.
 
     .venv/bin/python bench/perf/bench_one_core.py [--seconds S] [--core N]
-        [--configs separate,composed,separate-fifo,composed-fifo] [--fifo PRIORITY]
-        [--quick] [--json PATH]
+        [--configs separate,composed,separate-fifo,composed-fifo,separate-rt,composed-rt]
+        [--fifo PRIORITY] [--quick] [--json PATH]
 
 Runs `twowheel_bringup --no-trajectory` (or `--composed`) with the three hardware
-nodes on their in-process emulators (`transport: emulator`), every process pinned to one core by
-`taskset -c N` (default core 0; the children inherit it), for S seconds (default
-60) after 8 s of start-up. This process observes from the other cores: it takes
-`balance_controller/state` (here at the loop's rate), whose `step_period_wall_s` is
-the controller's own wall-clock time between two steps (its timer), and reports the period jitter
-|period - nominal| at p50, p99 and max, and the missed deadlines: the periods in
-which no step ran (a gap of k nominal periods misses k - 1). It also reads the
-pinned processes' CPU time (/proc/<pid>/stat) over the window.
+nodes on their in-process emulators (`transport: emulator`), every process pinned
+to one core by `taskset -c N` (default core 0; the children inherit it), for S
+seconds (default 60) after 8 s of start-up. This process observes from the other
+cores: it takes `balance_controller/state` (here at the loop's rate), whose
+`step_period_wall_s` is the controller's own wall-clock time between two steps (its
+timer), and reports the period jitter |period - nominal| at p50, p99 and max, and
+the missed deadlines: a period of k nominal periods (rounded) misses k - 1. It also
+reads the pinned processes' CPU time (/proc/<pid>/stat) over the window.
 
 Jitter is a wall-clock figure: other work on the same core disturbs it. The load
 average is printed and written with the figures. Each configuration runs in turn:
-the graph as separate processes or `--composed`, and each again with `chrt -f P`
-(`-fifo`: SCHED_FIFO at `--fifo P`, default 20, as a robot's control processes run;
-needs the privilege), so that ordinary processes on the core no longer delay it.
+the graph as separate processes or `--composed`; `-fifo` under `chrt -f P` (every
+thread of the graph at SCHED_FIFO `--fifo P`, default 20), `-rt` with
+`twowheel_bringup --realtime P` (each executor thread alone at P, memory locked).
+Both need the privilege.
+
+Why a period was late: the graph runs with `TWOWHEEL_LOOP_TRACE` (every wake-up of
+each executor thread), a sampler in this process reads every graph thread's CPU time
+and the core's steal time every 2 ms, and `core_probe.py`, a do-nothing task waking
+every 1 ms one priority above the graph on the same core, records when the core
+itself was gone. `late_periods.py` gives each missed deadline of the controller's
+trace its cause; the counts, each late period's record and the trace's own figures
+(callback times, collections, page faults) go in the JSON. The probe preempts the
+graph about once per control period for some microseconds.
+
 Writes bench/results/one_core.json (or --json; with the `figures` that `make bench`
-gathers). `--quick` (make bench): composed and composed-fifo, 10 s each. DDS stays on this machine
-(LOCALHOST) on ROS_DOMAIN_ID (default 72).
+gathers). `--quick` (make bench): composed, composed-fifo and composed-rt, 10 s each.
+DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 72).
 """
 
 import argparse
@@ -224,6 +235,7 @@ CONFIGS = {
     'separate-rt': (False, False, True),
     'composed-rt': (True, False, True),
 }
+QUICK_CONFIGS = 'composed,composed-fifo,composed-rt'
 
 
 def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_s,
@@ -368,16 +380,16 @@ def main(argv=None):
     parser.add_argument('--core', type=int, default=0, help='the core (default 0)')
     parser.add_argument('--configs', default=None,
                         help='comma-separated, of ' + ', '.join(CONFIGS) + ' (default all; '
-                        '--quick composed,composed-fifo)')
+                        f'--quick {QUICK_CONFIGS})')
     parser.add_argument('--fifo', type=int, default=20, metavar='PRIORITY',
-                        help='SCHED_FIFO priority of the -fifo configurations (default 20)')
+                        help='SCHED_FIFO priority of the -fifo and -rt configurations '
+                             '(default 20)')
     parser.add_argument('--quick', action='store_true',
-                        help='the short run of make bench: composed and composed-fifo, 10 s')
+                        help=f'the short run of make bench: {QUICK_CONFIGS}, 10 s each')
     parser.add_argument('--json', default=DEFAULT_JSON)
     args = parser.parse_args(argv)
     args.seconds = perf_output.quick_default(args, 'seconds', 10.0, 60.0)
-    args.configs = perf_output.quick_default(args, 'configs', 'composed,composed-fifo',
-                                             ','.join(CONFIGS))
+    args.configs = perf_output.quick_default(args, 'configs', QUICK_CONFIGS, ','.join(CONFIGS))
     if not 1 <= args.fifo <= 99:
         parser.error(f'--fifo must be 1..99, got {args.fifo}')
     names = [n.strip() for n in args.configs.split(',') if n.strip()]
