@@ -1,5 +1,5 @@
 """
-The loop trace and the late-period classification of the one-core benchmark.
+The loop trace, the probe and the late-period classification of the one-core bench.
 
 LoopTrace must record wake-ups, timer callbacks (when they fell due, began, ended)
 and collections, keep within its preallocated arrays (counting what does not fit),
@@ -18,11 +18,18 @@ from twowheel_ros.ros.infra.graph_node import GraphNode
 from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.loop_trace import LoopTrace
 
-SPEC = importlib.util.spec_from_file_location(
-    'late_periods', os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                 'bench', 'perf', 'late_periods.py'))
-late_periods = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(late_periods)
+PERF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'bench', 'perf')
+
+
+def _bench_module(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(PERF, f'{name}.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+late_periods = _bench_module('late_periods')
+core_probe = _bench_module('core_probe')
 
 MS = 1_000_000
 
@@ -139,3 +146,11 @@ def test_on_time_steps_are_not_late():
                    [[0, 1, 0, 0, MS], [1, 1, 5 * MS, 5 * MS + 300_000, 6 * MS]])
     assert late_periods.late_steps(trace, 5 * MS) == []
     assert late_periods.trace_periods_s(trace) == [0.0053]
+
+
+def test_probe_keeps_its_schedule_and_reports_only_late_wake_ups():
+    late, wakes = core_probe.run(0.1, interval_ns=2 * MS, report_ns=MS // 2)
+    # 49 due times fall inside 0.1 s; a long gap skips some, never adds any.
+    assert 0 < wakes <= 49
+    for due_ns, woken_ns in late:
+        assert woken_ns - due_ns > MS // 2

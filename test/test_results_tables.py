@@ -110,3 +110,25 @@ def test_prose_around_the_tables_stays_and_a_stale_table_is_found(tmp_path):
     assert 'A word of prose.' in text
     assert '| step | lqr | graph | no | 1.25 | 3.5 | 0.432 | 2.5 |' in text
     assert tool.main(['--check', '--repo', str(repo)]) == 0
+
+
+def test_one_core_tables_give_the_causes_beside_the_probe():
+    traced = {'jitter_p50_s': 1e-4, 'jitter_p99_s': 5e-4, 'jitter_max_s': 9e-3,
+              'missed_deadlines': 3, 'steps': 11990, 'expected_steps': 12000,
+              'graph_cpu_pct': 22.0, 'load_average_start': 5.0, 'load_average_end': 6.0,
+              'trace_missed_deadlines': 3,
+              'missed_by_cause': {'core taken': 2, 'gc': 0, 'graph work': 1},
+              'probe': {'late_over_2_5_ms': 7, 'late_total_s': 0.05}, 'core_steal_s': 0.06}
+    probe = {'steps': 0, 'probe': {'late_over_2_5_ms': 4, 'late_total_s': 0.02},
+             'core_steal_s': 0.02}
+    data = {'command': 'bench/perf/bench_one_core.py', 'commit': 'abc123', 'cpu_count': 2,
+            'results': {'composed-rt': traced, 'probe': probe}}
+    tables = _tool().one_core_tables(data, 'doc/data/one_core.json')
+    jitter = '\n'.join(tables['one-core'][1])
+    assert '| composed-rt | 0.1 | 0.5 | 9 | 3 | 11990 of 12000 | 22 | 5 to 6 |' in jitter
+    assert '| probe |' not in jitter
+    causes = '\n'.join(tables['one-core-causes'][1])
+    # Only the causes some run met get a column.
+    assert '| configuration | missed (loop trace) | core taken | graph work |' in causes
+    assert '| composed-rt | 3 | 2 | 1 | 7 | 0.05 | 0.06 |' in causes
+    assert '| probe | - | - | - | 4 | 0.02 | 0.02 |' in causes

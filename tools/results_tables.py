@@ -218,6 +218,9 @@ def one_core_tables(data, source):
     """Return the table of `bench_one_core.py`: period jitter and missed deadlines."""
     rows = []
     for key, run in sorted(data['results'].items()):
+        if 'jitter_p50_s' not in run:
+            # The probe alone: no loop to time.
+            continue
         rows.append((key, fmt(1e3 * run['jitter_p50_s']), fmt(1e3 * run['jitter_p99_s']),
                      fmt(1e3 * run['jitter_max_s']), fmt(run['missed_deadlines']),
                      f'{run["steps"]} of {run["expected_steps"]}',
@@ -236,18 +239,19 @@ def one_core_tables(data, source):
 
 def one_core_cause_lines(data, source):
     """Return the table of the missed deadlines by cause, with the probe's and the core's."""
-    runs = [(key, run) for key, run in sorted(data['results'].items())
-            if run.get('missed_by_cause') is not None]
+    runs = [(key, run) for key, run in sorted(data['results'].items()) if run.get('probe')]
+    traced = [run['missed_by_cause'] for _, run in runs if run.get('missed_by_cause')]
     if not runs:
         return []
     # Every cause that any run met, in the bench's order.
-    names = [name for name in runs[0][1]['missed_by_cause']
-             if any(run['missed_by_cause'].get(name) for _, run in runs)]
+    names = [name for name in (traced[0] if traced else {})
+             if any(causes.get(name) for causes in traced)]
     rows = []
     for key, run in runs:
-        probe = run.get('probe') or {}
-        rows.append((key, fmt(run['trace_missed_deadlines']))
-                    + tuple(fmt(run['missed_by_cause'].get(name, 0)) for name in names)
+        probe = run['probe']
+        causes = run.get('missed_by_cause')
+        rows.append((key, fmt(run.get('trace_missed_deadlines')))
+                    + tuple(fmt(causes.get(name, 0)) if causes else '-' for name in names)
                     + (fmt(probe.get('late_over_2_5_ms')), fmt(probe.get('late_total_s')),
                        fmt(run.get('core_steal_s'))))
     header = (('configuration', 'missed (loop trace)') + tuple(names)

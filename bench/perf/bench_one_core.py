@@ -236,6 +236,8 @@ CONFIGS = {
     'composed-rt': (True, False, True),
 }
 QUICK_CONFIGS = 'composed,composed-fifo,composed-rt'
+# The probe alone on the core, no graph: what the machine does by itself.
+PROBE_ONLY = 'probe'
 
 
 def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_s,
@@ -270,10 +272,7 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
         # Started with the graph: its own start-up, at a priority above the graph's,
         # would otherwise fall in the window.
         probe_file = os.path.join(folder, 'probe.json')
-        probe = subprocess.Popen(
-            ['chrt', '-f', str(probe_priority), 'taskset', '-c', str(core), sys.executable,
-             os.path.join(HERE, 'core_probe.py'), '--seconds', repr(WARMUP_S + seconds_s + 2.0),
-             '--out', probe_file], stdout=subprocess.DEVNULL, start_new_session=True)
+        probe = _start_probe(probe_file, core, probe_priority, WARMUP_S + seconds_s + 2.0)
         try:
             end = time.monotonic() + WARMUP_S
             while time.monotonic() < end:
@@ -310,16 +309,37 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
                    'graph_cpu_pct': 100.0 * sum(cpu1[p] - cpu0[p] for p in pids) / seconds_s,
                    'expected_steps': int(round(seconds_s / nominal_s)),
                    'options': list(extra_args)})
+    probe_late = _core_figures(result, probe_out, probe_priority, sampler, (ticks0, ticks1),
+                               open_ns, close_ns)
+    result.update(_late_periods(loaded, sampler, open_ns, close_ns, nominal_s, probe_late))
+    return result
+
+
+def _start_probe(path, core, priority, seconds_s):
+    """Start core_probe.py on `core` at SCHED_FIFO `priority`, writing to `path`."""
+    return subprocess.Popen(
+        ['chrt', '-f', str(priority), 'taskset', '-c', str(core), sys.executable,
+         os.path.join(HERE, 'core_probe.py'), '--seconds', repr(seconds_s), '--out', path],
+        stdout=subprocess.DEVNULL, start_new_session=True)
+
+
+def _core_figures(result, probe_out, priority, sampler, ticks, open_ns, close_ns):
+    """
+    Add the probe's, the core's and the foreign real-time threads' figures to `result`.
+
+    Return the probe's late wake-ups in the window.
+    """
     probe_late = [(due, woken) for due, woken in probe_out['late']
                   if open_ns <= woken and due <= close_ns]
-    result['core_steal_s'] = (ticks1['steal'] - ticks0['steal']) / CLOCK_TICKS_S
-    result['core_irq_s'] = (ticks1['irq'] - ticks0['irq']) / CLOCK_TICKS_S
-    result['core_softirq_s'] = (ticks1['softirq'] - ticks0['softirq']) / CLOCK_TICKS_S
+    for name in ('steal', 'irq', 'softirq'):
+        result[f'core_{name}_s'] = (ticks[1][name] - ticks[0][name]) / CLOCK_TICKS_S
     foreign = sampler.foreign_rt_cpu_ns()
     result['foreign_realtime_cpu_s'] = {
         key: 1e-9 * (ns - sampler.foreign_rt_cpu_start.get(key, ns))
         for key, ns in foreign.items()}
-    result['probe'] = {'priority': probe_priority, 'wakes': probe_out['wakes'],
+    result['foreign_realtime_threads'] = {name: sorted(cpus) for name, cpus
+                                          in sampler.foreign_rt.items()}
+    result['probe'] = {'priority': priority, 'wakes': probe_out['wakes'],
                        'interval_ms': probe_out['interval_ms'],
                        'late_over_0_5_ms': len(probe_late),
                        'late_over_2_5_ms': sum(1 for due, woken in probe_late
@@ -327,7 +347,34 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
                        'late_total_s': 1e-9 * sum(woken - due for due, woken in probe_late),
                        'latest_ms': max((1e-6 * (woken - due) for due, woken in probe_late),
                                         default=0.0)}
-    result.update(_late_periods(loaded, sampler, open_ns, close_ns, nominal_s, probe_late))
+    return probe_late
+
+
+def run_probe_only(core, seconds_s, priority):
+    """Run the probe alone on the core, no graph: the machine's own late wake-ups."""
+    with tempfile.TemporaryDirectory() as folder:
+        probe_file = os.path.join(folder, 'probe.json')
+        probe = _start_probe(probe_file, core, priority, seconds_s + 3.0)
+        sampler = None
+        try:
+            # Past the probe's own start-up.
+            time.sleep(1.0)
+            sampler = CoreSampler([], core, ignore=[probe.pid])
+            ticks0 = sampler.core_ticks()
+            open_ns = time.perf_counter_ns()
+            load0 = os.getloadavg()[0]
+            time.sleep(seconds_s)
+            close_ns = time.perf_counter_ns()
+            ticks1 = sampler.core_ticks()
+            probe.wait(timeout=30.0 + seconds_s)
+            with open(probe_file) as src:
+                probe_out = json.load(src)
+        finally:
+            if probe.poll() is None:
+                graph_process.stop_group(probe)
+    result = {'steps': 0, 'graph': False, 'load_average_start': load0,
+              'load_average_end': os.getloadavg()[0]}
+    _core_figures(result, probe_out, priority, sampler, (ticks0, ticks1), open_ns, close_ns)
     return result
 
 
@@ -344,9 +391,7 @@ def _late_periods(traces, sampler, open_ns, close_ns, nominal_s, probe_late):
     fifo = [task for task, policy in zip(sampler.tasks, sampler.policies)
             if policy == os.SCHED_FIFO]
     out = {'traces': [t['file'] for t in traces],
-           'graph_threads': len(sampler.tasks), 'graph_threads_fifo': fifo,
-           'foreign_realtime_threads': {name: sorted(cpus) for name, cpus
-                                        in sampler.foreign_rt.items()}}
+           'graph_threads': len(sampler.tasks), 'graph_threads_fifo': fifo}
     if not loop:
         out['late_periods'] = None
         return out
@@ -372,6 +417,18 @@ def _late_periods(traces, sampler, open_ns, close_ns, nominal_s, probe_late):
     return out
 
 
+def _print_core(lead, res):
+    probe = res['probe']
+    print(f'{lead}  probe (FIFO {probe["priority"]}, every {probe["interval_ms"]} ms, '
+          f'no work): {probe["late_over_0_5_ms"]} wake-ups > 0.5 ms late, '
+          f'{probe["late_over_2_5_ms"]} > 2.5 ms, latest {probe["latest_ms"]:.2f} ms; '
+          f'{probe["late_total_s"]:.3f} s late in all; core steal {res["core_steal_s"]} s, '
+          f'irq {res["core_irq_s"]} s, softirq {res["core_softirq_s"]} s')
+    if res.get('foreign_realtime_threads'):
+        print(f'{lead}  real-time threads outside the graph: '
+              + ', '.join(sorted(res['foreign_realtime_threads'])))
+
+
 def main(argv=None):
     """Run the pinned graph in each configuration, print and write the figures."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -379,7 +436,8 @@ def main(argv=None):
                         help='measurement window in s (default 60, --quick 10)')
     parser.add_argument('--core', type=int, default=0, help='the core (default 0)')
     parser.add_argument('--configs', default=None,
-                        help='comma-separated, of ' + ', '.join(CONFIGS) + ' (default all; '
+                        help='comma-separated, of ' + ', '.join(CONFIGS) + f', {PROBE_ONLY} '
+                        '(the probe alone) (default all; '
                         f'--quick {QUICK_CONFIGS})')
     parser.add_argument('--fifo', type=int, default=20, metavar='PRIORITY',
                         help='SCHED_FIFO priority of the -fifo and -rt configurations '
@@ -389,11 +447,12 @@ def main(argv=None):
     parser.add_argument('--json', default=DEFAULT_JSON)
     args = parser.parse_args(argv)
     args.seconds = perf_output.quick_default(args, 'seconds', 10.0, 60.0)
-    args.configs = perf_output.quick_default(args, 'configs', QUICK_CONFIGS, ','.join(CONFIGS))
+    args.configs = perf_output.quick_default(args, 'configs', QUICK_CONFIGS,
+                                             ','.join(list(CONFIGS) + [PROBE_ONLY]))
     if not 1 <= args.fifo <= 99:
         parser.error(f'--fifo must be 1..99, got {args.fifo}')
     names = [n.strip() for n in args.configs.split(',') if n.strip()]
-    unknown = [n for n in names if n not in CONFIGS]
+    unknown = [n for n in names if n not in CONFIGS and n != PROBE_ONLY]
     if unknown:
         parser.error(f'unknown configuration(s) {unknown}; known: {", ".join(CONFIGS)}')
     nominal_s = _nominal_period_s()
@@ -411,6 +470,13 @@ def main(argv=None):
     results = {}
     try:
         for name in names:
+            if name == PROBE_ONLY:
+                res = results[name] = run_probe_only(args.core, args.seconds,
+                                                     min(99, args.fifo + 1))
+                print(f'  {name}: the probe alone on the core, no graph, load '
+                      f'{res["load_average_start"]:.1f}')
+                _print_core('  ', res)
+                continue
             composed, fifo, thread_rt = CONFIGS[name]
             extra = ['--realtime', str(args.fifo)] if thread_rt else []
             res = run_config(node, spinner, composed, args.fifo if fifo else 0, args.core,
@@ -429,16 +495,7 @@ def main(argv=None):
             if res.get('late_periods') is not None:
                 print(f'    trace: {res["trace_missed_deadlines"]} missed in '
                       f'{res["trace_steps"]} periods; by cause: {causes or "none"}')
-            probe = res['probe']
-            print(f'    probe (FIFO {probe["priority"]}, every {probe["interval_ms"]} ms, '
-                  f'no work): {probe["late_over_0_5_ms"]} wake-ups > 0.5 ms late, '
-                  f'{probe["late_over_2_5_ms"]} > 2.5 ms, latest {probe["latest_ms"]:.2f} ms; '
-                  f'{probe["late_total_s"]:.3f} s late in all; core steal '
-                  f'{res["core_steal_s"]} s, irq {res["core_irq_s"]} s, softirq '
-                  f'{res["core_softirq_s"]} s')
-            if res.get('foreign_realtime_threads'):
-                print('    real-time threads outside the graph: '
-                      + ', '.join(sorted(res['foreign_realtime_threads'])))
+            _print_core('  ', res)
     finally:
         spinner.shutdown()
         node.destroy_node()
@@ -451,7 +508,10 @@ def main(argv=None):
             figures.add(f'loop period jitter {cut}', None if value is None else 1e3 * value,
                         'ms', name)
         figures.add('missed deadlines', res.get('missed_deadlines'), 'periods', name)
-        figures.add('graph CPU', res['graph_cpu_pct'], '% of one core', name)
+        figures.add('graph CPU', res.get('graph_cpu_pct'), '% of one core', name)
+        figures.add('probe wake-ups over 2.5 ms late', res['probe']['late_over_2_5_ms'],
+                    'wake-ups', name)
+        figures.add('core steal time', res['core_steal_s'], 's', name)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, 'w') as out:
         json.dump({'bench': 'one_core', 'core': args.core, 'window_s': args.seconds,

@@ -19,15 +19,13 @@ import signal
 import time
 
 
-def run(seconds_s, interval_ns, report_ns):
-    """Wake every interval for `seconds_s`; return (late [(due, woken)], wake-ups)."""
-    stop = {'now': False}
+def run(seconds_s, interval_ns, report_ns, stop=None):
+    """
+    Wake every interval for `seconds_s`; return (late [(due, woken)], wake-ups).
 
-    def on_signal(_signum, _frame):
-        stop['now'] = True
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    Stops early once `stop['now']` is true (set by a signal handler).
+    """
+    stop = {'now': False} if stop is None else stop
     clock = time.CLOCK_MONOTONIC
     start_ns = time.clock_gettime_ns(clock)
     end_ns = start_ns + round(seconds_s * 1e9)
@@ -59,7 +57,15 @@ def main(argv=None):
                         help='record the wake-ups later than this (default 0.5 ms)')
     parser.add_argument('--out', required=True)
     args = parser.parse_args(argv)
-    late, wakes = run(args.seconds, round(args.interval_ms * 1e6), round(args.report_ms * 1e6))
+    stop = {'now': False}
+
+    def on_signal(_signum, _frame):
+        stop['now'] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    late, wakes = run(args.seconds, round(args.interval_ms * 1e6), round(args.report_ms * 1e6),
+                      stop)
     with open(args.out, 'w') as out:
         json.dump({'interval_ms': args.interval_ms, 'report_ms': args.report_ms,
                    'wakes': wakes, 'late': late}, out)

@@ -201,8 +201,9 @@ def trace_summary(trace, open_ns, close_ns):
     Return what the loop thread did in [open, close] as a whole.
 
     Each timer callback's wall time, the timers' lateness at their start (from when
-    they fell due), the collections by generation and their longest, and the loop
-    thread's page faults and context switches.
+    they fell due), the steps of their schedule (one due time to the next), the
+    collections by generation and their longest, and the loop thread's page faults
+    and context switches.
     """
     names = trace['timer_names']
     timers = [t for t in _rows(trace['timers']) if open_ns <= t['start_ns'] <= close_ns]
@@ -210,17 +211,23 @@ def trace_summary(trace, open_ns, close_ns):
     spans = [g for g in _rows(trace['collections']) if open_ns <= g['start_ns'] <= close_ns]
     callbacks = {}
     lateness = {}
+    schedule = {}
     for index, name in enumerate(names):
         mine = [t for t in timers if t['timer'] == index]
         if mine:
             callbacks[name] = _spread_ms([t['end_ns'] - t['start_ns'] for t in mine])
             lateness[name] = _spread_ms([t['start_ns'] - t['due_ns'] for t in mine])
+            # From one due time to the next: a drifting schedule would show here.
+            steps = [b['due_ns'] - a['due_ns'] for a, b in zip(mine, mine[1:])]
+            if steps:
+                schedule[name] = {'min_ms': 1e-6 * min(steps), 'max_ms': 1e-6 * max(steps),
+                                  'mean_ms': 1e-6 * sum(steps) / len(steps)}
     collections = {}
     for generation in sorted({g['generation'] for g in spans}):
         collections[str(generation)] = _spread_ms(
             [g['end_ns'] - g['start_ns'] for g in spans if g['generation'] == generation])
     totals = {field: sum(w[field] for w in wakes)
               for field in ('minflt', 'majflt', 'nvcsw', 'nivcsw')}
-    return {'callback_wall': callbacks, 'timer_lateness': lateness,
+    return {'callback_wall': callbacks, 'timer_lateness': lateness, 'due_steps': schedule,
             'collections': collections, 'loop_thread': totals, 'wake_ups': len(wakes),
             'gc_threshold': trace['gc_threshold'], 'gc_enabled': trace['gc_enabled']}
