@@ -49,7 +49,7 @@ def test_trace_records_wakes_timers_and_collections():
             trace.before_wait()
             trace.after_wait()
             now_ns = time.perf_counter_ns()
-            trace.timer(fake, now_ns - MS, now_ns, now_ns + MS)
+            trace.timer(fake, now_ns - MS, now_ns, now_ns + MS, MS)
             trace.done()
         gc.collect(0)
     finally:
@@ -111,7 +111,8 @@ def _trace(wakes, timers, collections=()):
                             'rows': [list(c) for c in collections]}}
 
 
-def _one_late(busy=False, before=False, run_delay_ns=0, collection=None, probe=()):
+def _one_late(busy=False, before=False, run_delay_ns=0, collection=None, probe=(),
+              cpu_share=1.0):
     """Return the record of a step due at 10 ms begun at 17 ms (the last at 5 ms)."""
     due, start = 10 * MS, 17 * MS
     # Busy: the wait began only at 16 ms; else the thread waited from 9 ms, and its
@@ -119,10 +120,13 @@ def _one_late(busy=False, before=False, run_delay_ns=0, collection=None, probe=(
     wait = 16 * MS if busy else 9 * MS
     wake = 10 * MS if before else 16 * MS
     wakes = [(4 * MS, 5 * MS, 6 * MS), (wait, wake, start + MS, run_delay_ns)]
-    timers = [[0, 1, 5 * MS, 5 * MS, 6 * MS]]
+    timers = [[0, 1, 5 * MS, 5 * MS, 6 * MS, MS]]
+    if busy:
+        # The previous step's callback ran on until 16 ms.
+        timers[0] = [0, 1, 5 * MS, 5 * MS, 16 * MS, round(cpu_share * 11 * MS)]
     if before:
-        timers.append([1, 0, 10 * MS, 10 * MS, 16 * MS])
-    timers.append([1, 1, due, start, start + MS // 2])
+        timers.append([1, 0, 10 * MS, 10 * MS, 16 * MS, round(cpu_share * 6 * MS)])
+    timers.append([1, 1, due, start, start + MS // 2, MS // 2])
     trace = _trace(wakes, timers, [collection] if collection else [])
     steps = late_periods.late_steps(trace, 5 * MS)
     assert len(steps) == 1 and steps[0][2] == 1
@@ -134,6 +138,9 @@ def test_classify_names_the_cause():
     assert _one_late(probe=[(10 * MS, 16 * MS)])['cause'] == 'core taken'
     assert _one_late(busy=True)['cause'] == 'graph work'
     assert _one_late(before=True)['cause'] == 'graph work'
+    # The same time in callbacks, but mostly off the CPU: the core was taken from them.
+    assert _one_late(before=True, cpu_share=0.1)['cause'] == 'stalled in a callback'
+    assert _one_late(busy=True, cpu_share=0.1)['cause'] == 'stalled in a callback'
     assert _one_late(run_delay_ns=6 * MS)['cause'] == 'other task'
     record = _one_late(collection=(11 * MS, 16 * MS, 2))
     assert record['cause'] == 'gc' and abs(record['gc_ms'] - 5.0) < 1e-9
@@ -143,7 +150,7 @@ def test_classify_names_the_cause():
 
 def test_on_time_steps_are_not_late():
     trace = _trace([(0, 0, MS), (4 * MS, 5 * MS, 6 * MS)],
-                   [[0, 1, 0, 0, MS], [1, 1, 5 * MS, 5 * MS + 300_000, 6 * MS]])
+                   [[0, 1, 0, 0, MS, MS], [1, 1, 5 * MS, 5 * MS + 300_000, 6 * MS, MS]])
     assert late_periods.late_steps(trace, 5 * MS) == []
     assert late_periods.trace_periods_s(trace) == [0.0053]
 

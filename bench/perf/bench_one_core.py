@@ -3,7 +3,7 @@ Benchmark: the whole robot graph on one core: the control loop's period jitter.
 
     .venv/bin/python bench/perf/bench_one_core.py [--seconds S] [--core N]
         [--configs separate,composed,separate-fifo,composed-fifo,separate-rt,composed-rt]
-        [--fifo PRIORITY] [--quick] [--json PATH]
+        [--fifo PRIORITY] [--quick] [--json PATH] [--keep-traces DIR]
 
 Runs `twowheel_bringup --no-trajectory` (or `--composed`) with the three hardware
 nodes on their in-process emulators (`transport: emulator`), every process pinned
@@ -41,6 +41,7 @@ import glob
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -241,7 +242,7 @@ PROBE_ONLY = 'probe'
 
 
 def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_s,
-               probe_priority, extra_args=(), env=None):
+               probe_priority, extra_args=(), env=None, keep_traces=None):
     """Run the pinned graph once; return its figures and its late periods' causes."""
     bringup = os.path.join(os.path.dirname(sys.executable), 'twowheel_bringup')
     periods = []
@@ -303,6 +304,8 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             graph_process.stop_group(proc, grace_s=20.0)
             node.destroy_subscription(sub)
         loaded = [_load_trace(path) for path in sorted(glob.glob(f'{traces}/*.trace.json'))]
+        if keep_traces:
+            shutil.copytree(traces, keep_traces, dirs_exist_ok=True)
     result = summarise(periods, nominal_s)
     result.update({'composed': composed, 'sched_fifo_priority': fifo_priority,
                    'load_average_start': load0, 'load_average_end': os.getloadavg()[0],
@@ -445,6 +448,8 @@ def main(argv=None):
     parser.add_argument('--quick', action='store_true',
                         help=f'the short run of make bench: {QUICK_CONFIGS}, 10 s each')
     parser.add_argument('--json', default=DEFAULT_JSON)
+    parser.add_argument('--keep-traces', default=None, metavar='DIR',
+                        help='copy the loop traces of each configuration to DIR/<name>/')
     args = parser.parse_args(argv)
     args.seconds = perf_output.quick_default(args, 'seconds', 10.0, 60.0)
     args.configs = perf_output.quick_default(args, 'configs', QUICK_CONFIGS,
@@ -479,8 +484,10 @@ def main(argv=None):
                 continue
             composed, fifo, thread_rt = CONFIGS[name]
             extra = ['--realtime', str(args.fifo)] if thread_rt else []
+            keep = os.path.join(args.keep_traces, name) if args.keep_traces else None
             res = run_config(node, spinner, composed, args.fifo if fifo else 0, args.core,
-                             args.seconds, nominal_s, min(99, args.fifo + 1), extra_args=extra)
+                             args.seconds, nominal_s, min(99, args.fifo + 1), extra_args=extra,
+                             keep_traces=keep)
             results[name] = res
             line = (f'  {name}: steps {res["steps"]} of {res["expected_steps"]}, graph CPU '
                     f'{res["graph_cpu_pct"]:.1f} % of the core, load '

@@ -24,8 +24,9 @@ and names the cause, the first of these that explains at least half the lateness
 - `other task`: the same, but the graph's other threads did not run: another
   process or the kernel had the core;
 - `graph work`: the graph's own callbacks overran (busy or before it) on the CPU;
-- `stalled in a callback`: the same time was spent in callbacks but not on the CPU,
-  with the thread not waiting to run (the core taken from it without a switch);
+- `stalled in a callback`: the same, but the callbacks' own CPU time is less than
+  half their wall time and the thread was not waiting to run (the core was taken
+  from it without a switch);
 - `late wake-up`: the thread was waiting and its wait returned late, not runnable
   in between and with the probe on time;
 - `unexplained`: nothing above explains half of it.
@@ -128,6 +129,14 @@ def classify(trace, step_rows, samples, loop_task=None, probe_late=()):
         loop_cpu_ns = gains.get(loop_task)
         _, wide_steal = _gained(samples, due_ns - TICK_NS, start_ns + TICK_NS)
         probe_ns = _overlap_ns(due_ns, start_ns, probe_late)
+        # The callbacks that ran in the window: on the CPU, or not (their own CPU time).
+        wall_ns = sum(t['end_ns'] - t['start_ns'] for t in callbacks)
+        cpu_ns = sum(t.get('cpu_ns', 0) for t in callbacks)
+        if callbacks and 'cpu_ns' in callbacks[0]:
+            off_cpu = cpu_ns < wall_ns / 2.0
+        else:
+            # No CPU per callback: the sampler's, over a wider window (an upper bound).
+            off_cpu = loop_cpu_ns is not None and loop_cpu_ns < (busy_ns + before_ns) / 2.0
         half_ns = late_ns / 2.0
         in_callbacks_ns = busy_ns + before_ns
         if probe_ns >= half_ns:
@@ -140,8 +149,6 @@ def classify(trace, step_rows, samples, loop_task=None, probe_late=()):
             # Runnable, not running: who had the core instead.
             cause = 'graph thread' if others_ns >= half_ns else 'other task'
         elif in_callbacks_ns >= half_ns:
-            # The sampler's window is wider than this one: its CPU is an upper bound.
-            off_cpu = loop_cpu_ns is not None and loop_cpu_ns < in_callbacks_ns / 2.0
             cause = 'stalled in a callback' if off_cpu else 'graph work'
         elif woken_late_ns >= half_ns:
             cause = 'late wake-up'
@@ -160,7 +167,8 @@ def classify(trace, step_rows, samples, loop_task=None, probe_late=()):
                 'ms': 1e-6 * (longest['end_ns'] - longest['start_ns'])},
             'other_threads_ms': 1e-6 * others_ns,
             'loop_cpu_ms': None if loop_cpu_ns is None else 1e-6 * loop_cpu_ns,
-            'probe_late_ms': 1e-6 * probe_ns, 'nvcsw': sum(w['nvcsw'] for w in window),
+            'probe_late_ms': 1e-6 * probe_ns, 'callbacks_wall_ms': 1e-6 * wall_ns,
+            'callbacks_cpu_ms': 1e-6 * cpu_ns, 'nvcsw': sum(w['nvcsw'] for w in window),
             'top_tasks': [{'task': task, 'ms': 1e-6 * ns} for task, ns in top],
             'steal_ticks_near': wide_steal, 'cause': cause,
             'due_ns': due_ns})
@@ -216,6 +224,8 @@ def trace_summary(trace, open_ns, close_ns):
         mine = [t for t in timers if t['timer'] == index]
         if mine:
             callbacks[name] = _spread_ms([t['end_ns'] - t['start_ns'] for t in mine])
+            if 'cpu_ns' in mine[0]:
+                callbacks[name]['cpu'] = _spread_ms([t['cpu_ns'] for t in mine])
             lateness[name] = _spread_ms([t['start_ns'] - t['due_ns'] for t in mine])
             # From one due time to the next: a drifting schedule would show here.
             steps = [b['due_ns'] - a['due_ns'] for a, b in zip(mine, mine[1:])]

@@ -186,8 +186,10 @@ class LeanExecutor(SingleThreadedExecutor):
             self._run(tmr.callback)
             return
         start_ns = time.perf_counter_ns()
+        cpu0_ns = time.thread_time_ns()
         self._run(tmr.callback)
-        trace.timer(tmr, due_ns, start_ns, time.perf_counter_ns())
+        trace.timer(tmr, due_ns, start_ns, time.perf_counter_ns(),
+                    time.thread_time_ns() - cpu0_ns)
 
     def _run_subscription(self, sub):
         msg_info = take_message(sub)

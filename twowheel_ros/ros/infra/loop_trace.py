@@ -10,7 +10,8 @@ process): when the wait began and returned and the callbacks ended, and what the
 thread's own counters did since the last wake-up: its CPU time and its time spent
 runnable but not running (`/proc/thread-self/schedstat`), its minor and major page
 faults and its voluntary and involuntary context switches (`getrusage`). Per timer
-callback: when it fell due (the timer's own schedule), began and ended. Per garbage
+callback: when it fell due (the timer's own schedule), began and ended, and the
+thread's CPU time in it. Per garbage
 collection: when it began and ended, and its generation.
 
 The rows live in preallocated integer arrays: recording allocates no object the
@@ -29,7 +30,7 @@ import time
 TRACE_ENV = 'TWOWHEEL_LOOP_TRACE'
 WAKE_FIELDS = ('wait_ns', 'wake_ns', 'done_ns', 'cpu_ns', 'run_delay_ns', 'minflt',
                'majflt', 'nvcsw', 'nivcsw')
-TIMER_FIELDS = ('wake', 'timer', 'due_ns', 'start_ns', 'end_ns')
+TIMER_FIELDS = ('wake', 'timer', 'due_ns', 'start_ns', 'end_ns', 'cpu_ns')
 GC_FIELDS = ('start_ns', 'end_ns', 'generation')
 # At 200 Hz with a few timers: about 5 minutes of wake-ups.
 DEFAULT_CAPACITY = 1 << 16
@@ -115,8 +116,8 @@ class LoopTrace:
         """Mark the end of a wait."""
         self._wake_ns = self._clock_ns()
 
-    def timer(self, tmr, due_ns, start_ns, end_ns):
-        """Record one timer callback: when it fell due, began and ended (ns)."""
+    def timer(self, tmr, due_ns, start_ns, end_ns, cpu_ns):
+        """Record one timer callback: when it fell due, began and ended, its CPU (ns)."""
         key = id(tmr)
         index = self.timer_names.get(key)
         if index is None:
@@ -132,6 +133,7 @@ class LoopTrace:
         values[base + 2] = due_ns
         values[base + 3] = start_ns
         values[base + 4] = end_ns
+        values[base + 5] = cpu_ns
         table.rows += 1
 
     def done(self):
