@@ -42,6 +42,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -70,6 +71,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'one_core.json')
 WARMUP_S = 8.0
+# No balance_controller/state for this long in the window: the graph is stalled.
+STALL_S = 2.0
 CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
 EMULATOR_PARAMS = graph_process.EMULATOR_PARAMS + """/**/balance_controller:
   ros__parameters:
@@ -249,6 +252,7 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
     window = {'open': False}
 
     def on_state(msg):
+        window['heard_s'] = time.monotonic()
         if window['open']:
             periods.append(state_fields(msg)['step_period_wall_s'])
 
@@ -287,11 +291,22 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             open_ns = time.perf_counter_ns()
             load0 = os.getloadavg()[0]
             end = time.monotonic() + seconds_s
+            window['heard_s'] = time.monotonic()
+            stalled_s = None
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
+                if time.monotonic() - window['heard_s'] > STALL_S:
+                    # A thread spinning at the graph's priority starves the rest of the
+                    # core: stop the graph now, not after the window.
+                    stalled_s = time.monotonic() - window['heard_s']
+                    cpu_stalled = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
+                    spinning = _busiest_threads(pids)
+                    _kill_all(pids)
+                    break
             window['open'] = False
             close_ns = time.perf_counter_ns()
-            cpu1 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
+            cpu1 = cpu_stalled if stalled_s else {
+                pid: graph_process.proc_cpu_s(pid) for pid in pids}
             ticks1 = sampler.core_ticks()
             probe.wait(timeout=30.0 + seconds_s)
             with open(probe_file) as src:
@@ -302,6 +317,8 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             if probe.poll() is None:
                 graph_process.stop_group(probe)
             graph_process.stop_group(proc, grace_s=20.0)
+            # The nodes run in their own process groups: none may outlive the run.
+            _kill_all(pids if sampler is not None else [])
             node.destroy_subscription(sub)
         loaded = [_load_trace(path) for path in sorted(glob.glob(f'{traces}/*.trace.json'))]
         if keep_traces:
@@ -312,10 +329,40 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
                    'graph_cpu_pct': 100.0 * sum(cpu1[p] - cpu0[p] for p in pids) / seconds_s,
                    'expected_steps': int(round(seconds_s / nominal_s)),
                    'options': list(extra_args)})
+    if stalled_s:
+        result['stalled'] = {'after_s': 1e-9 * (close_ns - open_ns), 'silent_s': stalled_s,
+                             'busiest_threads': spinning}
     probe_late = _core_figures(result, probe_out, probe_priority, sampler, (ticks0, ticks1),
                                open_ns, close_ns)
     result.update(_late_periods(loaded, sampler, open_ns, close_ns, nominal_s, probe_late))
     return result
+
+
+def _busiest_threads(pids, top=3):
+    """Return the `top` threads of `pids` by CPU time so far, with their policy."""
+    rows = []
+    for pid in pids:
+        for path in glob.glob(f'/proc/{pid}/task/*'):
+            try:
+                with open(f'{path}/stat') as src:
+                    head, tail = src.read().rsplit(')', 1)
+            except OSError:
+                continue
+            fields = tail.split()
+            cpu_s = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_S
+            policy = {0: 'OTHER', 1: 'FIFO', 2: 'RR'}.get(int(fields[38]), fields[38])
+            rows.append({'thread': f'{pid}/{os.path.basename(path)}:{head.split("(", 1)[1]}',
+                         'cpu_s': cpu_s, 'policy': policy})
+    return sorted(rows, key=lambda row: -row['cpu_s'])[:top]
+
+
+def _kill_all(pids):
+    """SIGKILL every process of `pids` still alive."""
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def _start_probe(path, core, priority, seconds_s):
@@ -498,6 +545,11 @@ def main(argv=None):
                          f'{1e3 * res["jitter_max_s"]:.3f} ms; missed deadlines '
                          f'{res["missed_deadlines"]}')
             print(line)
+            if res.get('stalled'):
+                print(f'    STALLED after {res["stalled"]["after_s"]:.1f} s (no state for '
+                      f'{res["stalled"]["silent_s"]:.1f} s), graph killed; busiest threads: '
+                      + ', '.join(f'{t["thread"]} {t["policy"]} {t["cpu_s"]:.1f} s'
+                                  for t in res['stalled']['busiest_threads']))
             causes = {k: v for k, v in (res.get('missed_by_cause') or {}).items() if v}
             if res.get('late_periods') is not None:
                 print(f'    trace: {res["trace_missed_deadlines"]} missed in '
