@@ -126,6 +126,10 @@ def test_one_core_tables_give_the_causes_beside_the_probe():
     tables = _tool().one_core_tables(data, 'doc/data/one_core.json')
     jitter = '\n'.join(tables['one-core'][1])
     assert '| composed-rt | 0.1 | 0.5 | 9 | 3 | 11990 of 12000 | 22 | 5 to 6 |' in jitter
+    # The loop's own trace, where there is one, over what the observer received.
+    traced['trace_jitter'] = dict(traced, jitter_max_s=7e-3, steps=11995)
+    jitter = '\n'.join(_tool().one_core_tables(data, 'x')['one-core'][1])
+    assert '| composed-rt | 0.1 | 0.5 | 7 | 3 | 11995 of 12000 | 22 | 5 to 6 |' in jitter
     assert '| probe |' not in jitter
     causes = '\n'.join(tables['one-core-causes'][1])
     # Only the causes some run met get a column.

@@ -215,21 +215,23 @@ def cpu_graph_tables(data, source):
 
 
 def one_core_tables(data, source):
-    """Return the table of `bench_one_core.py`: period jitter and missed deadlines."""
+    """Return the tables of `bench_one_core.py`: period jitter, missed deadlines, causes."""
     rows = []
     for key, run in sorted(data['results'].items()):
-        if 'jitter_p50_s' not in run:
+        # The loop's own trace where there is one; else what the observer received.
+        timed = run.get('trace_jitter') or run
+        if 'jitter_p50_s' not in timed:
             # The probe alone: no loop to time.
             continue
-        rows.append((key, fmt(1e3 * run['jitter_p50_s']), fmt(1e3 * run['jitter_p99_s']),
-                     fmt(1e3 * run['jitter_max_s']), fmt(run['missed_deadlines']),
-                     f'{run["steps"]} of {run["expected_steps"]}',
+        rows.append((key, fmt(1e3 * timed['jitter_p50_s']), fmt(1e3 * timed['jitter_p99_s']),
+                     fmt(1e3 * timed['jitter_max_s']), fmt(timed['missed_deadlines']),
+                     f'{timed["steps"]} of {run["expected_steps"]}',
                      fmt(run.get('graph_cpu_pct')),
                      f'{fmt(run.get("load_average_start"))} to '
                      f'{fmt(run.get("load_average_end"))}'))
     lines = [_bench_stamp(data, source), ''] + table(
         ('configuration', 'jitter p50 (ms)', 'p99 (ms)', 'max (ms)', 'missed deadlines',
-         'steps', 'graph CPU (% of the core)', 'load average'), rows)
+         'periods', 'graph CPU (% of the core)', 'load average'), rows)
     tables = {'one-core': ('`bench/perf/bench_one_core.py`', lines)}
     causes = one_core_cause_lines(data, source)
     if causes:

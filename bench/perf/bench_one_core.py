@@ -28,8 +28,11 @@ and the core's steal time every 2 ms, and `core_probe.py`, a do-nothing task wak
 every 1 ms one priority above the graph on the same core, records when the core
 itself was gone. `late_periods.py` gives each missed deadline of the controller's
 trace its cause; the counts, each late period's record and the trace's own figures
-(callback times, collections, page faults) go in the JSON. The probe preempts the
-graph about once per control period for some microseconds.
+(callback times, collections, page faults) go in the JSON, with the jitter and the
+missed deadlines of the trace's own periods (`trace_jitter`, what `make tables`
+shows; the observer's figures can lose messages). The probe preempts the graph
+about once per control period for some microseconds. The bench holds the test
+suite's lock on its DDS domain, so that no test session shares it meanwhile.
 
 Writes bench/results/one_core.json (or --json; with the `figures` that `make bench`
 gathers). `--quick` (make bench): composed, composed-fifo and composed-rt, 10 s each.
@@ -37,6 +40,7 @@ DDS stays on this machine (LOCALHOST) on ROS_DOMAIN_ID (default 72).
 """
 
 import argparse
+import fcntl
 import glob
 import json
 import math
@@ -71,6 +75,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 DEFAULT_JSON = os.path.join(ROOT, 'bench', 'results', 'one_core.json')
 WARMUP_S = 8.0
+# The lock files by which test sessions share the DDS domains (test/conftest.py).
+DOMAIN_LOCK_DIR = '/tmp/twowheel_ros_domains'
 # No balance_controller/state for this long in the window: the graph is stalled.
 STALL_S = 2.0
 CLOCK_TICKS_S = os.sysconf('SC_CLK_TCK')
@@ -467,6 +473,24 @@ def _late_periods(traces, sampler, open_ns, close_ns, nominal_s, probe_late):
     return out
 
 
+def _lock_domain(domain_id):
+    """
+    Take the test suite's lock on `domain_id` (test/conftest.py); None if it is held.
+
+    A test session then keeps off the domain, whose balance_controller/state this
+    bench would otherwise take for the graph's. Held until this process exits.
+    """
+    os.makedirs(DOMAIN_LOCK_DIR, exist_ok=True)
+    fd = os.open(os.path.join(DOMAIN_LOCK_DIR, f'{domain_id}.lock'), os.O_RDWR | os.O_CREAT,
+                 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
 def _print_core(lead, res):
     probe = res['probe']
     print(f'{lead}  probe (FIFO {probe["priority"]}, every {probe["interval_ms"]} ms, '
@@ -508,6 +532,11 @@ def main(argv=None):
     if unknown:
         parser.error(f'unknown configuration(s) {unknown}; known: {", ".join(CONFIGS)}')
     nominal_s = _nominal_period_s()
+    domain_lock = _lock_domain(int(os.environ['ROS_DOMAIN_ID']))
+    if domain_lock is None:
+        print(f'bench_one_core: ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]} is locked by '
+              f'another run ({DOMAIN_LOCK_DIR}); choose another', file=sys.stderr)
+        return 2
     print(f'bench_one_core: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, load average '
           f'{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; graph on core {args.core}, '
           f'{args.seconds} s per configuration')
