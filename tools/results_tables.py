@@ -224,19 +224,53 @@ def cpu_graph_tables(data, source):
 
 
 def one_core_tables(data, source):
-    """Return the table of `bench_one_core.py`: period jitter and missed deadlines."""
+    """Return the tables of `bench_one_core.py`: period jitter, missed deadlines, causes."""
     rows = []
     for key, run in sorted(data['results'].items()):
-        rows.append((key, fmt(1e3 * run['jitter_p50_s']), fmt(1e3 * run['jitter_p99_s']),
-                     fmt(1e3 * run['jitter_max_s']), fmt(run['missed_deadlines']),
-                     f'{run["steps"]} of {run["expected_steps"]}',
+        # The loop's own trace where there is one; else what the observer received.
+        timed = run.get('trace_jitter') or run
+        if 'jitter_p50_s' not in timed:
+            # The probe alone: no loop to time.
+            continue
+        rows.append((key, fmt(1e3 * timed['jitter_p50_s']), fmt(1e3 * timed['jitter_p99_s']),
+                     fmt(1e3 * timed['jitter_max_s']), fmt(timed['missed_deadlines']),
+                     f'{timed["steps"]} of {run["expected_steps"]}',
                      fmt(run.get('graph_cpu_pct')),
                      f'{fmt(run.get("load_average_start"))} to '
                      f'{fmt(run.get("load_average_end"))}'))
     lines = [_bench_stamp(data, source), ''] + table(
         ('configuration', 'jitter p50 (ms)', 'p99 (ms)', 'max (ms)', 'missed deadlines',
-         'steps', 'graph CPU (% of the core)', 'load average'), rows)
-    return {'one-core': ('`bench/perf/bench_one_core.py`', lines)}
+         'periods', 'graph CPU (% of the core)', 'load average'), rows)
+    tables = {'one-core': ('`bench/perf/bench_one_core.py`', lines)}
+    causes = one_core_cause_lines(data, source)
+    if causes:
+        tables['one-core-causes'] = ('`bench/perf/bench_one_core.py`', causes)
+    return tables
+
+
+def one_core_cause_lines(data, source):
+    """Return the table of the missed deadlines by cause, with the probe's and the core's."""
+    runs = [(key, run) for key, run in sorted(data['results'].items()) if run.get('probe')]
+    traced = [run['missed_by_cause'] for _, run in runs if run.get('missed_by_cause')]
+    if not runs:
+        return []
+    # Every cause that any run met, in the bench's order.
+    names = [name for name in (traced[0] if traced else {})
+             if any(causes.get(name) for causes in traced)]
+    rows = []
+    for key, run in runs:
+        probe = run['probe']
+        causes = run.get('missed_by_cause')
+        rows.append((key, fmt(run.get('trace_missed_deadlines')))
+                    + tuple(fmt(causes.get(name, 0)) if causes else '-' for name in names)
+                    + (fmt(probe.get('late_over_2_5_ms')), fmt(probe.get('late_total_s')),
+                       fmt(run.get('core_steal_s'))))
+    header = (('configuration', 'missed (loop trace)') + tuple(names)
+              + ('probe late > 2.5 ms', 'probe late in all (s)', 'core steal (s)'))
+    return [_bench_stamp(data, source), '',
+            'Each missed deadline of the loop trace by its cause (`bench/perf/late_periods.py`), '
+            'beside the do-nothing probe one priority above the graph on the same core and '
+            "the core's steal time in /proc/stat over the same window.", ''] + table(header, rows)
 
 
 def _load(path):
