@@ -264,6 +264,7 @@ class BalanceLoop:
         if changed & _SCHEDULE_INPUTS:
             schedules = loop_params.schedules_from_params(new)
         pd_gains = self._pd_gains_from(new)
+        self._limits_from(new)
         self._params = new
         self._schedules = schedules
         if design is not self.design:
@@ -304,20 +305,33 @@ class BalanceLoop:
         self._ff_at_q = None
         self._build_all(schedules, estimator=design.estimator)
 
-    def _build_all(self, schedules=None, pd_gains=None, estimator=None):
-        p = self._params
-        schedules = schedules if schedules is not None else self._schedules
-        pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
+    def _limits_from(self, p):
+        """Return the validated ControllerLimits of tunables `p` (ValueError: refused)."""
         pd = 'pd_' if p['controller'] == 'paper_pd' else ''
         limits = controllers.ControllerLimits(
             max_volts=p['max_volts'], ramp_v_per_s=p['ramp_v_per_s'],
             friction_ff_fraction=p[pd + 'friction_ff_fraction'],
             diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
             friction_ff_mode=p[pd + 'friction_ff_mode'],
+            friction_breakaway_fraction=p['friction_breakaway_fraction'],
+            friction_slip_on_rad_s=p['friction_slip_on_rad_s'],
+            friction_slip_off_rad_s=p['friction_slip_off_rad_s'],
+            friction_dither_fraction=p['friction_dither_fraction'],
             offset_compensation=p['offset_compensation'],
             diff_integral_limit_v=p['diff_integral_limit_v'],
             diff_integral_deadband_rad=p['diff_integral_deadband_rad'],
             friction_volts=self._friction_volts)
+        try:
+            limits.validate()
+        except ValueError as err:
+            raise ValueError(f'parameters refused: {err}') from err
+        return limits
+
+    def _build_all(self, schedules=None, pd_gains=None, estimator=None):
+        p = self._params
+        schedules = schedules if schedules is not None else self._schedules
+        pd_gains = pd_gains if pd_gains is not None else self._pd_gains_from(p)
+        limits = self._limits_from(p)
         old = getattr(self, 'controller', None)
         if p['controller'] == 'paper_pd':
             ctl = controllers.PaperPd(
@@ -624,8 +638,9 @@ class BalanceLoop:
         further derivative by that times the series' bandwidth): a corner of a ramp gets
         the feedforward of the bound, not a one-period spike. The law has no lean-rate
         reference, so the lean's rate enters through its tilt-rate gain; and the volts
-        lead by what the output stage and the MD25 hold them back. In friction mode
-        'drive', the friction share the law does not feed forward is added in the
+        lead by what the output stage and the MD25 hold them back. In friction modes
+        'drive' and 'slip', the friction share the law does not feed forward while the
+        wheels slip is added in the
         direction the reference moves the wheels against the body.
         """
         rate_c = 0.5 * (ref[2] + ref[3])
@@ -657,11 +672,11 @@ class BalanceLoop:
         # a period act, on average, half a period and half an MD25 tick later.
         lead_s = (self.period_s * (1.0 / g.common_alpha - 0.5) + 0.5 * MD25_TICK_S)
         volts += lead_s * volts_rate - g.tilt_kd * tilt_rate
-        # The Coulomb friction the moving reference meets: in mode 'drive' the law feeds
-        # its pitch share forward, the reference's motion the rest, in its own direction
-        # (the other modes already follow the reference's sign while it moves).
+        # The Coulomb friction the moving reference meets: in modes 'drive' and 'slip' the
+        # law feeds its pitch share forward, the reference's motion the rest, in its own
+        # direction (the other modes already follow the reference's sign while it moves).
         lim = self.controller.limits
-        if lim.friction_ff_mode == 'drive':
+        if lim.friction_ff_mode in ('drive', 'slip'):
             volts += ((1.0 - lim.friction_ff_fraction) * lim.friction_volts
                       * math.tanh((rate_c - tilt_rate) / lim.friction_smoothing_rad_s))
         return fraction * tilt, fraction * volts

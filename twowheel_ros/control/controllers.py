@@ -30,10 +30,11 @@ import math
 
 import numpy as np
 
+from twowheel_ros.control import friction_compensation
 from twowheel_ros.control.rate_limit import slew
 from twowheel_ros.devices.md25 import output as md25_output
 
-FRICTION_FF_MODES = ('reference', 'state', 'drive')
+FRICTION_FF_MODES = ('reference', 'state', 'drive', 'slip')
 # Below this yaw reference rate (rad/s) the reference holds a heading, and the yaw
 # integrator ignores the error inside its dead band.
 DIFF_HOLD_RATE_RAD_S = 0.01
@@ -203,6 +204,16 @@ class ControllerLimits:
     friction_smoothing_rad_s: float = 0.2
     friction_band_v: float = 0.3
     friction_ff_mode: str = 'reference'
+    # Mode 'slip' (friction_compensation): the share fed forward while a wheel is stuck
+    # (friction_ff_fraction is the share while it slips), and the relative wheel rate
+    # (rad/s) at which a wheel starts to count as slipping and below which it counts as
+    # stuck again.
+    friction_breakaway_fraction: float = 1.0
+    friction_slip_on_rad_s: float = 0.3
+    friction_slip_off_rad_s: float = 0.1
+    # Share of the friction voltage added as a square wave that changes sign at every
+    # MD25 tick (0 = none).
+    friction_dither_fraction: float = 0.0
     # Fraction of the estimated input offset cancelled (a disturbance observer).
     offset_compensation: float = 0.0
     # Bound (V) on the yaw integrator's share of the law: it holds the uncompensated
@@ -219,7 +230,16 @@ class ControllerLimits:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be a positive finite number, got {value}')
-        for name in ('friction_ff_fraction', 'diff_friction_ff_fraction'):
+        for name in ('friction_slip_on_rad_s', 'friction_slip_off_rad_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be >= 0, got {value}')
+        if self.friction_slip_off_rad_s > self.friction_slip_on_rad_s:
+            raise ValueError(f'friction_slip_off_rad_s ({self.friction_slip_off_rad_s}) must '
+                             f'not exceed friction_slip_on_rad_s '
+                             f'({self.friction_slip_on_rad_s})')
+        for name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
+                     'friction_breakaway_fraction', 'friction_dither_fraction'):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 1.5):
                 raise ValueError(f'{name} must be in [0, 1.5], got {value}')
@@ -273,6 +293,8 @@ class ModalBalanceController:
         self.period_s = float(period_s)
         self.limits = limits if limits is not None else ControllerLimits()
         self.limits.validate()
+        self._slip = (friction_compensation.SlipLatch(), friction_compensation.SlipLatch())
+        self._dither = friction_compensation.TickDither(self.period_s)
         self.reset()
         self.last_terms = {}
         self.last_gains = None
@@ -291,6 +313,9 @@ class ModalBalanceController:
         self._v_diff = 0.5 * (volts_r - volts_l)
         self._last_out = (float(volts_l), float(volts_r))
         self.diff_integral_v = float(diff_integral_v)
+        for latch in self._slip:
+            latch.reset()
+        self._dither.reset()
 
     def _friction_ff(self, w_rel, v_wheel, ref_rate, mode):
         """
@@ -331,6 +356,16 @@ class ModalBalanceController:
             return 0.0
         return fv * _clamp(v_wheel / lim.friction_band_v, -1.0, 1.0)
 
+    def _slip_ff(self, w_l, w_r, v_l, v_r):
+        """Return mode 'slip''s pitch friction feed-forward (V, shares applied) per wheel."""
+        lim = self.limits
+        return [friction_compensation.slip_feedforward_v(
+                    latch.update(w_rel, lim.friction_slip_on_rad_s,
+                                 lim.friction_slip_off_rad_s),
+                    v_law, lim.friction_volts, lim.friction_band_v,
+                    lim.friction_ff_fraction, lim.friction_breakaway_fraction)
+                for latch, w_rel, v_law in zip(self._slip, (w_l, w_r), (v_l, v_r))]
+
     def gains_for(self, inp, payload_q_m):
         """Return the gains the law uses for input `inp` at stroke Q (`Lqr` blends)."""
         return self.gains_at(payload_q_m)
@@ -363,11 +398,14 @@ class ModalBalanceController:
         w_l = inp.wheel_l_rate - inp.tilt_rate
         w_r = inp.wheel_r_rate - inp.tilt_rate
         mode = lim.friction_ff_mode
-        ff_l = self._friction_ff(w_l, v_pd_c - v_pd_w, inp.ref_l_rate, mode)
-        ff_r = self._friction_ff(w_r, v_pd_c + v_pd_w, inp.ref_r_rate, mode)
-        ff_c = lim.friction_ff_fraction * 0.5 * (ff_l + ff_r)
-        if mode == 'drive':
-            # 'drive' is a pitch-mode rule: the yaw share keeps the 'state' one.
+        if mode == 'slip':
+            ff_c = 0.5 * sum(self._slip_ff(w_l, w_r, v_pd_c - v_pd_w, v_pd_c + v_pd_w))
+        else:
+            ff_l = self._friction_ff(w_l, v_pd_c - v_pd_w, inp.ref_l_rate, mode)
+            ff_r = self._friction_ff(w_r, v_pd_c + v_pd_w, inp.ref_r_rate, mode)
+            ff_c = lim.friction_ff_fraction * 0.5 * (ff_l + ff_r)
+        if mode in ('drive', 'slip'):
+            # 'drive' and 'slip' are pitch-mode rules: the yaw share keeps the 'state' one.
             ff_l = self._friction_ff(w_l, v_pd_c - v_pd_w, inp.ref_l_rate, 'state')
             ff_r = self._friction_ff(w_r, v_pd_c + v_pd_w, inp.ref_r_rate, 'state')
         ff_w = lim.diff_friction_ff_fraction * 0.5 * (ff_r - ff_l)
@@ -375,8 +413,12 @@ class ModalBalanceController:
         v_pd_w += ff_w
         vc = self._v_common + g.common_alpha * (v_pd_c - self._v_common)
         vw = self._v_diff + g.diff_alpha * (v_pd_w - self._v_diff)
-        want_l = vc - vw
-        want_r = vc + vw
+        dither = 0.0
+        if lim.friction_dither_fraction > 0.0:
+            dither = (lim.friction_dither_fraction * lim.friction_volts
+                      * self._dither.next_sign())
+        want_l = vc - vw + dither
+        want_r = vc + vw + dither
         prev_l, prev_r = self._last_out
         step = lim.ramp_v_per_s * self.period_s
         out_l = _clamp(slew(prev_l, want_l, step), -lim.max_volts, lim.max_volts)
@@ -384,7 +426,7 @@ class ModalBalanceController:
         self._last_out = (out_l, out_r)
         # The output stage's state is what was really sent: saturation and the slew
         # limit cannot wind it up.
-        self._v_common = 0.5 * (out_l + out_r)
+        self._v_common = 0.5 * (out_l + out_r) - dither
         self._v_diff = 0.5 * (out_r - out_l)
         # The dead band only while the heading is held and both wheels stick: there
         # integrating a sub-band error would walk the held torque through zero

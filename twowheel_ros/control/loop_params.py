@@ -141,8 +141,26 @@ def loop_param_specs(vehicle, schedules):
         ParamSpec('friction_ff_fraction', 0.8, 'lqr: share of the Coulomb friction voltage '
                   'fed forward in the pitch mode', *fraction),
         ParamSpec('friction_ff_mode', 'drive', 'lqr: sign of the pitch friction '
-                  'feed-forward (drive: the direction of the law)',
+                  "feed-forward (drive: the direction of the law; slip: each wheel's "
+                  'estimated slip, with hysteresis)',
                   choices=controllers.FRICTION_FF_MODES),
+        # Mode 'slip' (control/friction_compensation.py): the friction left while a wheel
+        # slips damps the rocking, the friction left at rest makes the stick band
+        # (doc/decisions/friction-feedforward.md).
+        ParamSpec('friction_breakaway_fraction', 1.0, "mode 'slip': share of the Coulomb "
+                  'friction voltage fed forward, the way the law pushes, while a wheel '
+                  'sticks (friction_ff_fraction: while it slips)', *fraction),
+        ParamSpec('friction_slip_on_rad_s', 0.3, "mode 'slip': estimated wheel rate "
+                  'relative to the body at which a stuck wheel counts as slipping', 'rad/s',
+                  0.0, 10.0),
+        ParamSpec('friction_slip_off_rad_s', 0.1, "mode 'slip': estimated relative wheel "
+                  'rate below which a slipping wheel counts as stuck again (at most '
+                  'friction_slip_on_rad_s)', 'rad/s', 0.0, 10.0),
+        # The MD25 applies a byte only at its 25 ms ticks: a sign change per tick is the
+        # fastest square wave the motors see.
+        ParamSpec('friction_dither_fraction', 0.0, 'share of the Coulomb friction voltage '
+                  'added to both motors as a square wave that changes sign at every MD25 '
+                  'tick (0 = none)', *fraction),
         # paper_pd keeps its former pitch share and mode, with which its paper scenarios
         # are checked on the rig.
         ParamSpec('pd_friction_ff_fraction', 0.6, 'paper_pd: share of the Coulomb friction '
