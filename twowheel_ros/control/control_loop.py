@@ -640,8 +640,8 @@ class BalanceLoop:
         reference, so the lean's rate enters through its tilt-rate gain; and the volts
         lead by what the output stage and the MD25 hold them back. In friction modes
         'drive' and 'slip', the friction share the law does not feed forward while the
-        wheels slip is added in the
-        direction the reference moves the wheels against the body.
+        wheels slip is added in the direction the reference moves the wheels against the
+        body.
         """
         rate_c = 0.5 * (ref[2] + ref[3])
         last = self._ff_derivs

@@ -7,16 +7,15 @@ opposes the shaft's motion relative to the body. A slipping shaft needs the fric
 voltage in its direction of motion; a stuck one needs it only to break away, in the
 direction the law pushes. The two shares differ: the friction left while slipping
 damps the pitch mode's rocking, while the friction left at rest is a band of wheel
-angle inside which the wheels stick and around which they wander. Which of the two a wheel is in is
-read from the estimated relative rate (wheel rate less tilt rate), which the encoder
-counts make noisy near zero: `SlipLatch` holds a slip once the rate has passed
-`on_rad_s` until it falls below `off_rad_s` or turns, so that the feed-forward does not
-flip with the noise of a wheel that creeps.
+angle inside which the wheels stick and around which they wander.
 
-The MD25 changes its output only at its 25 ms ticks and by at most its ramp; a
-`dither` of a share of the friction voltage, alternating its sign at every tick
-(`TickDither`), keeps the shaft on the edge of breaking away, which turns the friction's
-dead band into a gain on the average of the law's output.
+Which of the two a wheel is in is read from the estimated relative rate (wheel rate
+less tilt rate), which the encoder counts make noisy near zero: `SlipLatch` holds a
+slip once the rate has passed `on_rad_s` until it falls below `off_rad_s` or turns, so
+that the feed-forward does not flip with the noise of a wheel that creeps.
+
+`TickDither` is a square wave that changes sign at every MD25 tick: the board takes
+one command per 25 ms tick, so this is the fastest dither the motors can see.
 """
 
 import math
