@@ -201,3 +201,26 @@ def test_md25_model_is_unsure_of_its_volts_only_while_they_move(params, period_s
     # less sure; once every phase applies it, the spread is gone and so is the doubt.
     assert max(ratios[:3]) > 1.5
     assert ratios[-1] == pytest.approx(1.0, abs=0.05)
+
+
+def test_the_spread_scale_sizes_the_doubt_and_is_checked(params):
+    cfg = {'input_model': 'md25_ticks', 'wheel_accel_noise': 0.01, 'offset_walk_v': 0.01,
+           'friction_feedforward': False}
+    filters = [TiltEstimator(params, 0.005, EstimatorConfig(input_spread_scale=scale, **cfg))
+               for scale in (0.0, 1.0, 2.0)]
+    for est in filters:
+        est.reset(0.0, (0.0, 0.0))
+        for _ in range(200):
+            est.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+        for _ in range(3):
+            est.update((0.0, 9.81), (0.0, 0.0), (0.5, 0.5), 0.0)
+    # While the phases disagree on the step: no doubt at 0, more at twice the rms.
+    none, own, twice = (est._kc.p[2, 2] for est in filters)
+    steady = TiltEstimator(params, 0.005, EstimatorConfig(**cfg))
+    steady.reset(0.0, (0.0, 0.0))
+    for _ in range(203):
+        steady.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+    assert none == pytest.approx(steady._kc.p[2, 2])
+    assert own > 1.5 * none and twice > own
+    with pytest.raises(ValueError, match='input_spread_scale'):
+        TiltEstimator(params, 0.005, EstimatorConfig(input_spread_scale=-1.0))

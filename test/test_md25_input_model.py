@@ -105,3 +105,32 @@ def test_the_spread_over_the_phases_is_the_models_own_error():
     assert model.common_var_v2 == pytest.approx(0.0, abs=1e-20)
     model.period(step_v, -step_v)
     assert model.diff_var_v2 > 0.0
+
+
+@pytest.mark.parametrize('period_s', [0.005, 0.01, 0.0125, 0.02, 0.025])
+def test_the_spread_is_the_variance_over_a_uniform_tick_phase(period_s):
+    # The same brute force: the variance of the 100 boards' means in each period, for
+    # a common command and a turn on top (left and right differ).
+    left = [_byte_volts(v) for v in (0.5, 0.5, 3.0, -1.0, -1.0, 2.0, 2.0, 2.0, 0.0)]
+    right = [_byte_volts(v) for v in (0.5, -0.5, 2.0, -1.0, 1.0, 2.0, 4.0, 4.0, 0.0)]
+    phases_s = [(i + 0.5) * md25_output.RAMP_TICK_S / 100 for i in range(100)]
+    boards_l = [_board_means(period_s, phase, left) for phase in phases_s]
+    boards_r = [_board_means(period_s, phase, right) for phase in phases_s]
+
+    def variance(mode):
+        values = [[mode(bl[k], br[k]) for bl, br in zip(boards_l, boards_r)]
+                  for k in range(len(left))]
+        return [sum((v - sum(vs) / len(vs)) ** 2 for v in vs) / len(vs) for vs in values]
+
+    common = variance(lambda vl, vr: 0.5 * (vl + vr))
+    diff = variance(lambda vl, vr: 0.5 * (vr - vl))
+    model = Md25InputModel(period_s, BATTERY_V)
+    got_common, got_diff = [], []
+    for vl, vr in zip(left, right):
+        model.period(vl, vr)
+        got_common.append(model.common_var_v2)
+        got_diff.append(model.diff_var_v2)
+    assert max(common) > 0.01 and max(diff) > 0.01
+    # The 100 boards sample the phase at 0.25 ms: they resolve the variance to about 1 %.
+    assert got_common == pytest.approx(common, rel=0.02, abs=1e-5)
+    assert got_diff == pytest.approx(diff, rel=0.02, abs=1e-5)

@@ -115,6 +115,7 @@ def estimator_config(vehicle, p):
         offset_walk_v=p['estimator_offset_walk_v'],
         input_noise_v=p['estimator_input_noise_v'],
         input_model=p['estimator_input_model'],
+        input_spread_scale=p['estimator_input_spread_scale'],
         friction_feedforward=p['estimator_friction_feedforward'])
 
 
@@ -122,7 +123,7 @@ def _estimator_key(cfg, design):
     # The settings a built filter depends on (those the vehicle gives stay the same).
     return (cfg.accel_noise_mps2, cfg.encoder_noise_rad, cfg.wheel_accel_noise,
             cfg.tilt_accel_noise, cfg.offset_walk_v, cfg.input_noise_v, cfg.input_model,
-            cfg.friction_feedforward, design.payload_mass)
+            cfg.input_spread_scale, cfg.friction_feedforward, design.payload_mass)
 
 
 @dataclasses.dataclass

@@ -67,8 +67,10 @@ class EstimatorConfig:
     input_noise_v: float = 0.0
     # The volts it predicts with: 'command' the volts of the bytes written, 'md25_ticks'
     # the MD25's expected output for them (bytes, ramp, ticks; md25_input_model.py),
-    # with the spread over the tick phases as further input noise.
+    # with its variance over the unknown tick phase as further input noise.
     input_model: str = 'command'
+    # That variance's standard deviation is taken times this (1: the model's own).
+    input_spread_scale: float = 1.0
     friction_feedforward: bool = True
     # Relative wheel rate (rad/s) below which a wheel counts as at rest.
     friction_smoothing_rad_s: float = 0.02
@@ -186,6 +188,9 @@ class TiltEstimator:
                              f'got {cfg.input_model!r}')
         if not (math.isfinite(cfg.input_noise_v) and cfg.input_noise_v >= 0.0):
             raise ValueError(f'estimator input_noise_v must be >= 0, got {cfg.input_noise_v}')
+        if not (math.isfinite(cfg.input_spread_scale) and cfg.input_spread_scale >= 0.0):
+            raise ValueError(f'estimator input_spread_scale must be >= 0, got '
+                             f'{cfg.input_spread_scale}')
         if not (math.isfinite(cfg.accel_bandwidth_hz) and cfg.accel_bandwidth_hz >= 0.0):
             raise ValueError(f'estimator accel_bandwidth_hz must be >= 0, got '
                              f'{cfg.accel_bandwidth_hz}')
@@ -411,7 +416,8 @@ class TiltEstimator:
         spread = None
         if self._board is not None and not exact_volts:
             v_l, v_r = self._board.period(v_l, v_r)
-            spread = (self._board.common_var_v2, self._board.diff_var_v2)
+            scale2 = cfg.input_spread_scale ** 2
+            spread = (scale2 * self._board.common_var_v2, scale2 * self._board.diff_var_v2)
         q = float(payload_q_m) if payload_q_m is not None else 0.0
         if not math.isfinite(q):
             q = 0.0

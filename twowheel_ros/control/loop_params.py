@@ -228,6 +228,10 @@ def loop_param_specs(vehicle, schedules):
                   "tilt filter: the volts it predicts with: 'command' the byte of the last "
                   "command, 'md25_ticks' the MD25's expected output (bytes, ramp and 25 ms "
                   'ticks at an unknown phase)', choices=INPUT_MODELS),
+        ParamSpec('estimator_input_spread_scale', EstimatorConfig.input_spread_scale,
+                  "tilt filter, 'md25_ticks': factor on the rms of its expected volts' "
+                  'error over the unknown tick phase, taken as input noise (1: the '
+                  "model's own)", '1', 0.0, 100.0),
         ParamSpec('gain_schedule_q_m', list(schedule.q_points_m), 'lqr: payload stroke '
                   'points of the gain schedules (increasing)', 'm', 0.0, stroke_m),
         *_gain_list_specs(LQR_PREFIX, schedule, 'lqr tracking'),

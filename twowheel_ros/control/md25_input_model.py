@@ -16,8 +16,11 @@ The replicas sit in the middle of the intervals between consecutive multiples of
 largest step that divides both the period and the tick (`tick_phase_step_s`): as a
 tick moves within one of them it crosses no period boundary, so a period's mean is
 linear in its position and the middle gives the exact expectation, at any period
-(5 replicas at 5 and 10 ms, 2 at 12.5 ms). The spread of the replicas' means is the
-model's own error, which the filter takes as noise on the volts it predicts with.
+(5 replicas at 5 and 10 ms, 2 at 12.5 ms). The variance of a period's mean over the
+uniform phase is the model's own error, which the filter takes as noise on the volts
+it predicts with. Being linear in the tick's position within each interval, it is
+exact too: the variance of the replicas' means plus, per replica, the slope's share
+(the jumps at its ticks in the period, times the interval's width) squared over 12.
 """
 
 import math
@@ -70,8 +73,8 @@ class Md25InputModel:
         self._stages = [[md25_output.Md25OutputStage(self._accel, quantise=False)
                          for _ in range(2)] for _ in self._phases_s]
         self._count = 0
-        # Variance (V^2) over the phases of the last period's common ((l + r) / 2) and
-        # differential ((r - l) / 2) mean volts.
+        # Variance (V^2) over the tick phase of the last period's common ((l + r) / 2)
+        # and differential ((r - l) / 2) mean volts.
         self.common_var_v2 = 0.0
         self.diff_var_v2 = 0.0
 
@@ -80,7 +83,8 @@ class Md25InputModel:
         Return (left, right) mean volts over the period whose command is (volts_l, volts_r).
 
         Call once per control period with the volts of the bytes written at its start;
-        `common_var_v2` and `diff_var_v2` then hold the spread of that period's means.
+        `common_var_v2` and `diff_var_v2` then hold the variance (V^2) of that period's
+        common and differential mean volts over the unknown tick phase.
         """
         battery = self._battery_v
         targets = (md25_output.volts_to_speed(volts_l, battery, quantise=False),
@@ -91,9 +95,13 @@ class Md25InputModel:
         t1 = t0 + period
         self._count += 1
         means = []
+        # Per replica, the jumps of its outputs at its ticks in the period: moving the
+        # ticks by dt within their interval moves the period's mean by -jumps dt / period.
+        jumps = []
         for stages, phase in zip(self._stages, self._phases_s):
             first = phase + math.ceil((t0 - phase) / tick - 1e-9) * tick
             sums = [0.0, 0.0]
+            jump = [0.0, 0.0]
             for k, stage in enumerate(stages):
                 stage.set_target(targets[k])
                 t = t0
@@ -101,19 +109,26 @@ class Md25InputModel:
                 while at < t1 - 1e-12:
                     # Each tick of this phase within the period: the output before it
                     # counts for the time up to it, then the board ramps toward the byte.
-                    sums[k] += stage.output * (at - t)
+                    before = stage.output
+                    sums[k] += before * (at - t)
                     stage.advance(tick)
+                    jump[k] += stage.output - before
                     t = at
                     at += tick
                 sums[k] += stage.output * (t1 - t)
             means.append((sums[0] / period, sums[1] / period))
+            jumps.append(jump)
         n = len(means)
         mean_l = sum(m[0] for m in means) / n
         mean_r = sum(m[1] for m in means) / n
         scale = md25_output.speed_to_volts(1.0, battery)
+        # A uniform position over an interval of width w: variance (slope w)^2 / 12.
+        within = (tick / n / period) ** 2 / 12.0
         self.common_var_v2 = scale ** 2 * sum(
-            (0.5 * (m[0] + m[1] - mean_l - mean_r)) ** 2 for m in means) / n
+            (0.5 * (m[0] + m[1] - mean_l - mean_r)) ** 2 + within * (0.5 * (j[0] + j[1])) ** 2
+            for m, j in zip(means, jumps)) / n
         self.diff_var_v2 = scale ** 2 * sum(
-            (0.5 * (m[1] - m[0] - mean_r + mean_l)) ** 2 for m in means) / n
+            (0.5 * (m[1] - m[0] - mean_r + mean_l)) ** 2 + within * (0.5 * (j[1] - j[0])) ** 2
+            for m, j in zip(means, jumps)) / n
         return (md25_output.speed_to_volts(mean_l, battery),
                 md25_output.speed_to_volts(mean_r, battery))
