@@ -3,7 +3,7 @@ Experiment: candidate loop settings against the defaults on every scenario, seed
 
     .venv/bin/python bench/experiments/candidates_seeds.py --json PATH
         [--variant 'NAME=VALUE NAME=VALUE' ...] [--cases sine,step,...]
-        [--seeds 0-7] [--jobs 2] [--report-only]
+        [--seeds 0-7] [--jobs 2] [--report-only [--markdown NAMES]]
 
 Runs each case for the defaults and for each `--variant` (space-separated loop
 settings, as the runner's `--set`) on every seed, rig path, realistic sensors, `lqr`,
@@ -206,30 +206,64 @@ def judge(runs, seeds, label):
     return misses
 
 
+def _case_keys(case):
+    keys = list(CASES[case][2])
+    if case in ('sweep', 'drive'):
+        keys.append(ADDED_OVER_SINE)
+    if case == 'sine_delay2':
+        keys.append(DELAY_RATIO)
+    return keys
+
+
+def _cells(runs, case, key, labels, seeds):
+    cells = []
+    for label in labels:
+        got = summary(setting_values(runs, case, key, label, seeds), key == 'max_impulse_ns')
+        cells.append('-' if got is None else f'{got[0]:.3f} / {got[1]:.3f}')
+    return cells
+
+
+def _fell(runs, case, labels, seeds):
+    return [sum(1 for seed in seeds if (runs.get(_run_key(case, label, seed)) or {}).get('fell'))
+            for label in labels]
+
+
+def _commits(data):
+    return ', '.join(sorted({inv['commit'] for inv in data.get('invocations', [])}))
+
+
+def markdown(data, labels, names, seeds, cases, stream=None):
+    """Print one markdown table: a row per case and key, median / worst per setting."""
+    stream = stream or sys.stdout
+    runs = data['runs']
+    stream.write(f'Seeds {seeds[0]}-{seeds[-1]}, median / worst, at {_commits(data)}:\n\n')
+    stream.write('| case, key | ' + ' | '.join(names) + ' |\n')
+    stream.write('| --- |' + ' --- |' * len(names) + '\n')
+    for case in cases:
+        for key in _case_keys(case):
+            target = TARGETS.get((case, key))
+            mark = '' if target is None else f' (target {target[0]})'
+            stream.write(f'| {case} {key}{mark} | '
+                         + ' | '.join(_cells(runs, case, key, labels, seeds)) + ' |\n')
+        if case != 'push':
+            stream.write(f'| {case} runs fell | '
+                         + ' | '.join(str(f) for f in _fell(runs, case, labels, seeds)) + ' |\n')
+
+
 def report(data, labels, seeds, cases, stream=None):
     """Print the median / worst tables of every case and each variant's verdict."""
     stream = stream or sys.stdout
     runs = data['runs']
-    commits = sorted({inv['commit'] for inv in data.get('invocations', [])})
-    stream.write(f"commits {', '.join(commits)}, seeds {seeds}\n")
+    stream.write(f'commits {_commits(data)}, seeds {seeds}\n')
     for case in cases:
-        keys = list(CASES[case][2])
-        if case in ('sweep', 'drive'):
-            keys.append(ADDED_OVER_SINE)
-        if case == 'sine_delay2':
-            keys.append(DELAY_RATIO)
         stream.write(f'\n{case}\n')
-        for key in keys:
-            cells = []
-            for label in labels:
-                higher = key == 'max_impulse_ns'
-                got = summary(setting_values(runs, case, key, label, seeds), higher)
-                cells.append('-' if got is None else f'{got[0]:.3f} / {got[1]:.3f}')
+        for key in _case_keys(case):
+            cells = _cells(runs, case, key, labels, seeds)
             stream.write(f'  {key:28s} ' + ' | '.join(f'{c:>15s}' for c in cells) + '\n')
-        fell = [sum(1 for seed in seeds if (runs.get(_run_key(case, label, seed))
-                                            or {}).get('fell')) for label in labels]
         if case != 'push':
-            stream.write(f"  {'fell':28s} " + ' | '.join(f'{f:>15d}' for f in fell) + '\n')
+            stream.write(f"  {'fell':28s} "
+                         + ' | '.join(f'{f:>15d}' for f in _fell(runs, case, labels, seeds))
+                         + '\n')
     stream.write('\nsettings: ' + '; '.join(f'[{i}] {label}' for i, label in enumerate(labels))
                  + '\n')
     for label in labels[1:]:
@@ -250,6 +284,9 @@ def main(argv=None):
     parser.add_argument('--jobs', type=int, default=2)
     parser.add_argument('--report-only', action='store_true',
                         help='print the tables from the JSON without running')
+    parser.add_argument('--markdown', default=None, metavar='NAMES',
+                        help='with --report-only: one markdown table, its columns named by '
+                        'these comma-separated names (defaults first)')
     args = parser.parse_args(argv)
     seeds = parse_seeds(args.seeds)
     cases = [c for c in args.cases.split(',') if c]
@@ -282,7 +319,14 @@ def main(argv=None):
                 runs[key] = metrics
                 _save(args.json, data)
                 print(f'{done}/{len(jobs)} {key}', flush=True)
-    report(data, labels, seeds, [c for c in CASES if c in cases])
+    shown = [c for c in CASES if c in cases]
+    if args.markdown is not None:
+        names = [n.strip() for n in args.markdown.split(',')]
+        if len(names) != len(labels):
+            parser.error(f'--markdown needs {len(labels)} names, got {len(names)}')
+        markdown(data, labels, names, seeds, shown)
+        return 0
+    report(data, labels, seeds, shown)
     return 0
 
 
