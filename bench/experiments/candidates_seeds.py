@@ -19,7 +19,8 @@ the sine's common RMS (in quadrature, same seed) and for the delayed sine's rati
 the undelayed one, and for each variant the rule for a new default: on every key that
 bears a target, the median and the worst are no worse than the defaults' beyond the
 seeds' spread (the standard error of the per-seed differences, standard deviation
-over sqrt(seeds)), and every target the defaults meet is still met.
+over sqrt(seeds); for the push at least the bisection's tolerance), and every target
+the defaults meet is still met.
 """
 
 import argparse
@@ -187,6 +188,9 @@ def judge(runs, seeds, label):
         sign = -1.0 if higher else 1.0
         diffs = [sign * (v - b) for v, b in zip(values, base_values)]
         spread = statistics.stdev(diffs) / math.sqrt(len(diffs)) if len(diffs) > 1 else 0.0
+        if case == 'push':
+            # The search cannot tell impulses closer than its bisection's tolerance.
+            spread = max(spread, PUSH_TOLERANCE_NS)
         # The push's target is on its median; the others on every seed, so the worst.
         judged = (0,) if higher else (0, 1)
         for i, what in ((0, 'median'), (1, 'worst')):
