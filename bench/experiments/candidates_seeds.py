@@ -3,7 +3,7 @@ Experiment: candidate loop settings against the defaults on every scenario, seed
 
     .venv/bin/python bench/experiments/candidates_seeds.py --json PATH
         [--variant 'NAME=VALUE NAME=VALUE' ...] [--cases sine,step,...]
-        [--seeds 0-7] [--jobs 2] [--report-only [--markdown NAMES]]
+        [--seeds 0-7] [--jobs 2] [--variants-only] [--report-only [--markdown NAMES]]
 
 Runs each case for the defaults and for each `--variant` (space-separated loop
 settings, as the runner's `--set`) on every seed, rig path, realistic sensors, `lqr`,
@@ -286,6 +286,8 @@ def main(argv=None):
     parser.add_argument('--cases', default=','.join(CASES))
     parser.add_argument('--seeds', default='0-7')
     parser.add_argument('--jobs', type=int, default=2)
+    parser.add_argument('--variants-only', action='store_true',
+                        help='run only the variants (the defaults as far as the JSON has them)')
     parser.add_argument('--report-only', action='store_true',
                         help='print the tables from the JSON without running')
     parser.add_argument('--markdown', default=None, metavar='NAMES',
@@ -310,8 +312,8 @@ def main(argv=None):
         if needed & {'sweep', 'drive', 'sine_delay2'}:
             needed.add('sine')
         jobs = [(case, label, settings, seed) for case in CASES if case in needed
-                for label, settings in variants for seed in seeds
-                if _run_key(case, label, seed) not in runs]
+                for label, settings in variants[1 if args.variants_only else 0:]
+                for seed in seeds if _run_key(case, label, seed) not in runs]
         # The push searches are the longest jobs: they go first, for an even pool.
         jobs.sort(key=lambda job: job[0] != 'push')
         data.setdefault('invocations', []).append(provenance(
