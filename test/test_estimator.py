@@ -231,3 +231,26 @@ def test_accel_update_without_rate_offset_gain_leaves_them_to_the_model(params, 
         assert moved[3] == 0.0 and moved[4] == 0.0
     p = est._kc.p
     assert np.allclose(p, p.T) and np.linalg.eigvalsh(p).min() > 0.0
+
+
+def test_the_spread_scale_sizes_the_doubt_and_is_checked(params):
+    cfg = {'input_model': 'md25_ticks', 'wheel_accel_noise': 0.01, 'offset_walk_v': 0.01,
+           'friction_feedforward': False}
+    filters = [TiltEstimator(params, 0.005, EstimatorConfig(input_spread_scale=scale, **cfg))
+               for scale in (0.0, 1.0, 2.0)]
+    for est in filters:
+        est.reset(0.0, (0.0, 0.0))
+        for _ in range(200):
+            est.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+        for _ in range(3):
+            est.update((0.0, 9.81), (0.0, 0.0), (0.5, 0.5), 0.0)
+    # While the phases disagree on the step: no doubt at 0, more at twice the rms.
+    none, own, twice = (est._kc.p[2, 2] for est in filters)
+    steady = TiltEstimator(params, 0.005, EstimatorConfig(**cfg))
+    steady.reset(0.0, (0.0, 0.0))
+    for _ in range(203):
+        steady.update((0.0, 9.81), (0.0, 0.0), (0.0, 0.0), 0.0)
+    assert none == pytest.approx(steady._kc.p[2, 2])
+    assert own > 1.5 * none and twice > own
+    with pytest.raises(ValueError, match='input_spread_scale'):
+        TiltEstimator(params, 0.005, EstimatorConfig(input_spread_scale=-1.0))
