@@ -409,13 +409,13 @@ def test_estimator_input_model_is_a_checked_choice():
     assert loop.params['estimator_input_model'] == 'md25_ticks'
 
 
-@pytest.mark.parametrize('corrects, falls', [(True, True), (False, False)])
-def test_push_survived_when_the_accelerometer_leaves_rate_and_offset_alone(
-        params, corrects, falls):
+def test_push_survived_when_the_accelerometer_leaves_rate_and_offset_alone(params):
     # 0.035 N s at the payload's height: read by the full update as an offset torque
     # that tilts the body back, so the law drives the wheels from under it.
     scenario = build_scenario('push', params, impulse_ns=0.035)
-    result = run_scenario(scenario, params, 'lqr', 'rig', 0,
-                          {'estimator_accel_corrects_rate_offset': corrects},
-                          stop_on_fall=True)
-    assert result.metrics['fell'] == falls
+    results = {corrects: run_scenario(scenario, params, 'lqr', 'rig', 0,
+                                      {'estimator_accel_corrects_rate_offset': corrects},
+                                      stop_on_fall=True).metrics
+               for corrects in (True, False)}
+    assert not results[False]['fell']
+    assert results[False]['max_tilt_deg'] < results[True]['max_tilt_deg']

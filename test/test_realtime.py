@@ -81,14 +81,22 @@ _NODE = textwrap.dedent("""
 """)
 
 
+def _fifo_permitted():
+    probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run([sys.executable, '-c', probe], capture_output=True,
+                          timeout=60).returncode == 0
+
+
 def test_node_spins_realtime_with_its_dds_threads_ordinary():
     env = dict(os.environ, **{realtime.REALTIME_ENV: '7'})
+    # Where FIFO is refused there is nothing to wait for: the node logs the refusal.
+    wait_s = 20.0 if _fifo_permitted() else 3.0
     proc = subprocess.Popen([sys.executable, '-c', _NODE], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     policies = {}
     try:
         # The main thread goes FIFO once the node is built; a refusal leaves it as it was.
-        end = time.monotonic() + 20.0
+        end = time.monotonic() + wait_s
         while time.monotonic() < end and proc.poll() is None:
             policies = realtime.thread_policies(proc.pid)
             if policies.get(proc.pid) == os.SCHED_FIFO:
@@ -105,3 +113,22 @@ def test_node_spins_realtime_with_its_dds_threads_ordinary():
     assert policies.get(proc.pid) == os.SCHED_FIFO, output
     others = [policy for tid, policy in policies.items() if tid != proc.pid]
     assert others and all(policy == os.SCHED_OTHER for policy in others), policies
+
+
+_LIMITED = textwrap.dedent("""
+    import json, os, resource
+    from twowheel_ros.ros.infra import realtime
+    realtime.os.geteuid = lambda: 1000
+    resource.setrlimit(resource.RLIMIT_MEMLOCK, (1 << 16, resource.getrlimit(
+        resource.RLIMIT_MEMLOCK)[1]))
+    print(json.dumps(realtime.make_realtime(5)))
+""")
+
+
+def test_memory_is_not_locked_under_a_finite_limit():
+    result = subprocess.run([sys.executable, '-c', _LIMITED], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    refused = json.loads(result.stdout)
+    assert any(reason.startswith('mlockall: the memlock limit is 65536 bytes')
+               for reason in refused), refused

@@ -371,11 +371,27 @@ def _kill_all(pids):
             pass
 
 
+def fifo_allowed():
+    """Return whether this user may start a SCHED_FIFO task (chrt needs CAP_SYS_NICE)."""
+    try:
+        return subprocess.run(['chrt', '-f', '1', 'true'], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL).returncode == 0
+    except OSError:
+        return False
+
+
 def _start_probe(path, core, priority, seconds_s):
-    """Start core_probe.py on `core` at SCHED_FIFO `priority`, writing to `path`."""
+    """
+    Start core_probe.py on `core` at SCHED_FIFO `priority`, writing to `path`.
+
+    Where real-time scheduling is refused the probe runs at the ordinary policy, so
+    that its lateness also counts ordinary work on the core; its figures say so.
+    """
+    fifo = ['chrt', '-f', str(priority)] if priority is not None else []
     return subprocess.Popen(
-        ['chrt', '-f', str(priority), 'taskset', '-c', str(core), sys.executable,
-         os.path.join(HERE, 'core_probe.py'), '--seconds', repr(seconds_s), '--out', path],
+        fifo + ['taskset', '-c', str(core), sys.executable,
+                os.path.join(HERE, 'core_probe.py'), '--seconds', repr(seconds_s),
+                '--out', path],
         stdout=subprocess.DEVNULL, start_new_session=True)
 
 
@@ -531,6 +547,14 @@ def main(argv=None):
     unknown = [n for n in names if n not in CONFIGS and n != PROBE_ONLY]
     if unknown:
         parser.error(f'unknown configuration(s) {unknown}; known: {", ".join(CONFIGS)}')
+    probe_priority = min(99, args.fifo + 1)
+    if not fifo_allowed():
+        skipped = [n for n in names if n != PROBE_ONLY and CONFIGS[n][1]]
+        print('bench_one_core: SCHED_FIFO is refused here (chrt needs CAP_SYS_NICE or an '
+              f'rtprio limit): skipping {skipped or "no configuration"}, the probe runs at '
+              'the ordinary policy', file=sys.stderr)
+        names = [n for n in names if n not in skipped]
+        probe_priority = None
     nominal_s = _nominal_period_s()
     domain_lock = _lock_domain(int(os.environ['ROS_DOMAIN_ID']))
     if domain_lock is None:
@@ -552,8 +576,7 @@ def main(argv=None):
     try:
         for name in names:
             if name == PROBE_ONLY:
-                res = results[name] = run_probe_only(args.core, args.seconds,
-                                                     min(99, args.fifo + 1))
+                res = results[name] = run_probe_only(args.core, args.seconds, probe_priority)
                 print(f'  {name}: the probe alone on the core, no graph, load '
                       f'{res["load_average_start"]:.1f}')
                 _print_core('  ', res)
@@ -562,7 +585,7 @@ def main(argv=None):
             extra = ['--realtime', str(args.fifo)] if thread_rt else []
             keep = os.path.join(args.keep_traces, name) if args.keep_traces else None
             res = run_config(node, spinner, composed, args.fifo if fifo else 0, args.core,
-                             args.seconds, nominal_s, min(99, args.fifo + 1), extra_args=extra,
+                             args.seconds, nominal_s, probe_priority, extra_args=extra,
                              keep_traces=keep)
             results[name] = res
             line = (f'  {name}: steps {res["steps"]} of {res["expected_steps"]}, graph CPU '

@@ -38,6 +38,11 @@ from twowheel_ros.ros.infra.node_main import run_nodes
 from twowheel_ros.ros.infra.polled_input import is_polled
 from twowheel_ros.ros.infra.polled_input import take_message
 
+# DDS stays on this machine, on a domain of its own unless the caller set one (read
+# when rclpy is initialised).
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '71')
+
 VARIANT = 'robot'
 STAMP = conversions.stamp_from_ns(1_000_000_000)
 

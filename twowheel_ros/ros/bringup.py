@@ -23,8 +23,10 @@ first, then every `--params FILE` in order (later files override earlier ones);
 `--no-default-params` leaves the default out.
 
 `--realtime PRIORITY` runs the thread that spins the nodes (one per process, or the
-one of the composed process) at SCHED_FIFO PRIORITY with the memory locked, leaving
-the DDS threads and bringup itself at their ordinary policy (`infra/realtime.py`).
+one of the composed process) at SCHED_FIFO PRIORITY with the memory locked (where
+the memlock limit allows), leaving the DDS threads started before it at their
+ordinary policy, and bringup too when it only starts the node processes
+(`infra/realtime.py`).
 """
 
 import argparse
@@ -246,7 +248,8 @@ def parse_args(argv=None):
     parser.add_argument('--realtime', type=int, default=None, metavar='PRIORITY',
                         help='run the executor thread of each node process at SCHED_FIFO '
                              'PRIORITY (1-99) with its memory locked; its DDS threads keep '
-                             'their ordinary policy (needs CAP_SYS_NICE and CAP_IPC_LOCK)')
+                             'their ordinary policy (needs CAP_SYS_NICE and an unlimited '
+                             'memlock limit)')
     parser.add_argument('--grace', type=float, default=DEFAULT_GRACE_S, metavar='S',
                         help='seconds a child gets to stop before SIGKILL (default 5)')
     parser.add_argument('--print-commands', action='store_true',

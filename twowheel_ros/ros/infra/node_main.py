@@ -53,6 +53,7 @@ from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.loop_trace import LoopTrace
 from twowheel_ros.ros.infra.loop_trace import trace_folder
 from twowheel_ros.ros.infra.realtime import make_realtime
+from twowheel_ros.ros.infra.realtime import REALTIME_ENV
 from twowheel_ros.ros.infra.realtime import priority_from_env
 
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
@@ -119,6 +120,12 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
     `profile_name` names the profile file (default: the first node's name).
     """
     try:
+        # Checked before anything is built: a bad value stops the start, not the spin.
+        priority = priority_from_env()
+    except ValueError as exc:
+        sys.stderr.write(f'cannot start: {REALTIME_ENV}: {exc}\n')
+        return 2
+    try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
     except Exception as exc:  # noqa: B902 - rclpy raises RCLError for a bad command line
         sys.stderr.write(f'cannot start: {exc}\n')
@@ -139,7 +146,6 @@ def run_nodes(node_factories, args=None, executor=None, profile_name=None):
         # Everything built so far lives as long as the process: a full collection
         # that walked it would stall the loop (doc/decisions/control-rate-and-cpu.md).
         gc.freeze()
-        priority = priority_from_env()
         if priority is not None:
             # This thread only: the DDS threads started with the nodes keep their policy.
             for reason in make_realtime(priority):

@@ -9,16 +9,20 @@ the thread that then spins them:
   layer started before it (discovery, receive, events) keep their ordinary policy,
   so that they cannot hold the core the loop needs (`chrt -f` on the whole process
   puts them at the loop's priority, where a running one is not preempted by it);
+  a thread started after it inherits its policy;
 - the process's memory is locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so that no
-  page of the loop is ever paged out and fetched again inside a control period.
+  page of the loop is ever paged out and fetched again inside a control period. Only
+  where the lock has no limit (an unlimited `memlock` limit, or root): under a finite
+  one, MCL_FUTURE makes every allocation past it fail, a crash in mid-balance.
 
-Either may be refused by the system (no CAP_SYS_NICE or `rtprio` limit; no
-CAP_IPC_LOCK and a small `memlock` limit): `make_realtime` then returns the reason
-and the node goes on without it, with the warning in its log.
+Either may be refused by the system (no CAP_SYS_NICE or `rtprio` limit; a finite
+`memlock` limit): `make_realtime` then returns the reason and the node goes on
+without it, with the warning in its log.
 """
 
 import ctypes
 import os
+import resource
 
 REALTIME_ENV = 'TWOWHEEL_REALTIME'
 MIN_PRIORITY = 1
@@ -59,11 +63,24 @@ def make_realtime(priority, lock_memory=True):
         refused.append(f'SCHED_FIFO {priority} for the executor thread: {err.strerror} '
                        '(needs CAP_SYS_NICE or an rtprio limit)')
     if lock_memory:
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-            refused.append(f'mlockall: {os.strerror(ctypes.get_errno())} (needs '
-                           'CAP_IPC_LOCK or a memlock limit above the process size)')
+        limit = memlock_limit_bytes()
+        if limit is not None:
+            refused.append(f'mlockall: the memlock limit is {limit} bytes; locking under a '
+                           'finite limit would make allocations past it fail (needs an '
+                           'unlimited memlock limit or root)')
+        else:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                refused.append(f'mlockall: {os.strerror(ctypes.get_errno())}')
     return refused
+
+
+def memlock_limit_bytes():
+    """Return the memlock limit that binds this process, None when it has none."""
+    if os.geteuid() == 0:
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    return None if soft == resource.RLIM_INFINITY else soft
 
 
 def thread_policies(pid=None):
