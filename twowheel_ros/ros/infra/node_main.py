@@ -53,8 +53,8 @@ from twowheel_ros.ros.infra.lean_executor import LeanExecutor
 from twowheel_ros.ros.infra.loop_trace import LoopTrace
 from twowheel_ros.ros.infra.loop_trace import trace_folder
 from twowheel_ros.ros.infra.realtime import make_realtime
-from twowheel_ros.ros.infra.realtime import REALTIME_ENV
 from twowheel_ros.ros.infra.realtime import priority_from_env
+from twowheel_ros.ros.infra.realtime import REALTIME_ENV
 
 EXECUTOR_ENV = 'TWOWHEEL_EXECUTOR'
 # A folder: each node writes a cProfile of its spin there, <node name>.prof.
