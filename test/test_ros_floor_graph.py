@@ -22,22 +22,19 @@ from twowheel_ros.ros.infra.polled_input import take_message
 from twowheel_ros.ros.infra.qos import qos_for
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SPEC = importlib.util.spec_from_file_location(
-    'ros_floor_graph', os.path.join(HERE, '..', 'bench', 'perf', 'ros_floor_graph.py'))
-floor = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(floor)
 
-EMULATORS = """
-/**/md25_driver:
-  ros__parameters:
-    transport: emulator
-/**/sca3000_imu:
-  ros__parameters:
-    transport: emulator
-/**/linear_actuator:
-  ros__parameters:
-    transport: emulator
-"""
+
+def _bench_module(name):
+    spec = importlib.util.spec_from_file_location(
+        name, os.path.join(HERE, '..', 'bench', 'perf', f'{name}.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+floor = _bench_module('ros_floor_graph')
+# The robot graph with each hardware node on its in-process emulator, as the bench runs it.
+EMULATORS = _bench_module('graph_process').EMULATOR_PARAMS
 
 
 def test_floor_nodes_publish_the_graphs_bytes_and_drain_their_inputs(ros_context, tmp_path):
