@@ -120,12 +120,15 @@ def estimator_config(vehicle, p):
         accel_corrects_rate_offset=p['estimator_accel_corrects_rate_offset'])
 
 
+# Filled in from the vehicle by TiltEstimator, never by the loop's tunables.
+_VEHICLE_FILLED_FIELDS = ('accel_bandwidth_hz', 'accel_saturation_mps2')
+
+
 def _estimator_key(cfg, design):
-    # The settings a built filter depends on (those the vehicle gives stay the same).
-    return (cfg.accel_noise_mps2, cfg.encoder_noise_rad, cfg.wheel_accel_noise,
-            cfg.tilt_accel_noise, cfg.offset_walk_v, cfg.input_noise_v, cfg.input_model,
-            cfg.input_spread_scale, cfg.friction_feedforward, cfg.accel_corrects_rate_offset,
-            design.payload_mass)
+    # The settings a built filter depends on: every field a tunable can set, so that a
+    # field added to EstimatorConfig rebuilds the filter without being listed here.
+    return tuple(getattr(cfg, field.name) for field in dataclasses.fields(cfg)
+                 if field.name not in _VEHICLE_FILLED_FIELDS) + (design.payload_mass,)
 
 
 @dataclasses.dataclass
