@@ -419,3 +419,17 @@ def test_push_survived_when_the_accelerometer_leaves_rate_and_offset_alone(param
                for corrects in (True, False)}
     assert not results[False]['fell']
     assert results[False]['max_tilt_deg'] < results[True]['max_tilt_deg']
+
+
+@pytest.mark.parametrize('name, value', [('estimator_input_spread_scale', 2.0),
+                                         ('estimator_accel_corrects_rate_offset', False),
+                                         ('estimator_input_model', 'md25_ticks')])
+def test_a_changed_filter_setting_rebuilds_the_filter_and_an_unchanged_one_does_not(
+        params, name, value):
+    loop = BalanceLoop(params)
+    built = loop.estimator
+    loop.set_params({name: default_params(params)[name]})
+    assert loop.estimator is built
+    loop.set_params({name: value})
+    assert loop.estimator is not built
+    assert loop.estimator.config == BalanceLoop(params, {name: value}).estimator.config
