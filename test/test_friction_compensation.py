@@ -99,3 +99,23 @@ def test_slip_thresholds_are_checked_together():
                      'friction_ff_mode': 'slip'})
     assert loop.controller.limits.friction_slip_off_rad_s == 0.5
     assert loop.controller.limits.friction_ff_mode == 'slip'
+
+
+def test_friction_band_sets_where_a_stuck_wheel_gets_the_full_breakaway():
+    # Tilt 1 mrad: the law asks 0.1 V; at rest the feed-forward ramps over the band.
+    narrow = _controller(friction_ff_mode='drive', friction_ff_fraction=1.0,
+                         friction_band_v=0.1)
+    wide = _controller(friction_ff_mode='drive', friction_ff_fraction=1.0,
+                       friction_band_v=0.3)
+    assert narrow.compute(_inp(tilt_rad=1e-3), 0.0)[0] == pytest.approx(0.1 + FV)
+    assert wide.compute(_inp(tilt_rad=1e-3), 0.0)[0] == pytest.approx(0.1 + FV / 3.0)
+
+
+def test_friction_band_is_a_loop_parameter_with_its_range():
+    loop = BalanceLoop(default_vehicle_params())
+    loop.set_params({'friction_band_v': 0.1})
+    assert loop.params['friction_band_v'] == 0.1
+    before = loop.params
+    with pytest.raises(ValueError, match='friction_band_v'):
+        loop.set_params({'friction_band_v': 0.0})
+    assert loop.params == before

@@ -323,6 +323,7 @@ class BalanceLoop:
             friction_slip_on_rad_s=p['friction_slip_on_rad_s'],
             friction_slip_off_rad_s=p['friction_slip_off_rad_s'],
             friction_dither_fraction=p['friction_dither_fraction'],
+            friction_band_v=p['friction_band_v'],
             offset_compensation=p['offset_compensation'],
             diff_integral_limit_v=p['diff_integral_limit_v'],
             diff_integral_deadband_rad=p['diff_integral_deadband_rad'],
