@@ -4,6 +4,8 @@ import importlib.util
 import os
 import sys
 
+import pytest
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 EXPERIMENTS = os.path.join(HERE, '..', 'bench', 'experiments')
 # The script imports its sibling settings_seeds.py, as it does when run from there.
@@ -67,3 +69,15 @@ def test_a_push_within_the_bisection_tolerance_is_not_worse_and_missing_runs_fai
     assert _misses({('push', seed): {'max_impulse_ns': 0.019} for seed in SEEDS}) == []
     runs = _runs('defaults')
     assert all(text == 'runs missing' for _, _, text in bench.judge(runs, SEEDS, 'v'))
+
+
+def test_what_drive_adds_over_the_lifted_sine_comes_from_that_run():
+    runs = _runs('v', {('drive', 0): {'common_rms_deg': 5.0},
+                       ('sine_lifted', 0): {'common_rms_deg': 4.8}})
+    # Over the sine (4.0): 3 deg; over the sine at drive's stroke (4.8): 1.4 deg.
+    over_sine, over_lifted = (bench.setting_values(runs, 'drive', key, 'v', [0])[0]
+                              for key in (bench.ADDED_OVER_SINE, bench.ADDED_OVER_LIFTED))
+    assert over_sine == pytest.approx(3.0)
+    assert over_lifted == pytest.approx(1.4)
+    assert bench.ADDED_OVER_LIFTED in bench._case_keys('drive')
+    assert bench.ADDED_OVER_LIFTED not in bench._case_keys('sweep')

@@ -8,14 +8,16 @@ Experiment: candidate loop settings against the defaults on every scenario, seed
 Runs each case for the defaults and for each `--variant` (space-separated loop
 settings, as the runner's `--set`) on every seed, rig path, realistic sensors, `lqr`,
 as `settings_seeds.py` and `bench_push.py` do: the scenarios in full, `sine_delay2`
-the sine with every command held back two extra periods, `push` the push search
-bisected to 0.002 N s. The runs go to a pool of `--jobs` processes, and each run's
-metrics are written to the JSON as it ends, so a rerun with the same file skips the
-runs it already holds (and a new variant adds only its own).
+the sine with every command held back two extra periods, `sine_lifted` the sine with
+the payload raised as `drive` raises it, `push` the push search bisected to 0.002 N s.
+The runs go to a pool of `--jobs` processes, and each run's metrics are written to the
+JSON as it ends, so a rerun with the same file skips the runs it already holds (and a
+new variant adds only its own).
 
 Then it prints, per case and key, the median and the worst of each setting (for the
 push the worst is the smallest impulse), the same for what `sweep` and `drive` add to
-the sine's common RMS (in quadrature, same seed) and for the delayed sine's ratio to
+the sine's common RMS (in quadrature, same seed; for `drive` also over `sine_lifted`,
+the standing wander at its own stroke) and for the delayed sine's ratio to
 the undelayed one, and for each variant the rule for a new default: on every key that
 bears a target, the median and the worst are no worse than the defaults' beyond the
 seeds' spread (the standard error of the per-seed differences, standard deviation
@@ -24,6 +26,7 @@ the defaults meet is still met.
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -58,10 +61,15 @@ CASES = {
     'combined': ('combined', 0, ('common_rms_deg', 'diff_rms_deg', 'heading_rms_deg',
                                  'rms_tilt_deg', 'max_tilt_deg')),
     'sine_delay2': ('sine', 2, ('common_rms_deg', 'rms_tilt_deg', 'max_tilt_deg')),
+    'sine_lifted': ('sine', 0, ('common_rms_deg', 'rms_tilt_deg', 'max_tilt_deg')),
     'push': ('push', 0, ('max_impulse_ns',)),
 }
+# A case run with another scenario's payload profile: `sine_lifted` is the sine with
+# the payload raised as `drive` raises it, the standing wander at drive's stroke.
+PAYLOAD_FROM = {'sine_lifted': 'drive'}
 # Derived keys: (case, key) -> how it is computed from a setting's runs of one seed.
 ADDED_OVER_SINE = 'added_over_sine_deg'
+ADDED_OVER_LIFTED = 'added_over_lifted_sine_deg'
 DELAY_RATIO = 'common_ratio_to_undelayed'
 # (case, key) -> (target, sense): the targets a new default is judged on. 'max': the
 # value must stay at or below the target, 'below': strictly below it, 'min': at or
@@ -111,6 +119,9 @@ def run_one(job):
                    'tries': len(tried)}
     else:
         scenario = build_scenario(scenario_name, params)
+        if case in PAYLOAD_FROM:
+            lifted = build_scenario(PAYLOAD_FROM[case], params)
+            scenario = dataclasses.replace(scenario, payload_setpoint=lifted.payload_setpoint)
         metrics = _scalar_metrics(run_scenario(
             scenario, params, controller='lqr', io='rig', seed=seed, loop_config=settings,
             command_delay_periods=delay).metrics)
@@ -135,9 +146,10 @@ def _save(path, data):
 def setting_values(runs, case, key, label, seeds):
     """Return the per-seed values of `key` in `case` for setting `label` (None if missing)."""
     def one(seed):
-        if key == ADDED_OVER_SINE:
+        if key in (ADDED_OVER_SINE, ADDED_OVER_LIFTED):
             moved = runs.get(_run_key(case, label, seed))
-            still = runs.get(_run_key('sine', label, seed))
+            still = runs.get(_run_key('sine' if key == ADDED_OVER_SINE else 'sine_lifted',
+                                      label, seed))
             if moved is None or still is None:
                 return None
             return math.sqrt(max(0.0, moved['common_rms_deg'] ** 2
@@ -214,6 +226,8 @@ def _case_keys(case):
     keys = list(CASES[case][2])
     if case in ('sweep', 'drive'):
         keys.append(ADDED_OVER_SINE)
+    if case == 'drive':
+        keys.append(ADDED_OVER_LIFTED)
     if case == 'sine_delay2':
         keys.append(DELAY_RATIO)
     return keys
