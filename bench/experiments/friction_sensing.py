@@ -1,5 +1,5 @@
 """
-Experiment: is the standing wander the sensors' or the motors' friction's?
+Experiment: the standing wander with finer sensors, with and without the friction.
 
     .venv/bin/python bench/experiments/friction_sensing.py [--seeds 0,1]
         [--duration 30] [--jobs 2] [--variant 'NAME=VALUE ...' ...] [--out FILE]
