@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from twowheel_ros.control import gain_design
 from twowheel_ros.control import sensing_limit
 from twowheel_ros.control.gain_design import main as gains_main
 from twowheel_ros.model.vehicle import default_vehicle_params
@@ -76,6 +77,7 @@ def test_gains_limit_prints_the_floor_table(capsys):
     out = capsys.readouterr().out
     assert 'Q = 48.0 mm' in out and 'vehicle file sensors' in out
     assert 'all of them' in out and 'MD25 stage alone' in out
+    assert 'law_common' in out
     with pytest.raises(SystemExit):
         gains_main(['--payload', '0.048'])
 
@@ -140,3 +142,51 @@ def test_the_ticks_cost_little_in_a_design_that_knows_them(params):
                                                dataclasses.replace(base, md25_ticks=False))
     assert every_period.common_rms_deg < ticks.common_rms_deg < 1.2 * every_period.common_rms_deg
     assert sensing_limit.RAMP_SIGMA * ticks.volts_rate_rms_v_s <= ticks.ramp_v_per_s
+
+
+@pytest.mark.parametrize('ticks', [1, 5])
+def test_law_covariance_matches_a_simulation_of_the_same_loop(params, ticks):
+    phi, gam, c_meas, counts_per_g = sensing_limit._filtered_plant(params, 0.024, 5e-3)
+    setting = sensing_limit.vehicle_setting(params)
+    rv, input_var = sensing_limit._noises(params, setting, counts_per_g)
+    g = gain_design.design_gains(params, 0.024)[0]
+    law_row = np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd, 0.0])
+    cov = sensing_limit.law_covariance(phi, gam, c_meas, rv, input_var, law_row,
+                                       g.common_alpha, ticks)
+    # The filter every period, the law and its output stage, the board's ticks, stepped.
+    n = phi.shape[0]
+    qw = gam @ gam.T * input_var + 1e-14 * np.eye(n)
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    rng = np.random.default_rng(5)
+    steps = 60000
+    w = rng.normal(0.0, math.sqrt(input_var), steps)
+    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    x = np.zeros(n)
+    x_prior = np.zeros(n)
+    out = volts = pending = 0.0
+    c_sq = tilt_sq = 0.0
+    for k in range(steps):
+        if k % ticks == 0:
+            volts = pending
+        x_post = x_prior + gain_l @ (c_meas @ x + v[k] - c_meas @ x_prior)
+        out += g.common_alpha * (law_row @ x_post - out)
+        if k % ticks == ticks - 1:
+            pending = out
+        x_prior = phi @ x_post + gam[:, 0] * volts
+        x = phi @ x + gam[:, 0] * (volts + w[k])
+        if k >= 2000:
+            c_sq += x[0] ** 2
+            tilt_sq += x[1] ** 2
+    count = steps - 2000
+    assert math.sqrt(c_sq / count) == pytest.approx(math.sqrt(cov[0, 0]), rel=0.1)
+    assert math.sqrt(tilt_sq / count) == pytest.approx(math.sqrt(cov[1, 1]), rel=0.1)
+
+
+def test_the_loops_own_law_sits_above_the_floor(params):
+    base = sensing_limit.vehicle_setting(params)
+    floor = sensing_limit.sensing_floor(params, 0.0, base)
+    g = gain_design.design_gains(params, 0.0)[0]
+    common_deg, tilt_deg = sensing_limit.law_floor(params, 0.0, base, g)
+    assert floor.common_rms_deg < common_deg < 2.0 * floor.common_rms_deg
+    assert tilt_deg > 0.5 * floor.tilt_rms_deg

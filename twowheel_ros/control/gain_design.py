@@ -632,7 +632,9 @@ def _print_limit(args):
         strokes = args.payload
         if strokes is None:
             strokes = [0.0, 0.5 * params.actuator_stroke, params.actuator_stroke]
-        tables = [(q, sensing_limit.floor_table(params, q, args.period)) for q in strokes]
+        tables = [(q, sensing_limit.floor_table(params, q, args.period,
+                                                design_gains(params, q, period_s=args.period)[0]))
+                  for q in strokes]
     except ValueError as err:
         print(f'twowheel_gains: {err}', file=sys.stderr)
         return 2

@@ -319,9 +319,89 @@ def sensing_floor(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
     return best
 
 
-def floor_table(params, payload_q_m, period_s=CONTROL_PERIOD_S):
+def _law_period_map(phi, gam, c_meas, gain_l, law_row, alpha, ticks, phase):
     """
-    Return [(label, SensorSetting, Floor)]: the vehicle's sensors and quieter ones.
+    Return (A, B) of one period of the loop `law_covariance` steps, at tick `phase`.
+
+    State [x (5), filter prior (5), the law's output stage, the board's volts, the
+    command the board takes at the next tick]; noise [input (V), encoder, accelerometer].
+    """
+    n = phi.shape[0]
+    size = 2 * n + 3
+
+    def step(z, noise):
+        x, prior = z[:n], z[n:2 * n]
+        out, volts, pending = z[2 * n:]
+        if phase == 0:
+            volts = pending
+        post = prior + gain_l @ (c_meas @ x + noise[1:] - c_meas @ prior)
+        out = (1.0 - alpha) * out + alpha * (law_row @ post)
+        if phase == ticks - 1:
+            pending = out
+        return np.concatenate([phi @ x + gam[:, 0] * (volts + noise[0]),
+                               phi @ post + gam[:, 0] * volts, [out, volts, pending]])
+
+    a = np.column_stack([step(col, np.zeros(3)) for col in np.eye(size)])
+    b = np.column_stack([step(np.zeros(size), col) for col in np.eye(3)])
+    return a, b
+
+
+def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks, periods=4000):
+    """
+    Return the mean state covariance (5x5) of a fixed law with the best filter.
+
+    The loop's own law instead of the floor's: the volts before the output stage are
+    `law_row` . x^ (x^ the steady-state Kalman filter's estimate of the sample, the
+    applied volts known), and the stage moves `alpha` of the way to them each period.
+    The board applies a new command at its ticks, every `ticks` periods (1: every
+    period), the one written in the period before. The covariance is iterated to its
+    periodic steady state and averaged over the interval's periods.
+    """
+    n = phi.shape[0]
+    qw = gam @ gam.T * max(input_var, 1e-12) + 1e-14 * np.eye(n)
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    maps = [_law_period_map(phi, gam, c_meas, gain_l, law_row, alpha, ticks, j)
+            for j in range(ticks)]
+    noise = np.diag([input_var, rv[0, 0], rv[1, 1]])
+    cov = np.zeros((2 * n + 3, 2 * n + 3))
+    mean = np.zeros((n, n))
+    for k in range(periods):
+        a, b = maps[k % ticks]
+        cov = a @ cov @ a.T + b @ noise @ b.T
+        if not np.isfinite(cov).all() or cov[0, 0] > 1e6:
+            raise ValueError('the law is unstable with this filter and these ticks')
+        if k >= periods - ticks:
+            mean += cov[:n, :n]
+    return mean / ticks
+
+
+def law_floor(params, payload_q_m, setting, gains, period_s=CONTROL_PERIOD_S):
+    """
+    Return (common RMS deg, tilt RMS deg) of the loop's pitch law with the best filter.
+
+    `gains` are the law's ControllerGains at this stroke (`design_gains`); the law
+    acts on the estimate of the current sample, one period late, and with the MD25's
+    ticks only the command of the period before each tick reaches the motors. What
+    the floor (`sensing_floor`) would lose with this law instead of its own.
+    """
+    phi, gam, c_meas, counts_per_g = _filtered_plant(params, payload_q_m, period_s)
+    rv, input_var = _noises(params, setting, counts_per_g)
+    ticks = 1
+    if setting.md25 and setting.md25_ticks:
+        ticks = int(round(md25_output.RAMP_TICK_S / period_s))
+    g = gains
+    law_row = np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd, 0.0])
+    cov = law_covariance(phi, gam, c_meas, rv, input_var, law_row, g.common_alpha, ticks)
+    return math.degrees(math.sqrt(cov[0, 0])), math.degrees(math.sqrt(cov[1, 1]))
+
+
+def floor_table(params, payload_q_m, period_s=CONTROL_PERIOD_S, gains=None):
+    """
+    Return [(label, SensorSetting, Floor, law)]: the vehicle's sensors and quieter ones.
+
+    `law` is `law_floor` of `gains` (the loop's ControllerGains at this stroke) for the
+    row, or None without gains or where that law is unstable.
 
     The vehicle file's sensors; the accelerometer at a third of its noise; encoders of
     four times the counts; both; the vehicle's sensors with an unknown input noise
@@ -345,8 +425,17 @@ def floor_table(params, payload_q_m, period_s=CONTROL_PERIOD_S):
     rows.append(('MD25 volts at every period, no ticks', dataclasses.replace(
         base, md25_ticks=False)))
     rows += [(label, setting) for label, setting in realism_settings(params)]
-    return [(label, setting, sensing_floor(params, payload_q_m, setting, period_s))
-            for label, setting in rows]
+    table = []
+    for label, setting in rows:
+        law = None
+        if gains is not None:
+            try:
+                law = law_floor(params, payload_q_m, setting, gains, period_s)
+            except ValueError:
+                law = None
+        table.append((label, setting, sensing_floor(params, payload_q_m, setting, period_s),
+                      law))
+    return table
 
 
 def realism_settings(params):
@@ -374,12 +463,16 @@ def format_floor_table(rows, payload_q_m):
     lines = [f'# LQG floor of the pitch mode at Q = {payload_q_m * 1000:.1f} mm '
              f'(one period of delay, accelerometer low-pass as a state, MD25 25 ms ticks)',
              f'# {"sensors":36s} {"common_deg":>10s} {"tilt_deg":>9s} '
-             f'{"dV/dt_V_s":>10s} {"wheel_w_rad":>11s}']
-    for label, _, floor in rows:
+             f'{"dV/dt_V_s":>10s} {"wheel_w_rad":>11s} {"law_common":>10s} '
+             f'{"law_tilt":>9s}']
+    for label, _, floor, law in rows:
+        law_text = f'{"-":>10s} {"-":>9s}' if law is None else f'{law[0]:10.3f} {law[1]:9.3f}'
         lines.append(f'  {label:36s} {floor.common_rms_deg:10.3f} '
                      f'{floor.tilt_rms_deg:9.3f} {floor.volts_rate_rms_v_s:10.1f} '
-                     f'{floor.wheel_weight_rad:11.4f}')
+                     f'{floor.wheel_weight_rad:11.4f} {law_text}')
     ramp = rows[0][2].ramp_v_per_s if rows else math.nan
     lines.append(f'# dV/dt: rms voltage rate; kept to 1/{RAMP_SIGMA:g} of the MD25 ramp '
                  f'({ramp:.0f} V/s) when the MD25 stage is on')
+    lines.append("# law_*: the loop's own lqr gains at this stroke with the best filter, "
+                 "instead of the floor's law")
     return lines
