@@ -45,8 +45,10 @@ def test_slip_feedforward_shares():
     # Slipping the way the law pushes: the slip share in the direction of motion.
     assert ff(1, 0.5, FV, 0.3, 0.8, 1.0) == pytest.approx(0.8 * FV)
     assert ff(-1, -0.01, FV, 0.3, 0.8, 1.0) == pytest.approx(-0.8 * FV)
-    # Slipping while the law brakes: nothing.
+    # Slipping while the law brakes: nothing, or the brake share in the direction of motion.
     assert ff(1, -0.5, FV, 0.3, 0.8, 1.0) == 0.0
+    assert ff(1, -0.5, FV, 0.3, 0.8, 1.0, 0.5) == pytest.approx(0.5 * FV)
+    assert ff(-1, 0.5, FV, 0.3, 0.8, 1.0, 0.5) == pytest.approx(-0.5 * FV)
     # Stuck: the breakaway share the way the law pushes, ramped over the band.
     assert ff(0, -0.5, FV, 0.3, 0.8, 1.0) == pytest.approx(-FV)
     assert ff(0, 0.15, FV, 0.3, 0.8, 1.2) == pytest.approx(0.5 * 1.2 * FV)
@@ -62,6 +64,8 @@ def test_slip_mode_in_the_law():
     # Slipping forward while the law brakes: the friction brakes too.
     assert _controller().compute(_inp(tilt_rad=-0.01, **forward), 0.0)[0] == \
         pytest.approx(-1.0)
+    assert _controller(friction_brake_fraction=0.5).compute(
+        _inp(tilt_rad=-0.01, **forward), 0.0)[0] == pytest.approx(-1.0 + 0.5 * FV)
     # Between the thresholds the state decides: a wheel that slipped keeps slipping,
     # one that stuck stays stuck.
     creeping = _inp(tilt_rad=0.01, wheel_l_rate=0.2, wheel_r_rate=0.2)

@@ -320,6 +320,7 @@ class BalanceLoop:
             diff_friction_ff_fraction=p['diff_friction_ff_fraction'],
             friction_ff_mode=p[pd + 'friction_ff_mode'],
             friction_breakaway_fraction=p['friction_breakaway_fraction'],
+            friction_brake_fraction=p['friction_brake_fraction'],
             friction_slip_on_rad_s=p['friction_slip_on_rad_s'],
             friction_slip_off_rad_s=p['friction_slip_off_rad_s'],
             friction_dither_fraction=p['friction_dither_fraction'],

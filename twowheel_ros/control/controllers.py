@@ -209,6 +209,8 @@ class ControllerLimits:
     # (rad/s) at which a wheel starts to count as slipping and below which it counts as
     # stuck again.
     friction_breakaway_fraction: float = 1.0
+    # Mode 'slip': the share fed forward while a wheel slips against the law's push.
+    friction_brake_fraction: float = 0.0
     friction_slip_on_rad_s: float = 0.3
     friction_slip_off_rad_s: float = 0.1
     # Share of the friction voltage added as a square wave that changes sign at every
@@ -239,7 +241,8 @@ class ControllerLimits:
                              f'not exceed friction_slip_on_rad_s '
                              f'({self.friction_slip_on_rad_s})')
         for name in ('friction_ff_fraction', 'diff_friction_ff_fraction',
-                     'friction_breakaway_fraction', 'friction_dither_fraction'):
+                     'friction_breakaway_fraction', 'friction_brake_fraction',
+                     'friction_dither_fraction'):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 1.5):
                 raise ValueError(f'{name} must be in [0, 1.5], got {value}')
@@ -363,7 +366,8 @@ class ModalBalanceController:
                     latch.update(w_rel, lim.friction_slip_on_rad_s,
                                  lim.friction_slip_off_rad_s),
                     v_law, lim.friction_volts, lim.friction_band_v,
-                    lim.friction_ff_fraction, lim.friction_breakaway_fraction)
+                    lim.friction_ff_fraction, lim.friction_breakaway_fraction,
+                    lim.friction_brake_fraction)
                 for latch, w_rel, v_law in zip(self._slip, (w_l, w_r), (v_l, v_r))]
 
     def gains_for(self, inp, payload_q_m):

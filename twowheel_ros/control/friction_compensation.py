@@ -44,20 +44,21 @@ class SlipLatch:
         return self.direction
 
 
-def slip_feedforward_v(direction, v_law, friction_v, band_v, slip_share, breakaway_share):
+def slip_feedforward_v(direction, v_law, friction_v, band_v, slip_share, breakaway_share,
+                       brake_share=0.0):
     """
     Return the friction feed-forward (V) of one wheel in the slip state `direction`.
 
     Slipping the way the law pushes (`v_law`, V): `slip_share` of the friction voltage
-    in the direction of motion. Slipping while the law brakes: nothing, the friction
-    brakes too (cancelling it there takes the damping the tilt needs). Stuck:
+    in the direction of motion. Slipping while the law brakes: `brake_share` of it
+    (default nothing: the friction brakes too, and cancelling it there takes the
+    damping the tilt needs). Stuck:
     `breakaway_share` of it in the direction the law pushes, ramped over `band_v` so
     that a law output near zero does not chatter between the two breakaways.
     """
     if direction:
-        if direction * v_law < 0.0:
-            return 0.0
-        return math.copysign(slip_share * friction_v, direction)
+        share = brake_share if direction * v_law < 0.0 else slip_share
+        return math.copysign(share * friction_v, direction)
     return breakaway_share * friction_v * min(max(v_law / band_v, -1.0), 1.0)
 
 

@@ -153,6 +153,9 @@ def loop_param_specs(vehicle, schedules):
         ParamSpec('friction_breakaway_fraction', 1.0, "mode 'slip': share of the Coulomb "
                   'friction voltage fed forward, the way the law pushes, while a wheel '
                   'sticks (friction_ff_fraction: while it slips)', *fraction),
+        ParamSpec('friction_brake_fraction', 0.0, "mode 'slip': share of the Coulomb "
+                  'friction voltage fed forward, in the direction of motion, while a wheel '
+                  "slips against the law's push", *fraction),
         ParamSpec('friction_slip_on_rad_s', 0.3, "mode 'slip': estimated wheel rate "
                   'relative to the body at which a stuck wheel counts as slipping', 'rad/s',
                   0.0, 10.0),
