@@ -1,10 +1,12 @@
 """
 Experiment: the standing wander with finer sensors, with and without the friction.
 
-    .venv/bin/python bench/experiments/friction_sensing.py [--seeds 0,1]
-        [--duration 30] [--jobs 2] [--variant 'NAME=VALUE ...' ...] [--out FILE]
+    .venv/bin/python bench/experiments/friction_sensing.py [--scenario sine]
+        [--seeds 0,1] [--duration 30] [--jobs 2] [--variant 'NAME=VALUE ...' ...]
+        [--out FILE]
 
-Runs the sine (`lqr`, direct sensor path, every realism of the simulator on) on
+Runs a scenario (default the sine, `lqr`, direct sensor path, every realism of the
+simulator on) on
 vehicles that differ from the vehicle file only in their sensors (encoder counts per
 revolution, accelerometer noise in counts) and in the motors' Coulomb friction (the
 file's, or none), for the loop's defaults and each `--variant` (space-separated loop
@@ -28,6 +30,7 @@ import sys
 
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
+from twowheel_ros.scenarios.catalogue import SCENARIO_NAMES
 from twowheel_ros.scenarios.runner import parse_loop_settings
 from twowheel_ros.scenarios.runner import run_scenario
 
@@ -59,9 +62,9 @@ def vehicle(counts, noise, friction):
 
 def run_one(job):
     """Run one (sensor row, friction, setting, seed) job; return (job, metrics)."""
-    (label, counts, noise), friction, setting, seed, duration = job
+    (label, counts, noise), friction, setting, seed, name, duration = job
     params = vehicle(counts, noise, friction)
-    scenario = build_scenario('sine', params, duration_s=duration)
+    scenario = build_scenario(name, params, duration_s=duration)
     metrics = run_scenario(scenario, params, controller='lqr', io='direct', seed=seed,
                            loop_config=parse_loop_settings(setting.split())).metrics
     return job, {key: float(metrics[key]) for key in KEYS} | {'fell': bool(metrics['fell'])}
@@ -70,8 +73,10 @@ def run_one(job):
 def main(argv=None):
     """Run every vehicle, setting and seed; print and write the table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--scenario', default='sine', choices=SCENARIO_NAMES)
     parser.add_argument('--seeds', default='0,1')
-    parser.add_argument('--duration', type=float, default=30.0)
+    parser.add_argument('--duration', type=float, default=30.0,
+                        help='run length, s; 0: the scenario in full')
     parser.add_argument('--jobs', type=int, default=2)
     parser.add_argument('--variant', action='append', default=[])
     parser.add_argument('--out', default=RESULTS)
@@ -83,19 +88,21 @@ def main(argv=None):
             parse_loop_settings(setting.split())
         except ValueError as err:
             parser.error(str(err))
-    jobs = [(row, friction, setting, seed, args.duration)
+    duration = args.duration if args.duration > 0.0 else None
+    jobs = [(row, friction, setting, seed, args.scenario, duration)
             for row in SENSORS for friction in (True, False)
             for setting in settings for seed in seeds]
     with multiprocessing.Pool(args.jobs) as pool:
         results = pool.map(run_one, jobs)
     table = []
-    print(f'sine, lqr, {args.duration:g} s, direct path, seeds {seeds}; means over the '
+    length = f'{duration:g} s' if duration else 'in full'
+    print(f'{args.scenario}, lqr, {length}, direct path, seeds {seeds}; means over the '
           'seeds (deg): common / tilt / estimator')
     for row in SENSORS:
         for friction in (True, False):
             cells = []
             for setting in settings:
-                got = [m for (r, f, s, _, _), m in results
+                got = [m for (r, f, s, _, _, _), m in results
                        if r == row and f == friction and s == setting]
                 means = {key: statistics.mean(m[key] for m in got) for key in KEYS}
                 fell = sum(m['fell'] for m in got)
@@ -107,8 +114,8 @@ def main(argv=None):
     print('settings: ' + '; '.join(f'[{i}] {s or "defaults"}' for i, s in enumerate(settings)))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, 'w', encoding='utf-8') as stream:
-        json.dump({'seeds': seeds, 'duration_s': args.duration, 'rows': table}, stream,
-                  indent=1)
+        json.dump({'scenario': args.scenario, 'seeds': seeds, 'duration_s': duration,
+                   'rows': table}, stream, indent=1)
         stream.write('\n')
     return 0
 
