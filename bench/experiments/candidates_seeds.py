@@ -321,10 +321,13 @@ def main(argv=None):
     labels = [label for label, _ in variants]
     if not args.report_only:
         runs = data['runs']
-        # The delayed sine and the motion's share need the undelayed sine of each setting.
+        # The delayed sine and the motion's share need the undelayed sine of each setting
+        # (drive also the sine at its stroke).
         needed = set(cases)
         if needed & {'sweep', 'drive', 'sine_delay2'}:
             needed.add('sine')
+        if 'drive' in needed:
+            needed.add('sine_lifted')
         jobs = [(case, label, settings, seed) for case in CASES if case in needed
                 for label, settings in variants[1 if args.variants_only else 0:]
                 for seed in seeds if _run_key(case, label, seed) not in runs]

@@ -13,8 +13,8 @@ file's, or none), for the loop's defaults and each `--variant` (space-separated 
 settings, as the runner's `--set`). The filter and the gains are built for each
 vehicle, so a finer sensor is also known to the loop. It prints, per vehicle and
 setting, the mean over the seeds of the common-mode RMS, the tilt RMS and the
-estimator RMS (deg), and writes them to `--out` (default
-`bench/results/friction_sensing.json`).
+estimator RMS (deg), and writes them with the command and the commit to `--out`
+(default `bench/results/friction_sensing.json`).
 
 The direct path, because the SCA3000 driver takes ten identical samples in a row for a
 stuck data path, which an accelerometer far quieter than a count gives.
@@ -31,6 +31,7 @@ import sys
 from twowheel_ros.model.vehicle import default_vehicle_params
 from twowheel_ros.scenarios.catalogue import build_scenario
 from twowheel_ros.scenarios.catalogue import SCENARIO_NAMES
+from twowheel_ros.scenarios.provenance import provenance
 from twowheel_ros.scenarios.runner import parse_loop_settings
 from twowheel_ros.scenarios.runner import run_scenario
 
@@ -89,6 +90,8 @@ def main(argv=None):
         except ValueError as err:
             parser.error(str(err))
     duration = args.duration if args.duration > 0.0 else None
+    made_by = provenance(' '.join(['.venv/bin/python bench/experiments/friction_sensing.py']
+                                  + (sys.argv[1:] if argv is None else list(argv))))
     jobs = [(row, friction, setting, seed, args.scenario, duration)
             for row in SENSORS for friction in (True, False)
             for setting in settings for seed in seeds]
@@ -114,8 +117,8 @@ def main(argv=None):
     print('settings: ' + '; '.join(f'[{i}] {s or "defaults"}' for i, s in enumerate(settings)))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, 'w', encoding='utf-8') as stream:
-        json.dump({'scenario': args.scenario, 'seeds': seeds, 'duration_s': duration,
-                   'rows': table}, stream, indent=1)
+        json.dump({'provenance': made_by, 'scenario': args.scenario, 'seeds': seeds,
+                   'duration_s': duration, 'rows': table}, stream, indent=1)
         stream.write('\n')
     return 0
 
