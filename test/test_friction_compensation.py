@@ -115,7 +115,7 @@ def test_friction_band_sets_where_a_stuck_wheel_gets_the_full_breakaway():
     assert wide.compute(_inp(tilt_rad=1e-3), 0.0)[0] == pytest.approx(0.1 + FV / 3.0)
 
 
-def test_friction_band_is_a_loop_parameter_with_its_range():
+def test_friction_band_and_brake_share_are_loop_parameters_with_their_ranges():
     loop = BalanceLoop(default_vehicle_params())
     loop.set_params({'friction_band_v': 0.1})
     assert loop.params['friction_band_v'] == 0.1
@@ -123,3 +123,7 @@ def test_friction_band_is_a_loop_parameter_with_its_range():
     with pytest.raises(ValueError, match='friction_band_v'):
         loop.set_params({'friction_band_v': 0.0})
     assert loop.params == before
+    loop.set_params({'friction_brake_fraction': 0.5})
+    assert loop.controller.limits.friction_brake_fraction == 0.5
+    with pytest.raises(ValueError, match='friction_brake_fraction'):
+        loop.set_params({'friction_brake_fraction': -0.1})

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from twowheel_ros.control import controllers
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import sensing_limit
 from twowheel_ros.control.gain_design import main as gains_main
@@ -145,34 +146,42 @@ def test_the_ticks_cost_little_in_a_design_that_knows_them(params):
 
 
 @pytest.mark.parametrize('ticks', [1, 5])
-def test_law_covariance_matches_a_simulation_of_the_same_loop(params, ticks):
+def test_law_covariance_matches_the_loops_law_in_a_simulation(params, ticks):
     phi, gam, c_meas, counts_per_g = sensing_limit._filtered_plant(params, 0.024, 5e-3)
     setting = sensing_limit.vehicle_setting(params)
     rv, input_var = sensing_limit._noises(params, setting, counts_per_g)
     g = gain_design.design_gains(params, 0.024)[0]
-    law_row = np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd, 0.0])
-    cov = sensing_limit.law_covariance(phi, gam, c_meas, rv, input_var, law_row,
-                                       g.common_alpha, ticks)
-    # The filter every period, the law and its output stage, the board's ticks, stepped.
+    cov = sensing_limit.law_covariance(phi, gam, c_meas, rv, input_var,
+                                       np.array(g.common_row() + [0.0]), g.common_alpha,
+                                       ticks)
+    # The loop's own law (its output stage, no slew or voltage limit, no friction) fed
+    # the Kalman filter's estimate, the board taking the command of the period before
+    # each of its ticks.
+    law = controllers.PaperPd(g, 5e-3, controllers.ControllerLimits(
+        max_volts=1e3, ramp_v_per_s=1e9))
     n = phi.shape[0]
     qw = gam @ gam.T * input_var + 1e-14 * np.eye(n)
     p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
     gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
     rng = np.random.default_rng(5)
-    steps = 60000
+    steps = 40000
     w = rng.normal(0.0, math.sqrt(input_var), steps)
     v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
     x = np.zeros(n)
     x_prior = np.zeros(n)
-    out = volts = pending = 0.0
+    volts = pending = 0.0
     c_sq = tilt_sq = 0.0
     for k in range(steps):
         if k % ticks == 0:
             volts = pending
         x_post = x_prior + gain_l @ (c_meas @ x + v[k] - c_meas @ x_prior)
-        out += g.common_alpha * (law_row @ x_post - out)
+        c, theta, c_rate, theta_rate = (float(value) for value in x_post[:4])
+        out_l, out_r = law.compute(controllers.ControlInput(
+            ref_l_rad=0.0, ref_r_rad=0.0, ref_l_rate=0.0, ref_r_rate=0.0,
+            wheel_l_rad=c, wheel_r_rad=c, wheel_l_rate=c_rate, wheel_r_rate=c_rate,
+            tilt_rad=theta, tilt_rate=theta_rate), 0.024)
         if k % ticks == ticks - 1:
-            pending = out
+            pending = 0.5 * (out_l + out_r)
         x_prior = phi @ x_post + gam[:, 0] * volts
         x = phi @ x + gam[:, 0] * (volts + w[k])
         if k >= 2000:

@@ -103,6 +103,15 @@ class ControllerGains:
         """Return a validated copy with some gains changed."""
         return dataclasses.replace(self, **changes)
 
+    def common_row(self):
+        """
+        Return the pitch law before the output stage as a row on [c, theta, c', theta'].
+
+        c is the mean absolute wheel angle; the law acts on the wheel errors (reference
+        less angle), so a row on the state has the wheel gains negated.
+        """
+        return [-self.wheel_common_kp, self.tilt_kp, -self.wheel_common_kd, self.tilt_kd]
+
     @staticmethod
     def field_names():
         """Return the gain names in their fixed order."""

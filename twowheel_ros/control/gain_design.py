@@ -309,8 +309,7 @@ def _modal_law(params, payload_q_m, gains, period_s, substep_s):
     g = gains
     out = []
     for mode, pd_row, alpha, ki in (
-            (model.common, [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd],
-             g.common_alpha, 0.0),
+            (model.common, g.common_row(), g.common_alpha, 0.0),
             (model.differential, [-g.wheel_diff_kp, -g.wheel_diff_kd], g.diff_alpha,
              g.wheel_diff_ki)):
         phi, gam = linear_model.discretise(mode.a, mode.b, substep_s)
@@ -506,7 +505,7 @@ def filter_loop_matrix(filter_model, plant_model, gains):
     k = p @ h.T @ np.linalg.inv(h @ p @ h.T + np.diag(r))
     g = gains
     law = np.zeros(phi_f.shape[0])
-    law[:4] = [-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd]
+    law[:4] = g.common_row()
     nt, nf = phi_t.shape[0], phi_f.shape[0]
     a = np.zeros((nt + nf + 1, nt + nf + 1))
     a[:nt, :nt] = phi_t

@@ -145,8 +145,9 @@ def loop_param_specs(vehicle, schedules):
                   'estimated slip, with hysteresis)',
                   choices=controllers.FRICTION_FF_MODES),
         ParamSpec('friction_band_v', controllers.ControllerLimits.friction_band_v,
-                  "band of the law's output over which the feed-forward of a wheel at rest "
-                  'ramps from one breakaway direction to the other', 'V', 0.001, 5.0),
+                  "band of the law's output over which the friction feed-forward of a wheel "
+                  'at rest ramps from one breakaway direction to the other (both laws, pitch '
+                  'and yaw shares)', 'V', 0.001, 5.0),
         # Mode 'slip' (control/friction_compensation.py): the friction left while a wheel
         # slips damps the rocking, the friction left at rest makes the stick band
         # (doc/decisions/friction-feedforward.md).

@@ -365,15 +365,18 @@ def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks, perio
             for j in range(ticks)]
     noise = np.diag([input_var, rv[0, 0], rv[1, 1]])
     cov = np.zeros((2 * n + 3, 2 * n + 3))
-    mean = np.zeros((n, n))
+    cycles = [np.zeros((n, n)), np.zeros((n, n))]
     for k in range(periods):
         a, b = maps[k % ticks]
         cov = a @ cov @ a.T + b @ noise @ b.T
         if not np.isfinite(cov).all() or cov[0, 0] > 1e6:
             raise ValueError('the law is unstable with this filter and these ticks')
-        if k >= periods - ticks:
-            mean += cov[:n, :n]
-    return mean / ticks
+        if k >= periods - 2 * ticks:
+            cycles[k >= periods - ticks] += cov[:n, :n]
+    # The last two intervals agree once the iteration has reached its steady state.
+    if abs(cycles[1][0, 0] - cycles[0][0, 0]) > 1e-6 * cycles[1][0, 0]:
+        raise ValueError(f'the covariance has not settled in {periods} periods')
+    return cycles[1] / ticks
 
 
 def law_floor(params, payload_q_m, setting, gains, period_s=CONTROL_PERIOD_S):
@@ -390,9 +393,8 @@ def law_floor(params, payload_q_m, setting, gains, period_s=CONTROL_PERIOD_S):
     ticks = 1
     if setting.md25 and setting.md25_ticks:
         ticks = int(round(md25_output.RAMP_TICK_S / period_s))
-    g = gains
-    law_row = np.array([-g.wheel_common_kp, g.tilt_kp, -g.wheel_common_kd, g.tilt_kd, 0.0])
-    cov = law_covariance(phi, gam, c_meas, rv, input_var, law_row, g.common_alpha, ticks)
+    law_row = np.array(gains.common_row() + [0.0])
+    cov = law_covariance(phi, gam, c_meas, rv, input_var, law_row, gains.common_alpha, ticks)
     return math.degrees(math.sqrt(cov[0, 0])), math.degrees(math.sqrt(cov[1, 1]))
 
 
