@@ -19,6 +19,21 @@ def params():
     return default_vehicle_params()
 
 
+def _kalman_gain(phi, g_noise, c_meas, rv, input_var):
+    """Return the steady-state Kalman gain the floors use, computed here on its own."""
+    qw = g_noise @ g_noise.T * input_var + 1e-14 * np.eye(phi.shape[0])
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    return p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+
+
+def _noise_draws(seed, steps, input_var, rv):
+    """Return the input noise (V) and the two measurement noises of each step."""
+    rng = np.random.default_rng(seed)
+    w = rng.normal(0.0, math.sqrt(input_var), steps)
+    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    return w, v
+
+
 def test_covariance_matches_a_simulation_of_the_same_loop(params):
     phi, gam, g_noise, c_meas, counts_per_g = sensing_limit._pitch_plant(params, 0.024, 5e-3)
     setting = sensing_limit.vehicle_setting(params)
@@ -29,15 +44,11 @@ def test_covariance_matches_a_simulation_of_the_same_loop(params):
                                                  qmat, rmat)
     # The same filter and law, stepped with drawn noise.
     n = phi.shape[0]
-    qw = g_noise @ g_noise.T * input_var + 1e-14 * np.eye(n)
-    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
-    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    gain_l = _kalman_gain(phi, g_noise, c_meas, rv, input_var)
     s = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
     gain_k = np.linalg.solve(rmat + gam.T @ s @ gam, gam.T @ s @ phi)
-    rng = np.random.default_rng(3)
     steps = 60000
-    w = rng.normal(0.0, math.sqrt(input_var), steps)
-    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    w, v = _noise_draws(3, steps, input_var, rv)
     x = np.zeros(n)
     x_hat = np.zeros(n)
     c_sq = tilt_sq = rate_sq = 0.0
@@ -94,19 +105,15 @@ def test_tick_covariance_matches_a_simulation_of_the_same_loop(params):
                                                       ticks, qmat, rmat)
     # The same filter (every period) and law (the volts step of each tick), stepped.
     n = phi.shape[0]
-    qw = gam @ gam.T * input_var + 1e-14 * np.eye(n)
-    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
-    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    gain_l = _kalman_gain(phi, gam, c_meas, rv, input_var)
     g_tick = sum(np.linalg.matrix_power(phi, i) @ gam for i in range(ticks))
     a_lift = np.block([[np.linalg.matrix_power(phi, ticks), g_tick],
                        [np.zeros((1, n)), np.ones((1, 1))]])
     b_lift = np.vstack([g_tick, np.ones((1, 1))])
     s = scipy.linalg.solve_discrete_are(a_lift, b_lift, qmat, rmat)
     gain_k = np.linalg.solve(rmat + b_lift.T @ s @ b_lift, b_lift.T @ s @ a_lift)[0]
-    rng = np.random.default_rng(3)
     steps = 60000
-    w = rng.normal(0.0, math.sqrt(input_var), steps)
-    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    w, v = _noise_draws(3, steps, input_var, rv)
     x = np.zeros(n)
     x_prior = np.zeros(n)
     volts = 0.0
@@ -160,13 +167,9 @@ def test_law_covariance_matches_the_loops_law_in_a_simulation(params, ticks):
     law = controllers.PaperPd(g, 5e-3, controllers.ControllerLimits(
         max_volts=1e3, ramp_v_per_s=1e9))
     n = phi.shape[0]
-    qw = gam @ gam.T * input_var + 1e-14 * np.eye(n)
-    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
-    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
-    rng = np.random.default_rng(5)
+    gain_l = _kalman_gain(phi, gam, c_meas, rv, input_var)
     steps = 40000
-    w = rng.normal(0.0, math.sqrt(input_var), steps)
-    v = rng.normal(size=(steps, 2)) * np.sqrt(np.diag(rv))
+    w, v = _noise_draws(5, steps, input_var, rv)
     x = np.zeros(n)
     x_prior = np.zeros(n)
     volts = pending = 0.0
