@@ -202,3 +202,17 @@ def test_the_loops_own_law_sits_above_the_floor(params):
     common_deg, tilt_deg = sensing_limit.law_floor(params, 0.0, base, g)
     assert floor.common_rms_deg < common_deg < 2.0 * floor.common_rms_deg
     assert tilt_deg > 0.5 * floor.tilt_rms_deg
+
+
+def test_tick_law_radius_is_the_designed_loops_without_delay(params):
+    phi, gam, _, _ = sensing_limit._filtered_plant(params, 0.0, 5e-3)
+    ticks = 5
+    qmat = ticks * sensing_limit._state_weights(0.03)
+    rmat = np.array([[1 / (38.0 * 0.025) ** 2]])
+    gain_k = sensing_limit.tick_law_gain(phi, gam, ticks, qmat, rmat)
+    a_lift, b_lift = sensing_limit._tick_lift(phi, gam, ticks)
+    designed = max(abs(np.linalg.eigvals(a_lift - b_lift @ gain_k)))
+    assert sensing_limit.tick_law_radius(phi, gam, gain_k, ticks, 0) == \
+        pytest.approx(designed, abs=1e-9)
+    # The floor's law of this weight, told nothing of a 35 ms delay, does not keep it.
+    assert sensing_limit.tick_law_radius(phi, gam, gain_k, ticks, 7) > 1.0

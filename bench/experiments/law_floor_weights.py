@@ -12,13 +12,23 @@ the pitch mode over the stroke (three points), the payload mass x0.5-1.5, the ti
 and 0 to 7 periods of pure delay (`gain_design.worst_radii`; 1 or more: the law does
 not keep the delay margin). With no `--weight`, a one-at-a-time scan of the pitch
 weights at half and twice their default.
+
+Then the same for the floor's own laws (`sensing_limit`, the tick law of each wheel
+weight of its scan, its other weights fixed): the common and tilt RMS, whether the
+volts step keeps 3 sigma inside the MD25 ramp, and the worst radius per tick interval
+of the law on the true state (`sensing_limit.tick_law_radius`) over the payload mass
+x0.5-1.5 and 0 to 7 periods by which the state it is given is older than it assumes.
 """
 
 import argparse
+import math
 import sys
+
+import numpy as np
 
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import sensing_limit
+from twowheel_ros.devices.md25 import output as md25_output
 from twowheel_ros.model.vehicle import default_vehicle_params
 
 PITCH_WEIGHTS = ('wheel_rad', 'tilt_rad', 'wheel_rate', 'tilt_rate', 'common_volts',
@@ -60,7 +70,35 @@ def main(argv=None):
         margin = 'keeps the margin' if radius < 1.0 else 'no margin'
         print(f'{change or "defaults":28s} common {common_deg:.3f} tilt {tilt_deg:.3f} '
               f'worst radius {radius:.4f} ({margin})', flush=True)
+    print_floor_laws(params, args.payload, setting)
     return 0
+
+
+def print_floor_laws(params, payload_q_m, setting, period_s=gain_design.CONTROL_PERIOD_S):
+    """Print the floor's tick law of each wheel weight with its worst radius."""
+    ticks = int(round(md25_output.RAMP_TICK_S / period_s))
+    phi, gam, c_meas, counts_per_g = sensing_limit._filtered_plant(params, payload_q_m,
+                                                                   period_s)
+    rv, input_var = sensing_limit._noises(params, setting, counts_per_g)
+    ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
+    plants = [sensing_limit._filtered_plant(
+        params.replace(payload_mass=params.payload_mass * scale), payload_q_m, period_s)[:2]
+        for scale in gain_design.MASS_SCALES]
+    print("the floor's laws: wheel weight (rad), common / tilt deg, ramp kept, worst radius")
+    for weight in sensing_limit.WHEEL_WEIGHTS_RAD:
+        qmat = ticks * sensing_limit._state_weights(weight)
+        rmat = np.array([[1.0 / (ramp * ticks * period_s) ** 2]])
+        cov, step_var = sensing_limit.tick_lqg_covariance(phi, gam, c_meas, rv, input_var,
+                                                          ticks, qmat, rmat)
+        gain_k = sensing_limit.tick_law_gain(phi, gam, ticks, qmat, rmat)
+        radius = max(sensing_limit.tick_law_radius(plant_phi, plant_gam, gain_k, ticks, d)
+                     for plant_phi, plant_gam in plants
+                     for d in range(gain_design.DELAY_MARGIN_STEPS + 1))
+        rate = math.sqrt(max(step_var, 0.0)) / (ticks * period_s)
+        kept = sensing_limit.RAMP_SIGMA * rate <= ramp
+        print(f'  {weight:.4f}  {math.degrees(math.sqrt(cov[0, 0])):.3f} / '
+              f'{math.degrees(math.sqrt(cov[1, 1])):.3f}  ramp {"kept" if kept else "exceeded"}'
+              f'  worst radius {radius:.4f}', flush=True)
 
 
 if __name__ == '__main__':

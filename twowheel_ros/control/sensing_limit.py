@@ -195,6 +195,53 @@ def lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat, rmat):
     return cov[:n, :n], rate_var
 
 
+def _tick_lift(phi, gam, ticks):
+    """Return (a_lift, b_lift): one tick interval of [x, V held] with the volts step as input."""
+    n = phi.shape[0]
+    power, g_tick = np.eye(n), np.zeros((n, 1))
+    for _ in range(ticks):
+        power, g_tick = phi @ power, phi @ g_tick + gam
+    a_lift = np.block([[power, g_tick], [np.zeros((1, n)), np.ones((1, 1))]])
+    return a_lift, np.vstack([g_tick, np.ones((1, 1))])
+
+
+def tick_law_gain(phi, gam, ticks, qmat, rmat):
+    """Return the tick law's gain K (1 x n+1): the volts step is -K [x at the tick, V held]."""
+    a_lift, b_lift = _tick_lift(phi, gam, ticks)
+    s = scipy.linalg.solve_discrete_are(a_lift, b_lift, qmat, rmat)
+    return np.linalg.solve(rmat + b_lift.T @ s @ b_lift, b_lift.T @ s @ a_lift)
+
+
+def tick_law_radius(phi, gam, gain_k, ticks, delay_periods):
+    """
+    Return the spectral radius per tick interval of the tick law on the true state.
+
+    The law is not told of the delay: in the period before each tick it predicts one
+    period from the state it is given, which is `delay_periods` periods old, and the
+    board takes the new volts at the tick. Below 1 the loop is stable.
+    """
+    n = phi.shape[0]
+    d = int(delay_periods)
+    size = n * (d + 1) + 2
+
+    def step(z, phase):
+        states = [z[i * n:(i + 1) * n] for i in range(d + 1)]
+        volts, pending = z[-2], z[-1]
+        if phase == 0:
+            volts = pending
+        if phase == ticks - 1:
+            seen = phi @ states[d] + gam[:, 0] * volts
+            pending = volts - float(gain_k[0] @ np.concatenate([seen, [volts]]))
+        x_next = phi @ states[0] + gam[:, 0] * volts
+        return np.concatenate([x_next] + states[:d] + [[volts, pending]])
+
+    monodromy = np.eye(size)
+    for phase in range(ticks):
+        a = np.column_stack([step(col, phase) for col in np.eye(size)])
+        monodromy = a @ monodromy
+    return float(max(abs(np.linalg.eigvals(monodromy))))
+
+
 def tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks, qmat, rmat):
     """
     Return (state covariance 5x5, volts-step variance V^2) of the LQG loop on MD25 ticks.
@@ -220,10 +267,8 @@ def tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks, qmat, rmat):
         powers.append(phi @ powers[-1])
         gams.append(phi @ gams[-1] + gam)
         drives.append(phi @ drives[-1] @ phi.T + step_drive)
-    a_lift = np.block([[powers[ticks], gams[ticks]], [np.zeros((1, n)), np.ones((1, 1))]])
-    b_lift = np.vstack([gams[ticks], np.ones((1, 1))])
-    s = scipy.linalg.solve_discrete_are(a_lift, b_lift, qmat, rmat)
-    gain_k = np.linalg.solve(rmat + b_lift.T @ s @ b_lift, b_lift.T @ s @ a_lift)
+    a_lift, b_lift = _tick_lift(phi, gam, ticks)
+    gain_k = tick_law_gain(phi, gam, ticks, qmat, rmat)
     w_lift = np.zeros((n + 1, n + 1))
     w_lift[:n, :n] = drives[ticks]
     xhat = scipy.linalg.solve_discrete_lyapunov(a_lift - b_lift @ gain_k, w_lift)
