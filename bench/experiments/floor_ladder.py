@@ -16,7 +16,9 @@ beside the LQG floor that `twowheel_gains --limit` computes for the same noise s
 where the row has the MD25 stage) and beside the count floor: for rows with encoder
 counts, the floor and the count's own share in quadrature (`count_floor_deg`). The
 target of a row: within 1.5x of its count floor, or 0.3 deg of it where that is
-larger. One job at a time; `--set` changes a balance loop parameter in every run.
+larger. With `lqr`, `law` is what the loop's own gains reach with the best filter on
+the row's noise (`sensing_limit.law_floor`), the floor of this law rather than of the
+best one. One job at a time; `--set` changes a balance loop parameter in every run.
 """
 
 import argparse
@@ -25,6 +27,7 @@ import math
 import sys
 import time
 
+from twowheel_ros.control import gain_design
 from twowheel_ros.control import sensing_limit
 from twowheel_ros.control.estimator import ENCODER_NOISE_COUNTS
 from twowheel_ros.model.plant import PlantConfig
@@ -156,7 +159,8 @@ def main(argv=None):
           f'measured per seed, floor at Q = 0 mm (deg)')
     print(f'{"realism on":24s} {"Coulomb":>7s} {"seed":>4s} {"filter":>6s} {"fell":>5s} '
           f'{"common":>7s} {"floor":>6s} {"count":>6s} {"ratio":>6s} {"target":>6s} '
-          f'{"tilt":>6s} {"floor":>6s} {"diff":>6s}')
+          f'{"law":>6s} {"tilt":>6s} {"floor":>6s} {"diff":>6s}')
+    gains = gain_design.design_gains(params, 0.0)[0] if args.controller == 'lqr' else None
     rows = [(name, switches, changes, False) for name, switches, changes in LADDER]
     rows.append(('all', LADDER[-1][1], LADDER[-1][2], True))
     if args.rows is not None:
@@ -170,6 +174,9 @@ def main(argv=None):
         setting = floor_setting(params, changes)
         floor = sensing_limit.sensing_floor(params, 0.0, setting)
         floor_deg = count_floor_deg(params, floor.common_rms_deg, setting.encoder_quantise)
+        law = math.nan
+        if gains is not None:
+            law = sensing_limit.law_floor(params, 0.0, setting, gains)[0]
         filters = [('loop', extra)]
         if not friction and not args.loop_only:
             filters.append(('row', {**extra, **row_filter(params, changes)}))
@@ -183,7 +190,8 @@ def main(argv=None):
                 target = ('met' if met else 'missed') if not friction else '-'
                 print(f'{name:24s} {"on" if friction else "off":>7s} {seed:4d} {label:>6s} '
                       f'{str(m["fell"]):>5s} {common:7.3f} {floor.common_rms_deg:6.3f} '
-                      f'{floor_deg:6.3f} {ratio:6.1f} {target:>6s} {m["rms_tilt_deg"]:6.3f} '
+                      f'{floor_deg:6.3f} {ratio:6.1f} {target:>6s} {law:6.3f} '
+                      f'{m["rms_tilt_deg"]:6.3f} '
                       f'{floor.tilt_rms_deg:6.3f} {m["diff_rms_deg"]:6.3f}', flush=True)
     print(f'wall {time.perf_counter() - wall0:.0f} s')
     return 0
