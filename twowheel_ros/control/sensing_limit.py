@@ -169,6 +169,14 @@ def _noises(params, setting, counts_per_g):
     return rv, input_var
 
 
+def _kalman(phi, g_noise, c_meas, rv, input_var):
+    """Return (prior covariance P, gain L) of the steady-state filter, noise through g_noise."""
+    # A small floor on the process noise keeps the filter's Riccati equation regular.
+    qw = g_noise @ g_noise.T * max(input_var, 1e-12) + 1e-14 * np.eye(phi.shape[0])
+    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    return p, p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+
+
 def lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat, rmat):
     """
     Return (state covariance 6x6, voltage-rate variance) of the steady-state LQG loop.
@@ -177,10 +185,7 @@ def lqg_covariance(phi, gam, g_noise, c_meas, rv, input_var, qmat, rmat):
     r_k = -K x^_k.
     """
     n = phi.shape[0]
-    # A small floor on the process noise keeps the filter's Riccati equation regular.
-    qw = g_noise @ g_noise.T * max(input_var, 1e-12) + 1e-14 * np.eye(n)
-    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
-    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    _, gain_l = _kalman(phi, g_noise, c_meas, rv, input_var)
     s = scipy.linalg.solve_discrete_are(phi, gam, qmat, rmat)
     gain_k = np.linalg.solve(rmat + gam.T @ s @ gam, gam.T @ s @ phi)
     lc = gain_l @ c_meas
@@ -257,10 +262,8 @@ def tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks, qmat, rmat):
     since the tick and the filter's prior error.
     """
     n = phi.shape[0]
-    qw = gam @ gam.T * max(input_var, 1e-12) + 1e-14 * np.eye(n)
-    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
+    p, gain_l = _kalman(phi, gam, c_meas, rv, input_var)
     s_innov = c_meas @ p @ c_meas.T + rv
-    gain_l = p @ c_meas.T @ np.linalg.inv(s_innov)
     step_drive = phi @ gain_l @ s_innov @ gain_l.T @ phi.T
     powers, gams, drives = [np.eye(n)], [np.zeros((n, 1))], [np.zeros((n, n))]
     for _ in range(ticks):
@@ -403,9 +406,7 @@ def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks, perio
     periodic steady state and averaged over the interval's periods.
     """
     n = phi.shape[0]
-    qw = gam @ gam.T * max(input_var, 1e-12) + 1e-14 * np.eye(n)
-    p = scipy.linalg.solve_discrete_are(phi.T, c_meas.T, qw, rv)
-    gain_l = p @ c_meas.T @ np.linalg.inv(c_meas @ p @ c_meas.T + rv)
+    _, gain_l = _kalman(phi, gam, c_meas, rv, input_var)
     maps = [_law_period_map(phi, gam, c_meas, gain_l, law_row, alpha, ticks, j)
             for j in range(ticks)]
     noise = np.diag([input_var, rv[0, 0], rv[1, 1]])
@@ -417,7 +418,7 @@ def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks, perio
         if not np.isfinite(cov).all() or cov[0, 0] > 1e6:
             raise ValueError('the law is unstable with this filter and these ticks')
         if k >= periods - 2 * ticks:
-            cycles[k >= periods - ticks] += cov[:n, :n]
+            cycles[1 if k >= periods - ticks else 0] += cov[:n, :n]
     # The last two intervals agree once the iteration has reached its steady state.
     if abs(cycles[1][0, 0] - cycles[0][0, 0]) > 1e-6 * cycles[1][0, 0]:
         raise ValueError(f'the covariance has not settled in {periods} periods')
