@@ -176,7 +176,10 @@ def main(argv=None):
         floor_deg = count_floor_deg(params, floor.common_rms_deg, setting.encoder_quantise)
         law = math.nan
         if gains is not None:
-            law = sensing_limit.law_floor(params, 0.0, setting, gains)[0]
+            try:
+                law = sensing_limit.law_floor(params, 0.0, setting, gains)[0]
+            except ValueError:
+                law = math.inf  # the law is unstable on this row's model
         filters = [('loop', extra)]
         if not friction and not args.loop_only:
             filters.append(('row', {**extra, **row_filter(params, changes)}))

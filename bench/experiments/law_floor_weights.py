@@ -24,8 +24,6 @@ import argparse
 import math
 import sys
 
-import numpy as np
-
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import sensing_limit
 from twowheel_ros.devices.md25 import output as md25_output
@@ -77,28 +75,22 @@ def main(argv=None):
 def print_floor_laws(params, payload_q_m, setting, period_s=gain_design.CONTROL_PERIOD_S):
     """Print the floor's tick law of each wheel weight with its worst radius."""
     ticks = int(round(md25_output.RAMP_TICK_S / period_s))
-    phi, gam, c_meas, counts_per_g = sensing_limit._filtered_plant(params, payload_q_m,
-                                                                   period_s)
-    rv, input_var = sensing_limit._noises(params, setting, counts_per_g)
-    ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
     plants = [sensing_limit._filtered_plant(
         params.replace(payload_mass=params.payload_mass * scale), payload_q_m, period_s)[:2]
         for scale in gain_design.MASS_SCALES]
-    print("the floor's laws: wheel weight (rad), common / tilt deg, ramp kept, worst radius")
-    for weight in sensing_limit.WHEEL_WEIGHTS_RAD:
-        qmat = ticks * sensing_limit._state_weights(weight)
-        rmat = np.array([[1.0 / (ramp * ticks * period_s) ** 2]])
-        cov, step_var = sensing_limit.tick_lqg_covariance(phi, gam, c_meas, rv, input_var,
-                                                          ticks, qmat, rmat)
-        gain_k = sensing_limit.tick_law_gain(phi, gam, ticks, qmat, rmat)
-        radius = max(sensing_limit.tick_law_radius(plant_phi, plant_gam, gain_k, ticks, d)
-                     for plant_phi, plant_gam in plants
-                     for d in range(gain_design.DELAY_MARGIN_STEPS + 1))
-        rate = math.sqrt(max(step_var, 0.0)) / (ticks * period_s)
-        kept = sensing_limit.RAMP_SIGMA * rate <= ramp
-        print(f'  {weight:.4f}  {math.degrees(math.sqrt(cov[0, 0])):.3f} / '
-              f'{math.degrees(math.sqrt(cov[1, 1])):.3f}  ramp {"kept" if kept else "exceeded"}'
-              f'  worst radius {radius:.4f}', flush=True)
+    delays = range(gain_design.delay_margin_steps(period_s) + 1)
+    print("the floor's laws: wheel weight (rad), common / tilt deg, ramp kept, worst radius, "
+          'first delay (periods) without margin at mass x' + ' / x'.join(
+              f'{scale:g}' for scale in gain_design.MASS_SCALES))
+    for law in sensing_limit.tick_laws(params, payload_q_m, setting, period_s):
+        radii = [[sensing_limit.tick_law_radius(plant_phi, plant_gam, law.gain_k, ticks, d)
+                  for d in delays] for plant_phi, plant_gam in plants]
+        first = [next((str(d) for d, r in zip(delays, row) if r >= 1.0), '-') for row in radii]
+        print(f'  {law.wheel_weight_rad:.4f}  {math.degrees(math.sqrt(law.cov[0, 0])):.3f} / '
+              f'{math.degrees(math.sqrt(law.cov[1, 1])):.3f}  '
+              f'ramp {"kept" if law.ramp_kept else "exceeded"}  '
+              f'worst radius {max(max(row) for row in radii):.4f}  first {"/".join(first)}',
+              flush=True)
 
 
 if __name__ == '__main__':

@@ -303,8 +303,26 @@ def _lower_floor(best, cov, rate_rms, weight_rad, ramp_v_per_s):
     return floor if best is None or floor.common_rms_deg < best.common_rms_deg else best
 
 
-def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
-    """Return the `Floor` of a setting whose volts change only at the MD25's ticks."""
+@dataclasses.dataclass(frozen=True)
+class TickLaw:
+    """One design of the floor's tick law: its weight, gain, covariance and volts rate."""
+
+    wheel_weight_rad: float
+    gain_k: np.ndarray
+    cov: np.ndarray
+    rate_rms_v_s: float
+    ramp_kept: bool
+
+
+def tick_laws(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
+              wheel_weights_rad=WHEEL_WEIGHTS_RAD):
+    """
+    Return the tick laws of the floor's scan (a `TickLaw` per wheel weight that solves).
+
+    The volts change only at the MD25's ticks; each law is designed per tick interval
+    (the state costs of its periods, the step as the ramp's) and its covariance comes
+    from `tick_lqg_covariance` on the setting's noise.
+    """
     ticks = int(round(md25_output.RAMP_TICK_S / period_s))
     if ticks < 1 or abs(ticks * period_s - md25_output.RAMP_TICK_S) > 1e-9:
         raise ValueError(f'the MD25 tick {md25_output.RAMP_TICK_S} s must be a whole number '
@@ -313,9 +331,8 @@ def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
     rv, input_var = _noises(params, setting, counts_per_g)
     ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
     tick_s = ticks * period_s
-    best = None
+    laws = []
     for weight in wheel_weights_rad:
-        # Per tick interval: the state costs of its periods, the step as the ramp's.
         qmat = ticks * _state_weights(weight)
         rmat = np.array([[1.0 / (ramp * tick_s) ** 2]])
         try:
@@ -324,9 +341,19 @@ def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
         except (np.linalg.LinAlgError, ValueError):
             continue
         rate_rms = math.sqrt(max(step_var, 0.0)) / tick_s
-        if RAMP_SIGMA * rate_rms > ramp:
-            continue
-        best = _lower_floor(best, cov, rate_rms, weight, ramp)
+        laws.append(TickLaw(wheel_weight_rad=weight,
+                            gain_k=tick_law_gain(phi, gam, ticks, qmat, rmat), cov=cov,
+                            rate_rms_v_s=rate_rms, ramp_kept=RAMP_SIGMA * rate_rms <= ramp))
+    return laws
+
+
+def _tick_floor(params, payload_q_m, setting, period_s, wheel_weights_rad):
+    """Return the `Floor` of a setting whose volts change only at the MD25's ticks."""
+    ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
+    best = None
+    for law in tick_laws(params, payload_q_m, setting, period_s, wheel_weights_rad):
+        if law.ramp_kept:
+            best = _lower_floor(best, law.cov, law.rate_rms_v_s, law.wheel_weight_rad, ramp)
     if best is None:
         raise ValueError('no LQG design of the scan keeps the volts step inside the MD25 '
                          'ramp for this vehicle')
@@ -394,7 +421,7 @@ def _law_period_map(phi, gam, c_meas, gain_l, law_row, alpha, ticks, phase):
     return a, b
 
 
-def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks, periods=4000):
+def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks):
     """
     Return the mean state covariance (5x5) of a fixed law with the best filter.
 
@@ -402,27 +429,28 @@ def law_covariance(phi, gam, c_meas, rv, input_var, law_row, alpha, ticks, perio
     `law_row` . x^ (x^ the steady-state Kalman filter's estimate of the sample, the
     applied volts known), and the stage moves `alpha` of the way to them each period.
     The board applies a new command at its ticks, every `ticks` periods (1: every
-    period), the one written in the period before. The covariance is iterated to its
-    periodic steady state and averaged over the interval's periods.
+    period), the one written in the period before. The covariance at the start of an
+    interval is the periodic steady state (a Lyapunov equation over the interval's
+    map); the mean is over the interval's periods.
     """
     n = phi.shape[0]
     _, gain_l = _kalman(phi, gam, c_meas, rv, input_var)
     maps = [_law_period_map(phi, gam, c_meas, gain_l, law_row, alpha, ticks, j)
             for j in range(ticks)]
     noise = np.diag([input_var, rv[0, 0], rv[1, 1]])
-    cov = np.zeros((2 * n + 3, 2 * n + 3))
-    cycles = [np.zeros((n, n)), np.zeros((n, n))]
-    for k in range(periods):
-        a, b = maps[k % ticks]
+    size = 2 * n + 3
+    interval, driven = np.eye(size), np.zeros((size, size))
+    for a, b in maps:
+        interval = a @ interval
+        driven = a @ driven @ a.T + b @ noise @ b.T
+    if max(abs(np.linalg.eigvals(interval))) >= 1.0:
+        raise ValueError('the law is unstable with this filter and these ticks')
+    cov = scipy.linalg.solve_discrete_lyapunov(interval, driven)
+    mean = np.zeros((n, n))
+    for a, b in maps:
         cov = a @ cov @ a.T + b @ noise @ b.T
-        if not np.isfinite(cov).all() or cov[0, 0] > 1e6:
-            raise ValueError('the law is unstable with this filter and these ticks')
-        if k >= periods - 2 * ticks:
-            cycles[1 if k >= periods - ticks else 0] += cov[:n, :n]
-    # The last two intervals agree once the iteration has reached its steady state.
-    if abs(cycles[1][0, 0] - cycles[0][0, 0]) > 1e-6 * cycles[1][0, 0]:
-        raise ValueError(f'the covariance has not settled in {periods} periods')
-    return cycles[1] / ticks
+        mean += cov[:n, :n]
+    return mean / ticks
 
 
 def law_floor(params, payload_q_m, setting, gains, period_s=CONTROL_PERIOD_S):
