@@ -289,6 +289,8 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
             while time.monotonic() < end:
                 spinner.spin_once(timeout_sec=0.05)
             pids = _graph_pids(proc.pid)
+            # Held from here, so that a kill can never reach a pid the system reused.
+            handles = _pid_handles(pids)
             cpu0 = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
             sampler = CoreSampler(pids, core, ignore=[probe.pid])
             sampler.start()
@@ -307,7 +309,7 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
                     stalled_s = time.monotonic() - window['heard_s']
                     cpu_stalled = {pid: graph_process.proc_cpu_s(pid) for pid in pids}
                     spinning = _busiest_threads(pids)
-                    _kill_all(pids)
+                    _kill_all(handles)
                     break
             window['open'] = False
             close_ns = time.perf_counter_ns()
@@ -324,7 +326,10 @@ def run_config(node, spinner, composed, fifo_priority, core, seconds_s, nominal_
                 graph_process.stop_group(probe)
             graph_process.stop_group(proc, grace_s=20.0)
             # The nodes run in their own process groups: none may outlive the run.
-            _kill_all(pids if sampler is not None else [])
+            if sampler is not None:
+                _kill_all(handles)
+                for handle in handles:
+                    os.close(handle)
             node.destroy_subscription(sub)
         loaded = [_load_trace(path) for path in sorted(glob.glob(f'{traces}/*.trace.json'))]
         if keep_traces:
@@ -362,11 +367,22 @@ def _busiest_threads(pids, top=3):
     return sorted(rows, key=lambda row: -row['cpu_s'])[:top]
 
 
-def _kill_all(pids):
-    """SIGKILL every process of `pids` still alive."""
+def _pid_handles(pids):
+    """Return pidfds of the processes of `pids` still alive (`os.pidfd_open`)."""
+    handles = []
     for pid in pids:
         try:
-            os.kill(pid, signal.SIGKILL)
+            handles.append(os.pidfd_open(pid))
+        except ProcessLookupError:
+            pass
+    return handles
+
+
+def _kill_all(handles):
+    """SIGKILL every process still alive of `handles` (pidfds of `os.pidfd_open`)."""
+    for handle in handles:
+        try:
+            signal.pidfd_send_signal(handle, signal.SIGKILL)
         except ProcessLookupError:
             pass
 
