@@ -216,3 +216,13 @@ def test_tick_law_radius_is_the_designed_loops_without_delay(params):
         pytest.approx(designed, abs=1e-9)
     # The floor's law of this weight, told nothing of a 35 ms delay, does not keep it.
     assert sensing_limit.tick_law_radius(phi, gam, gain_k, ticks, 7) > 1.0
+
+
+def test_every_realism_row_gets_the_laws_figure(params):
+    # With the encoders alone the filter barely corrects (a mode at radius 0.99996):
+    # the periodic steady state must still be found, not given up on.
+    g = gain_design.design_gains(params, 0.0)[0]
+    rows = {label: law for label, _, _, law in sensing_limit.floor_table(params, 0.0, gains=g)}
+    assert all(law is not None for law in rows.values())
+    assert rows['encoder counts alone'][0] < 0.01
+    assert rows['all of them'][0] == pytest.approx(rows['vehicle file sensors'][0])

@@ -26,7 +26,6 @@ import sys
 
 from twowheel_ros.control import gain_design
 from twowheel_ros.control import sensing_limit
-from twowheel_ros.devices.md25 import output as md25_output
 from twowheel_ros.model.vehicle import default_vehicle_params
 
 PITCH_WEIGHTS = ('wheel_rad', 'tilt_rad', 'wheel_rate', 'tilt_rate', 'common_volts',
@@ -74,7 +73,7 @@ def main(argv=None):
 
 def print_floor_laws(params, payload_q_m, setting, period_s=gain_design.CONTROL_PERIOD_S):
     """Print the floor's tick law of each wheel weight with its worst radius."""
-    ticks = int(round(md25_output.RAMP_TICK_S / period_s))
+    ticks = sensing_limit.tick_periods(period_s)
     plants = [sensing_limit._filtered_plant(
         params.replace(payload_mass=params.payload_mass * scale), payload_q_m, period_s)[:2]
         for scale in gain_design.MASS_SCALES]

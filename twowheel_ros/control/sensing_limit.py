@@ -210,11 +210,23 @@ def _tick_lift(phi, gam, ticks):
     return a_lift, np.vstack([g_tick, np.ones((1, 1))])
 
 
-def tick_law_gain(phi, gam, ticks, qmat, rmat):
-    """Return the tick law's gain K (1 x n+1): the volts step is -K [x at the tick, V held]."""
-    a_lift, b_lift = _tick_lift(phi, gam, ticks)
+def _lift_gain(a_lift, b_lift, qmat, rmat):
     s = scipy.linalg.solve_discrete_are(a_lift, b_lift, qmat, rmat)
     return np.linalg.solve(rmat + b_lift.T @ s @ b_lift, b_lift.T @ s @ a_lift)
+
+
+def tick_law_gain(phi, gam, ticks, qmat, rmat):
+    """Return the tick law's gain K (1 x n+1): the volts step is -K [x at the tick, V held]."""
+    return _lift_gain(*_tick_lift(phi, gam, ticks), qmat, rmat)
+
+
+def tick_periods(period_s):
+    """Return the control periods in one MD25 tick (ValueError unless a whole number)."""
+    ticks = int(round(md25_output.RAMP_TICK_S / period_s))
+    if ticks < 1 or abs(ticks * period_s - md25_output.RAMP_TICK_S) > 1e-9:
+        raise ValueError(f'the MD25 tick {md25_output.RAMP_TICK_S} s must be a whole number '
+                         f'of control periods {period_s} s')
+    return ticks
 
 
 def tick_law_radius(phi, gam, gain_k, ticks, delay_periods):
@@ -271,7 +283,7 @@ def tick_lqg_covariance(phi, gam, c_meas, rv, input_var, ticks, qmat, rmat):
         gams.append(phi @ gams[-1] + gam)
         drives.append(phi @ drives[-1] @ phi.T + step_drive)
     a_lift, b_lift = _tick_lift(phi, gam, ticks)
-    gain_k = tick_law_gain(phi, gam, ticks, qmat, rmat)
+    gain_k = _lift_gain(a_lift, b_lift, qmat, rmat)
     w_lift = np.zeros((n + 1, n + 1))
     w_lift[:n, :n] = drives[ticks]
     xhat = scipy.linalg.solve_discrete_lyapunov(a_lift - b_lift @ gain_k, w_lift)
@@ -323,10 +335,7 @@ def tick_laws(params, payload_q_m, setting, period_s=CONTROL_PERIOD_S,
     (the state costs of its periods, the step as the ramp's) and its covariance comes
     from `tick_lqg_covariance` on the setting's noise.
     """
-    ticks = int(round(md25_output.RAMP_TICK_S / period_s))
-    if ticks < 1 or abs(ticks * period_s - md25_output.RAMP_TICK_S) > 1e-9:
-        raise ValueError(f'the MD25 tick {md25_output.RAMP_TICK_S} s must be a whole number '
-                         f'of control periods {period_s} s')
+    ticks = tick_periods(period_s)
     phi, gam, c_meas, counts_per_g = _filtered_plant(params, payload_q_m, period_s)
     rv, input_var = _noises(params, setting, counts_per_g)
     ramp = md25_output.ramp_v_per_s(params.motor_battery_voltage)
@@ -464,9 +473,7 @@ def law_floor(params, payload_q_m, setting, gains, period_s=CONTROL_PERIOD_S):
     """
     phi, gam, c_meas, counts_per_g = _filtered_plant(params, payload_q_m, period_s)
     rv, input_var = _noises(params, setting, counts_per_g)
-    ticks = 1
-    if setting.md25 and setting.md25_ticks:
-        ticks = int(round(md25_output.RAMP_TICK_S / period_s))
+    ticks = tick_periods(period_s) if setting.md25 and setting.md25_ticks else 1
     law_row = np.array(gains.common_row() + [0.0])
     cov = law_covariance(phi, gam, c_meas, rv, input_var, law_row, gains.common_alpha, ticks)
     return math.degrees(math.sqrt(cov[0, 0])), math.degrees(math.sqrt(cov[1, 1]))
