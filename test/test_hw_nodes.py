@@ -204,7 +204,7 @@ def test_md25_command_timeout_zeroes_and_reports(ros_context):
         assert h.spin_until(lambda: emulator.motor_targets() == (0, 0), 2.0)
         # Zeroed by the node's own timeout (node clock), not by the board's 2 s one.
         assert not emulator.timed_out
-        age_s = h.node._now_s() - h.node.io._cmd_time_s
+        age_s = h.node.now_s() - h.node.io._cmd_time_s
         assert age_s > 0.1
         assert h.spin_until(
             lambda: any('command timeout' in m for m in _diag_messages(h)), 2.0)

@@ -87,13 +87,10 @@ class LinearActuatorNode(GraphNode):
                              hw_id, inputs=self._inputs)
         self._validator = ParamValidator(self, ACTUATOR_NODE_PARAMS, self.io.set_setting)
         self._last_tick_s = None
-        self.io.start(self._now_s())
+        self.io.start(self.now_s())
         self._timer = self.create_timer(1.0 / values['rate'], self._tick)
         self.get_logger().info(f'linear_actuator on {hw_id} at {values["rate"]:.0f} Hz, '
                                f'stroke {scale.stroke_m * 1e3:.1f} mm')
-
-    def _now_s(self):
-        return self.now_ns() * 1e-9
 
     def _tick(self):
         self._inputs.take()

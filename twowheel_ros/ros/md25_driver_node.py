@@ -89,19 +89,16 @@ class Md25DriverNode(GraphNode):
         # wheel_cmd is written at the next cycle anyway: take it at the tick.
         self._inputs = PolledInputs(self)
         self.io = Md25Io(self, make_connect(values, emulator), settings,
-                         hardware_id(values), self._now_s, inputs=self._inputs)
+                         hardware_id(values), self.now_s, inputs=self._inputs)
         self._validator = ParamValidator(self, MD25_NODE_PARAMS, self._set_param)
         self._period_s = 1.0 / values['rate']
         self._last_tick_s = None
         self._joint_schedule = PublishSchedule()
-        self.io.start(self._now_s())
+        self.io.start(self.now_s())
         self._timer = self.create_timer(self._period_s, self._tick)
         self.get_logger().info(
             f'md25_driver on {self.io.hardware_id} at {values["rate"]:.0f} Hz, '
             f'command_timeout {values["command_timeout"]:.3f} s')
-
-    def _now_s(self):
-        return self.now_ns() * 1e-9
 
     def _set_param(self, name, value):
         self.values[name] = value

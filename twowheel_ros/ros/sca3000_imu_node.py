@@ -130,13 +130,10 @@ class Sca3000ImuNode(GraphNode):
                                qos_for('joint_states'), reader=cdr_reader.joint_state)
         self._inputs.subscribe(Float64MultiArray, 'wheel_cmd', self._on_wheel_cmd,
                                qos_for('wheel_cmd'), reader=cdr_reader.float64_multi_array)
-        self.io.start(self._now_s())
+        self.io.start(self.now_s())
         self._timer = self.create_timer(period_s, self._tick)
         self.get_logger().info(f'sca3000_imu on {hw_id} at {values["rate"]:.0f} Hz, tilt '
                                f'filter for a payload of {values["payload_mass_kg"]:g} kg')
-
-    def _now_s(self):
-        return self.now_ns() * 1e-9
 
     def _set_param(self, name, value):
         self.values[name] = value
@@ -151,7 +148,7 @@ class Sca3000ImuNode(GraphNode):
             return
         if wheels is not None:
             self._wheels = wheels[0]
-            self._wheels_s = self._now_s()
+            self._wheels_s = self.now_s()
         if payload is not None:
             self._payload_q = payload[0]
 
@@ -162,7 +159,7 @@ class Sca3000ImuNode(GraphNode):
             # md25_driver logs and rejects it; here it just is not used.
             return
         self._cmd = volts
-        self._cmd_s = self._now_s()
+        self._cmd_s = self.now_s()
 
     def _tick(self):
         self._inputs.take()

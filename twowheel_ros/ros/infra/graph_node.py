@@ -60,6 +60,10 @@ class GraphNode(Node):
         with handle:
             return handle.get_now().nanoseconds
 
+    def now_s(self):
+        """Return the node clock's time in s (`now_ns`)."""
+        return self.now_ns() * 1e-9
+
 
 def heard(publisher):
     """
